@@ -1,0 +1,66 @@
+"""The ``litchi`` command. Each sub-command lives in ``litchi_torch/commands/<name>.py``.
+
+A command module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
+Only the chosen command's module is imported, so the torch-free commands (``detect`` and ``locate``
+on an exported bundle) start without torch. A user mistake (:class:`~litchi_torch.errors.LitchiError`)
+is printed as one line and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import LitchiError
+
+# name -> one-line help. The order is the order of the pipeline.
+COMMANDS: dict[str, str] = {
+    "demo": "render a synthetic stereo scene, train, detect, match and report (no data needed)",
+    "synth": "render synthetic stereo orchard scenes and calibration boards with exact truth",
+    "train": "build patches, fit the four classifiers and the fusion, write a model bundle",
+    "export": "export a model bundle's graph to ONNX for the torch-free runtime",
+    "detect": "recognise fruit and clusters in images",
+    "calibrate": "calibrate a stereo rig from chessboard pairs",
+    "locate": "the whole pipeline on a stereo pair: clusters with 3-D positions in mm",
+    "eval": "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset",
+    "bench": "time the pipeline's stages in torch and onnxruntime",
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="litchi",
+        description="Recognition and stereo matching of clustered litchi fruit.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="commands:\n" + "\n".join(f"  {k:<10} {v}" for k, v in COMMANDS.items()),
+    )
+    parser.add_argument("command", choices=list(COMMANDS), metavar="COMMAND", help="one of the commands below")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = _top_parser()
+    if not argv or argv[0] in ("-h", "--help"):
+        top.print_help()
+        return 0 if argv else 2
+    name = argv[0]
+    if name not in COMMANDS:
+        top.error(f"unknown command '{name}' (choose from {', '.join(COMMANDS)})")
+    module = importlib.import_module(f"litchi_torch.commands.{name}")
+    parser = argparse.ArgumentParser(prog=f"litchi {name}", description=COMMANDS[name])
+    module.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    try:
+        return int(module.run(args) or 0)
+    except LitchiError as exc:
+        print(f"litchi {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"litchi {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,295 @@
+"""Typed configuration: every constant of the paper and every choice of ours, in one validated tree.
+
+A configuration is a tree of frozen dataclasses. :func:`load_config` reads a YAML file (default
+``configs/paper.yaml``) over the defaults below and rejects unknown keys, wrong types and
+out-of-range values with a :class:`~litchi_torch.errors.ConfigError` that names the key and the file.
+
+Pixel constants of the paper are given at the paper's working size, where a fruit is about 40 px
+across (section 2.3). :meth:`Config.px` scales them to another expected fruit diameter, so one
+configuration serves images of any resolution.
+
+Example:
+    >>> cfg = load_config()
+    >>> cfg.recognition.cluster_distance_px
+    40.0
+    >>> cfg.with_fruit_diameter(80).px(cfg.recognition.cluster_distance_px)
+    80.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from .errors import ConfigError
+
+__all__ = [
+    "Config",
+    "ImageConfig",
+    "FeatureConfig",
+    "ClassifierConfig",
+    "RecognitionConfig",
+    "StereoConfig",
+    "TrainingConfig",
+    "SyntheticConfig",
+    "DEFAULT_CONFIG_PATH",
+    "load_config",
+    "config_from_dict",
+    "config_to_dict",
+]
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "configs" / "paper.yaml"
+#: The fruit diameter (px) at which the paper's pixel constants hold (section 2.3).
+REFERENCE_FRUIT_DIAMETER_PX = 40.0
+
+
+def _f(default: Any, lo: float | None = None, hi: float | None = None, doc: str = "") -> Any:
+    """A dataclass field with an inclusive valid range checked by the loader."""
+    kwargs: dict[str, Any] = {"metadata": {"lo": lo, "hi": hi, "doc": doc}}
+    if isinstance(default, (list, dict)):
+        kwargs["default_factory"] = lambda: type(default)(default)
+    else:
+        kwargs["default"] = default
+    return field(**kwargs)
+
+
+@dataclass(frozen=True)
+class ImageConfig:
+    """Working image geometry (paper section 2.2-2.3)."""
+
+    working_width: int = _f(640, 32, 8192, "width the pipeline resizes each image to (px)")
+    working_height: int = _f(480, 32, 8192, "height the pipeline resizes each image to (px)")
+    fruit_diameter_px: float = _f(40.0, 4, 1000, "expected fruit diameter at the working size (px)")
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Colour components and Tamura texture approximations (section 2.4.1)."""
+
+    window: int = _f(40, 8, 256, "side of the square texture / colour window (px)")
+    stride: int = _f(4, 1, 16, "output stride of the feature map (px); must divide window")
+    coarseness_max_k: int = _f(5, 1, 6, "largest coarseness scale k (windows 2^1..2^k px)")
+    directionality_bins: int = _f(16, 4, 64, "n, bins of the direction histogram")
+    edge_threshold: float = _f(12.0, 0, 255, "t, gradient magnitude threshold on a 0..255 scale")
+    line_distance: int = _f(4, 1, 16, "d, co-occurrence distance along the edge (px)")
+    regularity_subwindows: int = _f(2, 2, 8, "sub-windows per side for regularity")
+    contrast_power: float = _f(0.25, 0, 1, "n in F_con = sigma / alpha4^n")
+    illumination_norm: Literal["none", "grey_world", "local_contrast"] = _f(
+        "none", doc="optional normalisation before the features (paper's future work)"
+    )
+
+
+@dataclass(frozen=True)
+class ClassifierConfig:
+    """The four classifiers and their fusion (sections 2.4.2-2.4.3)."""
+
+    knn_k: int = _f(5, 1, 101, "k of the cosine kNN (paper: not given)")
+    knn_soft_temperature: float = _f(0.05, 1e-4, 10, "temperature of the soft, differentiable kNN")
+    bp_hidden: int = _f(7, 1, 64, "J, hidden sigmoid units of the BP net (eq. 5)")
+    bp_epochs: int = _f(300, 1, 100000, "full-batch training epochs of the BP net")
+    bp_lr: float = _f(0.05, 1e-6, 10, "learning rate of the BP net")
+    svm_c: float = _f(1.0, 1e-6, 1e6, "soft-margin penalty C of the linear SVM")
+    svm_epochs: int = _f(500, 1, 100000, "training epochs of the linear SVM")
+    fusion: Literal["or", "vote", "learned"] = _f("or", doc="how the four classifiers are fused")
+    vote_min: int = _f(2, 1, 4, "classifiers that must agree under majority vote")
+    probability_threshold: float = _f(0.5, 0, 1, "probability above which a pixel is fruit")
+
+
+@dataclass(frozen=True)
+class RecognitionConfig:
+    """Masks, circles, labels and clusters (sections 2.4.3-2.4.4). Pixel values are at 40 px fruit."""
+
+    dilation_radius_px: float = _f(10.0, 0, 200, "radius of the disk dilation (paper: disk 10)")
+    hough_radius_min_px: float = _f(15.0, 1, 500, "smallest circle radius searched (px)")
+    hough_radius_max_px: float = _f(25.0, 1, 500, "largest circle radius searched (px)")
+    hough_sensitivity: float = _f(0.97, 0, 1, "imfindcircles sensitivity (paper: 0.97)")
+    merge_distance_px: float = _f(15.0, 0, 500, "circles whose centres are closer are one (px)")
+    cluster_distance_px: float = _f(40.0, 0, 1000, "fruit whose centres are closer share a cluster (px)")
+    missed_fraction: float = _f(0.25, 0, 1, "a fruit recognised below this share of its area is missed")
+    iou_threshold: float = _f(0.5, 0, 1, "IoU for box-level true positives")
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """The rig, calibration and NCC matching (sections 2.1, 2.5)."""
+
+    baseline_mm: float = _f(200.0, 1, 10000, "distance between the camera centres (mm)")
+    focal_length_mm: float = _f(6.0, 0.1, 1000, "lens focal length (mm)")
+    pixel_size_um: float = _f(3.75, 0.1, 100, "sensor pixel pitch (um)")
+    sensor_width: int = _f(1280, 16, 16384, "sensor width (px)")
+    sensor_height: int = _f(960, 16, 16384, "sensor height (px)")
+    board_pattern: list[int] = _f([11, 8], 2, 100, "inner corners of the chessboard (cols, rows)")
+    board_views: int = _f(15, 3, 200, "calibration views (paper: 15)")
+    square_mm: float = _f(25.0, 0.1, 1000, "chessboard square size (mm)")
+    ncc_threshold: float = _f(0.6, -1, 1, "a match needs at least this NCC (section 2.5.2)")
+    min_depth_mm: float = _f(300.0, 1, 1e6, "nearest fruit searched for (mm); sets the max disparity")
+    max_depth_mm: float = _f(2000.0, 1, 1e6, "farthest fruit searched for (mm); sets the min disparity")
+    row_tolerance_px: int = _f(2, 0, 50, "rows searched above and below the epipolar row (px)")
+    subpixel: bool = _f(True, doc="refine the NCC peak with a parabola (beyond the paper)")
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Patch sampling and training (section 2.4.2)."""
+
+    patch_size: int = _f(40, 8, 256, "side of a training patch (px)")
+    fruit_patches: int = _f(150, 1, 1000000, "fruit patches to sample (paper: 150)")
+    background_patches: int = _f(150, 1, 1000000, "non-fruit patches to sample")
+    heldout_fraction: float = _f(0.25, 0, 0.9, "share of patches held out for the report")
+    seed: int = _f(0, 0, 2**31 - 1, "seed of every random choice in training")
+    finetune_epochs: int = _f(0, 0, 10000, "end-to-end fine-tuning epochs on whole images (0 = off)")
+    finetune_lr: float = _f(0.01, 1e-6, 10, "learning rate of end-to-end fine-tuning")
+
+
+@dataclass(frozen=True)
+class SyntheticConfig:
+    """The synthetic orchard renderer (our addition; the rig comes from :class:`StereoConfig`)."""
+
+    fruit_diameter_mm: float = _f(30.0, 5, 100, "mean litchi diameter (mm)")
+    depth_range_mm: list[float] = _f([400.0, 1500.0], 50, 1e5, "fruit distance from the cameras (mm)")
+    camera_rotation_deg: float = _f(0.0, 0, 10, "small rotation of the right camera (deg)")
+    distortion_k1: float = _f(0.0, -1, 1, "radial distortion k1 of both cameras")
+    distortion_p1: float = _f(0.0, -0.1, 0.1, "tangential distortion p1 of both cameras")
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration. Sections mirror the pipeline's stages."""
+
+    image: ImageConfig = field(default_factory=ImageConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    classifiers: ClassifierConfig = field(default_factory=ClassifierConfig)
+    recognition: RecognitionConfig = field(default_factory=RecognitionConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    training: TrainingConfig = field(default_factory=TrainingConfig)
+    synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
+
+    def __post_init__(self) -> None:
+        f = self.features
+        if f.window % f.stride:
+            raise ConfigError(f"features.window ({f.window}) must be a multiple of features.stride ({f.stride})")
+        r = self.recognition
+        if r.hough_radius_min_px > r.hough_radius_max_px:
+            raise ConfigError("recognition.hough_radius_min_px must not exceed recognition.hough_radius_max_px")
+        if self.stereo.min_depth_mm >= self.stereo.max_depth_mm:
+            raise ConfigError("stereo.min_depth_mm must be below stereo.max_depth_mm")
+
+    @property
+    def scale(self) -> float:
+        """Expected fruit diameter over the paper's 40 px: the factor for every pixel constant."""
+        return self.image.fruit_diameter_px / REFERENCE_FRUIT_DIAMETER_PX
+
+    def px(self, value_at_40px: float) -> float:
+        """Scale a pixel constant given at a 40 px fruit diameter to the configured diameter."""
+        return float(value_at_40px) * self.scale
+
+    def with_fruit_diameter(self, diameter_px: float) -> Config:
+        """A copy with another expected fruit diameter (px)."""
+        if not 4 <= diameter_px <= 1000:
+            raise ConfigError(f"fruit diameter must be within [4, 1000] px, got {diameter_px}")
+        return dataclasses.replace(self, image=dataclasses.replace(self.image, fruit_diameter_px=float(diameter_px)))
+
+
+def _check_value(value: Any, tp: Any, key: str, lo: float | None, hi: float | None, where: str) -> Any:
+    """Validate one leaf value against its annotated type and range; return it normalised."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            raise ConfigError(f"{where}: '{key}' must be one of {list(choices)}, got {value!r}")
+        return value
+    if origin is list:
+        (item_tp,) = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: '{key}' must be a list, got {type(value).__name__}")
+        return [_check_value(v, item_tp, f"{key}[{i}]", lo, hi, where) for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: '{key}' must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: '{key}' must be an integer, got {value!r}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: '{key}' must be a number, got {value!r}")
+        value = float(value)
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: '{key}' must be a string, got {value!r}")
+        return value
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"{where}: '{key}' = {value} is out of range [{lo}, {hi}]")
+    return value
+
+
+def _build(cls: type, data: Any, prefix: str, where: str) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: '{prefix or 'top level'}' must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        key = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ConfigError(f"{where}: unknown key '{key}'; known keys here: {', '.join(sorted(fields))}")
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}" if prefix else name
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, key, where)
+        else:
+            meta = fields[name].metadata
+            kwargs[name] = _check_value(value, tp, key, meta.get("lo"), meta.get("hi"), where)
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def config_from_dict(data: dict[str, Any] | None, where: str = "<dict>") -> Config:
+    """Build a validated :class:`Config` from a nested mapping (missing keys take the defaults)."""
+    return _build(Config, data or {}, "", where)
+
+
+def config_to_dict(cfg: Config) -> dict[str, Any]:
+    """The configuration as plain nested dicts (for manifests and YAML)."""
+    return dataclasses.asdict(cfg)
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
+    """Load and validate a YAML configuration.
+
+    Args:
+        path: a YAML file; ``None`` reads ``configs/paper.yaml`` when it exists, else the defaults.
+        overrides: nested mapping merged over the file's values (for command-line options).
+
+    Raises:
+        ConfigError: the file is missing or not YAML, or a key is unknown, mistyped or out of range.
+    """
+    where = str(path) if path is not None else str(DEFAULT_CONFIG_PATH)
+    file = Path(where)
+    data: Any = {}
+    if path is not None or file.exists():
+        try:
+            data = yaml.safe_load(file.read_text(encoding="utf-8")) or {}
+        except FileNotFoundError:
+            raise ConfigError(f"config file not found: {where}") from None
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{where}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if overrides:
+        data = _merge(data, overrides)
+    return config_from_dict(data, where)
+
+
+def _merge(base: Any, over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base) if isinstance(base, dict) else {}
+    for key, value in over.items():
+        out[key] = _merge(out.get(key), value) if isinstance(value, dict) else value
+    return out
+

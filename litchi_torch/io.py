@@ -1,0 +1,139 @@
+"""Reading and writing images, JSON and YAML: RGB everywhere, atomic writes, clear errors.
+
+OpenCV reads BGR; this is the one place that converts, so every other module sees ``uint8 (H,W,3)``
+RGB. Every writer goes through :func:`atomic_write`, so an interrupted run never leaves a half
+written file where a result was expected.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import cv2
+import numpy as np
+import yaml
+
+from .errors import DataError, InputError
+
+__all__ = [
+    "atomic_write",
+    "read_image",
+    "write_image",
+    "write_json",
+    "read_json",
+    "write_yaml",
+    "read_yaml",
+    "check_rgb_uint8",
+]
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path``; move it over ``path`` only if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def check_rgb_uint8(image: Any, name: str = "image") -> np.ndarray:
+    """Validate an API-edge image: ``numpy.uint8`` array of shape (H, W, 3), RGB.
+
+    Raises:
+        InputError: not a numpy array, wrong dtype, or not three channels.
+    """
+    if not isinstance(image, np.ndarray):
+        raise InputError(f"{name} must be a numpy.uint8 array of shape (H, W, 3), got {type(image).__name__}")
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise InputError(f"{name} must have shape (H, W, 3) RGB, got {tuple(image.shape)}")
+    if image.dtype != np.uint8:
+        raise InputError(f"{name} must be uint8 (0..255), got dtype {image.dtype}")
+    return image
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image file as ``uint8 (H, W, 3)`` RGB (grey images are expanded to three channels).
+
+    Raises:
+        DataError: the file is missing or does not decode as an image.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"image not found: {path}")
+    data = np.fromfile(str(path), dtype=np.uint8)
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if img is None:
+        raise DataError(f"cannot decode image: {path} (is it a PNG/JPEG file?)")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def write_image(path: str | Path, image: np.ndarray) -> None:
+    """Write an RGB ``uint8 (H, W, 3)`` (or grey ``(H, W)``) image atomically; format from the suffix."""
+    path = Path(path)
+    if image.ndim == 3:
+        image = cv2.cvtColor(check_rgb_uint8(image), cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(path.suffix or ".png", image)
+    if not ok:
+        raise InputError(f"cannot encode an image as '{path.suffix}' for {path}")
+    with atomic_write(path, "wb") as fh:
+        fh.write(buf.tobytes())
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def write_json(path: str | Path, data: Any) -> None:
+    """Write JSON atomically (numpy scalars and arrays become plain numbers and lists)."""
+    with atomic_write(path) as fh:
+        json.dump(data, fh, indent=2, default=_json_default)
+        fh.write("\n")
+
+
+def read_json(path: str | Path) -> Any:
+    """Read a JSON file. Raises :class:`DataError` naming the file and the line of a syntax error."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"file not found: {path}") from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+
+
+def write_yaml(path: str | Path, data: Any) -> None:
+    """Write YAML atomically."""
+    with atomic_write(path) as fh:
+        yaml.safe_dump(json.loads(json.dumps(data, default=_json_default)), fh, sort_keys=False)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Read a YAML file. Raises :class:`DataError` naming the file and the line of a syntax error."""
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"file not found: {path}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        raise DataError(f"{path}{line}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
