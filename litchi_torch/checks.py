@@ -38,8 +38,9 @@ def check_image_tensor(
         raise InputError(f"{name} is {x.shape[-1]}x{x.shape[-2]} px, smaller than the {min_size}x{min_size} window")
     # Value checks need data; under tracing / export they would freeze into the graph, so skip them.
     if not torch.jit.is_tracing() and not torch.compiler.is_compiling():
-        if not bool(torch.isfinite(x).all()):
+        v = x.detach()
+        if not bool(torch.isfinite(v).all()):
             raise InputError(f"{name} contains NaN or inf values")
-        if unit_range and x.numel() and (float(x.min()) < 0.0 or float(x.max()) > 1.0):
+        if unit_range and v.numel() and (float(v.min()) < 0.0 or float(v.max()) > 1.0):
             raise InputError(f"{name} must hold values in [0, 1] (divide uint8 images by 255)")
     return x
