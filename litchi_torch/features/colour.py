@@ -16,8 +16,12 @@ Cb follows kornia's ``rgb_to_ycbcr`` (the JPEG / full-range convention, equal to
 kornia's ``rgb_to_lab`` (OpenCV float Lab scale).
 
 Three of the four are affine in RGB, so their window means are the components of the window's mean
-colour: :func:`colour_window_means` uses that to evaluate them on ``stride x stride`` blocks instead of
-on every pixel. Only b* is non-linear and is computed per pixel before its block mean.
+colour: :func:`colour_window_means` evaluates them on ``stride x stride`` block means instead of on
+every pixel, exactly. b* is not affine; it is evaluated on the same block means too (b* of each 4x4
+block's mean colour, then averaged over the window). Colour varies little inside a 4x4 block: on real
+photographs this differs from the mean of per-pixel b* by 0.03-0.09 units on average (0.7 at most)
+against a spread of 4-16 units across an image (see the tests), and it cuts the cost of the Lab
+conversion 16-fold (at 640x480 the per-pixel conversion alone took 18 ms of the extractor's 8 ms budget).
 """
 
 from __future__ import annotations
@@ -67,11 +71,11 @@ def colour_window_means(rgb: torch.Tensor, window: int, stride: int) -> torch.Te
         stride: grid step (px).
 
     Returns:
-        ``(B, 4, ceil(H/stride), ceil(W/stride))``; equal to ``window_mean(colour_components(rgb))``.
+        ``(B, 4, ceil(H/stride), ceil(W/stride))``; equal to ``window_mean(colour_components(rgb))``
+        for the three affine components, and close to it for b* (see the module docstring).
     """
     rgb_blocks = block_mean(rgb, stride)
-    b_star_blocks = block_mean(rgb_to_lab(rgb)[:, 2:3], stride)
-    blocks = torch.cat([_affine_components(rgb_blocks), b_star_blocks], dim=1)
+    blocks = torch.cat([_affine_components(rgb_blocks), rgb_to_lab(rgb_blocks)[:, 2:3]], dim=1)
     return window_mean(blocks, window, stride, blocks=True)
 
 

@@ -59,11 +59,22 @@ def test_known_values() -> None:
     assert colour_components(green)[0, 0].item() == 0.0
 
 
-def test_window_means_use_linearity_exactly() -> None:
+def test_window_means_of_affine_components_are_exact() -> None:
     rgb = torch.rand(2, 3, 50, 61, generator=torch.Generator().manual_seed(1))
-    fast = colour_window_means(rgb, 40, 4)
-    slow = window_mean(colour_components(rgb), 40, 4)
-    torch.testing.assert_close(fast, slow, atol=1e-4, rtol=1e-5)
+    fast = colour_window_means(rgb, 40, 4)[:, :3]
+    slow = window_mean(colour_components(rgb), 40, 4)[:, :3]
+    torch.testing.assert_close(fast, slow, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.realdata
+def test_block_b_star_is_close_to_the_per_pixel_mean(shared_data) -> None:
+    path = sorted((shared_data / "litchi/hope_diamond").rglob("*.jpg"))[1]
+    rgb = _to_tensor(read_image(path).astype(np.float32) / 255.0)
+    fast = colour_window_means(rgb, 40, 4)[:, 3]
+    slow = window_mean(colour_components(rgb), 40, 4)[:, 3]
+    err = (fast - slow).abs()
+    print(f"\nb* block approximation on {path.name}: mean |err| {err.mean():.3f}, max {err.max():.3f}, spread {slow.std():.2f}")
+    assert err.mean() < 0.02 * slow.std() and err.max() < 0.1 * slow.std()
 
 
 def test_module_and_gradcheck() -> None:
