@@ -30,11 +30,10 @@ import torch
 from kornia.color import rgb_to_lab, rgb_to_ycbcr
 
 from ..checks import check_image_tensor
+from .names import COLOUR_CHANNELS
 from .pooling import block_mean, window_mean
 
 __all__ = ["COLOUR_CHANNELS", "colour_components", "colour_window_means", "ColourComponents"]
-
-COLOUR_CHANNELS = ("r_minus_b", "intensity", "cb", "b_star")
 
 
 def _affine_components(rgb: torch.Tensor) -> torch.Tensor:

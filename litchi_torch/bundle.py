@@ -1,0 +1,130 @@
+"""The model bundle: a folder with the ONNX graph, the fitted torch state and a manifest (torch-free).
+
+Layout::
+
+    BUNDLE/
+      manifest.json   format, version, config, feature names, window, stride, classifiers, fusion,
+                      thresholds, graph inputs/outputs, training data summary, package versions
+      model.onnx      RGB (1, 3, H, W) in [0, 1] -> "probs" (1, 4, h, w) (bayes, knn, bp, svm)
+                      and "fused" (1, 1, h, w) (the learned fusion)
+      state.pt        the torch state (extractor buffers, classifiers, fusion) for research and
+                      fine-tuning; the runtime never reads it
+
+The runtime refuses a bundle whose manifest does not fit this version of the code.
+"""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from .config import Config, config_from_dict, config_to_dict
+from .errors import BundleError, ConfigError
+from .io import read_json, write_json
+
+__all__ = ["BUNDLE_FORMAT", "BUNDLE_VERSION", "CLASSIFIER_ORDER", "Manifest", "read_manifest", "write_manifest", "package_versions"]
+
+BUNDLE_FORMAT = "litchi_torch.bundle"
+BUNDLE_VERSION = 1
+#: Channel order of the graph's "probs" output.
+CLASSIFIER_ORDER = ("bayes", "knn", "bp", "svm")
+MANIFEST = "manifest.json"
+GRAPH = "model.onnx"
+STATE = "state.pt"
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that shaped a bundle (absent ones are left out)."""
+    out = {"python": platform.python_version()}
+    for name in ("litchi_torch", "torch", "kornia", "onnx", "onnxruntime", "opencv-python-headless", "numpy"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+@dataclass
+class Manifest:
+    """What a bundle holds. ``config`` is the full configuration it was trained with."""
+
+    config: Config
+    feature_names: list[str]
+    classifiers: list[str] = field(default_factory=lambda: list(CLASSIFIER_ORDER))
+    training: dict[str, Any] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=package_versions)
+
+    @property
+    def window(self) -> int:
+        return self.config.features.window
+
+    @property
+    def stride(self) -> int:
+        return self.config.features.stride
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": BUNDLE_FORMAT,
+            "version": BUNDLE_VERSION,
+            "feature_names": list(self.feature_names),
+            "window": self.window,
+            "stride": self.stride,
+            "classifiers": list(self.classifiers),
+            "fusion": self.config.classifiers.fusion,
+            "probability_threshold": self.config.classifiers.probability_threshold,
+            "graph": {"file": GRAPH, "input": "rgb", "outputs": ["probs", "fused"]},
+            "config": config_to_dict(self.config),
+            "training": self.training,
+            "versions": self.versions,
+        }
+
+
+def write_manifest(bundle: str | Path, manifest: Manifest) -> None:
+    """Write ``BUNDLE/manifest.json`` atomically."""
+    write_json(Path(bundle) / MANIFEST, manifest.to_dict())
+
+
+def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str] | None = None) -> Manifest:
+    """Read and check a bundle's manifest.
+
+    Args:
+        bundle: the bundle folder.
+        feature_names: the feature order this code computes; a bundle with another one is refused.
+
+    Raises:
+        BundleError: the folder or a file is missing, the manifest is of another format or version,
+            its configuration does not validate, or its features differ from ``feature_names``.
+    """
+    bundle = Path(bundle)
+    path = bundle / MANIFEST
+    if not bundle.is_dir():
+        raise BundleError(f"model bundle not found: {bundle} (train one with `litchi train ... --out {bundle}`)")
+    if not path.is_file():
+        raise BundleError(f"{bundle} is not a model bundle: {MANIFEST} is missing")
+    try:
+        data = read_json(path)
+    except Exception as exc:  # DataError with file:line
+        raise BundleError(str(exc)) from None
+    if not isinstance(data, dict) or data.get("format") != BUNDLE_FORMAT:
+        raise BundleError(f"{path}: not a litchi_torch bundle manifest (format is {data.get('format') if isinstance(data, dict) else None!r})")
+    if data.get("version") != BUNDLE_VERSION:
+        raise BundleError(f"{path}: bundle version {data.get('version')} but this litchi_torch reads version {BUNDLE_VERSION}; retrain it")
+    try:
+        cfg = config_from_dict(data.get("config"), where=f"{path} (config)")
+    except ConfigError as exc:
+        raise BundleError(f"{exc}; the bundle was made by another litchi_torch version, retrain it") from None
+    names = list(data.get("feature_names") or [])
+    if feature_names is not None and names != list(feature_names):
+        raise BundleError(f"{path}: the bundle's features {names} differ from this code's {list(feature_names)}; retrain it")
+    if not (bundle / GRAPH).is_file():
+        raise BundleError(f"{bundle}: {GRAPH} is missing; run `litchi export --model {bundle}`")
+    return Manifest(
+        config=cfg,
+        feature_names=names,
+        classifiers=list(data.get("classifiers") or CLASSIFIER_ORDER),
+        training=dict(data.get("training") or {}),
+        versions=dict(data.get("versions") or {}),
+    )
