@@ -22,13 +22,19 @@ features:
 classifiers:
   knn_k: 5                    # sec. 2.4.2, eq. 4: cosine kNN, k not given (ours: 5)
   knn_soft_temperature: 0.05  # ours: soft, differentiable kNN option
+  knn_soft: false             # ours: soft kNN (softmax over the top-k) instead of the vote
+  bayes_var_smoothing: 1.0e-9 # ours: as scikit-learn's GaussianNB (eq. 3 variances)
   bp_hidden: 7                # sec. 2.4.2, eq. 5: J = 7 sigmoid hidden units
   bp_epochs: 300              # ours
-  bp_lr: 0.05                 # ours
+  bp_lr: 0.01                 # ours: Adam; 9 taps share a broadcast sample, so keep it small
   svm_c: 1.0                  # sec. 2.4.2, eq. 6-9: hard margin; ours: soft margin with C
   svm_epochs: 500             # ours
+  svm_loss: squared_hinge     # ours: squared_hinge (as LinearSVC) | hinge
   fusion: or                  # sec. 2.4.3: OR of the four label sets | vote | learned
   vote_min: 2                 # ours: majority vote needs 2 of 4
+  fusion_hidden: 4            # ours: learned fusion (1x1 conv 4->4, sigmoid, 3x3 conv 4->1)
+  fusion_epochs: 300          # ours
+  fusion_lr: 0.05             # ours
   probability_threshold: 0.5  # sec. 2.4.2: P(fruit|X) > P(non-fruit|X)
 
 recognition:
@@ -40,6 +46,15 @@ recognition:
   cluster_distance_px: 40.0   # sec. 2.3 / 2.4.4: centres closer than 40 px share a cluster
   missed_fraction: 0.25       # sec. 3.1: recognised part below 25% of the fruit = missed
   iou_threshold: 0.5          # ours: box-level metrics on real datasets
+  mask_morphology: close      # sec. 2.4.3 dilates (paper: dilate); ours: close, keeps the fruit radius
+  min_blob_fraction: 0.1      # ours: drop blobs under 10% of a fruit's area before the morphology
+  fill_holes: false           # ours: optional filling of enclosed holes
+  circle_method: distance     # sec. 2.4.3 uses CHT (hough); ours: distance-transform peaks
+  radius_widen: 1.25          # ours: search radii [15/1.25, 25*1.25] for the ~2x size spread (issue 5.7)
+  min_new_fraction: 0.4       # ours: distance method, share of a new disk not yet covered
+  min_support: 0.25           # ours: distance method, share of the outline on the mask boundary
+  min_fill: 0.9               # ours: distance method, share of the disk inside the mask
+  hough_candidates: true      # ours: distance method also verifies HoughCircles circles (tight triples)
 
 stereo:
   baseline_mm: 200.0          # sec. 2.1: 200 mm between the lens centres
@@ -55,11 +70,14 @@ stereo:
   max_depth_mm: 2000.0        # ours: sets the smallest disparity
   row_tolerance_px: 2         # ours: sec. 2.5.2 epipolar constraint, with rectification slack
   subpixel: true              # ours: parabola fit of the NCC peak
+  min_calibration_views: 3    # ours: sec. 2.1 uses 15 poses; fewer than 3 cannot calibrate
+  rectify_alpha: 0.0          # ours: cv2.stereoRectify alpha (0 = only valid pixels)
 
 training:
   patch_size: 40              # sec. 2.4.2: samples processed into 40x40 px
   fruit_patches: 150          # sec. 2.4.2: 150 mature fruit samples
   background_patches: 150     # sec. 2.4.2: background samples (count not given)
+  background_max_overlap: 0.05 # ours: a non-fruit patch may touch annotated fruit on at most 5% of its pixels
   heldout_fraction: 0.25      # ours: held-out patch split for the training report
   seed: 0                     # ours
   finetune_epochs: 0          # ours: end-to-end fine-tuning on whole images (0 = off)
@@ -71,3 +89,10 @@ synthetic:
   camera_rotation_deg: 0.0    # ours: extra rotation of the right camera (rectification matters)
   distortion_k1: 0.0          # ours
   distortion_p1: 0.0          # ours
+  depth_shape: [1.3, 3.0]     # ours: Beta(a, b) over depth_range_mm: mostly 0.4-1.0 m (fruit 48-24 px)
+  min_fruit: 3                # ours: fruit per scene
+  max_fruit: 12               # ours
+  bunch_size_weights: [0.3, 0.3, 0.15, 0.12, 0.08, 0.05]  # ours: bunches of 1..6 (sec. 2.3 categories A/B/C)
+  canopy_leaves: 70           # ours: leaves behind the fruit
+  blur_sigma_px: 0.6          # ours: lens blur at 640x480
+  noise_std: 0.008            # ours: sensor noise

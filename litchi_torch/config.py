@@ -90,13 +90,19 @@ class ClassifierConfig:
 
     knn_k: int = _f(5, 1, 101, "k of the cosine kNN (paper: not given)")
     knn_soft_temperature: float = _f(0.05, 1e-4, 10, "temperature of the soft, differentiable kNN")
+    knn_soft: bool = _f(False, doc="use the soft kNN (softmax over the top-k similarities) instead of the vote")
+    bayes_var_smoothing: float = _f(1e-9, 0, 1, "share of the largest feature variance added to every variance")
     bp_hidden: int = _f(7, 1, 64, "J, hidden sigmoid units of the BP net (eq. 5)")
     bp_epochs: int = _f(300, 1, 100000, "full-batch training epochs of the BP net")
-    bp_lr: float = _f(0.05, 1e-6, 10, "learning rate of the BP net")
+    bp_lr: float = _f(0.01, 1e-6, 10, "Adam learning rate of the BP net")
     svm_c: float = _f(1.0, 1e-6, 1e6, "soft-margin penalty C of the linear SVM")
     svm_epochs: int = _f(500, 1, 100000, "training epochs of the linear SVM")
+    svm_loss: Literal["squared_hinge", "hinge"] = _f("squared_hinge", doc="soft-margin loss of the linear SVM")
     fusion: Literal["or", "vote", "learned"] = _f("or", doc="how the four classifiers are fused")
     vote_min: int = _f(2, 1, 4, "classifiers that must agree under majority vote")
+    fusion_hidden: int = _f(4, 1, 64, "hidden channels of the learned fusion")
+    fusion_epochs: int = _f(300, 1, 100000, "full-batch training epochs of the learned fusion")
+    fusion_lr: float = _f(0.05, 1e-6, 10, "learning rate of the learned fusion")
     probability_threshold: float = _f(0.5, 0, 1, "probability above which a pixel is fruit")
 
 
@@ -112,6 +118,19 @@ class RecognitionConfig:
     cluster_distance_px: float = _f(40.0, 0, 1000, "fruit whose centres are closer share a cluster (px)")
     missed_fraction: float = _f(0.25, 0, 1, "a fruit recognised below this share of its area is missed")
     iou_threshold: float = _f(0.5, 0, 1, "IoU for box-level true positives")
+    mask_morphology: Literal["close", "dilate"] = _f(
+        "close", doc="disk closing keeps fruit size (ours); dilate grows blobs by the radius (paper)"
+    )
+    min_blob_fraction: float = _f(0.1, 0, 1, "blobs below this share of a fruit's area are dropped")
+    fill_holes: bool = _f(False, doc="fill every enclosed hole of the mask after the morphology")
+    circle_method: Literal["distance", "hough"] = _f(
+        "distance", doc="distance-transform peaks (ours, splits touching fruit) or HoughCircles (paper)"
+    )
+    radius_widen: float = _f(1.25, 1, 4, "the radius range is widened by this factor both ways")
+    min_new_fraction: float = _f(0.4, 0, 1, "distance method: share of a new disk not yet covered")
+    min_support: float = _f(0.25, 0, 1, "distance method: share of a circle's outline on the boundary")
+    min_fill: float = _f(0.9, 0, 1, "distance method: share of a circle's disk inside the mask")
+    hough_candidates: bool = _f(True, doc="distance method: also verify HoughCircles circles as candidates")
 
 
 @dataclass(frozen=True)
@@ -131,6 +150,8 @@ class StereoConfig:
     max_depth_mm: float = _f(2000.0, 1, 1e6, "farthest fruit searched for (mm); sets the min disparity")
     row_tolerance_px: int = _f(2, 0, 50, "rows searched above and below the epipolar row (px)")
     subpixel: bool = _f(True, doc="refine the NCC peak with a parabola (beyond the paper)")
+    min_calibration_views: int = _f(3, 3, 200, "fewest chessboard pairs a calibration accepts")
+    rectify_alpha: float = _f(0.0, 0, 1, "stereoRectify free scaling: 0 crops to valid pixels, 1 keeps all")
 
 
 @dataclass(frozen=True)
@@ -140,6 +161,7 @@ class TrainingConfig:
     patch_size: int = _f(40, 8, 256, "side of a training patch (px)")
     fruit_patches: int = _f(150, 1, 1000000, "fruit patches to sample (paper: 150)")
     background_patches: int = _f(150, 1, 1000000, "non-fruit patches to sample")
+    background_max_overlap: float = _f(0.05, 0, 1, "largest share of a non-fruit patch on annotated fruit")
     heldout_fraction: float = _f(0.25, 0, 0.9, "share of patches held out for the report")
     seed: int = _f(0, 0, 2**31 - 1, "seed of every random choice in training")
     finetune_epochs: int = _f(0, 0, 10000, "end-to-end fine-tuning epochs on whole images (0 = off)")
@@ -155,6 +177,13 @@ class SyntheticConfig:
     camera_rotation_deg: float = _f(0.0, 0, 10, "small rotation of the right camera (deg)")
     distortion_k1: float = _f(0.0, -1, 1, "radial distortion k1 of both cameras")
     distortion_p1: float = _f(0.0, -0.1, 0.1, "tangential distortion p1 of both cameras")
+    depth_shape: list[float] = _f([1.3, 3.0], 0.1, 100, "Beta(a, b) of the bunch depth within depth_range_mm")
+    min_fruit: int = _f(3, 1, 100, "fewest fruit in a scene")
+    max_fruit: int = _f(12, 1, 100, "most fruit in a scene")
+    bunch_size_weights: list[float] = _f([0.3, 0.3, 0.15, 0.12, 0.08, 0.05], 0, 100, "weights of bunch sizes 1, 2, 3...")
+    canopy_leaves: int = _f(70, 0, 10000, "leaves of the canopy behind the fruit (mean)")
+    blur_sigma_px: float = _f(0.6, 0, 10, "optical blur (Gaussian sigma, px at 640x480)")
+    noise_std: float = _f(0.008, 0, 0.2, "sensor noise (std, image values in [0, 1])")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,564 @@
+"""Training patches: 40x40 fruit and non-fruit crops, balanced and seeded (paper section 2.4.2).
+
+The paper trained its classifiers on 150 mature-fruit samples and background samples, each
+"processed into 40x40 pixels". :func:`build_patches` does the same from annotated images:
+
+- **Fruit patches** come from one fruit each. Per-fruit boxes and polygons give the fruit's box;
+  the crop is the square of side ``max(w, h)`` (pixels) around the box centre (moved inside the image when
+  it would cross the border), resized to the patch size. Sets with **cluster boxes only**
+  (hope_diamond) have no per-fruit box: inside a cluster box, the fruit is taken to be the
+  square window of side ``CLUSTER_FRUIT_FRACTION * min(w, h)`` with the largest share of red
+  pixels (``R - B >= RED_MIN_R_MINUS_B`` and ``R >= G``), kept only when that share is at least
+  ``CLUSTER_MIN_RED_SHARE``: at most one patch per cluster. This selects fruit by colour, so such
+  patches are biased towards red, well-lit fruit. **Fruit-only** images (studio close-ups with one
+  fruit) give the bounding box of the largest region that differs from the border's median colour.
+- **Non-fruit patches** (leaves, branches, sky, background) are square windows at the scale of a
+  fruit: the side is the median fruit crop side of that image (or, without fruit, the configured
+  fruit diameter scaled to the image width), resized to the patch size. A window is kept when
+  at most ``training.background_max_overlap`` of its pixels lie on annotated fruit (polygons,
+  else fruit boxes) or cluster boxes. Unlabelled fruit can still fall into them.
+
+Counts come from ``training.fruit_patches`` and ``training.background_patches``; they are spread
+over the images round-robin in a seeded random order, so that one image cannot dominate. When
+fewer fruit (or background) patches can be made than asked for, the other class is trimmed so
+that the configured ratio still holds, and a warning says so. The same samples, configuration
+and seed always give the same patches.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..config import Config, TrainingConfig
+from ..errors import DataError
+from ..io import read_image, read_json, write_image, write_json
+from .annotations import Sample, boxes_to_mask, polygons_to_boxes, polygons_to_mask
+
+__all__ = [
+    "PatchSource",
+    "PatchSet",
+    "PatchWarning",
+    "build_patches",
+    "square_crop_box",
+    "crop_patch",
+    "CLUSTER_FRUIT_FRACTION",
+    "CLUSTER_MIN_RED_SHARE",
+    "RED_MIN_R_MINUS_B",
+]
+
+FRUIT, BACKGROUND = 1, 0
+#: Patches per row of the PNG grid written by :meth:`PatchSet.save`.
+GRID_COLUMNS = 20
+#: Fruit boxes smaller than this (px, longer side) are too small to crop.
+MIN_FRUIT_SIDE_PX = 4
+#: Side of the fruit window inside a cluster box, as a share of the box's shorter side.
+CLUSTER_FRUIT_FRACTION = 0.4
+#: A cluster window is a fruit patch only when at least this share of its pixels is red.
+CLUSTER_MIN_RED_SHARE = 0.6
+#: "Red" pixel for the cluster heuristic: R - B at least this (0..255), and R >= G.
+RED_MIN_R_MINUS_B = 40
+#: Fruit-only close-ups: a pixel is foreground when its RGB distance to the border median exceeds this.
+CLOSEUP_MIN_DISTANCE = 60.0
+#: Background windows tried per wanted window before an image is given up.
+_TRIES_PER_WINDOW = 40
+_MAX_ROUNDS = 4
+_FORMAT = "litchi_patches"
+_VERSION = 1
+
+
+class PatchWarning(UserWarning):
+    """Fewer patches than asked for, or an image skipped under ``lenient=True``."""
+
+
+@dataclass(frozen=True)
+class PatchSource:
+    """Where a patch came from.
+
+    Attributes:
+        image: the image path.
+        box: the crop ``(x1, y1, x2, y2)`` px, inclusive pixel indices (a square).
+        kind: ``"fruit_box"``, ``"polygon"``, ``"cluster_red"``, ``"closeup"`` or ``"background"``.
+    """
+
+    image: str
+    box: tuple[int, int, int, int]
+    kind: str
+
+
+@dataclass(frozen=True, eq=False)
+class PatchSet:
+    """Labelled patches.
+
+    Attributes:
+        images: ``(N, S, S, 3)`` uint8 RGB, S = ``training.patch_size`` (40 in the paper).
+        labels: ``(N,)`` int64, 1 = fruit, 0 = non-fruit.
+        sources: N :class:`PatchSource`, one per patch.
+    """
+
+    images: np.ndarray
+    labels: np.ndarray
+    sources: tuple[PatchSource, ...]
+
+    def __post_init__(self) -> None:
+        im, lab = self.images, self.labels
+        if im.ndim != 4 or im.shape[3] != 3 or im.shape[1] != im.shape[2] or im.dtype != np.uint8:
+            raise DataError(f"patch images must be uint8 (N, S, S, 3), got {im.dtype} {tuple(im.shape)}")
+        if lab.shape != (len(im),) or lab.dtype != np.int64 or not np.isin(lab, (0, 1)).all():
+            raise DataError(f"patch labels must be int64 (N,) of 0/1 with N = {len(im)}, got {lab.dtype} {tuple(lab.shape)}")
+        if len(self.sources) != len(im):
+            raise DataError(f"a patch set needs one source per patch: {len(self.sources)} sources, {len(im)} patches")
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    @property
+    def patch_size(self) -> int:
+        """S, the side of a patch (px)."""
+        return int(self.images.shape[1])
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """``{"fruit": n1, "background": n0}``."""
+        return {"fruit": int((self.labels == FRUIT).sum()), "background": int((self.labels == BACKGROUND).sum())}
+
+    def subset(self, index: np.ndarray) -> PatchSet:
+        """The patches at ``index`` (an int array), in that order."""
+        index = np.asarray(index, dtype=np.int64)
+        return PatchSet(self.images[index], self.labels[index], tuple(self.sources[i] for i in index))
+
+    def split(self, heldout_fraction: float, seed: int = 0) -> tuple[PatchSet, PatchSet]:
+        """Stratified split into ``(train, heldout)``.
+
+        Each class gives ``round(heldout_fraction * n_class)`` patches to the held-out part (at
+        least one, and at least one left for training, when the class has two or more and the
+        fraction is positive). Both parts keep the original order.
+
+        Raises:
+            DataError: ``heldout_fraction`` outside [0, 1).
+        """
+        if not 0 <= heldout_fraction < 1:
+            raise DataError(f"heldout_fraction must be in [0, 1), got {heldout_fraction}")
+        rng = np.random.default_rng(seed)
+        held = np.zeros(len(self), bool)
+        for cls in (BACKGROUND, FRUIT):
+            idx = rng.permutation(np.flatnonzero(self.labels == cls))
+            n = int(round(heldout_fraction * len(idx)))
+            if heldout_fraction > 0 and len(idx) >= 2:
+                n = min(max(n, 1), len(idx) - 1)
+            held[idx[:n]] = True
+        return self.subset(np.flatnonzero(~held)), self.subset(np.flatnonzero(held))
+
+    def save(self, folder: str | Path) -> None:
+        """Write ``patches.png`` (a grid, :data:`GRID_COLUMNS` per row, row-major) and ``patches.json``.
+
+        Both files are written atomically; the JSON holds the labels, the sources and the PNG's
+        SHA-256, so :meth:`load` detects a grid and a label file from different saves.
+        """
+        folder = Path(folder)
+        n, s = len(self), self.patch_size
+        rows = max(1, math.ceil(n / GRID_COLUMNS))
+        grid = np.zeros((rows * GRID_COLUMNS, s, s, 3), np.uint8)
+        grid[:n] = self.images
+        grid = grid.reshape(rows, GRID_COLUMNS, s, s, 3).transpose(0, 2, 1, 3, 4).reshape(rows * s, GRID_COLUMNS * s, 3)
+        write_image(folder / "patches.png", grid)
+        digest = hashlib.sha256((folder / "patches.png").read_bytes()).hexdigest()
+        write_json(
+            folder / "patches.json",
+            {
+                "format": _FORMAT,
+                "version": _VERSION,
+                "patch_size": s,
+                "columns": GRID_COLUMNS,
+                "count": n,
+                "png_sha256": digest,
+                "counts": self.counts,
+                "labels": self.labels.tolist(),
+                "sources": [{"image": p.image, "box": list(p.box), "kind": p.kind} for p in self.sources],
+            },
+        )
+
+    @classmethod
+    def load(cls, folder: str | Path) -> PatchSet:
+        """Read a patch set written by :meth:`save`, exactly.
+
+        Raises:
+            DataError: a missing or mismatched file, with what is wrong.
+        """
+        folder = Path(folder)
+        meta = read_json(folder / "patches.json")
+        if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+            raise DataError(f"{folder / 'patches.json'} is not a patch-set file (written by PatchSet.save)")
+        if meta.get("version") != _VERSION:
+            raise DataError(f"{folder / 'patches.json'}: patch-set version {meta.get('version')}, this reader needs {_VERSION}")
+        png = folder / "patches.png"
+        if not png.is_file():
+            raise DataError(f"patch grid not found: {png}")
+        if hashlib.sha256(png.read_bytes()).hexdigest() != meta["png_sha256"]:
+            raise DataError(f"{png} does not belong to {folder / 'patches.json'} (checksum differs): save the patch set again")
+        s, cols, n = int(meta["patch_size"]), int(meta["columns"]), int(meta["count"])
+        grid = read_image(png)
+        rows = max(1, math.ceil(n / cols))
+        if grid.shape != (rows * s, cols * s, 3):
+            raise DataError(f"{png}: grid is {grid.shape[1]}x{grid.shape[0]}, expected {cols * s}x{rows * s}")
+        images = grid.reshape(rows, s, cols, s, 3).transpose(0, 2, 1, 3, 4).reshape(rows * cols, s, s, 3)[:n]
+        sources = tuple(PatchSource(str(p["image"]), tuple(int(v) for v in p["box"]), str(p["kind"])) for p in meta["sources"])
+        return cls(np.ascontiguousarray(images), np.asarray(meta["labels"], np.int64), sources)
+
+
+# ----------------------------------------------------------------------------- crops
+
+
+def square_crop_box(box: np.ndarray, width: int, height: int) -> tuple[int, int, int] | None:
+    """The square crop around a box: ``(x0, y0, side)`` in integer px, or None when impossible.
+
+    A box covers the pixels whose centres lie within it (VOC's inclusive corners), so its side in
+    pixels is ``max(x2 - x1, y2 - y1) + 1``, rounded; the square (at most the image's shorter side)
+    is centred on the box centre, then moved the least needed to lie inside the image.
+    """
+    x1, y1, x2, y2 = (float(v) for v in box)
+    side = int(min(math.floor(max(x2 - x1, y2 - y1) + 0.5) + 1, width, height))
+    if side < 1:
+        return None
+    # floor(v + 0.5): round half up, so that equal boxes always give equal crops
+    x0 = math.floor((x1 + x2) / 2 - (side - 1) / 2 + 0.5)
+    y0 = math.floor((y1 + y2) / 2 - (side - 1) / 2 + 0.5)
+    return min(max(x0, 0), width - side), min(max(y0, 0), height - side), side
+
+
+def crop_patch(image: np.ndarray, x0: int, y0: int, side: int, size: int) -> np.ndarray:
+    """Crop the square ``image[y0:y0+side, x0:x0+side]`` and resize it to ``(size, size, 3)``.
+
+    Shrinking uses ``cv2.INTER_AREA`` (as the paper's resize to 40x40); enlarging, ``INTER_LINEAR``.
+    """
+    crop = image[y0 : y0 + side, x0 : x0 + side]
+    if side == size:
+        return np.ascontiguousarray(crop)
+    interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
+    return cv2.resize(crop, (size, size), interpolation=interp)
+
+
+def _window_sums(integral: np.ndarray, x0: np.ndarray, y0: np.ndarray, side: np.ndarray | int) -> np.ndarray:
+    """Sums of a mask over square windows, from its ``cv2.integral`` image (vectorised)."""
+    x1, y1 = x0 + side, y0 + side
+    return integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+
+
+def _cluster_fruit_boxes(image: np.ndarray, clusters: np.ndarray) -> list[np.ndarray]:
+    """One fruit window per cluster box: the reddest square (see the module docstring)."""
+    rgb = image.astype(np.int16)
+    red = ((rgb[..., 0] - rgb[..., 2] >= RED_MIN_R_MINUS_B) & (rgb[..., 0] >= rgb[..., 1])).astype(np.uint8)
+    integral = cv2.integral(red)
+    h, w = red.shape
+    out = []
+    for x1, y1, x2, y2 in clusters:
+        bx0, by0 = max(int(math.ceil(x1)), 0), max(int(math.ceil(y1)), 0)
+        bx1, by1 = min(int(math.floor(x2)), w - 1), min(int(math.floor(y2)), h - 1)
+        side = int(round(CLUSTER_FRUIT_FRACTION * min(bx1 - bx0 + 1, by1 - by0 + 1)))
+        if side < MIN_FRUIT_SIDE_PX:
+            continue
+        step = max(1, side // 4)
+        xs = np.arange(bx0, bx1 - side + 2, step)
+        ys = np.arange(by0, by1 - side + 2, step)
+        gx, gy = np.meshgrid(xs, ys)
+        share = _window_sums(integral, gx.ravel(), gy.ravel(), side) / float(side * side)
+        best = int(np.argmax(share))
+        if share[best] >= CLUSTER_MIN_RED_SHARE:
+            x, y = int(gx.ravel()[best]), int(gy.ravel()[best])
+            out.append(np.array([x, y, x + side - 1, y + side - 1], np.float64))
+    return out
+
+
+def _closeup_fruit_box(image: np.ndarray) -> np.ndarray | None:
+    """Box of the largest region whose colour differs from the border's median colour."""
+    h, w = image.shape[:2]
+    b = max(2, min(h, w) // 20)
+    strips = (image[:b], image[-b:], image[:, :b], image[:, -b:])
+    border = np.concatenate([s.reshape(-1, 3) for s in strips])
+    dist = np.linalg.norm(image.astype(np.float32) - np.median(border, axis=0).astype(np.float32), axis=2)
+    fg = cv2.morphologyEx((dist > CLOSEUP_MIN_DISTANCE).astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+    n, _, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
+    if n < 2:
+        return None
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    x, y, bw, bh, area = stats[k]
+    if area < 0.01 * h * w:
+        return None
+    return np.array([x, y, x + bw - 1, y + bh - 1], np.float64)
+
+
+# ----------------------------------------------------------------------------- per-image work
+
+
+@dataclass
+class _Plan:
+    sample: Sample
+    fruit_capacity: int
+    background_capacity: int
+    fruit_taken: int = 0
+    background_taken: int = 0
+    used_fruit: set[int] = field(default_factory=set)
+
+
+def _fruit_boxes(sample: Sample) -> np.ndarray:
+    if sample.fruit_boxes is not None:
+        return sample.fruit_boxes
+    return polygons_to_boxes(sample.fruit_polygons or ())
+
+
+def _fruit_capacity(sample: Sample) -> int:
+    if sample.fruit_only:
+        return 1
+    if sample.has_fruit_annotation:
+        boxes = _fruit_boxes(sample)
+        return int((np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]) >= MIN_FRUIT_SIDE_PX).sum())
+    return 0 if sample.cluster_boxes is None else len(sample.cluster_boxes)
+
+
+def _knows_where_fruit_is(sample: Sample) -> bool:
+    return not sample.fruit_only and (sample.has_fruit_annotation or sample.cluster_boxes is not None)
+
+
+def _load(sample: Sample, lenient: bool) -> np.ndarray | None:
+    try:
+        image = read_image(sample.image_path)
+    except DataError as exc:
+        if not lenient:
+            raise
+        warnings.warn(f"{exc} (skipped)", PatchWarning, stacklevel=3)
+        return None
+    if sample.image_size is not None and sample.image_size != (image.shape[1], image.shape[0]):
+        msg = (
+            f"{sample.image_path}: decoded as {image.shape[1]}x{image.shape[0]}, but its annotation "
+            f"({sample.source}) is for {sample.image_size[0]}x{sample.image_size[1]}"
+        )
+        if not lenient:
+            raise DataError(msg)
+        warnings.warn(msg + " (skipped)", PatchWarning, stacklevel=3)
+        return None
+    return image
+
+
+def _fruit_patches(
+    sample: Sample, image: np.ndarray, want: int, size: int, rng: np.random.Generator, used: set[int]
+) -> tuple[list[np.ndarray], list[PatchSource], list[int]]:
+    """Up to ``want`` fruit patches of one image, none of the crops in ``used`` (which is updated).
+
+    Also returns every usable fruit crop's side (px), which sets the background window scale.
+    """
+    h, w = image.shape[:2]
+    if sample.fruit_only:
+        box = _closeup_fruit_box(image)
+        boxes, kind = ([] if box is None else [box]), "closeup"
+    elif sample.has_fruit_annotation:
+        boxes, kind = list(_fruit_boxes(sample)), "polygon" if sample.fruit_polygons is not None else "fruit_box"
+    else:
+        boxes, kind = _cluster_fruit_boxes(image, sample.cluster_boxes), "cluster_red"
+    crops = [c for c in (square_crop_box(b, w, h) for b in boxes if max(b[2] - b[0], b[3] - b[1]) >= MIN_FRUIT_SIDE_PX) if c]
+    sides = [c[2] for c in crops]
+    free = np.array([i for i in range(len(crops)) if i not in used], np.int64)
+    pick = rng.permutation(free)[:want] if want else free[:0]
+    used.update(int(i) for i in pick)
+    patches = [crop_patch(image, *crops[i], size) for i in pick]
+    sources = [PatchSource(str(sample.image_path), _crop_box(*crops[i]), kind) for i in pick]
+    return patches, sources, sides
+
+
+def _crop_box(x0: int, y0: int, side: int) -> tuple[int, int, int, int]:
+    return (int(x0), int(y0), int(x0 + side - 1), int(y0 + side - 1))
+
+
+def _occupied(sample: Sample, h: int, w: int) -> np.ndarray:
+    """Pixels a background window must avoid: fruit polygons (else fruit boxes) and cluster boxes."""
+    if sample.fruit_polygons is not None:
+        mask = polygons_to_mask(sample.fruit_polygons, h, w)
+    else:
+        mask = boxes_to_mask(_fruit_boxes(sample), h, w) if sample.fruit_boxes is not None else np.zeros((h, w), bool)
+    if sample.cluster_boxes is not None:
+        mask |= boxes_to_mask(sample.cluster_boxes, h, w)
+    return mask
+
+
+def _background_patches(
+    sample: Sample, image: np.ndarray, want: int, side: int, size: int, max_overlap: float, rng: np.random.Generator
+) -> tuple[list[np.ndarray], list[PatchSource]]:
+    h, w = image.shape[:2]
+    side = int(min(max(side, MIN_FRUIT_SIDE_PX), h, w))
+    integral = cv2.integral(_occupied(sample, h, w).astype(np.uint8))
+    tries = want * _TRIES_PER_WINDOW
+    x0 = rng.integers(0, w - side + 1, tries)
+    y0 = rng.integers(0, h - side + 1, tries)
+    ok = _window_sums(integral, x0, y0, side) <= max_overlap * side * side
+    idx = np.flatnonzero(ok)[:want]
+    patches = [crop_patch(image, int(x0[i]), int(y0[i]), side, size) for i in idx]
+    sources = [PatchSource(str(sample.image_path), _crop_box(x0[i], y0[i], side), "background") for i in idx]
+    return patches, sources
+
+
+def _spread(total: int, capacity: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Share ``total`` over images round-robin in ``order``, never above an image's capacity."""
+    quota = np.zeros(len(capacity), np.int64)
+    remaining = total
+    while remaining > 0:
+        open_ = order[quota[order] < capacity[order]]
+        if len(open_) == 0:
+            break
+        take = open_[:remaining]
+        quota[take] += 1
+        remaining -= len(take)
+    return quota
+
+
+# ----------------------------------------------------------------------------- entry point
+
+
+def build_patches(
+    samples: Sequence[Sample],
+    cfg: Config | TrainingConfig,
+    seed: int | None = None,
+    *,
+    lenient: bool = False,
+) -> PatchSet:
+    """Build balanced, seeded fruit / non-fruit training patches (paper section 2.4.2).
+
+    Args:
+        samples: annotated images (:func:`~litchi_torch.data.datasets.load_dataset`).
+        cfg: the configuration (or its ``training`` section): ``patch_size``, ``fruit_patches``,
+            ``background_patches``, ``background_max_overlap``; with a full :class:`Config`, the
+            fruit diameter (``image.fruit_diameter_px`` at ``image.working_width``) sets the
+            background window in images without fruit.
+        seed: random seed (default ``training.seed``).
+        lenient: warn and skip images that do not decode or do not fit their annotation.
+
+    Returns:
+        A :class:`PatchSet`: fruit first, then non-fruit, each in image order.
+
+    Raises:
+        DataError: no samples; an image that does not decode (unless ``lenient``); no fruit or no
+            non-fruit patch could be made (the message says which class and what to add).
+    """
+    tc = cfg.training if isinstance(cfg, Config) else cfg
+    fruit_share_of_width = (
+        cfg.image.fruit_diameter_px / cfg.image.working_width if isinstance(cfg, Config) else tc.patch_size / 640.0
+    )
+    seed = tc.seed if seed is None else seed
+    if not samples:
+        raise DataError("no samples to build patches from: the dataset is empty")
+    rng = np.random.default_rng(seed)
+    size = tc.patch_size
+    plans = [_Plan(s, _fruit_capacity(s), 10**9 if _knows_where_fruit_is(s) else 0) for s in samples]
+    order = rng.permutation(len(plans))
+    fruit: dict[int, tuple[list[np.ndarray], list[PatchSource]]] = {}
+    background: dict[int, tuple[list[np.ndarray], list[PatchSource]]] = {}
+    median_side: dict[int, float] = {}
+
+    def fill(kind: str, target: int) -> int:
+        """Rounds of round-robin quotas until ``target`` patches or no image can give more."""
+        store = fruit if kind == "fruit" else background
+        for _ in range(_MAX_ROUNDS):
+            have = sum(len(v[0]) for v in store.values())
+            cap = np.array([
+                (p.fruit_capacity - p.fruit_taken) if kind == "fruit" else (p.background_capacity - p.background_taken)
+                for p in plans
+            ])
+            quota = _spread(target - have, np.maximum(cap, 0), order)
+            if quota.sum() == 0:
+                break
+            for i in np.flatnonzero(quota):
+                plan = plans[i]
+                image = _load(plan.sample, lenient)
+                if image is None:
+                    plan.fruit_capacity = plan.fruit_taken
+                    plan.background_capacity = plan.background_taken
+                    continue
+                patches_sources = (
+                    _take_fruit(plan, image, int(quota[i]), size, rng, median_side, i)
+                    if kind == "fruit"
+                    else _take_background(plan, image, int(quota[i]), size, tc, rng, median_side, i, fruit_share_of_width)
+                )
+                got = store.setdefault(i, ([], []))
+                got[0].extend(patches_sources[0])
+                got[1].extend(patches_sources[1])
+        return sum(len(v[0]) for v in store.values())
+
+    n_fruit = fill("fruit", tc.fruit_patches)
+    if n_fruit == 0:
+        raise DataError(
+            "no fruit patches could be made: the samples have no usable fruit boxes, polygons, red cluster "
+            "windows or close-ups; add a dataset with fruit annotations (e.g. yisama_lychee or gr1nc_canopy)"
+        )
+    ratio = n_fruit / tc.fruit_patches
+    n_bg = fill("background", max(1, round(ratio * tc.background_patches)))
+    if n_bg == 0:
+        raise DataError(
+            "no non-fruit patches could be made: every image is fruit-only (close-ups) or covered by fruit; "
+            "add on-tree images whose fruit are annotated (e.g. hope_diamond or yisama_lychee)"
+        )
+    ratio = min(ratio, n_bg / tc.background_patches)
+    keep_f, keep_b = max(1, round(ratio * tc.fruit_patches)), max(1, round(ratio * tc.background_patches))
+    if keep_f < tc.fruit_patches or keep_b < tc.background_patches:
+        warnings.warn(
+            f"only {keep_f} fruit and {keep_b} non-fruit patches could be made (asked for "
+            f"{tc.fruit_patches} and {tc.background_patches}); add images to get more",
+            PatchWarning,
+            stacklevel=2,
+        )
+    f_img, f_src = _collect(fruit, keep_f, rng)
+    b_img, b_src = _collect(background, keep_b, rng)
+    images = np.stack(f_img + b_img).astype(np.uint8)
+    labels = np.array([FRUIT] * len(f_img) + [BACKGROUND] * len(b_img), np.int64)
+    return PatchSet(images, labels, tuple(f_src + b_src))
+
+
+def _take_fruit(
+    plan: _Plan, image: np.ndarray, want: int, size: int, rng: np.random.Generator, median_side: dict[int, float], i: int
+) -> tuple[list[np.ndarray], list[PatchSource]]:
+    patches, sources, sides = _fruit_patches(plan.sample, image, want, size, rng, plan.used_fruit)
+    if sides:
+        median_side[i] = float(np.median(sides))
+    plan.fruit_taken += len(patches)
+    if len(patches) < want:  # fewer usable fruit than the annotation count promised
+        plan.fruit_capacity = plan.fruit_taken
+    return patches, sources
+
+
+def _take_background(
+    plan: _Plan,
+    image: np.ndarray,
+    want: int,
+    size: int,
+    tc: TrainingConfig,
+    rng: np.random.Generator,
+    median_side: dict[int, float],
+    i: int,
+    fruit_share_of_width: float,
+) -> tuple[list[np.ndarray], list[PatchSource]]:
+    if i not in median_side:
+        _, _, sides = _fruit_patches(plan.sample, image, 0, size, rng, set())
+        median_side[i] = float(np.median(sides)) if sides else fruit_share_of_width * image.shape[1]
+    patches, sources = _background_patches(
+        plan.sample, image, want, int(round(median_side[i])), size, tc.background_max_overlap, rng
+    )
+    plan.background_taken += len(patches)
+    if len(patches) < want:
+        plan.background_capacity = plan.background_taken
+    return patches, sources
+
+
+def _collect(
+    store: dict[int, tuple[list[np.ndarray], list[PatchSource]]], keep: int, rng: np.random.Generator
+) -> tuple[list[np.ndarray], list[PatchSource]]:
+    """All patches of ``store`` in image order, trimmed to ``keep`` by a seeded random choice."""
+    images = [p for i in sorted(store) for p in store[i][0]]
+    sources = [s for i in sorted(store) for s in store[i][1]]
+    if len(images) > keep:
+        idx = np.sort(rng.choice(len(images), keep, replace=False))
+        images, sources = [images[i] for i in idx], [sources[i] for i in idx]
+    return images, sources
