@@ -1,0 +1,96 @@
+"""kNN with cosine similarity (section 2.4.2, eq. 4) as a batched matmul plus top-k.
+
+The training features are stored L2-normalised in a bank ``(N, D)``. Each cell's feature vector is
+normalised, its cosine similarity to every bank vector is one matmul, and the ``k`` most similar
+neighbours vote: the fruit probability is the share of fruit among them (scikit-learn's
+``KNeighborsClassifier(metric="cosine")`` ``predict_proba``). ``k`` is clamped to the bank size as a
+Python int, so the exported ONNX ``TopK`` never asks for more elements than exist.
+
+The soft variant replaces the vote by ``softmax(sim / temperature)`` weights over the same top-k
+neighbours (``k >= N``: all of them), which is differentiable in the features.
+
+Memory: one ``(B*h*w, N)`` similarity matrix, e.g. 19200 cells x 300 patches = 23 MB in float32.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from ..config import ClassifierConfig, Config
+from .base import NUM_FEATURES, Classifier, classifier_config, register_classifier
+
+__all__ = ["CosineKNN", "knn_fruit_probability"]
+
+
+def knn_fruit_probability(
+    features: torch.Tensor,
+    bank: torch.Tensor,
+    bank_labels: torch.Tensor,
+    k: int,
+    soft: bool = False,
+    temperature: float = 0.05,
+) -> torch.Tensor:
+    """Fruit probability of each cell from its ``k`` most cosine-similar bank vectors (eq. 4).
+
+    Args:
+        features: ``(B, D, h, w)``.
+        bank: ``(N, D)`` L2-normalised training features.
+        bank_labels: ``(N,)`` 1 = fruit, 0 = non-fruit (floating).
+        k: neighbours (clamped to ``N``).
+        soft: weight the neighbours by ``softmax(sim / temperature)`` instead of equally.
+        temperature: softmax temperature of the soft variant (cosine units).
+
+    Returns:
+        ``(B, 1, h, w)`` in ``[0, 1]``.
+    """
+    b, d, h, w = features.shape
+    cells = F.normalize(features.permute(0, 2, 3, 1).reshape(-1, d), dim=1)
+    sim = cells @ bank.T  # (B*h*w, N)
+    top_sim, top_idx = sim.topk(min(int(k), bank.shape[0]), dim=1)
+    labels = bank_labels[top_idx]  # (B*h*w, k)
+    if soft:
+        # The weights sum to 1 only up to rounding: keep the result a probability.
+        prob = (torch.softmax(top_sim / temperature, dim=1) * labels).sum(1).clamp(0.0, 1.0)
+    else:
+        prob = labels.mean(1)
+    return prob.reshape(b, 1, h, w)
+
+
+@register_classifier
+class CosineKNN(Classifier):
+    """Cosine kNN on the feature map.
+
+    Args:
+        n_features: ``D``.
+        k: neighbours (paper: not given; config default 5).
+        soft: the soft, differentiable variant (see module docstring).
+        temperature: its softmax temperature.
+
+    Buffers: ``bank (N, D)`` normalised training features, ``bank_labels (N,)``. Nothing is trained
+    by gradient (the soft variant passes gradients to the features only).
+    """
+
+    kind = "knn"
+    config_keys = ("k", "soft", "temperature")
+    variable_buffers = ("bank", "bank_labels")
+
+    def __init__(
+        self, n_features: int = NUM_FEATURES, k: int = 5, soft: bool = False, temperature: float = 0.05
+    ) -> None:
+        super().__init__(n_features)
+        self.k, self.soft, self.temperature = int(k), bool(soft), float(temperature)
+        self.register_buffer("bank", torch.zeros(0, n_features))
+        self.register_buffer("bank_labels", torch.zeros(0))
+
+    @classmethod
+    def from_config(cls, cfg: ClassifierConfig | Config | None = None, n_features: int = NUM_FEATURES) -> CosineKNN:
+        c = classifier_config(cfg)
+        return cls(n_features, k=c.knn_k, soft=c.knn_soft, temperature=c.knn_soft_temperature)
+
+    def _fit(self, X: torch.Tensor, y: torch.Tensor, generator: torch.Generator) -> None:
+        self.bank = F.normalize(X.detach().clone(), dim=1)
+        self.bank_labels = y.detach().clone()
+
+    def _forward(self, features: torch.Tensor) -> torch.Tensor:
+        return knn_fruit_probability(features, self.bank, self.bank_labels, self.k, self.soft, self.temperature)

@@ -1,0 +1,385 @@
+"""The four classifiers against scikit-learn, plain-loop references, gradcheck and onnxruntime.
+
+Every test is parametrised over the registry (timm style): a new classifier is tested by registering it.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from sklearn.datasets import make_classification
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.model_selection import train_test_split
+from sklearn.naive_bayes import GaussianNB
+from sklearn.neighbors import KNeighborsClassifier
+from sklearn.neural_network import MLPClassifier
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import LinearSVC
+
+from litchi_torch.classifiers import (
+    CLASSIFIERS,
+    BPNet,
+    ClassifierBank,
+    CosineKNN,
+    LinearSVM,
+    NaiveBayes,
+    create_classifier,
+    load_classifier,
+)
+from litchi_torch.config import ClassifierConfig, load_config
+from litchi_torch.errors import BundleError, ConfigError, DataError, InputError
+from litchi_torch.export import export_onnx
+from litchi_torch.runtime.session import make_session
+
+NAMES = list(CLASSIFIERS)
+SEEDS = (0, 1, 2)
+
+
+def _dataset(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A realistic 2-class 10-d set: 400 samples, standardised on the train split, 25% held out."""
+    X, y = make_classification(
+        n_samples=400, n_features=10, n_informative=6, n_redundant=2, class_sep=1.0, flip_y=0.03, random_state=seed
+    )
+    Xtr, Xte, ytr, yte = train_test_split(X, y, test_size=0.25, random_state=seed, stratify=y)
+    scaler = StandardScaler().fit(Xtr)
+    return scaler.transform(Xtr), scaler.transform(Xte), ytr, yte
+
+
+DATA = {seed: _dataset(seed) for seed in SEEDS}
+
+
+def _t(a: np.ndarray) -> torch.Tensor:
+    return torch.as_tensor(a, dtype=torch.float32)
+
+
+_FITTED: dict[tuple[str, int], object] = {}
+
+
+def fitted(name: str, seed: int = 0):
+    """Our classifier ``name`` fitted on ``DATA[seed]`` (cached; tests must not modify it)."""
+    if (name, seed) not in _FITTED:
+        Xtr, _, ytr, _ = DATA[seed]
+        _FITTED[name, seed] = create_classifier(name).fit(_t(Xtr), torch.as_tensor(ytr), seed=seed)
+    return _FITTED[name, seed]
+
+
+def _sklearn(name: str, seed: int):
+    cfg = ClassifierConfig()
+    Xtr, _, ytr, _ = DATA[seed]
+    ref = {
+        "bayes": lambda: GaussianNB(),
+        "knn": lambda: KNeighborsClassifier(n_neighbors=cfg.knn_k, metric="cosine", algorithm="brute"),
+        "svm": lambda: LinearSVC(C=cfg.svm_c, tol=1e-8, max_iter=100000),
+        "bp": lambda: MLPClassifier(hidden_layer_sizes=(7,), activation="logistic", max_iter=2000, random_state=seed),
+    }[name]()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return ref.fit(Xtr, ytr)
+
+
+@torch.no_grad()
+def _proba(model, X: np.ndarray) -> np.ndarray:
+    return model.predict_proba(_t(X)).numpy()
+
+
+def test_registry_order_and_config() -> None:
+    assert NAMES == ["bayes", "knn", "bp", "svm"]
+    cfg = load_config(overrides={"classifiers": {"knn_k": 7, "bp_hidden": 5, "svm_c": 0.5, "knn_soft": True}})
+    knn = create_classifier("knn", cfg)
+    assert (knn.k, knn.soft) == (7, True)
+    assert create_classifier("bp", cfg).hidden_layer.out_channels == 5
+    assert create_classifier("svm", cfg.classifiers).c == 0.5
+    with pytest.raises(ConfigError, match="unknown classifier 'tree'"):
+        create_classifier("tree")
+
+
+@pytest.mark.parametrize("name", ["bayes", "knn", "svm"])
+def test_predictions_agree_with_sklearn(name: str) -> None:
+    for seed in SEEDS:
+        _, Xte, _, _ = DATA[seed]
+        ours = _proba(fitted(name, seed), Xte) > 0.5
+        agreement = float((ours == _sklearn(name, seed).predict(Xte).astype(bool)).mean())
+        assert agreement >= 0.99, f"{name} seed {seed}: {agreement:.3f}"
+
+
+def test_bp_accuracy_close_to_mlp() -> None:
+    ours, ref = [], []
+    for seed in SEEDS:
+        _, Xte, _, yte = DATA[seed]
+        ours.append(float(((_proba(fitted("bp", seed), Xte) > 0.5) == yte).mean()))
+        ref.append(float((_sklearn("bp", seed).predict(Xte) == yte).mean()))
+    # 100 held-out samples per seed: one sample is a point, so compare the mean over seeds.
+    assert np.mean(ours) >= np.mean(ref) - 0.02, (ours, ref)
+    assert min(ours) > 0.6
+
+
+def test_bayes_probabilities_equal_gaussiannb() -> None:
+    for seed in SEEDS:
+        _, Xte, _, _ = DATA[seed]
+        ref = _sklearn("bayes", seed)
+        np.testing.assert_allclose(_proba(fitted("bayes", seed), Xte), ref.predict_proba(Xte)[:, 1], atol=1e-5)
+        model = fitted("bayes", seed)
+        np.testing.assert_allclose(model.mean.numpy(), ref.theta_, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(model.var.numpy(), ref.var_, rtol=1e-5)
+
+
+def test_knn_fractions_equal_sklearn() -> None:
+    for seed in SEEDS:
+        _, Xte, _, _ = DATA[seed]
+        np.testing.assert_allclose(
+            _proba(fitted("knn", seed), Xte), _sklearn("knn", seed).predict_proba(Xte)[:, 1], atol=1e-6
+        )
+
+
+def test_svm_solves_linearsvc_problem() -> None:
+    for seed in SEEDS:
+        Xtr, Xte, ytr, _ = DATA[seed]
+        model, ref = fitted("svm", seed), _sklearn("svm", seed)
+        np.testing.assert_allclose(model.weight.detach().numpy(), ref.coef_[0], atol=1e-4)
+        np.testing.assert_allclose(model.bias.item(), ref.intercept_[0], atol=1e-4)
+        # sigmoid(scale * f) > 0.5 exactly when f > 0 (eq. 7).
+        decision = ref.decision_function(Xte)
+        assert np.array_equal(_proba(model, Xte) > 0.5, decision > 0)
+        assert float(model.scale) > 0
+    # The plain hinge loss (non-smooth; L-BFGS still lands on LinearSVC's labels).
+    Xtr, Xte, ytr, _ = DATA[0]
+    hinge = LinearSVM(loss="hinge").fit(_t(Xtr), torch.as_tensor(ytr))
+    ref = LinearSVC(C=1.0, loss="hinge", tol=1e-8, max_iter=100000).fit(Xtr, ytr)
+    assert float(((_proba(hinge, Xte) > 0.5) == ref.predict(Xte).astype(bool)).mean()) >= 0.99
+    with pytest.raises(ConfigError, match="squared_hinge"):
+        LinearSVM(loss="l1")
+
+
+def _pixel_reference(name: str, model, fmap: np.ndarray) -> np.ndarray:
+    """Per-pixel loops: sklearn for Bayes / kNN, numpy eq. 7 for the SVM, numpy eq. 5 for the BP net."""
+    b, d, h, w = fmap.shape
+    out = np.zeros((b, 1, h, w))
+    ref = _sklearn(name, 0) if name in ("bayes", "knn") else None
+    sig = lambda v: 1.0 / (1.0 + np.exp(-v))  # noqa: E731
+    for n in range(b):
+        for i in range(h):
+            for j in range(w):
+                vec = fmap[n, :, i, j]
+                if ref is not None:
+                    out[n, 0, i, j] = ref.predict_proba(vec[None])[0, 1]
+                elif name == "svm":
+                    f = vec @ model.weight.detach().numpy() + model.bias.item()
+                    out[n, 0, i, j] = sig(float(model.scale) * f)
+                else:  # bp: the 3x3 neighbourhood with edge replication
+                    rows = np.clip(np.arange(i - 1, i + 2), 0, h - 1)
+                    cols = np.clip(np.arange(j - 1, j + 2), 0, w - 1)
+                    hood = fmap[n][:, rows][:, :, cols]  # (D, 3, 3)
+                    w1 = model.hidden_layer.weight.detach().numpy()
+                    hidden = sig(np.einsum("kdij,dij->k", w1, hood) + model.hidden_layer.bias.detach().numpy())
+                    w2 = model.output_layer.weight.detach().numpy()[0, :, 0, 0]
+                    out[n, 0, i, j] = sig(hidden @ w2 + model.output_layer.bias.item())
+    return out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_map_equals_per_pixel_loop(name: str) -> None:
+    fmap = np.random.default_rng(3).normal(size=(2, 10, 4, 5)).astype(np.float32)
+    model = fitted(name)
+    with torch.no_grad():
+        ours = model(torch.from_numpy(fmap)).numpy()
+    assert ours.shape == (2, 1, 4, 5)
+    assert ours.min() >= 0.0 and ours.max() <= 1.0
+    np.testing.assert_allclose(ours, _pixel_reference(name, model, fmap), atol=2e-5)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_neighbourhood_samples(name: str) -> None:
+    """(N, D, 3, 3) neighbourhoods: the BP net uses all of them, the others the centre cell."""
+    Xtr, _, ytr, _ = DATA[0]
+    rng = torch.Generator().manual_seed(0)
+    hoods = _t(Xtr)[:, :, None, None] + 0.3 * torch.randn(len(Xtr), 10, 3, 3, generator=rng)
+    model = create_classifier(name).fit(hoods, torch.as_tensor(ytr))
+    with torch.no_grad():
+        p = model.predict_proba(hoods)
+        if name == "bp":
+            expect = torch.sigmoid(model.logits(hoods)).flatten()  # no padding needed on a 3x3 sample
+            # (N, D) samples are constant neighbourhoods: same fit as the explicit broadcast.
+            flat = BPNet().fit(_t(Xtr), torch.as_tensor(ytr))
+            broad = BPNet().fit(_t(Xtr)[:, :, None, None].expand(-1, -1, 3, 3), torch.as_tensor(ytr))
+            assert torch.equal(flat.hidden_layer.weight, broad.hidden_layer.weight)
+        else:
+            centre = create_classifier(name).fit(hoods[:, :, 1, 1].contiguous(), torch.as_tensor(ytr))
+            expect = centre.predict_proba(hoods[:, :, 1, 1])
+    torch.testing.assert_close(p, expect, atol=1e-6, rtol=1e-5)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fit_is_deterministic(name: str) -> None:
+    Xtr, Xte, ytr, _ = DATA[1]
+    a = create_classifier(name).fit(_t(Xtr), torch.as_tensor(ytr), seed=5)
+    b = create_classifier(name).fit(_t(Xtr), torch.as_tensor(ytr), seed=5)
+    assert torch.equal(_proba_t(a, Xte), _proba_t(b, Xte))
+    if name == "bp":
+        c = create_classifier(name).fit(_t(Xtr), torch.as_tensor(ytr), seed=6)
+        assert not torch.equal(a.hidden_layer.weight, c.hidden_layer.weight)
+
+
+def _proba_t(model, X: np.ndarray) -> torch.Tensor:
+    with torch.no_grad():
+        return model.predict_proba(_t(X))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_save_load_round_trip(name: str, tmp_path) -> None:
+    model = fitted(name)
+    path = tmp_path / f"{name}.pt"
+    model.save(path)
+    fmap = torch.randn(2, 10, 6, 7)
+    for loaded in (type(model).load(path), load_classifier(path)):
+        assert type(loaded) is type(model) and loaded.config_values() == model.config_values()
+        with torch.no_grad():
+            assert torch.equal(loaded(fmap), model(fmap))
+    other = next(cls for n, cls in CLASSIFIERS.items() if n != name)
+    with pytest.raises(BundleError, match=f"holds a classifier '{name}'"):
+        other.load(path)
+
+
+def test_bundle_errors(tmp_path) -> None:
+    X = torch.randn(30, 12)
+    y = torch.arange(30) % 2
+    path = tmp_path / "twelve.pt"
+    NaiveBayes(n_features=12).fit(X, y).save(path)
+    with pytest.raises(BundleError, match="fitted on 12 features but 10 are given"):
+        NaiveBayes.load(path)
+    assert NaiveBayes.load(path, n_features=None).n_features == 12
+    with pytest.raises(BundleError, match="not found"):
+        load_classifier(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(BundleError, match="not a litchi_torch model file"):
+        load_classifier(tmp_path / "junk.pt")
+    torch.save({"format": "other"}, tmp_path / "foreign.pt")
+    with pytest.raises(BundleError, match="not a litchi_torch model file"):
+        CosineKNN.load(tmp_path / "foreign.pt")
+    with pytest.raises(InputError, match="not fitted"):
+        NaiveBayes().save(tmp_path / "unfitted.pt")
+
+
+def test_bad_input() -> None:
+    X, y = torch.randn(20, 10), torch.arange(20) % 2
+    for name in NAMES:
+        model = create_classifier(name)
+        with pytest.raises(InputError, match="not fitted"):
+            model(torch.randn(1, 10, 3, 3))
+        with pytest.raises(DataError, match="only fruit patches given: add non-fruit patches"):
+            model.fit(X, torch.ones(20))
+        with pytest.raises(DataError, match="only non-fruit patches given: add fruit patches"):
+            model.fit(X, torch.zeros(20))
+        with pytest.raises(DataError, match="no training patches"):
+            model.fit(torch.zeros(0, 10), torch.zeros(0))
+        bad = X.clone()
+        bad[3, 2] = float("nan")
+        with pytest.raises(DataError, match="NaN or inf \\(first at patch 3\\)"):
+            model.fit(bad, y)
+        with pytest.raises(InputError, match=r"X must have shape \(N, 10\)"):
+            model.fit(torch.randn(20, 9), y)
+        with pytest.raises(InputError, match=r"y must have shape \(20,\)"):
+            model.fit(X, y[:5])
+        with pytest.raises(DataError, match="labels must be 0"):
+            model.fit(X, y * 2)
+        with pytest.raises(InputError, match="floating point"):
+            model.fit(X.long(), y)
+        model.fit(X, y)
+        with pytest.raises(InputError, match=r"features must have shape \(B, 10, H, W\)"):
+            model(torch.randn(1, 9, 3, 3))
+        with pytest.raises(InputError, match="NaN or inf"):
+            model(torch.full((1, 10, 2, 2), float("nan")))
+
+
+def _gradcheck_target(name: str) -> torch.nn.Module:
+    if name == "knn_soft":
+        Xtr, _, ytr, _ = DATA[0]
+        return CosineKNN(k=5, soft=True, temperature=0.1).fit(_t(Xtr[:60]), torch.as_tensor(ytr[:60])).double()
+    Xtr, _, ytr, _ = DATA[0]
+    return create_classifier(name, ClassifierConfig(bp_epochs=20)).fit(_t(Xtr), torch.as_tensor(ytr)).double()
+
+
+@pytest.mark.parametrize("name", ["bayes", "bp", "svm", "knn_soft"])
+def test_gradcheck(name: str) -> None:
+    model = _gradcheck_target(name)
+    x = torch.randn(1, 10, 3, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    params = dict(model.named_parameters())
+    keys = list(params)
+    leaves = [p.detach().clone().requires_grad_(True) for p in params.values()]
+
+    def f(inp: torch.Tensor, *ps: torch.Tensor) -> torch.Tensor:
+        return torch.func.functional_call(model, dict(zip(keys, ps)), (inp,))
+
+    assert torch.autograd.gradcheck(f, (x, *leaves), eps=1e-6, atol=1e-5)
+    assert (name in ("bp", "svm")) == bool(keys), keys  # only BP and SVM carry trainable parameters
+
+
+def _export_parity(model: torch.nn.Module) -> None:
+    """Export with dynamic h and w (the project's dynamo / opset 18 helper); onnxruntime within 1e-4."""
+    g = torch.Generator().manual_seed(0)
+    maps = {hw: torch.randn(2, 10, *hw, generator=g) for hw in ((6, 8), (5, 7), (9, 4))}
+    session = make_session(export_onnx(model, maps[6, 8], input_name="features", min_size=2))
+    for hw in ((5, 7), (9, 4)):
+        with torch.no_grad():
+            expect = model(maps[hw]).numpy()
+        got = session.run(None, {"features": maps[hw].numpy()})[0]
+        assert got.shape == expect.shape
+        np.testing.assert_allclose(got, expect, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", NAMES + ["knn_soft"])
+def test_onnx_parity(name: str) -> None:
+    if name == "knn_soft":
+        model = _gradcheck_target("knn_soft").float()
+    else:
+        model = fitted(name)
+    _export_parity(model)
+
+
+def test_knn_k_clamped_to_bank() -> None:
+    model = CosineKNN(k=50).fit(torch.randn(8, 10), torch.tensor([0, 1] * 4))
+    with torch.no_grad():
+        p = model(torch.randn(1, 10, 2, 3))
+    # With every neighbour voting, the share of fruit is the bank's: 4 of 8.
+    torch.testing.assert_close(p, torch.full_like(p, 0.5))
+
+
+def test_bank(tmp_path) -> None:
+    Xtr, Xte, ytr, _ = DATA[0]
+    bank = ClassifierBank().fit(_t(Xtr), torch.as_tensor(ytr))
+    assert bank.names == ("bayes", "knn", "bp", "svm")
+    fmap = torch.randn(2, 10, 5, 6)
+    with torch.no_grad():
+        out = bank(fmap)
+        assert out.shape == (2, 4, 5, 6)
+        for c, name in enumerate(bank.names):
+            assert torch.equal(out[:, c : c + 1], fitted(name)(fmap))
+        np.testing.assert_allclose(bank.predict_proba(_t(Xte))[:, 0].numpy(), _proba(fitted("bayes"), Xte))
+    trainable = {id(p) for p in bank.finetune_parameters()}
+    expected = {id(p) for n in ("bp", "svm") for p in bank.members[n].parameters()}
+    assert trainable == expected and len(trainable) == 6
+    path = tmp_path / "bank.pt"
+    bank.save(path)
+    loaded = ClassifierBank.load(path)
+    with torch.no_grad():
+        assert torch.equal(loaded(fmap), bank(fmap))
+    with pytest.raises(BundleError, match="holds a bank 'bank', not one of the classifiers"):
+        load_classifier(path)
+    with pytest.raises(InputError, match="not fitted"):
+        ClassifierBank()(fmap)
+    _export_parity(bank)
+
+
+def test_fit_of_300_patches_is_fast() -> None:
+    """Not a timing assertion (see DESIGN.md section 6): the default config fits 300 patches at all."""
+    rng = torch.Generator().manual_seed(0)
+    X = torch.randn(300, 10, 3, 3, generator=rng)
+    y = (X[:, 0, 1, 1] + 0.5 * X[:, 3, 1, 1] > 0).long()
+    bank = ClassifierBank(cfg=load_config()).fit(X, y)
+    with torch.no_grad():
+        acc = ((bank.predict_proba(X) > 0.5).long() == y[:, None]).float().mean(0)
+    assert bool((acc > 0.8).all()), acc
+    assert math.isfinite(float(bank.members["svm"].scale))
