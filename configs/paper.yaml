@@ -17,6 +17,8 @@ features:
   line_distance: 4            # sec. 2.4.1 / Tamura 1978: d = 4
   regularity_subwindows: 2    # ours: 2x2 sub-windows of the 40x40 window (paper: not given)
   contrast_power: 0.25        # sec. 2.4.1 / Tamura 1978: n = 1/4
+  coarseness_temperature: 0.003  # ours: soft arg-max of S_best (differentiable; grey on 0..1)
+  edge_softness: 0.25         # ours: sigmoid width of the edge threshold t (grey levels)
   illumination_norm: none     # sec. 5 (future work): none | grey_world | local_contrast
 
 classifiers:
@@ -47,9 +49,10 @@ recognition:
   missed_fraction: 0.25       # sec. 3.1: recognised part below 25% of the fruit = missed
   iou_threshold: 0.5          # ours: box-level metrics on real datasets
   mask_morphology: close      # sec. 2.4.3 dilates (paper: dilate); ours: close, keeps the fruit radius
+  closing_radius_px: 3.0      # ours: a small closing keeps the gaps between touching fruit (issue 5.7)
   min_blob_fraction: 0.1      # ours: drop blobs under 10% of a fruit's area before the morphology
   fill_holes: false           # ours: optional filling of enclosed holes
-  circle_method: distance     # sec. 2.4.3 uses CHT (hough); ours: distance-transform peaks
+  circle_method: distance     # sec. 2.4.3 uses CHT (hough); ours: distance peaks + Hough circles, verified
   radius_widen: 1.25          # ours: search radii [15/1.25, 25*1.25] for the ~2x size spread (issue 5.7)
   min_new_fraction: 0.4       # ours: distance method, share of a new disk not yet covered
   min_support: 0.25           # ours: distance method, share of the outline on the mask boundary

@@ -79,6 +79,8 @@ class FeatureConfig:
     line_distance: int = _f(4, 1, 16, "d, co-occurrence distance along the edge (px)")
     regularity_subwindows: int = _f(2, 2, 8, "sub-windows per side for regularity")
     contrast_power: float = _f(0.25, 0, 1, "n in F_con = sigma / alpha4^n")
+    coarseness_temperature: float = _f(0.003, 1e-5, 1, "softmax temperature of the soft S_best arg-max (grey 0..1)")
+    edge_softness: float = _f(0.25, 1e-3, 16, "width of the sigmoid edge threshold (grey levels, 0..255)")
     illumination_norm: Literal["none", "grey_world", "local_contrast"] = _f(
         "none", doc="optional normalisation before the features (paper's future work)"
     )
@@ -121,6 +123,7 @@ class RecognitionConfig:
     mask_morphology: Literal["close", "dilate"] = _f(
         "close", doc="disk closing keeps fruit size (ours); dilate grows blobs by the radius (paper)"
     )
+    closing_radius_px: float = _f(3.0, 0, 200, "radius of the disk closing (ours); 0 = no morphology")
     min_blob_fraction: float = _f(0.1, 0, 1, "blobs below this share of a fruit's area are dropped")
     fill_holes: bool = _f(False, doc="fill every enclosed hole of the mask after the morphology")
     circle_method: Literal["distance", "hough"] = _f(

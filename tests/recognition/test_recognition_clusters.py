@@ -1,0 +1,65 @@
+"""Clusters A / B / C by the 40 px centre rule (paper sections 2.3, 2.4.4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.circles import Circle
+from litchi_torch.recognition.clusters import category_of, cluster_fruit, link_components
+
+
+def _bfs_components(points: np.ndarray, distance: float) -> list[frozenset[int]]:
+    """Reference: breadth-first search over the pairs closer than ``distance``."""
+    n, seen, comps = len(points), set(), []
+    for s in range(n):
+        if s in seen:
+            continue
+        comp, todo = {s}, [s]
+        while todo:
+            i = todo.pop()
+            for j in range(n):
+                if j not in comp and np.hypot(*(points[i] - points[j])) < distance:
+                    comp.add(j)
+                    todo.append(j)
+        seen |= comp
+        comps.append(frozenset(comp))
+    return comps
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_components_match_bfs_on_random_points(seed):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0, 300, (int(rng.integers(1, 60)), 2))
+    labels = link_components(pts, 40)
+    ours = {frozenset(np.nonzero(labels == k)[0].tolist()) for k in range(labels.max() + 1)}
+    assert ours == set(_bfs_components(pts, 40))
+    assert labels[0] == 0 and (np.diff(np.unique(labels, return_index=True)[1]) > 0).all()
+
+
+def test_hand_made_layout():
+    cs = [
+        Circle(50, 50, 20),  # A alone
+        Circle(200, 50, 20), Circle(235, 60, 18),  # B: 36.4 px apart
+        Circle(100, 200, 20), Circle(139, 200, 20), Circle(178, 200, 20), Circle(139, 235, 15),  # C: chain
+        Circle(400, 50, 20), Circle(440, 50, 20),  # exactly 40 px: not linked -> two A
+    ]
+    clusters = cluster_fruit(cs, (300, 480), 40)
+    assert [(c.category, c.members) for c in clusters] == [
+        ("A", (0,)), ("B", (1, 2)), ("C", (3, 4, 5, 6)), ("A", (7,)), ("A", (8,)),
+    ]
+    b = clusters[1]
+    assert b.box == (180, 30, 253, 78)
+    assert b.centre == ((180 + 253) / 2, (30 + 78) / 2)
+    assert clusters[2].box == (80, 180, 198, 250)
+    assert clusters[0].to_dict() == {"category": "A", "members": [0], "box": [30, 30, 70, 70], "centre": [50, 50]}
+    assert cluster_fruit([], (10, 10), 40) == []
+
+
+def test_categories_and_bad_input():
+    assert [category_of(n) for n in (1, 2, 3, 7)] == ["A", "B", "C", "C"]
+    with pytest.raises(InputError):
+        category_of(0)
+    with pytest.raises(InputError):
+        link_components(np.array([[0, np.nan]]), 40)
