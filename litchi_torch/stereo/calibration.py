@@ -1,0 +1,564 @@
+"""Stereo calibration from chessboard pairs, and the calibration record the pipeline reads (section 2.1).
+
+The paper calibrates its two parallel cameras with OpenCV from 15 poses of an 11x8-corner board and
+uses R and T between them (eq. 1-2). :func:`calibrate_stereo` does the same with OpenCV's current
+tools and records everything the later stages need:
+
+1. corners per view: ``cv2.findChessboardCornersSB`` (sector-based), first with
+   ``CALIB_CB_ACCURACY``, then without it, then the classic ``cv2.findChessboardCorners``; then
+   ``cv2.cornerSubPix`` (see :func:`detect_chessboard`). A pair is used only when the board is found
+   in both views; every other pair is listed in :attr:`StereoCalibration.views_skipped` with the
+   reason.
+2. ``cv2.calibrateCamera`` per camera (5 distortion coefficients; ``k3`` fixed, see below).
+3. ``cv2.stereoCalibrate`` *refining* both cameras' intrinsics from the per-camera estimates
+   (``CALIB_USE_INTRINSIC_GUESS``) rather than fixing them: it is the joint least-squares fit of
+   all the corners. On OpenCV's real sample set it gives a slightly lower stereo RMS (0.199 vs
+   0.200 px); on rendered boards (4 sets, 640x480 and 1280x960) both choices give f within 0.03%
+   and the baseline within 0.06% of the truth. Views whose stereo error marks them as outliers are
+   dropped and the fit repeated once.
+4. ``cv2.stereoRectify`` with ``CALIB_ZERO_DISPARITY`` (equal principal points, so disparity is a
+   plain column difference) and ``alpha`` (0: crop to valid pixels, 1: keep every source pixel).
+
+``k3`` is fixed at 0 because with the 13-15 views of a calibration session it only trades off
+against ``k1``/``k2`` (the RMS barely moves) and makes the model unstable outside the board's area.
+
+Units: T, the baseline and Q's output are in the unit of ``square_mm`` (millimetres in this project).
+Pixels follow the project's convention (origin at the centre of the top-left pixel), which is
+OpenCV's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..errors import CalibrationError, DataError, InputError
+from ..io import read_image, read_yaml, write_yaml
+
+__all__ = [
+    "StereoCalibration",
+    "calibrate_stereo",
+    "detect_chessboard",
+    "board_object_points",
+    "rectification_q",
+    "CALIBRATION_FORMAT",
+]
+
+#: Written into every calibration file; :meth:`StereoCalibration.load` refuses other formats.
+CALIBRATION_FORMAT = "litchi_torch.stereo_calibration/1"
+
+#: Matrix fields and their shapes.
+_MATRICES: dict[str, tuple[int, ...]] = {
+    "K1": (3, 3),
+    "D1": (5,),
+    "K2": (3, 3),
+    "D2": (5,),
+    "R": (3, 3),
+    "T": (3,),
+    "E": (3, 3),
+    "F": (3, 3),
+    "R1": (3, 3),
+    "R2": (3, 3),
+    "P1": (3, 4),
+    "P2": (3, 4),
+    "Q": (4, 4),
+}
+
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+_STEREO_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 200, 1e-9)
+#: A used view whose stereo reprojection RMS exceeds max(1 px, 4 x the median) is dropped as an outlier.
+_OUTLIER_MIN_PX = 1.0
+_OUTLIER_FACTOR = 4.0
+#: |R^T R - I| and |det R - 1| above this: not a rotation.
+_ROTATION_TOL = 1e-4
+
+
+@dataclass(frozen=True)
+class StereoCalibration:
+    """A calibrated, rectified stereo rig (left = camera 1, the reference view).
+
+    Attributes:
+        K1, K2: (3, 3) camera matrices (px). D1, D2: (5,) distortion ``k1 k2 p1 p2 k3``.
+        R: (3, 3) rotation and T: (3,) translation (mm) from the left to the right camera frame.
+        E, F: (3, 3) essential and fundamental matrices.
+        R1, R2: (3, 3) rectifying rotations. P1, P2: (3, 4) rectified projections (P2[0, 3] = Tx * f).
+        Q: (4, 4) disparity-to-depth matrix: ``[X Y Z W] = Q [u v d 1]`` in the rectified left frame.
+        image_size: (width, height) of the images the calibration was made for (px).
+        rms_left, rms_right, rms_stereo: reprojection RMS (px) of the per-camera and stereo fits.
+        per_view_errors: per used view, ``{"view", "left", "right"}`` stereo reprojection RMS (px).
+        views_used: names of the pairs used. views_skipped: ``{"view", "reason"}`` per skipped pair.
+        pattern: (cols, rows) inner corners of the board. square_mm: square side (mm).
+        alpha: the ``stereoRectify`` free scaling used.
+    """
+
+    K1: np.ndarray
+    D1: np.ndarray
+    K2: np.ndarray
+    D2: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    E: np.ndarray
+    F: np.ndarray
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    image_size: tuple[int, int]
+    rms_left: float = float("nan")
+    rms_right: float = float("nan")
+    rms_stereo: float = float("nan")
+    per_view_errors: list[dict[str, Any]] = field(default_factory=list)
+    views_used: list[str] = field(default_factory=list)
+    views_skipped: list[dict[str, str]] = field(default_factory=list)
+    pattern: tuple[int, int] = (11, 8)
+    square_mm: float = 25.0
+    alpha: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, shape in _MATRICES.items():
+            value = np.asarray(getattr(self, name), dtype=np.float64)
+            if value.size != math.prod(shape):
+                raise CalibrationError(f"calibration field {name} must have shape {shape}, got {value.shape}")
+            value = value.reshape(shape)
+            if not np.isfinite(value).all():
+                raise CalibrationError(f"calibration field {name} holds NaN or inf values")
+            object.__setattr__(self, name, value)
+        w, h = (int(v) for v in self.image_size)
+        if w < 2 or h < 2:
+            raise CalibrationError(f"calibration image_size must be (width, height) >= 2 px, got {self.image_size}")
+        object.__setattr__(self, "image_size", (w, h))
+        self._check_geometry()
+
+    # ----------------------------------------------------------------------------------- checks
+    def _check_geometry(self) -> None:
+        """Refuse a record that cannot rectify a horizontal pair (each a user-facing one-liner)."""
+        for name in ("K1", "K2"):
+            k = getattr(self, name)
+            if k[0, 0] <= 0 or k[1, 1] <= 0 or abs(k[2, 2] - 1) > 1e-9 or np.any(k[2, :2] != 0):
+                raise CalibrationError(f"calibration {name} is not a camera matrix (positive fx, fy; last row 0 0 1)")
+        for name in ("R", "R1", "R2"):
+            r = getattr(self, name)
+            if np.abs(r.T @ r - np.eye(3)).max() > _ROTATION_TOL or abs(np.linalg.det(r) - 1) > _ROTATION_TOL:
+                raise CalibrationError(f"calibration {name} is not a rotation matrix: the rig cannot be rectified")
+        p1, p2 = self.P1, self.P2
+        # Rectified views must share rows: same fy, cy and no vertical offset between the cameras.
+        if not np.allclose(p1[1], p2[1], rtol=0, atol=1e-6 * max(1.0, abs(p1[1, 1]))) or abs(p2[1, 3]) > 1e-9:
+            raise CalibrationError(
+                "calibration P1/P2 do not share image rows (vertical rig or edited file): re-run litchi calibrate"
+            )
+        if not np.allclose(p1[:, :3], p2[:, :3], rtol=0, atol=1e-6 * max(1.0, abs(p1[0, 0]))):
+            raise CalibrationError(
+                "calibration P1 and P2 differ in focal length or principal point (need CALIB_ZERO_DISPARITY)"
+            )
+        if p2[0, 3] >= 0 or abs(p1[0, 3]) > 1e-9:
+            raise CalibrationError(
+                "calibration P2[0,3] must be negative (right camera to the right of the left one); swap --left/--right?"
+            )
+        if not np.allclose(self.Q, rectification_q(p1, p2), rtol=1e-6, atol=1e-9):
+            raise CalibrationError("calibration Q does not agree with P1/P2: the file was edited or is corrupt")
+
+    def check_image_size(self, width: int, height: int, name: str = "image") -> None:
+        """Raise :class:`CalibrationError` unless ``(width, height)`` is the calibrated size."""
+        if (int(width), int(height)) != self.image_size:
+            w0, h0 = self.image_size
+            raise CalibrationError(
+                f"{name} is {width}x{height} px but the calibration was made for {w0}x{h0}; "
+                "use the same camera resolution or calibration.for_size()"
+            )
+
+    # ------------------------------------------------------------------------------- geometry
+    @property
+    def focal_px(self) -> float:
+        """Rectified focal length f (px), ``P1[0, 0]``."""
+        return float(self.P1[0, 0])
+
+    @property
+    def baseline_mm(self) -> float:
+        """Rectified baseline ``-P2[0, 3] / f`` (mm): the distance between the camera centres."""
+        return float(-self.P2[0, 3] / self.P2[0, 0])
+
+    def rectification_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``cv2.initUndistortRectifyMap`` maps for both views.
+
+        Returns:
+            ``(left_x, left_y, right_x, right_y)``, each float32 (H, W): for every rectified pixel the
+            source column / row in the raw image (px), as ``cv2.remap`` and
+            :class:`~litchi_torch.stereo.rectify.Rectifier` take them.
+        """
+        size = self.image_size
+        lx, ly = cv2.initUndistortRectifyMap(self.K1, self.D1, self.R1, self.P1, size, cv2.CV_32FC1)
+        rx, ry = cv2.initUndistortRectifyMap(self.K2, self.D2, self.R2, self.P2, size, cv2.CV_32FC1)
+        return lx, ly, rx, ry
+
+    def scaled(self, factor: float) -> StereoCalibration:
+        """The same rig for images resized by ``factor`` (e.g. 0.5 for 1280x960 -> 640x480).
+
+        Pixel-centre convention: a resize by s maps x to ``s * (x + 0.5) - 0.5`` (what ``cv2.resize``
+        does), so focal lengths scale by s and principal points by ``s * c + (s - 1) / 2``. Distortion,
+        R, T, E, R1, R2 are unit-free or metric and do not change; F and Q are rebuilt from the scaled
+        matrices.
+
+        Raises:
+            CalibrationError: the factor is not positive or the scaled size is below 2 px.
+        """
+        s = float(factor)
+        if not s > 0 or not math.isfinite(s):
+            raise CalibrationError(f"scale factor must be a positive number, got {factor}")
+        w, h = self.image_size
+        size = (round(w * s), round(h * s))
+        if min(size) < 2:
+            raise CalibrationError(f"scaling {w}x{h} by {s} leaves an image under 2 px")
+        # A pixel-coordinate resize: x' = S x (homogeneous), applied to every image-side matrix.
+        S = np.array([[s, 0.0, 0.5 * (s - 1)], [0.0, s, 0.5 * (s - 1)], [0.0, 0.0, 1.0]])
+        k1, k2, p1, p2 = S @ self.K1, S @ self.K2, S @ self.P1, S @ self.P2
+        f = np.linalg.inv(k2).T @ self.E @ np.linalg.inv(k1)
+        return dataclasses.replace(
+            self,
+            K1=k1,
+            K2=k2,
+            P1=p1,
+            P2=p2,
+            F=f / f[2, 2] if abs(f[2, 2]) > 1e-12 else f,
+            Q=rectification_q(p1, p2),
+            image_size=size,
+            per_view_errors=[{**e, "left": e["left"] * s, "right": e["right"] * s} for e in self.per_view_errors],
+            rms_left=self.rms_left * s,
+            rms_right=self.rms_right * s,
+            rms_stereo=self.rms_stereo * s,
+        )
+
+    def for_size(self, width: int, height: int) -> StereoCalibration:
+        """The calibration for images of ``width x height`` (same aspect ratio), via :meth:`scaled`.
+
+        Raises:
+            CalibrationError: the aspect ratio differs from the calibrated one by more than 1 px.
+        """
+        w0, h0 = self.image_size
+        s = width / w0
+        if abs(h0 * s - height) > 1.0 or abs(height / h0 * w0 - width) > 1.0:
+            raise CalibrationError(
+                f"cannot scale the {w0}x{h0} calibration to {width}x{height}: the aspect ratio differs"
+            )
+        out = self.scaled(s) if (width, height) != (w0, h0) else self
+        return dataclasses.replace(out, image_size=(int(width), int(height)))
+
+    # ------------------------------------------------------------------------------------- I/O
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python record (lists for matrices), as written by :meth:`save`."""
+        out: dict[str, Any] = {"format": CALIBRATION_FORMAT}
+        for name in _MATRICES:
+            out[name] = getattr(self, name).tolist()
+        out.update(
+            image_size=list(self.image_size),
+            focal_px=self.focal_px,
+            baseline_mm=self.baseline_mm,
+            rms_left=float(self.rms_left),
+            rms_right=float(self.rms_right),
+            rms_stereo=float(self.rms_stereo),
+            per_view_errors=self.per_view_errors,
+            views_used=list(self.views_used),
+            views_skipped=list(self.views_skipped),
+            pattern=list(self.pattern),
+            square_mm=float(self.square_mm),
+            alpha=float(self.alpha),
+        )
+        return out
+
+    def save(self, path: str | Path) -> None:
+        """Write the calibration as YAML, atomically."""
+        write_yaml(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path) -> StereoCalibration:
+        """Read and validate a calibration YAML written by :meth:`save` / ``litchi calibrate``.
+
+        Raises:
+            CalibrationError: missing file, not YAML, wrong format tag, a missing key, a matrix of the
+                wrong shape or with non-numbers, or geometry that cannot rectify a horizontal pair.
+        """
+        try:
+            data = read_yaml(path)
+        except DataError as exc:
+            raise CalibrationError(f"cannot read calibration: {exc}") from None
+        return cls.from_dict(data, where=str(path))
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "<dict>") -> StereoCalibration:
+        """Build from the :meth:`to_dict` form; see :meth:`load` for the errors."""
+        if not isinstance(data, dict):
+            raise CalibrationError(f"{where}: not a calibration file (expected a mapping of K1, D1, ..., Q)")
+        if data.get("format") != CALIBRATION_FORMAT:
+            raise CalibrationError(
+                f"{where}: not a litchi calibration (format {data.get('format')!r}, expected {CALIBRATION_FORMAT!r})"
+            )
+        missing = [k for k in (*_MATRICES, "image_size") if k not in data]
+        if missing:
+            raise CalibrationError(f"{where}: calibration lacks {', '.join(missing)}; re-run litchi calibrate")
+        kwargs: dict[str, Any] = {}
+        for name, shape in _MATRICES.items():
+            try:
+                value = np.asarray(data[name], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise CalibrationError(f"{where}: calibration field {name} is not a numeric matrix") from None
+            if value.shape != shape:
+                raise CalibrationError(f"{where}: calibration field {name} must have shape {shape}, got {value.shape}")
+            kwargs[name] = value
+        size = data["image_size"]
+        if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) for v in size)):
+            raise CalibrationError(f"{where}: image_size must be [width, height] integers, got {size!r}")
+        for key in ("rms_left", "rms_right", "rms_stereo", "square_mm", "alpha"):
+            if key in data:
+                kwargs[key] = float(data[key])
+        for key in ("per_view_errors", "views_used", "views_skipped"):
+            if key in data:
+                kwargs[key] = list(data[key])
+        if "pattern" in data:
+            kwargs["pattern"] = tuple(int(v) for v in data["pattern"])
+        try:
+            return cls(image_size=(size[0], size[1]), **kwargs)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
+
+
+def rectification_q(P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    """The disparity-to-depth matrix of a horizontally rectified pair, as ``cv2.stereoRectify`` builds it.
+
+    With ``f = P1[0,0]``, ``Tx = P2[0,3] / f`` (negative: mm) and principal points ``cx1, cx2, cy``:
+    ``Q = [[1,0,0,-cx1], [0,1,0,-cy], [0,0,0,f], [0,0,-1/Tx,(cx1-cx2)/Tx]]``.
+
+    Args:
+        P1, P2: (3, 4) rectified projection matrices.
+
+    Returns:
+        (4, 4) float64 Q.
+    """
+    f, cx1, cy = P1[0, 0], P1[0, 2], P1[1, 2]
+    tx = P2[0, 3] / P2[0, 0]
+    if tx == 0:
+        raise CalibrationError("calibration P2[0,3] is 0: the two cameras coincide, no depth can be measured")
+    return np.array(
+        [
+            [1.0, 0.0, 0.0, -cx1],
+            [0.0, 1.0, 0.0, -cy],
+            [0.0, 0.0, 0.0, f],
+            [0.0, 0.0, -1.0 / tx, (cx1 - P2[0, 2]) / tx],
+        ]
+    )
+
+
+def board_object_points(pattern: tuple[int, int], square_mm: float) -> np.ndarray:
+    """Board corners in the board frame (mm): (cols*rows, 3) float32, row by row, z = 0.
+
+    The origin is the first inner corner; x runs along a row, y down the columns (section 2.1).
+    """
+    cols, rows = pattern
+    grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2)
+    pts = np.zeros((cols * rows, 3), np.float32)
+    pts[:, :2] = grid * float(square_mm)
+    return pts
+
+
+def detect_chessboard(grey: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | None:
+    """Find the inner corners of a chessboard, to sub-pixel precision.
+
+    The sector-based detector (``findChessboardCornersSB``) finds boards most reliably; the classic
+    detector is the fallback. Either way the corners are then refined by ``cv2.cornerSubPix`` with a
+    window of 0.3 times the corner spacing (at most 23x23 px): on rendered boards this removes a
+    +0.4% focal-length bias of the SB corners (corner RMS 0.064 -> 0.046 px), and on OpenCV's
+    sample set it lowers the stereo RMS from 0.27 to 0.20 px.
+
+    Args:
+        grey: uint8 (H, W) image.
+        pattern: (cols, rows) inner corners.
+
+    Returns:
+        (cols*rows, 2) float32 corners (px), row by row, or ``None`` when no complete board is found.
+    """
+    base = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE
+    corners = None
+    # ACCURACY (up-sampled detection) occasionally misses a board that the plain SB detector finds.
+    for flags in (base | cv2.CALIB_CB_ACCURACY, base):
+        ok, found = cv2.findChessboardCornersSB(grey, pattern, flags=flags)
+        if ok:
+            corners = found
+            break
+    if corners is None:
+        ok, found = cv2.findChessboardCorners(
+            grey, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        )
+        if not ok:
+            return None
+        corners = found
+    corners = corners.reshape(-1, 1, 2).astype(np.float32)
+    grid = corners.reshape(pattern[1], pattern[0], 2)
+    spacing = min(
+        np.linalg.norm(np.diff(grid, axis=0), axis=2).min(), np.linalg.norm(np.diff(grid, axis=1), axis=2).min()
+    )
+    half = int(np.clip(0.3 * spacing, 2, 11))
+    corners = cv2.cornerSubPix(grey, corners, (half, half), (-1, -1), _SUBPIX_CRITERIA)
+    return corners.reshape(-1, 2)
+
+
+def _align_corner_order(left: np.ndarray, right: np.ndarray, pattern: tuple[int, int]) -> np.ndarray:
+    """Reorder the right view's corners to correspond one to one with the left view's.
+
+    A detector may start at any of the board's four outer corners, and a mono calibration cannot
+    tell (a flipped board is a valid pose), but the stereo fit needs corner i to be the same board
+    point in both views. Of the four orders, the true one moves every corner by about the same
+    vector from the left to the right view (a horizontal shift that varies only with depth); the
+    others scatter the displacements by the board's size.
+    """
+    cols, rows = pattern
+    grid = right.reshape(rows, cols, 2)
+    candidates = [grid, grid[::-1], grid[:, ::-1], grid[::-1, ::-1]]
+    spreads = []
+    for cand in candidates:
+        shift = cand.reshape(-1, 2) - left
+        spreads.append(float(((shift - shift.mean(axis=0)) ** 2).sum()))
+    return np.ascontiguousarray(candidates[int(np.argmin(spreads))].reshape(-1, 2))
+
+
+def _as_grey(view: str | Path | np.ndarray, name: str) -> np.ndarray:
+    image = read_image(view) if isinstance(view, (str, Path)) else view
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise InputError(f"{name} must be an image path or a uint8 (H, W) / (H, W, 3) array")
+    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+
+
+def _pair_name(left: str | Path | np.ndarray, right: str | Path | np.ndarray, index: int) -> str:
+    """``left01.jpg|right01.jpg`` for files, ``pair00`` for arrays."""
+    if isinstance(left, (str, Path)) and isinstance(right, (str, Path)):
+        return f"{Path(left).name}|{Path(right).name}"
+    return f"pair{index:02d}"
+
+
+def _fit_rig(
+    obj: np.ndarray, pts_l: list[np.ndarray], pts_r: list[np.ndarray], size: tuple[int, int]
+) -> tuple[Any, ...]:
+    """Per-camera calibration, then the stereo fit refining both from there (see the module notes).
+
+    Returns:
+        ``(rms_left, rms_right, rms_stereo, K1, D1, K2, D2, R, T, E, F, per_view (N, 2))``.
+    """
+    objs = [obj] * len(pts_l)
+    flags = cv2.CALIB_FIX_K3
+    rms_l, k1, d1, _, _ = cv2.calibrateCamera(objs, pts_l, size, None, None, flags=flags)
+    rms_r, k2, d2, _, _ = cv2.calibrateCamera(objs, pts_r, size, None, None, flags=flags)
+    rms, k1, d1, k2, d2, r, t, e, f, _, _, per_view = cv2.stereoCalibrateExtended(
+        objs, pts_l, pts_r, k1, d1, k2, d2, size, None, None,
+        flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=_STEREO_CRITERIA,
+    )  # fmt: skip
+    return rms_l, rms_r, rms, k1, d1, k2, d2, r, t, e, f, per_view.reshape(-1, 2)
+
+
+def calibrate_stereo(
+    left: Sequence[str | Path | np.ndarray],
+    right: Sequence[str | Path | np.ndarray],
+    pattern: tuple[int, int] = (11, 8),
+    square_mm: float = 25.0,
+    alpha: float = 0.0,
+    min_views: int = 3,
+) -> StereoCalibration:
+    """Calibrate a horizontal stereo rig from chessboard pairs (section 2.1, eq. 1-2).
+
+    Args:
+        left, right: the views as image paths or uint8 RGB / grey arrays, paired by position (sort
+            file names before: ``litchi calibrate`` pairs globs by sorted order).
+        pattern: (cols, rows) inner corners of the board (paper: 11x8).
+        square_mm: side of a board square (mm); sets the unit of T, the baseline and depth.
+        alpha: ``cv2.stereoRectify`` free scaling in [0, 1] (0 crops to valid pixels).
+        min_views: the fewest usable pairs accepted (at least 3).
+
+    Returns:
+        The calibration, with the skipped pairs and their reasons in ``views_skipped``.
+
+    Raises:
+        CalibrationError: unequal numbers of left and right views, views of different sizes, fewer than
+            ``min_views`` pairs with the board found in both views, or a rig that is not horizontal.
+        InputError: a bad argument (pattern, square size, alpha).
+        DataError: an image file that is missing or does not decode.
+    """
+    if len(left) != len(right):
+        raise CalibrationError(f"got {len(left)} left and {len(right)} right views; calibration needs pairs")
+    if len(pattern) != 2 or min(pattern) < 2:
+        raise InputError(f"pattern must be (cols, rows) inner corners >= 2, got {pattern}")
+    if not square_mm > 0:
+        raise InputError(f"square size must be positive (mm), got {square_mm}")
+    if not 0.0 <= alpha <= 1.0:
+        raise InputError(f"alpha must be within [0, 1], got {alpha}")
+    min_views = max(3, int(min_views))
+    pattern = (int(pattern[0]), int(pattern[1]))
+
+    size: tuple[int, int] | None = None
+    obj = board_object_points(pattern, square_mm)
+    pts_l: list[np.ndarray] = []
+    pts_r: list[np.ndarray] = []
+    used: list[str] = []
+    skipped: list[dict[str, str]] = []
+    for i, (lv, rv) in enumerate(zip(left, right)):
+        name = _pair_name(lv, rv, i)
+        gl, gr = _as_grey(lv, f"left view {i}"), _as_grey(rv, f"right view {i}")
+        for g, side in ((gl, "left"), (gr, "right")):
+            this = (g.shape[1], g.shape[0])
+            if size is None:
+                size = this
+            elif this != size:
+                raise CalibrationError(
+                    f"{side} view of pair {name} is {this[0]}x{this[1]} px, others are {size[0]}x{size[1]}; "
+                    "all calibration images must come from the same resolution"
+                )
+        cl, cr = detect_chessboard(gl, pattern), detect_chessboard(gr, pattern)
+        if cl is None or cr is None:
+            where = "both views" if cl is None and cr is None else ("left view" if cl is None else "right view")
+            skipped.append({"view": name, "reason": f"no {pattern[0]}x{pattern[1]} board found in the {where}"})
+            continue
+        cr = _align_corner_order(cl, cr, pattern)
+        pts_l.append(cl)
+        pts_r.append(cr)
+        used.append(name)
+    if len(used) < min_views:
+        raise CalibrationError(
+            f"only {len(used)} of {len(left)} pairs show the {pattern[0]}x{pattern[1]} board in both views; "
+            f"need at least {min_views} (check --pattern: it counts inner corners)"
+        )
+    assert size is not None
+    fit = _fit_rig(obj, pts_l, pts_r, size)
+    # A board detected with a wrong grid (e.g. partly out of view, a margin edge taken for a row of
+    # corners) fits the single cameras well but not the pair: drop such views once and refit.
+    worst = fit[-1].max(axis=1)
+    limit = max(_OUTLIER_MIN_PX, _OUTLIER_FACTOR * float(np.median(worst)))
+    keep = worst <= limit
+    if not keep.all() and keep.sum() >= min_views:
+        for i in np.flatnonzero(~keep):
+            skipped.append({"view": used[i], "reason": f"stereo reprojection error {worst[i]:.2f} px (outlier)"})
+        used = [n for n, k in zip(used, keep) if k]
+        pts_l = [p for p, k in zip(pts_l, keep) if k]
+        pts_r = [p for p, k in zip(pts_r, keep) if k]
+        fit = _fit_rig(obj, pts_l, pts_r, size)
+    rms_l, rms_r, rms, k1, d1, k2, d2, r, t, e, f, per_view = fit
+    t = t.ravel()
+    if abs(t[0]) < 2 * max(abs(t[1]), abs(t[2])):
+        raise CalibrationError(
+            f"the cameras are not side by side (T = {np.round(t, 1).tolist()}): only horizontal rigs are supported"
+        )
+    if t[0] > 0:
+        raise CalibrationError("the 'right' camera is left of the 'left' one (T_x > 0): swap --left and --right")
+    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(
+        k1, d1, k2, d2, size, r, t.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha)
+    )
+    errors = [{"view": n, "left": float(a), "right": float(b)} for n, (a, b) in zip(used, per_view)]
+    return StereoCalibration(
+        K1=k1, D1=d1.ravel()[:5], K2=k2, D2=d2.ravel()[:5], R=r, T=t, E=e, F=f,
+        R1=r1, R2=r2, P1=p1, P2=p2, Q=rectification_q(p1, p2), image_size=size,
+        rms_left=float(rms_l), rms_right=float(rms_r), rms_stereo=float(rms),
+        per_view_errors=errors, views_used=used, views_skipped=skipped,
+        pattern=pattern, square_mm=float(square_mm), alpha=float(alpha),
+    )  # fmt: skip

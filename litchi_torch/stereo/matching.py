@@ -1,0 +1,405 @@
+"""Matching clustered litchi fruit between rectified views by NCC of their boxes (section 2.5).
+
+Each left cluster box (the minimum bounding rectangle of the cluster, section 2.5.2) is the template.
+It is correlated (:func:`~litchi_torch.stereo.ncc.search_band`) along its own rows of the right
+image, with ``row_tolerance_px`` rows of slack for imperfect rectification (the epipolar
+constraint), over the disparities that a depth range allows. The best score must reach the
+threshold (0.6 in the paper), and the matches must keep the clusters' left-to-right order (the
+ordering constraint). The feature point of a cluster is its box centre, the intersection of the
+box's diagonals (section 2.5.1); disparity is that point's column difference.
+
+Outcomes (:class:`MatchResult.status`):
+
+- ``matched``: best NCC >= threshold, order kept; ``disparity`` is sub-pixel when configured.
+- ``undetermined``: the search window leaves the right image, so the match cannot be decided
+  (paper: "the corresponding position of the litchi could not be determined ... should be
+  ignored"): either no disparity of the range fits inside the image, or the image edge cut the
+  range and the visible part holds no score above the threshold.
+- ``rejected``: the whole range was searched and the best NCC is below the threshold, the box is
+  too small or has no texture, or no match satisfies the ordering constraint.
+
+Ordering constraint, as resolved here: it only binds clusters that share image rows (it is a
+statement about points on one epipolar line). Clusters are accepted in order of decreasing NCC; a
+cluster whose best disparity would put it on the wrong side of an accepted cluster is re-searched
+among the local maxima of its NCC profile within the disparities that keep the order (a shoulder of
+the forbidden peak is no match), and is rejected when none reaches the threshold.
+
+:func:`middlebury_template_check` is the real-image check of the same matcher on Middlebury pairs
+with ground-truth disparity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+import torch
+
+from ..config import Config, StereoConfig
+from ..errors import DataError, InputError
+from ..io import read_image
+from .ncc import BandScores, refine_peak, search_band
+
+__all__ = [
+    "MatchResult",
+    "match_clusters",
+    "disparity_range_from_depth",
+    "box_centre",
+    "to_grey_tensor",
+    "load_middlebury",
+    "middlebury_template_check",
+]
+
+Box = tuple[float, float, float, float]
+#: Templates whose grey standard deviation is below this (on 0..255) have nothing to correlate.
+_MIN_TEMPLATE_STD = 1.0
+_MIN_TEMPLATE_SIDE = 3
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """The match of one left cluster box in the right view (rectified pixel coordinates).
+
+    Attributes:
+        left_box: (x1, y1, x2, y2) in the rectified left image (px).
+        status: ``'matched'``, ``'undetermined'`` or ``'rejected'`` (see the module notes).
+        reason: why, in words (e.g. ``'best NCC 0.43 below threshold 0.6'``).
+        right_box: (x1, y1, x2, y2) of the match in the rectified right image, or ``None``.
+        disparity: ``x_left - x_right`` of the box centres (px, sub-pixel when enabled), or ``None``.
+        ncc: the best score found (also for a rejected cluster, when one was computed), or ``None``.
+        row_offset: rows the match lies below the left box (within the row tolerance).
+        centre_left: the left box's diagonal intersection (u, v) (px).
+        xyz_mm: the centre's (X, Y, Z) in the rectified left camera frame (mm), once triangulated.
+    """
+
+    left_box: Box
+    status: Literal["matched", "undetermined", "rejected"]
+    reason: str
+    right_box: Box | None = None
+    disparity: float | None = None
+    ncc: float | None = None
+    row_offset: int = 0
+    centre_left: tuple[float, float] = (math.nan, math.nan)
+    xyz_mm: tuple[float, float, float] | None = None
+
+    @property
+    def matched(self) -> bool:
+        return self.status == "matched"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record (tuples become lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+def box_centre(box: Sequence[float]) -> tuple[float, float]:
+    """The intersection of a box's diagonals (section 2.5.1): ((x1 + x2) / 2, (y1 + y2) / 2)."""
+    x1, y1, x2, y2 = (float(v) for v in box)
+    return 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+
+
+def disparity_range_from_depth(
+    focal_px: float, baseline_mm: float, min_depth_mm: float, max_depth_mm: float
+) -> tuple[int, int]:
+    """Integer disparities covering depths ``[min_depth_mm, max_depth_mm]``: d = f B / Z.
+
+    Args:
+        focal_px: rectified focal length (px) at the matching resolution.
+        baseline_mm: camera baseline (mm).
+        min_depth_mm, max_depth_mm: nearest and farthest depth searched (mm), 0 < min < max.
+
+    Returns:
+        ``(d_min, d_max)``: floor of the far disparity, ceiling of the near one (px).
+
+    Example:
+        >>> disparity_range_from_depth(800.0, 200.0, 300.0, 2000.0)  # the paper's rig at 640x480
+        (80, 534)
+    """
+    if not (focal_px > 0 and baseline_mm > 0):
+        raise InputError(f"focal length and baseline must be positive, got {focal_px} px, {baseline_mm} mm")
+    if not 0 < min_depth_mm < max_depth_mm:
+        raise InputError(f"need 0 < min depth < max depth, got {min_depth_mm}, {max_depth_mm} mm")
+    fb = focal_px * baseline_mm
+    return int(math.floor(fb / max_depth_mm)), int(math.ceil(fb / min_depth_mm))
+
+
+def to_grey_tensor(image: np.ndarray | torch.Tensor, name: str = "image") -> torch.Tensor:
+    """A grey (1, 1, H, W) float tensor in [0, 1] from the forms the matcher accepts.
+
+    Accepted: numpy uint8 (H, W, 3) RGB (grey = mean of R, G, B) or (H, W); numpy / torch float
+    (H, W) or (1, 1, H, W) grey in [0, 1].
+    """
+    if isinstance(image, np.ndarray):
+        arr = image
+        if arr.dtype == np.uint8:
+            arr = arr.astype(np.float32) / 255.0
+        elif not np.issubdtype(arr.dtype, np.floating):
+            raise InputError(f"{name} must be uint8 or float, got dtype {arr.dtype}")
+        if arr.ndim == 3 and arr.shape[2] == 3:
+            arr = arr.mean(axis=2)
+        tensor = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))
+    elif isinstance(image, torch.Tensor):
+        if not image.is_floating_point():
+            raise InputError(f"{name} tensor must be floating grey in [0, 1], got {image.dtype}")
+        tensor = image
+    else:
+        raise InputError(f"{name} must be a numpy array or a torch tensor, got {type(image).__name__}")
+    if tensor.ndim == 2:
+        tensor = tensor[None, None]
+    if tensor.ndim != 4 or tensor.shape[:2] != (1, 1):
+        raise InputError(f"{name} must be grey (H, W) or (1, 1, H, W), got shape {tuple(tensor.shape)}")
+    return tensor
+
+
+def _template_bounds(box: Sequence[float], width: int, height: int, index: int) -> tuple[int, int, int, int]:
+    """Integer pixel bounds (c0, r0, c1, r1), inclusive, of a box clipped to the image."""
+    try:
+        x1, y1, x2, y2 = (float(v) for v in box)
+    except (TypeError, ValueError):
+        raise InputError(f"box {index} must be four numbers (x1, y1, x2, y2), got {box!r}") from None
+    if not all(math.isfinite(v) for v in (x1, y1, x2, y2)) or x2 < x1 or y2 < y1:
+        raise InputError(f"box {index} must be finite with x1 <= x2 and y1 <= y2, got {tuple(box)}")
+    c0, r0 = max(0, round(x1)), max(0, round(y1))
+    c1, r1 = min(width - 1, round(x2)), min(height - 1, round(y2))
+    if c0 > c1 or r0 > r1:
+        raise InputError(f"box {index} {tuple(box)} lies outside the {width}x{height} left image")
+    return c0, r0, c1, r1
+
+
+@dataclass
+class _Candidate:
+    """A cluster under consideration: its scores, and the integer disparity chosen so far."""
+
+    index: int
+    box: Box
+    centre_x: float
+    rows: tuple[int, int]
+    band: BandScores
+    best: torch.Tensor  # (D,) best score over rows per disparity
+    best_row: torch.Tensor  # (D,) row index giving it
+    k: int  # chosen disparity index
+
+    @property
+    def disparity(self) -> int:
+        return self.band.d_lo + self.k
+
+    @property
+    def score(self) -> float:
+        return float(self.best[self.k])
+
+
+def _allowed(cand: _Candidate, accepted: list[_Candidate]) -> torch.Tensor:
+    """(D,) bool: disparities of ``cand`` that keep its order with every accepted cluster on its rows."""
+    d = torch.arange(cand.band.d_lo, cand.band.d_hi + 1, dtype=torch.float64)
+    ok = torch.ones_like(d, dtype=torch.bool)
+    for other in accepted:
+        if other.rows[1] < cand.rows[0] or other.rows[0] > cand.rows[1] or other.centre_x == cand.centre_x:
+            continue
+        right_other = other.centre_x - other.disparity
+        right_cand = cand.centre_x - d
+        ok &= right_cand > right_other if cand.centre_x > other.centre_x else right_cand < right_other
+    return ok
+
+
+def _local_maxima(profile: torch.Tensor) -> torch.Tensor:
+    """(D,) bool: entries at least as high as both neighbours (the ends compare with one)."""
+    pad = torch.nn.functional.pad(profile[None, None], (1, 1), value=-math.inf)[0, 0]
+    return (profile >= pad[:-2]) & (profile >= pad[2:])
+
+
+def match_clusters(
+    left_grey: np.ndarray | torch.Tensor,
+    right_grey: np.ndarray | torch.Tensor,
+    boxes_left: Sequence[Sequence[float]],
+    cfg: StereoConfig | Config,
+    disparity_range: tuple[float, float],
+) -> list[MatchResult]:
+    """Match left cluster boxes in the right view by NCC (sections 2.5.1-2.5.2).
+
+    Args:
+        left_grey, right_grey: the rectified views, same size: uint8 RGB / grey arrays or float grey
+            (H, W) / (1, 1, H, W) in [0, 1] (see :func:`to_grey_tensor`).
+        boxes_left: N boxes (x1, y1, x2, y2) in the rectified left image (px, inclusive pixel centres).
+        cfg: the stereo configuration (``ncc_threshold``, ``row_tolerance_px``, ``subpixel``).
+        disparity_range: (d_min, d_max) searched (px); see :func:`disparity_range_from_depth`.
+
+    Returns:
+        One :class:`MatchResult` per box, in the order of ``boxes_left``.
+
+    Raises:
+        InputError: the views differ in size, a box is malformed or outside the image, or the
+            disparity range is invalid.
+    """
+    stereo = cfg.stereo if isinstance(cfg, Config) else cfg
+    left, right = to_grey_tensor(left_grey, "left image"), to_grey_tensor(right_grey, "right image")
+    if left.shape != right.shape:
+        raise InputError(
+            f"left and right images differ in size: {left.shape[-1]}x{left.shape[-2]} vs "
+            f"{right.shape[-1]}x{right.shape[-2]} px (rectify both with one calibration)"
+        )
+    d_min, d_max = float(disparity_range[0]), float(disparity_range[1])
+    if not (math.isfinite(d_min) and math.isfinite(d_max)) or d_min > d_max or d_max < 0:
+        raise InputError(
+            f"disparity range must be (d_min, d_max) with d_min <= d_max and d_max >= 0, got {disparity_range}"
+        )
+    d_lo, d_hi = max(0, math.floor(d_min)), math.ceil(d_max)
+    H, W = int(left.shape[-2]), int(left.shape[-1])
+    threshold, tol = float(stereo.ncc_threshold), int(stereo.row_tolerance_px)
+
+    results: dict[int, MatchResult] = {}
+    candidates: list[_Candidate] = []
+    for i, box in enumerate(boxes_left):
+        c0, r0, c1, r1 = _template_bounds(box, W, H, i)
+        lbox: Box = tuple(float(v) for v in box)  # type: ignore[assignment]
+        centre = box_centre(lbox)
+        base = {"left_box": lbox, "centre_left": centre}
+        template = left[0, 0, r0 : r1 + 1, c0 : c1 + 1]
+        if min(template.shape) < _MIN_TEMPLATE_SIDE:
+            results[i] = MatchResult(**base, status="rejected", reason=f"box under {_MIN_TEMPLATE_SIDE} px on a side")
+            continue
+        if float(template.std()) * 255.0 < _MIN_TEMPLATE_STD:
+            results[i] = MatchResult(**base, status="rejected", reason="box has no texture (flat grey template)")
+            continue
+        band = search_band(right, template, r0, c0, d_lo, d_hi, tol)
+        if band is None:
+            results[i] = MatchResult(
+                **base, status="undetermined",
+                reason=f"search window leaves the image (no disparity in [{d_lo}, {d_hi}] keeps it inside)",
+            )  # fmt: skip
+            continue
+        best, best_row = band.profile()
+        k = int(best.argmax())
+        score = float(best[k])
+        if score < threshold:
+            if band.clipped:
+                reason = (
+                    f"search window leaves the image (only disparities {band.d_lo}..{band.d_hi} visible) "
+                    f"and best NCC {score:.2f} there is below threshold {threshold:g}"
+                )
+                results[i] = MatchResult(**base, status="undetermined", reason=reason, ncc=score)
+            else:
+                reason = f"best NCC {score:.2f} below threshold {threshold:g}"
+                results[i] = MatchResult(**base, status="rejected", reason=reason, ncc=score)
+            continue
+        candidates.append(_Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k))
+
+    accepted: list[_Candidate] = []
+    for cand in sorted(candidates, key=lambda c: -c.score):
+        base = {"left_box": cand.box, "centre_left": box_centre(cand.box)}
+        allowed = _allowed(cand, accepted)
+        reason = "best NCC above threshold"
+        if not bool(allowed[cand.k]):
+            # Only true peaks: the shoulder of the forbidden peak, a pixel away, is no match.
+            masked = torch.where(allowed & _local_maxima(cand.best), cand.best, torch.full_like(cand.best, -math.inf))
+            k = int(masked.argmax())
+            if float(masked[k]) < threshold:
+                results[cand.index] = MatchResult(
+                    **base, status="rejected", ncc=cand.score,
+                    reason=f"violates ordering constraint (best NCC {cand.score:.2f} at disparity {cand.disparity} "
+                    "puts it on the wrong side of a cluster matched with a higher score)",
+                )  # fmt: skip
+                continue
+            cand.k = k
+            reason = "re-searched within the ordering constraint"
+        accepted.append(cand)
+        results[cand.index] = _matched(cand, base, reason, bool(stereo.subpixel))
+    return [results[i] for i in range(len(boxes_left))]
+
+
+def _matched(cand: _Candidate, base: dict[str, Any], reason: str, subpixel: bool) -> MatchResult:
+    """The matched record: sub-pixel disparity from the parabola on the best row."""
+    row = int(cand.best_row[cand.k])
+    k = refine_peak(cand.band.scores[row], cand.k) if subpixel else float(cand.k)
+    d = cand.band.d_lo + k
+    dy = cand.band.row_lo + row
+    x1, y1, x2, y2 = base["left_box"]
+    return MatchResult(
+        **base, status="matched", reason=reason, right_box=(x1 - d, y1 + dy, x2 - d, y2 + dy),
+        disparity=float(d), ncc=cand.score, row_offset=dy,
+    )  # fmt: skip
+
+
+def load_middlebury(folder: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a Middlebury 2003 quarter-size scene: ``im2`` (left), ``im6`` (right), ``disp2 / 4``.
+
+    Returns:
+        ``(left, right, gt)``: uint8 (H, W, 3) RGB views and float32 (H, W) disparity (px, 0 = unknown).
+    """
+    folder = Path(folder)
+    gt_path = folder / "disp2.pgm"
+    gt = cv2.imread(str(gt_path), cv2.IMREAD_UNCHANGED)
+    if gt is None:
+        raise DataError(f"no Middlebury ground truth at {gt_path}")
+    return read_image(folder / "im2.png"), read_image(folder / "im6.png"), gt.astype(np.float32) / 4.0
+
+
+def middlebury_template_check(
+    left: np.ndarray,
+    right: np.ndarray,
+    gt: np.ndarray,
+    template: int = 41,
+    n_points: int = 200,
+    max_disparity: int = 64,
+    min_std: float = 12.0,
+    seed: int = 0,
+    subpixel: bool = True,
+) -> dict[str, Any]:
+    """Real-image check of the NCC matcher: templates at textured points against ground truth.
+
+    ``n_points`` template centres are drawn (deterministically from ``seed``) among the pixels whose
+    template lies inside the left image, whose whole disparity range ``[0, max_disparity]`` lies
+    inside the right image, whose ground truth is known, and whose template's grey standard
+    deviation is at least ``min_std`` (0..255). Each template is matched along its row (no row
+    slack: the pairs are rectified) with :func:`~litchi_torch.stereo.ncc.search_band` and the
+    parabola refinement, and compared with the ground truth at its centre.
+
+    Args:
+        left, right: uint8 (H, W, 3) RGB rectified views. gt: (H, W) left disparity (px), 0 = unknown.
+        template: template side (px, odd). n_points: templates drawn. max_disparity: search range.
+        min_std: texture threshold (grey levels). seed: sampling seed. subpixel: refine the peak.
+
+    Returns:
+        ``{"points", "within_1px", "within_1px_share", "median_abs_error_px", "template",
+        "max_disparity", "min_std"}``.
+    """
+    if template % 2 != 1 or template < 3:
+        raise InputError(f"template side must be odd and >= 3, got {template}")
+    grey_l, grey_r = to_grey_tensor(left, "left image"), to_grey_tensor(right, "right image")
+    if grey_l.shape != grey_r.shape or tuple(gt.shape) != tuple(grey_l.shape[-2:]):
+        raise InputError("left, right and ground truth must have the same size")
+    half = template // 2
+    H, W = gt.shape
+    mean = cv2.boxFilter(left.mean(axis=2), cv2.CV_64F, (template, template), normalize=True)
+    sq = cv2.boxFilter(left.mean(axis=2) ** 2, cv2.CV_64F, (template, template), normalize=True)
+    std = np.sqrt(np.maximum(sq - mean**2, 0.0))
+    ys, xs = np.mgrid[0:H, 0:W]
+    ok = (ys >= half) & (ys < H - half) & (xs >= half + max_disparity) & (xs < W - half) & (gt > 0) & (std >= min_std)
+    cand = np.flatnonzero(ok)
+    if cand.size < n_points:
+        raise InputError(f"only {cand.size} textured points with ground truth; lower min_std or n_points")
+    picks = np.sort(np.random.default_rng(seed).choice(cand, size=n_points, replace=False))
+    errors = []
+    for p in picks:
+        y, x = divmod(int(p), W)
+        tpl = grey_l[0, 0, y - half : y + half + 1, x - half : x + half + 1]
+        band = search_band(grey_r, tpl, y - half, x - half, 0, max_disparity, 0)
+        assert band is not None and not band.clipped  # guaranteed by the candidate mask
+        scores = band.scores[0]
+        k = int(scores.argmax())
+        d = band.d_lo + (refine_peak(scores, k) if subpixel else k)
+        errors.append(abs(d - float(gt[y, x])))
+    err = np.asarray(errors)
+    within = int((err <= 1.0).sum())
+    return {
+        "points": int(n_points),
+        "within_1px": within,
+        "within_1px_share": within / n_points,
+        "median_abs_error_px": float(np.median(err)),
+        "template": template,
+        "max_disparity": max_disparity,
+        "min_std": min_std,
+    }

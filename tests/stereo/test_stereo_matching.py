@@ -1,0 +1,163 @@
+"""Cluster matching (section 2.5): disparities, threshold, window leaving the image, ordering, Middlebury."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from litchi_torch.config import StereoConfig, load_config
+from litchi_torch.errors import InputError
+from litchi_torch.stereo.matching import (
+    box_centre,
+    disparity_range_from_depth,
+    load_middlebury,
+    match_clusters,
+    middlebury_template_check,
+)
+
+CFG = StereoConfig()  # threshold 0.6, row tolerance 2, sub-pixel on
+
+
+def _texture(shape: tuple[int, int], seed: int, sigma: float = 1.5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = cv2.GaussianBlur(rng.random(shape).astype(np.float32), (0, 0), sigma)
+    return (t - t.min()) / (t.max() - t.min())
+
+
+def _scene(patches, size=(160, 320), seed=0):
+    """Left/right grey views: a background with its own disparity 0 and pasted patches with theirs.
+
+    patches: (x, y, w, h, disparity, seed) with (x, y) the top-left in the left view.
+    """
+    h, w = size
+    bg = _texture(size, 1000 + seed, sigma=3.0) * 0.3
+    left, right = bg.copy(), bg.copy()
+    for x, y, pw, ph, d, s in patches:
+        tex = _texture((ph, pw), s) * 0.7 + 0.3
+        left[y : y + ph, x : x + pw] = tex
+        right[y : y + ph, x - d : x - d + pw] = tex
+    return left, right
+
+
+def test_matches_pasted_clusters_with_their_disparities() -> None:
+    patches = [(120, 20, 40, 30, 37, 1), (200, 90, 50, 40, 64, 2), (260, 30, 30, 30, 20, 3)]
+    left, right = _scene(patches)
+    boxes = [(x, y, x + pw - 1, y + ph - 1) for x, y, pw, ph, _, _ in patches]
+    results = match_clusters(left, right, boxes, CFG, (10, 100))
+    for r, (x, y, pw, ph, d, _) in zip(results, patches):
+        assert r.status == "matched", r.reason
+        # Sub-pixel refinement of an integer shift: the pasted patch's edges bias the parabola a little.
+        assert r.disparity == pytest.approx(d, abs=0.15) and r.ncc > 0.99 and r.row_offset == 0
+        assert r.right_box == pytest.approx((x - r.disparity, y, x + pw - 1 - r.disparity, y + ph - 1))
+        assert r.centre_left == box_centre(boxes[results.index(r)])
+    json.dumps([r.to_dict() for r in results])  # JSON-ready
+
+
+def test_row_tolerance_finds_a_slightly_misaligned_match() -> None:
+    left, right = _scene([(150, 50, 40, 40, 30, 4)])
+    right = np.roll(right, 1, axis=0)  # rectification one row off
+    (r,) = match_clusters(left, right, [(150, 50, 189, 89)], CFG, (0, 80))
+    assert r.matched and r.row_offset == 1 and r.disparity == pytest.approx(30, abs=0.05)
+    (r,) = match_clusters(left, right, [(150, 50, 189, 89)], StereoConfig(row_tolerance_px=0), (0, 80))
+    assert r.matched and r.ncc < 0.99  # found on the wrong row only
+
+
+def test_below_threshold_is_rejected_with_reason() -> None:
+    left, _ = _scene([(150, 50, 40, 40, 30, 4)])
+    right = _texture(left.shape, 99)  # unrelated content
+    (r,) = match_clusters(left, right, [(150, 50, 189, 89)], CFG, (0, 80))
+    assert r.status == "rejected" and r.right_box is None and r.disparity is None
+    assert r.reason == f"best NCC {r.ncc:.2f} below threshold 0.6"
+
+
+def test_search_window_leaving_the_image_is_undetermined() -> None:
+    left, right = _scene([(30, 50, 40, 40, 25, 4)])
+    # d in [50, 80] would put the window at x < 0: nothing of the range is inside the right image.
+    (r,) = match_clusters(left, right, [(30, 50, 69, 89)], CFG, (50, 80))
+    assert r.status == "undetermined" and r.reason.startswith("search window leaves the image")
+    # A cluster whose match left the right view: the visible part of the range has no good score.
+    left2, right2 = _scene([(40, 50, 40, 40, 0, 4)], seed=1)[0], _texture((160, 320), 5)
+    (r,) = match_clusters(left2, right2, [(40, 50, 79, 89)], CFG, (10, 100))
+    assert r.status == "undetermined" and "only disparities 10..40 visible" in r.reason
+    # But a match inside the visible part of a clipped range is accepted.
+    (r,) = match_clusters(left, right, [(30, 50, 69, 89)], CFG, (10, 100))
+    assert r.matched and r.disparity == pytest.approx(25, abs=0.05)
+
+
+def test_ordering_constraint_re_search_and_rejection() -> None:
+    # A and B have the same texture; B's true match is slightly degraded, so B's best score is at
+    # A's match position, which would put B left of A in the right view.
+    tex = _texture((30, 30), 7) * 0.7 + 0.3
+    bg = _texture((120, 320), 8, sigma=3.0) * 0.3
+    left, right = bg.copy(), bg.copy()
+    left[40:70, 150:180] = tex  # A, d = 60 -> right x 90
+    left[40:70, 220:250] = tex  # B, d = 60 -> right x 160
+    right[40:70, 90:120] = tex
+    noisy = np.clip(tex + np.random.default_rng(0).normal(0, 0.05, tex.shape), 0, 1)
+    right[40:70, 160:190] = noisy
+    boxes = [(150, 40, 179, 69), (220, 40, 249, 69)]
+    a, b = match_clusters(left, right, boxes, CFG, (20, 140))
+    assert a.matched and a.disparity == pytest.approx(60, abs=0.05)
+    assert b.matched and b.reason == "re-searched within the ordering constraint"
+    assert b.disparity == pytest.approx(60, abs=0.3) and b.ncc < a.ncc
+    # Without B's true match, nothing keeps the order: B is rejected.
+    right[40:70, 160:190] = bg[40:70, 160:190]
+    a, b = match_clusters(left, right, boxes, CFG, (20, 140))
+    assert a.matched and b.status == "rejected" and b.reason.startswith("violates ordering constraint")
+    # Clusters on different rows do not constrain each other: B, moved down, takes its best score.
+    left2 = bg.copy()
+    left2[40:70, 150:180] = tex
+    left2[80:110, 220:250] = tex
+    right2 = bg.copy()
+    right2[40:70, 90:120] = tex
+    right2[80:110, 60:90] = tex  # B's match is left of A's: d = 160
+    a, b = match_clusters(left2, right2, [(150, 40, 179, 69), (220, 80, 249, 109)], CFG, (20, 170))
+    assert a.matched and b.matched and b.disparity == pytest.approx(160, abs=0.05)
+
+
+def test_flat_and_tiny_boxes_are_rejected() -> None:
+    left, right = _scene([(150, 50, 40, 40, 30, 4)])
+    left[10:40, 10:60] = 0.5
+    flat, tiny = match_clusters(left, right, [(10, 10, 59, 39), (150, 50, 151, 89)], CFG, (0, 80))
+    assert flat.status == "rejected" and "no texture" in flat.reason
+    assert tiny.status == "rejected" and "under 3 px" in tiny.reason
+
+
+def test_bad_input() -> None:
+    left, right = _scene([(150, 50, 40, 40, 30, 4)])
+    with pytest.raises(InputError, match="differ in size"):
+        match_clusters(left, right[:, :-4], [(150, 50, 189, 89)], CFG, (0, 80))
+    with pytest.raises(InputError, match="x1 <= x2"):
+        match_clusters(left, right, [(190, 50, 150, 89)], CFG, (0, 80))
+    with pytest.raises(InputError, match="outside"):
+        match_clusters(left, right, [(400, 50, 450, 89)], CFG, (0, 80))
+    with pytest.raises(InputError, match="disparity range"):
+        match_clusters(left, right, [(150, 50, 189, 89)], CFG, (80, 10))
+    with pytest.raises(InputError, match="grey"):
+        match_clusters(np.zeros((4, 5, 6)), right, [], CFG, (0, 80))
+    assert match_clusters(left, right, [], load_config(), (0, 80)) == []
+
+
+def test_disparity_range_from_depth() -> None:
+    # The paper's rig at 640x480: f = 6 mm / 3.75 um / 2 = 800 px, B = 200 mm.
+    assert disparity_range_from_depth(800.0, 200.0, 300.0, 2000.0) == (80, 534)
+    lo, hi = disparity_range_from_depth(1234.5, 120.0, 450.0, 1700.0)
+    assert lo == int(np.floor(1234.5 * 120 / 1700)) and hi == int(np.ceil(1234.5 * 120 / 450))
+    with pytest.raises(InputError):
+        disparity_range_from_depth(800.0, 200.0, 2000.0, 300.0)
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("scene", ["cones", "teddy"])
+def test_middlebury_41px_templates(shared_data, scene) -> None:
+    left, right, gt = load_middlebury(shared_data / "stereo" / f"middlebury2003_{scene}")
+    assert left.shape == (375, 450, 3) and gt.max() <= 55.0
+    res = middlebury_template_check(left, right, gt)
+    print(f"\nmiddlebury {scene}: {res['within_1px']}/{res['points']} = {res['within_1px_share']:.1%} of 41x41 "
+          f"templates within 1 px of the GT (median |error| {res['median_abs_error_px']:.2f} px)")  # fmt: skip
+    # 41x41 windows straddle depth edges and slanted surfaces in these scenes; see the report.
+    assert res["within_1px_share"] >= 0.5 and res["median_abs_error_px"] < 1.0
+    assert middlebury_template_check(left, right, gt) == res  # deterministic
