@@ -21,7 +21,7 @@ __all__ = ["block_mean", "window_mean", "cell_centre", "patch_cell_index", "grid
 
 def grid_size(height: int, width: int, stride: int) -> tuple[int, int]:
     """The ``(h, w)`` of the feature grid of an ``height x width`` image."""
-    return -(-height // stride), -(-width // stride)
+    return (height + stride - 1) // stride, (width + stride - 1) // stride
 
 
 def block_mean(x: torch.Tensor, stride: int) -> torch.Tensor:
@@ -36,9 +36,9 @@ def block_mean(x: torch.Tensor, stride: int) -> torch.Tensor:
     """
     if stride == 1:
         return x
-    ph, pw = (-x.shape[-2]) % stride, (-x.shape[-1]) % stride
-    if ph or pw:
-        x = F.pad(x, (0, pw, 0, ph), mode="replicate")
+    # Always pad (often by 0): a branch on the size would be frozen into an exported graph.
+    ph, pw = (stride - x.shape[-2] % stride) % stride, (stride - x.shape[-1] % stride) % stride
+    x = F.pad(x, (0, pw, 0, ph), mode="replicate")
     return F.avg_pool2d(x, stride, stride)
 
 
