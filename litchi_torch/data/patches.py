@@ -49,6 +49,7 @@ __all__ = [
     "build_patches",
     "square_crop_box",
     "crop_patch",
+    "context_crops",
     "CLUSTER_FRUIT_FRACTION",
     "CLUSTER_MIN_RED_SHARE",
     "RED_MIN_R_MINUS_B",
@@ -243,6 +244,36 @@ def crop_patch(image: np.ndarray, x0: int, y0: int, side: int, size: int) -> np.
         return np.ascontiguousarray(crop)
     interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
     return cv2.resize(crop, (size, size), interpolation=interp)
+
+
+def context_crops(patches: PatchSet, margin: int) -> np.ndarray:
+    """The patches again, each with ``margin`` px of its surroundings (at the patch's scale) on every side.
+
+    A texture feature of a patch's centre cell reads pixels beyond the patch (the large coarseness
+    windows); training on the bare 40x40 crop would give it features that whole images never show.
+    With this context, the extractor's value at the centre cell equals its whole-image map value
+    (see :meth:`~litchi_torch.features.extractor.FeatureExtractor.patch_features`). Pixels beyond the
+    image border repeat the edge, as the whole-image map does.
+
+    Returns:
+        ``uint8 (N, S + 2 margin, S + 2 margin, 3)``, in the order of ``patches``.
+    """
+    size = patches.patch_size
+    out = np.empty((len(patches), size + 2 * margin, size + 2 * margin, 3), np.uint8)
+    by_image: dict[str, list[int]] = {}
+    for i, src in enumerate(patches.sources):
+        by_image.setdefault(src.image, []).append(i)
+    for path, index in by_image.items():
+        image = read_image(path)
+        for i in index:
+            x1, y1, x2, _ = patches.sources[i].box
+            side = x2 - x1 + 1
+            m = int(round(margin * side / size))
+            big = cv2.copyMakeBorder(image[max(0, y1 - m) : y1 + side + m, max(0, x1 - m) : x1 + side + m],
+                                     max(0, m - y1), max(0, y1 + side + m - image.shape[0]),
+                                     max(0, m - x1), max(0, x1 + side + m - image.shape[1]), cv2.BORDER_REPLICATE)
+            out[i] = crop_patch(big, 0, 0, side + 2 * m, size + 2 * margin)
+    return out
 
 
 def _window_sums(integral: np.ndarray, x0: np.ndarray, y0: np.ndarray, side: np.ndarray | int) -> np.ndarray:

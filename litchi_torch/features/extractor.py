@@ -72,20 +72,36 @@ class FeatureExtractor(torch.nn.Module):
         self.mean.copy_(raw.mean(dim=0))
         self.std.copy_(raw.std(dim=0).clamp_min(1e-6))
 
-    def patch_features(self, patches: torch.Tensor, neighbourhood: bool = False, raw: bool = False) -> torch.Tensor:
+    @property
+    def context_px(self) -> int:
+        """Pixels beyond the window that a cell's features read: the largest coarseness scale 2^k,
+        rounded up to a multiple of the stride. A patch with this much context on every side gives
+        exactly its whole-image feature at its centre cell."""
+        reach = 2**self.cfg.coarseness_max_k
+        return -(-reach // self.stride) * self.stride
+
+    def patch_features(
+        self, patches: torch.Tensor, neighbourhood: bool = False, raw: bool = False, context: int = 0
+    ) -> torch.Tensor:
         """Features of ``window x window`` patches: the map's value at each patch's centre cell.
 
         Args:
-            patches: ``(N, 3, window, window)`` RGB in [0, 1].
+            patches: ``(N, 3, window + 2 context, window + 2 context)`` RGB in [0, 1].
             neighbourhood: return the 3x3 cells around the centre, ``(N, 10, 3, 3)`` (the BP net's
                 input, section 2.4.2), instead of the centre cell ``(N, 10)``.
             raw: skip the standardisation (to fit it).
+            context: px of surroundings around each patch, a multiple of the stride. With
+                :attr:`context_px` of it the result equals the whole-image map at the patch centre;
+                without, the texture near the patch border sees repeated edge pixels instead.
         """
+        side = self.window + 2 * context
+        if context % self.stride:
+            raise InputError(f"patch context ({context} px) must be a multiple of the stride ({self.stride})")
         check_image_tensor(patches, 3, min_size=self.window, name="patches")
-        if patches.shape[-1] != self.window or patches.shape[-2] != self.window:
-            raise InputError(f"patches must be {self.window}x{self.window} px, got {tuple(patches.shape[-2:])}")
+        if patches.shape[-1] != side or patches.shape[-2] != side:
+            raise InputError(f"patches must be {side}x{side} px ({self.window} + 2 x {context} context), got {tuple(patches.shape[-2:])}")
         maps = self.raw(patches) if raw else self(patches)
-        c = patch_cell_index(self.window, self.stride)
+        c = patch_cell_index(self.window, self.stride) + context // self.stride
         if not neighbourhood:
             return maps[:, :, c, c]
         if maps.shape[-1] < 3:

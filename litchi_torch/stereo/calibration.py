@@ -48,6 +48,7 @@ __all__ = [
     "detect_chessboard",
     "board_object_points",
     "rectification_q",
+    "calibration_from_rig",
     "CALIBRATION_FORMAT",
 ]
 
@@ -561,4 +562,34 @@ def calibrate_stereo(
         rms_left=float(rms_l), rms_right=float(rms_r), rms_stereo=float(rms),
         per_view_errors=errors, views_used=used, views_skipped=skipped,
         pattern=pattern, square_mm=float(square_mm), alpha=float(alpha),
+    )  # fmt: skip
+
+
+def calibration_from_rig(
+    K1: np.ndarray,
+    D1: np.ndarray,
+    K2: np.ndarray,
+    D2: np.ndarray,
+    R: np.ndarray,
+    T: np.ndarray,
+    image_size: tuple[int, int],
+    alpha: float = 0.0,
+) -> StereoCalibration:
+    """A rectified :class:`StereoCalibration` from known intrinsics and extrinsics (no boards).
+
+    For a rig whose parameters are known exactly (the synthetic renderer's ``calibration_true.yaml``)
+    or come from another tool. E and F follow from R, T and the intrinsics; rectification is the same
+    ``cv2.stereoRectify`` call as :func:`calibrate_stereo`'s. RMS errors are NaN (nothing was fitted).
+    """
+    k1, k2 = np.asarray(K1, np.float64).reshape(3, 3), np.asarray(K2, np.float64).reshape(3, 3)
+    d1, d2 = (np.pad(np.asarray(d, np.float64).ravel()[:5], (0, max(0, 5 - np.size(d)))) for d in (D1, D2))
+    r, t = np.asarray(R, np.float64).reshape(3, 3), np.asarray(T, np.float64).reshape(3)
+    size = (int(image_size[0]), int(image_size[1]))
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    e = tx @ r
+    f = np.linalg.inv(k2).T @ e @ np.linalg.inv(k1)
+    r1, r2, p1, p2, _, _, _ = cv2.stereoRectify(k1, d1, k2, d2, size, r, t.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha))
+    return StereoCalibration(
+        K1=k1, D1=d1, K2=k2, D2=d2, R=r, T=t, E=e, F=f / f[2, 2] if abs(f[2, 2]) > 1e-12 else f,
+        R1=r1, R2=r2, P1=p1, P2=p2, Q=rectification_q(p1, p2), image_size=size, alpha=float(alpha),
     )  # fmt: skip

@@ -212,3 +212,24 @@ def test_real_sets_give_balanced_patches(shared_data):
                     mask = boxes_to_mask(s.fruit_boxes if s.fruit_boxes is not None else s.cluster_boxes, h, w)
                 x1, y1, x2, y2 = src.box
                 assert mask[y1 : y2 + 1, x1 : x2 + 1].mean() <= cfg.training.background_max_overlap + 1e-9
+
+
+def test_context_crops_hold_the_patch_at_their_centre(tmp_path) -> None:
+    """A context crop is the patch plus its surroundings: its centre, resized, is the patch itself."""
+    import cv2
+
+    from litchi_torch.data.patches import PatchSet, PatchSource, context_crops
+    from litchi_torch.io import write_image
+
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    write_image(tmp_path / "im.png", image)
+    sources = (PatchSource(str(tmp_path / "im.png"), (40, 30, 79, 69), "background"),  # side 40: no resize
+               PatchSource(str(tmp_path / "im.png"), (0, 0, 39, 39), "background"))  # at the corner: edge repeated
+    patches = PatchSet(np.stack([image[30:70, 40:80], image[0:40, 0:40]]), np.array([0, 0]), sources)
+    crops = context_crops(patches, 8)
+    assert crops.shape == (2, 56, 56, 3)
+    np.testing.assert_array_equal(crops[0], image[22:78, 32:88])
+    np.testing.assert_array_equal(crops[1, 8:48, 8:48], image[0:40, 0:40])
+    np.testing.assert_array_equal(crops[1, 0, 8:48], image[0, 0:40])  # replicated top edge
+    assert cv2.absdiff(crops[1, 8:48, 8:48], patches.images[1]).max() == 0

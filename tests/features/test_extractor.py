@@ -108,3 +108,19 @@ def test_bad_input(bad: torch.Tensor, message: str) -> None:
 def test_patch_size_must_match_window() -> None:
     with pytest.raises(InputError, match="40x40"):
         FeatureExtractor(FeatureConfig()).patch_features(torch.rand(2, 3, 48, 48))
+
+
+def test_patch_with_context_gives_exactly_the_whole_image_feature() -> None:
+    """With `context_px` of surroundings, a training patch's feature is the whole-image map value."""
+    fx = FeatureExtractor(FeatureConfig())
+    m = fx.context_px
+    assert m == 32 and m % fx.stride == 0
+    rgb = _image(160, 200, seed=7)
+    whole = fx.raw(rgb)
+    for y0, x0 in [(40, 48), (36, 100)]:  # core patch top-left corners, multiples of the stride
+        crop = rgb[:, :, y0 - m : y0 + 40 + m, x0 - m : x0 + 40 + m]
+        got = fx.patch_features(crop, raw=True, context=m)[0]
+        i, j = y0 // 4 + 4, x0 // 4 + 4
+        torch.testing.assert_close(got, whole[0, :, i, j], atol=1e-4, rtol=1e-4)
+    with pytest.raises(InputError, match="multiple of the stride"):
+        fx.patch_features(crop, context=3)

@@ -1,0 +1,91 @@
+"""``litchi bench``: time the pipeline's stages in torch and onnxruntime, 1 and 2 threads.
+
+Medians after warm-up; thread counts are set explicitly (``torch.set_num_threads``, onnxruntime
+``intra_op_num_threads``). One thread is the embedded figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+from pathlib import Path
+
+from ..errors import InputError
+
+HELP = "time the pipeline's stages in torch and onnxruntime"
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 640x480, got '{text}'") from None
+    if w < 40 or h < 40:
+        raise argparse.ArgumentTypeError(f"size must be at least 40x40, got '{text}'")
+    return w, h
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("stage", choices=["features", "pipeline"], help="what to time")
+    parser.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (default 640x480)")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
+    parser.add_argument("--repeat", type=int, default=20, help="timed runs per figure (default 20)")
+    parser.add_argument("--model", type=Path, help="model bundle (pipeline stage; default: train a small one)")
+    parser.add_argument("--config", type=Path, help="configuration YAML (default configs/paper.yaml)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
+
+
+def bench_features(size: tuple[int, int], threads: list[int], repeat: int, config: Path | None = None) -> dict:
+    """Time the feature extractor at ``size`` (W, H): torch and onnxruntime per thread count.
+
+    The reference row is the same extractor at stride 1 (every feature at full resolution), timed
+    in torch with the same threads.
+    """
+    import numpy as np
+    import torch
+
+    from ..config import load_config
+    from ..evaluation.bench import median_ms
+    from ..export import export_onnx
+    from ..features.extractor import FeatureExtractor
+    from ..runtime.session import make_session
+
+    cfg = load_config(config).features
+    w, h = size
+    rgb = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+    fx = FeatureExtractor(cfg).eval()
+    full = FeatureExtractor(dataclasses.replace(cfg, stride=1)).eval()
+    with tempfile.TemporaryDirectory() as tmp:
+        model = export_onnx(fx, rgb, Path(tmp) / "features.onnx", output_names=["features"], min_size=cfg.window)
+    rows = []
+    for t in threads:
+        torch.set_num_threads(t)
+        sess = make_session(model, threads=t)
+        x = rgb.numpy()
+        with torch.inference_mode():
+            rows.append({"engine": "torch", "stride": cfg.stride, "threads": t, "ms": median_ms(lambda: fx(rgb), repeat=repeat)})
+            rows.append({"engine": "torch (reference: stride 1)", "stride": 1, "threads": t, "ms": median_ms(lambda: full(rgb), warmup=1, repeat=max(3, repeat // 5))})
+        rows.append({"engine": "onnxruntime", "stride": cfg.stride, "threads": t, "ms": median_ms(lambda: sess.run(None, {"rgb": x}), repeat=repeat)})
+    np.testing.assert_allclose(sess.run(None, {"rgb": rgb.numpy()})[0], fx(rgb).detach().numpy(), atol=1e-3)
+    return {"stage": "features", "size": f"{w}x{h}", "window": cfg.window, "rows": rows}
+
+
+def _table(result: dict) -> str:
+    lines = [f"{result['stage']} at {result['size']}", "", "| engine | stride | threads | median ms |", "|---|---|---|---|"]
+    lines += [f"| {r['engine']} | {r['stride']} | {r['threads']} | {r['ms']:.2f} |" for r in result["rows"]]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if any(t < 1 for t in args.threads) or args.repeat < 1:
+        raise InputError("--threads and --repeat must be positive integers")
+    if args.stage == "features":
+        result = bench_features(args.size, args.threads, args.repeat, args.config)
+    else:
+        from ..evaluation.pipeline_bench import bench_pipeline
+
+        result = bench_pipeline(args.size, args.threads, args.repeat, args.model, args.config)
+    print(json.dumps(result, indent=2) if args.json else _table(result))
+    return 0

@@ -1,0 +1,98 @@
+"""``litchi demo``: the whole project on data it makes itself (no download, no real data needed).
+
+1. renders synthetic stereo orchard scenes with exact truth (training split, seed 1);
+2. trains a model bundle on them (patches, the four classifiers, the learned fusion);
+3. renders a held-out stereo pair (seed 1000), rectifies it, recognises and clusters the fruit,
+   matches each cluster in the right view and triangulates it;
+4. prints each cluster's position beside the truth and writes overlay pictures and the ten feature
+   maps of the left view.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "render a synthetic stereo scene, train, detect, match and report (no data needed)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="work folder (default runs/demo)")
+    parser.add_argument("--train-scenes", type=int, default=12, help="synthetic training scenes (default 12)")
+    parser.add_argument("--condition", default="SFP", help="condition of the held-out pair (SFP SFN SBP SBN CP CN)")
+    parser.add_argument("--seed", type=int, default=1000, help="seed of the held-out pair (default 1000)")
+
+
+def feature_picture(left, cfg) -> "object":
+    """The ten feature maps of an image as one labelled picture (uint8 RGB), each map min-max scaled."""
+    import cv2
+    import numpy as np
+    import torch
+
+    from ..features.extractor import FeatureExtractor
+    from ..features.names import FEATURE_NAMES
+
+    fx = FeatureExtractor(cfg.features)
+    with torch.no_grad():
+        maps = fx.raw(torch.from_numpy(left).permute(2, 0, 1)[None].float() / 255)[0].numpy()
+    tiles = []
+    for name, m in zip(FEATURE_NAMES, maps):
+        lo, hi = np.percentile(m, [1, 99])
+        grey = (np.clip((m - lo) / max(hi - lo, 1e-9), 0, 1) * 255).astype(np.uint8)
+        tile = cv2.applyColorMap(cv2.resize(grey, (320, 240), interpolation=cv2.INTER_NEAREST), cv2.COLORMAP_VIRIDIS)[..., ::-1].copy()
+        cv2.putText(tile, name, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(tile)
+    rows = [np.concatenate(tiles[i : i + 5], axis=1) for i in (0, 5)]
+    return np.concatenate(rows, axis=0)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..config import load_config
+    from ..data.datasets import load_dataset
+    from ..data.synthetic import write_dataset
+    from ..errors import InputError
+    from ..io import read_image, read_json, write_image, write_json
+    from ..model import save_bundle
+    from ..pipeline import StereoLocator, load_calibration, location_to_dict
+    from ..results import document
+    from ..training import train_model
+    from ..viz import draw_location
+
+    if args.train_scenes < 2:
+        raise InputError("--train-scenes must be at least 2")
+    cfg = load_config()
+    out = args.out
+    print(f"[demo] rendering {args.train_scenes} synthetic training scenes into {out / 'train'} ...")
+    write_dataset(out / "train", args.train_scenes, seed=1, cfg=cfg)
+    print(f"[demo] rendering the held-out stereo pair (seed {args.seed}, {args.condition}) into {out / 'test'} ...")
+    write_dataset(out / "test", 1, seed=args.seed, condition=args.condition, cfg=cfg)
+    print("[demo] training ...")
+    result = train_model(load_dataset(str(out / "train")), cfg, progress=True, data_names=[str(out / "train")])
+    bundle = save_bundle(result.net, out / "bundle", result.report)
+    scene = out / "test" / "scenes" / "0000"
+    left, right = read_image(scene / "left.png"), read_image(scene / "right.png")
+    locator = StereoLocator(bundle, load_calibration(out / "test" / "calibration_true.yaml"))
+    locator.locate(left, right)  # warm-up: the first run pays for onnxruntime's set-up
+    loc = locator.locate(left, right, keep_images=True)
+    write_json(out / "result.json", document("locate", pairs=[location_to_dict(scene / "left.png", scene / "right.png", loc)]))
+    write_image(out / "locate.png", draw_location(loc))
+    write_image(out / "features.png", feature_picture(left, cfg))
+    truth = read_json(scene / "truth.json")
+    centres = np.array([cl["centre_mm"] for cl in truth["clusters"]]).reshape(-1, 3)
+    print(f"\n[demo] {len(truth['clusters'])} true clusters, {len(loc.recognition.clusters)} found:")
+    for k, (cl, m) in enumerate(zip(loc.recognition.clusters, loc.matches)):
+        if m.xyz_mm is None:
+            print(f"  cluster {k} ({cl.category}): {m.status} ({m.reason})")
+            continue
+        nearest = centres[np.argmin(np.linalg.norm(centres - np.array(m.xyz_mm), axis=1))]
+        err = np.array(m.xyz_mm) - nearest
+        print(
+            f"  cluster {k} ({cl.category}, {len(cl.members)} fruit): X {m.xyz_mm[0]:7.1f}  Y {m.xyz_mm[1]:7.1f}  Z {m.xyz_mm[2]:7.1f} mm"
+            f"   truth Z {nearest[2]:7.1f} mm, |error| {np.linalg.norm(err):5.1f} mm"
+        )
+    t = loc.timing_ms
+    print(f"\n[demo] stereo pair in {t['total']:.1f} ms (rectify {t['rectify']:.1f}, graph {t['graph']:.1f}, post-processing {t['postprocess']:.1f}, matching {t['match']:.1f})")
+    print(f"[demo] wrote {out / 'result.json'}, {out / 'locate.png'}, {out / 'features.png'} and the bundle {bundle}")
+    return 0

@@ -1,0 +1,58 @@
+"""``litchi eval``: the paper's Table 1 (and, with ``--stereo``, Table 2) on datasets."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+HELP = "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
+    parser.add_argument("--data", nargs="+", required=True, metavar="DATASET", help="datasets, as for `litchi train`")
+    parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
+    parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
+    parser.add_argument("--circle-method", choices=["distance", "hough"], help="circle detector (default: the bundle's)")
+    parser.add_argument("--stereo", action="store_true", help="also Table 2: matching and depth on synthetic stereo scenes")
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    parser.add_argument("--out", type=Path, help="write the tables as JSON here")
+    parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _fmt(m: dict) -> str:
+    return f"P {m['precision']:.3f}  R {m['recall']:.3f}  F1 {m['f1']:.3f}  AP50 {m['ap']:.3f}  (TP {m['tp']}, FP {m['fp']}, FN {m['fn']})"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..evaluation.recognition_eval import evaluate_recognition
+    from ..io import write_json
+    from ..runtime.recognizer import Recognizer
+    from .train import load_samples
+
+    recognizer = Recognizer(args.model, args.threads, args.fusion, args.fruit_diameter, args.circle_method)
+    samples = load_samples(args.data, args.lenient)
+    progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    result = {"data": args.data, "recognition": evaluate_recognition(recognizer, samples, progress)}
+    rec = result["recognition"]
+    if "table1_markdown" in rec:
+        print("Table 1 (recognition, in clusters):\n")
+        print(rec["table1_markdown"])
+    if "clusters" in rec:
+        print(f"\nclusters at IoU 0.5: {_fmt(rec['clusters'])}")
+        for cond, m in rec.get("clusters_per_condition", {}).items():
+            print(f"  {cond}: {_fmt(m)}")
+    if "fruit" in rec:
+        print(f"fruit at IoU 0.5:    {_fmt(rec['fruit'])}")
+    print(f"mean time per image: " + ", ".join(f"{k} {v:.1f} ms" for k, v in rec["mean_ms"].items()))
+    if args.stereo:
+        from ..evaluation.stereo_eval import evaluate_stereo, table2_markdown
+
+        result["stereo"] = evaluate_stereo(recognizer, samples, progress)
+        print("\nTable 2 (matching):\n")
+        print(table2_markdown(result["stereo"]))
+    if args.out:
+        write_json(args.out, result)
+    return 0

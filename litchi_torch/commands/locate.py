@@ -1,0 +1,43 @@
+"""``litchi locate``: the whole pipeline on a raw stereo pair: clusters with 3-D positions in mm."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "the whole pipeline on a stereo pair: clusters with 3-D positions in mm"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("left", type=Path, help="left image (raw, as the camera gave it)")
+    parser.add_argument("right", type=Path, help="right image")
+    parser.add_argument("--calib", type=Path, required=True, help="calibration YAML from `litchi calibrate`")
+    parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
+    parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
+    parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    parser.add_argument("--out", type=Path, required=True, help="results JSON to write")
+    parser.add_argument("--viz", type=Path, help="folder for the overlay picture of both views")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import InputError
+    from ..io import read_image, write_image, write_json
+    from ..pipeline import StereoLocator, load_calibration, location_to_dict
+    from ..results import document
+
+    if args.threads < 1:
+        raise InputError("--threads must be at least 1")
+    locator = StereoLocator(args.model, load_calibration(args.calib), args.threads, args.fusion, args.fruit_diameter)
+    left, right = read_image(args.left), read_image(args.right)
+    loc = locator.locate(left, right, keep_images=args.viz is not None)
+    write_json(args.out, document("locate", pairs=[location_to_dict(args.left, args.right, loc)]))
+    if args.viz:
+        from ..viz import draw_location
+
+        write_image(args.viz / f"{args.left.stem}_locate.png", draw_location(loc))
+    for k, (cl, m) in enumerate(zip(loc.recognition.clusters, loc.matches)):
+        where = f"X {m.xyz_mm[0]:.0f} Y {m.xyz_mm[1]:.0f} Z {m.xyz_mm[2]:.0f} mm" if m.xyz_mm else m.reason
+        print(f"cluster {k} ({cl.category}, {len(cl.members)} fruit): {m.status}: {where}")
+    print(f"{len(loc.matches)} clusters in {loc.timing_ms['total']:.0f} ms")
+    return 0

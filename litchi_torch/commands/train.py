@@ -1,0 +1,78 @@
+"""``litchi train``: patches, standardisation, the four classifiers, the fusion -> a model bundle."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+HELP = "build patches, fit the four classifiers and the fusion, write a model bundle"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, help="configuration YAML (default configs/paper.yaml)")
+    parser.add_argument(
+        "--data",
+        nargs="+",
+        required=True,
+        metavar="DATASET",
+        help="datasets: registered names (hope_diamond, yisama_lychee, gr1nc_canopy, ...), NAME:SPLIT, "
+        "synthetic:DIR, or paths (a synthetic folder, a COCO file, a YOLO or VOC folder)",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="the model bundle folder to write")
+    parser.add_argument("--seed", type=int, help="override training.seed")
+    parser.add_argument("--finetune-epochs", type=int, help="override training.finetune_epochs (end-to-end fine-tuning)")
+    parser.add_argument("--save-patches", action="store_true", help="also write the patch set into BUNDLE/patches")
+    parser.add_argument("--lenient", action="store_true", help="warn about and skip malformed annotations and images")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def load_samples(names: list[str], lenient: bool) -> list:
+    """Samples of every ``NAME[:SPLIT]`` / path given on the command line."""
+    from ..data.datasets import DATASETS, load_dataset
+
+    samples = []
+    for name in names:
+        base, _, split = name.partition(":")
+        if base in DATASETS and split:
+            samples += load_dataset(base, split, lenient=lenient)
+        else:
+            samples += load_dataset(name, lenient=lenient)
+    return samples
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..config import load_config
+    from ..errors import InputError
+    from ..io import write_json
+    from ..model import save_bundle
+    from ..training import train_model
+
+    overrides: dict = {"training": {}}
+    if args.seed is not None:
+        overrides["training"]["seed"] = args.seed
+    if args.finetune_epochs is not None:
+        if args.finetune_epochs < 0:
+            raise InputError("--finetune-epochs must be 0 or more")
+        overrides["training"]["finetune_epochs"] = args.finetune_epochs
+    cfg = load_config(args.config, overrides)
+    samples = load_samples(args.data, args.lenient)
+    result = train_model(samples, cfg, progress=not args.quiet, lenient=args.lenient, data_names=args.data)
+    save_bundle(result.net, args.out, result.report)
+    write_json(args.out / "training_report.json", result.report)
+    if args.save_patches:
+        result.patches.save(args.out / "patches")
+    if not args.quiet:
+        print(_summary(result.report))
+        print(f"model bundle written to {args.out}")
+    return 0
+
+
+def _summary(report: dict) -> str:
+    rows = report.get("heldout_patches", {})
+    lines = ["held-out patches:", "| model | accuracy | precision | recall | F1 |", "|---|---|---|---|---|"]
+    lines += [f"| {k} | {v['accuracy']:.3f} | {v['precision']:.3f} | {v['recall']:.3f} | {v['f1']:.3f} |" for k, v in rows.items()]
+    for key in ("heldout_tiles_patch_training", "heldout_tiles_finetuned"):
+        if key in report:
+            lines.append(f"{key}: " + json.dumps({k: round(v['f1'], 3) for k, v in report[key].items()}) + " (pixel F1)")
+    return "\n".join(lines)

@@ -1,0 +1,119 @@
+"""The recognition graph (features, four classifiers, fusion) and its model bundle on disk.
+
+:class:`LitchiNet` is the one differentiable graph from RGB pixels to fruit probability maps that
+training fits, fine-tuning updates end to end and :func:`save_bundle` exports to ONNX for the
+torch-free runtime (:mod:`litchi_torch.runtime`).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from .bundle import GRAPH, STATE, Manifest, read_manifest, write_manifest
+from .classifiers import ClassifierBank
+from .classifiers.fusion import LearnedFusion
+from .config import Config, config_from_dict, config_to_dict
+from .errors import BundleError
+from .export import export_onnx
+from .features.extractor import FeatureExtractor
+from .features.names import FEATURE_NAMES
+
+__all__ = ["LitchiNet", "save_bundle", "load_model"]
+
+
+class LitchiNet(nn.Module):
+    """RGB ``(B, 3, H, W)`` in [0, 1] -> ``probs (B, 4, h, w)``, ``fused (B, 1, h, w)``.
+
+    ``probs`` are the four classifiers' fruit probabilities (bayes, knn, bp, svm) on the feature
+    grid; ``fused`` is the learned fusion's map, or the OR (maximum) of the four while no learned
+    fusion has been fitted.
+    """
+
+    def __init__(self, cfg: Config, extractor: FeatureExtractor, bank: ClassifierBank, fusion: LearnedFusion | None) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.extractor = extractor
+        self.bank = bank
+        self.fusion = fusion
+
+    def forward(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        probs = self.bank(self.extractor(rgb))
+        fused = self.fusion(probs) if self.fusion is not None else probs.amax(dim=1, keepdim=True)
+        return probs, fused
+
+    def finetune_parameters(self) -> list[nn.Parameter]:
+        """What end-to-end fine-tuning updates: the BP net, the SVM and the learned fusion."""
+        params = self.bank.finetune_parameters()
+        if self.fusion is not None:
+            params += self.fusion.finetune_parameters()
+        return params
+
+    def state_payload(self) -> dict[str, Any]:
+        return {
+            "config": config_to_dict(self.cfg),
+            "extractor": {k: v.detach().clone() for k, v in self.extractor.state_dict().items()},
+            "bank": self.bank.to_payload(),
+            "fusion": None if self.fusion is None else self.fusion.to_payload(),
+        }
+
+    @classmethod
+    def from_payload(cls, payload: dict[str, Any], where: str) -> LitchiNet:
+        try:
+            cfg = config_from_dict(payload["config"], where)
+            extractor = FeatureExtractor(cfg.features)
+            extractor.load_state_dict(payload["extractor"])
+            bank = ClassifierBank.from_payload(payload["bank"], f"{where}[bank]")
+            fusion = None if payload["fusion"] is None else LearnedFusion.from_payload(payload["fusion"], f"{where}[fusion]")
+        except (KeyError, TypeError, RuntimeError) as exc:
+            raise BundleError(f"{where}: damaged model state ({exc}); retrain the bundle") from None
+        return cls(cfg, extractor, bank, fusion).eval()
+
+
+def save_bundle(net: LitchiNet, out: str | Path, training: dict[str, Any], example_size: tuple[int, int] = (160, 120)) -> Path:
+    """Write a model bundle folder (see :mod:`litchi_torch.bundle`), replacing ``out`` atomically.
+
+    The bundle is built in a temporary folder beside ``out`` and moved into place only when every
+    file is written, so an interrupted run leaves the previous bundle (or nothing) behind.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        net = net.eval()
+        w, h = example_size
+        example = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+        export_onnx(net, example, tmp / GRAPH, output_names=["probs", "fused"], min_size=net.cfg.features.window)
+        torch.save(net.state_payload(), tmp / STATE)
+        write_manifest(tmp, Manifest(config=net.cfg, feature_names=list(FEATURE_NAMES), training=training))
+        if out.exists():
+            old = out.with_name(f".{out.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def load_model(bundle: str | Path) -> tuple[LitchiNet, Manifest]:
+    """The torch graph and manifest of a bundle (for research, fine-tuning and evaluation in torch)."""
+    manifest = read_manifest(bundle, FEATURE_NAMES)
+    path = Path(bundle) / STATE
+    if not path.is_file():
+        raise BundleError(f"{bundle}: {STATE} is missing (the torch state); retrain the bundle")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a truncated or foreign file
+        raise BundleError(f"{path}: cannot read the model state ({type(exc).__name__}); retrain the bundle") from None
+    return LitchiNet.from_payload(payload, str(path)), manifest

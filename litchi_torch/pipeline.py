@@ -1,0 +1,161 @@
+"""The whole pipeline on a stereo pair: rectify, resize, recognise, match, triangulate (sections 2.2-2.5).
+
+::
+
+    left, right (raw) --cv2.remap--> rectified --resize to the working size--> recognise (left, ONNX)
+        --> cluster boxes --NCC along the rows of the right view--> disparity --Q--> X, Y, Z (mm)
+
+Recognition runs the exported graph in onnxruntime; matching is the NCC convolution of
+:mod:`litchi_torch.stereo.ncc` (torch). Rectification uses OpenCV's ``remap`` with the calibration's
+maps, the reference that the kornia :class:`~litchi_torch.stereo.rectify.Rectifier` is tested against.
+
+Depth of a cluster: NCC aligns the visible, front surfaces of the fruit, which lie about one fruit
+radius in front of the fruit centres; ``stereo.surface_to_centre_mm`` (half a litchi's diameter)
+is added to the triangulated Z so that ``xyz_mm`` is the centre of the cluster, what the arm aims at.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .errors import CalibrationError, InputError
+from .io import check_rgb_uint8, read_yaml
+from .runtime.recognizer import Recognition, Recognizer
+from .stereo.calibration import CALIBRATION_FORMAT, StereoCalibration, calibration_from_rig
+
+__all__ = ["StereoLocation", "StereoLocator", "load_calibration", "location_to_dict"]
+
+
+def load_calibration(path: str | Path) -> StereoCalibration:
+    """A calibration from ``litchi calibrate`` or a known rig (``K1 D1 K2 D2 R T image_size``, as the
+    synthetic renderer's ``calibration_true.yaml``).
+
+    Raises:
+        CalibrationError: the file is missing, not YAML, or holds neither form.
+    """
+    try:
+        data = read_yaml(path)
+    except Exception as exc:  # DataError from io, with file and line
+        raise CalibrationError(str(exc)) from None
+    if isinstance(data, dict) and data.get("format") == CALIBRATION_FORMAT:
+        return StereoCalibration.load(path)
+    keys = ("K1", "D1", "K2", "D2", "R", "T", "image_size")
+    if isinstance(data, dict) and all(k in data for k in keys):
+        try:
+            return calibration_from_rig(*(data[k] for k in keys))
+        except (ValueError, TypeError, cv2.error) as exc:
+            raise CalibrationError(f"{path}: malformed rig ({exc})") from None
+    raise CalibrationError(f"{path} is not a calibration: run `litchi calibrate ... --out {path}` first")
+
+
+@dataclass
+class StereoLocation:
+    """A located stereo pair. Boxes of ``recognition`` and ``matches`` are in the rectified left
+    view at the working size; ``scale`` maps rectified input px to it."""
+
+    recognition: Recognition
+    matches: list  # list[MatchResult], one per cluster of recognition.clusters
+    scale: float
+    working_calibration: StereoCalibration
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    rectified: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+
+class StereoLocator:
+    """Clusters with 3-D positions from raw stereo pairs.
+
+    Args:
+        bundle: the model bundle folder.
+        calibration: the rig (:func:`load_calibration`).
+        threads: onnxruntime threads; fusion / fruit_diameter_px / circle_method: as :class:`Recognizer`.
+    """
+
+    def __init__(
+        self,
+        bundle: str | Path,
+        calibration: StereoCalibration,
+        threads: int = 1,
+        fusion: str | None = None,
+        fruit_diameter_px: float | None = None,
+        circle_method: str | None = None,
+    ) -> None:
+        self.recognizer = Recognizer(bundle, threads, fusion, fruit_diameter_px, circle_method)
+        self.cfg = self.recognizer.cfg
+        self.calibration = calibration
+        lx, ly, rx, ry = calibration.rectification_maps()
+        self._maps = ((lx, ly), (rx, ry))
+        w, h = calibration.image_size
+        ic = self.cfg.image
+        self.scale = min(ic.working_width / w, ic.working_height / h)
+        self.working_size = (round(w * self.scale), round(h * self.scale))
+        self.working_calibration = calibration.for_size(*self.working_size)
+
+    def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rectified views at the working size (uint8 RGB)."""
+        check_rgb_uint8(left, "left image"), check_rgb_uint8(right, "right image")
+        if left.shape != right.shape:
+            raise InputError(
+                f"left and right images differ in size: {left.shape[1]}x{left.shape[0]} vs {right.shape[1]}x{right.shape[0]} px"
+            )
+        self.calibration.check_image_size(left.shape[1], left.shape[0])
+        out = []
+        for image, (mx, my) in zip((left, right), self._maps):
+            rect = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+            if rect.shape[1::-1] != self.working_size:
+                rect = cv2.resize(rect, self.working_size, interpolation=cv2.INTER_AREA)
+            out.append(rect)
+        return out[0], out[1]
+
+    def locate(self, left: np.ndarray, right: np.ndarray, keep_images: bool = False) -> StereoLocation:
+        """Recognise, match and triangulate the clusters of one raw stereo pair."""
+        from .stereo.matching import disparity_range_from_depth, match_clusters
+        from .stereo.triangulate import triangulate_matches
+
+        t0 = time.perf_counter()
+        rl, rr = self.rectify(left, right)
+        t1 = time.perf_counter()
+        rec = self.recognizer.recognise(rl)
+        t2 = time.perf_counter()
+        sc, work = self.cfg.stereo, self.working_calibration
+        d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
+        matches = match_clusters(rl, rr, [cl.box for cl in rec.clusters], self.cfg, d_range)
+        matches = [
+            dataclasses.replace(m, xyz_mm=(m.xyz_mm[0], m.xyz_mm[1], m.xyz_mm[2] + sc.surface_to_centre_mm))
+            if m.xyz_mm is not None else m
+            for m in triangulate_matches(matches, work.Q)
+        ]  # fmt: skip
+        t3 = time.perf_counter()
+        timing = {"rectify": (t1 - t0) * 1e3, **rec.timing_ms, "match": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+        return StereoLocation(rec, matches, self.scale, work, timing, (rl, rr) if keep_images else None)
+
+
+def location_to_dict(left: str | Path, right: str | Path, loc: StereoLocation) -> dict[str, Any]:
+    """The ``pairs`` record of the results schema (see :mod:`litchi_torch.results`)."""
+    from .results import recognition_to_dict
+
+    image = recognition_to_dict(left, loc.recognition)
+    image["frame"] = "rectified left view, resized by rectified_scale"
+    s = loc.scale
+    matches = []
+    for k, m in enumerate(loc.matches):
+        d = m.to_dict()
+        matches.append(
+            {
+                "cluster": k,
+                "status": m.status,
+                "reason": m.reason,
+                "box_left_rectified": [round(v / s, 2) for v in m.left_box],
+                "box_right_rectified": None if m.right_box is None else [round(v / s, 2) for v in m.right_box],
+                "disparity_px": None if m.disparity is None else round(m.disparity / s, 3),
+                "ncc": None if m.ncc is None else round(m.ncc, 4),
+                "xyz_mm": None if d["xyz_mm"] is None else [round(v, 1) for v in d["xyz_mm"]],
+            }
+        )
+    return {"left_rectified": image, "right": str(right), "rectified_scale": round(s, 5), "matches": matches, "timing_ms": {k: round(v, 2) for k, v in loc.timing_ms.items()}}

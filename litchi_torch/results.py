@@ -1,0 +1,75 @@
+"""The one results schema of every command and of the Python API (versioned, torch-free).
+
+A results document::
+
+    {"schema": "litchi_torch.results", "version": 1, "command": "detect" | "locate",
+     "images": [IMAGE, ...]                       # detect
+     "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
+
+    IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned",
+             "scale": working px per input px,
+             "fruit": [{"id", "x", "y", "r", "box": [x1, y1, x2, y2], "score", "classifiers": [names]}],
+             "clusters": [{"id", "category": "A" | "B" | "C", "box", "centre": [x, y], "members": [fruit ids]}],
+             "per_classifier": {name: [{"x", "y", "r", "score"}]}, "timing_ms": {...}}
+    MATCH = {"cluster": id, "status": "matched" | "undetermined" | "rejected", "reason": str,
+             "box_right": [x1, y1, x2, y2] | null, "disparity_px": d | null, "ncc": s | null,
+             "xyz_mm": [X, Y, Z] | null, "box_left_rectified": [...], "box_right_rectified": [...] | null}
+
+Coordinates are pixels of the image the user passed in (x right, y down, origin at the top-left
+pixel centre); fields in the rectified frame say so in their name. Millimetres are in the left
+rectified camera frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .runtime.recognizer import Recognition
+
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
+
+SCHEMA = "litchi_torch.results"
+SCHEMA_VERSION = 1
+
+
+def _r(v: float, nd: int = 2) -> float:
+    return round(float(v), nd)
+
+
+def recognition_to_dict(image: str | Path, rec: Recognition) -> dict[str, Any]:
+    """The ``IMAGE`` record of one recognition."""
+    w, h = rec.image_size
+    return {
+        "image": str(image),
+        "width": w,
+        "height": h,
+        "fusion": rec.fusion,
+        "scale": _r(rec.scale, 5),
+        "fruit": [
+            {
+                "id": i,
+                "x": _r(c.x),
+                "y": _r(c.y),
+                "r": _r(c.r),
+                "box": [_r(v) for v in (max(0.0, c.x - c.r), max(0.0, c.y - c.r), min(w - 1.0, c.x + c.r), min(h - 1.0, c.y + c.r))],
+                "score": _r(c.score, 3),
+                "classifiers": sorted(c.sources),
+            }
+            for i, c in enumerate(rec.fruit)
+        ],
+        "clusters": [
+            {"id": k, "category": cl.category, "box": [_r(v) for v in cl.box], "centre": [_r(v) for v in cl.centre], "members": list(cl.members)}
+            for k, cl in enumerate(rec.clusters)
+        ],
+        "per_classifier": {
+            name: [{"x": _r(c.x), "y": _r(c.y), "r": _r(c.r), "score": _r(c.score, 3)} for c in circles]
+            for name, circles in rec.per_classifier.items()
+        },
+        "timing_ms": {k: _r(v) for k, v in rec.timing_ms.items()},
+    }
+
+
+def document(command: str, **items: Any) -> dict[str, Any]:
+    """A whole results document (``images=[...]`` for detect, ``pairs=[...]`` for locate)."""
+    return {"schema": SCHEMA, "version": SCHEMA_VERSION, "command": command, **items}

@@ -1,0 +1,36 @@
+"""A small synthetic dataset and a bundle trained on it, shared by the end-to-end tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from litchi_torch.config import load_config
+from litchi_torch.data.datasets import load_dataset
+from litchi_torch.data.synthetic import write_dataset
+from litchi_torch.model import save_bundle
+from litchi_torch.training import train_model
+
+OVERRIDES = {"training": {"fruit_patches": 60, "background_patches": 60}, "classifiers": {"bp_epochs": 150, "fusion_epochs": 100}}
+
+
+@pytest.fixture(scope="session")
+def small_config():
+    """The paper's configuration with fewer patches and epochs, so the suite trains in seconds."""
+    return load_config(overrides=OVERRIDES)
+
+
+@pytest.fixture(scope="session")
+def synthetic_sets(tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("synthetic")
+    write_dataset(root / "train", 6, seed=1)
+    write_dataset(root / "test", 3, seed=1000)
+    return {"train": root / "train", "test": root / "test"}
+
+
+@pytest.fixture(scope="session")
+def trained(synthetic_sets, small_config, tmp_path_factory):
+    result = train_model(load_dataset(str(synthetic_sets["train"])), small_config)
+    bundle = save_bundle(result.net, tmp_path_factory.mktemp("bundle") / "bundle", result.report)
+    return result, bundle

@@ -1,0 +1,111 @@
+"""The `litchi` commands end to end on a small synthetic set, and their one-line errors (exit 2)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from litchi_torch.cli import main
+from litchi_torch.evaluation.metrics import box_iou
+from litchi_torch.io import read_image, read_json
+
+
+def _scene(sets, k: int = 0) -> Path:
+    return sets["test"] / "scenes" / f"{k:04d}"
+
+
+def test_detect_writes_results_and_overlays(trained, synthetic_sets, tmp_path, capsys) -> None:
+    _, bundle = trained
+    image = _scene(synthetic_sets) / "left.png"
+    out = tmp_path / "r.json"
+    assert main(["detect", str(image), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path / "viz")]) == 0
+    doc = read_json(out)
+    assert doc["schema"] == "litchi_torch.results" and doc["version"] == 1 and doc["command"] == "detect"
+    rec = doc["images"][0]
+    assert {"fruit", "clusters", "per_classifier"} <= set(rec)
+    for cl in rec["clusters"]:
+        assert cl["category"] == "ABC"[min(len(cl["members"]), 3) - 1]
+    overlay = read_image(tmp_path / "viz" / "left_detect.png")
+    assert overlay.shape == read_image(image).shape and not np.array_equal(overlay, read_image(image))
+    assert "fruit" in capsys.readouterr().out
+
+
+def test_locate_gives_depths_near_the_truth(trained, synthetic_sets, tmp_path) -> None:
+    _, bundle = trained
+    scene = _scene(synthetic_sets)
+    out = tmp_path / "loc.json"
+    calib = synthetic_sets["test"] / "calibration_true.yaml"
+    assert main(["locate", str(scene / "left.png"), str(scene / "right.png"), "--calib", str(calib), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path)]) == 0
+    pair = read_json(out)["pairs"][0]
+    truth = read_json(scene / "truth.json")
+    true_boxes = np.array([cl["box_left"] for cl in truth["clusters"]])
+    z_true = np.array([cl["centre_mm"][2] for cl in truth["clusters"]])
+    checked = 0
+    for m in pair["matches"]:
+        if m["xyz_mm"] is None:
+            assert m["status"] != "matched" and m["reason"]
+            continue
+        assert m["status"] == "matched" and m["ncc"] >= 0.6
+        iou = box_iou(np.array([m["box_left_rectified"]]), true_boxes)[0]
+        if iou.max() >= 0.5:  # a located true cluster: its depth within 3% of the truth
+            checked += 1
+            assert abs(m["xyz_mm"][2] - z_true[iou.argmax()]) / z_true[iou.argmax()] < 0.03, (m, z_true[iou.argmax()])
+    assert checked >= 1, pair["matches"]
+    assert (tmp_path / "left_locate.png").is_file()
+
+
+def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys) -> None:
+    _, bundle = trained
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--model", str(bundle), "--data", str(synthetic_sets["test"]), "--stereo", "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "| Condition | Litchi clusters | TP |" in text and "Table 2" in text
+    result = read_json(out)
+    total = result["recognition"]["table1"]["Total"]
+    assert total["tp"] + total["fn"] > 0
+    assert "Total" in result["stereo"]["table2"]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["detect", "nope.png", "--model", "BUNDLE", "--out", "x.json"], "image not found"),
+        (["detect", "IMAGE", "--model", "/nonexistent", "--out", "x.json"], "model bundle not found"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-diameter", "0.5"], "fruit diameter"),
+        (["locate", "IMAGE", "IMAGE", "--calib", "missing.yaml", "--model", "BUNDLE", "--out", "x.json"], "missing.yaml"),
+        (["train", "--data", "/nonexistent/folder", "--out", "b"], "nonexistent"),
+        (["synth", "--out", "s", "--scenes", "0"], "scenes"),
+        (["bench", "features", "--threads", "0"], "threads"),
+    ],
+)
+def test_user_mistakes_are_one_line_exit_2(argv, message, trained, synthetic_sets, tmp_path, capsys, monkeypatch) -> None:
+    _, bundle = trained
+    monkeypatch.chdir(tmp_path)
+    image = str(_scene(synthetic_sets) / "left.png")
+    argv = [{"BUNDLE": str(bundle), "IMAGE": image}.get(a, a) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_locate_refuses_a_calibration_for_another_size(trained, synthetic_sets, tmp_path, capsys) -> None:
+    import cv2
+
+    _, bundle = trained
+    scene = _scene(synthetic_sets)
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.resize(cv2.imread(str(scene / "left.png")), (320, 240)))
+    calib = synthetic_sets["test"] / "calibration_true.yaml"
+    assert main(["locate", str(small), str(small), "--calib", str(calib), "--model", str(bundle), "--out", str(tmp_path / "x.json")]) == 2
+    assert "640x480" in capsys.readouterr().err
+
+
+def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
+    _, bundle = trained
+    out = tmp_path / "r.json"
+    main(["detect", str(_scene(synthetic_sets) / "left.png"), "--model", str(bundle), "--out", str(out)])
+    json.loads(out.read_text())

@@ -1,0 +1,90 @@
+"""Training, the model bundle, ONNX parity of the whole graph, and the torch-free runtime."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from litchi_torch.bundle import read_manifest
+from litchi_torch.config import load_config
+from litchi_torch.data.datasets import load_dataset
+from litchi_torch.errors import BundleError, DataError
+from litchi_torch.features.names import FEATURE_NAMES
+from litchi_torch.io import read_image, write_json
+from litchi_torch.model import load_model
+from litchi_torch.runtime.recognizer import Recognizer
+from litchi_torch.training import train_model
+
+
+def test_training_report_and_determinism(trained, synthetic_sets, small_config) -> None:
+    result, _ = trained
+    report = result.report
+    assert set(report["heldout_patches"]) >= {"bayes", "knn", "bp", "svm", "fusion_or", "fusion_vote", "fusion_learned"}
+    # Synthetic fruit are easy to tell from leaves: every classifier must do far better than chance.
+    assert all(v["accuracy"] > 0.8 for v in report["heldout_patches"].values()), report["heldout_patches"]
+    again = train_model(load_dataset(str(synthetic_sets["train"])), small_config)
+    rgb = torch.rand(1, 3, 64, 80, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for a, b in zip(result.net(rgb), again.net(rgb)):
+            torch.testing.assert_close(a, b, atol=0, rtol=0)
+
+
+def test_bundle_round_trip_and_onnx_parity(trained) -> None:
+    result, bundle = trained
+    net, manifest = load_model(bundle)
+    assert manifest.feature_names == list(FEATURE_NAMES) and manifest.stride == 4
+    rec = Recognizer(bundle)
+    for h, w in [(120, 160), (200, 264)]:
+        rgb = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(h))
+        with torch.no_grad():
+            want = [t.numpy() for t in result.net(rgb)]
+            loaded = [t.numpy() for t in net(rgb)]
+        got = rec.session.run(None, {"rgb": rgb.numpy()})
+        for a, b, c in zip(got, want, loaded):
+            np.testing.assert_allclose(a, b, atol=1e-4)
+            np.testing.assert_array_equal(b, c)
+
+
+def test_bundle_errors(trained, tmp_path) -> None:
+    _, bundle = trained
+    with pytest.raises(BundleError, match="not found"):
+        read_manifest(tmp_path / "nothing")
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "model.onnx").write_bytes((bundle / "model.onnx").read_bytes())
+    write_json(bad / "manifest.json", {**manifest, "feature_names": manifest["feature_names"][:9]})
+    with pytest.raises(BundleError, match="differ from this code"):
+        read_manifest(bad, FEATURE_NAMES)
+    write_json(bad / "manifest.json", {**manifest, "config": {**manifest["config"], "features": {"window": 36, "stride": 5}}})
+    with pytest.raises(BundleError, match="retrain"):
+        read_manifest(bad, FEATURE_NAMES)
+
+
+def test_training_data_errors() -> None:
+    with pytest.raises(DataError, match="empty"):
+        train_model([], load_config())
+
+
+def test_runtime_runs_without_torch(trained, synthetic_sets) -> None:
+    """The deployment path imports and runs with torch and kornia absent."""
+    _, bundle = trained
+    image = synthetic_sets["test"] / "scenes" / "0000" / "left.png"
+    code = f"""
+import sys
+for name in ("torch", "kornia", "torchvision"):
+    sys.modules[name] = None
+from litchi_torch.cli import main
+sys.exit(main(["detect", {str(image)!r}, "--model", {str(bundle)!r}, "--out", {str(Path(bundle).parent / "torchfree.json")!r}]))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "fruit" in proc.stdout
+    doc = json.loads((Path(bundle).parent / "torchfree.json").read_text())
+    assert doc["schema"] == "litchi_torch.results" and doc["images"][0]["width"] == read_image(image).shape[1]
