@@ -73,7 +73,7 @@ stereo:
   max_depth_mm: 2000.0        # ours: sets the smallest disparity
   row_tolerance_px: 2         # ours: sec. 2.5.2 epipolar constraint, with rectification slack
   subpixel: true              # ours: parabola fit of the NCC peak
-  surface_to_centre_mm: 15.0  # ours: NCC matches the front surface; half a 30 mm litchi back to its centre
+  match_channel: r_minus_g    # sec. 2.5.1 uses grey; ours: R-G, red fruit on green leaves (see README)
   min_calibration_views: 3    # ours: sec. 2.1 uses 15 poses; fewer than 3 cannot calibrate
   rectify_alpha: 0.0          # ours: cv2.stereoRectify alpha (0 = only valid pixels)
 

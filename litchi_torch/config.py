@@ -153,7 +153,7 @@ class StereoConfig:
     max_depth_mm: float = _f(2000.0, 1, 1e6, "farthest fruit searched for (mm); sets the min disparity")
     row_tolerance_px: int = _f(2, 0, 50, "rows searched above and below the epipolar row (px)")
     subpixel: bool = _f(True, doc="refine the NCC peak with a parabola (beyond the paper)")
-    surface_to_centre_mm: float = _f(15.0, 0, 100, "added to the matched depth: the visible fruit surface lies a radius in front of the centre (mm)")
+    match_channel: Literal["grey", "r_minus_b", "r_minus_g"] = _f("r_minus_g", doc="image NCC compares (paper: grey)")
     min_calibration_views: int = _f(3, 3, 200, "fewest chessboard pairs a calibration accepts")
     rectify_alpha: float = _f(0.0, 0, 1, "stereoRectify free scaling: 0 crops to valid pixels, 1 keeps all")
 

@@ -9,14 +9,14 @@ Recognition runs the exported graph in onnxruntime; matching is the NCC convolut
 :mod:`litchi_torch.stereo.ncc` (torch). Rectification uses OpenCV's ``remap`` with the calibration's
 maps, the reference that the kornia :class:`~litchi_torch.stereo.rectify.Rectifier` is tested against.
 
-Depth of a cluster: NCC aligns the visible, front surfaces of the fruit, which lie about one fruit
-radius in front of the fruit centres; ``stereo.surface_to_centre_mm`` (half a litchi's diameter)
-is added to the triangulated Z so that ``xyz_mm`` is the centre of the cluster, what the arm aims at.
+Depth of a cluster: the NCC of a cluster box aligns the fruit's outlines against the background
+(the limb of a sphere lies at the depth of its centre) more than their front surfaces: on the
+synthetic training scenes the matched disparity is within 0.4 px (median) of the disparity of the
+mean of the fruit centres, so ``xyz_mm`` is taken as the cluster's centre without a correction.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -115,7 +115,7 @@ class StereoLocator:
 
     def locate(self, left: np.ndarray, right: np.ndarray, keep_images: bool = False) -> StereoLocation:
         """Recognise, match and triangulate the clusters of one raw stereo pair."""
-        from .stereo.matching import disparity_range_from_depth, match_clusters
+        from .stereo.matching import disparity_range_from_depth, match_clusters, matching_channel
         from .stereo.triangulate import triangulate_matches
 
         t0 = time.perf_counter()
@@ -125,12 +125,9 @@ class StereoLocator:
         t2 = time.perf_counter()
         sc, work = self.cfg.stereo, self.working_calibration
         d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
-        matches = match_clusters(rl, rr, [cl.box for cl in rec.clusters], self.cfg, d_range)
-        matches = [
-            dataclasses.replace(m, xyz_mm=(m.xyz_mm[0], m.xyz_mm[1], m.xyz_mm[2] + sc.surface_to_centre_mm))
-            if m.xyz_mm is not None else m
-            for m in triangulate_matches(matches, work.Q)
-        ]  # fmt: skip
+        ml, mr = (matching_channel(v, sc.match_channel) for v in (rl, rr))
+        matches = match_clusters(ml, mr, [cl.box for cl in rec.clusters], self.cfg, d_range)
+        matches = triangulate_matches(matches, work.Q)
         t3 = time.perf_counter()
         timing = {"rectify": (t1 - t0) * 1e3, **rec.timing_ms, "match": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         return StereoLocation(rec, matches, self.scale, work, timing, (rl, rr) if keep_images else None)

@@ -40,7 +40,7 @@ from .features.pooling import block_mean
 from .io import read_image
 from .model import LitchiNet
 
-__all__ = ["TrainResult", "train_model", "binary_scores", "fruit_mask", "fruit_scale"]
+__all__ = ["TrainResult", "train_model", "evaluate_patch_set", "binary_scores", "fruit_mask", "fruit_scale"]
 
 #: Side of the whole-image tiles the fusion is fitted on (px, after rescaling).
 TILE_PX = 160
@@ -278,4 +278,13 @@ def train_model(
         _log(progress, "[5/5] end-to-end fine-tuning off (training.finetune_epochs = 0)")
     report["total_seconds"] = round(time.perf_counter() - t0, 2)
     return TrainResult(net.eval(), patches, report)
+
+
+def evaluate_patch_set(net: LitchiNet, patches: PatchSet) -> dict:
+    """Patch-level accuracy, precision and recall of every classifier and fusion on a patch set
+    (for example one built from a dataset's test split)."""
+    with torch.no_grad():
+        X = _patch_features(net.extractor, patches, raw=False)
+    c = net.cfg.classifiers
+    return _evaluate_patches(net, X, patches.labels.astype(bool), c.probability_threshold, c.vote_min)
 

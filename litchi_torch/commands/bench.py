@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (default 640x480)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
     parser.add_argument("--repeat", type=int, default=20, help="timed runs per figure (default 20)")
-    parser.add_argument("--model", type=Path, help="model bundle (pipeline stage; default: train a small one)")
+    parser.add_argument("--model", type=Path, help="model bundle (needed by the pipeline stage)")
     parser.add_argument("--config", type=Path, help="configuration YAML (default configs/paper.yaml)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 
@@ -65,16 +65,20 @@ def bench_features(size: tuple[int, int], threads: list[int], repeat: int, confi
         sess = make_session(model, threads=t)
         x = rgb.numpy()
         with torch.inference_mode():
-            rows.append({"engine": "torch", "stride": cfg.stride, "threads": t, "ms": median_ms(lambda: fx(rgb), repeat=repeat)})
-            rows.append({"engine": "torch (reference: stride 1)", "stride": 1, "threads": t, "ms": median_ms(lambda: full(rgb), warmup=1, repeat=max(3, repeat // 5))})
-        rows.append({"engine": "onnxruntime", "stride": cfg.stride, "threads": t, "ms": median_ms(lambda: sess.run(None, {"rgb": x}), repeat=repeat)})
+            rows.append({"engine": "torch", "stride": cfg.stride, "threads": t, "median_ms": median_ms(lambda: fx(rgb), repeat=repeat)})
+            rows.append({"engine": "torch (reference: stride 1)", "stride": 1, "threads": t, "median_ms": median_ms(lambda: full(rgb), warmup=1, repeat=max(3, repeat // 5))})
+        rows.append({"engine": "onnxruntime", "stride": cfg.stride, "threads": t, "median_ms": median_ms(lambda: sess.run(None, {"rgb": x}), repeat=repeat)})
     np.testing.assert_allclose(sess.run(None, {"rgb": rgb.numpy()})[0], fx(rgb).detach().numpy(), atol=1e-3)
     return {"stage": "features", "size": f"{w}x{h}", "window": cfg.window, "rows": rows}
 
 
 def _table(result: dict) -> str:
-    lines = [f"{result['stage']} at {result['size']}", "", "| engine | stride | threads | median ms |", "|---|---|---|---|"]
-    lines += [f"| {r['engine']} | {r['stride']} | {r['threads']} | {r['ms']:.2f} |" for r in result["rows"]]
+    keys = [k for k in result["rows"][0]]
+    lines = [f"{result['stage']} at {result['size']}", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in result["rows"]:
+        lines.append("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    if "reference" in result:
+        lines.append(f"\n{result['reference']}")
     return "\n".join(lines)
 
 

@@ -16,6 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
     parser.add_argument("--circle-method", choices=["distance", "hough"], help="circle detector (default: the bundle's)")
     parser.add_argument("--stereo", action="store_true", help="also Table 2: matching and depth on synthetic stereo scenes")
+    parser.add_argument("--patches", action="store_true", help="also patch-level accuracy per classifier on patches of the data")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
     parser.add_argument("--out", type=Path, help="write the tables as JSON here")
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
@@ -53,6 +54,17 @@ def run(args: argparse.Namespace) -> int:
         result["stereo"] = evaluate_stereo(recognizer, samples, progress)
         print("\nTable 2 (matching):\n")
         print(table2_markdown(result["stereo"]))
+    if args.patches:
+        from ..data.patches import build_patches
+        from ..model import load_model
+        from ..training import evaluate_patch_set
+
+        net, _ = load_model(args.model)
+        patches = build_patches(samples, net.cfg, net.cfg.training.seed, lenient=args.lenient)
+        result["patches"] = {"counts": patches.counts, "scores": evaluate_patch_set(net, patches)}
+        print(f"\npatches ({patches.counts}):\n| model | accuracy | precision | recall | F1 |\n|---|---|---|---|---|")
+        for name, m in result["patches"]["scores"].items():
+            print(f"| {name} | {m['accuracy']:.3f} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} |")
     if args.out:
         write_json(args.out, result)
     return 0

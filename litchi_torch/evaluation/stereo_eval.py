@@ -60,7 +60,7 @@ def _success(right_box: Sequence[float] | None, truth_right: Sequence[float]) ->
 def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Table 2 per condition and depth errors by band on the synthetic samples among ``samples``."""
     from ..stereo.baseline_cht import cluster_disparities, match_circles
-    from ..stereo.matching import disparity_range_from_depth, match_clusters
+    from ..stereo.matching import disparity_range_from_depth, match_clusters, matching_channel
 
     locators: dict[Path, StereoLocator] = {}
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
@@ -108,7 +108,8 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
             if cht_d[i] is not None and _success(_shift(loc.recognition.clusters[i].box, cht_d[i]), t_right):
                 row["cht_baseline"] += 1
         # The matcher alone, on the true left boxes.
-        for m, truth_cl in zip(match_clusters(rl, rr, list(t_left), loc_er.cfg, d_range), tested):
+        ml, mr = (matching_channel(v, sc.match_channel) for v in (rl, rr))
+        for m, truth_cl in zip(match_clusters(ml, mr, list(t_left), loc_er.cfg, d_range), tested):
             row["truth_boxes_tested"] += 1
             row["truth_boxes"] += int(m.matched and _success(m.right_box, np.array(truth_cl["box_right"]) * s))
         if progress:

@@ -51,6 +51,7 @@ __all__ = [
     "disparity_range_from_depth",
     "box_centre",
     "to_grey_tensor",
+    "matching_channel",
     "load_middlebury",
     "middlebury_template_check",
 ]
@@ -153,6 +154,26 @@ def to_grey_tensor(image: np.ndarray | torch.Tensor, name: str = "image") -> tor
     if tensor.ndim != 4 or tensor.shape[:2] != (1, 1):
         raise InputError(f"{name} must be grey (H, W) or (1, 1, H, W), got shape {tuple(tensor.shape)}")
     return tensor
+
+
+def matching_channel(rgb: np.ndarray, channel: str) -> np.ndarray:
+    """The single-channel image that NCC compares, float32 (H, W) in [0, 1], from uint8 RGB.
+
+    ``grey`` is the paper's (mean of R, G, B, section 2.5.1). ``r_minus_g`` and ``r_minus_b`` are
+    ours: a red fruit on green leaves is a strong pattern in them while the leaves behind it, whose
+    disparity differs from the fruit's under a 200 mm baseline, are nearly flat, so the cluster box
+    matches on its fruit. NCC is invariant to the affine scaling used to map them into [0, 1].
+    """
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise InputError("matching_channel takes a uint8 (H, W, 3) RGB image")
+    f = rgb.astype(np.float32) * np.float32(1 / 255)
+    if channel == "grey":
+        return f.mean(axis=2)
+    if channel == "r_minus_g":
+        return (f[..., 0] - f[..., 1] + 1.0) * 0.5
+    if channel == "r_minus_b":
+        return (f[..., 0] - f[..., 2] + 1.0) * 0.5
+    raise InputError(f"match channel must be grey, r_minus_g or r_minus_b, got {channel!r}")
 
 
 def _template_bounds(box: Sequence[float], width: int, height: int, index: int) -> tuple[int, int, int, int]:

@@ -1,0 +1,42 @@
+"""``litchi bench pipeline``: one whole stereo pair (rectify, graph, post-processing, NCC matching)
+on a synthetic 640x480 scene, per fusion and thread count (medians after warm-up)."""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+from pathlib import Path
+
+from ..errors import InputError
+
+__all__ = ["bench_pipeline"]
+
+
+def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, config: Path | None = None) -> dict:
+    """Stage medians (ms) of :class:`~litchi_torch.pipeline.StereoLocator` on a rendered pair."""
+    import torch
+
+    from ..data.synthetic import write_dataset
+    from ..io import read_image
+    from ..pipeline import StereoLocator, load_calibration
+
+    if model is None:
+        raise InputError("the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. runs/demo/bundle from `litchi demo`)")
+    if size not in ((640, 480), (1280, 960)):
+        raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)
+        scene = Path(tmp) / "scenes" / "0000"
+        left, right = read_image(scene / "left.png"), read_image(scene / "right.png")
+        calib = load_calibration(Path(tmp) / "calibration_true.yaml")
+        for t in threads:
+            torch.set_num_threads(t)
+            for fusion in ("or", "learned"):
+                locator = StereoLocator(model, calib, threads=t, fusion=fusion)
+                for _ in range(3):
+                    locator.locate(left, right)
+                runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
+                med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+                rows.append({"fusion": fusion, "threads": t, **{k: round(v, 2) for k, v in med.items()}})
+    return {"stage": "pipeline", "size": f"{size[0]}x{size[1]}", "rows": rows, "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)"}
