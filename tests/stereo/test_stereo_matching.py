@@ -161,3 +161,16 @@ def test_middlebury_41px_templates(shared_data, scene) -> None:
     # 41x41 windows straddle depth edges and slanted surfaces in these scenes; see the report.
     assert res["within_1px_share"] >= 0.5 and res["median_abs_error_px"] < 1.0
     assert middlebury_template_check(left, right, gt) == res  # deterministic
+
+
+def test_matching_channel_values_and_errors() -> None:
+    from litchi_torch.stereo.matching import matching_channel
+
+    rgb = np.array([[[255, 0, 0], [0, 255, 0], [30, 60, 90]]], np.uint8)
+    np.testing.assert_allclose(matching_channel(rgb, "grey")[0], [1 / 3, 1 / 3, 60 / 255], atol=1e-6)
+    np.testing.assert_allclose(matching_channel(rgb, "r_minus_g")[0], [1.0, 0.0, 0.5 - 15 / 255], atol=1e-6)
+    np.testing.assert_allclose(matching_channel(rgb, "r_minus_b")[0], [1.0, 0.5, 0.5 - 30 / 255], atol=1e-6)
+    with pytest.raises(InputError, match="match channel"):
+        matching_channel(rgb, "blue")
+    with pytest.raises(InputError, match="uint8"):
+        matching_channel(rgb.astype(np.float32), "grey")
