@@ -16,12 +16,9 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from .grid import cell_centre, grid_size, patch_cell_index
+
 __all__ = ["block_mean", "window_mean", "cell_centre", "patch_cell_index", "grid_size"]
-
-
-def grid_size(height: int, width: int, stride: int) -> tuple[int, int]:
-    """The ``(h, w)`` of the feature grid of an ``height x width`` image."""
-    return (height + stride - 1) // stride, (width + stride - 1) // stride
 
 
 def block_mean(x: torch.Tensor, stride: int) -> torch.Tensor:
@@ -65,15 +62,3 @@ def window_mean(x: torch.Tensor, window: int, stride: int, blocks: bool = False)
     # Separable box mean: n adds per cell per axis instead of n*n.
     b = F.avg_pool2d(b, (n, 1), stride=1)
     return F.avg_pool2d(b, (1, n), stride=1)
-
-
-def cell_centre(index: int, window: int, stride: int) -> float:
-    """Pixel coordinate (origin at the first pixel centre) of the centre of grid cell ``index``."""
-    n = window // stride
-    a, c = (n - 1) // 2, n // 2
-    return stride * index + (stride * (c - a + 1) - 1) / 2.0
-
-
-def patch_cell_index(window: int, stride: int) -> int:
-    """Index of the cell whose window is exactly a ``window x window`` patch (its centre cell)."""
-    return (window // stride - 1) // 2

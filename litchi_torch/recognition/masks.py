@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..features.grid import cell_centre
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; torch stays optional at runtime
     import torch
@@ -113,16 +114,10 @@ def disk_kernel(radius: float) -> np.ndarray:
 
 
 def grid_origin(window: int, stride: int) -> float:
-    """Pixel coordinate of feature cell 0's centre: ``features.pooling.cell_centre(0, window, stride)``.
-
-    Kept here (and tested equal to ``cell_centre``) because ``pooling`` imports torch and this module
-    must not. Cell ``i`` is centred at ``grid_origin + stride * i``.
-    """
+    """Pixel coordinate of feature cell 0's centre; cell ``i`` is centred at ``grid_origin + stride * i``."""
     if stride < 1 or window < stride or window % stride:
         raise InputError(f"window ({window}) must be a positive multiple of stride ({stride})")
-    n = window // stride
-    return (stride * (n // 2 - (n - 1) // 2 + 1) - 1) / 2.0
-
+    return cell_centre(0, window, stride)
 
 def _interp_weights(out_size: int, in_size: int, origin: float, stride: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linear-interpolation taps: output pixel ``p`` reads cells ``i0, i1`` with weight ``w`` on ``i1``.
