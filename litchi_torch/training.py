@@ -185,7 +185,7 @@ def _finetune(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], ep
         loss = F.binary_cross_entropy(fused.clamp(1e-6, 1 - 1e-6), target)
         loss.backward()
         optimiser.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     net.eval()
     return losses
 

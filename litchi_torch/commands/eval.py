@@ -17,6 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--circle-method", choices=["distance", "hough"], help="circle detector (default: the bundle's)")
     parser.add_argument("--stereo", action="store_true", help="also Table 2: matching and depth on synthetic stereo scenes")
     parser.add_argument("--patches", action="store_true", help="also patch-level accuracy per classifier on patches of the data")
+    parser.add_argument("--ablation", action="store_true", help="also each classifier alone against OR, vote and learned fusion")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
     parser.add_argument("--out", type=Path, help="write the tables as JSON here")
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
@@ -54,6 +55,11 @@ def run(args: argparse.Namespace) -> int:
         result["stereo"] = evaluate_stereo(recognizer, samples, progress)
         print("\nTable 2 (matching):\n")
         print(table2_markdown(result["stereo"]))
+    if args.ablation:
+        from ..evaluation.ablation import ablation_markdown, run_ablation
+
+        result["ablation"] = run_ablation(args.model, samples, args.fruit_diameter, args.threads)
+        print("\nablation:\n" + ablation_markdown(result["ablation"]))
     if args.patches:
         from ..data.patches import build_patches
         from ..model import load_model

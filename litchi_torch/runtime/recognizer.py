@@ -74,6 +74,8 @@ class Recognizer:
         fusion: ``or`` (the paper's, at label level), ``vote`` or ``learned``; default from the bundle.
         fruit_diameter_px: expected fruit diameter at the working size; default from the bundle.
         circle_method: override ``recognition.circle_method`` (``distance`` or ``hough``).
+        classifiers: the classifiers whose labels are fused (default all four); one name gives that
+            classifier alone, for ablations.
 
     Raises:
         BundleError: the bundle is missing, of another version, or has no learned fusion when asked.
@@ -86,6 +88,7 @@ class Recognizer:
         fusion: str | None = None,
         fruit_diameter_px: float | None = None,
         circle_method: str | None = None,
+        classifiers: list[str] | tuple[str, ...] | None = None,
     ) -> None:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
@@ -101,6 +104,11 @@ class Recognizer:
             raise InputError(f"fusion must be one of {', '.join(FUSIONS)}, got '{self.fusion}'")
         if self.fusion == "learned" and not self.manifest.training.get("fusion_tiles", {}).get("fit"):
             raise BundleError(f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote")
+        names = list(self.manifest.classifiers)
+        self.classifiers = list(classifiers or names)
+        unknown = sorted(set(self.classifiers) - set(names))
+        if unknown or not self.classifiers:
+            raise InputError(f"classifiers must be some of {names}, got {self.classifiers}")
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
@@ -139,6 +147,8 @@ class Recognizer:
             fruit = find_circles(maps["learned"], cfg, source="learned")
         else:
             for k, name in enumerate(names):
+                if name not in self.classifiers:
+                    continue
                 maps[name] = upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
                 per[name] = find_circles(maps[name], cfg, source=name)
             merge = cfg.px(cfg.recognition.merge_distance_px)

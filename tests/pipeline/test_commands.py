@@ -109,3 +109,20 @@ def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
     out = tmp_path / "r.json"
     main(["detect", str(_scene(synthetic_sets) / "left.png"), "--model", str(bundle), "--out", str(out)])
     json.loads(out.read_text())
+
+
+def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
+    from litchi_torch.data.datasets import load_dataset
+    from litchi_torch.errors import InputError
+    from litchi_torch.evaluation.ablation import VARIANTS, run_ablation
+    from litchi_torch.runtime.recognizer import Recognizer
+
+    _, bundle = trained
+    image = read_image(_scene(synthetic_sets) / "left.png")
+    alone = Recognizer(bundle, classifiers=["svm"]).recognise(image)
+    assert set(alone.per_classifier) == {"svm"} and all(c.sources == {"svm"} for c in alone.fruit)
+    with pytest.raises(InputError, match="classifiers must be some of"):
+        Recognizer(bundle, classifiers=["forest"])
+    rows = run_ablation(str(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
+    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS]
+    assert all(0.0 <= r["clusters_f1"] <= 1.0 and r["ms_per_image"] > 0 for r in rows)

@@ -1,0 +1,53 @@
+"""Ablation: each classifier alone against the paper's OR of the four, majority vote and the learned
+fusion, on one dataset and one bundle (section 2.4.3's question: does combining classifiers help?).
+
+The illumination-normalisation ablation (``features.illumination_norm``) needs bundles trained with
+each setting; run this once per bundle (see the README).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from ..data.annotations import Sample
+from ..runtime.recognizer import Recognizer
+from .recognition_eval import evaluate_recognition
+
+__all__ = ["VARIANTS", "run_ablation", "ablation_markdown"]
+
+#: (label, fusion, classifiers) of each variant.
+VARIANTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
+    ("bayes alone", "or", ("bayes",)),
+    ("knn alone", "or", ("knn",)),
+    ("bp alone", "or", ("bp",)),
+    ("svm alone", "or", ("svm",)),
+    ("OR of four (paper)", "or", None),
+    ("vote (2 of 4)", "vote", None),
+    ("learned fusion", "learned", None),
+)
+
+
+def run_ablation(bundle: str, samples: Sequence[Sample], fruit_diameter_px: float | None = None, threads: int = 1) -> list[dict[str, Any]]:
+    """One row per variant: Table 1 totals, cluster and fruit box metrics, time per image."""
+    rows = []
+    for label, fusion, classifiers in VARIANTS:
+        rec = Recognizer(bundle, threads, fusion, fruit_diameter_px, classifiers=list(classifiers) if classifiers else None)
+        res = evaluate_recognition(rec, samples)
+        row: dict[str, Any] = {"variant": label, "ms_per_image": sum(res["mean_ms"].values())}
+        if "table1" in res:
+            total = res["table1"]["Total"]
+            row["table1_precision"], row["table1_recall"], row["table1_f1"] = total["precision"], total["recall"], total["f1"]
+        for level in ("clusters", "fruit"):
+            if level in res:
+                row[f"{level}_f1"] = res[level]["f1"]
+        rows.append(row)
+    return rows
+
+
+def ablation_markdown(rows: list[dict[str, Any]]) -> str:
+    keys = [k for k in rows[0] if k != "variant"]
+    lines = ["| variant | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
+    for r in rows:
+        lines.append(f"| {r['variant']} | " + " | ".join(f"{r[k]:.3f}" if k != "ms_per_image" else f"{r[k]:.1f}" for k in keys) + " |")
+    return "\n".join(lines)
