@@ -53,7 +53,8 @@ class FeatureExtractor(torch.nn.Module):
         check_image_tensor(rgb, 3, min_size=self.window, name="rgb")
         rgb = self.normalise(rgb)
         colour = colour_window_means(rgb, self.window, self.stride)
-        texture = self.texture(rgb.mean(dim=1, keepdim=True))
+        # Grey = mean of R, G, B, as two adds: onnxruntime's ReduceMean over channels is slower.
+        texture = self.texture((rgb[:, 0:1] + rgb[:, 1:2] + rgb[:, 2:3]) * (1.0 / 3.0))
         return torch.cat([colour, texture], dim=1)
 
     def standardise(self, raw: torch.Tensor) -> torch.Tensor:
