@@ -5,9 +5,10 @@
     left, right (raw) --cv2.remap--> rectified --resize to the working size--> recognise (left, ONNX)
         --> cluster boxes --NCC along the rows of the right view--> disparity --Q--> X, Y, Z (mm)
 
-Recognition runs the exported graph in onnxruntime; matching is the NCC convolution of
-:mod:`litchi_torch.stereo.ncc` (torch). Rectification uses OpenCV's ``remap`` with the calibration's
-maps, the reference that the kornia :class:`~litchi_torch.stereo.rectify.Rectifier` is tested against.
+Everything here runs without torch: recognition is the exported graph in onnxruntime; matching
+scores with ``cv2.matchTemplate`` (``TM_CCOEFF_NORMED``), which the NCC convolution of
+:mod:`litchi_torch.stereo.ncc` equals to 1e-6; rectification is OpenCV's ``remap`` with the
+calibration's maps, which the kornia :class:`~litchi_torch.stereo.rectify.Rectifier` equals to 2e-5.
 
 Depth of a cluster: the NCC of a cluster box aligns the fruit's outlines against the background
 (the limb of a sphere lies at the depth of its centre) more than their front surfaces: on the

@@ -38,7 +38,6 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-import torch
 
 from ..config import Config, StereoConfig
 from ..errors import DataError, InputError
@@ -50,7 +49,7 @@ __all__ = [
     "match_clusters",
     "disparity_range_from_depth",
     "box_centre",
-    "to_grey_tensor",
+    "to_grey",
     "matching_channel",
     "load_middlebury",
     "middlebury_template_check",
@@ -128,32 +127,30 @@ def disparity_range_from_depth(
     return int(math.floor(fb / max_depth_mm)), int(math.ceil(fb / min_depth_mm))
 
 
-def to_grey_tensor(image: np.ndarray | torch.Tensor, name: str = "image") -> torch.Tensor:
-    """A grey (1, 1, H, W) float tensor in [0, 1] from the forms the matcher accepts.
+def to_grey(image: Any, name: str = "image") -> np.ndarray:
+    """A grey float32 (H, W) array in [0, 1] from the forms the matcher accepts.
 
-    Accepted: numpy uint8 (H, W, 3) RGB (grey = mean of R, G, B) or (H, W); numpy / torch float
-    (H, W) or (1, 1, H, W) grey in [0, 1].
+    Accepted: numpy uint8 (H, W, 3) RGB (grey = mean of R, G, B) or (H, W); numpy float (H, W) grey
+    in [0, 1]; a torch float (H, W) or (1, 1, H, W) tensor (converted; torch is not imported here).
     """
-    if isinstance(image, np.ndarray):
-        arr = image
-        if arr.dtype == np.uint8:
-            arr = arr.astype(np.float32) / 255.0
-        elif not np.issubdtype(arr.dtype, np.floating):
-            raise InputError(f"{name} must be uint8 or float, got dtype {arr.dtype}")
-        if arr.ndim == 3 and arr.shape[2] == 3:
-            arr = arr.mean(axis=2)
-        tensor = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))
-    elif isinstance(image, torch.Tensor):
+    if type(image).__module__.startswith("torch"):
         if not image.is_floating_point():
             raise InputError(f"{name} tensor must be floating grey in [0, 1], got {image.dtype}")
-        tensor = image
-    else:
+        image = image.detach().cpu().numpy()
+        if image.ndim == 4 and image.shape[:2] == (1, 1):
+            image = image[0, 0]
+    if not isinstance(image, np.ndarray):
         raise InputError(f"{name} must be a numpy array or a torch tensor, got {type(image).__name__}")
-    if tensor.ndim == 2:
-        tensor = tensor[None, None]
-    if tensor.ndim != 4 or tensor.shape[:2] != (1, 1):
-        raise InputError(f"{name} must be grey (H, W) or (1, 1, H, W), got shape {tuple(tensor.shape)}")
-    return tensor
+    arr = image
+    if arr.dtype == np.uint8:
+        arr = arr.astype(np.float32) / 255.0
+    elif not np.issubdtype(arr.dtype, np.floating):
+        raise InputError(f"{name} must be uint8 or float, got dtype {arr.dtype}")
+    if arr.ndim == 3 and arr.shape[2] == 3:
+        arr = arr.mean(axis=2)
+    if arr.ndim != 2:
+        raise InputError(f"{name} must be grey (H, W), RGB (H, W, 3) or (1, 1, H, W), got shape {tuple(image.shape)}")
+    return np.ascontiguousarray(arr, dtype=np.float32)
 
 
 def matching_channel(rgb: np.ndarray, channel: str) -> np.ndarray:
@@ -200,8 +197,8 @@ class _Candidate:
     centre_x: float
     rows: tuple[int, int]
     band: BandScores
-    best: torch.Tensor  # (D,) best score over rows per disparity
-    best_row: torch.Tensor  # (D,) row index giving it
+    best: np.ndarray  # (D,) best score over rows per disparity
+    best_row: np.ndarray  # (D,) row index giving it
     k: int  # chosen disparity index
 
     @property
@@ -213,10 +210,10 @@ class _Candidate:
         return float(self.best[self.k])
 
 
-def _allowed(cand: _Candidate, accepted: list[_Candidate]) -> torch.Tensor:
+def _allowed(cand: _Candidate, accepted: list[_Candidate]) -> np.ndarray:
     """(D,) bool: disparities of ``cand`` that keep its order with every accepted cluster on its rows."""
-    d = torch.arange(cand.band.d_lo, cand.band.d_hi + 1, dtype=torch.float64)
-    ok = torch.ones_like(d, dtype=torch.bool)
+    d = np.arange(cand.band.d_lo, cand.band.d_hi + 1, dtype=np.float64)
+    ok = np.ones(d.shape, dtype=bool)
     for other in accepted:
         if other.rows[1] < cand.rows[0] or other.rows[0] > cand.rows[1] or other.centre_x == cand.centre_x:
             continue
@@ -226,27 +223,30 @@ def _allowed(cand: _Candidate, accepted: list[_Candidate]) -> torch.Tensor:
     return ok
 
 
-def _local_maxima(profile: torch.Tensor) -> torch.Tensor:
+def _local_maxima(profile: np.ndarray) -> np.ndarray:
     """(D,) bool: entries at least as high as both neighbours (the ends compare with one)."""
-    pad = torch.nn.functional.pad(profile[None, None], (1, 1), value=-math.inf)[0, 0]
+    pad = np.pad(profile, 1, constant_values=-math.inf)
     return (profile >= pad[:-2]) & (profile >= pad[2:])
 
 
 def match_clusters(
-    left_grey: np.ndarray | torch.Tensor,
-    right_grey: np.ndarray | torch.Tensor,
+    left_grey: Any,
+    right_grey: Any,
     boxes_left: Sequence[Sequence[float]],
     cfg: StereoConfig | Config,
     disparity_range: tuple[float, float],
+    backend: Literal["opencv", "torch"] = "opencv",
 ) -> list[MatchResult]:
     """Match left cluster boxes in the right view by NCC (sections 2.5.1-2.5.2).
 
     Args:
         left_grey, right_grey: the rectified views, same size: uint8 RGB / grey arrays or float grey
-            (H, W) / (1, 1, H, W) in [0, 1] (see :func:`to_grey_tensor`).
+            (H, W) / (1, 1, H, W) in [0, 1] (see :func:`to_grey`).
         boxes_left: N boxes (x1, y1, x2, y2) in the rectified left image (px, inclusive pixel centres).
         cfg: the stereo configuration (``ncc_threshold``, ``row_tolerance_px``, ``subpixel``).
         disparity_range: (d_min, d_max) searched (px); see :func:`disparity_range_from_depth`.
+        backend: ``"opencv"`` scores with ``cv2.matchTemplate`` (torch-free, the runtime's);
+            ``"torch"`` with the NCC convolution of :func:`~litchi_torch.stereo.ncc.ncc_map`.
 
     Returns:
         One :class:`MatchResult` per box, in the order of ``boxes_left``.
@@ -256,12 +256,25 @@ def match_clusters(
             disparity range is invalid.
     """
     stereo = cfg.stereo if isinstance(cfg, Config) else cfg
-    left, right = to_grey_tensor(left_grey, "left image"), to_grey_tensor(right_grey, "right image")
+    left, right = to_grey(left_grey, "left image"), to_grey(right_grey, "right image")
     if left.shape != right.shape:
         raise InputError(
             f"left and right images differ in size: {left.shape[-1]}x{left.shape[-2]} vs "
             f"{right.shape[-1]}x{right.shape[-2]} px (rectify both with one calibration)"
         )
+    if backend not in ("opencv", "torch"):
+        raise InputError(f"NCC backend must be 'opencv' or 'torch', got {backend!r}")
+    if backend == "torch":
+        import torch
+
+        def to_input(a: np.ndarray) -> Any:
+            return torch.from_numpy(np.ascontiguousarray(a))[None, None]
+    else:
+
+        def to_input(a: np.ndarray) -> Any:
+            return a
+
+    right_in = to_input(right)
     d_min, d_max = float(disparity_range[0]), float(disparity_range[1])
     if not (math.isfinite(d_min) and math.isfinite(d_max)) or d_min > d_max or d_max < 0:
         raise InputError(
@@ -278,14 +291,14 @@ def match_clusters(
         lbox: Box = tuple(float(v) for v in box)  # type: ignore[assignment]
         centre = box_centre(lbox)
         base = {"left_box": lbox, "centre_left": centre}
-        template = left[0, 0, r0 : r1 + 1, c0 : c1 + 1]
+        template = left[r0 : r1 + 1, c0 : c1 + 1]
         if min(template.shape) < _MIN_TEMPLATE_SIDE:
             results[i] = MatchResult(**base, status="rejected", reason=f"box under {_MIN_TEMPLATE_SIDE} px on a side")
             continue
         if float(template.std()) * 255.0 < _MIN_TEMPLATE_STD:
             results[i] = MatchResult(**base, status="rejected", reason="box has no texture (flat grey template)")
             continue
-        band = search_band(right, template, r0, c0, d_lo, d_hi, tol)
+        band = search_band(right_in, to_input(template), r0, c0, d_lo, d_hi, tol)
         if band is None:
             results[i] = MatchResult(
                 **base, status="undetermined",
@@ -315,7 +328,7 @@ def match_clusters(
         reason = "best NCC above threshold"
         if not bool(allowed[cand.k]):
             # Only true peaks: the shoulder of the forbidden peak, a pixel away, is no match.
-            masked = torch.where(allowed & _local_maxima(cand.best), cand.best, torch.full_like(cand.best, -math.inf))
+            masked = np.where(allowed & _local_maxima(cand.best), cand.best, -math.inf)
             k = int(masked.argmax())
             if float(masked[k]) < threshold:
                 results[cand.index] = MatchResult(
@@ -389,7 +402,7 @@ def middlebury_template_check(
     """
     if template % 2 != 1 or template < 3:
         raise InputError(f"template side must be odd and >= 3, got {template}")
-    grey_l, grey_r = to_grey_tensor(left, "left image"), to_grey_tensor(right, "right image")
+    grey_l, grey_r = to_grey(left, "left image"), to_grey(right, "right image")
     if grey_l.shape != grey_r.shape or tuple(gt.shape) != tuple(grey_l.shape[-2:]):
         raise InputError("left, right and ground truth must have the same size")
     half = template // 2
@@ -406,7 +419,7 @@ def middlebury_template_check(
     errors = []
     for p in picks:
         y, x = divmod(int(p), W)
-        tpl = grey_l[0, 0, y - half : y + half + 1, x - half : x + half + 1]
+        tpl = grey_l[y - half : y + half + 1, x - half : x + half + 1]
         band = search_band(grey_r, tpl, y - half, x - half, 0, max_disparity, 0)
         assert band is not None and not band.clipped  # guaranteed by the candidate mask
         scores = band.scores[0]

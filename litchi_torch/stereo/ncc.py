@@ -19,18 +19,24 @@ scores 1 everywhere.
 
 :func:`search_band` correlates a template only over the strip the epipolar and disparity
 constraints allow (section 2.5.2), not the whole image, and :func:`parabola_peak` refines the best
-disparity to sub-pixel precision (beyond the paper).
+disparity to sub-pixel precision (beyond the paper). It runs the torch convolution on tensors (the
+differentiable research path) and ``cv2.matchTemplate`` on numpy arrays (the torch-free runtime);
+the two agree to 1e-6 (see the tests), and this module imports torch only when a tensor comes in.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import torch
-import torch.nn.functional as F
+import cv2
+import numpy as np
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["ncc_map", "BandScores", "search_band", "parabola_peak", "refine_peak"]
 
@@ -46,6 +52,8 @@ def _box_sum(x: torch.Tensor, h: int, w: int) -> torch.Tensor:
     An integral image (two cumulative sums, four look-ups per window), so the cost does not grow
     with the window; float64 keeps the differences of large sums exact enough.
     """
+    import torch.nn.functional as F
+
     s = F.pad(x.cumsum(-1).cumsum(-2), (1, 0, 1, 0))
     return s[..., h:, w:] - s[..., :-h, w:] - s[..., h:, :-w] + s[..., :-h, :-w]
 
@@ -71,6 +79,9 @@ def ncc_map(image: torch.Tensor, template: torch.Tensor) -> torch.Tensor:
         >>> round(float(ncc_map(img, img[0, 0, 5:12, 8:17])[0, 0, 5, 8]), 6)
         1.0
     """
+    import torch
+    import torch.nn.functional as F
+
     if not isinstance(image, torch.Tensor) or image.ndim != 4 or image.shape[1] != 1:
         raise InputError(f"image must be a (B, 1, H, W) grey tensor, got {getattr(image, 'shape', type(image))}")
     if not isinstance(template, torch.Tensor) or template.ndim not in (2, 4):
@@ -116,27 +127,27 @@ class BandScores:
     """NCC of one template over its search strip.
 
     Attributes:
-        scores: (R, D) NCC; row r is the row offset ``row_lo + r`` from the template's own rows,
+        scores: (R, D) numpy NCC; row r is the row offset ``row_lo + r`` from the template's own rows,
             column k the disparity ``d_lo + k`` (increasing).
         row_lo: the smallest row offset searched (<= 0).
         d_lo, d_hi: the disparities searched (px), after clipping to the image.
         clipped: whether the image edge cut the requested disparity range.
     """
 
-    scores: torch.Tensor
+    scores: np.ndarray
     row_lo: int
     d_lo: int
     d_hi: int
     clipped: bool
 
-    def profile(self) -> tuple[torch.Tensor, torch.Tensor]:
+    def profile(self) -> tuple[np.ndarray, np.ndarray]:
         """Best score over the rows for each disparity, and the row index that gives it: (D,), (D,)."""
-        return self.scores.max(dim=0)
+        return self.scores.max(axis=0), self.scores.argmax(axis=0)
 
 
 def search_band(
-    right: torch.Tensor,
-    template: torch.Tensor,
+    right: np.ndarray | torch.Tensor,
+    template: np.ndarray | torch.Tensor,
     top: int,
     left: int,
     d_lo: int,
@@ -152,8 +163,9 @@ def search_band(
     and disparities whose window would leave the image are dropped.
 
     Args:
-        right: (1, 1, H, W) grey right image.
-        template: (h, w) or (1, 1, h, w) grey template from the left image.
+        right: grey right image: a (1, 1, H, W) tensor (torch convolution) or a float32 (H, W)
+            numpy array (``cv2.matchTemplate``).
+        template: (h, w) or (1, 1, h, w) grey template from the left image, of the same kind.
         top, left: template position in the left image (px, integers).
         d_lo, d_hi: disparity range (px, integers, d_lo <= d_hi).
         row_tolerance: rows searched above and below (rectification slack).
@@ -170,9 +182,14 @@ def search_band(
     if r0 > r1 or lo > hi:
         return None
     strip = right[..., r0 : r1 + h, left - hi : left - lo + w]
-    scores = ncc_map(strip, template)[0, 0]
+    if isinstance(strip, np.ndarray):
+        scores = cv2.matchTemplate(
+            np.ascontiguousarray(strip, np.float32), np.ascontiguousarray(template, np.float32).reshape(h, w), cv2.TM_CCOEFF_NORMED
+        ).astype(np.float64)  # fmt: skip
+    else:
+        scores = ncc_map(strip, template)[0, 0].detach().cpu().double().numpy()
     # Column j of the map is the right window starting at left - hi + j, i.e. disparity hi - j.
-    return BandScores(scores.flip(-1), r0 - top, lo, hi, clipped=(lo, hi) != (d_lo, d_hi))
+    return BandScores(np.ascontiguousarray(scores[:, ::-1]), r0 - top, lo, hi, clipped=(lo, hi) != (d_lo, d_hi))
 
 
 def parabola_peak(left: float, centre: float, right: float) -> float:
@@ -190,7 +207,7 @@ def parabola_peak(left: float, centre: float, right: float) -> float:
     return float(min(0.5, max(-0.5, 0.5 * (left - right) / curvature)))
 
 
-def refine_peak(scores: torch.Tensor, k: int) -> float:
+def refine_peak(scores: np.ndarray | torch.Tensor, k: int) -> float:
     """Sub-pixel position of the discrete peak ``k`` of a 1-D score profile (``k`` at the ends: ``k``)."""
     if 0 < k < scores.shape[0] - 1:
         return k + parabola_peak(float(scores[k - 1]), float(scores[k]), float(scores[k + 1]))

@@ -12,11 +12,15 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from ..errors import InputError
 from .matching import MatchResult
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["disparity_to_xyz", "disparity_to_xyz_torch", "triangulate_matches"]
 
@@ -63,6 +67,8 @@ def disparity_to_xyz_torch(uvd: torch.Tensor, Q: torch.Tensor) -> torch.Tensor:
     _check_q(Q)
     if uvd.shape[-1] != 3:
         raise InputError(f"uvd must have shape (..., 3) (u, v, disparity), got {tuple(uvd.shape)}")
+    import torch
+
     homog = torch.cat([uvd, torch.ones_like(uvd[..., :1])], dim=-1) @ Q.to(uvd).T
     return homog[..., :3] / homog[..., 3:]
 

@@ -73,18 +73,26 @@ def test_training_data_errors() -> None:
 
 
 def test_runtime_runs_without_torch(trained, synthetic_sets) -> None:
-    """The deployment path imports and runs with torch and kornia absent."""
+    """The deployment path (detect, and locate: rectify, recognise, match, triangulate) imports and
+    runs with torch and kornia absent."""
     _, bundle = trained
-    image = synthetic_sets["test"] / "scenes" / "0000" / "left.png"
+    scene = synthetic_sets["test"] / "scenes" / "0000"
+    calib = synthetic_sets["test"] / "calibration_true.yaml"
+    out = Path(bundle).parent
     code = f"""
 import sys
 for name in ("torch", "kornia", "torchvision"):
     sys.modules[name] = None
 from litchi_torch.cli import main
-sys.exit(main(["detect", {str(image)!r}, "--model", {str(bundle)!r}, "--out", {str(Path(bundle).parent / "torchfree.json")!r}]))
+rc = main(["detect", {str(scene / "left.png")!r}, "--model", {str(bundle)!r}, "--out", {str(out / "torchfree.json")!r}])
+rc |= main(["locate", {str(scene / "left.png")!r}, {str(scene / "right.png")!r}, "--calib", {str(calib)!r},
+            "--model", {str(bundle)!r}, "--out", {str(out / "torchfree_locate.json")!r}])
+sys.exit(rc)
 """
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "fruit" in proc.stdout
-    doc = json.loads((Path(bundle).parent / "torchfree.json").read_text())
-    assert doc["schema"] == "litchi_torch.results" and doc["images"][0]["width"] == read_image(image).shape[1]
+    assert "fruit" in proc.stdout and "clusters in" in proc.stdout
+    doc = json.loads((out / "torchfree.json").read_text())
+    assert doc["schema"] == "litchi_torch.results" and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
+    pair = json.loads((out / "torchfree_locate.json").read_text())["pairs"][0]
+    assert any(m["xyz_mm"] is not None for m in pair["matches"])
