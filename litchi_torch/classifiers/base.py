@@ -107,15 +107,15 @@ class Persistent(nn.Module):
         if not self.fitted:
             raise InputError(f"{self.family} '{self.kind}' is not fitted: call fit(...) or load(path) first")
 
+    def _payload_header(self, config: dict[str, Any]) -> dict[str, Any]:
+        """The fields every saved file starts with (checked on load)."""
+        self.require_fitted()
+        return {"format": FILE_FORMAT, "family": self.family, "kind": self.kind, "n_features": self.n_features, "config": config}
+
     def to_payload(self) -> dict[str, Any]:
         """The file contents: a plain dict of strings, numbers and CPU tensors."""
-        self.require_fitted()
         return {
-            "format": FILE_FORMAT,
-            "family": self.family,
-            "kind": self.kind,
-            "n_features": self.n_features,
-            "config": self.config_values(),
+            **self._payload_header(self.config_values()),
             "state": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},
         }
 
@@ -475,15 +475,7 @@ class ClassifierBank(Persistent):
         return [p for member in self.members.values() for p in member.finetune_parameters()]
 
     def to_payload(self) -> dict[str, Any]:
-        self.require_fitted()
-        return {
-            "format": FILE_FORMAT,
-            "family": self.family,
-            "kind": self.kind,
-            "n_features": self.n_features,
-            "config": {},
-            "members": {name: member.to_payload() for name, member in self.members.items()},
-        }
+        return {**self._payload_header({}), "members": {name: member.to_payload() for name, member in self.members.items()}}
 
     @classmethod
     def from_payload(
