@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from .classifiers import ClassifierBank
 from .classifiers.fusion import LearnedFusion, vote_fusion
 from .config import Config
-from .data.annotations import Sample, polygons_to_mask
+from .data.annotations import Sample, polygons_to_boxes, polygons_to_mask
 from .data.datasets import dataset_summary
 from .data.patches import PatchSet, build_patches, context_crops
 from .errors import DataError
@@ -84,7 +84,7 @@ def _patch_features(extractor: FeatureExtractor, patches: PatchSet, raw: bool) -
 
 def _fruit_boxes(sample: Sample) -> np.ndarray | None:
     if sample.fruit_polygons is not None and len(sample.fruit_polygons):
-        return np.array([[p[:, 0].min(), p[:, 1].min(), p[:, 0].max(), p[:, 1].max()] for p in sample.fruit_polygons])
+        return polygons_to_boxes(sample.fruit_polygons)
     if sample.fruit_boxes is not None and len(sample.fruit_boxes):
         return sample.fruit_boxes
     return None
@@ -150,17 +150,13 @@ def _evaluate_patches(net: LitchiNet, X: torch.Tensor, y: np.ndarray, threshold:
     return scores
 
 
-def _grid_masks(masks: torch.Tensor, stride: int) -> torch.Tensor:
-    return block_mean(masks, stride)
-
-
 def _evaluate_tiles(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], threshold: float) -> dict:
     """Pixel-level (feature-grid) figures of the fused map and the OR map on held-out tiles."""
     if not tiles:
         return {}
     with torch.no_grad():
         rgb = torch.cat([t[0] for t in tiles])
-        truth = _grid_masks(torch.cat([t[1] for t in tiles]), net.cfg.features.stride) > 0.5
+        truth = block_mean(torch.cat([t[1] for t in tiles]), net.cfg.features.stride) > 0.5
         probs, fused = net(rgb)
         out = {"or": binary_scores((probs.amax(1, keepdim=True) > threshold).numpy(), truth.numpy())}
         if net.fusion is not None:
@@ -171,7 +167,7 @@ def _evaluate_tiles(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor
 def _finetune(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], epochs: int, lr: float) -> list[float]:
     """End-to-end fine-tuning of the BP net, the SVM and the fusion on whole tiles (BCE on the fused map)."""
     rgb = torch.cat([t[0] for t in tiles])
-    target = _grid_masks(torch.cat([t[1] for t in tiles]), net.cfg.features.stride)
+    target = block_mean(torch.cat([t[1] for t in tiles]), net.cfg.features.stride)
     with torch.no_grad():
         features = net.extractor(rgb)  # the extractor has no trainable parameters: compute once
     params = net.finetune_parameters()
@@ -247,7 +243,7 @@ def train_model(
         _log(progress, f"[4/5] fitting the learned fusion on {len(fit_tiles)} image tiles ...")
         with torch.no_grad():
             probs, _ = net(torch.cat([t[0] for t in fit_tiles]))
-        masks = _grid_masks(torch.cat([t[1] for t in fit_tiles]), cfg.features.stride)
+        masks = block_mean(torch.cat([t[1] for t in fit_tiles]), cfg.features.stride)
         fusion = LearnedFusion.from_config(cfg).fit(probs, masks, seed=seed)
         net.fusion = fusion
     else:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..data.annotations import Sample
+from ..data.annotations import Sample, polygons_to_boxes
 from ..io import read_image, read_json
 from ..runtime.recognizer import Recognition, Recognizer
 from .metrics import Counts, box_iou, cluster_metrics, detection_metrics, fruit_boxes, table1, table1_image, table1_markdown
@@ -113,7 +113,7 @@ def evaluate_recognition(
             if sample.has_fruit_annotation:
                 truth_boxes = sample.fruit_boxes
                 if truth_boxes is None:
-                    truth_boxes = np.array([[p[:, 0].min(), p[:, 1].min(), p[:, 0].max(), p[:, 1].max()] for p in sample.fruit_polygons]).reshape(-1, 4)
+                    truth_boxes = polygons_to_boxes(sample.fruit_polygons)
                 boxes, scores = fruit_boxes(rec.fruit, hw)
                 fruit_pred.append(boxes), fruit_scores.append(scores), fruit_truth.append(truth_boxes)
             if sample.cluster_boxes is not None:
