@@ -324,13 +324,25 @@ def detect_circles_distance(
     Returns:
         ``float64 (N, 4)`` rows ``(x, y, r, support)``, best first.
     """
-    m = _check_mask(mask)
+    full = _check_mask(mask)
     _check_range(r_min, r_max)
+    if not full.any():
+        return np.zeros((0, 4))
+    # Work on the mask's bounding box plus a margin wider than any circle: every mask pixel and every
+    # outline sample lies inside it, so the distances and votes are those of the whole image, at a
+    # fraction of the cost (fruit cover a small part of a canopy view).
+    x, y, w, h = cv2.boundingRect(full)
+    pad = int(math.ceil(r_max)) + 4
+    x0, y0 = max(0, x - pad), max(0, y - pad)
+    m = full[y0 : min(full.shape[0], y + h + pad), x0 : min(full.shape[1], x + w + pad)]
     inside, outside = _distances(m)
     cand = _distance_peaks(inside, r_min, r_max, min_dist)
     if hough_candidates:
         cand = np.concatenate([cand, _hough(m, r_min, r_max, 1.0 - min_support / 2, min_dist / 2)])
-    return _select(cand, m, inside - outside, min_new_fraction, min_support, min_fill)
+    found = _select(cand, m, inside - outside, min_new_fraction, min_support, min_fill)
+    found[:, 0] += x0
+    found[:, 1] += y0
+    return found
 
 
 def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
