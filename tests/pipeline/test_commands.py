@@ -127,3 +127,13 @@ def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
     rows = run_ablation(str(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
     assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS]
     assert all(0.0 <= r["clusters_f1"] <= 1.0 and r["ms_per_image"] > 0 for r in rows)
+
+
+def test_demo_runs_end_to_end(tmp_path, capsys) -> None:
+    """The README's main command, on its smallest setting."""
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--train-scenes", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "[demo] stereo pair in" in out and "true clusters" in out
+    for name in ("result.json", "locate.png", "features.png", "bundle/model.onnx"):
+        assert (tmp_path / "demo" / name).is_file(), name
+    assert read_json(tmp_path / "demo" / "result.json")["command"] == "locate"
