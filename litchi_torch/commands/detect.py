@@ -5,29 +5,25 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._recognizer_options import add_recognizer_options, check_threads
+
 HELP = "recognise fruit and clusters in images"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="image files (PNG / JPEG)")
-    parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
-    parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
-    parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
-    parser.add_argument("--circle-method", choices=["distance", "hough"], help="circle detector (default: the bundle's)")
-    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    add_recognizer_options(parser)
     parser.add_argument("--out", type=Path, required=True, help="results JSON to write")
     parser.add_argument("--viz", type=Path, help="folder for overlay pictures")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import InputError
     from ..io import read_image, write_image, write_json
     from ..results import document, recognition_to_dict
     from ..runtime.recognizer import Recognizer
     from ..viz import draw_recognition
 
-    if args.threads < 1:
-        raise InputError("--threads must be at least 1")
+    check_threads(args)
     rec = Recognizer(args.model, args.threads, args.fusion, args.fruit_diameter, args.circle_method)
     records = []
     for path in args.images:

@@ -6,19 +6,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from ._recognizer_options import add_recognizer_options, check_threads
+
 HELP = "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
+    add_recognizer_options(parser)
     parser.add_argument("--data", nargs="+", required=True, metavar="DATASET", help="datasets, as for `litchi train`")
-    parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
-    parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
-    parser.add_argument("--circle-method", choices=["distance", "hough"], help="circle detector (default: the bundle's)")
     parser.add_argument("--stereo", action="store_true", help="also Table 2: matching and depth on synthetic stereo scenes")
     parser.add_argument("--patches", action="store_true", help="also patch-level accuracy per classifier on patches of the data")
     parser.add_argument("--ablation", action="store_true", help="also each classifier alone against OR, vote and learned fusion")
-    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
     parser.add_argument("--out", type=Path, help="write the tables as JSON here")
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -34,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from ..runtime.recognizer import Recognizer
     from .train import load_samples
 
+    check_threads(args)
     recognizer = Recognizer(args.model, args.threads, args.fusion, args.fruit_diameter, args.circle_method)
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._recognizer_options import add_recognizer_options, check_threads
+
 HELP = "the whole pipeline on a stereo pair: clusters with 3-D positions in mm"
 
 
@@ -12,22 +14,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("left", type=Path, help="left image (raw, as the camera gave it)")
     parser.add_argument("right", type=Path, help="right image")
     parser.add_argument("--calib", type=Path, required=True, help="calibration YAML from `litchi calibrate`")
-    parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
-    parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
-    parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
-    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    add_recognizer_options(parser, circle_method=False)
     parser.add_argument("--out", type=Path, required=True, help="results JSON to write")
     parser.add_argument("--viz", type=Path, help="folder for the overlay picture of both views")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import InputError
     from ..io import read_image, write_image, write_json
     from ..pipeline import StereoLocator, load_calibration, location_to_dict
     from ..results import document
 
-    if args.threads < 1:
-        raise InputError("--threads must be at least 1")
+    check_threads(args)
     locator = StereoLocator(args.model, load_calibration(args.calib), args.threads, args.fusion, args.fruit_diameter)
     left, right = read_image(args.left), read_image(args.right)
     loc = locator.locate(left, right, keep_images=args.viz is not None)
