@@ -76,6 +76,11 @@ stereo:
   match_channel: r_minus_g    # sec. 2.5.1 uses grey; ours: R-G, red fruit on green leaves (see README)
   min_calibration_views: 3    # ours: sec. 2.1 uses 15 poses; fewer than 3 cannot calibrate
   rectify_alpha: 0.0          # ours: cv2.stereoRectify alpha (0 = only valid pixels)
+  match_blur_sigma_px: 4.0    # ours: blur both views before NCC; skin texture and leaf edges change between views 200 mm apart
+  ordering_constraint: false  # sec. 2.5.2 orders matches; ours: off, a 200 mm baseline flips the order of clusters at different depths
+  size_prior: true            # ours: a fruit of r px and D mm lies at Z = f D / 2r, so its disparity is B 2r / D
+  fruit_diameter_range_mm: [25.0, 40.0]  # ours: litchi are 25-40 mm across
+  radius_tolerance: 0.25      # ours: recognised radii are within ~25% of the true ones
 
 training:
   patch_size: 40              # sec. 2.4.2: samples processed into 40x40 px

@@ -156,6 +156,11 @@ class StereoConfig:
     match_channel: Literal["grey", "r_minus_b", "r_minus_g"] = _f("r_minus_g", doc="image NCC compares (paper: grey)")
     min_calibration_views: int = _f(3, 3, 200, "fewest chessboard pairs a calibration accepts")
     rectify_alpha: float = _f(0.0, 0, 1, "stereoRectify free scaling: 0 crops to valid pixels, 1 keeps all")
+    match_blur_sigma_px: float = _f(4.0, 0, 100, "Gaussian blur of both views before NCC (px at 40 px fruit; 0 = off)")
+    ordering_constraint: bool = _f(False, doc="matches keep the clusters' left-to-right order (section 2.5.2)")
+    size_prior: bool = _f(True, doc="search each cluster only at the disparities its fruit's pixel size allows")
+    fruit_diameter_range_mm: list[float] = _f([25.0, 40.0], 1, 1000, "smallest and largest real fruit diameter (mm)")
+    radius_tolerance: float = _f(0.25, 0, 0.9, "relative error allowed on a recognised fruit radius")
 
 
 @dataclass(frozen=True)
@@ -211,6 +216,9 @@ class Config:
             raise ConfigError("recognition.hough_radius_min_px must not exceed recognition.hough_radius_max_px")
         if self.stereo.min_depth_mm >= self.stereo.max_depth_mm:
             raise ConfigError("stereo.min_depth_mm must be below stereo.max_depth_mm")
+        d = self.stereo.fruit_diameter_range_mm
+        if len(d) != 2 or d[0] > d[1]:
+            raise ConfigError(f"stereo.fruit_diameter_range_mm must be [smallest, largest], got {d}")
 
     @property
     def scale(self) -> float:

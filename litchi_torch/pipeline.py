@@ -3,7 +3,8 @@
 ::
 
     left, right (raw) --cv2.remap--> rectified --resize to the working size--> recognise (left, ONNX)
-        --> cluster boxes --NCC along the rows of the right view--> disparity --Q--> X, Y, Z (mm)
+        --> cluster boxes --NCC along the rows of the right view, within the disparities the
+        fruit's pixel size allows--> disparity --Q--> X, Y, Z (mm)
 
 Everything here runs without torch: recognition is the exported graph in onnxruntime; matching
 scores with ``cv2.matchTemplate`` (``TM_CCOEFF_NORMED``), which the NCC convolution of
@@ -114,24 +115,48 @@ class StereoLocator:
             out.append(rect)
         return out[0], out[1]
 
-    def locate(self, left: np.ndarray, right: np.ndarray, keep_images: bool = False) -> StereoLocation:
-        """Recognise, match and triangulate the clusters of one raw stereo pair."""
-        from .stereo.matching import disparity_range_from_depth, match_clusters, matching_channel
+    def match(
+        self, left: np.ndarray, right: np.ndarray, boxes: list[Any], radii: list[list[float]]
+    ) -> list[Any]:
+        """Match and triangulate cluster boxes of the rectified working-size views (section 2.5).
+
+        Args:
+            left, right: rectified uint8 RGB views at the working size (:meth:`rectify`).
+            boxes: the clusters' boxes (x1, y1, x2, y2) in ``left`` (px).
+            radii: each cluster's fruit radii (px), for the size prior (``stereo.size_prior``).
+
+        Returns:
+            One triangulated :class:`~litchi_torch.stereo.matching.MatchResult` per box.
+        """
+        from .stereo.matching import (
+            disparity_range_from_depth, disparity_range_from_size, match_clusters, matching_channel,
+        )  # fmt: skip
         from .stereo.triangulate import triangulate_matches
 
+        sc, work = self.cfg.stereo, self.working_calibration
+        d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
+        blur = self.cfg.px(sc.match_blur_sigma_px)
+        ml, mr = (matching_channel(v, sc.match_channel, blur) for v in (left, right))
+        ranges = None
+        if sc.size_prior:
+            ranges = [
+                disparity_range_from_size(r, work.baseline_mm, sc.fruit_diameter_range_mm, sc.radius_tolerance)
+                for r in radii
+            ]  # fmt: skip
+        return triangulate_matches(match_clusters(ml, mr, boxes, self.cfg, d_range, box_ranges=ranges), work.Q)
+
+    def locate(self, left: np.ndarray, right: np.ndarray, keep_images: bool = False) -> StereoLocation:
+        """Recognise, match and triangulate the clusters of one raw stereo pair."""
         t0 = time.perf_counter()
         rl, rr = self.rectify(left, right)
         t1 = time.perf_counter()
         rec = self.recognizer.recognise(rl)
         t2 = time.perf_counter()
-        sc, work = self.cfg.stereo, self.working_calibration
-        d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
-        ml, mr = (matching_channel(v, sc.match_channel) for v in (rl, rr))
-        matches = match_clusters(ml, mr, [cl.box for cl in rec.clusters], self.cfg, d_range)
-        matches = triangulate_matches(matches, work.Q)
+        radii = [[rec.fruit[k].r for k in cl.members] for cl in rec.clusters]
+        matches = self.match(rl, rr, [cl.box for cl in rec.clusters], radii)
         t3 = time.perf_counter()
         timing = {"rectify": (t1 - t0) * 1e3, **rec.timing_ms, "match": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
-        return StereoLocation(rec, matches, self.scale, work, timing, (rl, rr) if keep_images else None)
+        return StereoLocation(rec, matches, self.scale, self.working_calibration, timing, (rl, rr) if keep_images else None)
 
 
 def location_to_dict(left: str | Path, right: str | Path, loc: StereoLocation) -> dict[str, Any]:

@@ -60,7 +60,7 @@ def _success(right_box: Sequence[float] | None, truth_right: Sequence[float]) ->
 def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Table 2 per condition and depth errors by band on the synthetic samples among ``samples``."""
     from ..stereo.baseline_cht import cluster_disparities, match_circles
-    from ..stereo.matching import disparity_range_from_depth, match_clusters, matching_channel
+    from ..stereo.matching import disparity_range_from_depth
 
     locators: dict[Path, StereoLocator] = {}
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
@@ -107,9 +107,10 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
                 depth.append((truth_cl["centre_mm"][2], abs(m.xyz_mm[2] - truth_cl["centre_mm"][2])))
             if cht_d[i] is not None and _success(_shift(loc.recognition.clusters[i].box, cht_d[i]), t_right):
                 row["cht_baseline"] += 1
-        # The matcher alone, on the true left boxes.
-        ml, mr = (matching_channel(v, sc.match_channel) for v in (rl, rr))
-        for m, truth_cl in zip(match_clusters(ml, mr, list(t_left), loc_er.cfg, d_range), tested):
+        # The matcher alone, on the true left boxes and the true radii of their fruit.
+        fruit_r = {f["id"]: f["circle_left"][2] * s for f in truth["fruit"]}
+        radii = [[fruit_r[k] for k in cl["fruit_ids"]] for cl in tested]
+        for m, truth_cl in zip(loc_er.match(rl, rr, list(t_left), radii), tested):
             row["truth_boxes_tested"] += 1
             row["truth_boxes"] += int(m.matched and _success(m.right_box, np.array(truth_cl["box_right"]) * s))
         if progress:

@@ -10,19 +10,24 @@ box's diagonals (section 2.5.1); disparity is that point's column difference.
 
 Outcomes (:class:`MatchResult.status`):
 
-- ``matched``: best NCC >= threshold, order kept; ``disparity`` is sub-pixel when configured.
+- ``matched``: best NCC >= threshold (and order kept, when enforced); ``disparity`` is sub-pixel when configured.
 - ``undetermined``: the search window leaves the right image, so the match cannot be decided
   (paper: "the corresponding position of the litchi could not be determined ... should be
   ignored"): either no disparity of the range fits inside the image, or the image edge cut the
   range and the visible part holds no score above the threshold.
 - ``rejected``: the whole range was searched and the best NCC is below the threshold, the box is
-  too small or has no texture, or no match satisfies the ordering constraint.
+  too small or has no texture, its fruit size allows no searched disparity, or no match satisfies
+  the ordering constraint.
 
-Ordering constraint, as resolved here: it only binds clusters that share image rows (it is a
-statement about points on one epipolar line). Clusters are accepted in order of decreasing NCC; a
+Ordering constraint (``stereo.ordering_constraint``, off by default), as resolved here: it only
+binds clusters that share image rows (it is a statement about points on one epipolar line). Clusters are accepted in order of decreasing NCC; a
 cluster whose best disparity would put it on the wrong side of an accepted cluster is re-searched
 among the local maxima of its NCC profile within the disparities that keep the order (a shoulder of
-the forbidden peak is no match), and is rejected when none reaches the threshold.
+the forbidden peak is no match), and is rejected when none reaches the threshold. It is off by
+default because, under the paper's 200 mm baseline at 0.4-1.5 m, the disparities of two clusters
+can differ by more than their distance apart (up to ~300 px), and then their order really does
+flip between the views (a disparity gradient above 2): on the synthetic training scenes it
+rejected correct matches and lowered matching success from 88% to 84%.
 
 :func:`middlebury_template_check` is the real-image check of the same matcher on Middlebury pairs
 with ground-truth disparity.
@@ -48,6 +53,7 @@ __all__ = [
     "MatchResult",
     "match_clusters",
     "disparity_range_from_depth",
+    "disparity_range_from_size",
     "box_centre",
     "to_grey",
     "matching_channel",
@@ -127,6 +133,41 @@ def disparity_range_from_depth(
     return int(math.floor(fb / max_depth_mm)), int(math.ceil(fb / min_depth_mm))
 
 
+def disparity_range_from_size(
+    radii_px: Sequence[float], baseline_mm: float, diameter_range_mm: Sequence[float], tolerance: float
+) -> tuple[float, float]:
+    """Disparities a cluster can have, given the pixel radii of its fruit (beyond the paper).
+
+    A fruit of diameter D (mm) seen with radius r (px) lies at Z = f D / 2r, so its disparity
+    d = f B / Z = 2 r B / D does not depend on the focal length. With D in ``diameter_range_mm``
+    and each radius known to within ``tolerance`` (relative), the cluster's disparity lies in
+    ``[2 r_min (1 - tol) B / D_max, 2 r_max (1 + tol) B / D_min]``. Searching only there keeps a
+    cluster from matching a look-alike fruit at another depth on the same rows.
+
+    Args:
+        radii_px: the radii of the cluster's fruit at the matching resolution (px), at least one.
+        baseline_mm: camera baseline (mm).
+        diameter_range_mm: (smallest, largest) real fruit diameter (mm).
+        tolerance: relative error of a radius, in [0, 1).
+
+    Returns:
+        ``(d_min, d_max)`` (px, floats).
+
+    Example:
+        >>> disparity_range_from_size([20.0], 200.0, (25.0, 40.0), 0.25)
+        (150.0, 400.0)
+    """
+    if not len(radii_px) or min(radii_px) <= 0:
+        raise InputError(f"need at least one positive fruit radius, got {list(radii_px)}")
+    d_small, d_large = (float(v) for v in diameter_range_mm)
+    if not 0 < d_small <= d_large or not 0 <= tolerance < 1:
+        raise InputError(f"need 0 < smallest <= largest diameter and 0 <= tolerance < 1, got {diameter_range_mm}, {tolerance}")
+    return (
+        2.0 * min(radii_px) * (1.0 - tolerance) * baseline_mm / d_large,
+        2.0 * max(radii_px) * (1.0 + tolerance) * baseline_mm / d_small,
+    )
+
+
 def to_grey(image: Any, name: str = "image") -> np.ndarray:
     """A grey float32 (H, W) array in [0, 1] from the forms the matcher accepts.
 
@@ -153,24 +194,34 @@ def to_grey(image: Any, name: str = "image") -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
-def matching_channel(rgb: np.ndarray, channel: str) -> np.ndarray:
+def matching_channel(rgb: np.ndarray, channel: str, blur_sigma_px: float = 0.0) -> np.ndarray:
     """The single-channel image that NCC compares, float32 (H, W) in [0, 1], from uint8 RGB.
 
     ``grey`` is the paper's (mean of R, G, B, section 2.5.1). ``r_minus_g`` and ``r_minus_b`` are
     ours: a red fruit on green leaves is a strong pattern in them while the leaves behind it, whose
     disparity differs from the fruit's under a 200 mm baseline, are nearly flat, so the cluster box
     matches on its fruit. NCC is invariant to the affine scaling used to map them into [0, 1].
+
+    ``blur_sigma_px`` > 0 smooths the result with a Gaussian of that standard deviation (px). Views
+    200 mm apart see a fruit's skin texture and the leaf edges around it differently, and the
+    fruit of one cluster lie at different depths; the blurred outlines still align, so the true
+    disparity keeps a high score (on the synthetic training scenes sigma = fruit diameter / 10
+    lifted matching on the true boxes from 89% to 97%).
     """
     if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise InputError("matching_channel takes a uint8 (H, W, 3) RGB image")
     f = rgb.astype(np.float32) * np.float32(1 / 255)
     if channel == "grey":
-        return f.mean(axis=2)
-    if channel == "r_minus_g":
-        return (f[..., 0] - f[..., 1] + 1.0) * 0.5
-    if channel == "r_minus_b":
-        return (f[..., 0] - f[..., 2] + 1.0) * 0.5
-    raise InputError(f"match channel must be grey, r_minus_g or r_minus_b, got {channel!r}")
+        out = f.mean(axis=2)
+    elif channel == "r_minus_g":
+        out = (f[..., 0] - f[..., 1] + 1.0) * 0.5
+    elif channel == "r_minus_b":
+        out = (f[..., 0] - f[..., 2] + 1.0) * 0.5
+    else:
+        raise InputError(f"match channel must be grey, r_minus_g or r_minus_b, got {channel!r}")
+    if blur_sigma_px > 0:
+        out = cv2.GaussianBlur(out, (0, 0), blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+    return out
 
 
 def _template_bounds(box: Sequence[float], width: int, height: int, index: int) -> tuple[int, int, int, int]:
@@ -236,6 +287,7 @@ def match_clusters(
     cfg: StereoConfig | Config,
     disparity_range: tuple[float, float],
     backend: Literal["opencv", "torch"] = "opencv",
+    box_ranges: Sequence[tuple[float, float]] | None = None,
 ) -> list[MatchResult]:
     """Match left cluster boxes in the right view by NCC (sections 2.5.1-2.5.2).
 
@@ -247,6 +299,8 @@ def match_clusters(
         disparity_range: (d_min, d_max) searched (px); see :func:`disparity_range_from_depth`.
         backend: ``"opencv"`` scores with ``cv2.matchTemplate`` (torch-free, the runtime's);
             ``"torch"`` with the NCC convolution of :func:`~litchi_torch.stereo.ncc.ncc_map`.
+        box_ranges: optional (d_min, d_max) per box, e.g. from :func:`disparity_range_from_size`;
+            each box is searched only where its range meets ``disparity_range``.
 
     Returns:
         One :class:`MatchResult` per box, in the order of ``boxes_left``.
@@ -281,6 +335,8 @@ def match_clusters(
             f"disparity range must be (d_min, d_max) with d_min <= d_max and d_max >= 0, got {disparity_range}"
         )
     d_lo, d_hi = max(0, math.floor(d_min)), math.ceil(d_max)
+    if box_ranges is not None and len(box_ranges) != len(boxes_left):
+        raise InputError(f"got {len(box_ranges)} disparity ranges for {len(boxes_left)} boxes")
     H, W = int(left.shape[-2]), int(left.shape[-1])
     threshold, tol = float(stereo.ncc_threshold), int(stereo.row_tolerance_px)
 
@@ -298,11 +354,21 @@ def match_clusters(
         if float(template.std()) * 255.0 < _MIN_TEMPLATE_STD:
             results[i] = MatchResult(**base, status="rejected", reason="box has no texture (flat grey template)")
             continue
-        band = search_band(right_in, to_input(template), r0, c0, d_lo, d_hi, tol)
+        lo, hi = d_lo, d_hi
+        if box_ranges is not None:
+            lo, hi = max(lo, math.floor(box_ranges[i][0])), min(hi, math.ceil(box_ranges[i][1]))
+            if lo > hi:
+                results[i] = MatchResult(
+                    **base, status="rejected",
+                    reason=f"its fruit size allows disparities {box_ranges[i][0]:.0f}..{box_ranges[i][1]:.0f}, "
+                    f"outside the searched [{d_lo}, {d_hi}]",
+                )  # fmt: skip
+                continue
+        band = search_band(right_in, to_input(template), r0, c0, lo, hi, tol)
         if band is None:
             results[i] = MatchResult(
                 **base, status="undetermined",
-                reason=f"search window leaves the image (no disparity in [{d_lo}, {d_hi}] keeps it inside)",
+                reason=f"search window leaves the image (no disparity in [{lo}, {hi}] keeps it inside)",
             )  # fmt: skip
             continue
         best, best_row = band.profile()
@@ -324,7 +390,7 @@ def match_clusters(
     accepted: list[_Candidate] = []
     for cand in sorted(candidates, key=lambda c: -c.score):
         base = {"left_box": cand.box, "centre_left": box_centre(cand.box)}
-        allowed = _allowed(cand, accepted)
+        allowed = _allowed(cand, accepted) if stereo.ordering_constraint else np.ones(cand.best.shape, dtype=bool)
         reason = "best NCC above threshold"
         if not bool(allowed[cand.k]):
             # Only true peaks: the shoulder of the forbidden peak, a pixel away, is no match.

@@ -13,6 +13,7 @@ from litchi_torch.errors import InputError
 from litchi_torch.stereo.matching import (
     box_centre,
     disparity_range_from_depth,
+    disparity_range_from_size,
     load_middlebury,
     match_clusters,
     middlebury_template_check,
@@ -99,13 +100,17 @@ def test_ordering_constraint_re_search_and_rejection() -> None:
     noisy = np.clip(tex + np.random.default_rng(0).normal(0, 0.05, tex.shape), 0, 1)
     right[40:70, 160:190] = noisy
     boxes = [(150, 40, 179, 69), (220, 40, 249, 69)]
+    # Off (the default), B takes its best score, A's position.
     a, b = match_clusters(left, right, boxes, CFG, (20, 140))
+    assert a.matched and b.matched and b.disparity == pytest.approx(130, abs=0.3)
+    ordered = StereoConfig(ordering_constraint=True)
+    a, b = match_clusters(left, right, boxes, ordered, (20, 140))
     assert a.matched and a.disparity == pytest.approx(60, abs=0.05)
     assert b.matched and b.reason == "re-searched within the ordering constraint"
     assert b.disparity == pytest.approx(60, abs=0.3) and b.ncc < a.ncc
     # Without B's true match, nothing keeps the order: B is rejected.
     right[40:70, 160:190] = bg[40:70, 160:190]
-    a, b = match_clusters(left, right, boxes, CFG, (20, 140))
+    a, b = match_clusters(left, right, boxes, ordered, (20, 140))
     assert a.matched and b.status == "rejected" and b.reason.startswith("violates ordering constraint")
     # Clusters on different rows do not constrain each other: B, moved down, takes its best score.
     left2 = bg.copy()
@@ -114,7 +119,7 @@ def test_ordering_constraint_re_search_and_rejection() -> None:
     right2 = bg.copy()
     right2[40:70, 90:120] = tex
     right2[80:110, 60:90] = tex  # B's match is left of A's: d = 160
-    a, b = match_clusters(left2, right2, [(150, 40, 179, 69), (220, 80, 249, 109)], CFG, (20, 170))
+    a, b = match_clusters(left2, right2, [(150, 40, 179, 69), (220, 80, 249, 109)], ordered, (20, 170))
     assert a.matched and b.matched and b.disparity == pytest.approx(160, abs=0.05)
 
 
@@ -174,6 +179,40 @@ def test_matching_channel_values_and_errors() -> None:
         matching_channel(rgb, "blue")
     with pytest.raises(InputError, match="uint8"):
         matching_channel(rgb.astype(np.float32), "grey")
+    # The blur is a Gaussian of the given sigma with replicated borders (a numpy reference).
+    img = np.random.default_rng(3).integers(0, 256, (24, 30, 3), dtype=np.uint8)
+    sigma, radius = 2.0, 8  # cv2 takes 2 * ceil(4 sigma) + 1 taps for float images
+    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    k /= k.sum()
+    ref = np.pad(matching_channel(img, "r_minus_g").astype(np.float64), radius, mode="edge")
+    ref = np.apply_along_axis(lambda v: np.convolve(v, k, mode="valid"), 0, ref)
+    ref = np.apply_along_axis(lambda v: np.convolve(v, k, mode="valid"), 1, ref)
+    np.testing.assert_allclose(matching_channel(img, "r_minus_g", sigma), ref, atol=1e-5)
+
+
+def test_size_prior_disparity_range_and_per_box_search() -> None:
+    # d = 2 r B / D: a 20 px radius seen with 25-40 mm fruit under a 200 mm baseline, radii +-25%.
+    assert disparity_range_from_size([20.0], 200.0, (25.0, 40.0), 0.25) == pytest.approx((150.0, 400.0))
+    assert disparity_range_from_size([10.0, 20.0], 100.0, (30.0, 30.0), 0.0) == pytest.approx((200 / 3, 400 / 3))
+    for bad in (([], 200.0, (25.0, 40.0), 0.25), ([0.0], 200.0, (25.0, 40.0), 0.25), ([5.0], 200.0, (40.0, 25.0), 0.2)):
+        with pytest.raises(InputError):
+            disparity_range_from_size(*bad)
+    # Two look-alike boxes on one row; the true match (d = 30) is degraded, a twin sits at d = 80.
+    tex = _texture((30, 30), 5) * 0.7 + 0.3
+    bg = _texture((100, 320), 6, sigma=3.0) * 0.3
+    left, right = bg.copy(), bg.copy()
+    left[30:60, 200:230] = tex
+    right[30:60, 120:150] = tex
+    right[30:60, 170:200] = np.clip(tex + np.random.default_rng(1).normal(0, 0.08, tex.shape), 0, 1)
+    box = [(200, 30, 229, 59)]
+    (free,) = match_clusters(left, right, box, CFG, (10, 150))
+    assert free.matched and free.disparity == pytest.approx(80, abs=0.3)
+    (sized,) = match_clusters(left, right, box, CFG, (10, 150), box_ranges=[(20.0, 50.0)])
+    assert sized.matched and sized.disparity == pytest.approx(30, abs=0.3)
+    (none,) = match_clusters(left, right, box, CFG, (10, 150), box_ranges=[(200.0, 300.0)])
+    assert none.status == "rejected" and "fruit size" in none.reason
+    with pytest.raises(InputError, match="ranges"):
+        match_clusters(left, right, box, CFG, (10, 150), box_ranges=[])
 
 
 def test_torch_and_opencv_backends_agree() -> None:
