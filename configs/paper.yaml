@@ -58,6 +58,16 @@ recognition:
   min_support: 0.25           # ours: distance method, share of the outline on the mask boundary
   min_fill: 0.9               # ours: distance method, share of the disk inside the mask
   hough_candidates: true      # ours: distance method also verifies HoughCircles circles (tight triples)
+  label_source: circle        # sec. 2.4.3: label = the circle's bounding box; mask: box of its own mask pixels
+  cluster_label_source: mask  # sec. 2.4.4: union of member labels; ours: of their mask boxes (finds hidden members' pixels)
+  label_reach: 1.5            # ours: mask labels count pixels within 1.5 radii of the centre
+  image_radius_min_px: 9.0    # ours: image method radii at 40 px fruit (fruit 0.45-1.5x the expected size)
+  image_radius_max_px: 30.0   # ours
+  image_blur_sigma_px: 1.5    # ours: hides the bumpy skin, keeps the outlines
+  image_canny_high: 80.0      # ours: HoughCircles param1 on the 0..255 R-B/2 channel
+  image_circularity: 0.3      # ours: HoughCircles HOUGH_GRADIENT_ALT param2 (1 = perfect circle)
+  image_min_fill: 0.6         # ours: a circle is fruit when 60% of its disk is in the classifier's mask
+  image_nms: 0.7              # ours: one fruit per 0.7 radii
 
 stereo:
   baseline_mm: 200.0          # sec. 2.1: 200 mm between the lens centres

@@ -126,14 +126,28 @@ class RecognitionConfig:
     closing_radius_px: float = _f(3.0, 0, 200, "radius of the disk closing (ours); 0 = no morphology")
     min_blob_fraction: float = _f(0.1, 0, 1, "blobs below this share of a fruit's area are dropped")
     fill_holes: bool = _f(False, doc="fill every enclosed hole of the mask after the morphology")
-    circle_method: Literal["distance", "hough"] = _f(
-        "distance", doc="distance-transform peaks (ours, splits touching fruit) or HoughCircles (paper)"
+    circle_method: Literal["distance", "hough", "image"] = _f(
+        "distance", doc="distance-transform peaks (ours), HoughCircles of the mask (paper) or of the image's edges (ours)"
     )
     radius_widen: float = _f(1.25, 1, 4, "the radius range is widened by this factor both ways")
     min_new_fraction: float = _f(0.4, 0, 1, "distance method: share of a new disk not yet covered")
     min_support: float = _f(0.25, 0, 1, "distance method: share of a circle's outline on the boundary")
     min_fill: float = _f(0.9, 0, 1, "distance method: share of a circle's disk inside the mask")
     hough_candidates: bool = _f(True, doc="distance method: also verify HoughCircles circles as candidates")
+    label_source: Literal["circle", "mask"] = _f(
+        "circle", doc="fruit label: the circle's square (paper) or the box of the mask pixels it owns (ours)"
+    )
+    cluster_label_source: Literal["circle", "mask"] = _f(
+        "mask", doc="cluster box: union of the members' circle squares (paper) or of their mask boxes (ours)"
+    )
+    label_reach: float = _f(1.5, 1, 4, "mask labels: owned pixels lie within this many radii of the centre")
+    image_radius_min_px: float = _f(9.0, 1, 500, "image method: smallest circle radius searched (px)")
+    image_radius_max_px: float = _f(30.0, 1, 500, "image method: largest circle radius searched (px)")
+    image_blur_sigma_px: float = _f(1.5, 0, 50, "image method: blur of the edge channel, hides the skin texture (px)")
+    image_canny_high: float = _f(80.0, 1, 1000, "image method: Canny high threshold of HoughCircles (0..255 levels)")
+    image_circularity: float = _f(0.3, 0.01, 1, "image method: HOUGH_GRADIENT_ALT circle perfectness (param2)")
+    image_min_fill: float = _f(0.6, 0, 1, "image method: share of a circle's disk inside the classifier's mask")
+    image_nms: float = _f(0.7, 0, 2, "image method: centres closer than this times the larger radius are one fruit")
 
 
 @dataclass(frozen=True)

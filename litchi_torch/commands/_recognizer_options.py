@@ -14,7 +14,7 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
     parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
     parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
     if circle_method:
-        parser.add_argument("--circle-method", choices=["distance", "hough"], help="circle detector (default: the bundle's)")
+        parser.add_argument("--circle-method", choices=["distance", "hough", "image"], help="circle detector (default: the bundle's)")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
 
 

@@ -36,6 +36,7 @@ Same-circle merge (section 2.4.3, centres closer than 15 px are one circle): see
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -61,6 +62,7 @@ __all__ = [
     "detect_circles_distance",
     "detect_circles_hough",
     "merge_circles",
+    "mask_extents",
     "find_circles",
 ]
 
@@ -76,6 +78,8 @@ class Circle:
         r: radius (px), > 0.
         score: support in [0, 1] (see the module docstring); after fusion the best member's.
         sources: names of the classifiers that found it (empty for an unnamed map).
+        extent: ``(x1, y1, x2, y2)`` box of the mask pixels the circle owns (``label_source: mask``,
+            see :func:`mask_extents`), or None: the label is then the circle's square.
     """
 
     x: float
@@ -83,10 +87,14 @@ class Circle:
     r: float
     score: float = 1.0
     sources: frozenset[str] = field(default_factory=frozenset)
+    extent: tuple[float, float, float, float] | None = None
 
     @property
     def box(self) -> tuple[float, float, float, float]:
-        """The minimum bounding box ``(x1, y1, x2, y2)`` (the paper's fruit label), not clipped."""
+        """The fruit label ``(x1, y1, x2, y2)``, not clipped: the mask ``extent`` when set, else the
+        circle's minimum bounding box (the paper's label)."""
+        if self.extent is not None:
+            return self.extent
         return (self.x - self.r, self.y - self.r, self.x + self.r, self.y + self.r)
 
     def to_dict(self) -> dict[str, object]:
@@ -345,6 +353,49 @@ def detect_circles_distance(
     return found
 
 
+def mask_extents(xyr: np.ndarray, mask: np.ndarray, reach: float, growth: float = 0.0) -> np.ndarray:
+    """The box of the mask pixels each circle owns: a fruit label that follows the visible fruit.
+
+    A mask pixel belongs to the circle of smallest normalised distance ``|p - c| / r`` (a weighted
+    Voronoi split of the blob, so a large fruit keeps its share of a blob it shares with a small one)
+    and counts only within ``reach * r`` of that centre, so a blob whose other fruit were not found
+    gives no blob-sized label.
+
+    Args:
+        xyr: ``(N, >=3)`` circles ``(x, y, r, ...)`` in the mask's pixels.
+        mask: ``(H, W)`` 0/1 fruit mask the circles were found in.
+        reach: owned pixels lie within ``reach * r`` of the centre (>= 1; an elongated fruit needs
+            its semi-major over semi-minor axis).
+        growth: px the mask morphology grew each outline (:func:`~.masks.fruit_mask`), taken off.
+
+    Returns:
+        ``float64 (N, 4)`` boxes ``(x1, y1, x2, y2)`` over the owned pixel centres (px), shrunk by
+        ``growth``; a circle owning no pixel keeps its square.
+    """
+    m = _check_mask(mask)
+    c = np.asarray(xyr, np.float64).reshape(-1, xyr.shape[-1] if len(xyr) else 3)[:, :3]
+    h, w = m.shape
+    out = np.column_stack([c[:, 0] - c[:, 2], c[:, 1] - c[:, 2], c[:, 0] + c[:, 2], c[:, 1] + c[:, 2]])
+    # Only circles with |c_i - c_j| < reach (r_i + r_j) can claim a pixel within reach of circle i.
+    d = np.hypot(c[:, None, 0] - c[None, :, 0], c[:, None, 1] - c[None, :, 1])
+    rivals = d < reach * (c[:, None, 2] + c[None, :, 2])
+    for i, (x, y, r) in enumerate(c):
+        x0, x1 = max(0, int(x - reach * r)), min(w, int(x + reach * r) + 2)
+        y0, y1 = max(0, int(y - reach * r)), min(h, int(y + reach * r) + 2)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        gy, gx = np.ogrid[y0:y1, x0:x1]
+        own_d = np.hypot(gx - x, gy - y) / r
+        owned = (m[y0:y1, x0:x1] > 0) & (own_d <= reach)
+        for j in np.nonzero(rivals[i])[0]:
+            if j != i:
+                owned &= np.hypot(gx - c[j, 0], gy - c[j, 1]) / c[j, 2] >= own_d
+        ys, xs = np.nonzero(owned)
+        if len(xs):
+            out[i] = (x0 + xs.min() + growth, y0 + ys.min() + growth, x0 + xs.max() - growth, y0 + ys.max() - growth)
+    return out
+
+
 def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
     """Same-circle merge (section 2.4.3): circles whose centres are closer than ``distance`` are one.
 
@@ -352,7 +403,8 @@ def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
     remaining circle (highest score, then most sources, then largest radius) takes every remaining
     circle whose centre is closer than ``distance`` to it. The merged circle has the score-weighted
     mean centre and radius of its group (the members are noisy estimates of one fruit), the best
-    member's score, and the union of the members' sources.
+    member's score, and the union of the members' sources. When any member has a mask ``extent``,
+    the merged extent is the score-weighted mean of the members' labels (:attr:`Circle.box`).
 
     Args:
         circles: any circles (one classifier's, or the union of several).
@@ -367,6 +419,7 @@ def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
     order = sorted(range(len(circles)), key=lambda i: (-arr[i, 3], -len(circles[i].sources), -arr[i, 2], i))
     free = np.ones(len(circles), bool)
     d2 = (arr[:, None, 0] - arr[None, :, 0]) ** 2 + (arr[:, None, 1] - arr[None, :, 1]) ** 2
+    boxes = np.array([c.box for c in circles], np.float64)
     out: list[Circle] = []
     for i in order:
         if not free[i]:
@@ -376,21 +429,31 @@ def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
         wts = np.maximum(arr[group, 3], 1e-6)
         x, y, r = (arr[group, :3] * wts[:, None]).sum(0) / wts.sum()
         sources = frozenset().union(*(circles[j].sources for j in group))
-        out.append(Circle(float(x), float(y), float(r), float(arr[i, 3]), sources))
+        extent = None
+        if any(circles[j].extent is not None for j in group):
+            extent = tuple(float(v) for v in (boxes[group] * wts[:, None]).sum(0) / wts.sum())
+        out.append(Circle(float(x), float(y), float(r), float(arr[i, 3]), sources, extent))
     return out
 
 
-def find_circles(prob: np.ndarray, cfg: Config, source: str | None = None, method: str | None = None) -> list[Circle]:
+def find_circles(
+    prob: np.ndarray, cfg: Config, source: str | None = None, method: str | None = None, candidates: np.ndarray | None = None
+) -> list[Circle]:
     """The per-classifier recognition chain: probability map -> mask -> circles -> merged circles.
 
     Args:
         prob: ``float (H, W)`` fruit probability at image resolution, in [0, 1].
         cfg: configuration (``recognition.*``, ``classifiers.probability_threshold``, fruit diameter).
         source: classifier name stored in each circle's ``sources``.
-        method: ``"distance"`` or ``"hough"``; default ``cfg.recognition.circle_method``.
+        method: ``"distance"``, ``"hough"`` or ``"image"``; default ``cfg.recognition.circle_method``.
+        candidates: for ``"image"``, the image's circles ``(N, 3)`` best first
+            (:func:`~litchi_torch.recognition.image_circles.image_circle_candidates`, one search per
+            image shared by the classifiers); the mask selects among them.
 
     Returns:
-        merged circles, best first, radii of the fruit (the dilation growth, if any, taken off).
+        merged circles, best first, radii of the fruit (the dilation growth, if any, taken off); when
+        fruit or cluster labels come from the mask, each carries the box of the mask pixels it owns
+        (:func:`mask_extents`).
     """
     rc = cfg.recognition
     method = method or rc.circle_method
@@ -404,8 +467,19 @@ def find_circles(prob: np.ndarray, cfg: Config, source: str | None = None, metho
         )
     elif method == "hough":
         found = detect_circles_hough(mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge)
+    elif method == "image":
+        from .image_circles import select_in_mask  # it builds on this module's circle_fill
+
+        if candidates is None:
+            raise InputError("circle method 'image' needs the image's candidate circles")
+        # The image's circles have the fruit's own radii: no dilation growth to take off.
+        growth = 0.0
+        found = select_in_mask(candidates, mask, rc.image_min_fill, rc.image_nms)
     else:
-        raise InputError(f"circle method must be 'distance' or 'hough', got {method!r}")
+        raise InputError(f"circle method must be 'distance', 'hough' or 'image', got {method!r}")
     names = frozenset([source]) if source else frozenset()
-    circles = [Circle(float(x), float(y), float(r - growth), float(s), names) for x, y, r, s in found]
-    return merge_circles(circles, merge)
+    circles = merge_circles([Circle(float(x), float(y), float(r - growth), float(s), names) for x, y, r, s in found], merge)
+    if "mask" not in (rc.label_source, rc.cluster_label_source) or not circles:
+        return circles
+    extents = mask_extents(circles_to_array(circles), mask, rc.label_reach, growth)
+    return [dataclasses.replace(c, extent=tuple(float(v) for v in e)) for c, e in zip(circles, extents)]

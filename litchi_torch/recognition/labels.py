@@ -10,6 +10,7 @@ classifier names); :func:`fuse_vote` keeps only fruit found by at least ``k`` cl
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -58,7 +59,7 @@ def _union(per_classifier: Mapping[str, Sequence[Circle]]) -> list[Circle]:
     out: list[Circle] = []
     for name, circles in per_classifier.items():
         # Each circle carries the name of the classifier that found it.
-        out.extend(Circle(c.x, c.y, c.r, c.score, c.sources | {name}) for c in circles)
+        out.extend(dataclasses.replace(c, sources=c.sources | {name}) for c in circles)
     return out
 
 

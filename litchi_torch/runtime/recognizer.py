@@ -24,6 +24,7 @@ from ..errors import BundleError, InputError
 from ..features.names import FEATURE_NAMES
 from ..io import check_rgb_uint8
 from ..recognition import Circle, Cluster, cluster_fruit, find_circles, fuse_or, fuse_vote, upsample_to
+from ..recognition.image_circles import image_circle_candidates
 from .session import make_session
 
 __all__ = ["FUSIONS", "Recognition", "Recognizer", "working_scale"]
@@ -60,9 +61,17 @@ class Recognition:
     working: dict[str, Any] = field(default_factory=dict, repr=False)
 
 
+def _px_to_input(v: float, scale: float) -> float:
+    """A working-px coordinate in input px (pixel centres: x_in + 0.5 = (x_work + 0.5) / scale)."""
+    return (v + 0.5) / scale - 0.5
+
+
 def _to_input(circle: Circle, scale: float) -> Circle:
-    """Working px -> input px (pixel centres: x_in + 0.5 = (x_work + 0.5) / scale)."""
-    return dataclasses.replace(circle, x=(circle.x + 0.5) / scale - 0.5, y=(circle.y + 0.5) / scale - 0.5, r=circle.r / scale)
+    """A working-px circle (and its mask extent, if any) in input px."""
+    extent = None if circle.extent is None else tuple(_px_to_input(v, scale) for v in circle.extent)
+    return dataclasses.replace(
+        circle, x=_px_to_input(circle.x, scale), y=_px_to_input(circle.y, scale), r=circle.r / scale, extent=extent
+    )
 
 
 class Recognizer:
@@ -96,8 +105,8 @@ class Recognizer:
         if fruit_diameter_px is not None:
             cfg = cfg.with_fruit_diameter(fruit_diameter_px)
         if circle_method is not None:
-            if circle_method not in ("distance", "hough"):
-                raise InputError(f"circle method must be 'distance' or 'hough', got '{circle_method}'")
+            if circle_method not in ("distance", "hough", "image"):
+                raise InputError(f"circle method must be 'distance', 'hough' or 'image', got '{circle_method}'")
             cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, circle_method=circle_method))
         self.fusion = fusion or cfg.classifiers.fusion
         if self.fusion not in FUSIONS:
@@ -114,8 +123,8 @@ class Recognizer:
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
         self.session = make_session(Path(bundle) / GRAPH, threads)
 
-    def probability_maps(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """Run the graph: ``probs (4, h, w)``, ``fused (h, w)`` on the feature grid, and the scale."""
+    def working_image(self, image: np.ndarray) -> tuple[np.ndarray, float]:
+        """The image resized so that a fruit is ``features.window`` px across, and that scale."""
         image = check_rgb_uint8(image)
         h, w = image.shape[:2]
         scale = working_scale(w, h, self.cfg)
@@ -128,32 +137,43 @@ class Recognizer:
             )
         interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
         work = cv2.resize(image, size, interpolation=interp) if size != (w, h) else image
+        return work, scale
+
+    def probability_maps(self, work: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Run the graph on a working image: ``probs (4, h, w)`` and ``fused (h, w)`` on the feature grid."""
         x = np.ascontiguousarray(work.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
         probs, fused = self.session.run(None, {"rgb": x})
-        return probs[0], fused[0, 0], scale
+        return probs[0], fused[0, 0]
 
     def recognise(self, image: np.ndarray, keep_maps: bool = False) -> Recognition:
         """Fruit circles and clusters of one ``uint8 (H, W, 3)`` RGB image (input pixel coordinates)."""
         t0 = time.perf_counter()
-        probs, fused, scale = self.probability_maps(image)
+        work, scale = self.working_image(image)
+        probs, fused = self.probability_maps(work)
         t1 = time.perf_counter()
         cfg, fc = self.work_cfg, self.work_cfg.features
-        work_hw = (round(image.shape[0] * scale), round(image.shape[1] * scale))
+        work_hw = work.shape[:2]
         names = self.manifest.classifiers
         maps = {}
         per: dict[str, list[Circle]] = {}
+        # The image's own circles, searched once and shared by the classifiers' masks.
+        cands = image_circle_candidates(work, cfg) if cfg.recognition.circle_method == "image" else None
         if self.fusion == "learned":
             maps["learned"] = upsample_to(fused, work_hw, window=fc.window, stride=fc.stride)
-            fruit = find_circles(maps["learned"], cfg, source="learned")
+            fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
         else:
             for k, name in enumerate(names):
                 if name not in self.classifiers:
                     continue
                 maps[name] = upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
-                per[name] = find_circles(maps[name], cfg, source=name)
+                per[name] = find_circles(maps[name], cfg, source=name, candidates=cands)
             merge = cfg.px(cfg.recognition.merge_distance_px)
             fruit = fuse_or(per, merge) if self.fusion == "or" else fuse_vote(per, merge, cfg.classifiers.vote_min)
         clusters_work = cluster_fruit(fruit, work_hw, cfg.px(cfg.recognition.cluster_distance_px))
+        if cfg.recognition.label_source == "circle":
+            # The mask boxes were for the cluster boxes only; the fruit labels are the circles' squares.
+            fruit = [dataclasses.replace(c, extent=None) for c in fruit]
+            per = {k: [dataclasses.replace(c, extent=None) for c in v] for k, v in per.items()}
         t2 = time.perf_counter()
         h, w = image.shape[:2]
         fruit_in = [_to_input(c, scale) for c in fruit]
@@ -175,5 +195,5 @@ class Recognizer:
 
 
 def _box_to_input(box: tuple[float, float, float, float], scale: float, width: int, height: int) -> tuple[float, float, float, float]:
-    x1, y1, x2, y2 = ((v + 0.5) / scale - 0.5 for v in box)
+    x1, y1, x2, y2 = (_px_to_input(v, scale) for v in box)
     return (max(0.0, x1), max(0.0, y1), min(width - 1.0, x2), min(height - 1.0, y2))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -163,3 +164,48 @@ def test_bad_input():
         C.find_circles(m.astype(np.float32), load_config(), method="ransac")
     assert C.detect_circles_distance(np.zeros((30, 30), np.uint8), 12, 30, min_dist=15).shape == (0, 4)
     assert C.detect_circles_hough(np.zeros((30, 30), np.uint8), 12, 30, sensitivity=0.97, min_dist=15).shape == (0, 4)
+
+
+def _extents_reference(xyr: np.ndarray, mask: np.ndarray, reach: float) -> np.ndarray:
+    """Brute force over every pixel and every circle (no rival pruning, no windows)."""
+    ys, xs = np.nonzero(mask)
+    nd = np.hypot(xs[None, :] - xyr[:, :1], ys[None, :] - xyr[:, 1:2]) / xyr[:, 2:3]
+    owner = nd.argmin(0)
+    out = []
+    for i, (x, y, r) in enumerate(xyr):
+        own = (owner == i) & (nd[i] <= reach)
+        out.append((xs[own].min(), ys[own].min(), xs[own].max(), ys[own].max()) if own.any() else (x - r, y - r, x + r, y + r))
+    return np.array(out, np.float64)
+
+
+def test_mask_extents_match_brute_force_voronoi_split():
+    # A large and a small overlapping disk, an elongated blob, a lone speckle beyond every reach.
+    m = _draw([(60.0, 60.0, 24.0), (98.0, 70.0, 12.0)])
+    cv2.ellipse(m, (180, 100), (12, 30), 0, 0, 360, 1, -1)
+    m[190, 20] = 1
+    xyr = np.array([(60.0, 60.0, 24.0), (98.0, 70.0, 12.0), (180.0, 100.0, 12.0), (20.0, 20.0, 5.0)])
+    for reach in (1.0, 1.5, 3.0):
+        got = C.mask_extents(xyr, m, reach)
+        np.testing.assert_array_equal(got, _extents_reference(xyr, m, reach))
+    # The elongated fruit: its label follows the mask's 61 px height where its circle's square is 24.
+    np.testing.assert_array_equal(C.mask_extents(xyr, m, 3.0)[2], (168, 70, 192, 130))
+    # A morphology growth is taken off each side; a circle owning no pixel keeps its square.
+    np.testing.assert_array_equal(C.mask_extents(xyr, m, 3.0, growth=2.0)[2], (170, 72, 190, 128))
+    np.testing.assert_array_equal(C.mask_extents(xyr, m, 1.0)[3], (15, 15, 25, 25))
+
+
+def test_merge_averages_extents_and_find_circles_sets_them():
+    a = Circle(10.0, 10.0, 5.0, 1.0, extent=(4.0, 6.0, 16.0, 14.0))
+    b = Circle(12.0, 10.0, 5.0, 0.5)  # no extent: its label is the square (7, 5, 17, 15)
+    (m,) = C.merge_circles([a, b], 15.0)
+    np.testing.assert_allclose(m.extent, ((4 + 0.5 * 7) / 1.5, (6 + 0.5 * 5) / 1.5, (16 + 0.5 * 17) / 1.5, (14 + 0.5 * 15) / 1.5))
+    assert m.box == m.extent
+    assert C.merge_circles([Circle(10.0, 10.0, 5.0), Circle(12.0, 10.0, 5.0)], 15.0)[0].extent is None
+    cfg = load_config()
+    prob = np.zeros((120, 160), np.float32)
+    cv2.ellipse(prob, (80, 60), (18, 22), 0, 0, 360, 1.0, -1)
+    found = C.find_circles(prob, cfg)
+    assert cfg.recognition.cluster_label_source == "mask"
+    assert len(found) == 1 and found[0].extent == (62.0, 38.0, 98.0, 82.0)  # the ellipse, not the circle
+    rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle")
+    assert C.find_circles(prob, dataclasses.replace(cfg, recognition=rc))[0].extent is None

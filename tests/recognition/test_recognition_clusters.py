@@ -63,3 +63,10 @@ def test_categories_and_bad_input():
         category_of(0)
     with pytest.raises(InputError):
         link_components(np.array([[0, np.nan]]), 40)
+
+
+def test_cluster_box_is_union_of_mask_extents():
+    a = Circle(50.0, 50.0, 10.0, extent=(38.0, 35.0, 60.0, 61.0))
+    b = Circle(70.0, 52.0, 10.0)  # no extent: its square (60, 42, 80, 62)
+    (cl,) = cluster_fruit([a, b], (100, 100), 40.0)
+    assert cl.category == "B" and cl.box == (38.0, 35.0, 80.0, 62.0)

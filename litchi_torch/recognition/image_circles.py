@@ -1,0 +1,103 @@
+"""Fruit circles from the image's own edges, kept where a classifier's mask says fruit (ours).
+
+The classifiers see 40x40 windows: their maps say *where* fruit is, but a pile of touching fruit
+is one blob in them, with no trace of the outlines between the fruit (a window on the seam is
+still mostly fruit). The outlines are in the image: each litchi is a red disk with a darker rim,
+and the seams between touching fruit are shaded. This detector takes the circles from there:
+
+1. :func:`edge_channel`: ``R - B/2`` (red skin is bright, green leaves and shaded seams dark),
+   stretched to 0..255 and lightly blurred so that the bumpy skin texture gives no edges;
+2. :func:`image_circle_candidates`: ``cv2.HoughCircles(HOUGH_GRADIENT_ALT)`` on it, once per image,
+   over ``recognition.image_radius_min_px .. image_radius_max_px`` (at a 40 px fruit). The ALT
+   variant scores a circle by how complete and consistent its edge is (``param2`` in (0, 1]),
+   not by raw votes, so small and large fruit compete fairly;
+3. :func:`select_in_mask`: per classifier, a candidate is a fruit when ``image_min_fill`` of its
+   disk lies in that classifier's mask, and not already explained: a candidate whose centre lies
+   within ``image_nms`` times the larger radius of an accepted one is dropped (HoughCircles
+   returns them best first).
+
+The classifiers still decide what is fruit, and their labels are OR-ed as in the paper; only the
+circle search moves from the mask's outline to the image's. numpy / OpenCV only (no torch).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from ..errors import InputError
+from .circles import circle_fill
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..config import Config
+
+__all__ = ["edge_channel", "image_circle_candidates", "select_in_mask"]
+
+#: Accumulator resolution of HOUGH_GRADIENT_ALT (OpenCV recommends 1.5).
+_DP = 1.5
+
+
+def edge_channel(rgb: np.ndarray, blur_sigma_px: float) -> np.ndarray:
+    """``uint8 (H, W)``: ``R - B/2`` of a uint8 RGB image, min-max stretched to 0..255, then blurred.
+
+    Args:
+        rgb: ``uint8 (H, W, 3)`` RGB.
+        blur_sigma_px: Gaussian sigma (px); 0 = no blur.
+    """
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise InputError("edge_channel takes a uint8 (H, W, 3) RGB image")
+    f = rgb[..., 0].astype(np.float32) - 0.5 * rgb[..., 2].astype(np.float32)
+    lo, hi = float(f.min()), float(f.max())
+    out = np.zeros(f.shape, np.uint8) if hi <= lo else np.rint((f - lo) * (255.0 / (hi - lo))).astype(np.uint8)
+    if blur_sigma_px > 0:
+        out = cv2.GaussianBlur(out, (0, 0), blur_sigma_px)
+    return out
+
+
+def image_circle_candidates(rgb: np.ndarray, cfg: Config) -> np.ndarray:
+    """Circles of the image's edges, best first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px).
+
+    Args:
+        rgb: ``uint8 (H, W, 3)`` RGB at the working scale (a fruit ~``cfg.image.fruit_diameter_px``).
+        cfg: ``recognition.image_*`` parameters and the fruit diameter.
+    """
+    rc = cfg.recognition
+    r_min, r_max = cfg.px(rc.image_radius_min_px), cfg.px(rc.image_radius_max_px)
+    if not 1 <= r_min <= r_max:
+        raise InputError(f"image circle radius range [{r_min}, {r_max}] px is empty; need 1 <= min <= max")
+    found = cv2.HoughCircles(
+        edge_channel(rgb, cfg.px(rc.image_blur_sigma_px)), cv2.HOUGH_GRADIENT_ALT, _DP, r_min,
+        param1=rc.image_canny_high, param2=rc.image_circularity,
+        minRadius=int(math.floor(r_min)), maxRadius=int(math.ceil(r_max)),
+    )  # fmt: skip
+    if found is None:
+        return np.zeros((0, 3))
+    return found[0, :, :3].astype(np.float64)
+
+
+def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nms: float) -> np.ndarray:
+    """The candidates that a mask confirms, best first.
+
+    Args:
+        candidates: ``(N, 3)`` circles ``(x, y, r)``, best first (:func:`image_circle_candidates`).
+        mask: ``(H, W)`` 0/1 fruit mask of one classifier, same pixels as the candidates.
+        min_fill: share of a disk that must lie in the mask, in [0, 1].
+        nms: a candidate whose centre is closer than ``nms * max(r, r_accepted)`` to an accepted
+            circle's is the same fruit.
+
+    Returns:
+        ``float64 (K, 4)`` rows ``(x, y, r, fill)`` of the accepted circles.
+    """
+    if not isinstance(mask, np.ndarray) or mask.ndim != 2:
+        raise InputError(f"mask must be a numpy (H, W) array, got {getattr(mask, 'shape', type(mask).__name__)}")
+    xyr = np.asarray(candidates, np.float64).reshape(-1, 3)
+    fill = circle_fill(xyr, mask)
+    kept: list[tuple[float, float, float, float]] = []
+    for (x, y, r), f in zip(xyr, fill):
+        if f < min_fill or any(math.hypot(x - kx, y - ky) < nms * max(r, kr) for kx, ky, kr, _ in kept):
+            continue
+        kept.append((float(x), float(y), float(r), float(f)))
+    return np.asarray(kept, np.float64).reshape(-1, 4)

@@ -1,0 +1,69 @@
+"""Circles from the image's edges (recognition/image_circles.py), checked against drawn fruit."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from litchi_torch.config import load_config
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.image_circles import edge_channel, image_circle_candidates, select_in_mask
+
+CFG = load_config()
+
+
+def _drawn(fruit: list[tuple[int, int, int]], size: tuple[int, int] = (240, 320)) -> np.ndarray:
+    """Red fruit with a shaded rim on a noisy green background, uint8 RGB."""
+    rng = np.random.default_rng(0)
+    img = np.empty(size + (3,), np.uint8)
+    img[...] = (40, 110, 40)
+    img = np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
+    for x, y, r in fruit:
+        cv2.circle(img, (x, y), r, (120, 30, 40), -1, cv2.LINE_AA)  # the shaded rim / seam
+        cv2.circle(img, (x, y), r - 3, (220, 60, 70), -1, cv2.LINE_AA)
+    return img
+
+
+def test_edge_channel_against_numpy() -> None:
+    img = np.random.default_rng(1).integers(0, 256, (20, 30, 3), dtype=np.uint8)
+    f = img[..., 0].astype(np.float64) - 0.5 * img[..., 2]
+    ref = np.rint((f - f.min()) * 255.0 / (f.max() - f.min()))
+    np.testing.assert_array_equal(edge_channel(img, 0.0), ref.astype(np.uint8))
+    assert edge_channel(np.full((8, 8, 3), 7, np.uint8), 1.0).max() == 0  # flat: no stretch by zero
+    with pytest.raises(InputError, match="uint8"):
+        edge_channel(img.astype(np.float32), 1.0)
+
+
+def test_touching_fruit_are_separate_circles() -> None:
+    # Two touching fruit (centres 38 px apart, radii 20) and one alone; 40 px fruit scale.
+    fruit = [(100, 120, 20), (138, 120, 20), (240, 80, 16)]
+    img = _drawn(fruit)
+    found = image_circle_candidates(img, CFG)
+    mask = np.zeros(img.shape[:2], np.uint8)
+    for x, y, r in fruit:
+        cv2.circle(mask, (x, y), r, 1, -1)
+    kept = select_in_mask(found, mask, CFG.recognition.image_min_fill, CFG.recognition.image_nms)
+    assert kept.shape == (3, 4)
+    for x, y, r in fruit:
+        bx, by, br, fill = min(kept, key=lambda c: np.hypot(c[0] - x, c[1] - y))
+        assert np.hypot(bx - x, by - y) < 2.0 and abs(br - r) < 0.15 * r and fill >= CFG.recognition.image_min_fill
+
+
+def test_select_in_mask_fill_and_suppression() -> None:
+    mask = np.zeros((100, 200), np.uint8)
+    mask[20:80, 20:80] = 1  # a 60 px square of fruit
+    cands = np.array([
+        [50.0, 50.0, 20.0],   # inside: fill 1
+        [55.0, 50.0, 18.0],   # centre 5 px from the first: the same fruit (0.7 * 20 = 14)
+        [80.0, 50.0, 20.0],   # half outside: fill ~0.5 < 0.6
+        [150.0, 50.0, 15.0],  # on background: fill 0
+    ])  # fmt: skip
+    kept = select_in_mask(cands, mask, 0.6, 0.7)
+    assert kept.tolist() == [[50.0, 50.0, 20.0, 1.0]]
+    # Without suppression, the second is kept too; with a low fill bar, the half-outside one as well.
+    assert len(select_in_mask(cands, mask, 0.6, 0.0)) == 2
+    assert len(select_in_mask(cands, mask, 0.4, 0.0)) == 3
+    assert select_in_mask(np.zeros((0, 3)), mask, 0.6, 0.7).shape == (0, 4)
+    with pytest.raises(InputError, match="mask"):
+        select_in_mask(cands, mask[None], 0.6, 0.7)
