@@ -17,6 +17,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viz", type=Path, help="folder for overlay pictures")
 
 
+def overlay_names(paths: list[Path]) -> list[str]:
+    """One overlay file name per image: ``STEM_detect.png``, prefixed with the parent folder's name
+    (and then numbered) where stems repeat, so that no overlay overwrites another."""
+    stems = [p.stem for p in paths]
+    names = [s if stems.count(s) == 1 else f"{p.parent.name}_{s}" for p, s in zip(paths, stems)]
+    names = [n if names.count(n) == 1 else f"{n}_{k}" for k, n in enumerate(names)]
+    return [f"{n}_detect.png" for n in names]
+
+
 def run(args: argparse.Namespace) -> int:
     from ..io import read_image, write_image, write_json
     from ..results import document, recognition_to_dict
@@ -26,12 +35,12 @@ def run(args: argparse.Namespace) -> int:
     check_threads(args)
     rec = Recognizer(args.model, args.threads, args.fusion, args.fruit_diameter, args.circle_method)
     records = []
-    for path in args.images:
+    for path, overlay in zip(args.images, overlay_names(args.images)):
         image = read_image(path)
         result = rec.recognise(image)
         records.append(recognition_to_dict(path, result))
         if args.viz:
-            write_image(args.viz / f"{path.stem}_detect.png", draw_recognition(image, result))
+            write_image(args.viz / overlay, draw_recognition(image, result))
         counts = {k: sum(c.category == k for c in result.clusters) for k in "ABC"}
         print(f"{path}: {len(result.fruit)} fruit, clusters A={counts['A']} B={counts['B']} C={counts['C']}")
     write_json(args.out, document("detect", images=records))

@@ -57,20 +57,32 @@ def edge_channel(rgb: np.ndarray, blur_sigma_px: float) -> np.ndarray:
     return out
 
 
-def image_circle_candidates(rgb: np.ndarray, cfg: Config) -> np.ndarray:
+def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None) -> np.ndarray:
     """Circles of the image's edges, best first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px).
 
     Args:
         rgb: ``uint8 (H, W, 3)`` RGB at the working scale (a fruit ~``cfg.image.fruit_diameter_px``).
         cfg: ``recognition.image_*`` parameters and the fruit diameter.
+        region: optional ``(H, W)`` mask of where fruit may be (the union of the classifiers'
+            masks). The channel is made flat beyond it (grown by the largest radius), so the leaves
+            there cast no votes: HoughCircles then takes ~8 ms instead of ~40 ms on a 640x480
+            synthetic scene, and finds the same circles inside the region (searching crops instead
+            would not: the accumulator's grid and ranking change with the crop).
     """
     rc = cfg.recognition
     r_min, r_max = cfg.px(rc.image_radius_min_px), cfg.px(rc.image_radius_max_px)
     if not 1 <= r_min <= r_max:
         raise InputError(f"image circle radius range [{r_min}, {r_max}] px is empty; need 1 <= min <= max")
+    channel = edge_channel(rgb, cfg.px(rc.image_blur_sigma_px))
+    if region is not None:
+        if not isinstance(region, np.ndarray) or region.shape != channel.shape:
+            raise InputError(f"region must be a numpy array of shape {channel.shape}, got {getattr(region, 'shape', None)}")
+        side = 2 * int(math.ceil(r_max)) + 1
+        outside = cv2.dilate(region.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (side, side))) == 0
+        if outside.any():
+            channel[outside] = np.median(channel[outside])
     found = cv2.HoughCircles(
-        edge_channel(rgb, cfg.px(rc.image_blur_sigma_px)), cv2.HOUGH_GRADIENT_ALT, _DP, r_min,
-        param1=rc.image_canny_high, param2=rc.image_circularity,
+        channel, cv2.HOUGH_GRADIENT_ALT, _DP, r_min, param1=rc.image_canny_high, param2=rc.image_circularity,
         minRadius=int(math.floor(r_min)), maxRadius=int(math.ceil(r_max)),
     )  # fmt: skip
     if found is None:

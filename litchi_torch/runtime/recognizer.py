@@ -156,17 +156,22 @@ class Recognizer:
         names = self.manifest.classifiers
         maps = {}
         per: dict[str, list[Circle]] = {}
-        # The image's own circles, searched once and shared by the classifiers' masks.
-        cands = image_circle_candidates(work, cfg) if cfg.recognition.circle_method == "image" else None
         if self.fusion == "learned":
             maps["learned"] = upsample_to(fused, work_hw, window=fc.window, stride=fc.stride)
-            fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
         else:
             for k, name in enumerate(names):
-                if name not in self.classifiers:
-                    continue
-                maps[name] = upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
-                per[name] = find_circles(maps[name], cfg, source=name, candidates=cands)
+                if name in self.classifiers:
+                    maps[name] = upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
+        cands = None
+        if cfg.recognition.circle_method == "image":
+            # The image's own circles, searched once where any map says fruit, shared by the masks.
+            region = np.max(list(maps.values()), axis=0) > cfg.classifiers.probability_threshold
+            cands = image_circle_candidates(work, cfg, region)
+        if self.fusion == "learned":
+            fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
+        else:
+            for name, prob in maps.items():
+                per[name] = find_circles(prob, cfg, source=name, candidates=cands)
             merge = cfg.px(cfg.recognition.merge_distance_px)
             fruit = fuse_or(per, merge) if self.fusion == "or" else fuse_vote(per, merge, cfg.classifiers.vote_min)
         clusters_work = cluster_fruit(fruit, work_hw, cfg.px(cfg.recognition.cluster_distance_px))

@@ -31,6 +31,18 @@ def test_detect_writes_results_and_overlays(trained, synthetic_sets, tmp_path, c
     overlay = read_image(tmp_path / "viz" / "left_detect.png")
     assert overlay.shape == read_image(image).shape and not np.array_equal(overlay, read_image(image))
     assert "fruit" in capsys.readouterr().out
+    # Two images named left.png from different scenes get one overlay each.
+    other = _scene(synthetic_sets, 1) / "left.png"
+    argv = ["detect", str(image), str(other), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path / "viz2")]
+    assert main(argv) == 0
+    assert sorted(p.name for p in (tmp_path / "viz2").iterdir()) == ["0000_left_detect.png", "0001_left_detect.png"]
+
+
+def test_overlay_names_never_collide() -> None:
+    from litchi_torch.commands.detect import overlay_names
+
+    paths = [Path("a/x.png"), Path("b/x.jpg"), Path("a/y.png"), Path("a/x.jpg")]
+    assert overlay_names(paths) == ["a_x_0_detect.png", "b_x_detect.png", "y_detect.png", "a_x_3_detect.png"]
 
 
 def test_locate_gives_depths_near_the_truth(trained, synthetic_sets, tmp_path) -> None:

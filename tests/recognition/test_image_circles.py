@@ -50,6 +50,22 @@ def test_touching_fruit_are_separate_circles() -> None:
         assert np.hypot(bx - x, by - y) < 2.0 and abs(br - r) < 0.15 * r and fill >= CFG.recognition.image_min_fill
 
 
+def test_region_search_finds_the_same_fruit() -> None:
+    fruit = [(100, 120, 20), (138, 120, 20), (240, 80, 16)]
+    img = _drawn(fruit)
+    region = np.zeros(img.shape[:2], np.uint8)
+    for x, y, r in fruit[:2]:
+        cv2.circle(region, (x, y), r, 1, -1)
+    full, inside = image_circle_candidates(img, CFG), image_circle_candidates(img, CFG, region)
+    # Within the region both searches keep the two touching fruit; the third, away from it, is gone.
+    for x, y, r in fruit[:2]:
+        for found in (full, inside):
+            assert np.hypot(found[:, 0] - x, found[:, 1] - y).min() < 2.0
+    assert np.hypot(inside[:, 0] - 240, inside[:, 1] - 80).min() > 20 and len(inside) < len(full)
+    with pytest.raises(InputError, match="region"):
+        image_circle_candidates(img, CFG, region[:-1])
+
+
 def test_select_in_mask_fill_and_suppression() -> None:
     mask = np.zeros((100, 200), np.uint8)
     mask[20:80, 20:80] = 1  # a 60 px square of fruit
