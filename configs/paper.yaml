@@ -7,6 +7,9 @@ image:
   working_width: 640          # sec. 2.2: 1280x960 images resized to 640x480
   working_height: 480         # sec. 2.2
   fruit_diameter_px: 40.0     # sec. 2.3: average single-fruit diameter ~40 px at 640x480
+  estimate_fruit_diameter: false  # ours: photographs at unknown distances; --fruit-diameter auto turns it on
+  estimate_radius_range: [0.3, 3.0]  # ours: fruit 0.3-3x the expected size
+  estimate_min_fruit: 3       # ours
 
 features:
   window: 40                  # sec. 2.4.2: 40x40 sub-window / training patch

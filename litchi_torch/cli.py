@@ -28,8 +28,15 @@ COMMANDS: dict[str, str] = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line, like every other user mistake."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _top_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="litchi",
         description="Recognition and stereo matching of clustered litchi fruit.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -49,9 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         top.error(f"unknown command '{name}' (choose from {', '.join(COMMANDS)})")
     module = importlib.import_module(f"litchi_torch.commands.{name}")
-    parser = argparse.ArgumentParser(prog=f"litchi {name}", description=COMMANDS[name])
+    parser = _Parser(prog=f"litchi {name}", description=COMMANDS[name])
     module.add_arguments(parser)
-    args = parser.parse_args(argv[1:])
+    try:
+        args = parser.parse_args(argv[1:])
+    except SystemExit as exc:  # --help (0) or a usage error (2), already printed
+        return int(exc.code or 0)
     try:
         return int(module.run(args) or 0)
     except LitchiError as exc:

@@ -39,6 +39,7 @@ __all__ = [
     "SyntheticConfig",
     "DEFAULT_CONFIG_PATH",
     "load_config",
+    "with_overrides",
     "config_from_dict",
     "config_to_dict",
 ]
@@ -65,6 +66,9 @@ class ImageConfig:
     working_width: int = _f(640, 32, 8192, "width the pipeline resizes each image to (px)")
     working_height: int = _f(480, 32, 8192, "height the pipeline resizes each image to (px)")
     fruit_diameter_px: float = _f(40.0, 4, 1000, "expected fruit diameter at the working size (px)")
+    estimate_fruit_diameter: bool = _f(False, doc="estimate each image's fruit diameter from its own circles (ours)")
+    estimate_radius_range: list[float] = _f([0.3, 3.0], 0.05, 20, "radii searched for the estimate, times the expected radius")
+    estimate_min_fruit: int = _f(3, 1, 1000, "fewest fruit an estimate needs; with fewer the configured diameter holds")
 
 
 @dataclass(frozen=True)
@@ -230,6 +234,9 @@ class Config:
             raise ConfigError("recognition.hough_radius_min_px must not exceed recognition.hough_radius_max_px")
         if self.stereo.min_depth_mm >= self.stereo.max_depth_mm:
             raise ConfigError("stereo.min_depth_mm must be below stereo.max_depth_mm")
+        r = self.image.estimate_radius_range
+        if len(r) != 2 or r[0] >= r[1]:
+            raise ConfigError(f"image.estimate_radius_range must be [smallest, largest], got {r}")
         d = self.stereo.fruit_diameter_range_mm
         if len(d) != 2 or d[0] > d[1]:
             raise ConfigError(f"stereo.fruit_diameter_range_mm must be [smallest, largest], got {d}")
@@ -315,6 +322,12 @@ def config_from_dict(data: dict[str, Any] | None, where: str = "<dict>") -> Conf
 def config_to_dict(cfg: Config) -> dict[str, Any]:
     """The configuration as plain nested dicts (for manifests and YAML)."""
     return dataclasses.asdict(cfg)
+
+
+def with_overrides(cfg: Config, overrides: dict[str, Any], where: str = "overrides") -> Config:
+    """``cfg`` with some values replaced, given as nested ``{section: {key: value}}`` and validated
+    as a file's values are (a bundle's configuration with command-line ``--set`` values)."""
+    return config_from_dict(_merge(config_to_dict(cfg), overrides), where)
 
 
 def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:

@@ -74,21 +74,15 @@ class StereoLocator:
     """Clusters with 3-D positions from raw stereo pairs.
 
     Args:
-        bundle: the model bundle folder.
+        recognizer: recognises the left view (its bundle, fusion, fruit size and overrides).
         calibration: the rig (:func:`load_calibration`).
-        threads: onnxruntime threads; fusion / fruit_diameter_px / circle_method: as :class:`Recognizer`.
+
+    Example:
+        ``StereoLocator.from_bundle("bundle", load_calibration("calib.yaml"), threads=1)``
     """
 
-    def __init__(
-        self,
-        bundle: str | Path,
-        calibration: StereoCalibration,
-        threads: int = 1,
-        fusion: str | None = None,
-        fruit_diameter_px: float | None = None,
-        circle_method: str | None = None,
-    ) -> None:
-        self.recognizer = Recognizer(bundle, threads, fusion, fruit_diameter_px, circle_method)
+    def __init__(self, recognizer: Recognizer, calibration: StereoCalibration) -> None:
+        self.recognizer = recognizer
         self.cfg = self.recognizer.cfg
         self.calibration = calibration
         lx, ly, rx, ry = calibration.rectification_maps()
@@ -98,6 +92,11 @@ class StereoLocator:
         self.scale = min(ic.working_width / w, ic.working_height / h)
         self.working_size = (round(w * self.scale), round(h * self.scale))
         self.working_calibration = calibration.for_size(*self.working_size)
+
+    @classmethod
+    def from_bundle(cls, bundle: str | Path, calibration: StereoCalibration, **options: Any) -> StereoLocator:
+        """A locator with a new :class:`Recognizer` of ``bundle`` (``options`` as its keyword arguments)."""
+        return cls(Recognizer(bundle, **options), calibration)
 
     def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rectified views at the working size (uint8 RGB)."""

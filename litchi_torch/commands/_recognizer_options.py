@@ -4,21 +4,74 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import yaml
 
 from ..errors import InputError
 
+if TYPE_CHECKING:  # pragma: no cover
+    from ..runtime.recognizer import Recognizer
+
 
 def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool = True) -> None:
-    """``--model --fusion --fruit-diameter [--circle-method] --threads``."""
+    """``--model --fusion --fruit-diameter [--circle-method] --threads --set``."""
     parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
     parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
-    parser.add_argument("--fruit-diameter", type=float, help="expected fruit diameter at the working size (px)")
+    parser.add_argument(
+        "--fruit-diameter", type=_diameter, metavar="PX|auto",
+        help="expected fruit diameter at the working size (px), or 'auto' to estimate it per image",
+    )  # fmt: skip
     if circle_method:
         parser.add_argument("--circle-method", choices=["distance", "hough", "image"], help="circle detector (default: the bundle's)")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        help="replace a value of the bundle's configuration (repeatable), e.g. recognition.cluster_distance_px=60",
+    )  # fmt: skip
 
 
-def check_threads(args: argparse.Namespace) -> None:
-    """``--threads`` must be a positive count."""
+def config_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
+    """``--set`` values as nested overrides; each value is read as YAML (``60``, ``true``, ``[25, 40]``).
+
+    Raises:
+        InputError: an item is not ``SECTION.KEY=VALUE``.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not (sep and dot and section and name and "." not in name):
+            raise InputError(f"--set needs SECTION.KEY=VALUE (e.g. recognition.cluster_distance_px=60), got {item!r}")
+        try:
+            out.setdefault(section, {})[name] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise InputError(f"--set {key}: {value!r} is not a value") from None
+    return out
+
+
+def _diameter(text: str) -> float | str:
+    """``--fruit-diameter``: a number of pixels, or ``auto``."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a diameter in px or 'auto', got {text!r}") from None
+
+
+def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
+    """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe.
+
+    Raises:
+        InputError: ``--threads`` below 1 or a malformed ``--set``; ``ConfigError`` for a ``--set``
+            key the configuration does not have or an invalid value.
+    """
+    from ..runtime.recognizer import Recognizer
+
     if args.threads < 1:
         raise InputError("--threads must be at least 1")
+    return Recognizer(
+        args.model, args.threads, args.fusion, args.fruit_diameter, getattr(args, "circle_method", None),
+        overrides=config_overrides(args.set),
+    )  # fmt: skip

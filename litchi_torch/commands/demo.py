@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     bundle = save_bundle(result.net, out / "bundle", result.report)
     scene = out / "test" / "scenes" / "0000"
     left, right = read_image(scene / "left.png"), read_image(scene / "right.png")
-    locator = StereoLocator(bundle, load_calibration(out / "test" / "calibration_true.yaml"))
+    locator = StereoLocator.from_bundle(bundle, load_calibration(out / "test" / "calibration_true.yaml"))
     locator.locate(left, right)  # warm-up: the first run pays for onnxruntime's set-up
     loc = locator.locate(left, right, keep_images=True)
     write_json(out / "result.json", document("locate", pairs=[location_to_dict(scene / "left.png", scene / "right.png", loc)]))

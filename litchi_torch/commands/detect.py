@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._recognizer_options import add_recognizer_options, check_threads
+from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
 HELP = "recognise fruit and clusters in images"
 
@@ -29,11 +29,9 @@ def overlay_names(paths: list[Path]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from ..io import read_image, write_image, write_json
     from ..results import document, recognition_to_dict
-    from ..runtime.recognizer import Recognizer
     from ..viz import draw_recognition
 
-    check_threads(args)
-    rec = Recognizer(args.model, args.threads, args.fusion, args.fruit_diameter, args.circle_method)
+    rec = recognizer_from_args(args)
     records = []
     for path, overlay in zip(args.images, overlay_names(args.images)):
         image = read_image(path)

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._recognizer_options import add_recognizer_options, check_threads
+from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
 HELP = "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset"
 
@@ -29,11 +29,9 @@ def _fmt(m: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..evaluation.recognition_eval import evaluate_recognition
     from ..io import write_json
-    from ..runtime.recognizer import Recognizer
     from .train import load_samples
 
-    check_threads(args)
-    recognizer = Recognizer(args.model, args.threads, args.fusion, args.fruit_diameter, args.circle_method)
+    recognizer = recognizer_from_args(args)
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     result = {"data": args.data, "recognition": evaluate_recognition(recognizer, samples, progress)}
@@ -57,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ablation:
         from ..evaluation.ablation import ablation_markdown, run_ablation
 
-        result["ablation"] = run_ablation(args.model, samples, args.fruit_diameter, args.threads)
+        result["ablation"] = run_ablation(recognizer, samples)
         print("\nablation:\n" + ablation_markdown(result["ablation"]))
     if args.patches:
         from ..data.patches import build_patches

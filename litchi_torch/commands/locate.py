@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._recognizer_options import add_recognizer_options, check_threads
+from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
 HELP = "the whole pipeline on a stereo pair: clusters with 3-D positions in mm"
 
@@ -24,8 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from ..pipeline import StereoLocator, load_calibration, location_to_dict
     from ..results import document
 
-    check_threads(args)
-    locator = StereoLocator(args.model, load_calibration(args.calib), args.threads, args.fusion, args.fruit_diameter)
+    locator = StereoLocator(recognizer_from_args(args), load_calibration(args.calib))
     left, right = read_image(args.left), read_image(args.right)
     loc = locator.locate(left, right, keep_images=args.viz is not None)
     write_json(args.out, document("locate", pairs=[location_to_dict(args.left, args.right, loc)]))

@@ -28,11 +28,17 @@ VARIANTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
 )
 
 
-def run_ablation(bundle: str, samples: Sequence[Sample], fruit_diameter_px: float | None = None, threads: int = 1) -> list[dict[str, Any]]:
-    """One row per variant: Table 1 totals, cluster and fruit box metrics, time per image."""
+def run_ablation(base: Recognizer, samples: Sequence[Sample]) -> list[dict[str, Any]]:
+    """One row per variant of ``base`` (its bundle, threads, configuration and overrides; fusion and
+    classifiers as the variant says): Table 1 totals, cluster and fruit box metrics, time per image."""
     rows = []
+    ic = base.cfg.image
+    diameter = "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px
     for label, fusion, classifiers in VARIANTS:
-        rec = Recognizer(bundle, threads, fusion, fruit_diameter_px, classifiers=list(classifiers) if classifiers else None)
+        rec = Recognizer(
+            base.bundle, base.threads, fusion, diameter, base.cfg.recognition.circle_method,
+            classifiers=list(classifiers) if classifiers else None, overrides=base.overrides,
+        )  # fmt: skip
         res = evaluate_recognition(rec, samples)
         row: dict[str, Any] = {"variant": label, "ms_per_image": sum(res["mean_ms"].values())}
         if "table1" in res:

@@ -33,7 +33,7 @@ def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model
         for t in threads:
             torch.set_num_threads(t)
             for fusion in ("or", "learned"):
-                locator = StereoLocator(model, calib, threads=t, fusion=fusion)
+                locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion)
                 for _ in range(3):
                     locator.locate(left, right)
                 runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]

@@ -120,7 +120,7 @@ def evaluate_recognition(
                 cl_pred.append(rec.clusters), cl_truth.append(sample.cluster_boxes)
         if progress:
             progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {len(rec.fruit)} fruit, {len(rec.clusters)} clusters")
-    out: dict[str, Any] = {"images": len(samples), "fusion": recognizer.fusion, "fruit_diameter_px": cfg.image.fruit_diameter_px}
+    out: dict[str, Any] = {"images": len(samples), "fusion": recognizer.fusion, "fruit_diameter_px": "auto" if cfg.image.estimate_fruit_diameter else cfg.image.fruit_diameter_px}
     iou = cfg.recognition.iou_threshold
     if counts:
         out["table1"] = table1(dict(counts))

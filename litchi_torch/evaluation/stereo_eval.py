@@ -72,10 +72,7 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
             continue
         root = folder.parent.parent
         if root not in locators:
-            locators[root] = StereoLocator(
-                recognizer.bundle, load_calibration(root / "calibration_true.yaml"), fusion=recognizer.fusion,
-                fruit_diameter_px=recognizer.cfg.image.fruit_diameter_px, circle_method=recognizer.cfg.recognition.circle_method,
-            )  # fmt: skip
+            locators[root] = StereoLocator(recognizer, load_calibration(root / "calibration_true.yaml"))
         loc_er = locators[root]
         truth = read_json(folder / "truth.json")
         left, right = read_image(folder / "left.png"), read_image(folder / "right.png")

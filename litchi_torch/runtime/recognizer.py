@@ -19,12 +19,12 @@ import cv2
 import numpy as np
 
 from ..bundle import GRAPH, Manifest, read_manifest
-from ..config import Config
+from ..config import Config, with_overrides
 from ..errors import BundleError, InputError
 from ..features.names import FEATURE_NAMES
 from ..io import check_rgb_uint8
 from ..recognition import Circle, Cluster, cluster_fruit, find_circles, fuse_or, fuse_vote, upsample_to
-from ..recognition.image_circles import image_circle_candidates
+from ..recognition.image_circles import image_circle_candidates, select_in_mask
 from .session import make_session
 
 __all__ = ["FUSIONS", "Recognition", "Recognizer", "working_scale"]
@@ -48,6 +48,10 @@ class Recognition:
         clusters: A / B / C clusters; ``members`` index ``fruit``.
         per_classifier: each classifier's own circles (for overlays and ablations).
         scale: input px -> working px factor.
+        image_size: ``(width, height)`` of the input image (px).
+        fusion: the label fusion used.
+        fruit_diameter_px: the expected fruit diameter used, at the working size (px): the
+            configured one, or this image's estimate (``image.estimate_fruit_diameter``).
         timing_ms: time per stage.
     """
 
@@ -57,6 +61,7 @@ class Recognition:
     scale: float
     image_size: tuple[int, int]
     fusion: str
+    fruit_diameter_px: float = 40.0
     timing_ms: dict[str, float] = field(default_factory=dict)
     working: dict[str, Any] = field(default_factory=dict, repr=False)
 
@@ -81,10 +86,13 @@ class Recognizer:
         bundle: the model bundle folder.
         threads: onnxruntime intra-op threads (1 is the embedded figure).
         fusion: ``or`` (the paper's, at label level), ``vote`` or ``learned``; default from the bundle.
-        fruit_diameter_px: expected fruit diameter at the working size; default from the bundle.
+        fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
+            estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.
         circle_method: override ``recognition.circle_method`` (``distance`` or ``hough``).
         classifiers: the classifiers whose labels are fused (default all four); one name gives that
             classifier alone, for ablations.
+        overrides: nested ``{section: {key: value}}`` replacing values of the bundle's configuration
+            (applied first; ``ConfigError`` when one is unknown or invalid).
 
     Raises:
         BundleError: the bundle is missing, of another version, or has no learned fusion when asked.
@@ -95,15 +103,19 @@ class Recognizer:
         bundle: str | Path,
         threads: int = 1,
         fusion: str | None = None,
-        fruit_diameter_px: float | None = None,
+        fruit_diameter_px: float | str | None = None,
         circle_method: str | None = None,
         classifiers: list[str] | tuple[str, ...] | None = None,
+        overrides: dict[str, Any] | None = None,
     ) -> None:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
-        cfg = self.manifest.config
-        if fruit_diameter_px is not None:
-            cfg = cfg.with_fruit_diameter(fruit_diameter_px)
+        self.overrides = overrides or {}
+        cfg = with_overrides(self.manifest.config, self.overrides, "--set") if overrides else self.manifest.config
+        if fruit_diameter_px == "auto":
+            cfg = dataclasses.replace(cfg, image=dataclasses.replace(cfg.image, estimate_fruit_diameter=True))
+        elif fruit_diameter_px is not None:
+            cfg = cfg.with_fruit_diameter(float(fruit_diameter_px))
         if circle_method is not None:
             if circle_method not in ("distance", "hough", "image"):
                 raise InputError(f"circle method must be 'distance', 'hough' or 'image', got '{circle_method}'")
@@ -121,15 +133,18 @@ class Recognizer:
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
+        self.threads = threads
         self.session = make_session(Path(bundle) / GRAPH, threads)
 
-    def working_image(self, image: np.ndarray) -> tuple[np.ndarray, float]:
-        """The image resized so that a fruit is ``features.window`` px across, and that scale."""
+    def working_image(self, image: np.ndarray, cfg: Config | None = None) -> tuple[np.ndarray, float]:
+        """The image resized so that a fruit of ``cfg.image.fruit_diameter_px`` (default: this
+        recogniser's) is ``features.window`` px across, and that scale."""
         image = check_rgb_uint8(image)
+        cfg = cfg or self.cfg
         h, w = image.shape[:2]
-        scale = working_scale(w, h, self.cfg)
+        scale = working_scale(w, h, cfg)
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
-        window = self.cfg.features.window
+        window = cfg.features.window
         if min(size) < window:
             raise InputError(
                 f"image of {w}x{h} px becomes {size[0]}x{size[1]} px at the working scale, smaller than the "
@@ -145,28 +160,70 @@ class Recognizer:
         probs, fused = self.session.run(None, {"rgb": x})
         return probs[0], fused[0, 0]
 
+    def _maps(self, work: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """The fruit maps that post-processing uses, at the working image's pixels (``learned``, or
+        one per classifier in use), and the graph's raw outputs ``probs``, ``fused``."""
+        probs, fused = self.probability_maps(work)
+        fc, work_hw = self.work_cfg.features, work.shape[:2]
+        if self.fusion == "learned":
+            return {"learned": upsample_to(fused, work_hw, window=fc.window, stride=fc.stride)}, probs, fused
+        maps = {
+            name: upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
+            for k, name in enumerate(self.manifest.classifiers)
+            if name in self.classifiers
+        }  # fmt: skip
+        return maps, probs, fused
+
+    def _fruit_region(self, maps: dict[str, np.ndarray]) -> np.ndarray:
+        """``bool (h, w)``: where any map says fruit."""
+        return np.max(list(maps.values()), axis=0) > self.cfg.classifiers.probability_threshold
+
+    def estimate_fruit_diameter(self, image: np.ndarray) -> float | None:
+        """This image's fruit diameter at the working size (px, as ``image.fruit_diameter_px``), or
+        ``None`` when too few fruit were seen to tell (ours, beyond the paper).
+
+        Photographs taken at unknown distances show fruit 3x larger in one image than in the next.
+        The image is first recognised at the configured diameter; the image's circles are then
+        searched over a wide radius range (``image.estimate_radius_range`` times the expected
+        radius) where the maps say fruit, and the median radius of those with
+        ``recognition.image_min_fill`` of their disk on fruit gives the diameter.
+        """
+        ic, rc = self.cfg.image, self.work_cfg.recognition
+        work, _ = self.working_image(image)
+        region = self._fruit_region(self._maps(work)[0])
+        r0 = self.work_cfg.image.fruit_diameter_px / 2
+        lo, hi = ic.estimate_radius_range
+        wide = dataclasses.replace(rc, image_radius_min_px=lo * r0, image_radius_max_px=hi * r0)
+        found = select_in_mask(
+            image_circle_candidates(work, dataclasses.replace(self.work_cfg, recognition=wide), region),
+            region, rc.image_min_fill, rc.image_nms,
+        )  # fmt: skip
+        if len(found) < ic.estimate_min_fruit:
+            return None
+        d = ic.fruit_diameter_px * float(np.median(found[:, 2])) / r0
+        # The working image must stay at least one window across.
+        h, w = image.shape[:2]
+        largest = min(ic.working_width / w, ic.working_height / h) * min(w, h)
+        return float(min(max(d, 4.0), largest, 1000.0))
+
     def recognise(self, image: np.ndarray, keep_maps: bool = False) -> Recognition:
         """Fruit circles and clusters of one ``uint8 (H, W, 3)`` RGB image (input pixel coordinates)."""
         t0 = time.perf_counter()
-        work, scale = self.working_image(image)
-        probs, fused = self.probability_maps(work)
+        image_cfg = self.cfg
+        if self.cfg.image.estimate_fruit_diameter:
+            estimate = self.estimate_fruit_diameter(image)
+            if estimate is not None:
+                image_cfg = self.cfg.with_fruit_diameter(estimate)
+        work, scale = self.working_image(image, image_cfg)
+        maps, probs, fused = self._maps(work)
         t1 = time.perf_counter()
-        cfg, fc = self.work_cfg, self.work_cfg.features
+        cfg = self.work_cfg
         work_hw = work.shape[:2]
-        names = self.manifest.classifiers
-        maps = {}
         per: dict[str, list[Circle]] = {}
-        if self.fusion == "learned":
-            maps["learned"] = upsample_to(fused, work_hw, window=fc.window, stride=fc.stride)
-        else:
-            for k, name in enumerate(names):
-                if name in self.classifiers:
-                    maps[name] = upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
         cands = None
         if cfg.recognition.circle_method == "image":
             # The image's own circles, searched once where any map says fruit, shared by the masks.
-            region = np.max(list(maps.values()), axis=0) > cfg.classifiers.probability_threshold
-            cands = image_circle_candidates(work, cfg, region)
+            cands = image_circle_candidates(work, cfg, self._fruit_region(maps))
         if self.fusion == "learned":
             fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
         else:
@@ -192,6 +249,7 @@ class Recognizer:
             scale=scale,
             image_size=(w, h),
             fusion=self.fusion,
+            fruit_diameter_px=image_cfg.image.fruit_diameter_px,
             timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (t2 - t1) * 1e3},
         )
         if keep_maps:

@@ -92,6 +92,10 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
         (["train", "--data", "/nonexistent/folder", "--out", "b"], "nonexistent"),
         (["synth", "--out", "s", "--scenes", "0"], "scenes"),
         (["bench", "features", "--threads", "0"], "threads"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.nope=1"], "unknown key 'recognition.nope'"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "image_nms=1"], "SECTION.KEY=VALUE"),
+        (["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "recognition.image_nms=lots"], "image_nms"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-diameter", "big"], "'auto'"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(argv, message, trained, synthetic_sets, tmp_path, capsys, monkeypatch) -> None:
@@ -136,7 +140,7 @@ def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
     assert set(alone.per_classifier) == {"svm"} and all(c.sources == {"svm"} for c in alone.fruit)
     with pytest.raises(InputError, match="classifiers must be some of"):
         Recognizer(bundle, classifiers=["forest"])
-    rows = run_ablation(str(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
+    rows = run_ablation(Recognizer(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
     assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS]
     assert all(0.0 <= r["clusters_f1"] <= 1.0 and r["ms_per_image"] > 0 for r in rows)
 
@@ -149,3 +153,27 @@ def test_demo_runs_end_to_end(tmp_path, capsys) -> None:
     for name in ("result.json", "locate.png", "features.png", "bundle/model.onnx"):
         assert (tmp_path / "demo" / name).is_file(), name
     assert read_json(tmp_path / "demo" / "result.json")["command"] == "locate"
+
+
+def test_fruit_diameter_estimate_is_near_the_true_size(trained, synthetic_sets) -> None:
+    """``--fruit-diameter auto``: each scene's estimate is near its true median fruit diameter, and
+    recognition then runs at it. (The estimate rests on the classifiers' maps at the configured
+    size, so it refines that size rather than finding one far from it; see the README.)"""
+    from litchi_torch.runtime.recognizer import Recognizer
+
+    _, bundle = trained
+    rec = Recognizer(bundle, fruit_diameter_px="auto")
+    assert rec.cfg.image.estimate_fruit_diameter
+    errors = []
+    for k in range(3):
+        scene = _scene(synthetic_sets, k)
+        image = read_image(scene / "left.png")
+        truth = read_json(scene / "truth.json")
+        true_d = 2 * np.median([f["circle_left"][2] for f in truth["fruit"] if f["visible_fraction_left"] > 0.5])
+        est = rec.estimate_fruit_diameter(image)
+        if est is not None:
+            errors.append(abs(est / true_d - 1))
+            assert rec.recognise(image).fruit_diameter_px == pytest.approx(est)
+    assert errors and np.median(errors) < 0.2, errors
+    fixed = Recognizer(bundle, fruit_diameter_px=33.0).recognise(read_image(_scene(synthetic_sets) / "left.png"))
+    assert fixed.fruit_diameter_px == 33.0
