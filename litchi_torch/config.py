@@ -189,10 +189,22 @@ class TrainingConfig:
     fruit_patches: int = _f(150, 1, 1000000, "fruit patches to sample (paper: 150)")
     background_patches: int = _f(150, 1, 1000000, "non-fruit patches to sample")
     background_max_overlap: float = _f(0.05, 0, 1, "largest share of a non-fruit patch on annotated fruit")
+    fruit_window: Literal["box", "median", "expected"] = _f(
+        "box", doc="fruit crop: the fruit's box (paper) | a fruit-scale window at the image's median | expected fruit size"
+    )
+    near_miss_share: float = _f(0.0, 0, 1, "share of non-fruit patches centred just outside a fruit's outline")
+    near_miss_distance_px: list[float] = _f(
+        [2.0, 8.0], 0, 1000, "[nearest, farthest] distance of a near-miss centre from fruit (px at a 40 px window)"
+    )
     heldout_fraction: float = _f(0.25, 0, 0.9, "share of patches held out for the report")
     seed: int = _f(0, 0, 2**31 - 1, "seed of every random choice in training")
     finetune_epochs: int = _f(0, 0, 10000, "end-to-end fine-tuning epochs on whole images (0 = off)")
     finetune_lr: float = _f(0.01, 1e-6, 10, "learning rate of end-to-end fine-tuning")
+
+    def __post_init__(self) -> None:
+        d = self.near_miss_distance_px
+        if len(d) != 2 or d[0] > d[1]:
+            raise ConfigError(f"training.near_miss_distance_px must be [nearest, farthest], got {d}")
 
 
 @dataclass(frozen=True)

@@ -253,7 +253,7 @@ def train_model(
     report: dict = {
         "data": list(data_names),
         "data_summary": dataset_summary(list(samples)),
-        "patches": {"all": patches.counts, "train": train.counts, "heldout": held.counts},
+        "patches": {"all": patches.counts, "train": train.counts, "heldout": held.counts, "kinds": patches.kinds},
         "seed": seed,
         "fit_seconds": round(fit_s, 3),
         "fusion_tiles": {"fit": len(fit_tiles), "heldout": len(held_tiles)},

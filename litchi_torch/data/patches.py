@@ -3,20 +3,30 @@
 The paper trained its classifiers on 150 mature-fruit samples and background samples, each
 "processed into 40x40 pixels". :func:`build_patches` does the same from annotated images:
 
-- **Fruit patches** come from one fruit each. Per-fruit boxes and polygons give the fruit's box;
-  the crop is the square of side ``max(w, h)`` (pixels) around the box centre (moved inside the image when
-  it would cross the border), resized to the patch size. Sets with **cluster boxes only**
+- **Fruit patches** come from one fruit each. Per-fruit boxes and polygons give the fruit's box.
+  With ``training.fruit_window: box`` (the paper's), the crop is the square of side ``max(w, h)``
+  (pixels) around the box centre (moved inside the image when it would cross the border), resized
+  to the patch size, so every fruit fills its patch. With ``median`` or ``expected``, it is the
+  image's fruit-scale window (below) centred on the box centre (edge pixels repeated beyond the
+  border), so a fruit smaller than that looks small in its patch, as it does to the fixed 40 px
+  window at inference. Sets with **cluster boxes only**
   (hope_diamond) have no per-fruit box: inside a cluster box, the fruit is taken to be the
   square window of side ``CLUSTER_FRUIT_FRACTION * min(w, h)`` with the largest share of red
   pixels (``R - B >= RED_MIN_R_MINUS_B`` and ``R >= G``), kept only when that share is at least
   ``CLUSTER_MIN_RED_SHARE``: at most one patch per cluster. This selects fruit by colour, so such
   patches are biased towards red, well-lit fruit. **Fruit-only** images (studio close-ups with one
   fruit) give the bounding box of the largest region that differs from the border's median colour.
-- **Non-fruit patches** (leaves, branches, sky, background) are square windows at the scale of a
-  fruit: the side is the median fruit crop side of that image (or, without fruit, the configured
-  fruit diameter scaled to the image width), resized to the patch size. A window is kept when
-  at most ``training.background_max_overlap`` of its pixels lie on annotated fruit (polygons,
-  else fruit boxes) or cluster boxes. Unlabelled fruit can still fall into them.
+- The **fruit-scale window** of an image: the median side of its fruit squares (``box`` and
+  ``median``), or the configured fruit diameter scaled to the image width (``expected``, and any
+  image without fruit) -- for images at the working size, exactly the window inference uses.
+- **Non-fruit patches** (leaves, branches, sky, background) are fruit-scale windows, resized to the
+  patch size. A window is kept when at most ``training.background_max_overlap`` of its pixels lie
+  on annotated fruit (polygons, else fruit boxes) or cluster boxes. Unlabelled fruit can still fall
+  into them. A share ``training.near_miss_share`` of each image's non-fruit patches (drawn
+  binomially, seeded) are instead **near-miss** windows: centred on a pixel off every annotated
+  fruit at a distance to the nearest fruit pixel within ``training.near_miss_distance_px``, with
+  any overlap -- the half-on-a-fruit windows a fruit's mask bleeds into (images without per-fruit
+  annotation give none).
 
 Counts come from ``training.fruit_patches`` and ``training.background_patches``; they are spread
 over the images round-robin in a seeded random order, so that one image cannot dominate. When
@@ -48,6 +58,7 @@ __all__ = [
     "PatchWarning",
     "build_patches",
     "square_crop_box",
+    "centred_square",
     "crop_patch",
     "context_crops",
     "CLUSTER_FRUIT_FRACTION",
@@ -86,7 +97,8 @@ class PatchSource:
     Attributes:
         image: the image path.
         box: the crop ``(x1, y1, x2, y2)`` px, inclusive pixel indices (a square).
-        kind: ``"fruit_box"``, ``"polygon"``, ``"cluster_red"``, ``"closeup"`` or ``"background"``.
+        kind: ``"fruit_box"``, ``"polygon"``, ``"cluster_red"``, ``"closeup"``, ``"background"`` or
+            ``"near_miss"``. Fruit-scale windows may reach beyond the image (edge repeated).
     """
 
     image: str
@@ -129,6 +141,14 @@ class PatchSet:
     def counts(self) -> dict[str, int]:
         """``{"fruit": n1, "background": n0}``."""
         return {"fruit": int((self.labels == FRUIT).sum()), "background": int((self.labels == BACKGROUND).sum())}
+
+    @property
+    def kinds(self) -> dict[str, int]:
+        """Patches per source kind (``PatchSource.kind``), e.g. ``{"polygon": 150, "background": 105, "near_miss": 45}``."""
+        out: dict[str, int] = {}
+        for src in self.sources:
+            out[src.kind] = out.get(src.kind, 0) + 1
+        return out
 
     def subset(self, index: np.ndarray) -> PatchSet:
         """The patches at ``index`` (an int array), in that order."""
@@ -228,18 +248,30 @@ def square_crop_box(box: np.ndarray, width: int, height: int) -> tuple[int, int,
     side = int(min(math.floor(max(x2 - x1, y2 - y1) + 0.5) + 1, width, height))
     if side < 1:
         return None
-    # floor(v + 0.5): round half up, so that equal boxes always give equal crops
-    x0 = math.floor((x1 + x2) / 2 - (side - 1) / 2 + 0.5)
-    y0 = math.floor((y1 + y2) / 2 - (side - 1) / 2 + 0.5)
+    x0, y0 = centred_square(box, side)
     return min(max(x0, 0), width - side), min(max(y0, 0), height - side), side
+
+
+def centred_square(box: np.ndarray, side: int) -> tuple[int, int]:
+    """Top-left corner ``(x0, y0)`` (integer px) of the square of ``side`` px centred on a box's centre.
+
+    The square may cross the image border (:func:`crop_patch` repeats the edge there).
+    """
+    x1, y1, x2, y2 = (float(v) for v in box)
+    # floor(v + 0.5): round half up, so that equal boxes always give equal crops
+    return math.floor((x1 + x2) / 2 - (side - 1) / 2 + 0.5), math.floor((y1 + y2) / 2 - (side - 1) / 2 + 0.5)
 
 
 def crop_patch(image: np.ndarray, x0: int, y0: int, side: int, size: int) -> np.ndarray:
     """Crop the square ``image[y0:y0+side, x0:x0+side]`` and resize it to ``(size, size, 3)``.
 
-    Shrinking uses ``cv2.INTER_AREA`` (as the paper's resize to 40x40); enlarging, ``INTER_LINEAR``.
+    Where the square crosses the image border, the edge pixels are repeated (as the whole-image
+    feature map does). Shrinking uses ``cv2.INTER_AREA`` (as the paper's resize to 40x40);
+    enlarging, ``INTER_LINEAR``.
     """
-    crop = image[y0 : y0 + side, x0 : x0 + side]
+    h, w = image.shape[:2]
+    crop = cv2.copyMakeBorder(image[max(0, y0) : y0 + side, max(0, x0) : x0 + side],
+                              max(0, -y0), max(0, y0 + side - h), max(0, -x0), max(0, x0 + side - w), cv2.BORDER_REPLICATE)
     if side == size:
         return np.ascontiguousarray(crop)
     interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
@@ -269,10 +301,7 @@ def context_crops(patches: PatchSet, margin: int) -> np.ndarray:
             x1, y1, x2, _ = patches.sources[i].box
             side = x2 - x1 + 1
             m = int(round(margin * side / size))
-            big = cv2.copyMakeBorder(image[max(0, y1 - m) : y1 + side + m, max(0, x1 - m) : x1 + side + m],
-                                     max(0, m - y1), max(0, y1 + side + m - image.shape[0]),
-                                     max(0, m - x1), max(0, x1 + side + m - image.shape[1]), cv2.BORDER_REPLICATE)
-            out[i] = crop_patch(big, 0, 0, side + 2 * m, size + 2 * margin)
+            out[i] = crop_patch(image, x1 - m, y1 - m, side + 2 * m, size + 2 * margin)
     return out
 
 
@@ -377,14 +406,8 @@ def _load(sample: Sample, lenient: bool) -> np.ndarray | None:
     return image
 
 
-def _fruit_patches(
-    sample: Sample, image: np.ndarray, want: int, size: int, rng: np.random.Generator, used: set[int]
-) -> tuple[list[np.ndarray], list[PatchSource], list[int]]:
-    """Up to ``want`` fruit patches of one image, none of the crops in ``used`` (which is updated).
-
-    Also returns every usable fruit crop's side (px), which sets the background window scale.
-    """
-    h, w = image.shape[:2]
+def _usable_fruit_boxes(sample: Sample, image: np.ndarray) -> tuple[list[np.ndarray], str]:
+    """The boxes ``(x1, y1, x2, y2)`` px of the image's fruit large enough to crop, and their patch kind."""
     if sample.fruit_only:
         box = _closeup_fruit_box(image)
         boxes, kind = ([] if box is None else [box]), "closeup"
@@ -392,36 +415,111 @@ def _fruit_patches(
         boxes, kind = list(_fruit_boxes(sample)), "polygon" if sample.fruit_polygons is not None else "fruit_box"
     else:
         boxes, kind = _cluster_fruit_boxes(image, sample.cluster_boxes), "cluster_red"
-    crops = [c for c in (square_crop_box(b, w, h) for b in boxes if max(b[2] - b[0], b[3] - b[1]) >= MIN_FRUIT_SIDE_PX) if c]
-    sides = [c[2] for c in crops]
+    return [b for b in boxes if max(b[2] - b[0], b[3] - b[1]) >= MIN_FRUIT_SIDE_PX], kind
+
+
+def _window_side(boxes: list[np.ndarray], image: np.ndarray, tc: TrainingConfig, fruit_share_of_width: float) -> int:
+    """Side (px) of a fruit-scale window in this image: the window the pipeline sees a fruit through.
+
+    ``fruit_window: expected`` (and images without fruit): the configured fruit diameter at this
+    image's width, which is exactly what inference uses; otherwise the median side of the image's
+    fruit squares (the scale the fusion tiles are rescaled to). At most the image's shorter side.
+    """
+    h, w = image.shape[:2]
+    sides = [c[2] for c in (square_crop_box(b, w, h) for b in boxes) if c]
+    side = fruit_share_of_width * w if tc.fruit_window == "expected" or not sides else float(np.median(sides))
+    return int(min(max(round(side), MIN_FRUIT_SIDE_PX), h, w))
+
+
+def _fruit_crop(box: np.ndarray, image: np.ndarray, window: int, tc: TrainingConfig) -> tuple[int, int, int] | None:
+    """The square ``(x0, y0, side)`` px a fruit patch is cut from.
+
+    ``fruit_window: box`` (paper): the fruit's own square, so every fruit fills the patch.
+    Otherwise the image's fruit-scale ``window`` centred on the fruit, so that a fruit smaller than
+    the image's typical one looks small in the patch, as it does to the 40 px window at inference.
+    """
+    if tc.fruit_window == "box":
+        return square_crop_box(box, image.shape[1], image.shape[0])
+    return (*centred_square(box, window), window)
+
+
+def _fruit_patches(
+    sample: Sample,
+    image: np.ndarray,
+    want: int,
+    size: int,
+    tc: TrainingConfig,
+    rng: np.random.Generator,
+    used: set[int],
+    fruit_share_of_width: float,
+) -> tuple[list[np.ndarray], list[PatchSource], int]:
+    """Up to ``want`` fruit patches of one image, none of the crops in ``used`` (which is updated).
+
+    Also returns the image's fruit-scale window side (px, :func:`_window_side`), which sets the
+    background window scale.
+    """
+    boxes, kind = _usable_fruit_boxes(sample, image)
+    window = _window_side(boxes, image, tc, fruit_share_of_width)
+    crops = [c for c in (_fruit_crop(b, image, window, tc) for b in boxes) if c]
     free = np.array([i for i in range(len(crops)) if i not in used], np.int64)
     pick = rng.permutation(free)[:want] if want else free[:0]
     used.update(int(i) for i in pick)
     patches = [crop_patch(image, *crops[i], size) for i in pick]
     sources = [PatchSource(str(sample.image_path), _crop_box(*crops[i]), kind) for i in pick]
-    return patches, sources, sides
+    return patches, sources, window
 
 
 def _crop_box(x0: int, y0: int, side: int) -> tuple[int, int, int, int]:
     return (int(x0), int(y0), int(x0 + side - 1), int(y0 + side - 1))
 
 
+def _fruit_pixels(sample: Sample, h: int, w: int) -> np.ndarray | None:
+    """``(h, w)`` bool mask of the annotated fruit: polygons, else fruit boxes; None without either."""
+    if sample.fruit_polygons is not None:
+        return polygons_to_mask(sample.fruit_polygons, h, w)
+    return boxes_to_mask(sample.fruit_boxes, h, w) if sample.fruit_boxes is not None else None
+
+
 def _occupied(sample: Sample, h: int, w: int) -> np.ndarray:
     """Pixels a background window must avoid: fruit polygons (else fruit boxes) and cluster boxes."""
-    if sample.fruit_polygons is not None:
-        mask = polygons_to_mask(sample.fruit_polygons, h, w)
-    else:
-        mask = boxes_to_mask(_fruit_boxes(sample), h, w) if sample.fruit_boxes is not None else np.zeros((h, w), bool)
+    fruit = _fruit_pixels(sample, h, w)
+    mask = np.zeros((h, w), bool) if fruit is None else fruit
     if sample.cluster_boxes is not None:
         mask |= boxes_to_mask(sample.cluster_boxes, h, w)
     return mask
 
 
+def _near_miss_patches(
+    sample: Sample, image: np.ndarray, want: int, side: int, size: int, tc: TrainingConfig, rng: np.random.Generator
+) -> tuple[list[np.ndarray], list[PatchSource]]:
+    """Up to ``want`` non-fruit windows centred just outside an annotated fruit.
+
+    The centre pixel lies off every fruit, at a distance to the nearest fruit pixel within
+    ``training.near_miss_distance_px`` (given at a 40 px window, scaled to ``side``); the window may
+    overlap the fruit freely. These are the windows a fruit's mask bleeds into at inference (a
+    window half on a fruit), which the ordinary background windows (kept away from fruit and
+    cluster boxes) never show. None for images without per-fruit outlines or boxes.
+    """
+    h, w = image.shape[:2]
+    fruit = _fruit_pixels(sample, h, w)
+    if fruit is None or not fruit.any() or want == 0:
+        return [], []
+    # Euclidean distance (px) of every pixel to the nearest fruit pixel; 0 on the fruit
+    distance = cv2.distanceTransform((~fruit).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    nearest, farthest = (d * side / size for d in tc.near_miss_distance_px)
+    ys, xs = np.nonzero((distance > 0) & (distance >= nearest) & (distance <= farthest))
+    pick = rng.choice(len(xs), size=min(want, len(xs)), replace=False)
+    corners = [(int(xs[i]) - (side - 1) // 2, int(ys[i]) - (side - 1) // 2) for i in pick]
+    patches = [crop_patch(image, x0, y0, side, size) for x0, y0 in corners]
+    sources = [PatchSource(str(sample.image_path), _crop_box(x0, y0, side), "near_miss") for x0, y0 in corners]
+    return patches, sources
+
+
 def _background_patches(
     sample: Sample, image: np.ndarray, want: int, side: int, size: int, max_overlap: float, rng: np.random.Generator
 ) -> tuple[list[np.ndarray], list[PatchSource]]:
+    """Up to ``want`` random windows of ``side`` px with at most ``max_overlap`` of their pixels occupied."""
     h, w = image.shape[:2]
-    side = int(min(max(side, MIN_FRUIT_SIDE_PX), h, w))
     integral = cv2.integral(_occupied(sample, h, w).astype(np.uint8))
     tries = want * _TRIES_PER_WINDOW
     x0 = rng.integers(0, w - side + 1, tries)
@@ -462,9 +560,10 @@ def build_patches(
     Args:
         samples: annotated images (:func:`~litchi_torch.data.datasets.load_dataset`).
         cfg: the configuration (or its ``training`` section): ``patch_size``, ``fruit_patches``,
-            ``background_patches``, ``background_max_overlap``; with a full :class:`Config`, the
+            ``background_patches``, ``background_max_overlap``, ``fruit_window``, ``near_miss_share``,
+            ``near_miss_distance_px``; with a full :class:`Config`, the
             fruit diameter (``image.fruit_diameter_px`` at ``image.working_width``) sets the
-            background window in images without fruit.
+            fruit-scale window of ``fruit_window: expected`` and of images without fruit.
         seed: random seed (default ``training.seed``).
         lenient: warn and skip images that do not decode or do not fit their annotation.
 
@@ -488,7 +587,7 @@ def build_patches(
     order = rng.permutation(len(plans))
     fruit: dict[int, tuple[list[np.ndarray], list[PatchSource]]] = {}
     background: dict[int, tuple[list[np.ndarray], list[PatchSource]]] = {}
-    median_side: dict[int, float] = {}
+    window_side: dict[int, int] = {}
 
     def fill(kind: str, target: int) -> int:
         """Rounds of round-robin quotas until ``target`` patches or no image can give more."""
@@ -510,9 +609,9 @@ def build_patches(
                     plan.background_capacity = plan.background_taken
                     continue
                 patches_sources = (
-                    _take_fruit(plan, image, int(quota[i]), size, rng, median_side, i)
+                    _take_fruit(plan, image, int(quota[i]), size, tc, rng, window_side, i, fruit_share_of_width)
                     if kind == "fruit"
-                    else _take_background(plan, image, int(quota[i]), size, tc, rng, median_side, i, fruit_share_of_width)
+                    else _take_background(plan, image, int(quota[i]), size, tc, rng, window_side, i, fruit_share_of_width)
                 )
                 got = store.setdefault(i, ([], []))
                 got[0].extend(patches_sources[0])
@@ -549,11 +648,19 @@ def build_patches(
 
 
 def _take_fruit(
-    plan: _Plan, image: np.ndarray, want: int, size: int, rng: np.random.Generator, median_side: dict[int, float], i: int
+    plan: _Plan,
+    image: np.ndarray,
+    want: int,
+    size: int,
+    tc: TrainingConfig,
+    rng: np.random.Generator,
+    window_side: dict[int, int],
+    i: int,
+    fruit_share_of_width: float,
 ) -> tuple[list[np.ndarray], list[PatchSource]]:
-    patches, sources, sides = _fruit_patches(plan.sample, image, want, size, rng, plan.used_fruit)
-    if sides:
-        median_side[i] = float(np.median(sides))
+    patches, sources, window_side[i] = _fruit_patches(
+        plan.sample, image, want, size, tc, rng, plan.used_fruit, fruit_share_of_width
+    )
     plan.fruit_taken += len(patches)
     if len(patches) < want:  # fewer usable fruit than the annotation count promised
         plan.fruit_capacity = plan.fruit_taken
@@ -567,16 +674,19 @@ def _take_background(
     size: int,
     tc: TrainingConfig,
     rng: np.random.Generator,
-    median_side: dict[int, float],
+    window_side: dict[int, int],
     i: int,
     fruit_share_of_width: float,
 ) -> tuple[list[np.ndarray], list[PatchSource]]:
-    if i not in median_side:
-        _, _, sides = _fruit_patches(plan.sample, image, 0, size, rng, set())
-        median_side[i] = float(np.median(sides)) if sides else fruit_share_of_width * image.shape[1]
-    patches, sources = _background_patches(
-        plan.sample, image, want, int(round(median_side[i])), size, tc.background_max_overlap, rng
-    )
+    """Non-fruit patches of one image: ``training.near_miss_share`` of them near-miss, the rest random."""
+    if i not in window_side:
+        window_side[i] = _window_side(_usable_fruit_boxes(plan.sample, image)[0], image, tc, fruit_share_of_width)
+    side = window_side[i]
+    # drawn only when asked for, so that the paper's sampling keeps its random stream
+    n_near = int(rng.binomial(want, tc.near_miss_share)) if tc.near_miss_share > 0 else 0
+    patches, sources = _near_miss_patches(plan.sample, image, n_near, side, size, tc, rng)
+    more = _background_patches(plan.sample, image, want - len(patches), side, size, tc.background_max_overlap, rng)
+    patches, sources = patches + more[0], sources + more[1]
     plan.background_taken += len(patches)
     if len(patches) < want:
         plan.background_capacity = plan.background_taken

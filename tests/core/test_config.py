@@ -49,6 +49,9 @@ def test_pixel_constants_scale_with_fruit_diameter() -> None:
         ("features:\n  window: 42\n", "multiple of features.stride"),
         ("image: [1, 2]\n", "'image' must be a mapping"),
         ("features: {window: 40\n", "not valid YAML"),
+        ("training:\n  near_miss_distance_px: [8.0, 2.0]\n", r"near_miss_distance_px must be \[nearest, farthest\]"),
+        ("training:\n  near_miss_share: 1.5\n", r"'training.near_miss_share' = 1.5 is out of range"),
+        ("training:\n  fruit_window: crop\n", "'training.fruit_window' must be one of"),
     ],
 )
 def test_bad_config_names_key_and_file(tmp_path, text: str, message: str) -> None:

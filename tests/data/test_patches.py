@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from litchi_torch.config import Config, TrainingConfig, load_config
-from litchi_torch.data.annotations import Sample, boxes_to_mask, polygons_to_mask
+from litchi_torch.config import Config, ImageConfig, TrainingConfig, load_config
+from litchi_torch.data.annotations import Sample, boxes_to_mask, polygons_to_boxes, polygons_to_mask
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.data.patches import (
     CLUSTER_MIN_RED_SHARE,
@@ -233,3 +233,103 @@ def test_context_crops_hold_the_patch_at_their_centre(tmp_path) -> None:
     np.testing.assert_array_equal(crops[1, 8:48, 8:48], image[0:40, 0:40])
     np.testing.assert_array_equal(crops[1, 0, 8:48], image[0, 0:40])  # replicated top edge
     assert cv2.absdiff(crops[1, 8:48, 8:48], patches.images[1]).max() == 0
+
+
+def _window_cfg(fruit_window, fruit=6, background=6, diameter=128.0, **kw):
+    """Images 200 px wide: a 128 px fruit at the 640 px working width is a 40 px window here."""
+    return Config(
+        image=ImageConfig(fruit_diameter_px=diameter),
+        training=TrainingConfig(fruit_patches=fruit, background_patches=background, fruit_window=fruit_window, **kw),
+    )
+
+
+def test_crop_patch_repeats_the_edge_beyond_the_border():
+    img = np.random.default_rng(1).integers(0, 256, (30, 50, 3), dtype=np.uint8)
+    padded = np.pad(img, ((10, 10), (10, 10), (0, 0)), mode="edge")  # reference: numpy's edge padding
+    np.testing.assert_array_equal(crop_patch(img, -6, -4, 20, 20), padded[6:26, 4:24])
+    np.testing.assert_array_equal(crop_patch(img, 40, 20, 16, 16), padded[30:46, 50:66])
+
+
+def test_expected_fruit_window_is_the_inference_window(tmp_path):
+    """fruit_window: expected -> a window of the configured fruit size centred on each fruit, not resized."""
+    samples = _samples(tmp_path)
+    ps = build_patches(samples, _window_cfg("expected"), seed=0)
+    images = {str(s.image_path): cv2.cvtColor(cv2.imread(str(s.image_path)), cv2.COLOR_BGR2RGB) for s in samples}
+    boxes = {str(s.image_path): s.fruit_boxes for s in samples}
+    for patch, label, src in zip(ps.images, ps.labels, ps.sources, strict=True):
+        x1, y1, x2, y2 = src.box
+        assert x2 - x1 + 1 == 40 and y2 - y1 + 1 == 40  # 128 px * 200 / 640
+        padded = np.pad(images[src.image], ((40, 40), (40, 40), (0, 0)), mode="edge")
+        np.testing.assert_array_equal(patch, padded[y1 + 40 : y2 + 41, x1 + 40 : x2 + 41])
+        if label == 1:
+            centres = boxes[src.image].reshape(-1, 2, 2).mean(axis=1)  # (cx, cy) of each fruit box
+            # a 21 px fruit box centred at (cx, cy): the 40 px window starts at cx - 19.5, rounded half up
+            assert [x1, y1] in np.floor(centres - 19.5 + 0.5).astype(int).tolist()
+            assert patch[19:21, 19:21, 0].min() > 150  # the red disc, at its own 21 px size
+            assert patch[0, 0, 1] > patch[0, 0, 0] or patch[-1, -1, 1] > patch[-1, -1, 0]  # leaves around it
+    path = tmp_path / "border.png"
+    corner = Sample(path, fruit_boxes=_scene(path, [(12, 150)]), image_size=(200, 160))
+    edge = build_patches([corner], _window_cfg("expected", 1, 1), seed=0)
+    assert edge.sources[0].box == (-7, 131, 32, 170)  # centred on the fruit, not moved inside the image
+    padded = np.pad(cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB), ((40, 40), (40, 40), (0, 0)), mode="edge")
+    np.testing.assert_array_equal(edge.images[0], padded[171:211, 33:73])
+
+
+def test_median_fruit_window_takes_the_image_median(tmp_path):
+    path = tmp_path / "m.png"
+    _scene(path, [(50, 50), (120, 60)])
+    boxes = np.array([[40, 40, 60, 60], [105, 45, 135, 75], [150, 100, 180, 130.0]])  # squares of 21, 31, 31 px
+    sample = Sample(path, fruit_boxes=boxes, image_size=(200, 160))
+    ps = build_patches([sample], _window_cfg("median", 3, 3), seed=0)
+    assert {s.box[2] - s.box[0] + 1 for s in ps.sources} == {int(np.median([21, 31, 31]))}
+    fruit = sorted(s.box for s, lab in zip(ps.sources, ps.labels, strict=True) if lab == 1)
+    assert fruit == [(35, 35, 65, 65), (105, 45, 135, 75), (150, 100, 180, 130)]  # the 21 px fruit, small in its window
+
+
+def _nearest_fruit_distance(mask, x, y):
+    """Reference: brute-force Euclidean distance (px) from pixel (x, y) to the nearest True pixel."""
+    ys, xs = np.nonzero(mask)
+    return float(np.min(np.hypot(xs - x, ys - y)))
+
+
+def test_near_miss_windows_sit_just_off_the_fruit(tmp_path):
+    path = tmp_path / "n.png"
+    _scene(path, [(100, 80), (121, 80)])  # two touching discs
+    polys = tuple(
+        np.array([[cx + RADIUS * np.cos(t), 80 + RADIUS * np.sin(t)] for t in np.linspace(0, 2 * np.pi, 32, endpoint=False)])
+        for cx in (100, 121)
+    )
+    sample = Sample(path, fruit_boxes=polygons_to_boxes(polys), fruit_polygons=polys, image_size=(200, 160))
+    cfg = _window_cfg("expected", 2, 30, near_miss_share=1.0, near_miss_distance_px=[2.0, 8.0])
+    ps = build_patches([sample], cfg, seed=0)
+    near = [s for s in ps.sources if s.kind == "near_miss"]
+    assert len(near) == 30 and ps.counts == {"fruit": 2, "background": 30}  # share 1: every non-fruit patch
+    mask = polygons_to_mask(polys, 160, 200)
+    for src in near:
+        x1, y1, x2, _ = src.box
+        assert x2 - x1 + 1 == 40
+        cx, cy = x1 + 19, y1 + 19  # the centre pixel: (side - 1) // 2 from the corner
+        assert not mask[cy, cx]
+        assert 2.0 - 1e-3 <= _nearest_fruit_distance(mask, cx, cy) <= 8.0 + 1e-3  # side 40: no scaling
+    assert max(mask[s.box[1] : s.box[3] + 1, s.box[0] : s.box[2] + 1].mean() for s in near) > 0.05  # overlap allowed
+    half_cfg = dataclasses.replace(cfg, training=dataclasses.replace(cfg.training, near_miss_share=0.5))
+    half = build_patches([sample], half_cfg, seed=0)
+    assert ps.kinds == {"polygon": 2, "near_miss": 30}
+    assert 0 < half.kinds["near_miss"] < 30 and half.kinds["near_miss"] + half.kinds["background"] == 30
+
+
+def test_near_miss_distance_scales_with_the_window(tmp_path):
+    path = tmp_path / "s.png"
+    _scene(path, [(100, 80)])
+    sample = Sample(path, fruit_boxes=np.array([[90, 70, 110, 90.0]]), image_size=(200, 160))
+    cfg = _window_cfg("expected", 1, 20, diameter=256.0, near_miss_share=1.0, near_miss_distance_px=[4.0, 6.0])
+    ps = build_patches([sample], cfg, seed=0)  # window 80 px: distances 8-12 px
+    mask = boxes_to_mask(sample.fruit_boxes, 160, 200)  # boxes only: the box is the fruit
+    for src in ps.sources[1:]:
+        assert src.kind == "near_miss" and src.box[2] - src.box[0] + 1 == 80
+        assert 8.0 - 1e-3 <= _nearest_fruit_distance(mask, src.box[0] + 39, src.box[1] + 39) <= 12.0 + 1e-3
+
+
+def test_window_modes_off_by_default():
+    tc = load_config().training
+    assert tc.fruit_window == "box" and tc.near_miss_share == 0.0
