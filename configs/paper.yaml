@@ -55,7 +55,7 @@ recognition:
   closing_radius_px: 3.0      # ours: a small closing keeps the gaps between touching fruit (issue 5.7)
   min_blob_fraction: 0.1      # ours: drop blobs under 10% of a fruit's area before the morphology
   fill_holes: false           # ours: optional filling of enclosed holes
-  circle_method: distance     # sec. 2.4.3 uses CHT (hough); ours: distance peaks + Hough circles, verified
+  circle_method: image        # sec. 2.4.3: CHT of the mask (hough); ours: circles of the image's edges kept by each mask (image), or distance peaks (distance)
   radius_widen: 1.25          # ours: search radii [15/1.25, 25*1.25] for the ~2x size spread (issue 5.7)
   min_new_fraction: 0.4       # ours: distance method, share of a new disk not yet covered
   min_support: 0.25           # ours: distance method, share of the outline on the mask boundary

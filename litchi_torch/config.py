@@ -131,7 +131,7 @@ class RecognitionConfig:
     min_blob_fraction: float = _f(0.1, 0, 1, "blobs below this share of a fruit's area are dropped")
     fill_holes: bool = _f(False, doc="fill every enclosed hole of the mask after the morphology")
     circle_method: Literal["distance", "hough", "image"] = _f(
-        "distance", doc="distance-transform peaks (ours), HoughCircles of the mask (paper) or of the image's edges (ours)"
+        "image", doc="distance-transform peaks (ours), HoughCircles of the mask (paper) or of the image's edges (ours)"
     )
     radius_widen: float = _f(1.25, 1, 4, "the radius range is widened by this factor both ways")
     min_new_fraction: float = _f(0.4, 0, 1, "distance method: share of a new disk not yet covered")

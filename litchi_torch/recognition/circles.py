@@ -1,8 +1,10 @@
 """Fruit circles from a fruit mask (paper section 2.4.3), numpy / OpenCV only (no torch import).
 
-Two detectors, chosen by ``cfg.recognition.circle_method``:
+Three detectors, chosen by ``cfg.recognition.circle_method``:
 
-- ``distance`` (default, ours): verified selection of candidate circles. Candidates are (1) the local
+- ``image`` (default, ours): the image's own circles, kept where the mask says fruit; see
+  :mod:`litchi_torch.recognition.image_circles`. The two below look at the mask alone.
+- ``distance`` (ours): verified selection of candidate circles. Candidates are (1) the local
   maxima of the mask's Euclidean distance transform: inside a union of disks the distance to the
   background peaks at each disk centre with the disk's radius as value, also where two fruit touch
   or overlap and form one blob, the case the paper's recipe handles badly (issue 5, item 7); and

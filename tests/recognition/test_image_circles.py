@@ -83,3 +83,21 @@ def test_select_in_mask_fill_and_suppression() -> None:
     assert select_in_mask(np.zeros((0, 3)), mask, 0.6, 0.7).shape == (0, 4)
     with pytest.raises(InputError, match="mask"):
         select_in_mask(cands, mask[None], 0.6, 0.7)
+
+
+def test_find_circles_image_method_uses_the_candidates() -> None:
+    from litchi_torch.recognition.circles import find_circles
+
+    fruit = [(100, 120, 20), (138, 120, 20)]
+    img = _drawn(fruit)
+    prob = np.zeros(img.shape[:2], np.float32)
+    for x, y, r in fruit:
+        cv2.circle(prob, (x, y), r + 3, 1.0, -1)  # a mask that bleeds 3 px, as the classifiers' do
+    found = find_circles(prob, CFG, source="svm", method="image", candidates=image_circle_candidates(img, CFG))
+    assert len(found) == 2 and all(c.sources == frozenset({"svm"}) for c in found)
+    for x, y, r in fruit:
+        best = min(found, key=lambda c: np.hypot(c.x - x, c.y - y))
+        # The image gives the fruit's own radius, not the bled mask's.
+        assert np.hypot(best.x - x, best.y - y) < 2.0 and abs(best.r - r) < 0.1 * r
+    with pytest.raises(InputError, match="candidate circles"):
+        find_circles(prob, CFG, method="image")

@@ -144,7 +144,7 @@ def test_scale_with_fruit_diameter():
     cfg = load_config().with_fruit_diameter(80)
     assert C.radius_range(cfg) == (24.0, 62.5)
     prob = _draw([(120, 110, 40)], h=240, w=260).astype(np.float32)
-    (c,) = C.find_circles(prob, cfg)
+    (c,) = C.find_circles(prob, cfg, method="distance")
     assert abs(c.r - 40) < 0.15 * 40 and math.hypot(c.x - 120, c.y - 110) < 2
 
 
@@ -159,7 +159,7 @@ def test_bad_input():
     with pytest.raises(InputError):
         C.detect_circles_distance(np.full((10, 10), np.nan), 12, 30, min_dist=15)
     with pytest.raises(InputError):
-        C.find_circles(np.full((20, 20), np.nan, np.float32), load_config())
+        C.find_circles(np.full((20, 20), np.nan, np.float32), load_config(), method="distance")
     with pytest.raises(InputError):
         C.find_circles(m.astype(np.float32), load_config(), method="ransac")
     assert C.detect_circles_distance(np.zeros((30, 30), np.uint8), 12, 30, min_dist=15).shape == (0, 4)
@@ -204,8 +204,8 @@ def test_merge_averages_extents_and_find_circles_sets_them():
     cfg = load_config()
     prob = np.zeros((120, 160), np.float32)
     cv2.ellipse(prob, (80, 60), (18, 22), 0, 0, 360, 1.0, -1)
-    found = C.find_circles(prob, cfg)
+    found = C.find_circles(prob, cfg, method="distance")
     assert cfg.recognition.cluster_label_source == "mask"
     assert len(found) == 1 and found[0].extent == (62.0, 38.0, 98.0, 82.0)  # the ellipse, not the circle
     rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle")
-    assert C.find_circles(prob, dataclasses.replace(cfg, recognition=rc))[0].extent is None
+    assert C.find_circles(prob, dataclasses.replace(cfg, recognition=rc), method="distance")[0].extent is None
