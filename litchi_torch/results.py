@@ -8,6 +8,7 @@ A results document::
 
     IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned",
              "scale": working px per input px,
+             "fruit_diameter_px": the expected fruit diameter used (px at the working size; per image with --fruit-diameter auto),
              "fruit": [{"id", "x", "y", "r", "box": [x1, y1, x2, y2], "score", "classifiers": [names]}],
              "clusters": [{"id", "category": "A" | "B" | "C", "box", "centre": [x, y], "members": [fruit ids]}],
              "per_classifier": {name: [{"x", "y", "r", "score"}]}, "timing_ms": {...}}
@@ -25,6 +26,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from .recognition.labels import fruit_labels
 from .runtime.recognizer import Recognition
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
@@ -46,17 +48,18 @@ def recognition_to_dict(image: str | Path, rec: Recognition) -> dict[str, Any]:
         "height": h,
         "fusion": rec.fusion,
         "scale": _r(rec.scale, 5),
+        "fruit_diameter_px": _r(rec.fruit_diameter_px),
         "fruit": [
             {
                 "id": i,
                 "x": _r(c.x),
                 "y": _r(c.y),
                 "r": _r(c.r),
-                "box": [_r(v) for v in (max(0.0, c.x - c.r), max(0.0, c.y - c.r), min(w - 1.0, c.x + c.r), min(h - 1.0, c.y + c.r))],
+                "box": [_r(v) for v in box],
                 "score": _r(c.score, 3),
                 "classifiers": sorted(c.sources),
             }
-            for i, c in enumerate(rec.fruit)
+            for i, (c, box) in enumerate(zip(rec.fruit, fruit_labels(rec.fruit, (h, w))))
         ],
         "clusters": [
             {"id": k, "category": cl.category, "box": [_r(v) for v in cl.box], "centre": [_r(v) for v in cl.centre], "members": list(cl.members)}

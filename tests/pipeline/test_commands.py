@@ -125,7 +125,11 @@ def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
     _, bundle = trained
     out = tmp_path / "r.json"
     main(["detect", str(_scene(synthetic_sets) / "left.png"), "--model", str(bundle), "--out", str(out)])
-    json.loads(out.read_text())
+    image = json.loads(out.read_text())["images"][0]
+    assert image["fruit_diameter_px"] == 40.0
+    for f in image["fruit"]:  # the label: the circle's square, clipped to the image
+        want = [max(0.0, f["x"] - f["r"]), max(0.0, f["y"] - f["r"]), min(639.0, f["x"] + f["r"]), min(479.0, f["y"] + f["r"])]
+        assert f["box"] == pytest.approx(want, abs=0.02)
 
 
 def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
