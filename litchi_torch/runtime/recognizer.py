@@ -183,13 +183,27 @@ class Recognizer:
         ``None`` when too few fruit were seen to tell (ours, beyond the paper).
 
         Photographs taken at unknown distances show fruit 3x larger in one image than in the next.
-        The image is first recognised at the configured diameter; the image's circles are then
-        searched over a wide radius range (``image.estimate_radius_range`` times the expected
-        radius) where the maps say fruit, and the median radius of those with
-        ``recognition.image_min_fill`` of their disk on fruit gives the diameter.
+        One step recognises the image at a diameter, searches the image's circles over a wide radius
+        range (``image.estimate_radius_range`` times the expected radius) where the maps say fruit,
+        and takes the median radius of those with ``recognition.image_min_fill`` of their disk on
+        fruit. A step's answer leans towards the diameter it started from, because the 40 px windows
+        see fruit far from that size poorly; so ``image.estimate_steps`` steps run, each from the
+        previous answer. (Stopping once a step changed the diameter by under 10% was worse on the
+        yisama train split: the answers drift slowly towards the truth.)
         """
-        ic, rc = self.cfg.image, self.work_cfg.recognition
-        work, _ = self.working_image(image)
+        found = None
+        for _ in range(self.cfg.image.estimate_steps):
+            start = self.cfg if found is None else self.cfg.with_fruit_diameter(found)
+            step = self._estimate_step(image, start)
+            if step is None:
+                break
+            found = step
+        return found
+
+    def _estimate_step(self, image: np.ndarray, cfg: Config) -> float | None:
+        """One step of :meth:`estimate_fruit_diameter`, starting from ``cfg.image.fruit_diameter_px``."""
+        ic, rc = cfg.image, self.work_cfg.recognition
+        work, _ = self.working_image(image, cfg)
         region = self._fruit_region(self._maps(work)[0])
         r0 = self.work_cfg.image.fruit_diameter_px / 2
         lo, hi = ic.estimate_radius_range
