@@ -94,6 +94,7 @@ stereo:
   ordering_constraint: false  # sec. 2.5.2 orders matches; ours: off, a 200 mm baseline flips the order of clusters at different depths
   size_prior: true            # ours: a fruit of r px and D mm lies at Z = f D / 2r, so its disparity is B 2r / D
   fruit_diameter_range_mm: [25.0, 40.0]  # ours: litchi are 25-40 mm across
+  fruit_fallback: true        # ours: a cluster box that finds no match gets a second chance, fruit by fruit
   radius_tolerance: 0.25      # ours: recognised radii are within ~25% of the true ones
 
 training:

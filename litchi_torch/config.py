@@ -178,6 +178,7 @@ class StereoConfig:
     match_blur_sigma_px: float = _f(4.0, 0, 100, "Gaussian blur of both views before NCC (px at 40 px fruit; 0 = off)")
     ordering_constraint: bool = _f(False, doc="matches keep the clusters' left-to-right order (section 2.5.2)")
     size_prior: bool = _f(True, doc="search each cluster only at the disparities its fruit's pixel size allows")
+    fruit_fallback: bool = _f(True, doc="a cluster whose box finds no match is matched by its fruit (ours)")
     fruit_diameter_range_mm: list[float] = _f([25.0, 40.0], 1, 1000, "smallest and largest real fruit diameter (mm)")
     radius_tolerance: float = _f(0.25, 0, 0.9, "relative error allowed on a recognised fruit radius")
 

@@ -115,20 +115,21 @@ class StereoLocator:
         return out[0], out[1]
 
     def match(
-        self, left: np.ndarray, right: np.ndarray, boxes: list[Any], radii: list[list[float]]
+        self, left: np.ndarray, right: np.ndarray, boxes: list[Any], fruit: list[list[tuple[float, float, float]]]
     ) -> list[Any]:
         """Match and triangulate cluster boxes of the rectified working-size views (section 2.5).
 
         Args:
             left, right: rectified uint8 RGB views at the working size (:meth:`rectify`).
             boxes: the clusters' boxes (x1, y1, x2, y2) in ``left`` (px).
-            radii: each cluster's fruit radii (px), for the size prior (``stereo.size_prior``).
+            fruit: each cluster's fruit circles (x, y, r) in ``left`` (px), for the size prior
+                (``stereo.size_prior``) and the fruit-by-fruit second chance (``stereo.fruit_fallback``).
 
         Returns:
             One triangulated :class:`~litchi_torch.stereo.matching.MatchResult` per box.
         """
         from .stereo.matching import (
-            disparity_range_from_depth, disparity_range_from_size, match_clusters, matching_channel,
+            disparity_range_from_depth, disparity_range_from_size, match_by_fruit, match_clusters, matching_channel,
         )  # fmt: skip
         from .stereo.triangulate import triangulate_matches
 
@@ -136,13 +137,19 @@ class StereoLocator:
         d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
         blur = self.cfg.px(sc.match_blur_sigma_px)
         ml, mr = (matching_channel(v, sc.match_channel, blur) for v in (left, right))
-        ranges = None
-        if sc.size_prior:
-            ranges = [
-                disparity_range_from_size(r, work.baseline_mm, sc.fruit_diameter_range_mm, sc.radius_tolerance)
-                for r in radii
+
+        def prior(radii: list[float]) -> tuple[float, float]:
+            return disparity_range_from_size(radii, work.baseline_mm, sc.fruit_diameter_range_mm, sc.radius_tolerance)
+
+        ranges = [prior([c[2] for c in f]) for f in fruit] if sc.size_prior else None
+        matches = match_clusters(ml, mr, boxes, self.cfg, d_range, box_ranges=ranges)
+        if sc.fruit_fallback:
+            matches = [
+                m if m.matched or len(f) < 2
+                else match_by_fruit(ml, mr, m, f, self.cfg, d_range, [prior([c[2]]) for c in f] if sc.size_prior else None)
+                for m, f in zip(matches, fruit)
             ]  # fmt: skip
-        return triangulate_matches(match_clusters(ml, mr, boxes, self.cfg, d_range, box_ranges=ranges), work.Q)
+        return triangulate_matches(matches, work.Q)
 
     def locate(self, left: np.ndarray, right: np.ndarray, keep_images: bool = False) -> StereoLocation:
         """Recognise, match and triangulate the clusters of one raw stereo pair."""
@@ -151,8 +158,8 @@ class StereoLocator:
         t1 = time.perf_counter()
         rec = self.recognizer.recognise(rl)
         t2 = time.perf_counter()
-        radii = [[rec.fruit[k].r for k in cl.members] for cl in rec.clusters]
-        matches = self.match(rl, rr, [cl.box for cl in rec.clusters], radii)
+        fruit = [[(rec.fruit[k].x, rec.fruit[k].y, rec.fruit[k].r) for k in cl.members] for cl in rec.clusters]
+        matches = self.match(rl, rr, [cl.box for cl in rec.clusters], fruit)
         t3 = time.perf_counter()
         timing = {"rectify": (t1 - t0) * 1e3, **rec.timing_ms, "match": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         return StereoLocation(rec, matches, self.scale, self.working_calibration, timing, (rl, rr) if keep_images else None)

@@ -104,10 +104,10 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
                 depth.append((truth_cl["centre_mm"][2], abs(m.xyz_mm[2] - truth_cl["centre_mm"][2])))
             if cht_d[i] is not None and _success(_shift(loc.recognition.clusters[i].box, cht_d[i]), t_right):
                 row["cht_baseline"] += 1
-        # The matcher alone, on the true left boxes and the true radii of their fruit.
-        fruit_r = {f["id"]: f["circle_left"][2] * s for f in truth["fruit"]}
-        radii = [[fruit_r[k] for k in cl["fruit_ids"]] for cl in tested]
-        for m, truth_cl in zip(loc_er.match(rl, rr, list(t_left), radii), tested):
+        # The matcher alone, on the true left boxes and the true circles of their fruit.
+        circle = {f["id"]: tuple(v * s for v in f["circle_left"]) for f in truth["fruit"]}
+        fruit = [[circle[k] for k in cl["fruit_ids"]] for cl in tested]
+        for m, truth_cl in zip(loc_er.match(rl, rr, list(t_left), fruit), tested):
             row["truth_boxes_tested"] += 1
             row["truth_boxes"] += int(m.matched and _success(m.right_box, np.array(truth_cl["box_right"]) * s))
         if progress:

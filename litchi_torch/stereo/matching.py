@@ -35,6 +35,7 @@ with ground-truth disparity.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -52,6 +53,7 @@ from .ncc import BandScores, refine_peak, search_band
 __all__ = [
     "MatchResult",
     "match_clusters",
+    "match_by_fruit",
     "disparity_range_from_depth",
     "disparity_range_from_size",
     "box_centre",
@@ -408,6 +410,52 @@ def match_clusters(
         accepted.append(cand)
         results[cand.index] = _matched(cand, base, reason, bool(stereo.subpixel))
     return [results[i] for i in range(len(boxes_left))]
+
+
+def match_by_fruit(
+    left: Any,
+    right: Any,
+    failed: MatchResult,
+    circles: Sequence[Sequence[float]],
+    cfg: StereoConfig | Config,
+    disparity_range: tuple[float, float],
+    fruit_ranges: Sequence[tuple[float, float]] | None = None,
+) -> MatchResult:
+    """A second chance for a cluster whose box found no match: match its fruit one by one (ours).
+
+    The fruit of one cluster can lie 60 mm apart in depth, 20 px of disparity at 0.5 m, and one
+    can hide behind a leaf in one view only: then no shift of the whole box reaches the threshold.
+    Each fruit's box (its circle's square) is matched with :func:`match_clusters`. When at least
+    half of them match, the cluster's disparity is the median of theirs, and its right box is its
+    left box shifted by it.
+
+    Args:
+        left, right: the views, as for :func:`match_clusters`.
+        failed: the cluster's unmatched result (returned unchanged when the fruit do not match).
+        circles: the cluster's fruit ``(x, y, r)`` in the left view (px), two or more.
+        cfg, disparity_range: as for :func:`match_clusters`.
+        fruit_ranges: optional disparity range per fruit (:func:`disparity_range_from_size`).
+
+    Returns:
+        A ``matched`` result (reason names the fruit that matched), or ``failed``.
+    """
+    boxes = [(x - r, y - r, x + r, y + r) for x, y, r in (tuple(float(v) for v in c[:3]) for c in circles)]
+    h, w = to_grey(left, "left image").shape
+    inside = [k for k, b in enumerate(boxes) if b[0] < w - 1 and b[1] < h - 1 and b[2] > 0 and b[3] > 0]
+    if len(inside) < 2:
+        return failed
+    ranges = None if fruit_ranges is None else [fruit_ranges[k] for k in inside]
+    found = [m for m in match_clusters(left, right, [boxes[k] for k in inside], cfg, disparity_range, box_ranges=ranges) if m.matched]
+    if 2 * len(found) < len(circles):
+        return failed
+    d = float(np.median([m.disparity for m in found]))
+    x1, y1, x2, y2 = failed.left_box
+    dy = int(np.median([m.row_offset for m in found]))
+    return dataclasses.replace(
+        failed, status="matched", right_box=(x1 - d, y1 + dy, x2 - d, y2 + dy), disparity=d,
+        ncc=float(np.mean([m.ncc for m in found])), row_offset=dy,
+        reason=f"matched by {len(found)} of its {len(circles)} fruit (the whole box: {failed.reason})",
+    )  # fmt: skip
 
 
 def _matched(cand: _Candidate, base: dict[str, Any], reason: str, subpixel: bool) -> MatchResult:

@@ -229,3 +229,28 @@ def test_torch_and_opencv_backends_agree() -> None:
             assert ra.disparity == pytest.approx(rb.disparity, abs=1e-3) and ra.ncc == pytest.approx(rb.ncc, abs=1e-4)
     with pytest.raises(InputError, match="backend"):
         match_clusters(left, right, boxes, CFG, (10, 100), backend="cuda")
+
+
+def test_match_by_fruit_when_the_box_fails() -> None:
+    """Two fruit of one cluster at disparities 31 and 14: no shift of the whole box matches, each
+    fruit does; the cluster takes their median disparity."""
+    from litchi_torch.stereo.matching import match_by_fruit
+
+    bg = _texture((120, 320), 11, sigma=3.0) * 0.3
+    left, right = bg.copy(), bg.copy()
+    fruit = [(170, 60, 14, 31), (200, 60, 14, 14)]  # (x, y, r, disparity)
+    for k, (x, y, r, d) in enumerate(fruit):
+        tex = _texture((2 * r + 1, 2 * r + 1), 20 + k) * 0.7 + 0.3
+        left[y - r : y + r + 1, x - r : x + r + 1] = tex
+        right[y - r : y + r + 1, x - d - r : x - d + r + 1] = tex
+    box = (156.0, 46.0, 214.0, 74.0)
+    (whole,) = match_clusters(left, right, [box], CFG, (10, 100))
+    assert not whole.matched
+    circles = [(x, y, r) for x, y, r, _ in fruit]
+    m = match_by_fruit(left, right, whole, circles, CFG, (10, 100))
+    assert m.matched and m.disparity == pytest.approx(22.5, abs=0.3) and m.reason.startswith("matched by 2 of its 2 fruit")
+    assert m.right_box == pytest.approx((box[0] - m.disparity, box[1], box[2] - m.disparity, box[3]))
+    assert m.left_box == whole.left_box and m.ncc > 0.9
+    # When under half of the fruit match (here: per-fruit ranges exclude both), the failure stands.
+    assert match_by_fruit(left, right, whole, circles, CFG, (10, 100), [(60.0, 90.0), (60.0, 90.0)]) is whole
+    assert match_by_fruit(left, right, whole, circles[:1], CFG, (10, 100)) is whole  # one fruit: no second chance
