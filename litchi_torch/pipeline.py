@@ -3,8 +3,9 @@
 ::
 
     left, right (raw) --cv2.remap--> rectified --resize to the working size--> recognise (left, ONNX)
-        --> cluster boxes --NCC along the rows of the right view, within the disparities the
-        fruit's pixel size allows--> disparity --Q--> X, Y, Z (mm)
+        --> cluster boxes --NCC along the rows of the right view (both views blurred), within the
+        disparities the fruit's pixel size allows; fruit by fruit when the box finds no match-->
+        disparity --Q--> X, Y, Z (mm)
 
 Everything here runs without torch: recognition is the exported graph in onnxruntime; matching
 scores with ``cv2.matchTemplate`` (``TM_CCOEFF_NORMED``), which the NCC convolution of
