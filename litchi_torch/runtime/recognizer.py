@@ -185,11 +185,12 @@ class Recognizer:
         Photographs taken at unknown distances show fruit 3x larger in one image than in the next.
         One step recognises the image at a diameter, searches the image's circles over a wide radius
         range (``image.estimate_radius_range`` times the expected radius) where the maps say fruit,
-        and takes the median radius of those with ``recognition.image_min_fill`` of their disk on
-        fruit. A step's answer leans towards the diameter it started from, because the 40 px windows
-        see fruit far from that size poorly; so ``image.estimate_steps`` steps run, each from the
-        previous answer. (Stopping once a step changed the diameter by under 10% was worse on the
-        yisama train split: the answers drift slowly towards the truth.)
+        and takes a quantile (``image.estimate_quantile``) of the radii of those with
+        ``recognition.image_min_fill`` of their disk on fruit. The answer leans towards the diameter
+        the step started from, because the 40 px windows see fruit far from that size poorly, and
+        partial arcs inside large fruit give small circles. More steps, each from the previous
+        answer (``image.estimate_steps``), or an upper quantile counter that on the yisama train
+        split but not on its test split, so the default is one step and the median.
         """
         found = None
         for _ in range(self.cfg.image.estimate_steps):
@@ -214,7 +215,7 @@ class Recognizer:
         )  # fmt: skip
         if len(found) < ic.estimate_min_fruit:
             return None
-        d = ic.fruit_diameter_px * float(np.median(found[:, 2])) / r0
+        d = ic.fruit_diameter_px * float(np.quantile(found[:, 2], ic.estimate_quantile)) / r0
         # The working image must stay at least one window across.
         h, w = image.shape[:2]
         largest = min(ic.working_width / w, ic.working_height / h) * min(w, h)
