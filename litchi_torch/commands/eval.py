@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {cond}: {_fmt(m)}")
     if "fruit" in rec:
         print(f"fruit at IoU 0.5:    {_fmt(rec['fruit'])}")
-    print(f"mean time per image: " + ", ".join(f"{k} {v:.1f} ms" for k, v in rec["mean_ms"].items()))
+    print("mean time per image: " + ", ".join(f"{k} {v:.1f} ms" for k, v in rec["mean_ms"].items()))
     if args.stereo:
         from ..evaluation.stereo_eval import evaluate_stereo, table2_markdown
 

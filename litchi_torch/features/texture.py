@@ -306,7 +306,7 @@ def tamura_features(grey: torch.Tensor, cfg: FeatureConfig | None = None) -> tor
     _check_config(cfg)
     check_image_tensor(grey, channels=1, min_size=cfg.window, name="grey")
     s, n, m, k = cfg.stride, cfg.window // cfg.stride, cfg.regularity_subwindows, cfg.coarseness_max_k
-    batch, height, width = grey.shape[0], grey.shape[-2], grey.shape[-1]
+    height, width = grey.shape[-2], grey.shape[-1]
     size = ((height + s - 1) // s, (width + s - 1) // s)
     # One replicate padding up to a multiple of the stride and of 4 px: every later block is whole,
     # and block_mean never pads (its own padding would be frozen at the traced size on export).
