@@ -5,7 +5,11 @@ with the scene's true calibration). A **tested cluster** is a true cluster visib
 (members at least :data:`~.recognition_eval.MIN_VISIBLE_FRACTION` visible in each) that recognition
 found: a detected cluster box with IoU >= 0.3 to it, paired one-to-one. Its **match is a success**
 when the matched right box overlaps the true right box with IoU >= 0.5 (the right cluster was
-found). Three matchers are compared on the same tested clusters:
+found); a match whose right box misses the true one (IoU < 0.5) counts as **wrong**: its 3-D
+position may be off, which is worse for the arm than no position. Of **all** matched clusters
+(also false detections, and fruit the right camera cannot see), the share that are successes says
+how far the arm can trust a reported position.
+Three matchers are compared on the same tested clusters:
 
 - ``proposed``: NCC of the detected cluster box along the epipolar rows (section 2.5.2);
 - ``cht_baseline``: single-fruit matching of circles in both views (:mod:`~litchi_torch.stereo.baseline_cht`);
@@ -88,6 +92,7 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
         det_boxes = np.array([cl.box for cl in loc.recognition.clusters]).reshape(-1, 4)
         pairs = greedy_match(box_iou(det_boxes, t_left), _DETECTION_IOU) if len(det_boxes) else []
         row["tested"] += len(pairs)
+        row["matched"] += sum(m.matched for m in loc.matches)
         # CHT baseline: circles of both views, single-fruit matching.
         rl, rr = loc.rectified
         right_rec = loc_er.recognizer.recognise(rr)
@@ -102,6 +107,8 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
             if m.matched and _success(m.right_box, t_right):
                 row["proposed"] += 1
                 depth.append((truth_cl["centre_mm"][2], abs(m.xyz_mm[2] - truth_cl["centre_mm"][2])))
+            elif m.matched:
+                row["proposed_wrong"] += 1
             if cht_d[i] is not None and _success(_shift(loc.recognition.clusters[i].box, cht_d[i]), t_right):
                 row["cht_baseline"] += 1
         # The matcher alone, on the true left boxes and the true circles of their fruit.
@@ -130,6 +137,10 @@ def _rates(r: dict[str, int]) -> dict[str, float | int]:
         "tested": n,
         "proposed": r.get("proposed", 0),
         "proposed_rate": r.get("proposed", 0) / n if n else 0.0,
+        "proposed_wrong": r.get("proposed_wrong", 0),
+        "proposed_wrong_rate": r.get("proposed_wrong", 0) / n if n else 0.0,
+        "matched": r.get("matched", 0),
+        "matched_correct_rate": r.get("proposed", 0) / r["matched"] if r.get("matched") else 0.0,
         "cht_baseline": r.get("cht_baseline", 0),
         "cht_baseline_rate": r.get("cht_baseline", 0) / n if n else 0.0,
         "truth_boxes_tested": nt,
@@ -154,12 +165,14 @@ def _depth_bands(depth: list[tuple[float, float]]) -> dict[str, dict[str, float 
 def table2_markdown(result: dict[str, Any]) -> str:
     """Table 2 (matching success per condition) and the depth errors, as Markdown."""
     lines = [
-        "| Condition | true clusters | tested | proposed (NCC of cluster boxes) % | CHT single-fruit baseline % | NCC on true boxes % |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| Condition | true clusters | tested | proposed (NCC of cluster boxes) % | proposed, matched but IoU < 0.5 % "
+        "| matched positions that are right % | CHT single-fruit baseline % | NCC on true boxes % |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for cond, r in result["table2"].items():
         lines.append(
             f"| {cond} | {r['true_clusters']} | {r['tested']} | {100 * r['proposed_rate']:.2f} | "
+            f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['matched_correct_rate']:.2f} | "
             f"{100 * r['cht_baseline_rate']:.2f} | {100 * r['truth_boxes_rate']:.2f} |"
         )
     lines += ["", "| distance (mm) | clusters | median abs(Z - Z_true) (mm) | 95th percentile (mm) |", "|---|---:|---:|---:|"]

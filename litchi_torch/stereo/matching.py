@@ -253,6 +253,8 @@ class _Candidate:
     best: np.ndarray  # (D,) best score over rows per disparity
     best_row: np.ndarray  # (D,) row index giving it
     k: int  # chosen disparity index
+    cols: tuple[int, int]  # the template's columns (c0, c1), inclusive
+    mean: float  # the template's mean value
 
     @property
     def disparity(self) -> int:
@@ -387,7 +389,7 @@ def match_clusters(
                 reason = f"best NCC {score:.2f} below threshold {threshold:g}"
                 results[i] = MatchResult(**base, status="rejected", reason=reason, ncc=score)
             continue
-        candidates.append(_Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k))
+        candidates.append(_Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean())))
 
     accepted: list[_Candidate] = []
     for cand in sorted(candidates, key=lambda c: -c.score):
@@ -407,9 +409,26 @@ def match_clusters(
                 continue
             cand.k = k
             reason = "re-searched within the ordering constraint"
+        difference = abs(_window_mean(right, cand) - cand.mean)
+        if difference > stereo.max_mean_difference:
+            results[cand.index] = MatchResult(
+                **base, status="rejected", ncc=cand.score,
+                reason=f"best NCC {cand.score:.2f} at disparity {cand.disparity}, but the mean there differs from "
+                f"the box's by {difference:.3f} (more than {stereo.max_mean_difference:g})",
+            )  # fmt: skip
+            continue
         accepted.append(cand)
         results[cand.index] = _matched(cand, base, reason, bool(stereo.subpixel))
     return [results[i] for i in range(len(boxes_left))]
+
+
+def _window_mean(right: np.ndarray, cand: _Candidate) -> float:
+    """Mean of the right window at the candidate's chosen disparity and row. NCC ignores the mean,
+    so a bright fruit can match a dim patch of leaves of the same shape; the two cameras are alike,
+    so a true match has nearly the template's mean."""
+    dy = cand.band.row_lo + int(cand.best_row[cand.k])
+    (r0, r1), (c0, c1), d = cand.rows, cand.cols, cand.disparity
+    return float(right[r0 + dy : r1 + dy + 1, c0 - d : c1 - d + 1].mean())
 
 
 def match_by_fruit(

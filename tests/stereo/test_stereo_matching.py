@@ -254,3 +254,21 @@ def test_match_by_fruit_when_the_box_fails() -> None:
     # When under half of the fruit match (here: per-fruit ranges exclude both), the failure stands.
     assert match_by_fruit(left, right, whole, circles, CFG, (10, 100), [(60.0, 90.0), (60.0, 90.0)]) is whole
     assert match_by_fruit(left, right, whole, circles[:1], CFG, (10, 100)) is whole  # one fruit: no second chance
+
+
+def test_a_match_must_agree_in_mean() -> None:
+    """NCC ignores the mean: a dim copy of the box's pattern scores 1, and is rejected unless the
+    means agree within ``stereo.max_mean_difference``."""
+    tex = _texture((30, 30), 3) * 0.6 + 0.4  # mean ~0.7
+    bg = _texture((100, 320), 4, sigma=3.0) * 0.2
+    left, right = bg.copy(), bg.copy()
+    left[30:60, 200:230] = tex
+    right[30:60, 150:180] = (tex - 0.4) * 0.5 + 0.1  # the same pattern at d = 50, mean ~0.25
+    box = [(200, 30, 229, 59)]
+    (dim,) = match_clusters(left, right, box, CFG, (10, 150))
+    assert dim.status == "rejected" and "mean there differs" in dim.reason and dim.ncc > 0.99
+    (off,) = match_clusters(left, right, box, StereoConfig(max_mean_difference=1.0), (10, 150))
+    assert off.matched and off.disparity == pytest.approx(50, abs=0.3)
+    right[30:60, 150:180] = tex + 0.02  # the same pattern, 0.02 brighter: within 0.05
+    (bright,) = match_clusters(left, right, box, CFG, (10, 150))
+    assert bright.matched and bright.disparity == pytest.approx(50, abs=0.3)
