@@ -1,5 +1,8 @@
 """Recognition: probability map -> fruit mask -> circles -> labels -> clusters (paper 2.4.3-2.4.4).
 
+The circles are the image's own (:mod:`.image_circles`, one search per image), kept where each
+classifier's mask says fruit; :mod:`.circles` also holds the mask-only detectors.
+
 numpy / OpenCV only at import time (the deployment runtime imports this package without torch); the
 torch / kornia variants in :mod:`.masks` import torch when they are called.
 """
@@ -8,6 +11,7 @@ from __future__ import annotations
 
 from .circles import Circle, find_circles, merge_circles, radius_range
 from .clusters import Cluster, category_of, cluster_fruit
+from .image_circles import image_circle_candidates, select_in_mask
 from .labels import fruit_labels, fuse_or, fuse_vote
 from .masks import fruit_mask, upsample_to
 
@@ -21,7 +25,9 @@ __all__ = [
     "fruit_mask",
     "fuse_or",
     "fuse_vote",
+    "image_circle_candidates",
     "merge_circles",
     "radius_range",
+    "select_in_mask",
     "upsample_to",
 ]

@@ -23,8 +23,9 @@ from ..config import Config, with_overrides
 from ..errors import BundleError, InputError
 from ..features.names import FEATURE_NAMES
 from ..io import check_rgb_uint8
-from ..recognition import Circle, Cluster, cluster_fruit, find_circles, fuse_or, fuse_vote, upsample_to
-from ..recognition.image_circles import image_circle_candidates, select_in_mask
+from ..recognition import (
+    Circle, Cluster, cluster_fruit, find_circles, fuse_or, fuse_vote, image_circle_candidates, select_in_mask, upsample_to,
+)  # fmt: skip
 from .session import make_session
 
 __all__ = ["FUSIONS", "Recognition", "Recognizer", "working_scale"]
@@ -88,7 +89,7 @@ class Recognizer:
         fusion: ``or`` (the paper's, at label level), ``vote`` or ``learned``; default from the bundle.
         fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
             estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.
-        circle_method: override ``recognition.circle_method`` (``distance`` or ``hough``).
+        circle_method: override ``recognition.circle_method`` (``image``, ``distance`` or ``hough``).
         classifiers: the classifiers whose labels are fused (default all four); one name gives that
             classifier alone, for ablations.
         overrides: nested ``{section: {key: value}}`` replacing values of the bundle's configuration
