@@ -14,8 +14,9 @@ calibration's maps, which the kornia :class:`~litchi_torch.stereo.rectify.Rectif
 
 Depth of a cluster: the NCC of a cluster box aligns the fruit's outlines against the background
 (the limb of a sphere lies at the depth of its centre) more than their front surfaces: on the
-synthetic training scenes the matched disparity is within 0.4 px (median) of the disparity of the
-mean of the fruit centres, so ``xyz_mm`` is taken as the cluster's centre without a correction.
+synthetic training scenes, matching the true boxes, the matched disparity is within 0.6 px (median;
+signed median +0.3 px) of the disparity of the mean of the fruit centres, so ``xyz_mm`` is taken
+as the cluster's centre without a correction.
 """
 
 from __future__ import annotations
