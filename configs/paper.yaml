@@ -16,6 +16,7 @@ image:
 features:
   window: 40                  # sec. 2.4.2: 40x40 sub-window / training patch
   stride: 4                   # ours: output stride of the feature map (speed; DESIGN.md sec. 3)
+  colour_window: 16           # sec. 2.4.2 uses the 40x40 window; ours: colour of its central 16x16, so half-size fruit and fruit edges still read as fruit (README)
   coarseness_max_k: 5         # sec. 2.4.1 / Tamura 1978: scales 2^1..2^5 px
   directionality_bins: 16     # sec. 2.4.1 / Tamura 1978: n = 16
   edge_threshold: 12.0        # sec. 2.4.1 / Tamura 1978: t = 12 on 0..255

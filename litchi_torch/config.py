@@ -79,6 +79,7 @@ class FeatureConfig:
 
     window: int = _f(40, 8, 256, "side of the square texture / colour window (px)")
     stride: int = _f(4, 1, 16, "output stride of the feature map (px); must divide window")
+    colour_window: int = _f(16, 4, 256, "side of the centred window the colour means cover (px); <= window")
     coarseness_max_k: int = _f(5, 1, 6, "largest coarseness scale k (windows 2^1..2^k px)")
     directionality_bins: int = _f(16, 4, 64, "n, bins of the direction histogram")
     edge_threshold: float = _f(12.0, 0, 255, "t, gradient magnitude threshold on a 0..255 scale")
@@ -245,6 +246,13 @@ class Config:
         f = self.features
         if f.window % f.stride:
             raise ConfigError(f"features.window ({f.window}) must be a multiple of features.stride ({f.stride})")
+        if f.colour_window > f.window or (f.window - f.colour_window) % (2 * f.stride):
+            # Centred on the texture window's cell centre only when both span an even or an odd
+            # number of strides.
+            raise ConfigError(
+                f"features.colour_window ({f.colour_window}) must be at most features.window ({f.window}) and "
+                f"differ from it by a multiple of 2 x features.stride ({2 * f.stride})"
+            )
         r = self.recognition
         if r.hough_radius_min_px > r.hough_radius_max_px:
             raise ConfigError("recognition.hough_radius_min_px must not exceed recognition.hough_radius_max_px")

@@ -26,7 +26,10 @@ class FeatureExtractor(torch.nn.Module):
 
     Channels follow :data:`FEATURE_NAMES`. Cell ``(i, j)`` summarises the ``window x window``
     neighbourhood centred at :func:`~litchi_torch.features.pooling.cell_centre` ``(i)``,
-    ``cell_centre(j)``. The standardisation statistics are buffers fitted on training patches
+    ``cell_centre(j)``: the texture over all of it, the colour over its central ``colour_window``
+    px (ours; the paper takes both over the 40x40 window). A fruit half the expected size fills a
+    quarter of the 40x40 window, so its mean colour there reads as leaf; the central 16x16 is
+    fruit, while the texture statistics still get the whole window they need. The standardisation statistics are buffers fitted on training patches
     (:meth:`fit_standardisation`), so an exported graph takes raw pixels.
 
     Args:
@@ -52,7 +55,7 @@ class FeatureExtractor(torch.nn.Module):
         """Unstandardised features ``(B, 10, h, w)`` (colour in its own units, texture as defined)."""
         check_image_tensor(rgb, 3, min_size=self.window, name="rgb")
         rgb = self.normalise(rgb)
-        colour = colour_window_means(rgb, self.window, self.stride)
+        colour = colour_window_means(rgb, self.cfg.colour_window, self.stride)
         # Grey = mean of R, G, B, as two adds: onnxruntime's ReduceMean over channels is slower.
         texture = self.texture((rgb[:, 0:1] + rgb[:, 1:2] + rgb[:, 2:3]) * (1.0 / 3.0))
         return torch.cat([colour, texture], dim=1)

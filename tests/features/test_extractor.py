@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from litchi_torch.config import FeatureConfig
-from litchi_torch.errors import InputError
+from litchi_torch.config import Config, FeatureConfig
+from litchi_torch.errors import ConfigError, InputError
 from litchi_torch.export import export_onnx
 from litchi_torch.features.colour import colour_window_means
 from litchi_torch.features.extractor import FeatureExtractor
@@ -32,7 +32,7 @@ def test_output_is_the_ten_named_channels_on_the_strided_grid() -> None:
     rgb = _image(96, 130)
     out = fx.raw(rgb)
     assert out.shape == (1, len(FEATURE_NAMES), 24, 33)
-    torch.testing.assert_close(out[:, :4], colour_window_means(rgb, 40, 4))
+    torch.testing.assert_close(out[:, :4], colour_window_means(rgb, fx.cfg.colour_window, 4))
     torch.testing.assert_close(out[:, 4:], tamura_features(rgb.mean(1, keepdim=True), fx.cfg))
 
 
@@ -55,6 +55,29 @@ def test_patch_feature_is_the_map_value_at_the_patch_centre() -> None:
     nb = fx.patch_features(patches, neighbourhood=True)
     assert nb.shape == (2, 10, 3, 3)
     torch.testing.assert_close(nb[:, :, 1, 1], fx.patch_features(patches))
+
+
+@pytest.mark.parametrize("colour_window", [8, 16, 40])
+def test_colour_is_the_mean_of_the_centred_colour_window(colour_window: int) -> None:
+    """A plain numpy loop: R - B and I of a cell are the means over the colour_window x colour_window
+    pixels centred on the cell centre, which is also the texture window's centre."""
+    fx = FeatureExtractor(FeatureConfig(colour_window=colour_window))
+    rgb = _image(64, 80, seed=5)
+    out = fx.raw(rgb)[0].numpy()
+    img = rgb[0].numpy()
+    half = colour_window // 2
+    for i, j in [(6, 8), (9, 10), (7, 12)]:
+        cy, cx = cell_centre(i, 40, 4), cell_centre(j, 40, 4)
+        y0, x0 = int(cy + 0.5) - half, int(cx + 0.5) - half
+        win = img[:, y0 : y0 + colour_window, x0 : x0 + colour_window]
+        assert abs(out[0, i, j] - (win[0] - win[2]).mean()) < 1e-5
+        assert abs(out[1, i, j] - win.mean()) < 1e-5
+
+
+@pytest.mark.parametrize("colour_window", [12, 44])
+def test_colour_window_must_share_the_texture_window_centre(colour_window: int) -> None:
+    with pytest.raises(ConfigError, match="colour_window"):
+        Config(features=FeatureConfig(colour_window=colour_window))
 
 
 def test_standardisation_buffers() -> None:
