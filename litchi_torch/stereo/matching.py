@@ -394,29 +394,41 @@ def match_clusters(
     accepted: list[_Candidate] = []
     for cand in sorted(candidates, key=lambda c: -c.score):
         base = {"left_box": cand.box, "centre_left": box_centre(cand.box)}
+        top = cand.k
         allowed = _allowed(cand, accepted) if stereo.ordering_constraint else np.ones(cand.best.shape, dtype=bool)
-        reason = "best NCC above threshold"
-        if not bool(allowed[cand.k]):
-            # Only true peaks: the shoulder of the forbidden peak, a pixel away, is no match.
-            masked = np.where(allowed & _local_maxima(cand.best), cand.best, -math.inf)
-            k = int(masked.argmax())
-            if float(masked[k]) < threshold:
-                results[cand.index] = MatchResult(
-                    **base, status="rejected", ncc=cand.score,
-                    reason=f"violates ordering constraint (best NCC {cand.score:.2f} at disparity {cand.disparity} "
-                    "puts it on the wrong side of a cluster matched with a higher score)",
-                )  # fmt: skip
-                continue
-            cand.k = k
-            reason = "re-searched within the ordering constraint"
-        difference = abs(_window_mean(right, cand) - cand.mean)
-        if difference > stereo.max_mean_difference:
+        # Only true peaks: the shoulder of a peak, a pixel away, is no other match.
+        peaks = np.flatnonzero(allowed & _local_maxima(cand.best) & (cand.best >= threshold))
+        if not len(peaks):
+            results[cand.index] = MatchResult(
+                **base, status="rejected", ncc=cand.score,
+                reason=f"violates ordering constraint (best NCC {cand.score:.2f} at disparity {cand.disparity} "
+                "puts it on the wrong side of a cluster matched with a higher score)",
+            )  # fmt: skip
+            continue
+        # NCC ignores the mean: the best peak whose window also agrees in mean is the match. A bright
+        # fruit's best NCC can lie on a dim patch of leaves of the same shape, its true match second.
+        first_difference = None
+        for k in peaks[np.argsort(-cand.best[peaks], kind="stable")]:
+            cand.k = int(k)
+            difference = abs(_window_mean(right, cand) - cand.mean)
+            first_difference = difference if first_difference is None else first_difference
+            if difference <= stereo.max_mean_difference:
+                break
+        else:
+            cand.k = int(peaks[np.argmax(cand.best[peaks])])
             results[cand.index] = MatchResult(
                 **base, status="rejected", ncc=cand.score,
                 reason=f"best NCC {cand.score:.2f} at disparity {cand.disparity}, but the mean there differs from "
-                f"the box's by {difference:.3f} (more than {stereo.max_mean_difference:g})",
+                f"the box's by {first_difference:.3f} (more than {stereo.max_mean_difference:g}), as at every "
+                "other peak above the threshold",
             )  # fmt: skip
             continue
+        if not allowed[top]:
+            reason = "re-searched within the ordering constraint"
+        elif cand.k != top:
+            reason = f"NCC peak that agrees in mean (the best, {float(cand.best[top]):.2f} at disparity {cand.band.d_lo + top}, does not)"
+        else:
+            reason = "best NCC above threshold"
         accepted.append(cand)
         results[cand.index] = _matched(cand, base, reason, bool(stereo.subpixel))
     return [results[i] for i in range(len(boxes_left))]

@@ -272,3 +272,23 @@ def test_a_match_must_agree_in_mean() -> None:
     right[30:60, 150:180] = tex + 0.02  # the same pattern, 0.02 brighter: within 0.05
     (bright,) = match_clusters(left, right, box, CFG, (10, 150))
     assert bright.matched and bright.disparity == pytest.approx(50, abs=0.3)
+
+
+def test_the_match_is_the_best_peak_that_agrees_in_mean() -> None:
+    """A dim copy of the box's pattern has the best NCC; the bright, slightly noisy true match, a
+    lower peak, is taken because its mean agrees."""
+    tex = _texture((30, 30), 3) * 0.6 + 0.4
+    bg = _texture((100, 320), 4, sigma=3.0) * 0.2
+    left, right = bg.copy(), bg.copy()
+    left[30:60, 250:280] = tex
+    right[30:60, 200:230] = (tex - 0.4) * 0.5 + 0.1  # d = 50: NCC 1, mean ~0.25
+    noisy = np.clip(tex + np.random.default_rng(1).normal(0, 0.05, tex.shape), 0, 1)
+    right[30:60, 150:180] = noisy  # d = 100: the true match
+    (m,) = match_clusters(left, right, [(250, 30, 279, 59)], CFG, (10, 150))
+    assert m.matched and m.disparity == pytest.approx(100, abs=0.3)
+    assert m.reason.startswith("NCC peak that agrees in mean") and "at disparity 50" in m.reason
+    assert 0.6 <= m.ncc < 0.99
+    # Without the true match, every peak above the threshold disagrees in mean: rejected.
+    right[30:60, 150:180] = bg[30:60, 150:180]
+    (m,) = match_clusters(left, right, [(250, 30, 279, 59)], CFG, (10, 150))
+    assert m.status == "rejected" and "as at every other peak" in m.reason
