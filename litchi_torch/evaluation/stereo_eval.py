@@ -9,6 +9,12 @@ found); a match whose right box misses the true one (IoU < 0.5) counts as **wron
 position may be off, which is worse for the arm than no position. Of **all** matched clusters
 (also false detections, and fruit the right camera cannot see), the share that are successes says
 how far the arm can trust a reported position.
+
+A left box that recognition drew around part of a cluster (detection IoU 0.3-0.5) cannot overlap
+the true right box at 0.5 even when matched perfectly. So a second rate judges the matcher alone:
+a match has the **right disparity** when the true left box, moved by the matched disparity,
+overlaps the true right box with IoU >= 0.5 (the tolerance the success rule allows on true boxes).
+
 Three matchers are compared on the same tested clusters:
 
 - ``proposed``: NCC of the detected cluster box along the epipolar rows (section 2.5.2);
@@ -109,6 +115,8 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
                 depth.append((truth_cl["centre_mm"][2], abs(m.xyz_mm[2] - truth_cl["centre_mm"][2])))
             elif m.matched:
                 row["proposed_wrong"] += 1
+            if m.matched and _success(_shift(t_left[j], m.disparity), t_right):
+                row["proposed_disparity"] += 1
             if cht_d[i] is not None and _success(_shift(loc.recognition.clusters[i].box, cht_d[i]), t_right):
                 row["cht_baseline"] += 1
         # The matcher alone, on the true left boxes and the true circles of their fruit.
@@ -139,6 +147,8 @@ def _rates(r: dict[str, int]) -> dict[str, float | int]:
         "proposed_rate": r.get("proposed", 0) / n if n else 0.0,
         "proposed_wrong": r.get("proposed_wrong", 0),
         "proposed_wrong_rate": r.get("proposed_wrong", 0) / n if n else 0.0,
+        "proposed_disparity": r.get("proposed_disparity", 0),
+        "proposed_disparity_rate": r.get("proposed_disparity", 0) / n if n else 0.0,
         "matched": r.get("matched", 0),
         "matched_correct_rate": r.get("proposed", 0) / r["matched"] if r.get("matched") else 0.0,
         "cht_baseline": r.get("cht_baseline", 0),
@@ -166,13 +176,13 @@ def table2_markdown(result: dict[str, Any]) -> str:
     """Table 2 (matching success per condition) and the depth errors, as Markdown."""
     lines = [
         "| Condition | true clusters | tested | proposed (NCC of cluster boxes) % | proposed, matched but IoU < 0.5 % "
-        "| matched positions that are right % | CHT single-fruit baseline % | NCC on true boxes % |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| proposed, right disparity % | matched positions that are right % | CHT single-fruit baseline % | NCC on true boxes % |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for cond, r in result["table2"].items():
         lines.append(
             f"| {cond} | {r['true_clusters']} | {r['tested']} | {100 * r['proposed_rate']:.2f} | "
-            f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['matched_correct_rate']:.2f} | "
+            f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['proposed_disparity_rate']:.2f} | {100 * r['matched_correct_rate']:.2f} | "
             f"{100 * r['cht_baseline_rate']:.2f} | {100 * r['truth_boxes_rate']:.2f} |"
         )
     lines += ["", "| distance (mm) | clusters | median abs(Z - Z_true) (mm) | 95th percentile (mm) |", "|---|---:|---:|---:|"]
