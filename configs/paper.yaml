@@ -108,6 +108,7 @@ training:
   fruit_window: box           # sec. 2.4.2: each fruit's box resized to 40x40 | median: a window of the image's median fruit size | expected: of image.fruit_diameter_px (ours)
   near_miss_share: 0.0        # ours: share of non-fruit patches centred just off a fruit (stops the masks bleeding)
   near_miss_distance_px: [2.0, 8.0]  # ours: their centre's distance to the nearest fruit pixel (px at a 40 px window)
+  hard_negatives: 150         # ours: non-fruit windows the first fit calls fruit, added to the background patches for a second fit (0 = off; README)
   heldout_fraction: 0.25      # ours: held-out patch split for the training report
   seed: 0                     # ours
   finetune_epochs: 0          # ours: end-to-end fine-tuning on whole images (0 = off)

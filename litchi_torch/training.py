@@ -6,7 +6,10 @@
    split into a training and a held-out part;
 2. each patch's raw features from the one feature operator (the 3x3 cell neighbourhood around
    its centre, for the BP net), and the standardisation fitted on the training part;
-3. the four classifiers fitted on the standardised training patches;
+3. the four classifiers fitted on the standardised training patches; with
+   ``training.hard_negatives`` (ours), the non-fruit windows of the training images that the OR
+   of the four calls fruit most confidently (:func:`~.data.patches.hard_negative_patches`) join
+   the training part, and steps 2-3 run again;
 4. the learned fusion fitted on whole-image tiles with pixel masks (fruit outlines, or ellipses
    inscribed in per-fruit boxes), each image rescaled so that its median fruit is ``window`` px
    across, as the patches are; held-out tiles measure it;
@@ -20,7 +23,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -33,12 +36,13 @@ from .classifiers.fusion import LearnedFusion, vote_fusion
 from .config import Config
 from .data.annotations import Sample, polygons_to_boxes, polygons_to_mask
 from .data.datasets import dataset_summary
-from .data.patches import PatchSet, build_patches, context_crops
+from .data.patches import PatchSet, build_patches, context_crops, hard_negative_patches
 from .errors import DataError
 from .features.extractor import FeatureExtractor
 from .features.pooling import block_mean
 from .io import read_image
 from .model import LitchiNet
+from .recognition.masks import upsample_to
 
 __all__ = ["TrainResult", "train_model", "evaluate_patch_set", "binary_scores", "fruit_mask", "fruit_scale"]
 
@@ -48,6 +52,8 @@ TILE_PX = 160
 TILES_PER_IMAGE = 4
 #: Images used for the fusion, at most (keeps training in seconds).
 MAX_FUSION_IMAGES = 48
+#: Images searched for hard negatives, at most.
+MAX_MINING_IMAGES = 96
 
 
 @dataclass
@@ -186,6 +192,34 @@ def _finetune(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], ep
     return losses
 
 
+def _fit_classifiers(
+    extractor: FeatureExtractor, train: PatchSet, held: PatchSet, cfg: Config, seed: int
+) -> tuple[ClassifierBank, torch.Tensor | None, float]:
+    """Fit the standardisation and the four classifiers on ``train``: the bank, the standardised
+    held-out features (None without held-out patches) and the classifiers' fitting time (s)."""
+    with torch.no_grad():
+        raw_train = _patch_features(extractor, train, raw=True)
+        extractor.fit_standardisation(raw_train[:, :, 1, 1])
+        X_train = extractor.standardise(raw_train)
+        X_held = _patch_features(extractor, held, raw=False) if len(held) else None
+    t1 = time.perf_counter()
+    bank = ClassifierBank(cfg=cfg).fit(X_train, torch.from_numpy(train.labels), seed=seed)
+    return bank, X_held, time.perf_counter() - t1
+
+
+def _or_probability(net: LitchiNet) -> Callable[[np.ndarray], np.ndarray]:
+    """``uint8 (h, w, 3)`` RGB -> ``float (h, w)``: the OR (maximum) of the four classifiers' maps."""
+    fc = net.cfg.features
+
+    def probability(rgb: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255
+        with torch.no_grad():
+            probs, _ = net(x)
+        return upsample_to(probs[0].amax(0).numpy(), rgb.shape[:2], window=fc.window, stride=fc.stride)
+
+    return probability
+
+
 def train_model(
     samples: Sequence[Sample],
     cfg: Config,
@@ -221,17 +255,16 @@ def train_model(
 
     _log(progress, "[2/5] features and standardisation ...")
     extractor = FeatureExtractor(cfg.features)
-    with torch.no_grad():
-        raw_train = _patch_features(extractor, train, raw=True)
-        extractor.fit_standardisation(raw_train[:, :, 1, 1])
-        X_train = extractor.standardise(raw_train)
-        X_held = _patch_features(extractor, held, raw=False) if len(held) else None
-    y_train = torch.from_numpy(train.labels)
-
     _log(progress, "[3/5] fitting naive Bayes, kNN, BP net and linear SVM ...")
-    t1 = time.perf_counter()
-    bank = ClassifierBank(cfg=cfg).fit(X_train, y_train, seed=seed)
-    fit_s = time.perf_counter() - t1
+    bank, X_held, fit_s = _fit_classifiers(extractor, train, held, cfg, seed)
+    if tc.hard_negatives:
+        mined = hard_negative_patches(
+            samples, cfg, _or_probability(LitchiNet(cfg, extractor, bank, None)), tc.hard_negatives, MAX_MINING_IMAGES, seed
+        )  # fmt: skip
+        if mined is not None:
+            _log(progress, f"      {len(mined)} hard negatives; fitting again ...")
+            train, patches = train.extended(mined), patches.extended(mined)
+            bank, X_held, fit_s = _fit_classifiers(extractor, train, held, cfg, seed)
 
     rng = np.random.default_rng(seed)
     tiles = _tiles(samples, cfg.features.window, rng)

@@ -17,6 +17,7 @@ from litchi_torch.data.patches import (
     PatchSet,
     PatchWarning,
     build_patches,
+    hard_negative_patches,
     crop_patch,
     square_crop_box,
 )
@@ -333,3 +334,43 @@ def test_near_miss_distance_scales_with_the_window(tmp_path):
 def test_window_modes_off_by_default():
     tc = load_config().training
     assert tc.fruit_window == "box" and tc.near_miss_share == 0.0
+
+
+def _redness(rgb: np.ndarray) -> np.ndarray:
+    """A stand-in classifier: fruit probability from how red a pixel is."""
+    return np.clip((rgb[..., 0].astype(np.float64) - rgb[..., 1]) / 150.0, 0.0, 1.0)
+
+
+def test_hard_negatives_are_confident_windows_off_the_fruit(tmp_path):
+    samples = _samples(tmp_path, 2)
+    # An unannotated red square (a "decoy": a red leaf, say) in the first image.
+    img = cv2.imread(str(samples[0].image_path))[..., ::-1].copy()
+    img[100:150, 60:110] = (200, 40, 60)
+    write_image(samples[0].image_path, img)
+    cfg = _cfg(fruit=4, background=4)
+    mined = hard_negative_patches(samples, cfg, _redness, want=4, max_images=10)
+    assert mined is not None and 1 <= len(mined) <= 4
+    assert set(mined.kinds) == {"hard_negative"} and (mined.labels == 0).all()
+    fruit = boxes_to_mask(samples[0].fruit_boxes, 160, 200)
+    for src in mined.sources:
+        x1, y1, x2, y2 = src.box
+        assert src.image == str(samples[0].image_path)  # the decoy is the only red off the fruit
+        assert fruit[y1 : y2 + 1, x1 : x2 + 1].mean() <= cfg.training.background_max_overlap
+        # the window's centre lies on the decoy
+        assert 100 <= (y1 + y2) / 2 < 150 and 60 <= (x1 + x2) / 2 < 110
+    centres = np.array([((s.box[0] + s.box[2]) / 2, (s.box[1] + s.box[3]) / 2) for s in mined.sources])
+    side = mined.sources[0].box[2] - mined.sources[0].box[0] + 1
+    for i in range(len(centres)):
+        for j in range(i):
+            assert np.abs(centres[i] - centres[j]).max() >= side / 2
+    # Joining keeps every patch and its source.
+    joined = build_patches(samples, cfg).extended(mined)
+    assert joined.kinds["hard_negative"] == len(mined) and len(joined.sources) == len(joined)
+
+
+def test_no_hard_negatives_from_images_without_per_fruit_annotation(tmp_path):
+    samples = _samples(tmp_path, 1)
+    boxes_only = dataclasses.replace(samples[0], fruit_boxes=None, cluster_boxes=samples[0].fruit_boxes)
+    assert hard_negative_patches([boxes_only], _cfg(), _redness, want=4, max_images=10) is None
+    # A model that sees no fruit anywhere gives none either.
+    assert hard_negative_patches(samples, _cfg(), lambda rgb: np.zeros(rgb.shape[:2]), want=4, max_images=10) is None

@@ -12,7 +12,10 @@ from litchi_torch.data.synthetic import write_dataset
 from litchi_torch.model import save_bundle
 from litchi_torch.training import train_model
 
-OVERRIDES = {"training": {"fruit_patches": 60, "background_patches": 60}, "classifiers": {"bp_epochs": 150, "fusion_epochs": 100}}
+OVERRIDES = {
+    "training": {"fruit_patches": 60, "background_patches": 60, "hard_negatives": 30},
+    "classifiers": {"bp_epochs": 150, "fusion_epochs": 100},
+}
 
 
 @pytest.fixture(scope="session")

@@ -28,6 +28,11 @@ def test_training_report_and_determinism(trained, synthetic_sets, small_config) 
     assert set(report["heldout_patches"]) >= {"bayes", "knn", "bp", "svm", "fusion_or", "fusion_vote", "fusion_learned"}
     # Synthetic fruit are easy to tell from leaves: every classifier must do far better than chance.
     assert all(v["accuracy"] > 0.8 for v in report["heldout_patches"].values()), report["heldout_patches"]
+    # The hard negatives join the training part only; the held-out patches stay balanced.
+    mined = report["patches"]["kinds"]["hard_negative"]
+    assert 0 < mined <= 30
+    assert report["patches"]["train"]["background"] == report["patches"]["train"]["fruit"] + mined
+    assert report["patches"]["heldout"]["background"] == report["patches"]["heldout"]["fruit"]
     again = train_model(load_dataset(str(synthetic_sets["train"])), small_config)
     rgb = torch.rand(1, 3, 64, 80, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
