@@ -74,6 +74,7 @@ recognition:
   image_circularity: 0.3      # ours: HoughCircles HOUGH_GRADIENT_ALT param2 (1 = perfect circle)
   image_min_fill: 0.6         # ours: a circle is fruit when 60% of its disk is in the classifier's mask
   image_nms: 0.7              # ours: one fruit per 0.7 radii
+  image_mask_weight: 0.0      # ours: 1 = search the edges times the blurred fruit region (better on synthetic scenes, worse on photographs: README)
 
 stereo:
   baseline_mm: 200.0          # sec. 2.1: 200 mm between the lens centres

@@ -155,6 +155,7 @@ class RecognitionConfig:
     image_circularity: float = _f(0.3, 0.01, 1, "image method: HOUGH_GRADIENT_ALT circle perfectness (param2)")
     image_min_fill: float = _f(0.6, 0, 1, "image method: share of a circle's disk inside the classifier's mask")
     image_nms: float = _f(0.7, 0, 2, "image method: centres closer than this times the larger radius are one fruit")
+    image_mask_weight: float = _f(0.0, 0, 1, "image method: weight of the blurred fruit region in the searched channel (0 = edges only)")
 
 
 @dataclass(frozen=True)

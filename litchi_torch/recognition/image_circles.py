@@ -7,6 +7,8 @@ and the seams between touching fruit are shaded. This detector takes the circles
 
 1. :func:`edge_channel`: ``R - B/2`` (red skin is bright, green leaves and shaded seams dark),
    stretched to 0..255 and lightly blurred so that the bumpy skin texture gives no edges;
+   optionally (``recognition.image_mask_weight`` > 0) multiplied by the blurred fruit region, so
+   that the region's outline also casts votes;
 2. :func:`image_circle_candidates`: ``cv2.HoughCircles(HOUGH_GRADIENT_ALT)`` on it, once per image,
    over ``recognition.image_radius_min_px .. image_radius_max_px`` (at a 40 px fruit). The ALT
    variant scores a circle by how complete and consistent its edge is (``param2`` in (0, 1]),
@@ -77,6 +79,8 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
     if region is not None:
         if not isinstance(region, np.ndarray) or region.shape != channel.shape:
             raise InputError(f"region must be a numpy array of shape {channel.shape}, got {getattr(region, 'shape', None)}")
+        if rc.image_mask_weight > 0:
+            channel = _weight_by_region(channel, region, rc.image_mask_weight, cfg.px(rc.image_blur_sigma_px))
         # Pixels farther than the largest radius from the region (a distance transform, ~1 ms, where
         # a dilation by a disk of that radius takes ~8 ms).
         outside = cv2.distanceTransform((region == 0).astype(np.uint8), cv2.DIST_L2, 3) > r_max
@@ -89,6 +93,16 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
     if found is None:
         return np.zeros((0, 3))
     return found[0, :, :3].astype(np.float64)
+
+
+def _weight_by_region(channel: np.ndarray, region: np.ndarray, weight: float, sigma_px: float) -> np.ndarray:
+    """``uint8`` channel times ``(1 - weight) + weight * blur(region)``.
+
+    The region's outline then adds an edge where the image has none: a twig across a fruit breaks
+    its outline in the image, but not in the classifiers' maps, whose 40 px windows see past it.
+    """
+    soft = cv2.GaussianBlur(region.astype(np.float32), (0, 0), max(sigma_px, 0.5))
+    return np.rint(channel * ((1.0 - weight) + weight * soft)).astype(np.uint8)
 
 
 def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nms: float) -> np.ndarray:

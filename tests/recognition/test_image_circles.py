@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -101,3 +103,34 @@ def test_find_circles_image_method_uses_the_candidates() -> None:
         assert np.hypot(best.x - x, best.y - y) < 2.0 and abs(best.r - r) < 0.1 * r
     with pytest.raises(InputError, match="candidate circles"):
         find_circles(prob, CFG, method="image")
+
+
+def test_region_weight_lets_the_region_outline_cast_votes() -> None:
+    """A fruit whose outline the image hides (drawn in the background's own colour, as under a
+    crossing twig or in deep shade) is found only when the searched channel is weighted by the
+    region the classifiers call fruit."""
+    img = _drawn([(240, 80, 16)])  # a visible fruit keeps the channel's stretch realistic
+    region = np.zeros(img.shape[:2], np.uint8)
+    cv2.circle(region, (240, 80), 16, 1, -1)
+    cv2.circle(region, (100, 120), 20, 1, -1)  # the hidden fruit: in the region, not in the image
+    plain = image_circle_candidates(img, CFG, region.astype(bool))
+    assert not any(np.hypot(x - 100, y - 120) < 5 for x, y, _ in plain)
+    on = dataclasses.replace(CFG, recognition=dataclasses.replace(CFG.recognition, image_mask_weight=1.0))
+    weighted = image_circle_candidates(img, on, region.astype(bool))
+    (x, y, r), *_ = sorted(weighted, key=lambda c: np.hypot(c[0] - 100, c[1] - 120))
+    assert np.hypot(x - 100, y - 120) < 2.0 and abs(r - 20) < 3.0
+    # The visible fruit is still found, where it was.
+    assert any(np.hypot(x - 240, y - 80) < 2.0 for x, y, _ in weighted)
+
+
+def test_region_weight_against_numpy() -> None:
+    """channel * ((1 - w) + w * blur(region)): unchanged deep inside the region, scaled by 1 - w far outside."""
+    from litchi_torch.recognition.image_circles import _weight_by_region
+
+    channel = np.full((60, 60), 200, np.uint8)
+    region = np.zeros((60, 60), bool)
+    region[10:50, 10:50] = True
+    out = _weight_by_region(channel, region, 0.75, 1.5)
+    soft = cv2.GaussianBlur(region.astype(np.float32), (0, 0), 1.5)
+    np.testing.assert_array_equal(out, np.rint(200 * (0.25 + 0.75 * soft)).astype(np.uint8))
+    assert out[30, 30] == 200 and out[0, 0] == 50
