@@ -10,8 +10,7 @@ image:
   estimate_fruit_diameter: false  # ours: photographs at unknown distances; --fruit-diameter auto turns it on
   estimate_radius_range: [0.3, 3.0]  # ours: fruit 0.3-3x the expected size
   estimate_min_fruit: 3       # ours
-  estimate_steps: 1           # ours: more steps or another quantile helped on yisama train but not on test (README)
-  estimate_quantile: 0.5      # ours: the median radius
+  estimate_steps: 1           # ours: more steps helped on yisama train but not on test (README)
 
 features:
   window: 40                  # sec. 2.4.2: 40x40 sub-window / training patch

@@ -70,7 +70,6 @@ class ImageConfig:
     estimate_radius_range: list[float] = _f([0.3, 3.0], 0.05, 20, "radii searched for the estimate, times the expected radius")
     estimate_min_fruit: int = _f(3, 1, 1000, "fewest fruit an estimate needs; with fewer the configured diameter holds")
     estimate_steps: int = _f(1, 1, 20, "estimation steps, each starting from the previous answer")
-    estimate_quantile: float = _f(0.5, 0, 1, "quantile of the found radii that gives the estimate (0.5 = median)")
 
 
 @dataclass(frozen=True)

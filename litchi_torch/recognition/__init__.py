@@ -9,7 +9,7 @@ torch / kornia variants in :mod:`.masks` import torch when they are called.
 
 from __future__ import annotations
 
-from .circles import Circle, find_circles, merge_circles, radius_range
+from .circles import Circle, detect_circles_distance, find_circles, merge_circles, radius_range
 from .clusters import Cluster, category_of, cluster_fruit
 from .image_circles import image_circle_candidates, select_in_mask
 from .labels import fruit_labels, fuse_or, fuse_vote
@@ -20,6 +20,7 @@ __all__ = [
     "Cluster",
     "category_of",
     "cluster_fruit",
+    "detect_circles_distance",
     "find_circles",
     "fruit_labels",
     "fruit_mask",

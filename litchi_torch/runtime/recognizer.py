@@ -24,7 +24,7 @@ from ..errors import BundleError, InputError
 from ..features.names import FEATURE_NAMES
 from ..io import check_rgb_uint8
 from ..recognition import (
-    Circle, Cluster, cluster_fruit, find_circles, fuse_or, fuse_vote, image_circle_candidates, select_in_mask, upsample_to,
+    Circle, Cluster, cluster_fruit, detect_circles_distance, find_circles, fuse_or, fuse_vote, image_circle_candidates, upsample_to,
 )  # fmt: skip
 from .session import make_session
 
@@ -184,14 +184,14 @@ class Recognizer:
         ``None`` when too few fruit were seen to tell (ours, beyond the paper).
 
         Photographs taken at unknown distances show fruit 3x larger in one image than in the next.
-        One step recognises the image at a diameter, searches the image's circles over a wide radius
-        range (``image.estimate_radius_range`` times the expected radius) where the maps say fruit,
-        and takes a quantile (``image.estimate_quantile``) of the radii of those with
-        ``recognition.image_min_fill`` of their disk on fruit. The answer leans towards the diameter
-        the step started from, because the 40 px windows see fruit far from that size poorly, and
-        partial arcs inside large fruit give small circles. More steps, each from the previous
-        answer (``image.estimate_steps``), or an upper quantile counter that on the yisama train
-        split but not on its test split, so the default is one step and the median.
+        One step recognises the image at a diameter, takes the region where any map says fruit,
+        fits it with verified inscribed circles (the ``distance`` method, radii
+        ``image.estimate_radius_range`` times the expected radius), and returns the area-weighted
+        mean of their radii, ``sum r^3 / sum r^2``. Each circle counts by its area: counted one
+        each, the many small circles (skin texture, gaps between fruit) outvote the few large
+        fruit. The region is used rather than the image's circles because the maps cover a fruit
+        much larger than the window whole, while its skin gives small image circles. More steps
+        start each from the previous answer (``image.estimate_steps``).
         """
         found = None
         for _ in range(self.cfg.image.estimate_steps):
@@ -204,19 +204,20 @@ class Recognizer:
 
     def _estimate_step(self, image: np.ndarray, cfg: Config) -> float | None:
         """One step of :meth:`estimate_fruit_diameter`, starting from ``cfg.image.fruit_diameter_px``."""
-        ic, rc = cfg.image, self.work_cfg.recognition
+        ic, rc, wc = cfg.image, self.work_cfg.recognition, self.work_cfg
         work, _ = self.working_image(image, cfg)
         region = self._fruit_region(self._maps(work)[0])
-        r0 = self.work_cfg.image.fruit_diameter_px / 2
+        r0 = wc.image.fruit_diameter_px / 2
         lo, hi = ic.estimate_radius_range
-        wide = dataclasses.replace(rc, image_radius_min_px=lo * r0, image_radius_max_px=hi * r0)
-        found = select_in_mask(
-            image_circle_candidates(work, dataclasses.replace(self.work_cfg, recognition=wide), region),
-            region, rc.image_min_fill, rc.image_nms,
+        found = detect_circles_distance(
+            region.astype(np.uint8), lo * r0, hi * r0, min_dist=wc.px(rc.merge_distance_px),
+            min_new_fraction=rc.min_new_fraction, min_support=rc.min_support, min_fill=rc.min_fill, hough_candidates=False,
         )  # fmt: skip
         if len(found) < ic.estimate_min_fruit:
             return None
-        d = ic.fruit_diameter_px * float(np.quantile(found[:, 2], ic.estimate_quantile)) / r0
+        radii = found[:, 2]
+        r = float(np.sum(radii**3) / np.sum(radii**2))  # the area-weighted mean radius
+        d = ic.fruit_diameter_px * r / r0
         # The working image must stay at least one window across.
         h, w = image.shape[:2]
         largest = min(ic.working_width / w, ic.working_height / h) * min(w, h)

@@ -173,7 +173,8 @@ def test_fruit_diameter_estimate_is_near_the_true_size(trained, synthetic_sets) 
         scene = _scene(synthetic_sets, k)
         image = read_image(scene / "left.png")
         truth = read_json(scene / "truth.json")
-        true_d = 2 * np.median([f["circle_left"][2] for f in truth["fruit"] if f["visible_fraction_left"] > 0.5])
+        radii = np.array([f["circle_left"][2] for f in truth["fruit"] if f["visible_fraction_left"] > 0.5])
+        true_d = 2 * np.sum(radii**3) / np.sum(radii**2)  # the estimate's definition: area-weighted
         est = rec.estimate_fruit_diameter(image)
         if est is not None:
             errors.append(abs(est / true_d - 1))
