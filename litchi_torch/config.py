@@ -198,7 +198,7 @@ class TrainingConfig:
         "box", doc="fruit crop: the fruit's box (paper) | a fruit-scale window at the image's median | expected fruit size"
     )
     near_miss_share: float = _f(0.0, 0, 1, "share of non-fruit patches centred just outside a fruit's outline")
-    hard_negatives: int = _f(150, 0, 100000, "non-fruit windows the first fit calls fruit, added for a second fit (0 = off)")
+    hard_negatives: int = _f(150, 0, 100000, "non-fruit windows the first fit calls fruit, added for a second fit (0 = off; scaled down with a patch shortfall)")
     near_miss_distance_px: list[float] = _f(
         [2.0, 8.0], 0, 1000, "[nearest, farthest] distance of a near-miss centre from fruit (px at a 40 px window)"
     )

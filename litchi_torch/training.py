@@ -258,9 +258,10 @@ def train_model(
     _log(progress, "[3/5] fitting naive Bayes, kNN, BP net and linear SVM ...")
     bank, X_held, fit_s = _fit_classifiers(extractor, train, held, cfg, seed)
     if tc.hard_negatives:
-        mined = hard_negative_patches(
-            samples, cfg, _or_probability(LitchiNet(cfg, extractor, bank, None)), tc.hard_negatives, MAX_MINING_IMAGES, seed
-        )  # fmt: skip
+        # Scaled like the patch builder's shortfall rule, so that the configured ratio holds.
+        want = max(1, round(tc.hard_negatives * min(1.0, patches.counts["background"] / tc.background_patches)))
+        net = LitchiNet(cfg, extractor, bank, None)
+        mined = hard_negative_patches(samples, cfg, _or_probability(net), want, MAX_MINING_IMAGES, seed)
         if mined is not None:
             _log(progress, f"      {len(mined)} hard negatives; fitting again ...")
             train, patches = train.extended(mined), patches.extended(mined)

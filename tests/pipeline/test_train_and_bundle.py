@@ -30,7 +30,8 @@ def test_training_report_and_determinism(trained, synthetic_sets, small_config) 
     assert all(v["accuracy"] > 0.8 for v in report["heldout_patches"].values()), report["heldout_patches"]
     # The hard negatives join the training part only; the held-out patches stay balanced.
     mined = report["patches"]["kinds"]["hard_negative"]
-    assert 0 < mined <= 30
+    # 30 asked for at 60 + 60 patches, scaled down with the patch shortfall.
+    assert 0 < mined <= round(30 * report["patches"]["all"]["background"] / 60)
     assert report["patches"]["train"]["background"] == report["patches"]["train"]["fruit"] + mined
     assert report["patches"]["heldout"]["background"] == report["patches"]["heldout"]["fruit"]
     again = train_model(load_dataset(str(synthetic_sets["train"])), small_config)
