@@ -19,7 +19,9 @@ and are read in place, never copied. Their layouts and quirks are described in t
 ``gr1nc_canopy``
     Pascal VOC with Chinese phenology-stage class names; the three fruit stages are ``fruit``,
     the flowering and new-shoot stages ``ignore``. Split ``all``: the 8 fruit-stage images (697
-    fruit boxes). Split ``labelled``: every image with an XML file (the flowering ones add
+    fruit boxes). Split ``mature``: its 5 mature-stage images (429 boxes): the fruit a harvesting
+    robot picks; the other three show green, young fruit, which the red-fruit classifiers are
+    not meant to find. Split ``labelled``: every image with an XML file (the flowering ones add
     background only); ``tree_201_xh7_20210319064500`` is skipped there with a warning, because
     its XML gives another image size than the JPEG. The set is too small for a train/test split.
 ``ataraxia_closeups``
@@ -189,6 +191,8 @@ def _gr1nc(root: Path, split: str, lenient: bool) -> list[Sample]:
     for image in images:
         if split == "all" and not _GR1NC_FRUIT_STAGE.match(image.stem):
             continue
+        if split == "mature" and not image.stem.startswith("matureperiod"):
+            continue
         xml = root / "xml" / f"{image.stem}.xml"
         if not xml.is_file():
             continue  # img/1.jpg has no annotation
@@ -241,9 +245,9 @@ DATASETS: dict[str, DatasetSpec] = {
         DatasetSpec(
             "gr1nc_canopy",
             "litchi/gr1nc_canopy",
-            ("all", "labelled"),
+            ("all", "mature", "labelled"),
             "all",
-            "8 whole-canopy photos with 697 per-fruit boxes",
+            "8 whole-canopy photos with 697 per-fruit boxes (mature: 5 photos, 429 boxes)",
             _gr1nc,
         ),
         DatasetSpec(

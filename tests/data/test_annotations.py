@@ -344,6 +344,9 @@ def test_real_yisama(shared_data):
 def test_real_gr1nc(shared_data):
     fruit = load_dataset("gr1nc_canopy")
     assert len(fruit) == 8 and sum(s.num_fruit for s in fruit) == 697
+    mature = load_dataset("gr1nc_canopy", "mature")
+    assert len(mature) == 5 and sum(s.num_fruit for s in mature) == 429
+    assert all(s.image_path.stem.startswith("matureperiod") for s in mature)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         labelled = load_dataset("gr1nc_canopy", "labelled")
