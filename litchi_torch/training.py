@@ -193,18 +193,16 @@ def _finetune(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], ep
 
 
 def _fit_classifiers(
-    extractor: FeatureExtractor, train: PatchSet, held: PatchSet, cfg: Config, seed: int
-) -> tuple[ClassifierBank, torch.Tensor | None, float]:
-    """Fit the standardisation and the four classifiers on ``train``: the bank, the standardised
-    held-out features (None without held-out patches) and the classifiers' fitting time (s)."""
+    extractor: FeatureExtractor, raw_train: torch.Tensor, labels: np.ndarray, cfg: Config, seed: int
+) -> tuple[ClassifierBank, float]:
+    """Fit the standardisation on raw training features ``(N, 10, 3, 3)`` and the four classifiers
+    on the standardised ones: the bank and the classifiers' fitting time (s)."""
     with torch.no_grad():
-        raw_train = _patch_features(extractor, train, raw=True)
         extractor.fit_standardisation(raw_train[:, :, 1, 1])
         X_train = extractor.standardise(raw_train)
-        X_held = _patch_features(extractor, held, raw=False) if len(held) else None
     t1 = time.perf_counter()
-    bank = ClassifierBank(cfg=cfg).fit(X_train, torch.from_numpy(train.labels), seed=seed)
-    return bank, X_held, time.perf_counter() - t1
+    bank = ClassifierBank(cfg=cfg).fit(X_train, torch.from_numpy(labels), seed=seed)
+    return bank, time.perf_counter() - t1
 
 
 def _or_probability(net: LitchiNet) -> Callable[[np.ndarray], np.ndarray]:
@@ -255,8 +253,11 @@ def train_model(
 
     _log(progress, "[2/5] features and standardisation ...")
     extractor = FeatureExtractor(cfg.features)
+    with torch.no_grad():
+        raw_train = _patch_features(extractor, train, raw=True)
+        raw_held = _patch_features(extractor, held, raw=True) if len(held) else None
     _log(progress, "[3/5] fitting naive Bayes, kNN, BP net and linear SVM ...")
-    bank, X_held, fit_s = _fit_classifiers(extractor, train, held, cfg, seed)
+    bank, fit_s = _fit_classifiers(extractor, raw_train, train.labels, cfg, seed)
     if tc.hard_negatives:
         # Scaled like the patch builder's shortfall rule, so that the configured ratio holds.
         want = max(1, round(tc.hard_negatives * min(1.0, patches.counts["background"] / tc.background_patches)))
@@ -264,8 +265,11 @@ def train_model(
         mined = hard_negative_patches(samples, cfg, _or_probability(net), want, MAX_MINING_IMAGES, seed)
         if mined is not None:
             _log(progress, f"      {len(mined)} hard negatives; fitting again ...")
+            with torch.no_grad():
+                raw_train = torch.cat([raw_train, _patch_features(extractor, mined, raw=True)])
             train, patches = train.extended(mined), patches.extended(mined)
-            bank, X_held, fit_s = _fit_classifiers(extractor, train, held, cfg, seed)
+            bank, fit_s = _fit_classifiers(extractor, raw_train, train.labels, cfg, seed)
+    X_held = None if raw_held is None else extractor.standardise(raw_held)
 
     rng = np.random.default_rng(seed)
     tiles = _tiles(samples, cfg.features.window, rng)

@@ -569,7 +569,7 @@ def _image_hard_negatives(
     work_size = (max(size, round(w * scale)), max(size, round(h * scale)))
     work = cv2.resize(image, work_size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
     prob = fruit_probability(work)
-    # Centres every quarter window, where the window stays inside the image and off the fruit.
+    # Centres every tenth of a window (the feature stride at a 40 px window), windows inside the image.
     step = max(1, size // 10)
     cy, cx = np.mgrid[size // 2 : work_size[1] - size // 2 : step, size // 2 : work_size[0] - size // 2 : step]
     cy, cx = cy.ravel(), cx.ravel()
@@ -621,7 +621,7 @@ def hard_negative_patches(
     # Only images whose every fruit is annotated: a cluster-box set (hope_diamond) leaves the fruit
     # outside its boxes unlabelled, and those would be mined as "non-fruit" (on gr1nc, fruit F1
     # fell from 0.31 to 0.23 when they were).
-    usable = [s for s in samples if _knows_where_fruit_is(s) and s.has_fruit_annotation]
+    usable = [s for s in samples if s.has_fruit_annotation and not s.fruit_only]
     chosen = [usable[i] for i in rng.permutation(len(usable))[:max_images]]
     per_image = max(1, math.ceil(2 * want / max(1, len(chosen))))
     share = cfg.image.fruit_diameter_px / cfg.image.working_width

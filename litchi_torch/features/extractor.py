@@ -29,7 +29,8 @@ class FeatureExtractor(torch.nn.Module):
     ``cell_centre(j)``: the texture over all of it, the colour over its central ``colour_window``
     px (ours; the paper takes both over the 40x40 window). A fruit half the expected size fills a
     quarter of the 40x40 window, so its mean colour there reads as leaf; the central 16x16 is
-    fruit, while the texture statistics still get the whole window they need. The standardisation statistics are buffers fitted on training patches
+    fruit, while the texture statistics still get the whole window they need. The
+    standardisation statistics are buffers fitted on training patches
     (:meth:`fit_standardisation`), so an exported graph takes raw pixels.
 
     Args:
