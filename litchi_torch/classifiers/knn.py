@@ -10,6 +10,9 @@ The soft variant replaces the vote by ``softmax(sim / temperature)`` weights ove
 neighbours (``k >= N``: all of them), which is differentiable in the features.
 
 Memory: one ``(B*h*w, N)`` similarity matrix, e.g. 19200 cells x 300 patches = 23 MB in float32.
+Writing and ranking it is most of the kNN's cost, so with ``grid_step`` > 1 the kNN votes on the
+mean features of ``grid_step x grid_step`` cells and its map is interpolated back (bilinear; the
+cell centres align exactly on grids that the step divides): a quarter of the work at step 2.
 """
 
 from __future__ import annotations
@@ -66,31 +69,41 @@ class CosineKNN(Classifier):
         k: neighbours (paper: not given; config default 5).
         soft: the soft, differentiable variant (see module docstring).
         temperature: its softmax temperature.
+        grid_step: vote every ``grid_step`` cells of the feature grid (see module docstring).
 
     Buffers: ``bank (N, D)`` normalised training features, ``bank_labels (N,)``. Nothing is trained
     by gradient (the soft variant passes gradients to the features only).
     """
 
     kind = "knn"
-    config_keys = ("k", "soft", "temperature")
+    config_keys = ("k", "soft", "temperature", "grid_step")
     variable_buffers = ("bank", "bank_labels")
 
     def __init__(
-        self, n_features: int = NUM_FEATURES, k: int = 5, soft: bool = False, temperature: float = 0.05
+        self,
+        n_features: int = NUM_FEATURES,
+        k: int = 5,
+        soft: bool = False,
+        temperature: float = 0.05,
+        grid_step: int = 1,
     ) -> None:
         super().__init__(n_features)
-        self.k, self.soft, self.temperature = int(k), bool(soft), float(temperature)
+        self.k, self.soft, self.temperature, self.grid_step = int(k), bool(soft), float(temperature), int(grid_step)
         self.register_buffer("bank", torch.zeros(0, n_features))
         self.register_buffer("bank_labels", torch.zeros(0))
 
     @classmethod
     def from_config(cls, cfg: ClassifierConfig | Config | None = None, n_features: int = NUM_FEATURES) -> CosineKNN:
         c = classifier_config(cfg)
-        return cls(n_features, k=c.knn_k, soft=c.knn_soft, temperature=c.knn_soft_temperature)
+        return cls(n_features, k=c.knn_k, soft=c.knn_soft, temperature=c.knn_soft_temperature, grid_step=c.knn_grid_step)
 
     def _fit(self, X: torch.Tensor, y: torch.Tensor, generator: torch.Generator) -> None:
         self.bank = F.normalize(X.detach().clone(), dim=1)
         self.bank_labels = y.detach().clone()
 
     def _forward(self, features: torch.Tensor) -> torch.Tensor:
-        return knn_fruit_probability(features, self.bank, self.bank_labels, self.k, self.soft, self.temperature)
+        if self.grid_step == 1:
+            return knn_fruit_probability(features, self.bank, self.bank_labels, self.k, self.soft, self.temperature)
+        coarse = F.avg_pool2d(features, self.grid_step, ceil_mode=True)
+        prob = knn_fruit_probability(coarse, self.bank, self.bank_labels, self.k, self.soft, self.temperature)
+        return F.interpolate(prob, size=features.shape[-2:], mode="bilinear", align_corners=False)

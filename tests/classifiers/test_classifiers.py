@@ -339,6 +339,22 @@ def test_onnx_parity(name: str) -> None:
     _export_parity(model)
 
 
+def test_knn_on_a_coarser_grid_is_sklearn_on_pooled_cells_interpolated() -> None:
+    """grid_step 2: scikit-learn's kNN on the means of 2x2 cells, then bilinear interpolation."""
+    Xtr, Xte, ytr, _ = DATA[0]
+    model = CosineKNN(grid_step=2).fit(_t(Xtr), torch.as_tensor(ytr))
+    grid = _t(Xte[:48]).T.reshape(1, -1, 6, 8)
+    with torch.no_grad():
+        got = model(grid)
+    pooled = torch.nn.functional.avg_pool2d(grid, 2).reshape(grid.shape[1], -1).T.numpy()
+    ref = _sklearn("knn", 0).predict_proba(pooled)[:, 1].reshape(1, 1, 3, 4)
+    expect = torch.nn.functional.interpolate(_t(ref), size=(6, 8), mode="bilinear", align_corners=False)
+    torch.testing.assert_close(got, expect, atol=1e-6, rtol=0)
+    assert load_config(overrides={"classifiers": {"knn_grid_step": 2}}).classifiers.knn_grid_step == 2
+    assert create_classifier("knn", load_config(overrides={"classifiers": {"knn_grid_step": 2}})).grid_step == 2
+    _export_parity(model)  # odd and even map sizes
+
+
 def test_knn_k_clamped_to_bank() -> None:
     model = CosineKNN(k=50).fit(torch.randn(8, 10), torch.tensor([0, 1] * 4))
     with torch.no_grad():
