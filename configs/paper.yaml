@@ -11,6 +11,9 @@ image:
   estimate_radius_range: [0.3, 3.0]  # ours: fruit 0.3-3x the expected size
   estimate_min_fruit: 3       # ours
   estimate_steps: 1           # ours: more steps helped on yisama train but not on test (README)
+  fruit_aspect: 1.0           # ours: fruit height / width in the input image (1 = round; web photos resized to a square are not)
+  estimate_fruit_aspect: false  # ours: --fruit-aspect auto turns it on
+  aspect_tolerance: 1.1       # ours: estimates within 10% of round count as round (litchi are a little oval themselves)
 
 features:
   window: 40                  # sec. 2.4.2: 40x40 sub-window / training patch

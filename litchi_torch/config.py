@@ -70,6 +70,9 @@ class ImageConfig:
     estimate_radius_range: list[float] = _f([0.3, 3.0], 0.05, 20, "radii searched for the estimate, times the expected radius")
     estimate_min_fruit: int = _f(3, 1, 1000, "fewest fruit an estimate needs; with fewer the configured diameter holds")
     estimate_steps: int = _f(1, 1, 20, "estimation steps, each starting from the previous answer")
+    fruit_aspect: float = _f(1.0, 0.25, 4, "fruit height / width in the input image; 1 = round, 1.5 = stretched 1.5x vertically")
+    estimate_fruit_aspect: bool = _f(False, doc="estimate each image's fruit aspect from its edges (ours)")
+    aspect_tolerance: float = _f(1.1, 1, 4, "an estimated aspect within this factor of round counts as round")
 
 
 @dataclass(frozen=True)
@@ -281,6 +284,12 @@ class Config:
         if not 4 <= diameter_px <= 1000:
             raise ConfigError(f"fruit diameter must be within [4, 1000] px, got {diameter_px}")
         return dataclasses.replace(self, image=dataclasses.replace(self.image, fruit_diameter_px=float(diameter_px)))
+
+    def with_fruit_aspect(self, aspect: float) -> Config:
+        """A copy with another fruit aspect (height / width in the input image)."""
+        if not 0.25 <= aspect <= 4:
+            raise ConfigError(f"fruit aspect must be within [0.25, 4], got {aspect}")
+        return dataclasses.replace(self, image=dataclasses.replace(self.image, fruit_aspect=float(aspect)))
 
 
 def _check_value(value: Any, tp: Any, key: str, lo: float | None, hi: float | None, where: str) -> Any:

@@ -7,9 +7,10 @@ A results document::
      "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
 
     IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned",
-             "scale": working px per input px,
+             "scale": working px per input px along x (along y: scale / fruit_aspect),
              "fruit_diameter_px": the expected fruit diameter used (px at the working size; per image with --fruit-diameter auto),
-             "fruit": [{"id", "x", "y", "r", "box": [x1, y1, x2, y2], "score", "classifiers": [names]}],
+             "fruit_aspect": the fruit height / width used (per image with --fruit-aspect auto),
+             "fruit": [{"id", "x", "y", "r" (half-width), "box": [x1, y1, x2, y2], "score", "classifiers": [names]}],
              "clusters": [{"id", "category": "A" | "B" | "C", "box", "centre": [x, y], "members": [fruit ids]}],
              "per_classifier": {name: [{"x", "y", "r", "score"}]}, "timing_ms": {...}}
     MATCH = {"cluster": id, "status": "matched" | "undetermined" | "rejected", "reason": str,
@@ -49,6 +50,7 @@ def recognition_to_dict(image: str | Path, rec: Recognition) -> dict[str, Any]:
         "fusion": rec.fusion,
         "scale": _r(rec.scale, 5),
         "fruit_diameter_px": _r(rec.fruit_diameter_px),
+        "fruit_aspect": _r(rec.fruit_aspect, 3),
         "fruit": [
             {
                 "id": i,

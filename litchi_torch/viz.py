@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .recognition.circles import Circle
 from .runtime.recognizer import Recognition
 
 __all__ = ["CLASSIFIER_COLOURS", "CATEGORY_COLOURS", "draw_recognition", "draw_legend", "side_by_side"]
@@ -44,13 +45,20 @@ def draw_recognition(image: np.ndarray, rec: Recognition) -> np.ndarray:
     clusters (thick boxes coloured by category, with the category letter), plus a legend."""
     out = image.copy()
     thick = max(2, image.shape[1] // 320)
+
+    def outline(c: Circle, colour: tuple[int, int, int]) -> None:
+        # A circle at the working size is an ellipse in an image whose fruit aspect is not 1.
+        axes = (max(1, int(round(c.r))), max(1, int(round(c.r * rec.fruit_aspect))))
+        cv2.ellipse(out, _pt(c.x, c.y), axes, 0, 0, 360, colour, 1, cv2.LINE_AA)
+
     for name, circles in rec.per_classifier.items():
         for c in circles:
-            cv2.circle(out, _pt(c.x, c.y), max(1, int(round(c.r))), CLASSIFIER_COLOURS.get(name, (200, 200, 200)), 1, cv2.LINE_AA)
+            outline(c, CLASSIFIER_COLOURS.get(name, (200, 200, 200)))
     for c in rec.fruit:
         if not rec.per_classifier:
-            cv2.circle(out, _pt(c.x, c.y), max(1, int(round(c.r))), CLASSIFIER_COLOURS["learned"], 1, cv2.LINE_AA)
-        cv2.rectangle(out, _pt(c.x - c.r, c.y - c.r), _pt(c.x + c.r, c.y + c.r), LABEL_COLOUR, 1)
+            outline(c, CLASSIFIER_COLOURS["learned"])
+        x1, y1, x2, y2 = c.box
+        cv2.rectangle(out, _pt(x1, y1), _pt(x2, y2), LABEL_COLOUR, 1)
     for k, cl in enumerate(rec.clusters):
         colour = CATEGORY_COLOURS[cl.category]
         x1, y1, x2, y2 = cl.box

@@ -15,12 +15,16 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool = True) -> None:
-    """``--model --fusion --fruit-diameter [--circle-method] --threads --set``."""
+    """``--model --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``."""
     parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
     parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
     parser.add_argument(
         "--fruit-diameter", type=_diameter, metavar="PX|auto",
         help="expected fruit diameter at the working size (px), or 'auto' to estimate it per image",
+    )  # fmt: skip
+    parser.add_argument(
+        "--fruit-aspect", type=_aspect, metavar="A|auto",
+        help="fruit height / width in the images (1 = round; photos resized to a square are not), or 'auto' to estimate it per image",
     )  # fmt: skip
     if circle_method:
         parser.add_argument("--circle-method", choices=["distance", "hough", "image"], help="circle detector (default: the bundle's)")
@@ -60,6 +64,19 @@ def _diameter(text: str) -> float | str:
         raise argparse.ArgumentTypeError(f"expected a diameter in px or 'auto', got {text!r}") from None
 
 
+def _aspect(text: str) -> float | str:
+    """``--fruit-aspect``: a height / width ratio in [0.25, 4], or ``auto``."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a height / width ratio or 'auto', got {text!r}") from None
+    if not 0.25 <= value <= 4:
+        raise argparse.ArgumentTypeError(f"the fruit aspect must be within [0.25, 4], got {text}")
+    return value
+
+
 def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
     """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe.
 
@@ -73,5 +90,5 @@ def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
         raise InputError("--threads must be at least 1")
     return Recognizer(
         args.model, args.threads, args.fusion, args.fruit_diameter, getattr(args, "circle_method", None),
-        overrides=config_overrides(args.set),
+        overrides=config_overrides(args.set), fruit_aspect=args.fruit_aspect,
     )  # fmt: skip

@@ -34,10 +34,11 @@ def run_ablation(base: Recognizer, samples: Sequence[Sample]) -> list[dict[str, 
     rows = []
     ic = base.cfg.image
     diameter = "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px
+    aspect = "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect
     for label, fusion, classifiers in VARIANTS:
         rec = Recognizer(
             base.bundle, base.threads, fusion, diameter, base.cfg.recognition.circle_method,
-            classifiers=list(classifiers) if classifiers else None, overrides=base.overrides,
+            classifiers=list(classifiers) if classifiers else None, overrides=base.overrides, fruit_aspect=aspect,
         )  # fmt: skip
         res = evaluate_recognition(rec, samples)
         row: dict[str, Any] = {"variant": label, "ms_per_image": sum(res["mean_ms"].values())}

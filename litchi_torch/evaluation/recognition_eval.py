@@ -120,7 +120,12 @@ def evaluate_recognition(
                 cl_pred.append(rec.clusters), cl_truth.append(sample.cluster_boxes)
         if progress:
             progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {len(rec.fruit)} fruit, {len(rec.clusters)} clusters")
-    out: dict[str, Any] = {"images": len(samples), "fusion": recognizer.fusion, "fruit_diameter_px": "auto" if cfg.image.estimate_fruit_diameter else cfg.image.fruit_diameter_px}
+    ic = cfg.image
+    out: dict[str, Any] = {
+        "images": len(samples), "fusion": recognizer.fusion,
+        "fruit_diameter_px": "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px,
+        "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
+    }  # fmt: skip
     iou = cfg.recognition.iou_threshold
     if counts:
         out["table1"] = table1(dict(counts))

@@ -9,6 +9,7 @@ torch / kornia variants in :mod:`.masks` import torch when they are called.
 
 from __future__ import annotations
 
+from .aspect import estimate_fruit_aspect
 from .circles import Circle, detect_circles_distance, find_circles, merge_circles, radius_range
 from .clusters import Cluster, category_of, cluster_fruit
 from .image_circles import image_circle_candidates, select_in_mask
@@ -21,6 +22,7 @@ __all__ = [
     "category_of",
     "cluster_fruit",
     "detect_circles_distance",
+    "estimate_fruit_aspect",
     "find_circles",
     "fruit_labels",
     "fruit_mask",

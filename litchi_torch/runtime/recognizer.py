@@ -5,11 +5,16 @@ Scale. The paper works where a fruit is about 40 px across (section 2.3) and eve
 graph for another fruit size, the image is resized so that the expected fruit diameter becomes the
 bundle's window: ``scale = fit(working size) * window / fruit_diameter_px``. All constants then hold
 as in the paper, and results are mapped back to the pixels of the image the user passed in.
+
+Aspect. Where fruit are stretched in the image (``image.fruit_aspect`` = height / width, or its
+estimate, :mod:`~litchi_torch.recognition.aspect`), the height is resized by ``scale / aspect``
+instead, so that the fruit are round at the working size; the labels map back as rectangles.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +29,8 @@ from ..errors import BundleError, InputError
 from ..features.names import FEATURE_NAMES
 from ..io import check_rgb_uint8
 from ..recognition import (
-    Circle, Cluster, cluster_fruit, detect_circles_distance, find_circles, fuse_or, fuse_vote, image_circle_candidates, upsample_to,
+    Circle, Cluster, cluster_fruit, detect_circles_distance, estimate_fruit_aspect, find_circles, fuse_or, fuse_vote,
+    image_circle_candidates, upsample_to,
 )  # fmt: skip
 from .session import make_session
 
@@ -33,11 +39,18 @@ __all__ = ["FUSIONS", "Recognition", "Recognizer", "working_scale"]
 FUSIONS = ("or", "vote", "learned")
 
 
-def working_scale(width: int, height: int, cfg: Config) -> float:
-    """Resize factor from an input image to the graph's input (see the module docstring)."""
+def working_scale(width: int, height: int, cfg: Config) -> tuple[float, float]:
+    """Resize factors ``(x, y)`` from an input image to the graph's input (see the module
+    docstring); ``y = x / image.fruit_aspect``."""
     ic = cfg.image
-    fit = min(ic.working_width / width, ic.working_height / height)
-    return fit * cfg.features.window / ic.fruit_diameter_px
+    sx = _fit(width, height, cfg) * cfg.features.window / ic.fruit_diameter_px
+    return sx, sx / ic.fruit_aspect
+
+
+def _fit(width: int, height: int, cfg: Config) -> float:
+    """The factor that fits the image, unstretched by ``image.fruit_aspect``, into the working size."""
+    ic = cfg.image
+    return min(ic.working_width / width, ic.working_height * ic.fruit_aspect / height)
 
 
 @dataclass
@@ -48,11 +61,13 @@ class Recognition:
         fruit: fused fruit circles; ``sources`` names the classifiers that found each.
         clusters: A / B / C clusters; ``members`` index ``fruit``.
         per_classifier: each classifier's own circles (for overlays and ablations).
-        scale: input px -> working px factor.
+        scale: input px -> working px factor along x (along y it is ``scale / fruit_aspect``).
         image_size: ``(width, height)`` of the input image (px).
         fusion: the label fusion used.
         fruit_diameter_px: the expected fruit diameter used, at the working size (px): the
             configured one, or this image's estimate (``image.estimate_fruit_diameter``).
+        fruit_aspect: the fruit height / width in the input image used: the configured one, or
+            this image's estimate (``image.estimate_fruit_aspect``).
         timing_ms: time per stage.
     """
 
@@ -63,6 +78,7 @@ class Recognition:
     image_size: tuple[int, int]
     fusion: str
     fruit_diameter_px: float = 40.0
+    fruit_aspect: float = 1.0
     timing_ms: dict[str, float] = field(default_factory=dict)
     working: dict[str, Any] = field(default_factory=dict, repr=False)
 
@@ -72,12 +88,22 @@ def _px_to_input(v: float, scale: float) -> float:
     return (v + 0.5) / scale - 0.5
 
 
-def _to_input(circle: Circle, scale: float) -> Circle:
-    """A working-px circle (and its mask extent, if any) in input px."""
-    extent = None if circle.extent is None else tuple(_px_to_input(v, scale) for v in circle.extent)
+def _to_input(circle: Circle, sx: float, sy: float) -> Circle:
+    """A working-px circle in input px, for scales ``(sx, sy)``; ``r`` becomes the half-width.
+
+    Its label keeps its mask extent, if any; where ``sx != sy`` the circle's square becomes a
+    rectangle, which is then the label (``extent``).
+    """
+    box = circle.box if circle.extent is not None or sx != sy else None
     return dataclasses.replace(
-        circle, x=_px_to_input(circle.x, scale), y=_px_to_input(circle.y, scale), r=circle.r / scale, extent=extent
-    )
+        circle, x=_px_to_input(circle.x, sx), y=_px_to_input(circle.y, sy), r=circle.r / sx,
+        extent=None if box is None else _box_px_to_input(box, sx, sy),
+    )  # fmt: skip
+
+
+def _box_px_to_input(box: tuple[float, float, float, float], sx: float, sy: float) -> tuple[float, float, float, float]:
+    x1, y1, x2, y2 = box
+    return (_px_to_input(x1, sx), _px_to_input(y1, sy), _px_to_input(x2, sx), _px_to_input(y2, sy))
 
 
 class Recognizer:
@@ -90,6 +116,8 @@ class Recognizer:
         fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
             estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.
         circle_method: override ``recognition.circle_method`` (``image``, ``distance`` or ``hough``).
+        fruit_aspect: fruit height / width in the input images, or ``"auto"`` to estimate it per
+            image (:meth:`estimate_fruit_aspect`); default from the bundle.
         classifiers: the classifiers whose labels are fused (default all four); one name gives that
             classifier alone, for ablations.
         overrides: nested ``{section: {key: value}}`` replacing values of the bundle's configuration
@@ -108,6 +136,7 @@ class Recognizer:
         circle_method: str | None = None,
         classifiers: list[str] | tuple[str, ...] | None = None,
         overrides: dict[str, Any] | None = None,
+        fruit_aspect: float | str | None = None,
     ) -> None:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
@@ -117,6 +146,10 @@ class Recognizer:
             cfg = dataclasses.replace(cfg, image=dataclasses.replace(cfg.image, estimate_fruit_diameter=True))
         elif fruit_diameter_px is not None:
             cfg = cfg.with_fruit_diameter(float(fruit_diameter_px))
+        if fruit_aspect == "auto":
+            cfg = dataclasses.replace(cfg, image=dataclasses.replace(cfg.image, estimate_fruit_aspect=True))
+        elif fruit_aspect is not None:
+            cfg = cfg.with_fruit_aspect(float(fruit_aspect))
         if circle_method is not None:
             if circle_method not in ("distance", "hough", "image"):
                 raise InputError(f"circle method must be 'distance', 'hough' or 'image', got '{circle_method}'")
@@ -137,23 +170,23 @@ class Recognizer:
         self.threads = threads
         self.session = make_session(Path(bundle) / GRAPH, threads)
 
-    def working_image(self, image: np.ndarray, cfg: Config | None = None) -> tuple[np.ndarray, float]:
+    def working_image(self, image: np.ndarray, cfg: Config | None = None) -> tuple[np.ndarray, tuple[float, float]]:
         """The image resized so that a fruit of ``cfg.image.fruit_diameter_px`` (default: this
-        recogniser's) is ``features.window`` px across, and that scale."""
+        recogniser's) is ``features.window`` px across and round, and the scales ``(x, y)``."""
         image = check_rgb_uint8(image)
         cfg = cfg or self.cfg
         h, w = image.shape[:2]
-        scale = working_scale(w, h, cfg)
-        size = (max(1, round(w * scale)), max(1, round(h * scale)))
+        sx, sy = working_scale(w, h, cfg)
+        size = (max(1, round(w * sx)), max(1, round(h * sy)))
         window = cfg.features.window
         if min(size) < window:
             raise InputError(
                 f"image of {w}x{h} px becomes {size[0]}x{size[1]} px at the working scale, smaller than the "
                 f"{window}x{window} px window: pass a smaller --fruit-diameter or a larger image"
             )
-        interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+        interp = cv2.INTER_AREA if sx * sy < 1 else cv2.INTER_LINEAR
         work = cv2.resize(image, size, interpolation=interp) if size != (w, h) else image
-        return work, scale
+        return work, (sx, sy)
 
     def probability_maps(self, work: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Run the graph on a working image: ``probs (4, h, w)`` and ``fused (h, w)`` on the feature grid."""
@@ -179,7 +212,12 @@ class Recognizer:
         """``bool (h, w)``: where any map says fruit."""
         return np.max(list(maps.values()), axis=0) > self.cfg.classifiers.probability_threshold
 
-    def estimate_fruit_diameter(self, image: np.ndarray) -> float | None:
+    def _region_at(self, image: np.ndarray, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+        """The working image at ``cfg``'s fruit size and aspect, and where any map says fruit there."""
+        work, _ = self.working_image(image, cfg)
+        return work, self._fruit_region(self._maps(work)[0])
+
+    def estimate_fruit_diameter(self, image: np.ndarray, cfg: Config | None = None) -> float | None:
         """This image's fruit diameter at the working size (px, as ``image.fruit_diameter_px``), or
         ``None`` when too few fruit were seen to tell (ours, beyond the paper).
 
@@ -192,21 +230,25 @@ class Recognizer:
         fruit. The region is used rather than the image's circles because the maps cover a fruit
         much larger than the window whole, while its skin gives small image circles. More steps
         start each from the previous answer (``image.estimate_steps``).
+
+        Args:
+            image: ``uint8 (H, W, 3)`` RGB.
+            cfg: where to start, and the fruit aspect (default: this recogniser's configuration).
         """
+        cfg = cfg or self.cfg
         found = None
-        for _ in range(self.cfg.image.estimate_steps):
-            start = self.cfg if found is None else self.cfg.with_fruit_diameter(found)
-            step = self._estimate_step(image, start)
+        for _ in range(cfg.image.estimate_steps):
+            start = cfg if found is None else cfg.with_fruit_diameter(found)
+            step = self._diameter_from_region(self._region_at(image, start)[1], image.shape[:2], start)
             if step is None:
                 break
             found = step
         return found
 
-    def _estimate_step(self, image: np.ndarray, cfg: Config) -> float | None:
-        """One step of :meth:`estimate_fruit_diameter`, starting from ``cfg.image.fruit_diameter_px``."""
+    def _diameter_from_region(self, region: np.ndarray, image_hw: tuple[int, int], cfg: Config) -> float | None:
+        """One step of :meth:`estimate_fruit_diameter`: the diameter that ``region`` (found at
+        ``cfg.image.fruit_diameter_px``) shows."""
         ic, rc, wc = cfg.image, self.work_cfg.recognition, self.work_cfg
-        work, _ = self.working_image(image, cfg)
-        region = self._fruit_region(self._maps(work)[0])
         r0 = wc.image.fruit_diameter_px / 2
         lo, hi = ic.estimate_radius_range
         found = detect_circles_distance(
@@ -219,19 +261,50 @@ class Recognizer:
         r = float(np.sum(radii**3) / np.sum(radii**2))  # the area-weighted mean radius
         d = ic.fruit_diameter_px * r / r0
         # The working image must stay at least one window across.
-        h, w = image.shape[:2]
-        largest = min(ic.working_width / w, ic.working_height / h) * min(w, h)
+        h, w = image_hw
+        largest = _fit(w, h, cfg) * min(w, h / ic.fruit_aspect)
         return float(min(max(d, 4.0), largest, 1000.0))
+
+    def estimate_fruit_aspect(self, image: np.ndarray, cfg: Config | None = None) -> float | None:
+        """This image's fruit height / width (as ``image.fruit_aspect``), or ``None`` when too little
+        fruit was seen to tell (ours, beyond the paper; see :mod:`~litchi_torch.recognition.aspect`).
+
+        The image is recognised once at ``cfg``'s diameter and aspect; the edges of the fruit region
+        tell how much the fruit there are still stretched, on top of that aspect. An answer within
+        ``image.aspect_tolerance`` of round is 1.
+
+        Args:
+            image: ``uint8 (H, W, 3)`` RGB.
+            cfg: the diameter and aspect to look at it with (default: this recogniser's configuration).
+        """
+        cfg = cfg or self.cfg
+        work, region = self._region_at(image, cfg)
+        residual = estimate_fruit_aspect(work, region, self.work_cfg.px(self.work_cfg.recognition.image_blur_sigma_px))
+        if residual is None:
+            return None
+        aspect = min(max(cfg.image.fruit_aspect * residual, 0.25), 4.0)
+        # Litchi are a little oval themselves, and a circle fits them as well as an ellipse would.
+        return 1.0 if abs(math.log(aspect)) <= math.log(cfg.image.aspect_tolerance) else float(aspect)
+
+    def image_config(self, image: np.ndarray) -> Config:
+        """The configuration this image is recognised with: this recogniser's, with the fruit aspect
+        and then the fruit diameter estimated where ``image.estimate_*`` ask for it."""
+        cfg = self.cfg
+        if cfg.image.estimate_fruit_aspect:
+            aspect = self.estimate_fruit_aspect(image, cfg)
+            if aspect is not None:
+                cfg = cfg.with_fruit_aspect(aspect)
+        if cfg.image.estimate_fruit_diameter:
+            diameter = self.estimate_fruit_diameter(image, cfg)
+            if diameter is not None:
+                cfg = cfg.with_fruit_diameter(diameter)
+        return cfg
 
     def recognise(self, image: np.ndarray, keep_maps: bool = False) -> Recognition:
         """Fruit circles and clusters of one ``uint8 (H, W, 3)`` RGB image (input pixel coordinates)."""
         t0 = time.perf_counter()
-        image_cfg = self.cfg
-        if self.cfg.image.estimate_fruit_diameter:
-            estimate = self.estimate_fruit_diameter(image)
-            if estimate is not None:
-                image_cfg = self.cfg.with_fruit_diameter(estimate)
-        work, scale = self.working_image(image, image_cfg)
+        image_cfg = self.image_config(image)
+        work, (sx, sy) = self.working_image(image, image_cfg)
         maps, probs, fused = self._maps(work)
         t1 = time.perf_counter()
         cfg = self.work_cfg
@@ -255,18 +328,17 @@ class Recognizer:
             per = {k: [dataclasses.replace(c, extent=None) for c in v] for k, v in per.items()}
         t2 = time.perf_counter()
         h, w = image.shape[:2]
-        fruit_in = [_to_input(c, scale) for c in fruit]
-        clusters = [
-            dataclasses.replace(cl, box=_box_to_input(cl.box, scale, w, h)) for cl in clusters_work
-        ]
+        fruit_in = [_to_input(c, sx, sy) for c in fruit]
+        clusters = [dataclasses.replace(cl, box=_box_to_input(cl.box, sx, sy, w, h)) for cl in clusters_work]
         result = Recognition(
             fruit=fruit_in,
             clusters=clusters,
-            per_classifier={k: [_to_input(c, scale) for c in v] for k, v in per.items()},
-            scale=scale,
+            per_classifier={k: [_to_input(c, sx, sy) for c in v] for k, v in per.items()},
+            scale=sx,
             image_size=(w, h),
             fusion=self.fusion,
             fruit_diameter_px=image_cfg.image.fruit_diameter_px,
+            fruit_aspect=image_cfg.image.fruit_aspect,
             timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (t2 - t1) * 1e3},
         )
         if keep_maps:
@@ -274,6 +346,7 @@ class Recognizer:
         return result
 
 
-def _box_to_input(box: tuple[float, float, float, float], scale: float, width: int, height: int) -> tuple[float, float, float, float]:
-    x1, y1, x2, y2 = (_px_to_input(v, scale) for v in box)
+def _box_to_input(box: tuple[float, float, float, float], sx: float, sy: float, width: int, height: int) -> tuple[float, float, float, float]:
+    """A working-px box in input px, clipped to the image."""
+    x1, y1, x2, y2 = _box_px_to_input(box, sx, sy)
     return (max(0.0, x1), max(0.0, y1), min(width - 1.0, x2), min(height - 1.0, y2))

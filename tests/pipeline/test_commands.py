@@ -96,6 +96,7 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "image_nms=1"], "SECTION.KEY=VALUE"),
         (["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "recognition.image_nms=lots"], "image_nms"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-diameter", "big"], "'auto'"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-aspect", "9"], "fruit aspect"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(argv, message, trained, synthetic_sets, tmp_path, capsys, monkeypatch) -> None:
@@ -182,3 +183,33 @@ def test_fruit_diameter_estimate_is_near_the_true_size(trained, synthetic_sets) 
     assert errors and np.median(errors) < 0.2, errors
     fixed = Recognizer(bundle, fruit_diameter_px=33.0).recognise(read_image(_scene(synthetic_sets) / "left.png"))
     assert fixed.fruit_diameter_px == 33.0
+
+
+def test_stretched_image_labels_map_back_as_rectangles(trained, synthetic_sets) -> None:
+    """A scene stretched 1.6x vertically (as web sets squash photos): at ``fruit_aspect`` 1.6 its
+    working image is the unstretched scene's, and its labels are 1.6:1 rectangles around the
+    circles."""
+    import cv2
+
+    from litchi_torch.runtime.recognizer import Recognizer
+
+    _, bundle = trained
+    image = read_image(_scene(synthetic_sets, 1) / "left.png")
+    h, w = image.shape[:2]
+    tall = cv2.resize(image, (w, round(h * 1.6)), interpolation=cv2.INTER_LINEAR)
+    plain, stretched = Recognizer(bundle), Recognizer(bundle, fruit_aspect=1.6)
+    work, (sx, sy) = plain.working_image(image)
+    work_tall, (tx, ty) = stretched.working_image(tall)
+    assert work_tall.shape == work.shape and (tx, ty) == pytest.approx((sx, sx / 1.6))
+    assert np.mean(np.abs(work_tall.astype(float) - work)) < 3.0  # grey levels, resampling only
+    got = stretched.recognise(tall)
+    assert got.fruit and got.fruit_aspect == 1.6
+    boxes = np.array([c.box for c in got.fruit])
+    np.testing.assert_allclose(boxes[:, 2] - boxes[:, 0], [2 * c.r for c in got.fruit], rtol=1e-6)  # r: half-width
+    np.testing.assert_allclose((boxes[:, 3] - boxes[:, 1]) / (boxes[:, 2] - boxes[:, 0]), 1.6, rtol=1e-3)
+    np.testing.assert_allclose((boxes[:, :2] + boxes[:, 2:]) / 2, [(c.x, c.y) for c in got.fruit], atol=0.5)
+    # ``auto`` recognises at its estimate (its accuracy is tested in tests/recognition/test_aspect.py:
+    # this small bundle's maps are too rough for it).
+    auto = Recognizer(bundle, fruit_aspect="auto")
+    assert auto.cfg.image.estimate_fruit_aspect
+    assert auto.recognise(tall).fruit_aspect == pytest.approx(auto.estimate_fruit_aspect(tall) or 1.0)
