@@ -8,7 +8,7 @@ image:
   working_height: 480         # sec. 2.2
   fruit_diameter_px: 40.0     # sec. 2.3: average single-fruit diameter ~40 px at 640x480
   estimate_fruit_diameter: false  # ours: photographs at unknown distances; --fruit-diameter auto turns it on
-  estimate_radius_range: [0.3, 3.0]  # ours: fruit 0.3-3x the expected size
+  estimate_radius_range: [0.3, 5.0]  # ours: fruit 0.3-5x the expected size (3x missed the close-ups of yisama train: README)
   estimate_min_fruit: 3       # ours
   estimate_steps: 1           # ours: more steps helped on yisama train but not on test (README)
   fruit_aspect: 1.0           # ours: fruit height / width in the input image (1 = round; web photos resized to a square are not)
@@ -78,6 +78,9 @@ recognition:
   image_min_fill: 0.6         # ours: a circle is fruit when 60% of its disk is in the classifier's mask
   image_nms: 0.7              # ours: one fruit per 0.7 radii
   image_mask_weight: 0.0      # ours: 1 = search the edges times the blurred fruit region (better on synthetic scenes, worse on photographs: README)
+  image_fine_radius_max_px: 15.0  # ours: a second search at 2x resolution finds the small fruit (radii 9-15 px) the first misses (README)
+  image_fine_circularity: 0.6 # ours: it asks for rounder circles than the first, as small circles come easily from skin and leaves
+  image_fine_blur_sigma_px: 1.0 # ours: less blur, small fruit have thin outlines
 
 stereo:
   baseline_mm: 200.0          # sec. 2.1: 200 mm between the lens centres

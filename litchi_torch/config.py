@@ -67,7 +67,7 @@ class ImageConfig:
     working_height: int = _f(480, 32, 8192, "height the pipeline resizes each image to (px)")
     fruit_diameter_px: float = _f(40.0, 4, 1000, "expected fruit diameter at the working size (px)")
     estimate_fruit_diameter: bool = _f(False, doc="estimate each image's fruit diameter from its own circles (ours)")
-    estimate_radius_range: list[float] = _f([0.3, 3.0], 0.05, 20, "radii searched for the estimate, times the expected radius")
+    estimate_radius_range: list[float] = _f([0.3, 5.0], 0.05, 20, "radii searched for the estimate, times the expected radius")
     estimate_min_fruit: int = _f(3, 1, 1000, "fewest fruit an estimate needs; with fewer the configured diameter holds")
     estimate_steps: int = _f(1, 1, 20, "estimation steps, each starting from the previous answer")
     fruit_aspect: float = _f(1.0, 0.25, 4, "fruit height / width in the input image; 1 = round, 1.5 = stretched 1.5x vertically")
@@ -159,6 +159,9 @@ class RecognitionConfig:
     image_min_fill: float = _f(0.6, 0, 1, "image method: share of a circle's disk inside the classifier's mask")
     image_nms: float = _f(0.7, 0, 2, "image method: centres closer than this times the larger radius are one fruit")
     image_mask_weight: float = _f(0.0, 0, 1, "image method: weight of the blurred fruit region in the searched channel (0 = edges only)")
+    image_fine_radius_max_px: float = _f(15.0, 0, 500, "image method: second search at 2x resolution for radii image_radius_min_px..this (px); 0 = none")
+    image_fine_circularity: float = _f(0.6, 0.01, 1, "image method: HOUGH_GRADIENT_ALT param2 of the second search")
+    image_fine_blur_sigma_px: float = _f(1.0, 0, 50, "image method: blur of the edge channel for the second search (px)")
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,12 @@ and the seams between touching fruit are shaded. This detector takes the circles
    over ``recognition.image_radius_min_px .. image_radius_max_px`` (at a 40 px fruit). The ALT
    variant scores a circle by how complete and consistent its edge is (``param2`` in (0, 1]),
    not by raw votes, so small and large fruit compete fairly;
+   A second search (``recognition.image_fine_radius_max_px`` > 0) looks for the small fruit,
+   radii ``image_radius_min_px .. image_fine_radius_max_px``, on the channel upsampled 2x and less
+   blurred: at the working scale the outline of a fruit half the expected size is too short for
+   the ALT variant's edge following (on yisama train, 685 missed fruit had no candidate; their
+   median radius was 13 px against 20). It runs on crops around the region's parts only, and its
+   circles come after the first search's, so the first search's win where both find one;
 3. :func:`select_in_mask`: per classifier, a candidate is a fruit when ``image_min_fill`` of its
    disk lies in that classifier's mask, and not already explained: a candidate whose centre lies
    within ``image_nms`` times the larger radius of an accepted one is dropped (HoughCircles
@@ -40,6 +46,8 @@ __all__ = ["edge_channel", "image_circle_candidates", "select_in_mask"]
 
 #: Accumulator resolution of HOUGH_GRADIENT_ALT (OpenCV recommends 1.5).
 _DP = 1.5
+#: Upsampling of the second search, for small fruit.
+_FINE_UPSAMPLE = 2.0
 
 
 def edge_channel(rgb: np.ndarray, blur_sigma_px: float) -> np.ndarray:
@@ -60,7 +68,8 @@ def edge_channel(rgb: np.ndarray, blur_sigma_px: float) -> np.ndarray:
 
 
 def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None) -> np.ndarray:
-    """Circles of the image's edges, best first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px).
+    """Circles of the image's edges, best first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px); the
+    second search's (small fruit) after the first's.
 
     Args:
         rgb: ``uint8 (H, W, 3)`` RGB at the working scale (a fruit ~``cfg.image.fruit_diameter_px``).
@@ -75,10 +84,20 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
     r_min, r_max = cfg.px(rc.image_radius_min_px), cfg.px(rc.image_radius_max_px)
     if not 1 <= r_min <= r_max:
         raise InputError(f"image circle radius range [{r_min}, {r_max}] px is empty; need 1 <= min <= max")
+    if region is not None and (not isinstance(region, np.ndarray) or region.shape != rgb.shape[:2]):
+        raise InputError(f"region must be a numpy array of shape {rgb.shape[:2]}, got {getattr(region, 'shape', None)}")
+    found = _coarse_candidates(rgb, cfg, region, r_min, r_max)
+    fine_max = cfg.px(rc.image_fine_radius_max_px)
+    if fine_max >= r_min:
+        found = np.concatenate([found, _fine_candidates(rgb, cfg, region, r_min, fine_max)])
+    return found
+
+
+def _coarse_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
+    """The first search, at the working scale (see :func:`image_circle_candidates`)."""
+    rc = cfg.recognition
     channel = edge_channel(rgb, cfg.px(rc.image_blur_sigma_px))
     if region is not None:
-        if not isinstance(region, np.ndarray) or region.shape != channel.shape:
-            raise InputError(f"region must be a numpy array of shape {channel.shape}, got {getattr(region, 'shape', None)}")
         if rc.image_mask_weight > 0:
             channel = _weight_by_region(channel, region, rc.image_mask_weight, cfg.px(rc.image_blur_sigma_px))
         # Pixels farther than the largest radius from the region (a distance transform, ~1 ms, where
@@ -93,6 +112,37 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
     if found is None:
         return np.zeros((0, 3))
     return found[0, :, :3].astype(np.float64)
+
+
+def _fine_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
+    """The second search, for small fruit: ``(N, 3)`` circles in working px, searched at 2x on
+    crops around each part of ``region`` (grown by ``2 r_max``; the whole image without one)."""
+    rc = cfg.recognition
+    channel = edge_channel(rgb, cfg.px(rc.image_fine_blur_sigma_px))
+    h, w = channel.shape
+    if region is None:
+        crops = [(0, 0, w, h)]
+    else:
+        n, _, stats, _ = cv2.connectedComponentsWithStats(region.astype(np.uint8), connectivity=8)
+        grow = int(math.ceil(2 * r_max))
+        crops = [
+            (max(0, x - grow), max(0, y - grow), min(w, x + bw + grow), min(h, y + bh + grow))
+            for x, y, bw, bh, _ in stats[1:n]
+        ]  # fmt: skip
+    out = []
+    for x0, y0, x1, y1 in crops:
+        up = cv2.resize(channel[y0:y1, x0:x1], None, fx=_FINE_UPSAMPLE, fy=_FINE_UPSAMPLE, interpolation=cv2.INTER_LINEAR)
+        found = cv2.HoughCircles(
+            up, cv2.HOUGH_GRADIENT_ALT, _DP, _FINE_UPSAMPLE * r_min, param1=rc.image_canny_high, param2=rc.image_fine_circularity,
+            minRadius=int(math.floor(_FINE_UPSAMPLE * r_min)), maxRadius=int(math.ceil(_FINE_UPSAMPLE * r_max)),
+        )  # fmt: skip
+        if found is not None:
+            c = found[0, :, :3].astype(np.float64)
+            # Upsampled pixel centres: x_work + 0.5 = (x_up + 0.5) / 2.
+            c[:, :2] = (c[:, :2] + 0.5) / _FINE_UPSAMPLE - 0.5 + (x0, y0)
+            c[:, 2] /= _FINE_UPSAMPLE
+            out.append(c)
+    return np.concatenate(out) if out else np.zeros((0, 3))
 
 
 def _weight_by_region(channel: np.ndarray, region: np.ndarray, weight: float, sigma_px: float) -> np.ndarray:

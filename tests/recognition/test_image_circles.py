@@ -134,3 +134,27 @@ def test_region_weight_against_numpy() -> None:
     soft = cv2.GaussianBlur(region.astype(np.float32), (0, 0), 1.5)
     np.testing.assert_array_equal(out, np.rint(200 * (0.25 + 0.75 * soft)).astype(np.uint8))
     assert out[30, 30] == 200 and out[0, 0] == 50
+
+
+def test_fine_search_finds_small_fruit() -> None:
+    """Fruit half the expected size (radius ~10 px at a 40 px fruit scale): the 2x second search
+    finds them within a pixel, from crops around the region's parts, and appends them after the
+    first search's circles."""
+    fruit = [(80, 80, 10), (101, 80, 10), (200, 150, 11), (260, 60, 20)]
+    img = _drawn(fruit)
+    region = np.zeros(img.shape[:2], bool)
+    for x, y, r in fruit:
+        cv2.circle(region.view(np.uint8), (x, y), r + 3, 1, -1)
+    coarse_cfg = dataclasses.replace(CFG, recognition=dataclasses.replace(CFG.recognition, image_fine_radius_max_px=0.0))
+    coarse = image_circle_candidates(img, coarse_cfg, region)
+    both = image_circle_candidates(img, CFG, region)
+    assert not any(np.hypot(c[0] - 80, c[1] - 80) < 3 for c in coarse)  # the first search misses the touching pair
+    np.testing.assert_array_equal(both[: len(coarse)], coarse)  # the first search's come first, unchanged
+    fine = both[len(coarse) :]
+    assert len(fine) and fine[:, 2].max() <= CFG.recognition.image_fine_radius_max_px + 0.5
+    for x, y, r in fruit[:3]:
+        bx, by, br = min(fine, key=lambda c: np.hypot(c[0] - x, c[1] - y))
+        assert np.hypot(bx - x, by - y) < 1.0 and abs(br - r) < 1.5
+    assert len(image_circle_candidates(img, CFG, np.zeros_like(region))) == len(
+        image_circle_candidates(img, coarse_cfg, np.zeros_like(region))
+    )  # no region, no crops
