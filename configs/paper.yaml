@@ -68,7 +68,7 @@ recognition:
   min_fill: 0.9               # ours: distance method, share of the disk inside the mask
   hough_candidates: true      # ours: distance method also verifies HoughCircles circles (tight triples)
   label_source: circle        # sec. 2.4.3: label = the circle's bounding box; mask: box of its own mask pixels
-  cluster_label_source: mask  # sec. 2.4.4: union of member labels; ours: of their mask boxes (finds hidden members' pixels)
+  cluster_label_source: union # sec. 2.4.4: union of member labels (circle); ours: of their mask boxes and circles (README)
   label_reach: 1.5            # ours: mask labels count pixels within 1.5 radii of the centre
   image_radius_min_px: 9.0    # ours: image method radii at 40 px fruit (fruit 0.45-1.5x the expected size)
   image_radius_max_px: 30.0   # ours

@@ -147,8 +147,8 @@ class RecognitionConfig:
     label_source: Literal["circle", "mask"] = _f(
         "circle", doc="fruit label: the circle's square (paper) or the box of the mask pixels it owns (ours)"
     )
-    cluster_label_source: Literal["circle", "mask"] = _f(
-        "mask", doc="cluster box: union of the members' circle squares (paper) or of their mask boxes (ours)"
+    cluster_label_source: Literal["circle", "mask", "union"] = _f(
+        "union", doc="cluster box: union of the members' circle squares (paper), of their mask boxes, or of both (ours)"
     )
     label_reach: float = _f(1.5, 1, 4, "mask labels: owned pixels lie within this many radii of the centre")
     image_radius_min_px: float = _f(9.0, 1, 500, "image method: smallest circle radius searched (px)")

@@ -117,21 +117,24 @@ class StereoLocator:
         return out[0], out[1]
 
     def match(
-        self, left: np.ndarray, right: np.ndarray, boxes: list[Any], fruit: list[list[tuple[float, float, float]]]
+        self, left: np.ndarray, right: np.ndarray, boxes: list[Any], fruit: list[list[tuple[float, float, float]]],
+        labels: list[Any] | None = None,
     ) -> list[Any]:
         """Match and triangulate cluster boxes of the rectified working-size views (section 2.5).
 
         Args:
             left, right: rectified uint8 RGB views at the working size (:meth:`rectify`).
-            boxes: the clusters' boxes (x1, y1, x2, y2) in ``left`` (px).
+            boxes: the clusters' boxes (x1, y1, x2, y2) in ``left`` (px) that are matched.
             fruit: each cluster's fruit circles (x, y, r) in ``left`` (px), for the size prior
                 (``stereo.size_prior``) and the fruit-by-fruit second chance (``stereo.fruit_fallback``).
+            labels: the boxes each match is reported and triangulated for (default ``boxes``;
+                :func:`~litchi_torch.stereo.matching.relabel`).
 
         Returns:
             One triangulated :class:`~litchi_torch.stereo.matching.MatchResult` per box.
         """
         from .stereo.matching import (
-            disparity_range_from_depth, disparity_range_from_size, match_by_fruit, match_clusters, matching_channel,
+            disparity_range_from_depth, disparity_range_from_size, match_by_fruit, match_clusters, matching_channel, relabel,
         )  # fmt: skip
         from .stereo.triangulate import triangulate_matches
 
@@ -151,6 +154,8 @@ class StereoLocator:
                 else match_by_fruit(ml, mr, m, f, self.cfg, d_range, [prior([c[2]]) for c in f] if sc.size_prior else None)
                 for m, f in zip(matches, fruit)
             ]  # fmt: skip
+        if labels is not None:
+            matches = [relabel(m, b) for m, b in zip(matches, labels)]
         return triangulate_matches(matches, work.Q)
 
     def locate(self, left: np.ndarray, right: np.ndarray, keep_images: bool = False) -> StereoLocation:
@@ -161,7 +166,8 @@ class StereoLocator:
         rec = self.recognizer.recognise(rl)
         t2 = time.perf_counter()
         fruit = [[(rec.fruit[k].x, rec.fruit[k].y, rec.fruit[k].r) for k in cl.members] for cl in rec.clusters]
-        matches = self.match(rl, rr, [cl.box for cl in rec.clusters], fruit)
+        # Match what is seen of each cluster, report its label (see stereo.matching.relabel).
+        matches = self.match(rl, rr, [cl.seen for cl in rec.clusters], fruit, [cl.box for cl in rec.clusters])
         t3 = time.perf_counter()
         timing = {"rectify": (t1 - t0) * 1e3, **rec.timing_ms, "match": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         return StereoLocation(rec, matches, self.scale, self.working_calibration, timing, (rl, rr) if keep_images else None)

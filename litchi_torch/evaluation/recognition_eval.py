@@ -15,6 +15,7 @@ What is counted depends on what a dataset annotates:
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -70,7 +71,7 @@ def _drop_on_hidden(rec: Recognition, hidden: np.ndarray, visible: np.ndarray) -
     for cl in rec.clusters:
         members = tuple(remap[m] for m in cl.members if m in remap)
         if members:
-            clusters.append(type(cl)(cl.category, members, cl.box))
+            clusters.append(dataclasses.replace(cl, members=members))
     return [rec.fruit[i] for i in keep_idx], clusters
 
 

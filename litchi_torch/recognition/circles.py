@@ -481,7 +481,7 @@ def find_circles(
         raise InputError(f"circle method must be 'distance', 'hough' or 'image', got {method!r}")
     names = frozenset([source]) if source else frozenset()
     circles = merge_circles([Circle(float(x), float(y), float(r - growth), float(s), names) for x, y, r, s in found], merge)
-    if "mask" not in (rc.label_source, rc.cluster_label_source) or not circles:
+    if (rc.label_source, rc.cluster_label_source) == ("circle", "circle") or not circles:
         return circles
     extents = mask_extents(circles_to_array(circles), mask, rc.label_reach, growth)
     return [dataclasses.replace(c, extent=tuple(float(v) for v in e)) for c, e in zip(circles, extents)]

@@ -5,10 +5,17 @@ linked; each connected group of linked fruit is one cluster: one fruit is catego
 two are ``B`` (two clustered), three or more are ``C`` (multiple clustered). A cluster's label is the
 union box of its members' labels, and its centre is the intersection of that box's diagonals (the
 point the stereo stage matches and triangulates, section 2.5).
+
+Which labels (``recognition.cluster_label_source``): the paper's are the members' circle squares
+(``circle``); ``mask`` takes the boxes of the mask pixels each member owns, which find a member's
+pixels beyond its circle; ``union`` (ours, the default) takes both, as the circle also covers the
+part of a fruit that a leaf hides. The box of what is seen (the mask boxes) is kept beside it as
+``seen_box``: the stereo stage matches that, since the hidden part looks different in the other view.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,11 +36,19 @@ class Cluster:
         category: ``"A"`` (1 fruit), ``"B"`` (2) or ``"C"`` (3 or more).
         members: indices of its fruit in the circle list it was built from, ascending.
         box: union of the members' labels ``(x1, y1, x2, y2)`` (px).
+        seen_box: union of the members' mask boxes (their circle squares where they have none),
+            or ``None`` when it is ``box``.
     """
 
     category: str
     members: tuple[int, ...]
     box: tuple[float, float, float, float]
+    seen_box: tuple[float, float, float, float] | None = None
+
+    @property
+    def seen(self) -> tuple[float, float, float, float]:
+        """The box of what is seen of the cluster (``seen_box``, else ``box``)."""
+        return self.box if self.seen_box is None else self.seen_box
 
     @property
     def centre(self) -> tuple[float, float]:
@@ -85,25 +100,38 @@ def link_components(points: np.ndarray, distance: float) -> np.ndarray:
     return labels.astype(np.int64)
 
 
-def cluster_fruit(circles: Sequence[Circle], image_size: tuple[int, int], distance: float) -> list[Cluster]:
+def cluster_fruit(
+    circles: Sequence[Circle], image_size: tuple[int, int], distance: float, labels: str = "mask"
+) -> list[Cluster]:
     """Group fruit circles into clusters A / B / C (section 2.4.4).
 
     Args:
         circles: the (fused) fruit circles.
         image_size: ``(H, W)`` (labels are clipped to it).
         distance: link distance (px), ``cfg.px(cfg.recognition.cluster_distance_px)``.
+        labels: the members' labels the box is the union of (``recognition.cluster_label_source``):
+            ``mask`` (each circle's ``box``: its mask extent where set, else its square),
+            ``circle`` (the squares) or ``union`` (both).
 
     Returns:
         clusters ordered by their first member.
     """
+    if labels not in ("mask", "circle", "union"):
+        raise InputError(f"cluster labels must be 'mask', 'circle' or 'union', got {labels!r}")
     if not circles:
         return []
-    boxes = fruit_labels(circles, image_size)
-    labels = link_components(np.array([(c.x, c.y) for c in circles]), distance)
+    seen = fruit_labels(circles, image_size)
+    squares = fruit_labels([dataclasses.replace(c, extent=None) for c in circles], image_size)
+    groups = link_components(np.array([(c.x, c.y) for c in circles]), distance)
     out = []
-    for k in range(int(labels.max()) + 1):
-        idx = np.nonzero(labels == k)[0]
-        b = boxes[idx]
-        box = (float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 2].max()), float(b[:, 3].max()))
-        out.append(Cluster(category_of(len(idx)), tuple(int(i) for i in idx), box))
+    for k in range(int(groups.max()) + 1):
+        idx = np.nonzero(groups == k)[0]
+        seen_box = _union(seen[idx])
+        box = {"mask": seen_box, "circle": _union(squares[idx]), "union": _union(np.concatenate([seen[idx], squares[idx]]))}[labels]
+        out.append(Cluster(category_of(len(idx)), tuple(int(i) for i in idx), box, None if seen_box == box else seen_box))
     return out
+
+
+def _union(boxes: np.ndarray) -> tuple[float, float, float, float]:
+    """The box around ``(N, 4)`` boxes."""
+    return (float(boxes[:, 0].min()), float(boxes[:, 1].min()), float(boxes[:, 2].max()), float(boxes[:, 3].max()))

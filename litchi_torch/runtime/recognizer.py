@@ -321,7 +321,7 @@ class Recognizer:
                 per[name] = find_circles(prob, cfg, source=name, candidates=cands)
             merge = cfg.px(cfg.recognition.merge_distance_px)
             fruit = fuse_or(per, merge) if self.fusion == "or" else fuse_vote(per, merge, cfg.classifiers.vote_min)
-        clusters_work = cluster_fruit(fruit, work_hw, cfg.px(cfg.recognition.cluster_distance_px))
+        clusters_work = cluster_fruit(fruit, work_hw, cfg.px(cfg.recognition.cluster_distance_px), cfg.recognition.cluster_label_source)
         if cfg.recognition.label_source == "circle":
             # The mask boxes were for the cluster boxes only; the fruit labels are the circles' squares.
             fruit = [dataclasses.replace(c, extent=None) for c in fruit]
@@ -329,7 +329,13 @@ class Recognizer:
         t2 = time.perf_counter()
         h, w = image.shape[:2]
         fruit_in = [_to_input(c, sx, sy) for c in fruit]
-        clusters = [dataclasses.replace(cl, box=_box_to_input(cl.box, sx, sy, w, h)) for cl in clusters_work]
+        clusters = [
+            dataclasses.replace(
+                cl, box=_box_to_input(cl.box, sx, sy, w, h),
+                seen_box=None if cl.seen_box is None else _box_to_input(cl.seen_box, sx, sy, w, h),
+            )
+            for cl in clusters_work
+        ]  # fmt: skip
         result = Recognition(
             fruit=fruit_in,
             clusters=clusters,

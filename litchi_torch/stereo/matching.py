@@ -54,6 +54,7 @@ __all__ = [
     "MatchResult",
     "match_clusters",
     "match_by_fruit",
+    "relabel",
     "disparity_range_from_depth",
     "disparity_range_from_size",
     "box_centre",
@@ -480,10 +481,9 @@ def match_by_fruit(
     if 2 * len(found) < len(circles):
         return failed
     d = float(np.median([m.disparity for m in found]))
-    x1, y1, x2, y2 = failed.left_box
     dy = int(np.median([m.row_offset for m in found]))
     return dataclasses.replace(
-        failed, status="matched", right_box=(x1 - d, y1 + dy, x2 - d, y2 + dy), disparity=d,
+        failed, status="matched", right_box=_shifted(failed.left_box, d, dy), disparity=d,
         ncc=float(np.mean([m.ncc for m in found])), row_offset=dy,
         reason=f"matched by {len(found)} of its {len(circles)} fruit (the whole box: {failed.reason})",
     )  # fmt: skip
@@ -495,11 +495,28 @@ def _matched(cand: _Candidate, base: dict[str, Any], reason: str, subpixel: bool
     k = refine_peak(cand.band.scores[row], cand.k) if subpixel else float(cand.k)
     d = cand.band.d_lo + k
     dy = cand.band.row_lo + row
-    x1, y1, x2, y2 = base["left_box"]
     return MatchResult(
-        **base, status="matched", reason=reason, right_box=(x1 - d, y1 + dy, x2 - d, y2 + dy),
+        **base, status="matched", reason=reason, right_box=_shifted(base["left_box"], d, dy),
         disparity=float(d), ncc=cand.score, row_offset=dy,
     )  # fmt: skip
+
+
+def _shifted(box: Box, disparity: float, row_offset: int) -> Box:
+    """A left box moved into the right view by a disparity and a row offset (px)."""
+    x1, y1, x2, y2 = box
+    return (x1 - disparity, y1 + row_offset, x2 - disparity, y2 + row_offset)
+
+
+def relabel(match: MatchResult, box: Box) -> MatchResult:
+    """The match of a cluster found with one of its boxes, reported for another (ours).
+
+    The stereo stage matches what is seen of a cluster (its mask boxes: the part a leaf hides in
+    the left view looks different in the right one) but reports its label, which also covers the
+    hidden part: same disparity and row offset, the label moved into the right view, and the
+    label's centre as the point to triangulate (section 2.5).
+    """
+    right = None if not match.matched or match.disparity is None else _shifted(box, match.disparity, match.row_offset)
+    return dataclasses.replace(match, left_box=tuple(float(v) for v in box), right_box=right, centre_left=box_centre(box))
 
 
 def load_middlebury(folder: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -205,7 +205,7 @@ def test_merge_averages_extents_and_find_circles_sets_them():
     prob = np.zeros((120, 160), np.float32)
     cv2.ellipse(prob, (80, 60), (18, 22), 0, 0, 360, 1.0, -1)
     found = C.find_circles(prob, cfg, method="distance")
-    assert cfg.recognition.cluster_label_source == "mask"
+    assert cfg.recognition.cluster_label_source == "union"  # needs the mask boxes too
     assert len(found) == 1 and found[0].extent == (62.0, 38.0, 98.0, 82.0)  # the ellipse, not the circle
     rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle")
     assert C.find_circles(prob, dataclasses.replace(cfg, recognition=rc), method="distance")[0].extent is None

@@ -70,3 +70,17 @@ def test_cluster_box_is_union_of_mask_extents():
     b = Circle(70.0, 52.0, 10.0)  # no extent: its square (60, 42, 80, 62)
     (cl,) = cluster_fruit([a, b], (100, 100), 40.0)
     assert cl.category == "B" and cl.box == (38.0, 35.0, 80.0, 62.0)
+
+
+def test_cluster_labels_circle_mask_union_and_seen_box():
+    # a: a leaf hides its left part (mask box from x 46); b: its mask reaches past its circle (to y 64).
+    a = Circle(50.0, 50.0, 10.0, extent=(46.0, 41.0, 59.0, 59.0))
+    b = Circle(70.0, 52.0, 10.0, extent=(61.0, 43.0, 79.0, 64.0))
+    seen = (46.0, 41.0, 79.0, 64.0)
+    want = {"mask": seen, "circle": (40.0, 40.0, 80.0, 62.0), "union": (40.0, 40.0, 80.0, 64.0)}
+    for labels, box in want.items():
+        (cl,) = cluster_fruit([a, b], (100, 100), 40.0, labels)
+        assert cl.box == box and cl.seen == seen, labels
+        assert (cl.seen_box is None) == (box == seen)
+    with pytest.raises(InputError, match="union"):
+        cluster_fruit([a], (100, 100), 40.0, "both")

@@ -17,6 +17,7 @@ from litchi_torch.stereo.matching import (
     load_middlebury,
     match_clusters,
     middlebury_template_check,
+    relabel,
 )
 
 CFG = StereoConfig()  # threshold 0.6, row tolerance 2, sub-pixel on
@@ -292,3 +293,17 @@ def test_the_match_is_the_best_peak_that_agrees_in_mean() -> None:
     right[30:60, 150:180] = bg[30:60, 150:180]
     (m,) = match_clusters(left, right, [(250, 30, 279, 59)], CFG, (10, 150))
     assert m.status == "rejected" and "as at every other peak" in m.reason
+
+
+def test_relabel_moves_the_match_to_the_label() -> None:
+    """A cluster matched with its seen box, reported for its label: same disparity and rows, the
+    label shifted into the right view, the label's centre to triangulate."""
+    from litchi_torch.stereo.matching import MatchResult
+
+    m = MatchResult((100.0, 50.0, 140.0, 90.0), "matched", "ok", (60.5, 52.0, 100.5, 92.0), 39.5, 0.9, 2, (120.0, 70.0))
+    r = relabel(m, (95.0, 45.0, 140.0, 95.0))
+    assert r.right_box == (55.5, 47.0, 100.5, 97.0) and r.centre_left == (117.5, 70.0)
+    assert (r.disparity, r.row_offset, r.ncc, r.status) == (39.5, 2, 0.9, "matched")
+    failed = MatchResult((100.0, 50.0, 140.0, 90.0), "rejected", "low", ncc=0.3)
+    r = relabel(failed, (95.0, 45.0, 140.0, 95.0))
+    assert r.right_box is None and r.left_box == (95.0, 45.0, 140.0, 95.0) and r.status == "rejected"
