@@ -47,6 +47,16 @@ def working_scale(width: int, height: int, cfg: Config) -> tuple[float, float]:
     return sx, sx / ic.fruit_aspect
 
 
+def _aspect_limits(width: int, height: int, cfg: Config) -> tuple[float, float]:
+    """The fruit aspects, within [1/4, 4], at which the working image stays at least one window
+    high and wide (a tall aspect shrinks the height, a flat one the width)."""
+    ic, window = cfg.image, cfg.features.window
+    # From working_scale: height h * window / d * min(W_w / (w a), H_w / h) >= window and
+    # width w * window / d * min(W_w / w, H_w a / h) >= window.
+    d = ic.fruit_diameter_px
+    return max(0.25, d * height / (width * ic.working_height)), min(4.0, height * ic.working_width / (d * width))
+
+
 def _fit(width: int, height: int, cfg: Config) -> float:
     """The factor that fits the image, unstretched by ``image.fruit_aspect``, into the working size."""
     ic = cfg.image
@@ -182,7 +192,7 @@ class Recognizer:
         if min(size) < window:
             raise InputError(
                 f"image of {w}x{h} px becomes {size[0]}x{size[1]} px at the working scale, smaller than the "
-                f"{window}x{window} px window: pass a smaller --fruit-diameter or a larger image"
+                f"{window}x{window} px window: pass a smaller --fruit-diameter, a fruit aspect nearer 1 or a larger image"
             )
         interp = cv2.INTER_AREA if sx * sy < 1 else cv2.INTER_LINEAR
         work = cv2.resize(image, size, interpolation=interp) if size != (w, h) else image
@@ -282,7 +292,8 @@ class Recognizer:
         residual = estimate_fruit_aspect(work, region, self.work_cfg.px(self.work_cfg.recognition.image_blur_sigma_px))
         if residual is None:
             return None
-        aspect = min(max(cfg.image.fruit_aspect * residual, 0.25), 4.0)
+        lo, hi = _aspect_limits(image.shape[1], image.shape[0], cfg)
+        aspect = min(max(cfg.image.fruit_aspect * residual, lo), hi)
         # Litchi are a little oval themselves, and a circle fits them as well as an ellipse would.
         return 1.0 if abs(math.log(aspect)) <= math.log(cfg.image.aspect_tolerance) else float(aspect)
 

@@ -127,7 +127,7 @@ def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
     out = tmp_path / "r.json"
     main(["detect", str(_scene(synthetic_sets) / "left.png"), "--model", str(bundle), "--out", str(out)])
     image = json.loads(out.read_text())["images"][0]
-    assert image["fruit_diameter_px"] == 40.0
+    assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0
     for f in image["fruit"]:  # the label: the circle's square, clipped to the image
         want = [max(0.0, f["x"] - f["r"]), max(0.0, f["y"] - f["r"]), min(639.0, f["x"] + f["r"]), min(479.0, f["y"] + f["r"])]
         assert f["box"] == pytest.approx(want, abs=0.02)
@@ -213,3 +213,20 @@ def test_stretched_image_labels_map_back_as_rectangles(trained, synthetic_sets) 
     auto = Recognizer(bundle, fruit_aspect="auto")
     assert auto.cfg.image.estimate_fruit_aspect
     assert auto.recognise(tall).fruit_aspect == pytest.approx(auto.estimate_fruit_aspect(tall) or 1.0)
+
+
+def test_aspect_limits_keep_the_working_image_a_window_across(trained) -> None:
+    """An estimated aspect is clipped where the working image would get thinner than the window."""
+    from litchi_torch.errors import InputError
+    from litchi_torch.runtime.recognizer import Recognizer, _aspect_limits
+
+    _, bundle = trained
+    rec = Recognizer(bundle)
+    wide = np.zeros((100, 1000, 3), np.uint8)
+    lo, hi = _aspect_limits(1000, 100, rec.cfg)
+    assert hi == pytest.approx(100 * 640 / (40 * 1000)) and lo == 0.25
+    work, _ = rec.working_image(wide, rec.cfg.with_fruit_aspect(hi))
+    assert work.shape[0] >= 40
+    with pytest.raises(InputError, match="fruit aspect nearer 1"):
+        rec.working_image(wide, rec.cfg.with_fruit_aspect(hi * 1.1))
+    assert _aspect_limits(640, 480, rec.cfg) == (0.25, 4.0)
