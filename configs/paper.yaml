@@ -14,6 +14,7 @@ image:
   fruit_aspect: 1.0           # ours: fruit height / width in the input image (1 = round; web photos resized to a square are not)
   estimate_fruit_aspect: false  # ours: --fruit-aspect auto turns it on
   aspect_tolerance: 1.1       # ours: estimates within 10% of round count as round (litchi are a little oval themselves)
+  aspect_steps: 2             # ours: a second estimate on the image the first unstretched, at the estimated size (README)
 
 features:
   window: 40                  # sec. 2.4.2: 40x40 sub-window / training patch

@@ -73,6 +73,7 @@ class ImageConfig:
     fruit_aspect: float = _f(1.0, 0.25, 4, "fruit height / width in the input image; 1 = round, 1.5 = stretched 1.5x vertically")
     estimate_fruit_aspect: bool = _f(False, doc="estimate each image's fruit aspect from its edges (ours)")
     aspect_tolerance: float = _f(1.1, 1, 4, "an estimated aspect within this factor of round counts as round")
+    aspect_steps: int = _f(2, 1, 10, "aspect estimation steps: the first at the configured size, the next after the size estimate")
 
 
 @dataclass(frozen=True)

@@ -299,17 +299,29 @@ class Recognizer:
 
     def image_config(self, image: np.ndarray) -> Config:
         """The configuration this image is recognised with: this recogniser's, with the fruit aspect
-        and then the fruit diameter estimated where ``image.estimate_*`` ask for it."""
+        and the fruit diameter estimated where ``image.estimate_*`` ask for it.
+
+        The aspect is estimated first, at the configured size, then the size on the image that
+        estimate unstretched, then the aspect again (``image.aspect_steps``) at that size and on
+        that image: the first estimate leans towards round, and the classifiers' region is better
+        at the right size.
+        """
         cfg = self.cfg
-        if cfg.image.estimate_fruit_aspect:
-            aspect = self.estimate_fruit_aspect(image, cfg)
-            if aspect is not None:
-                cfg = cfg.with_fruit_aspect(aspect)
-        if cfg.image.estimate_fruit_diameter:
+        ic = cfg.image
+        steps = ic.aspect_steps if ic.estimate_fruit_aspect else 0
+        if steps:
+            cfg = self._with_estimated_aspect(image, cfg)
+        if ic.estimate_fruit_diameter:
             diameter = self.estimate_fruit_diameter(image, cfg)
             if diameter is not None:
                 cfg = cfg.with_fruit_diameter(diameter)
+        for _ in range(steps - 1):
+            cfg = self._with_estimated_aspect(image, cfg)
         return cfg
+
+    def _with_estimated_aspect(self, image: np.ndarray, cfg: Config) -> Config:
+        aspect = self.estimate_fruit_aspect(image, cfg)
+        return cfg if aspect is None else cfg.with_fruit_aspect(aspect)
 
     def recognise(self, image: np.ndarray, keep_maps: bool = False) -> Recognition:
         """Fruit circles and clusters of one ``uint8 (H, W, 3)`` RGB image (input pixel coordinates)."""

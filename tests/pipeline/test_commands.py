@@ -212,7 +212,9 @@ def test_stretched_image_labels_map_back_as_rectangles(trained, synthetic_sets) 
     # this small bundle's maps are too rough for it).
     auto = Recognizer(bundle, fruit_aspect="auto")
     assert auto.cfg.image.estimate_fruit_aspect
-    assert auto.recognise(tall).fruit_aspect == pytest.approx(auto.estimate_fruit_aspect(tall) or 1.0)
+    assert auto.recognise(tall).fruit_aspect == pytest.approx(auto.image_config(tall).image.fruit_aspect)
+    one_step = Recognizer(bundle, fruit_aspect="auto", overrides={"image": {"aspect_steps": 1}})
+    assert one_step.image_config(tall).image.fruit_aspect == pytest.approx(one_step.estimate_fruit_aspect(tall) or 1.0)
 
 
 def test_aspect_limits_keep_the_working_image_a_window_across(trained) -> None:
