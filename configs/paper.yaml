@@ -55,7 +55,8 @@ recognition:
   hough_radius_max_px: 25.0   # sec. 2.4.3
   hough_sensitivity: 0.97     # sec. 2.4.3: imfindcircles 'Sensitivity' 0.97
   merge_distance_px: 15.0     # sec. 2.4.3: circles closer than 15 px are the same fruit
-  cluster_distance_px: 40.0   # sec. 2.3 / 2.4.4: centres closer than 40 px share a cluster
+  cluster_distance_px: 40.0   # sec. 2.3 / 2.4.4: centres closer than 40 px share a cluster (the categories, the synthetic truth)
+  link_distance_px: 44.0      # ours: recognised centres scatter by a few px, so they link at 1.1x the rule (README)
   missed_fraction: 0.25       # sec. 3.1: recognised part below 25% of the fruit = missed
   iou_threshold: 0.5          # ours: box-level metrics on real datasets
   mask_morphology: close      # sec. 2.4.3 dilates (paper: dilate); ours: close, keeps the fruit radius

@@ -128,7 +128,8 @@ class RecognitionConfig:
     hough_radius_max_px: float = _f(25.0, 1, 500, "largest circle radius searched (px)")
     hough_sensitivity: float = _f(0.97, 0, 1, "imfindcircles sensitivity (paper: 0.97)")
     merge_distance_px: float = _f(15.0, 0, 500, "circles whose centres are closer are one (px)")
-    cluster_distance_px: float = _f(40.0, 0, 1000, "fruit whose centres are closer share a cluster (px)")
+    cluster_distance_px: float = _f(40.0, 0, 1000, "the paper's cluster rule: fruit whose centres are closer share a cluster (px)")
+    link_distance_px: float = _f(44.0, 0, 1000, "recognised fruit whose circle centres are closer are linked into one cluster (px)")
     missed_fraction: float = _f(0.25, 0, 1, "a fruit recognised below this share of its area is missed")
     iou_threshold: float = _f(0.5, 0, 1, "IoU for box-level true positives")
     mask_morphology: Literal["close", "dilate"] = _f(

@@ -31,7 +31,7 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
     parser.add_argument(
         "--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-        help="replace a value of the bundle's configuration (repeatable), e.g. recognition.cluster_distance_px=60",
+        help="replace a value of the bundle's configuration (repeatable), e.g. recognition.link_distance_px=60",
     )  # fmt: skip
 
 
@@ -46,7 +46,7 @@ def config_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
         key, sep, value = item.partition("=")
         section, dot, name = key.strip().partition(".")
         if not (sep and dot and section and name and "." not in name):
-            raise InputError(f"--set needs SECTION.KEY=VALUE (e.g. recognition.cluster_distance_px=60), got {item!r}")
+            raise InputError(f"--set needs SECTION.KEY=VALUE (e.g. recognition.link_distance_px=60), got {item!r}")
         try:
             out.setdefault(section, {})[name] = yaml.safe_load(value)
         except yaml.YAMLError:

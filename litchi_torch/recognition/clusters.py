@@ -1,7 +1,8 @@
 """Clustered-fruit categories (paper sections 2.3 and 2.4.4).
 
 Fruit whose circle centres are closer than the cluster distance (40 px, the mean fruit diameter) are
-linked; each connected group of linked fruit is one cluster: one fruit is category ``A`` (single),
+linked (recognised fruit at ``recognition.link_distance_px``, 44 px: their centres scatter by a
+few px, so two touching fruit 38 px apart can read 42); each connected group of linked fruit is one cluster: one fruit is category ``A`` (single),
 two are ``B`` (two clustered), three or more are ``C`` (multiple clustered). A cluster's label is the
 union box of its members' labels, and its centre is the intersection of that box's diagonals (the
 point the stereo stage matches and triangulates, section 2.5).
@@ -108,7 +109,8 @@ def cluster_fruit(
     Args:
         circles: the (fused) fruit circles.
         image_size: ``(H, W)`` (labels are clipped to it).
-        distance: link distance (px), ``cfg.px(cfg.recognition.cluster_distance_px)``.
+        distance: link distance (px): ``cfg.px(cfg.recognition.cluster_distance_px)``, the paper's
+            rule, for truth; ``cfg.px(cfg.recognition.link_distance_px)`` for recognised fruit.
         labels: the members' labels the box is the union of (``recognition.cluster_label_source``):
             ``mask`` (each circle's ``box``: its mask extent where set, else its square),
             ``circle`` (the squares) or ``union`` (both).

@@ -344,7 +344,7 @@ class Recognizer:
                 per[name] = find_circles(prob, cfg, source=name, candidates=cands)
             merge = cfg.px(cfg.recognition.merge_distance_px)
             fruit = fuse_or(per, merge) if self.fusion == "or" else fuse_vote(per, merge, cfg.classifiers.vote_min)
-        clusters_work = cluster_fruit(fruit, work_hw, cfg.px(cfg.recognition.cluster_distance_px), cfg.recognition.cluster_label_source)
+        clusters_work = cluster_fruit(fruit, work_hw, cfg.px(cfg.recognition.link_distance_px), cfg.recognition.cluster_label_source)
         if cfg.recognition.label_source == "circle":
             # The mask boxes were for the cluster boxes only; the fruit labels are the circles' squares.
             fruit = [dataclasses.replace(c, extent=None) for c in fruit]
