@@ -310,6 +310,8 @@ def remove_small_blobs(mask: np.ndarray, min_area: float) -> np.ndarray:
         return m.astype(bool)
     _, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     keep = stats[:, cv2.CC_STAT_AREA] >= min_area
+    if keep[1:].all():  # nothing to remove: skip the per-pixel look-up (~1 ms at 640x480)
+        return m > 0
     keep[0] = False  # label 0 is the background
     return keep[labels]
 

@@ -14,6 +14,7 @@ instead, so that the fruit are round at the working size; the labels map back as
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -220,7 +221,8 @@ class Recognizer:
 
     def _fruit_region(self, maps: dict[str, np.ndarray]) -> np.ndarray:
         """``bool (h, w)``: where any map says fruit."""
-        return np.max(list(maps.values()), axis=0) > self.cfg.classifiers.probability_threshold
+        # An element-wise maximum, not np.max over a stacked copy of the maps (4x the memory traffic).
+        return functools.reduce(np.maximum, maps.values()) > self.cfg.classifiers.probability_threshold
 
     def _region_at(self, image: np.ndarray, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
         """The working image at ``cfg``'s fruit size and aspect, and where any map says fruit there."""
