@@ -123,13 +123,16 @@ def cluster_fruit(
     if not circles:
         return []
     seen = fruit_labels(circles, image_size)
-    squares = fruit_labels([dataclasses.replace(c, extent=None) for c in circles], image_size)
+    squares = None if labels == "mask" else fruit_labels([dataclasses.replace(c, extent=None) for c in circles], image_size)
     groups = link_components(np.array([(c.x, c.y) for c in circles]), distance)
     out = []
     for k in range(int(groups.max()) + 1):
         idx = np.nonzero(groups == k)[0]
         seen_box = _union(seen[idx])
-        box = {"mask": seen_box, "circle": _union(squares[idx]), "union": _union(np.concatenate([seen[idx], squares[idx]]))}[labels]
+        if squares is None:
+            box = seen_box
+        else:
+            box = _union(squares[idx] if labels == "circle" else np.concatenate([seen[idx], squares[idx]]))
         out.append(Cluster(category_of(len(idx)), tuple(int(i) for i in idx), box, None if seen_box == box else seen_box))
     return out
 

@@ -57,14 +57,21 @@ def edge_channel(rgb: np.ndarray, blur_sigma_px: float) -> np.ndarray:
         rgb: ``uint8 (H, W, 3)`` RGB.
         blur_sigma_px: Gaussian sigma (px); 0 = no blur.
     """
+    return _blurred(_stretched(rgb), blur_sigma_px)
+
+
+def _stretched(rgb: np.ndarray) -> np.ndarray:
+    """:func:`edge_channel` before the blur."""
     if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise InputError("edge_channel takes a uint8 (H, W, 3) RGB image")
     f = rgb[..., 0].astype(np.float32) - 0.5 * rgb[..., 2].astype(np.float32)
     lo, hi = float(f.min()), float(f.max())
-    out = np.zeros(f.shape, np.uint8) if hi <= lo else np.rint((f - lo) * (255.0 / (hi - lo))).astype(np.uint8)
-    if blur_sigma_px > 0:
-        out = cv2.GaussianBlur(out, (0, 0), blur_sigma_px)
-    return out
+    return np.zeros(f.shape, np.uint8) if hi <= lo else np.rint((f - lo) * (255.0 / (hi - lo))).astype(np.uint8)
+
+
+def _blurred(channel: np.ndarray, sigma_px: float) -> np.ndarray:
+    """A new array: ``channel`` Gaussian-blurred (sigma in px; 0 = a copy)."""
+    return cv2.GaussianBlur(channel, (0, 0), sigma_px) if sigma_px > 0 else channel.copy()
 
 
 def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None) -> np.ndarray:
@@ -86,17 +93,19 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
         raise InputError(f"image circle radius range [{r_min}, {r_max}] px is empty; need 1 <= min <= max")
     if region is not None and (not isinstance(region, np.ndarray) or region.shape != rgb.shape[:2]):
         raise InputError(f"region must be a numpy array of shape {rgb.shape[:2]}, got {getattr(region, 'shape', None)}")
-    found = _coarse_candidates(rgb, cfg, region, r_min, r_max)
+    stretched = _stretched(rgb)  # shared by both searches, each blurs its own copy
+    found = _coarse_candidates(stretched, cfg, region, r_min, r_max)
     fine_max = cfg.px(rc.image_fine_radius_max_px)
     if fine_max >= r_min:
-        found = np.concatenate([found, _fine_candidates(rgb, cfg, region, r_min, fine_max)])
+        found = np.concatenate([found, _fine_candidates(stretched, cfg, region, r_min, fine_max)])
     return found
 
 
-def _coarse_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
-    """The first search, at the working scale (see :func:`image_circle_candidates`)."""
+def _coarse_candidates(stretched: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
+    """The first search, at the working scale (see :func:`image_circle_candidates`), on the
+    unblurred edge channel."""
     rc = cfg.recognition
-    channel = edge_channel(rgb, cfg.px(rc.image_blur_sigma_px))
+    channel = _blurred(stretched, cfg.px(rc.image_blur_sigma_px))
     if region is not None:
         if rc.image_mask_weight > 0:
             channel = _weight_by_region(channel, region, rc.image_mask_weight, cfg.px(rc.image_blur_sigma_px))
@@ -114,11 +123,11 @@ def _coarse_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None, 
     return found[0, :, :3].astype(np.float64)
 
 
-def _fine_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
+def _fine_candidates(stretched: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
     """The second search, for small fruit: ``(N, 3)`` circles in working px, searched at 2x on
     crops around each part of ``region`` (grown by ``2 r_max``; the whole image without one)."""
     rc = cfg.recognition
-    channel = edge_channel(rgb, cfg.px(rc.image_fine_blur_sigma_px))
+    channel = _blurred(stretched, cfg.px(rc.image_fine_blur_sigma_px))
     h, w = channel.shape
     if region is None:
         crops = [(0, 0, w, h)]

@@ -51,7 +51,7 @@ def working_scale(width: int, height: int, cfg: Config) -> tuple[float, float]:
 def _aspect_limits(width: int, height: int, cfg: Config) -> tuple[float, float]:
     """The fruit aspects, within [1/4, 4], at which the working image stays at least one window
     high and wide (a tall aspect shrinks the height, a flat one the width)."""
-    ic, window = cfg.image, cfg.features.window
+    ic = cfg.image
     # From working_scale: height h * window / d * min(W_w / (w a), H_w / h) >= window and
     # width w * window / d * min(W_w / w, H_w a / h) >= window.
     d = ic.fruit_diameter_px
