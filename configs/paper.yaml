@@ -83,6 +83,9 @@ recognition:
   image_fine_radius_max_px: 15.0  # ours: a second search at 2x resolution finds the small fruit (radii 9-15 px) the first misses (README)
   image_fine_circularity: 0.6 # ours: it asks for rounder circles than the first, as small circles come easily from skin and leaves
   image_fine_blur_sigma_px: 1.0 # ours: less blur, small fruit have thin outlines
+  image_blob_scales: 8         # ours: bright blobs (LoG maxima) as a third candidate source, for fruit whose outline the seams break (README)
+  image_blob_rim_share: 0.7    # ours: a blob is kept when its rim falls outward on 70% of its length
+  image_blob_rim_drop: 8.0     # ours: ... by more than 8 levels per px of the blurred edge channel
 
 stereo:
   baseline_mm: 200.0          # sec. 2.1: 200 mm between the lens centres

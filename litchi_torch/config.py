@@ -164,6 +164,9 @@ class RecognitionConfig:
     image_fine_radius_max_px: float = _f(15.0, 0, 500, "image method: second search at 2x resolution for radii image_radius_min_px..this (px); 0 = none")
     image_fine_circularity: float = _f(0.6, 0.01, 1, "image method: HOUGH_GRADIENT_ALT param2 of the second search")
     image_fine_blur_sigma_px: float = _f(1.0, 0, 50, "image method: blur of the edge channel for the second search (px)")
+    image_blob_scales: int = _f(8, 0, 32, "image method: scales of the bright-blob candidates (scale-normalised LoG) over the radius range; 0 = none")
+    image_blob_rim_share: float = _f(0.7, 0, 1, "image method: share of a blob's rim where the edge channel falls outward steeply enough")
+    image_blob_rim_drop: float = _f(8.0, 0, 255, "image method: outward fall of the edge channel that counts as rim (0..255 levels per px)")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,13 @@ and the seams between touching fruit are shaded. This detector takes the circles
    the ALT variant's edge following (on yisama train, 685 missed fruit had no candidate; their
    median radius was 13 px against 20). It runs on crops around the region's parts only, and its
    circles come after the first search's, so the first search's win where both find one;
+   :func:`blob_candidates` adds a third source (``recognition.image_blob_scales`` > 0): bright blobs
+   of the channel, maxima of the scale-normalised Laplacian of Gaussian over space and scale (a
+   disk of radius r peaks at sigma = r / sqrt 2). A blob needs no outline that HoughCircles can
+   follow, only a rim that falls outward on most of its length (:func:`rim_support`): in a pile of
+   fruit the seams break most outlines into arcs. On yisama train the candidates of both Hough
+   searches reach 1,350 of 3,163 fruit (IoU 0.5, in a mask), the blobs 1,212, both 1,752. They
+   come last, so a Hough circle wins where both find a fruit;
 3. :func:`select_in_mask`: per classifier, a candidate is a fruit when ``image_min_fill`` of its
    disk lies in that classifier's mask, and not already explained: a candidate whose centre lies
    within ``image_nms`` times the larger radius of an accepted one is dropped (HoughCircles
@@ -42,12 +49,23 @@ from .circles import circle_fill
 if TYPE_CHECKING:  # pragma: no cover
     from ..config import Config
 
-__all__ = ["edge_channel", "image_circle_candidates", "select_in_mask"]
+__all__ = ["blob_candidates", "edge_channel", "image_circle_candidates", "rim_support", "select_in_mask"]
 
 #: Accumulator resolution of HOUGH_GRADIENT_ALT (OpenCV recommends 1.5).
 _DP = 1.5
 #: Upsampling of the second search, for small fruit.
 _FINE_UPSAMPLE = 2.0
+#: The blob stack is computed on the channel shrunk so that its smallest sigma is about this (px):
+#: the large blurs then cost little, and the rim test places the blobs at full resolution.
+_BLOB_MIN_SIGMA = 2.0
+#: Side of the square a blob must be the largest in, in radii of its scale.
+_BLOB_PEAK_SIDE = 0.7
+#: Weakest blob response kept (0..255 levels): below it lie flat shading and the blurs' rounding.
+_BLOB_MIN_RESPONSE = 2.0
+#: Rim samples per circle, and the radii (in the circle's radius) each sample may sit at: blob
+#: radii come in scale steps of ~20%.
+_RIM_SAMPLES = 32
+_RIM_RADII = (0.85, 1.0, 1.15)
 
 
 def edge_channel(rgb: np.ndarray, blur_sigma_px: float) -> np.ndarray:
@@ -93,19 +111,23 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
         raise InputError(f"image circle radius range [{r_min}, {r_max}] px is empty; need 1 <= min <= max")
     if region is not None and (not isinstance(region, np.ndarray) or region.shape != rgb.shape[:2]):
         raise InputError(f"region must be a numpy array of shape {rgb.shape[:2]}, got {getattr(region, 'shape', None)}")
-    stretched = _stretched(rgb)  # shared by both searches, each blurs its own copy
-    found = _coarse_candidates(stretched, cfg, region, r_min, r_max)
+    stretched = _stretched(rgb)  # shared by all searches
+    blurred = _blurred(stretched, cfg.px(rc.image_blur_sigma_px))
+    found = [_coarse_candidates(blurred, cfg, region, r_min, r_max)]
     fine_max = cfg.px(rc.image_fine_radius_max_px)
     if fine_max >= r_min:
-        found = np.concatenate([found, _fine_candidates(stretched, cfg, region, r_min, fine_max)])
-    return found
+        found.append(_fine_candidates(stretched, cfg, region, r_min, fine_max))
+    if rc.image_blob_scales > 0:
+        blobs = blob_candidates(stretched, region, r_min, r_max, rc.image_blob_scales)
+        found.append(blobs[rim_support(blurred, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share])
+    return np.concatenate(found)
 
 
-def _coarse_candidates(stretched: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
+def _coarse_candidates(blurred: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
     """The first search, at the working scale (see :func:`image_circle_candidates`), on the
-    unblurred edge channel."""
+    blurred edge channel (left unchanged)."""
     rc = cfg.recognition
-    channel = _blurred(stretched, cfg.px(rc.image_blur_sigma_px))
+    channel = blurred.copy()
     if region is not None:
         if rc.image_mask_weight > 0:
             channel = _weight_by_region(channel, region, rc.image_mask_weight, cfg.px(rc.image_blur_sigma_px))
@@ -152,6 +174,74 @@ def _fine_candidates(stretched: np.ndarray, cfg: Config, region: np.ndarray | No
             c[:, 2] /= _FINE_UPSAMPLE
             out.append(c)
     return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def blob_candidates(channel: np.ndarray, region: np.ndarray | None, r_min: float, r_max: float, scales: int) -> np.ndarray:
+    """Bright blobs of a channel, strongest first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px).
+
+    A blob is a maximum of the scale-normalised Laplacian of Gaussian ``-sigma^2 LoG`` over space
+    and scale, above 2 levels, at ``scales`` radii from ``r_min`` to ``r_max`` (geometric steps; radius
+    ``r = sqrt(2) sigma``, where a disk's response peaks): at least the best of the neighbouring
+    scales in a square of 0.7 r around it. The stack is computed on the channel shrunk by an
+    integer factor that leaves the smallest sigma about 2 px, so centres are good to about half
+    that factor.
+
+    Args:
+        channel: ``uint8 (H, W)``, fruit bright (the unblurred edge channel).
+        region: optional ``(H, W)`` mask; blobs centred outside it are dropped.
+        r_min, r_max: radius range (px), ``1 <= r_min <= r_max``.
+        scales: number of radii, >= 1.
+    """
+    radii = np.geomspace(r_min, r_max, scales)
+    sigmas = radii / math.sqrt(2.0)
+    q = max(1, int(sigmas[0] // _BLOB_MIN_SIGMA))
+    h, w = channel.shape
+    small = cv2.resize(channel, (max(1, w // q), max(1, h // q)), interpolation=cv2.INTER_AREA).astype(np.float32)
+    stack = np.stack([-((s / q) ** 2) * cv2.Laplacian(cv2.GaussianBlur(small, (0, 0), s / q), cv2.CV_32F) for s in sigmas])
+    found = []
+    for k, r in enumerate(radii):
+        side = 2 * int(_BLOB_PEAK_SIDE * r / q / 2) + 1
+        best = cv2.dilate(stack[max(0, k - 1) : k + 2].max(0), np.ones((max(3, side),) * 2, np.uint8))
+        ys, xs = np.nonzero((stack[k] >= best) & (stack[k] > _BLOB_MIN_RESPONSE))
+        # Shrunk pixel centres: x + 0.5 = (x_small + 0.5) * q, also where w is no multiple of q.
+        x, y = (xs + 0.5) * (w / small.shape[1]) - 0.5, (ys + 0.5) * (h / small.shape[0]) - 0.5
+        found.append(np.column_stack([x, y, np.full(len(xs), r), stack[k, ys, xs]]))
+    blobs = np.concatenate(found)
+    if region is not None:
+        inside = region[np.clip(np.rint(blobs[:, 1]).astype(int), 0, h - 1), np.clip(np.rint(blobs[:, 0]).astype(int), 0, w - 1)]
+        blobs = blobs[inside.astype(bool)]
+    return blobs[np.argsort(-blobs[:, 3], kind="stable"), :3]
+
+
+def rim_support(channel: np.ndarray, circles: np.ndarray, drop: float) -> np.ndarray:
+    """``float64 (N,)``: the share of each circle's rim where ``channel`` falls outward by more than
+    ``drop`` levels per px (a red fruit against its shaded rim, leaves or a seam).
+
+    32 directions are sampled, among those inside the image; a direction counts when the fall
+    (the Sobel gradient, taken against the outward normal) exceeds ``drop`` at 0.85, 1 or 1.15
+    times the radius. A circle with no sample inside the image scores 0.
+
+    Args:
+        channel: ``(H, W)`` channel, fruit bright (the blurred edge channel, 0..255).
+        circles: ``(N, 3)`` rows ``(x, y, r)`` (px).
+        drop: levels per px.
+    """
+    xyr = np.asarray(circles, np.float64).reshape(-1, 3)
+    f = np.asarray(channel, np.float32)
+    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8.0  # the 3x3 Sobel sums 8 unit differences
+    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    a = np.linspace(0.0, 2.0 * math.pi, _RIM_SAMPLES, endpoint=False)
+    ux, uy = np.cos(a), np.sin(a)
+    rr = xyr[:, 2, None, None] * np.asarray(_RIM_RADII)[None, :, None]  # (N, radii, 1)
+    px = np.rint(xyr[:, 0, None, None] + rr * ux).astype(np.int64)  # (N, radii, samples)
+    py = np.rint(xyr[:, 1, None, None] + rr * uy).astype(np.int64)
+    h, w = f.shape
+    inside = (px >= 0) & (px < w) & (py >= 0) & (py < h)
+    px, py = np.clip(px, 0, w - 1), np.clip(py, 0, h - 1)
+    counted = inside[:, 1]  # the directions whose sample at the radius itself is in the image
+    falls = ((-(gx[py, px] * ux + gy[py, px] * uy) > drop) & inside).any(1) & counted
+    n = counted.sum(1)
+    return np.where(n > 0, falls.sum(1) / np.maximum(n, 1), 0.0)
 
 
 def _weight_by_region(channel: np.ndarray, region: np.ndarray, weight: float, sigma_px: float) -> np.ndarray:

@@ -10,9 +10,13 @@ import pytest
 
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
-from litchi_torch.recognition.image_circles import edge_channel, image_circle_candidates, select_in_mask
+from litchi_torch.recognition.image_circles import (
+    blob_candidates, edge_channel, image_circle_candidates, rim_support, select_in_mask,
+)  # fmt: skip
 
 CFG = load_config()
+#: Hough searches only (no blob candidates appended).
+HOUGH_CFG = dataclasses.replace(CFG, recognition=dataclasses.replace(CFG.recognition, image_blob_scales=0))
 
 
 def _drawn(fruit: list[tuple[int, int, int]], size: tuple[int, int] = (240, 320)) -> np.ndarray:
@@ -145,9 +149,9 @@ def test_fine_search_finds_small_fruit() -> None:
     region = np.zeros(img.shape[:2], bool)
     for x, y, r in fruit:
         cv2.circle(region.view(np.uint8), (x, y), r + 3, 1, -1)
-    coarse_cfg = dataclasses.replace(CFG, recognition=dataclasses.replace(CFG.recognition, image_fine_radius_max_px=0.0))
+    coarse_cfg = dataclasses.replace(HOUGH_CFG, recognition=dataclasses.replace(HOUGH_CFG.recognition, image_fine_radius_max_px=0.0))
     coarse = image_circle_candidates(img, coarse_cfg, region)
-    both = image_circle_candidates(img, CFG, region)
+    both = image_circle_candidates(img, HOUGH_CFG, region)
     assert not any(np.hypot(c[0] - 80, c[1] - 80) < 3 for c in coarse)  # the first search misses the touching pair
     np.testing.assert_array_equal(both[: len(coarse)], coarse)  # the first search's come first, unchanged
     fine = both[len(coarse) :]
@@ -155,6 +159,86 @@ def test_fine_search_finds_small_fruit() -> None:
     for x, y, r in fruit[:3]:
         bx, by, br = min(fine, key=lambda c: np.hypot(c[0] - x, c[1] - y))
         assert np.hypot(bx - x, by - y) < 1.0 and abs(br - r) < 1.5
-    assert len(image_circle_candidates(img, CFG, np.zeros_like(region))) == len(
+    assert len(image_circle_candidates(img, HOUGH_CFG, np.zeros_like(region))) == len(
         image_circle_candidates(img, coarse_cfg, np.zeros_like(region))
     )  # no region, no crops
+
+
+def _rim_support_loop(channel: np.ndarray, circles: np.ndarray, drop: float) -> np.ndarray:
+    """Plain-loop reference of rim_support: Sobel gradients, 32 directions, radii 0.85 / 1 / 1.15 r."""
+    f = channel.astype(np.float32)
+    gx, gy = cv2.Sobel(f, cv2.CV_32F, 1, 0) / 8, cv2.Sobel(f, cv2.CV_32F, 0, 1) / 8
+    h, w = f.shape
+    out = []
+    for x, y, r in circles:
+        counted = falls = 0
+        for k in range(32):
+            a = 2 * np.pi * k / 32
+            ux, uy = np.cos(a), np.sin(a)
+            if not (0 <= round(x + r * ux) < w and 0 <= round(y + r * uy) < h):
+                continue
+            counted += 1
+            for s in (0.85, 1.0, 1.15):
+                px, py = int(np.rint(x + s * r * ux)), int(np.rint(y + s * r * uy))
+                if 0 <= px < w and 0 <= py < h and -(gx[py, px] * ux + gy[py, px] * uy) > drop:
+                    falls += 1
+                    break
+        out.append(falls / counted if counted else 0.0)
+    return np.array(out)
+
+
+def test_rim_support_against_a_loop() -> None:
+    rng = np.random.default_rng(3)
+    channel = cv2.GaussianBlur(rng.integers(0, 256, (60, 80)).astype(np.uint8), (0, 0), 2.0)
+    circles = np.column_stack([rng.uniform(-5, 85, 40), rng.uniform(-5, 65, 40), rng.uniform(3, 20, 40)])
+    np.testing.assert_allclose(rim_support(channel, circles, 2.0), _rim_support_loop(channel, circles, 2.0))
+    assert rim_support(channel, np.array([[-100.0, -100.0, 5.0]]), 2.0).tolist() == [0.0]  # no sample inside
+
+
+def test_rim_support_of_a_drawn_fruit() -> None:
+    """A bright disk's own rim falls outward all round; a circle about a point beside it, or in a
+    flat channel, has no such rim."""
+    img = np.full((120, 160), 40, np.uint8)
+    cv2.circle(img, (60, 60), 20, 220, -1, cv2.LINE_AA)
+    channel = cv2.GaussianBlur(img, (0, 0), 1.5)
+    share = rim_support(channel, np.array([[60.0, 60.0, 20.0], [60.0, 60.0, 23.0], [120.0, 60.0, 20.0]]), 8.0)
+    assert share[0] == 1.0 and share[1] == 1.0  # 23 px: the 0.85 r sample sits on the rim
+    assert share[2] < 0.3
+    assert rim_support(np.full((50, 50), 100, np.uint8), np.array([[25.0, 25.0, 10.0]]), 8.0).tolist() == [0.0]
+
+
+def test_blob_candidates_find_drawn_disks_at_their_size() -> None:
+    """Bright disks of radius 10, 18 and 27 on a dark channel: each is the strongest blob near its
+    centre, within 2 px (the stack is computed at a third of the resolution) and 20% of its radius."""
+    disks = [(50, 60, 10), (130, 70, 18), (230, 110, 27)]
+    img = np.full((180, 300), 30, np.uint8)
+    for x, y, r in disks:
+        cv2.circle(img, (x, y), r, 220, -1, cv2.LINE_AA)
+    found = blob_candidates(img, None, 9.0, 30.0, 8)
+    assert found.shape[1] == 3
+    for x, y, r in disks:
+        near = found[np.hypot(found[:, 0] - x, found[:, 1] - y) < r]
+        bx, by, br = near[0]  # the strongest blob near this disk
+        assert np.hypot(bx - x, by - y) < 2.0 and abs(br - r) < 0.2 * r
+    assert len(blob_candidates(np.full((60, 60), 90, np.uint8), None, 9.0, 30.0, 8)) == 0  # flat: no blob
+    region = np.zeros(img.shape, bool)
+    region[:, :100] = True  # only the first disk's centre
+    inside = blob_candidates(img, region, 9.0, 30.0, 8)
+    assert len(inside) and (inside[:, 0] < 100).all()
+
+
+def test_blob_candidates_come_after_the_hough_ones() -> None:
+    """The blobs that pass the rim test are appended after both Hough searches' circles, which
+    stay as they were."""
+    fruit = [(100, 120, 20), (138, 120, 20), (240, 80, 16)]
+    img = _drawn(fruit)
+    hough = image_circle_candidates(img, HOUGH_CFG)
+    all_ = image_circle_candidates(img, CFG)
+    np.testing.assert_array_equal(all_[: len(hough)], hough)
+    blobs = all_[len(hough) :]
+    assert len(blobs)
+    rc = CFG.recognition
+    channel = edge_channel(img, rc.image_blur_sigma_px)
+    assert (rim_support(channel, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share).all()
+    for x, y, r in fruit:  # every drawn fruit is among the blobs
+        assert np.hypot(blobs[:, 0] - x, blobs[:, 1] - y).min() < 3.0
