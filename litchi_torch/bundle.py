@@ -9,6 +9,8 @@ Layout::
                       and "fused" (1, 1, h, w) (the learned fusion)
       state.pt        the torch state (extractor buffers, classifiers, fusion) for research and
                       fine-tuning; the runtime never reads it
+      scorer.json     optional: the learned judge of candidate circles (`litchi fit-scorer`,
+                      :mod:`~litchi_torch.recognition.scoring`)
 
 The runtime refuses a bundle whose manifest does not fit this version of the code.
 """

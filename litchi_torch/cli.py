@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "detect": "recognise fruit and clusters in images",
     "calibrate": "calibrate a stereo rig from chessboard pairs",
     "locate": "the whole pipeline on a stereo pair: clusters with 3-D positions in mm",
+    "fit-scorer": "fit the bundle's learned judge of candidate circles on images with per-fruit truth",
     "eval": "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset",
     "bench": "time the pipeline's stages in torch and onnxruntime",
 }
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     name = argv[0]
     if name not in COMMANDS:
         top.error(f"unknown command '{name}' (choose from {', '.join(COMMANDS)})")
-    module = importlib.import_module(f"litchi_torch.commands.{name}")
+    module = importlib.import_module(f"litchi_torch.commands.{name.replace('-', '_')}")
     parser = _Parser(prog=f"litchi {name}", description=COMMANDS[name])
     module.add_arguments(parser)
     try:

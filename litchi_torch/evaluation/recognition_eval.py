@@ -27,7 +27,7 @@ from ..io import read_image, read_json
 from ..runtime.recognizer import Recognition, Recognizer
 from .metrics import Counts, box_iou, cluster_metrics, detection_metrics, fruit_boxes, table1, table1_image, table1_markdown
 
-__all__ = ["MIN_VISIBLE_FRACTION", "evaluate_recognition", "synthetic_truth"]
+__all__ = ["MIN_VISIBLE_FRACTION", "evaluate_recognition", "fruit_truth_boxes", "synthetic_truth"]
 
 #: Fruit less visible than this in the left view are not part of the recognition truth.
 MIN_VISIBLE_FRACTION = 0.25
@@ -55,6 +55,17 @@ def synthetic_truth(truth: dict[str, Any]) -> dict[str, Any]:
         "categories": categories,
         "hidden_boxes": np.array([f["box_left"] for f in fruit if f["id"] not in index], np.float64).reshape(-1, 4),
     }
+
+
+def fruit_truth_boxes(sample: Sample) -> np.ndarray | None:
+    """``(N, 4)`` boxes of a sample's countable fruit (input px): a synthetic scene's visible fruit,
+    or the annotated boxes or polygons; ``None`` when the sample has no per-fruit truth."""
+    truth_file = sample.image_path.parent / "truth.json"
+    if sample.condition is not None and truth_file.is_file():
+        return synthetic_truth(read_json(truth_file))["boxes"]
+    if not sample.has_fruit_annotation:
+        return None
+    return sample.fruit_boxes if sample.fruit_boxes is not None else polygons_to_boxes(sample.fruit_polygons)
 
 
 def _drop_on_hidden(rec: Recognition, hidden: np.ndarray, visible: np.ndarray) -> tuple[list, list]:
@@ -111,10 +122,8 @@ def evaluate_recognition(
             fruit_pred.append(boxes), fruit_scores.append(scores), fruit_truth.append(t["boxes"])
             cl_pred.append(clusters), cl_truth.append(t["cluster_boxes"]), cl_cats.append(t["categories"])
         else:
-            if sample.has_fruit_annotation:
-                truth_boxes = sample.fruit_boxes
-                if truth_boxes is None:
-                    truth_boxes = polygons_to_boxes(sample.fruit_polygons)
+            truth_boxes = fruit_truth_boxes(sample)
+            if truth_boxes is not None:
                 boxes, scores = fruit_boxes(rec.fruit, hw)
                 fruit_pred.append(boxes), fruit_scores.append(scores), fruit_truth.append(truth_boxes)
             if sample.cluster_boxes is not None:

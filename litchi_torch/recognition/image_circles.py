@@ -38,6 +38,7 @@ circle search moves from the mask's outline to the image's. numpy / OpenCV only 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import cv2
@@ -49,7 +50,7 @@ from .circles import circle_fill
 if TYPE_CHECKING:  # pragma: no cover
     from ..config import Config
 
-__all__ = ["blob_candidates", "edge_channel", "image_circle_candidates", "rim_support", "select_in_mask"]
+__all__ = ["CandidateSet", "SOURCES", "blob_candidates", "candidate_set", "edge_channel", "image_circle_candidates", "rim_support", "select_in_mask"]
 
 #: Accumulator resolution of HOUGH_GRADIENT_ALT (OpenCV recommends 1.5).
 _DP = 1.5
@@ -66,6 +67,27 @@ _BLOB_MIN_RESPONSE = 2.0
 #: radii come in scale steps of ~20%.
 _RIM_SAMPLES = 32
 _RIM_RADII = (0.85, 1.0, 1.15)
+
+
+#: Where a candidate comes from, in the order the sources are concatenated.
+SOURCES = ("coarse", "fine", "blob")
+
+
+@dataclass(frozen=True)
+class CandidateSet:
+    """The image's candidate circles, each search's best first, the searches in :data:`SOURCES` order.
+
+    Attributes:
+        xyr: ``float64 (N, 3)`` rows ``(x, y, r)`` (px, working scale).
+        source: ``int (N,)`` index into :data:`SOURCES`.
+        rank: ``float64 (N,)`` place within its search, 0 (first) to just under 1 (``k / count``).
+        channel: ``uint8 (H, W)`` the blurred edge channel the rims were read on.
+    """
+
+    xyr: np.ndarray
+    source: np.ndarray
+    rank: np.ndarray
+    channel: np.ndarray
 
 
 def edge_channel(rgb: np.ndarray, blur_sigma_px: float) -> np.ndarray:
@@ -94,7 +116,13 @@ def _blurred(channel: np.ndarray, sigma_px: float) -> np.ndarray:
 
 def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None) -> np.ndarray:
     """Circles of the image's edges, best first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px); the
-    second search's (small fruit) after the first's.
+    second search's (small fruit) after the first's, then the blobs whose rim passes
+    (``recognition.image_blob_rim_*``). The rows of :func:`candidate_set`; see there."""
+    return candidate_set(rgb, cfg, region).xyr
+
+
+def candidate_set(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None, rim_test: bool = True) -> CandidateSet:
+    """The candidates of all three searches, with where each comes from (module notes 2).
 
     Args:
         rgb: ``uint8 (H, W, 3)`` RGB at the working scale (a fruit ~``cfg.image.fruit_diameter_px``).
@@ -104,6 +132,8 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
             there cast no votes: HoughCircles then takes ~8 ms instead of ~40 ms on a 640x480
             synthetic scene, and finds the same circles inside the region (searching crops instead
             would not: the accumulator's grid and ranking change with the crop).
+        rim_test: keep only the blobs whose rim passes; ``False`` keeps every blob, for a
+            learned scorer (:mod:`~litchi_torch.recognition.scoring`) to judge.
     """
     rc = cfg.recognition
     r_min, r_max = cfg.px(rc.image_radius_min_px), cfg.px(rc.image_radius_max_px)
@@ -117,10 +147,18 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
     fine_max = cfg.px(rc.image_fine_radius_max_px)
     if fine_max >= r_min:
         found.append(_fine_candidates(stretched, cfg, region, r_min, fine_max))
+    else:
+        found.append(np.zeros((0, 3)))
     if rc.image_blob_scales > 0:
         blobs = blob_candidates(stretched, region, r_min, r_max, rc.image_blob_scales)
-        found.append(blobs[rim_support(blurred, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share])
-    return np.concatenate(found)
+        found.append(blobs[rim_support(blurred, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share] if rim_test else blobs)
+    counts = [len(f) for f in found]
+    return CandidateSet(
+        xyr=np.concatenate(found),
+        source=np.repeat(np.arange(len(found)), counts),
+        rank=np.concatenate([np.arange(n) / max(n, 1) for n in counts]),
+        channel=blurred,
+    )
 
 
 def _coarse_candidates(blurred: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:

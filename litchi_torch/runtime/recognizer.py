@@ -33,6 +33,8 @@ from ..recognition import (
     Circle, Cluster, cluster_fruit, detect_circles_distance, estimate_fruit_aspect, find_circles, fuse_or, fuse_vote,
     image_circle_candidates, upsample_to,
 )  # fmt: skip
+from ..recognition.image_circles import CandidateSet, candidate_set
+from ..recognition.scoring import candidate_features, read_scorer
 from .session import make_session
 
 __all__ = ["FUSIONS", "Recognition", "Recognizer", "working_scale"]
@@ -180,6 +182,8 @@ class Recognizer:
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
         self.threads = threads
         self.session = make_session(Path(bundle) / GRAPH, threads)
+        # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
+        self.scorer = read_scorer(bundle) if cfg.recognition.candidate_scorer else None
 
     def working_image(self, image: np.ndarray, cfg: Config | None = None) -> tuple[np.ndarray, tuple[float, float]]:
         """The image resized so that a fruit of ``cfg.image.fruit_diameter_px`` (default: this
@@ -218,6 +222,34 @@ class Recognizer:
             if name in self.classifiers
         }  # fmt: skip
         return maps, probs, fused
+
+    def image_candidates(self, image: np.ndarray) -> tuple[CandidateSet, np.ndarray, tuple[float, float]]:
+        """Every candidate circle of an image, as a scorer judges them (every blob, no rim test),
+        with their features (:func:`~litchi_torch.recognition.scoring.candidate_features`) and the
+        input -> working scales ``(x, y)``; the candidates are in working px.
+
+        Args:
+            image: ``uint8 (H, W, 3)`` RGB, at this recogniser's (or its estimated) size and aspect.
+        """
+        work, scales = self.working_image(image, self.image_config(image))
+        cands, features = self._candidates(work, self._maps(work)[0], rim_test=False)
+        return cands, features, scales
+
+    def _candidates(self, work: np.ndarray, maps: dict[str, np.ndarray], rim_test: bool) -> tuple[CandidateSet, np.ndarray]:
+        """The candidates of a working image, searched once where any of ``maps`` says fruit, and
+        their scorer features."""
+        cfg = self.work_cfg
+        cands = candidate_set(work, cfg, self._fruit_region(maps), rim_test=rim_test)
+        features = candidate_features(cands, list(maps.values()), cfg.classifiers.probability_threshold, cfg.image.fruit_diameter_px / 2)
+        return cands, features
+
+    def _ordered_candidates(self, work: np.ndarray, maps: dict[str, np.ndarray]) -> np.ndarray:
+        """``(N, 3)`` circles in the order the masks take them: the searches' own, or, with a
+        scorer, its most likely first and none below its threshold (the scorer judges every blob)."""
+        if self.scorer is None:
+            return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps))
+        cands, features = self._candidates(work, maps, rim_test=False)
+        return cands.xyr[self.scorer.order(features)]
 
     def _fruit_region(self, maps: dict[str, np.ndarray]) -> np.ndarray:
         """``bool (h, w)``: where any map says fruit."""
@@ -338,7 +370,7 @@ class Recognizer:
         cands = None
         if cfg.recognition.circle_method == "image":
             # The image's own circles, searched once where any map says fruit, shared by the masks.
-            cands = image_circle_candidates(work, cfg, self._fruit_region(maps))
+            cands = self._ordered_candidates(work, maps)
         if self.fusion == "learned":
             fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
         else:

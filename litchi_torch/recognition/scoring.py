@@ -1,0 +1,200 @@
+"""A learned judge of candidate circles (ours, beyond the paper): which of the image's circles are fruit.
+
+The three searches of :mod:`~litchi_torch.recognition.image_circles` give many more circles than
+fruit, and the masks keep them greedily in the searches' own order. That order knows the edges
+only, and the hand-set rim test of the blobs knows the rim only. A logistic regression over a
+few numbers per candidate, fitted on images with per-fruit truth, weighs the edges, the rim, the
+classifiers' maps inside the disk and the candidate's size and source together. The masks then
+take the candidates in the order of its probability, from the most likely, and only those above
+its threshold; the rest of the chain (mask fill, suppression, the OR of the classifiers) is
+unchanged.
+
+On a bundle trained without a quarter of yisama train, a scorer fitted on the other three
+quarters raised fruit F1 on that quarter from 0.513 to 0.543 (README). A scorer suits the images
+it was fitted on: fitted on yisama and used on synthetic scenes it cost 0.07 of fruit F1, so each
+bundle gets its own (``litchi fit-scorer``), and a bundle without one keeps the searches' order.
+
+numpy only; the fit is Newton's method on the L2-penalised log-likelihood (scikit-learn's
+``LogisticRegression(C=1 / l2)`` optimum, which the tests compare against).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import BundleError, InputError
+from ..io import read_json, write_json
+from .circles import circle_fill
+from .image_circles import SOURCES, CandidateSet, rim_support
+
+__all__ = ["FEATURES", "SCORER_FILE", "CandidateScorer", "candidate_features", "fit_scorer", "read_scorer", "write_scorer"]
+
+#: The scorer's file in a bundle folder.
+SCORER_FILE = "scorer.json"
+#: The candidate's numbers, in column order (see :func:`candidate_features`).
+FEATURES = (
+    "rim_4", "rim_8", "rim_16", "fill_max", "fill_mean", "prob_max", "prob_mean", "contrast",
+    "log_size", "log_size_sq", "coarse", "fine", "blob", "rank",
+)  # fmt: skip
+#: Outward falls (0..255 levels per px) at which the rim share is read.
+_RIM_DROPS = (4.0, 8.0, 16.0)
+#: Points where the maps are read, in radii from the centre: the centre and four at half a radius.
+_PROBE = ((0.0, 0.0), (0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5))
+#: Radii (in the candidate's radius) of the inner and outer rings of the contrast, 16 samples each.
+_RINGS = (0.5, 1.3)
+_RING_SAMPLES = 16
+
+
+def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``image`` at the nearest pixels of ``(x, y)`` (same shapes), clamped to the image."""
+    h, w = image.shape
+    return image[np.clip(np.rint(y).astype(np.int64), 0, h - 1), np.clip(np.rint(x).astype(np.int64), 0, w - 1)]
+
+
+def candidate_features(cands: CandidateSet, maps: Sequence[np.ndarray], threshold: float, radius_px: float) -> np.ndarray:
+    """``float64 (N, 14)``: the numbers the scorer reads, columns as in :data:`FEATURES`.
+
+    - ``rim_4``, ``rim_8``, ``rim_16``: :func:`~.image_circles.rim_support` at falls of 4, 8 and
+      16 levels per px of the blurred edge channel;
+    - ``fill_max``, ``fill_mean``: the share of the disk where a map exceeds ``threshold``, best and
+      mean over the maps;
+    - ``prob_max``, ``prob_mean``: a map's mean at the centre and four points half a radius out,
+      best and mean over the maps;
+    - ``contrast``: the edge channel's mean on a ring at 0.5 r minus that at 1.3 r, over 255;
+    - ``log_size``, ``log_size_sq``: ``log(r / radius_px)`` and its square;
+    - ``coarse``, ``fine``, ``blob``: which search found it (one-hot, :data:`~.image_circles.SOURCES`);
+    - ``rank``: its place in that search's list, 0 to just under 1.
+
+    Args:
+        cands: the candidates (:func:`~.image_circles.candidate_set`).
+        maps: the fruit probability maps in use, each ``(H, W)`` in [0, 1] at the candidates' pixels.
+        threshold: a map's fruit threshold (``classifiers.probability_threshold``).
+        radius_px: the expected fruit radius at these pixels (px), > 0.
+    """
+    if not len(maps) or radius_px <= 0:
+        raise InputError(f"candidate features need at least one map and a positive radius, got {len(maps)} maps, {radius_px} px")
+    xyr = cands.xyr.reshape(-1, 3)
+    x, y, r = xyr[:, 0], xyr[:, 1], xyr[:, 2]
+    cols = [rim_support(cands.channel, xyr, drop) for drop in _RIM_DROPS]
+    fills = np.stack([circle_fill(xyr, (m > threshold).astype(np.uint8)) for m in maps])
+    probs = np.stack([np.mean([_sample(m, x + dx * r, y + dy * r) for dx, dy in _PROBE], axis=0) for m in maps])
+    a = np.linspace(0.0, 2.0 * math.pi, _RING_SAMPLES, endpoint=False)
+    ring = [
+        _sample(cands.channel.astype(np.float64), x[:, None] + s * r[:, None] * np.cos(a), y[:, None] + s * r[:, None] * np.sin(a)).mean(1)
+        for s in _RINGS
+    ]  # fmt: skip
+    log_size = np.log(r / radius_px)
+    onehot = [cands.source == k for k in range(len(SOURCES))]
+    cols += [fills.max(0), fills.mean(0), probs.max(0), probs.mean(0), (ring[0] - ring[1]) / 255.0, log_size, log_size**2, *onehot, cands.rank]
+    return np.column_stack(cols).astype(np.float64).reshape(-1, len(FEATURES))
+
+
+@dataclass(frozen=True)
+class CandidateScorer:
+    """A fitted logistic regression over :data:`FEATURES`, standardised.
+
+    Attributes:
+        mean, scale: per-feature standardisation (``(X - mean) / scale``).
+        weights, bias: the model on the standardised features.
+        threshold: candidates below this probability are no fruit, in [0, 1).
+        summary: what it was fitted on (counts, options), for the record.
+    """
+
+    mean: tuple[float, ...]
+    scale: tuple[float, ...]
+    weights: tuple[float, ...]
+    bias: float
+    threshold: float
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def probability(self, features: np.ndarray) -> np.ndarray:
+        """``(N,)`` probability that each candidate is a fruit (IoU >= 0.5 with one)."""
+        z = ((np.asarray(features, np.float64) - self.mean) / self.scale) @ np.asarray(self.weights) + self.bias
+        return 1.0 / (1.0 + np.exp(-z))
+
+    def order(self, features: np.ndarray) -> np.ndarray:
+        """Indices of the candidates at or above the threshold, most likely first (ties keep order)."""
+        p = self.probability(features)
+        idx = np.argsort(-p, kind="stable")
+        return idx[p[idx] >= self.threshold]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "features": list(FEATURES), "mean": list(self.mean), "scale": list(self.scale),
+            "weights": list(self.weights), "bias": self.bias, "threshold": self.threshold, "summary": self.summary,
+        }  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "scorer") -> CandidateScorer:
+        """Raises ``BundleError`` when ``data`` is not a scorer of this version's features."""
+        try:
+            if list(data["features"]) != list(FEATURES):
+                raise BundleError(f"{source} was fitted on other candidate features; refit it with `litchi fit-scorer`")
+            n = len(FEATURES)
+            mean, scale, weights = (tuple(float(v) for v in data[k]) for k in ("mean", "scale", "weights"))
+            if not len(mean) == len(scale) == len(weights) == n or min(scale) <= 0:
+                raise BundleError(f"{source} needs {n} means, positive scales and weights")
+            threshold = float(data["threshold"])
+            if not 0 <= threshold < 1:
+                raise BundleError(f"{source} threshold must be in [0, 1), got {threshold}")
+            return cls(mean, scale, weights, float(data["bias"]), threshold, dict(data.get("summary", {})))
+        except (KeyError, TypeError, ValueError) as err:
+            raise BundleError(f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-scorer`") from None
+
+
+def fit_scorer(features: np.ndarray, labels: np.ndarray, l2: float = 1.0, threshold: float = 0.2, iterations: int = 50) -> CandidateScorer:
+    """Fit the scorer: L2-penalised logistic regression on standardised features, Newton's method.
+
+    Minimises ``sum(log loss) + l2 / 2 * |w|^2`` (the bias is not penalised), which is
+    scikit-learn's ``LogisticRegression(C=1 / l2)``.
+
+    Args:
+        features: ``(N, 14)`` (:func:`candidate_features`), N >= 2.
+        labels: ``(N,)`` 1 for a fruit, 0 for none; both must occur.
+        l2: penalty, > 0.
+        threshold: the probability below which a candidate is dropped, in [0, 1).
+        iterations: Newton steps at most (it stops when a step changes nothing).
+    """
+    X = np.asarray(features, np.float64)
+    y = np.asarray(labels, np.float64).reshape(-1)
+    if X.ndim != 2 or X.shape[1] != len(FEATURES) or len(y) != len(X):
+        raise InputError(f"need features (N, {len(FEATURES)}) and N labels, got {X.shape} and {y.shape}")
+    if not (y.min() == 0 and y.max() == 1 and set(np.unique(y)) <= {0.0, 1.0}):
+        raise InputError("the scorer needs candidates that are fruit and candidates that are not (labels 0 and 1)")
+    if not (l2 > 0 and 0 <= threshold < 1):
+        raise InputError(f"need l2 > 0 and a threshold in [0, 1), got {l2}, {threshold}")
+    mean = X.mean(0)
+    scale = X.std(0)
+    scale[scale < 1e-9] = 1.0  # a constant feature (one source only) stays 0 after standardising
+    Z = np.column_stack([(X - mean) / scale, np.ones(len(X))])
+    theta = np.zeros(Z.shape[1])
+    penalty = np.full(Z.shape[1], l2)
+    penalty[-1] = 0.0
+    for _ in range(iterations):
+        p = 1.0 / (1.0 + np.exp(-(Z @ theta)))
+        grad = Z.T @ (p - y) + penalty * theta
+        hess = (Z * (p * (1.0 - p))[:, None]).T @ Z + np.diag(penalty) + 1e-9 * np.eye(len(theta))
+        step = np.linalg.solve(hess, grad)
+        theta -= step
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    return CandidateScorer(tuple(mean), tuple(scale), tuple(theta[:-1]), float(theta[-1]), float(threshold))
+
+
+def read_scorer(bundle: str | Path) -> CandidateScorer | None:
+    """The bundle's scorer, or ``None`` when it has none."""
+    path = Path(bundle) / SCORER_FILE
+    return CandidateScorer.from_dict(read_json(path), str(path)) if path.is_file() else None
+
+
+def write_scorer(bundle: str | Path, scorer: CandidateScorer) -> Path:
+    """Write the scorer into the bundle folder (atomically); returns its path."""
+    path = Path(bundle) / SCORER_FILE
+    write_json(path, scorer.to_dict())
+    return path

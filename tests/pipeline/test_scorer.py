@@ -1,0 +1,90 @@
+"""The candidate scorer end to end: `litchi fit-scorer` on synthetic scenes, and how the
+recogniser uses a bundle's scorer."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import numpy as np
+import pytest
+
+from litchi_torch.cli import main
+from litchi_torch.data.annotations import Sample
+from litchi_torch.data.datasets import load_dataset
+from litchi_torch.errors import DataError
+from litchi_torch.io import read_image
+from litchi_torch.recognition.image_circles import candidate_set
+from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
+from litchi_torch.runtime.recognizer import Recognizer
+from litchi_torch.runtime.scorer_fit import fit_bundle_scorer, scorer_samples
+
+
+@pytest.fixture()
+def bundle_copy(trained, tmp_path):
+    _, bundle = trained
+    return shutil.copytree(bundle, tmp_path / "bundle")
+
+
+def _constant(p_logit: float) -> CandidateScorer:
+    """A scorer that gives every candidate the same probability, sigmoid(p_logit)."""
+    n = len(FEATURES)
+    return CandidateScorer((0.0,) * n, (1.0,) * n, (0.0,) * n, p_logit, 0.2)
+
+
+def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['train']}", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "AUC" in out and SCORER_FILE in out
+    scorer = read_scorer(bundle_copy)
+    assert scorer is not None and scorer.summary["images"] == 6 and 0 < scorer.summary["fruit"] < scorer.summary["candidates"]
+    assert scorer.summary["auc"] > 0.8  # on the scenes it was fitted on
+    rec = Recognizer(bundle_copy)
+    assert rec.scorer == scorer
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    assert rec.recognise(image).fruit  # it still finds fruit
+    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).scorer is None
+
+
+def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:
+    """A scorer that keeps everything passes every candidate, unfiltered blobs included, in the
+    searches' order; one that keeps nothing leaves no fruit."""
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    write_scorer(bundle_copy, _constant(10.0))
+    rec = Recognizer(bundle_copy)
+    work, _ = rec.working_image(image)
+    maps = rec._maps(work)[0]
+    every = candidate_set(work, rec.work_cfg, rec._fruit_region(maps), rim_test=False).xyr
+    np.testing.assert_array_equal(rec._ordered_candidates(work, maps), every)
+    write_scorer(bundle_copy, _constant(-10.0))
+    assert Recognizer(bundle_copy).recognise(image).fruit == []
+
+
+def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
+    """Labels: a candidate is a fruit when its square overlaps a true box at IoU >= 0.5."""
+    from litchi_torch.evaluation.metrics import box_iou
+    from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
+
+    _, bundle = trained
+    rec = Recognizer(bundle)
+    sample = load_dataset(str(synthetic_sets["train"]))[0]
+    features, labels = scorer_samples(rec, sample)
+    image = read_image(sample.image_path)
+    work, _ = rec.working_image(image)
+    cands = candidate_set(work, rec.work_cfg, rec._fruit_region(rec._maps(work)[0]), rim_test=False)
+    x, y, r = cands.xyr.T
+    want = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), fruit_truth_boxes(sample)).max(1) >= 0.5
+    assert features.shape == (len(cands.xyr), len(FEATURES)) and labels.tolist() == want.astype(float).tolist()
+    assert labels.sum() > 0
+
+
+def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
+    _, bundle = trained
+    sample = load_dataset(str(synthetic_sets["train"]))[0]
+    clusters_only = Sample(image_path=sample.image_path, cluster_boxes=np.array([[0.0, 0.0, 10.0, 10.0]]))
+    with pytest.raises(DataError, match="per-fruit truth"):
+        fit_bundle_scorer(Recognizer(bundle), [dataclasses.replace(clusters_only, condition=None)])
+    assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}", "--threshold", "1.5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--threshold" in err
+    assert read_scorer(bundle) is None  # nothing written
