@@ -450,7 +450,8 @@ def find_circles(
         method: ``"distance"``, ``"hough"`` or ``"image"``; default ``cfg.recognition.circle_method``.
         candidates: for ``"image"``, the image's circles ``(N, 3)`` best first
             (:func:`~litchi_torch.recognition.image_circles.image_circle_candidates`, one search per
-            image shared by the classifiers); the mask selects among them.
+            image shared by the classifiers), or ``(N, 4)`` with a score each; the mask selects
+            among them (:func:`~litchi_torch.recognition.image_circles.select_in_mask`).
 
     Returns:
         merged circles, best first, radii of the fruit (the dilation growth, if any, taken off); when

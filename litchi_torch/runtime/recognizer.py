@@ -244,12 +244,15 @@ class Recognizer:
         return cands, features
 
     def _ordered_candidates(self, work: np.ndarray, maps: dict[str, np.ndarray]) -> np.ndarray:
-        """``(N, 3)`` circles in the order the masks take them: the searches' own, or, with a
-        scorer, its most likely first and none below its threshold (the scorer judges every blob)."""
+        """The circles in the order the masks take them: ``(N, 3)`` in the searches' own order, or,
+        with a scorer, ``(N, 4)`` with its probability, most likely first and none below its
+        threshold (the scorer judges every blob); the probability becomes the fruit's score."""
         if self.scorer is None:
             return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps))
         cands, features = self._candidates(work, maps, rim_test=False)
-        return cands.xyr[self.scorer.order(features)]
+        p = self.scorer.probability(features)
+        keep = self.scorer.order(features)
+        return np.column_stack([cands.xyr[keep], p[keep]])
 
     def _fruit_region(self, maps: dict[str, np.ndarray]) -> np.ndarray:
         """``bool (h, w)``: where any map says fruit."""

@@ -55,7 +55,9 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     work, _ = rec.working_image(image)
     maps = rec._maps(work)[0]
     every = candidate_set(work, rec.work_cfg, rec._fruit_region(maps), rim_test=False).xyr
-    np.testing.assert_array_equal(rec._ordered_candidates(work, maps), every)
+    ordered = rec._ordered_candidates(work, maps)
+    np.testing.assert_array_equal(ordered[:, :3], every)
+    np.testing.assert_allclose(ordered[:, 3], 1 / (1 + np.exp(-10.0)))  # the probability, the fruit's score
     write_scorer(bundle_copy, _constant(-10.0))
     assert Recognizer(bundle_copy).recognise(image).fruit == []
 

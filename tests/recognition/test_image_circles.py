@@ -242,3 +242,13 @@ def test_blob_candidates_come_after_the_hough_ones() -> None:
     assert (rim_support(channel, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share).all()
     for x, y, r in fruit:  # every drawn fruit is among the blobs
         assert np.hypot(blobs[:, 0] - x, blobs[:, 1] - y).min() < 3.0
+
+
+def test_select_in_mask_reports_a_given_score() -> None:
+    """With a fourth column, the candidates' own scores (a scorer's probabilities) replace the fill."""
+    mask = np.zeros((100, 200), np.uint8)
+    mask[20:80, 20:80] = 1
+    cands = np.array([[50.0, 50.0, 20.0, 0.9], [150.0, 50.0, 15.0, 0.8]])
+    assert select_in_mask(cands, mask, 0.6, 0.7).tolist() == [[50.0, 50.0, 20.0, 0.9]]
+    with pytest.raises(InputError, match=r"\(N, 3\) or \(N, 4\)"):
+        select_in_mask(np.zeros((2, 5)), mask, 0.6, 0.7)
