@@ -10,6 +10,7 @@ A results document::
              "scale": working px per input px along x (along y: scale / fruit_aspect),
              "fruit_diameter_px": the expected fruit diameter used (px at the working size; per image with --fruit-diameter auto),
              "fruit_aspect": the fruit height / width used (per image with --fruit-aspect auto),
+             "scored": whether the bundle's candidate scorer chose the circles (fruit scores are then its probabilities),
              "fruit": [{"id", "x", "y", "r" (half-width), "box": [x1, y1, x2, y2], "score", "classifiers": [names]}],
              "clusters": [{"id", "category": "A" | "B" | "C", "box", "centre": [x, y], "members": [fruit ids]}],
              "per_classifier": {name: [{"x", "y", "r", "score"}]}, "timing_ms": {...}}
@@ -51,6 +52,7 @@ def recognition_to_dict(image: str | Path, rec: Recognition) -> dict[str, Any]:
         "scale": _r(rec.scale, 5),
         "fruit_diameter_px": _r(rec.fruit_diameter_px),
         "fruit_aspect": _r(rec.fruit_aspect, 3),
+        "scored": rec.scored,
         "fruit": [
             {
                 "id": i,

@@ -7,7 +7,7 @@ few numbers per candidate, fitted on images with per-fruit truth, weighs the edg
 classifiers' maps inside the disk and the candidate's size and source together. The masks then
 take the candidates in the order of its probability, from the most likely, and only those above
 its threshold; the rest of the chain (mask fill, suppression, the OR of the classifiers) is
-unchanged.
+unchanged, and a fruit's score is its candidate's probability.
 
 On a bundle trained without a quarter of yisama train, a scorer fitted on the other three
 quarters raised fruit F1 on that quarter from 0.513 to 0.543 (README). A scorer suits the images

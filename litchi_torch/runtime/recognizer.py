@@ -81,6 +81,8 @@ class Recognition:
             configured one, or this image's estimate (``image.estimate_fruit_diameter``).
         fruit_aspect: the fruit height / width in the input image used: the configured one, or
             this image's estimate (``image.estimate_fruit_aspect``).
+        scored: whether the bundle's candidate scorer chose the circles (then a fruit's score is
+            its probability; else its share of the disk in the mask).
         timing_ms: time per stage.
     """
 
@@ -92,6 +94,7 @@ class Recognition:
     fusion: str
     fruit_diameter_px: float = 40.0
     fruit_aspect: float = 1.0
+    scored: bool = False
     timing_ms: dict[str, float] = field(default_factory=dict)
     working: dict[str, Any] = field(default_factory=dict, repr=False)
 
@@ -405,6 +408,7 @@ class Recognizer:
             fusion=self.fusion,
             fruit_diameter_px=image_cfg.image.fruit_diameter_px,
             fruit_aspect=image_cfg.image.fruit_aspect,
+            scored=self.scorer is not None and cfg.recognition.circle_method == "image",
             timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (t2 - t1) * 1e3},
         )
         if keep_maps:

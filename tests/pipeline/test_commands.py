@@ -127,7 +127,7 @@ def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
     out = tmp_path / "r.json"
     main(["detect", str(_scene(synthetic_sets) / "left.png"), "--model", str(bundle), "--out", str(out)])
     image = json.loads(out.read_text())["images"][0]
-    assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0
+    assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0 and image["scored"] is False
     for f in image["fruit"]:  # the label: the circle's square, clipped to the image
         want = [max(0.0, f["x"] - f["r"]), max(0.0, f["y"] - f["r"]), min(639.0, f["x"] + f["r"]), min(479.0, f["y"] + f["r"])]
         assert f["box"] == pytest.approx(want, abs=0.02)

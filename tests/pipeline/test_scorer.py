@@ -42,7 +42,9 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     rec = Recognizer(bundle_copy)
     assert rec.scorer == scorer
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
-    assert rec.recognise(image).fruit  # it still finds fruit
+    found = rec.recognise(image)
+    assert found.fruit and found.scored  # it still finds fruit, scored by their probabilities
+    assert all(0 < c.score < 1 for c in found.fruit)
     assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).scorer is None
 
 
