@@ -253,9 +253,8 @@ class Recognizer:
         if self.scorer is None:
             return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps))
         cands, features = self._candidates(work, maps, rim_test=False)
-        p = self.scorer.probability(features)
         keep = self.scorer.order(features)
-        return np.column_stack([cands.xyr[keep], p[keep]])
+        return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])
 
     def _fruit_region(self, maps: dict[str, np.ndarray]) -> np.ndarray:
         """``bool (h, w)``: where any map says fruit."""
