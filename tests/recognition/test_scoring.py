@@ -98,3 +98,13 @@ def test_order_threshold_and_file(tmp_path) -> None:
         CandidateScorer.from_dict(scorer.to_dict() | {"threshold": 1.5})
     with pytest.raises(BundleError, match="not a candidate scorer"):
         CandidateScorer.from_dict({"features": list(FEATURES)})
+
+
+def test_auc_against_scikit_learn() -> None:
+    metrics = pytest.importorskip("sklearn.metrics")
+    from litchi_torch.runtime.scorer_fit import _auc
+
+    rng = np.random.default_rng(4)
+    label = rng.integers(0, 2, 300).astype(float)
+    score = np.round(label * 0.5 + rng.uniform(0, 1, 300), 1)  # rounded: many ties
+    assert _auc(score, label) == pytest.approx(metrics.roc_auc_score(label, score))
