@@ -6,7 +6,7 @@ A results document::
      "images": [IMAGE, ...]                       # detect
      "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
 
-    IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned",
+    IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "scored",
              "scale": working px per input px along x (along y: scale / fruit_aspect),
              "fruit_diameter_px": the expected fruit diameter used (px at the working size; per image with --fruit-diameter auto),
              "fruit_aspect": the fruit height / width used (per image with --fruit-aspect auto),

@@ -17,6 +17,7 @@ CLASSIFIER_COLOURS = {
     "bp": (255, 0, 255),
     "svm": (0, 255, 120),
     "learned": (255, 255, 255),
+    "scored": (255, 255, 255),
 }
 #: RGB colours of the cluster categories A (single), B (two), C (multiple).
 CATEGORY_COLOURS = {"A": (0, 128, 255), "B": (255, 140, 0), "C": (230, 0, 0)}
@@ -56,7 +57,7 @@ def draw_recognition(image: np.ndarray, rec: Recognition) -> np.ndarray:
             outline(c, CLASSIFIER_COLOURS.get(name, (200, 200, 200)))
     for c in rec.fruit:
         if not rec.per_classifier:
-            outline(c, CLASSIFIER_COLOURS["learned"])
+            outline(c, CLASSIFIER_COLOURS[rec.fusion])
         x1, y1, x2, y2 = c.box
         cv2.rectangle(out, _pt(x1, y1), _pt(x2, y2), LABEL_COLOUR, 1)
     for k, cl in enumerate(rec.clusters):
@@ -64,7 +65,7 @@ def draw_recognition(image: np.ndarray, rec: Recognition) -> np.ndarray:
         x1, y1, x2, y2 = cl.box
         cv2.rectangle(out, _pt(x1, y1), _pt(x2, y2), colour, thick)
         cv2.putText(out, f"{cl.category}{k}", _pt(x1, max(12.0, y1 - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick / 2, colour, thick // 2 + 1, cv2.LINE_AA)
-    entries = [(f"{n} circles", CLASSIFIER_COLOURS[n]) for n in rec.per_classifier] or [("learned fusion circles", CLASSIFIER_COLOURS["learned"])]
+    entries = [(f"{n} circles", CLASSIFIER_COLOURS[n]) for n in rec.per_classifier] or [(f"{rec.fusion} fusion circles", CLASSIFIER_COLOURS[rec.fusion])]
     entries += [("fruit label", LABEL_COLOUR)]
     entries += [(f"cluster {k} ({d})", CATEGORY_COLOURS[k]) for k, d in (("A", "single"), ("B", "two"), ("C", "multiple"))]
     return draw_legend(out, entries)

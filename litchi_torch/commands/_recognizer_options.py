@@ -17,7 +17,10 @@ if TYPE_CHECKING:  # pragma: no cover
 def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool = True) -> None:
     """``--model --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``."""
     parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
-    parser.add_argument("--fusion", choices=["or", "vote", "learned"], help="label fusion (default: the bundle's)")
+    parser.add_argument(
+        "--fusion", choices=["or", "vote", "learned", "scored"],
+        help="label fusion (default: the bundle's); scored: the bundle's candidate scorer alone (litchi fit-scorer)",
+    )  # fmt: skip
     parser.add_argument(
         "--fruit-diameter", type=_diameter, metavar="PX|auto",
         help="expected fruit diameter at the working size (px), or 'auto' to estimate it per image",

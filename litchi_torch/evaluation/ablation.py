@@ -1,5 +1,6 @@
-"""Ablation: each classifier alone against the paper's OR of the four, majority vote and the learned
-fusion, on one dataset and one bundle (section 2.4.3's question: does combining classifiers help?).
+"""Ablation: each classifier alone against the paper's OR of the four, majority vote, the learned
+fusion and (for a bundle that has one) the candidate scorer alone, on one dataset and one bundle
+(section 2.4.3's question: does combining classifiers help?).
 
 The illumination-normalisation ablation (``features.illumination_norm``) needs bundles trained with
 each setting; run this once per bundle (see the README).
@@ -25,6 +26,7 @@ VARIANTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
     ("OR of four (paper)", "or", None),
     ("vote (2 of 4)", "vote", None),
     ("learned fusion", "learned", None),
+    ("candidate scorer alone", "scored", None),
 )
 
 
@@ -36,6 +38,8 @@ def run_ablation(base: Recognizer, samples: Sequence[Sample]) -> list[dict[str, 
     diameter = "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px
     aspect = "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect
     for label, fusion, classifiers in VARIANTS:
+        if fusion == "scored" and base.scorer is None:
+            continue  # a bundle without a scorer has no such variant
         rec = Recognizer(
             base.bundle, base.threads, fusion, diameter, base.cfg.recognition.circle_method,
             classifiers=list(classifiers) if classifiers else None, overrides=base.overrides, fruit_aspect=aspect,

@@ -39,7 +39,7 @@ from .session import make_session
 
 __all__ = ["FUSIONS", "Recognition", "Recognizer", "working_scale"]
 
-FUSIONS = ("or", "vote", "learned")
+FUSIONS = ("or", "vote", "learned", "scored")
 
 
 def working_scale(width: int, height: int, cfg: Config) -> tuple[float, float]:
@@ -128,7 +128,9 @@ class Recognizer:
     Args:
         bundle: the model bundle folder.
         threads: onnxruntime intra-op threads (1 is the embedded figure).
-        fusion: ``or`` (the paper's, at label level), ``vote`` or ``learned``; default from the bundle.
+        fusion: ``or`` (the paper's, at label level), ``vote``, ``learned`` (the graph's fused map) or
+            ``scored`` (the bundle's candidate scorer alone judges the image's circles, reading
+            every classifier's map; no mask must also hold the disk); default from the bundle.
         fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
             estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.
         circle_method: override ``recognition.circle_method`` (``image``, ``distance`` or ``hough``).
@@ -187,6 +189,11 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         self.scorer = read_scorer(bundle) if cfg.recognition.candidate_scorer else None
+        if self.fusion == "scored":
+            if self.scorer is None:
+                raise BundleError(f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned")
+            if cfg.recognition.circle_method != "image":
+                raise InputError(f"--fusion scored judges the image's candidate circles; it needs --circle-method image, not {cfg.recognition.circle_method}")
 
     def working_image(self, image: np.ndarray, cfg: Config | None = None) -> tuple[np.ndarray, tuple[float, float]]:
         """The image resized so that a fruit of ``cfg.image.fruit_diameter_px`` (default: this
@@ -378,6 +385,11 @@ class Recognizer:
             cands = self._ordered_candidates(work, maps)
         if self.fusion == "learned":
             fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
+        elif self.fusion == "scored":
+            # One label set, the scorer's: its features read every map, so no mask must also hold
+            # the disk; the union of the maps gives the fruit's mask boxes.
+            scored_cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_min_fill=0.0))
+            fruit = find_circles(functools.reduce(np.maximum, maps.values()), scored_cfg, source="scored", candidates=cands)
         else:
             for name, prob in maps.items():
                 per[name] = find_circles(prob, cfg, source=name, candidates=cands)

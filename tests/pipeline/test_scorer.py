@@ -92,3 +92,42 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--threshold" in err
     assert read_scorer(bundle) is None  # nothing written
+
+
+def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:
+    """`--fusion scored`: one label set, every candidate the scorer keeps, suppressed as usual, with
+    no mask gating; it needs a bundle with a scorer and the image circles."""
+    from litchi_torch.errors import BundleError, InputError
+    from litchi_torch.recognition.image_circles import select_in_mask
+
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    write_scorer(bundle_copy, _constant(10.0))
+    rec = Recognizer(bundle_copy, fusion="scored")
+    found = rec.recognise(image)
+    assert found.per_classifier == {} and found.fruit and all(c.sources == frozenset({"scored"}) for c in found.fruit)
+    work, (sx, _) = rec.working_image(image)
+    assert sx == 1.0  # a 640x480 scene at 40 px fruit: working px are input px
+    ordered = rec._ordered_candidates(work, rec._maps(work)[0])
+    nms = rec.work_cfg.recognition.image_nms
+    kept = select_in_mask(ordered, np.zeros(work.shape[:2], np.uint8), 0.0, nms)  # no mask holds anything
+    # Every suppression survivor is a fruit (up to the same-circle merge, which joins a few).
+    assert 0.8 * len(kept) <= len(found.fruit) <= len(kept)
+    for c in found.fruit:
+        assert np.hypot(kept[:, 0] - c.x, kept[:, 1] - c.y).min() < rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px)
+    _, plain = trained
+    with pytest.raises(BundleError, match="no candidate scorer"):
+        Recognizer(plain, fusion="scored")
+    with pytest.raises(InputError, match="circle-method image"):
+        Recognizer(bundle_copy, fusion="scored", circle_method="distance")
+    argv = ["detect", str(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png"), "--model", str(plain), "--out", "x.json", "--fusion", "scored"]
+    assert main(argv) == 2 and "fit-scorer" in capsys.readouterr().err
+
+
+def test_ablation_has_the_scorer_variant_only_with_a_scorer(bundle_copy, synthetic_sets, trained) -> None:
+    from litchi_torch.evaluation.ablation import run_ablation
+
+    samples = load_dataset(str(synthetic_sets["test"]))[:1]
+    write_scorer(bundle_copy, _constant(10.0))
+    with_scorer = [r["variant"] for r in run_ablation(Recognizer(bundle_copy), samples)]
+    assert with_scorer[-1] == "candidate scorer alone"
+    assert "candidate scorer alone" not in [r["variant"] for r in run_ablation(Recognizer(trained[1]), samples)]
