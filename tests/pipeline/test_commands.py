@@ -146,7 +146,7 @@ def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
     with pytest.raises(InputError, match="classifiers must be some of"):
         Recognizer(bundle, classifiers=["forest"])
     rows = run_ablation(Recognizer(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
-    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS]
+    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS if v[1] != "scored"]  # the bundle has no scorer
     assert all(0.0 <= r["clusters_f1"] <= 1.0 and r["ms_per_image"] > 0 for r in rows)
 
 
