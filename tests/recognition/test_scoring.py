@@ -61,6 +61,8 @@ def test_features_against_plain_loops() -> None:
         assert fill[k] == pytest.approx(_fill_loop(x, y, r, mask > 0.5), abs=0.05)
     with pytest.raises(InputError, match="map"):
         candidate_features(cands, [], 0.5, 10.0)
+    empty = CandidateSet(np.zeros((0, 3)), np.zeros(0, int), np.zeros(0), cands.channel)
+    assert candidate_features(empty, maps, 0.5, 10.0).shape == (0, len(FEATURES))
 
 
 def test_fit_matches_scikit_learn() -> None:
