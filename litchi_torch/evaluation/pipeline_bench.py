@@ -1,5 +1,6 @@
 """``litchi bench pipeline``: one whole stereo pair (rectify, graph, post-processing, NCC matching)
-on a synthetic 640x480 scene, per fusion and thread count (medians after warm-up)."""
+on a synthetic 640x480 scene, per fusion and thread count (medians after warm-up): ``or`` and
+``learned``, and ``scored`` when the bundle has a candidate scorer."""
 
 from __future__ import annotations
 
@@ -19,11 +20,13 @@ def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model
     from ..data.synthetic import write_dataset
     from ..io import read_image
     from ..pipeline import StereoLocator, load_calibration
+    from ..recognition.scoring import read_scorer
 
     if model is None:
         raise InputError("the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. runs/demo/bundle from `litchi demo`)")
     if size not in ((640, 480), (1280, 960)):
         raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")
+    fusions = ("or", "learned", "scored") if read_scorer(model) is not None else ("or", "learned")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)
@@ -32,7 +35,7 @@ def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model
         calib = load_calibration(Path(tmp) / "calibration_true.yaml")
         for t in threads:
             torch.set_num_threads(t)
-            for fusion in ("or", "learned"):
+            for fusion in fusions:
                 locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion)
                 for _ in range(3):
                     locator.locate(left, right)

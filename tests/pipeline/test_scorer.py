@@ -131,3 +131,17 @@ def test_ablation_has_the_scorer_variant_only_with_a_scorer(bundle_copy, synthet
     with_scorer = [r["variant"] for r in run_ablation(Recognizer(bundle_copy), samples)]
     assert with_scorer[-1] == "candidate scorer alone"
     assert "candidate scorer alone" not in [r["variant"] for r in run_ablation(Recognizer(trained[1]), samples)]
+
+
+def test_pipeline_bench_times_the_scored_fusion_too(bundle_copy) -> None:
+    """`litchi bench pipeline` times every stage per fusion; a bundle with a scorer adds `scored`."""
+    from litchi_torch.evaluation.pipeline_bench import bench_pipeline
+
+    stages = ("rectify", "graph", "postprocess", "match", "total")
+    plain = bench_pipeline((640, 480), [1], 1, bundle_copy)
+    assert [r["fusion"] for r in plain["rows"]] == ["or", "learned"]
+    write_scorer(bundle_copy, _constant(0.0))
+    rows = bench_pipeline((640, 480), [1], 1, bundle_copy)["rows"]
+    assert [r["fusion"] for r in rows] == ["or", "learned", "scored"]
+    for r in rows:
+        assert all(r[k] > 0 for k in stages) and r["total"] >= r["graph"] + r["postprocess"]
