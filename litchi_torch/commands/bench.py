@@ -47,7 +47,7 @@ def bench_features(size: tuple[int, int], threads: list[int], repeat: int, confi
     import torch
 
     from ..config import load_config
-    from ..evaluation.bench import median_ms
+    from ..evaluation.bench import median_ms, torch_threads
     from ..export import export_onnx
     from ..features.extractor import FeatureExtractor
     from ..runtime.session import make_session
@@ -61,10 +61,9 @@ def bench_features(size: tuple[int, int], threads: list[int], repeat: int, confi
         model = export_onnx(fx, rgb, Path(tmp) / "features.onnx", output_names=["features"], min_size=cfg.window)
     rows = []
     for t in threads:
-        torch.set_num_threads(t)
         sess = make_session(model, threads=t)
         x = rgb.numpy()
-        with torch.inference_mode():
+        with torch_threads(t), torch.inference_mode():
             rows.append({"engine": "torch", "stride": cfg.stride, "threads": t, "median_ms": median_ms(lambda: fx(rgb), repeat=repeat)})
             rows.append({"engine": "torch (reference: stride 1)", "stride": 1, "threads": t, "median_ms": median_ms(lambda: full(rgb), warmup=1, repeat=max(3, repeat // 5))})
         rows.append({"engine": "onnxruntime", "stride": cfg.stride, "threads": t, "median_ms": median_ms(lambda: sess.run(None, {"rgb": x}), repeat=repeat)})

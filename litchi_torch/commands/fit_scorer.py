@@ -27,6 +27,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0 <= args.threshold < 1 or not args.l2 > 0:
         raise InputError(f"--threshold must be in [0, 1) and --l2 positive, got {args.threshold}, {args.l2}")
+    if args.fusion == "scored":
+        raise InputError("--fusion scored uses the scorer this command fits; fit it with --fusion or, vote or learned")
     # Fit on the candidates as the searches give them, not as an earlier scorer would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
     recognizer = recognizer_from_args(args)

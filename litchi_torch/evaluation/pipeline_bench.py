@@ -15,12 +15,11 @@ __all__ = ["bench_pipeline"]
 
 def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, config: Path | None = None) -> dict:
     """Stage medians (ms) of :class:`~litchi_torch.pipeline.StereoLocator` on a rendered pair."""
-    import torch
-
     from ..data.synthetic import write_dataset
     from ..io import read_image
     from ..pipeline import StereoLocator, load_calibration
     from ..recognition.scoring import read_scorer
+    from .bench import torch_threads
 
     if model is None:
         raise InputError("the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. runs/demo/bundle from `litchi demo`)")
@@ -34,12 +33,12 @@ def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model
         left, right = read_image(scene / "left.png"), read_image(scene / "right.png")
         calib = load_calibration(Path(tmp) / "calibration_true.yaml")
         for t in threads:
-            torch.set_num_threads(t)
             for fusion in fusions:
-                locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion)
-                for _ in range(3):
-                    locator.locate(left, right)
-                runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
+                with torch_threads(t):
+                    locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion)
+                    for _ in range(3):
+                        locator.locate(left, right)
+                    runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
                 med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
                 rows.append({"fusion": fusion, "threads": t, **{k: round(v, 2) for k, v in med.items()}})
     return {"stage": "pipeline", "size": f"{size[0]}x{size[1]}", "rows": rows, "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)"}

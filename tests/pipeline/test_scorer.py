@@ -91,6 +91,8 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}", "--threshold", "1.5"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--threshold" in err
+    assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}", "--fusion", "scored"]) == 2
+    assert "--fusion scored" in capsys.readouterr().err
     assert read_scorer(bundle) is None  # nothing written
 
 
@@ -135,13 +137,17 @@ def test_ablation_has_the_scorer_variant_only_with_a_scorer(bundle_copy, synthet
 
 def test_pipeline_bench_times_the_scored_fusion_too(bundle_copy) -> None:
     """`litchi bench pipeline` times every stage per fusion; a bundle with a scorer adds `scored`."""
+    import torch
+
     from litchi_torch.evaluation.pipeline_bench import bench_pipeline
 
     stages = ("rectify", "graph", "postprocess", "match", "total")
-    plain = bench_pipeline((640, 480), [1], 1, bundle_copy)
+    threads = torch.get_num_threads()
+    plain = bench_pipeline((640, 480), [threads + 1], 1, bundle_copy)
+    assert torch.get_num_threads() == threads  # restored: the count is process-wide
     assert [r["fusion"] for r in plain["rows"]] == ["or", "learned"]
     write_scorer(bundle_copy, _constant(0.0))
-    rows = bench_pipeline((640, 480), [1], 1, bundle_copy)["rows"]
+    rows = bench_pipeline((640, 480), [threads + 1], 1, bundle_copy)["rows"]
     assert [r["fusion"] for r in rows] == ["or", "learned", "scored"]
     for r in rows:
         assert all(r[k] > 0 for k in stages) and r["total"] >= r["graph"] + r["postprocess"]
