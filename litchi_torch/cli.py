@@ -19,11 +19,11 @@ COMMANDS: dict[str, str] = {
     "demo": "render a synthetic stereo scene, train, detect, match and report (no data needed)",
     "synth": "render synthetic stereo orchard scenes and calibration boards with exact truth",
     "train": "build patches, fit the four classifiers and the fusion, write a model bundle",
+    "fit-scorer": "fit the bundle's learned judge of candidate circles on images with per-fruit truth",
     "export": "export a model bundle's graph to ONNX for the torch-free runtime",
     "detect": "recognise fruit and clusters in images",
     "calibrate": "calibrate a stereo rig from chessboard pairs",
     "locate": "the whole pipeline on a stereo pair: clusters with 3-D positions in mm",
-    "fit-scorer": "fit the bundle's learned judge of candidate circles on images with per-fruit truth",
     "eval": "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset",
     "bench": "time the pipeline's stages in torch and onnxruntime",
 }
@@ -41,7 +41,7 @@ def _top_parser() -> argparse.ArgumentParser:
         prog="litchi",
         description="Recognition and stereo matching of clustered litchi fruit.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="commands:\n" + "\n".join(f"  {k:<10} {v}" for k, v in COMMANDS.items()),
+        epilog="commands:\n" + "\n".join(f"  {k:<11} {v}" for k, v in COMMANDS.items()),
     )
     parser.add_argument("command", choices=list(COMMANDS), metavar="COMMAND", help="one of the commands below")
     return parser
