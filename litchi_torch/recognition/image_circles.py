@@ -38,6 +38,7 @@ circle search moves from the mask's outline to the image's. numpy / OpenCV only 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -50,7 +51,10 @@ from .circles import circle_fill
 if TYPE_CHECKING:  # pragma: no cover
     from ..config import Config
 
-__all__ = ["CandidateSet", "SOURCES", "blob_candidates", "candidate_set", "edge_channel", "image_circle_candidates", "rim_support", "select_in_mask"]
+__all__ = [
+    "CandidateSet", "SOURCES", "blob_candidates", "candidate_set", "edge_channel", "image_circle_candidates", "rim_support",
+    "rim_supports", "select_in_mask",
+]  # fmt: skip
 
 #: Accumulator resolution of HOUGH_GRADIENT_ALT (OpenCV recommends 1.5).
 _DP = 1.5
@@ -264,6 +268,11 @@ def rim_support(channel: np.ndarray, circles: np.ndarray, drop: float) -> np.nda
         circles: ``(N, 3)`` rows ``(x, y, r)`` (px).
         drop: levels per px.
     """
+    return rim_supports(channel, circles, (drop,))[:, 0]
+
+
+def rim_supports(channel: np.ndarray, circles: np.ndarray, drops: Sequence[float]) -> np.ndarray:
+    """``float64 (N, K)``: :func:`rim_support` at each of ``K`` drops, with one gradient pass."""
     xyr = np.asarray(circles, np.float64).reshape(-1, 3)
     f = np.asarray(channel, np.float32)
     gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8.0  # the 3x3 Sobel sums 8 unit differences
@@ -276,10 +285,11 @@ def rim_support(channel: np.ndarray, circles: np.ndarray, drop: float) -> np.nda
     h, w = f.shape
     inside = (px >= 0) & (px < w) & (py >= 0) & (py < h)
     px, py = np.clip(px, 0, w - 1), np.clip(py, 0, h - 1)
+    # Each direction's steepest fall over the radii inside the image.
+    fall = np.where(inside, -(gx[py, px] * ux + gy[py, px] * uy), -np.inf).max(1)  # (N, samples)
     counted = inside[:, 1]  # the directions whose sample at the radius itself is in the image
-    falls = ((-(gx[py, px] * ux + gy[py, px] * uy) > drop) & inside).any(1) & counted
-    n = counted.sum(1)
-    return np.where(n > 0, falls.sum(1) / np.maximum(n, 1), 0.0)
+    n = np.maximum(counted.sum(1), 1)
+    return np.stack([((fall > d) & counted).sum(1) / n for d in drops], axis=1).reshape(len(xyr), len(drops))
 
 
 def _weight_by_region(channel: np.ndarray, region: np.ndarray, weight: float, sigma_px: float) -> np.ndarray:
@@ -310,9 +320,10 @@ def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nm
     if not isinstance(mask, np.ndarray) or mask.ndim != 2:
         raise InputError(f"mask must be a numpy (H, W) array, got {getattr(mask, 'shape', type(mask).__name__)}")
     rows = np.asarray(candidates, np.float64)
-    if rows.size and (rows.ndim != 2 or rows.shape[1] not in (3, 4)):
+    if rows.size == 0:
+        rows = rows.reshape(0, 3)
+    if rows.ndim != 2 or rows.shape[1] not in (3, 4):
         raise InputError(f"candidates must be (N, 3) or (N, 4), got {rows.shape}")
-    rows = rows.reshape(-1, rows.shape[1] if rows.ndim == 2 and rows.size else 3)
     xyr = rows[:, :3]
     fill = circle_fill(xyr, mask)
     score = rows[:, 3] if rows.shape[1] == 4 else fill

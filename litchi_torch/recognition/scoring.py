@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import BundleError, InputError
 from ..io import read_json, write_json
 from .circles import circle_fill
-from .image_circles import SOURCES, CandidateSet, rim_support
+from .image_circles import SOURCES, CandidateSet, rim_supports
 
 __all__ = ["FEATURES", "SCORER_FILE", "CandidateScorer", "candidate_features", "fit_scorer", "read_scorer", "write_scorer"]
 
@@ -81,14 +81,12 @@ def candidate_features(cands: CandidateSet, maps: Sequence[np.ndarray], threshol
         raise InputError(f"candidate features need at least one map and a positive radius, got {len(maps)} maps, {radius_px} px")
     xyr = cands.xyr.reshape(-1, 3)
     x, y, r = xyr[:, 0], xyr[:, 1], xyr[:, 2]
-    cols = [rim_support(cands.channel, xyr, drop) for drop in _RIM_DROPS]
+    cols = list(rim_supports(cands.channel, xyr, _RIM_DROPS).T)
     fills = np.stack([circle_fill(xyr, (m > threshold).astype(np.uint8)) for m in maps])
     probs = np.stack([np.mean([_sample(m, x + dx * r, y + dy * r) for dx, dy in _PROBE], axis=0) for m in maps])
     a = np.linspace(0.0, 2.0 * math.pi, _RING_SAMPLES, endpoint=False)
-    ring = [
-        _sample(cands.channel.astype(np.float64), x[:, None] + s * r[:, None] * np.cos(a), y[:, None] + s * r[:, None] * np.sin(a)).mean(1)
-        for s in _RINGS
-    ]  # fmt: skip
+    channel = cands.channel.astype(np.float64)
+    ring = [_sample(channel, x[:, None] + s * r[:, None] * np.cos(a), y[:, None] + s * r[:, None] * np.sin(a)).mean(1) for s in _RINGS]
     log_size = np.log(r / radius_px)
     onehot = [cands.source == k for k in range(len(SOURCES))]
     cols += [fills.max(0), fills.mean(0), probs.max(0), probs.mean(0), (ring[0] - ring[1]) / 255.0, log_size, log_size**2, *onehot, cands.rank]

@@ -242,31 +242,36 @@ class Recognizer:
             image: ``uint8 (H, W, 3)`` RGB, at this recogniser's (or its estimated) size and aspect.
         """
         work, scales = self.working_image(image, self.image_config(image))
-        cands, features = self._candidates(work, self._maps(work)[0], rim_test=False)
+        maps = self._maps(work)[0]
+        cands, features = self._candidates(work, maps, self._fruit_region(maps), rim_test=False)
         return cands, features, scales
 
-    def _candidates(self, work: np.ndarray, maps: dict[str, np.ndarray], rim_test: bool) -> tuple[CandidateSet, np.ndarray]:
-        """The candidates of a working image, searched once where any of ``maps`` says fruit, and
-        their scorer features."""
+    def _candidates(
+        self, work: np.ndarray, maps: dict[str, np.ndarray], region: np.ndarray, rim_test: bool
+    ) -> tuple[CandidateSet, np.ndarray]:
+        """The candidates of a working image, searched once in ``region`` (where any of ``maps``
+        says fruit), and their scorer features."""
         cfg = self.work_cfg
-        cands = candidate_set(work, cfg, self._fruit_region(maps), rim_test=rim_test)
+        cands = candidate_set(work, cfg, region, rim_test=rim_test)
         features = candidate_features(cands, list(maps.values()), cfg.classifiers.probability_threshold, cfg.image.fruit_diameter_px / 2)
         return cands, features
 
-    def _ordered_candidates(self, work: np.ndarray, maps: dict[str, np.ndarray]) -> np.ndarray:
+    def _ordered_candidates(self, work: np.ndarray, maps: dict[str, np.ndarray], region: np.ndarray | None = None) -> np.ndarray:
         """The circles in the order the masks take them: ``(N, 3)`` in the searches' own order, or,
         with a scorer, ``(N, 4)`` with its probability, most likely first and none below its
-        threshold (the scorer judges every blob); the probability becomes the fruit's score."""
+        threshold (the scorer judges every blob); the probability becomes the fruit's score.
+        ``region``: :meth:`_fruit_region` of ``maps``, if already computed."""
+        region = self._fruit_region(maps) if region is None else region
         if self.scorer is None:
-            return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps))
-        cands, features = self._candidates(work, maps, rim_test=False)
+            return image_circle_candidates(work, self.work_cfg, region)
+        cands, features = self._candidates(work, maps, region, rim_test=False)
         keep = self.scorer.order(features)
         return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])
 
-    def _fruit_region(self, maps: dict[str, np.ndarray]) -> np.ndarray:
-        """``bool (h, w)``: where any map says fruit."""
-        # An element-wise maximum, not np.max over a stacked copy of the maps (4x the memory traffic).
-        return functools.reduce(np.maximum, maps.values()) > self.cfg.classifiers.probability_threshold
+    def _fruit_region(self, maps: dict[str, np.ndarray], union: np.ndarray | None = None) -> np.ndarray:
+        """``bool (h, w)``: where any map says fruit (``union``: :func:`_union_map` of ``maps``, if
+        already computed)."""
+        return (_union_map(maps) if union is None else union) > self.cfg.classifiers.probability_threshold
 
     def _region_at(self, image: np.ndarray, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
         """The working image at ``cfg``'s fruit size and aspect, and where any map says fruit there."""
@@ -380,16 +385,17 @@ class Recognizer:
         work_hw = work.shape[:2]
         per: dict[str, list[Circle]] = {}
         cands = None
+        union = _union_map(maps)
         if cfg.recognition.circle_method == "image":
             # The image's own circles, searched once where any map says fruit, shared by the masks.
-            cands = self._ordered_candidates(work, maps)
+            cands = self._ordered_candidates(work, maps, self._fruit_region(maps, union))
         if self.fusion == "learned":
             fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
         elif self.fusion == "scored":
             # One label set, the scorer's: its features read every map, so no mask must also hold
             # the disk; the union of the maps gives the fruit's mask boxes.
             scored_cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_min_fill=0.0))
-            fruit = find_circles(functools.reduce(np.maximum, maps.values()), scored_cfg, source="scored", candidates=cands)
+            fruit = find_circles(union, scored_cfg, source="scored", candidates=cands)
         else:
             for name, prob in maps.items():
                 per[name] = find_circles(prob, cfg, source=name, candidates=cands)
@@ -425,6 +431,12 @@ class Recognizer:
         if keep_maps:
             result.working = {"maps": maps, "probs": probs, "fused": fused}
         return result
+
+
+def _union_map(maps: dict[str, np.ndarray]) -> np.ndarray:
+    """``(h, w)``: the element-wise maximum of the maps (not ``np.max`` over a stacked copy of
+    them, which moves 4x the memory)."""
+    return functools.reduce(np.maximum, maps.values())
 
 
 def _box_to_input(box: tuple[float, float, float, float], sx: float, sy: float, width: int, height: int) -> tuple[float, float, float, float]:

@@ -9,6 +9,7 @@ the rule the fruit metrics count by.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -78,7 +79,7 @@ def fit_bundle_scorer(
         "fruit_aspect": "auto" if recognizer.cfg.image.estimate_fruit_aspect else recognizer.cfg.image.fruit_aspect,
         "fusion": recognizer.fusion,
     }  # fmt: skip
-    return CandidateScorer(scorer.mean, scorer.scale, scorer.weights, scorer.bias, scorer.threshold, summary)
+    return dataclasses.replace(scorer, summary=summary)
 
 
 def _auc(score: np.ndarray, label: np.ndarray) -> float:
