@@ -7,6 +7,7 @@ import io
 import logging
 import warnings
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -25,6 +26,7 @@ def export_onnx(
     output_names: list[str] | None = None,
     dynamic_hw: bool = True,
     min_size: int = 8,
+    dynamic_batch: bool = False,
 ) -> bytes:
     """Export ``module(example)`` to ONNX and return the serialised model (also written to ``path``).
 
@@ -37,13 +39,16 @@ def export_onnx(
         output_names: names of the outputs.
         dynamic_hw: make H and W dynamic (else the example's size is frozen).
         min_size: the smallest H and W the graph accepts.
+        dynamic_batch: make B dynamic (the example needs B >= 2 so the tracer keeps it symbolic).
     """
     module = module.eval()
-    dynamic_shapes = None
+    dims: dict[int, Any] = {}
+    if dynamic_batch:
+        dims[0] = torch.export.Dim(f"{input_name}_batch", min=1, max=1 << 20)
     if dynamic_hw:
-        h = torch.export.Dim(f"{input_name}_height", min=min_size, max=8192)
-        w = torch.export.Dim(f"{input_name}_width", min=min_size, max=8192)
-        dynamic_shapes = ({2: h, 3: w},)
+        dims[2] = torch.export.Dim(f"{input_name}_height", min=min_size, max=8192)
+        dims[3] = torch.export.Dim(f"{input_name}_width", min=min_size, max=8192)
+    dynamic_shapes = (dims,) if dims else None
     # The exporter is chatty (progress lines, optional-package notices); keep the user's terminal clean.
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")

@@ -1,4 +1,4 @@
-"""``litchi fit-scorer``: fit a bundle's candidate scorer on images with per-fruit truth."""
+"""``litchi fit-scorer``: fit a bundle's judge of candidate circles on images with per-fruit truth."""
 
 from __future__ import annotations
 
@@ -9,12 +9,22 @@ from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
 HELP = "fit the bundle's learned judge of candidate circles on images with per-fruit truth"
 
+#: Default probability thresholds per kind (chosen on the yisama validation quarter, README).
+THRESHOLDS = {"cnn": 0.5, "logistic": 0.2}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_recognizer_options(parser, circle_method=False)
     parser.add_argument("--data", nargs="+", required=True, metavar="DATASET", help="datasets with per-fruit truth, as for `litchi train`")
-    parser.add_argument("--threshold", type=float, default=0.2, help="candidates less likely than this are no fruit (default 0.2)")
-    parser.add_argument("--l2", type=float, default=1.0, help="L2 penalty of the logistic regression (default 1)")
+    parser.add_argument(
+        "--kind", choices=("cnn", "logistic"), default="cnn",
+        help="cnn: a small CNN that judges a crop around each candidate and moves it onto its fruit (needs torch; "
+        "default); logistic: a logistic regression over 14 numbers per candidate",
+    )  # fmt: skip
+    parser.add_argument("--threshold", type=float, help="candidates less likely than this are no fruit (default 0.5 cnn, 0.2 logistic)")
+    parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
+    parser.add_argument("--epochs", type=int, default=20, help="cnn: passes over the crops (default 20)")
+    parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -22,19 +32,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
     from ..recognition.scoring import write_scorer
-    from ..runtime.scorer_fit import fit_bundle_scorer
+    from ..runtime.scorer_fit import fit_bundle_head, fit_bundle_scorer
     from .train import load_samples
 
-    if not 0 <= args.threshold < 1 or not args.l2 > 0:
-        raise InputError(f"--threshold must be in [0, 1) and --l2 positive, got {args.threshold}, {args.l2}")
+    threshold = THRESHOLDS[args.kind] if args.threshold is None else args.threshold
+    if not 0 <= threshold < 1 or not args.l2 > 0 or args.epochs < 1:
+        raise InputError(f"--threshold must be in [0, 1), --l2 positive and --epochs at least 1, got {threshold}, {args.l2}, {args.epochs}")
     if args.fusion == "scored":
-        raise InputError("--fusion scored uses the scorer this command fits; fit it with --fusion or, vote or learned")
-    # Fit on the candidates as the searches give them, not as an earlier scorer would order them.
+        raise InputError("--fusion scored uses the judge this command fits; fit it with --fusion or, vote or learned")
+    # Fit on the candidates as the searches give them, not as an earlier judge would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
     recognizer = recognizer_from_args(args)
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    scorer = fit_bundle_scorer(recognizer, samples, args.threshold, args.l2, progress)
+    if args.kind == "cnn":
+        model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress)
+        path = write_scorer(args.model, model, threshold, summary)
+        print(
+            f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
+            f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"
+        )
+        return 0
+    scorer = fit_bundle_scorer(recognizer, samples, threshold, args.l2, progress)
     path = write_scorer(args.model, scorer)
     s = scorer.summary
     print(

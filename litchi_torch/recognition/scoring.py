@@ -20,16 +20,18 @@ numpy only; the fit is Newton's method on the L2-penalised log-likelihood (sciki
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import BundleError, InputError
-from ..io import read_json, write_json
+from ..io import atomic_write, read_json, write_json
+from .candidate_head import HEAD_KIND, HEAD_MODEL_FILE, CandidateHead
 from .circles import circle_fill
 from .image_circles import SOURCES, CandidateSet, rim_supports
 
@@ -185,14 +187,30 @@ def fit_scorer(features: np.ndarray, labels: np.ndarray, l2: float = 1.0, thresh
     return CandidateScorer(tuple(mean), tuple(scale), tuple(theta[:-1]), float(theta[-1]), float(threshold))
 
 
-def read_scorer(bundle: str | Path) -> CandidateScorer | None:
-    """The bundle's scorer, or ``None`` when it has none."""
+def read_scorer(bundle: str | Path, threads: int = 1) -> CandidateScorer | CandidateHead | None:
+    """The bundle's judge of candidates: a logistic scorer, a CNN head (``"kind": "cnn"``, run with
+    ``threads`` onnxruntime threads), or ``None`` when it has none."""
     path = Path(bundle) / SCORER_FILE
-    return CandidateScorer.from_dict(read_json(path), str(path)) if path.is_file() else None
+    if not path.is_file():
+        return None
+    data = read_json(path)
+    if isinstance(data, dict) and data.get("kind") == HEAD_KIND:
+        return replace(CandidateHead.from_dict(data, path.parent, str(path)), threads=threads)
+    return CandidateScorer.from_dict(data, str(path))
 
 
-def write_scorer(bundle: str | Path, scorer: CandidateScorer) -> Path:
-    """Write the scorer into the bundle folder (atomically); returns its path."""
-    path = Path(bundle) / SCORER_FILE
-    write_json(path, scorer.to_dict())
+def write_scorer(bundle: str | Path, scorer: CandidateScorer | bytes, threshold: float = 0.5, summary: dict[str, Any] | None = None) -> Path:
+    """Write a judge of candidates into the bundle folder (atomically); returns the path of its
+    ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``
+    and ``summary`` go with it); either replaces the bundle's previous judge."""
+    folder = Path(bundle)
+    path, model = folder / SCORER_FILE, folder / HEAD_MODEL_FILE
+    if isinstance(scorer, bytes):
+        with atomic_write(model, "wb") as fh:
+            fh.write(scorer)
+        head = CandidateHead(model, float(threshold), hashlib.sha256(scorer).hexdigest(), summary=dict(summary or {}))
+        write_json(path, head.to_dict())
+    else:
+        write_json(path, scorer.to_dict())
+        model.unlink(missing_ok=True)
     return path

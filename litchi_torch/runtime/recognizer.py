@@ -33,11 +33,12 @@ from ..recognition import (
     Circle, Cluster, cluster_fruit, detect_circles_distance, estimate_fruit_aspect, find_circles, fuse_or, fuse_vote,
     image_circle_candidates, upsample_to,
 )  # fmt: skip
+from ..recognition.candidate_head import CandidateHead
 from ..recognition.image_circles import CandidateSet, candidate_set
 from ..recognition.scoring import candidate_features, read_scorer
 from .session import make_session
 
-__all__ = ["FUSIONS", "Recognition", "Recognizer", "working_scale"]
+__all__ = ["FUSIONS", "CandidateView", "Recognition", "Recognizer", "working_scale"]
 
 FUSIONS = ("or", "vote", "learned", "scored")
 
@@ -66,6 +67,25 @@ def _fit(width: int, height: int, cfg: Config) -> float:
     return min(ic.working_width / width, ic.working_height * ic.fruit_aspect / height)
 
 
+@dataclass(frozen=True)
+class CandidateView:
+    """An image's candidates as a judge of candidates sees them (:meth:`Recognizer.image_candidates`).
+
+    Attributes:
+        work: ``uint8 (h, w, 3)`` working image.
+        maps: the fruit maps in use at its pixels.
+        union: their element-wise maximum ``(h, w)``.
+        cands: every candidate, in working px.
+        scales: input px -> working px ``(x, y)``.
+    """
+
+    work: np.ndarray
+    maps: dict[str, np.ndarray]
+    union: np.ndarray
+    cands: CandidateSet
+    scales: tuple[float, float]
+
+
 @dataclass
 class Recognition:
     """Recognition of one image, in the pixels of the image that was passed in.
@@ -81,8 +101,8 @@ class Recognition:
             configured one, or this image's estimate (``image.estimate_fruit_diameter``).
         fruit_aspect: the fruit height / width in the input image used: the configured one, or
             this image's estimate (``image.estimate_fruit_aspect``).
-        scored: whether the bundle's candidate scorer chose the circles (then a fruit's score is
-            its probability; else its share of the disk in the mask).
+        scored: whether the bundle's judge of candidates (logistic scorer or CNN head) chose the
+            circles (then a fruit's score is its probability; else its share of the disk in the mask).
         timing_ms: time per stage.
     """
 
@@ -188,7 +208,7 @@ class Recognizer:
         self.threads = threads
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
-        self.scorer = read_scorer(bundle) if cfg.recognition.candidate_scorer else None
+        self.scorer = read_scorer(bundle, threads) if cfg.recognition.candidate_scorer else None
         if self.fusion == "scored":
             if self.scorer is None:
                 raise BundleError(f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned")
@@ -233,38 +253,38 @@ class Recognizer:
         }  # fmt: skip
         return maps, probs, fused
 
-    def image_candidates(self, image: np.ndarray) -> tuple[CandidateSet, np.ndarray, tuple[float, float]]:
-        """Every candidate circle of an image, as a scorer judges them (every blob, no rim test),
-        with their features (:func:`~litchi_torch.recognition.scoring.candidate_features`) and the
-        input -> working scales ``(x, y)``; the candidates are in working px.
+    def image_candidates(self, image: np.ndarray) -> CandidateView:
+        """Every candidate circle of an image, as a judge of candidates sees them (every blob, no
+        rim test), with the working image and maps they were found on.
 
         Args:
             image: ``uint8 (H, W, 3)`` RGB, at this recogniser's (or its estimated) size and aspect.
         """
         work, scales = self.working_image(image, self.image_config(image))
         maps = self._maps(work)[0]
-        cands, features = self._candidates(work, maps, self._fruit_region(maps), rim_test=False)
-        return cands, features, scales
+        union = _union_map(maps)
+        cands = candidate_set(work, self.work_cfg, self._fruit_region(maps, union), rim_test=False)
+        return CandidateView(work, maps, union, cands, scales)
 
-    def _candidates(
-        self, work: np.ndarray, maps: dict[str, np.ndarray], region: np.ndarray, rim_test: bool
-    ) -> tuple[CandidateSet, np.ndarray]:
-        """The candidates of a working image, searched once in ``region`` (where any of ``maps``
-        says fruit), and their scorer features."""
+    def candidate_features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
+        """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.scoring.candidate_features`)."""
         cfg = self.work_cfg
-        cands = candidate_set(work, cfg, region, rim_test=rim_test)
-        features = candidate_features(cands, list(maps.values()), cfg.classifiers.probability_threshold, cfg.image.fruit_diameter_px / 2)
-        return cands, features
+        return candidate_features(cands, list(maps.values()), cfg.classifiers.probability_threshold, cfg.image.fruit_diameter_px / 2)
 
-    def _ordered_candidates(self, work: np.ndarray, maps: dict[str, np.ndarray], region: np.ndarray | None = None) -> np.ndarray:
+    def _ordered_candidates(self, work: np.ndarray, maps: dict[str, np.ndarray], union: np.ndarray | None = None) -> np.ndarray:
         """The circles in the order the masks take them: ``(N, 3)`` in the searches' own order, or,
-        with a scorer, ``(N, 4)`` with its probability, most likely first and none below its
-        threshold (the scorer judges every blob); the probability becomes the fruit's score.
-        ``region``: :meth:`_fruit_region` of ``maps``, if already computed."""
-        region = self._fruit_region(maps) if region is None else region
+        with a judge of candidates, ``(N, 4)`` with its probability, most likely first and none
+        below its threshold (it judges every blob; a CNN head has also moved each circle onto
+        its fruit); the probability becomes the fruit's score. ``union``: :func:`_union_map` of
+        ``maps``, if already computed."""
+        union = _union_map(maps) if union is None else union
+        region = self._fruit_region(maps, union)
         if self.scorer is None:
             return image_circle_candidates(work, self.work_cfg, region)
-        cands, features = self._candidates(work, maps, region, rim_test=False)
+        cands = candidate_set(work, self.work_cfg, region, rim_test=False)
+        if isinstance(self.scorer, CandidateHead):
+            return self.scorer.select(work, union, cands.xyr)
+        features = self.candidate_features(cands, maps)
         keep = self.scorer.order(features)
         return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])
 
@@ -388,7 +408,7 @@ class Recognizer:
         union = _union_map(maps)
         if cfg.recognition.circle_method == "image":
             # The image's own circles, searched once where any map says fruit, shared by the masks.
-            cands = self._ordered_candidates(work, maps, self._fruit_region(maps, union))
+            cands = self._ordered_candidates(work, maps, union)
         if self.fusion == "learned":
             fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
         elif self.fusion == "scored":

@@ -11,37 +11,111 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..data.annotations import Sample
-from ..errors import DataError
+from ..errors import DataError, InputError
 from ..io import read_image
 from ..recognition.scoring import CandidateScorer, fit_scorer
 from .recognizer import Recognizer
 
-__all__ = ["MATCH_IOU", "fit_bundle_scorer", "scorer_samples"]
+__all__ = ["MATCH_IOU", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "head_samples", "scorer_samples"]
 
 #: A candidate is a fruit at this IoU with a true fruit box.
 MATCH_IOU = 0.5
 
 
+def _truth_at_work(sample: Sample, scales: tuple[float, float]) -> np.ndarray:
+    """The sample's true fruit boxes ``(F, 4)`` in working px (the caller checked it has them)."""
+    from ..evaluation.recognition_eval import fruit_truth_boxes
+
+    sx, sy = scales
+    # Input px to working px: pixel centres map as x_w + 0.5 = (x + 0.5) s.
+    return (np.asarray(fruit_truth_boxes(sample), np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5
+
+
+def _best_truth(xyr: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each circle's best IoU with a true box (its square against the boxes) and that box's index."""
+    from ..evaluation.metrics import box_iou
+
+    x, y, r = np.asarray(xyr, np.float64).reshape(-1, 3).T
+    if not len(truth) or not len(x):
+        return np.zeros(len(x)), np.zeros(len(x), np.int64)
+    iou = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), truth)
+    return iou.max(1), iou.argmax(1)
+
+
+def _has_truth(sample: Sample) -> bool:
+    from ..evaluation.recognition_eval import fruit_truth_boxes
+
+    return fruit_truth_boxes(sample) is not None
+
+
 def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, np.ndarray] | None:
     """One image's candidate features ``(N, 14)`` and labels ``(N,)`` (1 = a fruit), or ``None``
     when the sample has no per-fruit truth."""
-    from ..evaluation.metrics import box_iou
-    from ..evaluation.recognition_eval import fruit_truth_boxes
-
-    truth = fruit_truth_boxes(sample)
-    if truth is None:
+    if not _has_truth(sample):
         return None
-    cands, features, (sx, sy) = recognizer.image_candidates(read_image(sample.image_path))
-    # Input px to working px: pixel centres map as x_w + 0.5 = (x + 0.5) s.
-    t = (np.asarray(truth, np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5
-    x, y, r = cands.xyr.T
-    squares = np.column_stack([x - r, y - r, x + r, y + r])
-    hit = box_iou(squares, t).max(1) >= MATCH_IOU if len(t) and len(squares) else np.zeros(len(squares), bool)
-    return features, hit.astype(np.float64)
+    view = recognizer.image_candidates(read_image(sample.image_path))
+    best, _ = _best_truth(view.cands.xyr, _truth_at_work(sample, view.scales))
+    return recognizer.candidate_features(view.cands, view.maps), (best >= MATCH_IOU).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class HeadSamples:
+    """One image's training crops for the CNN head (:mod:`~litchi_torch.recognition.candidate_head`).
+
+    Attributes:
+        crops: ``float32 (N, 4, CROP, CROP)``.
+        labels: ``(N,)`` 1 where the crop's circle overlaps a true fruit at IoU >= 0.5.
+        targets: ``(N, 3)`` the correction onto the best-overlapping fruit.
+        has_target: ``(N,)`` whether that overlap is at least :data:`TARGET_IOU` (else the
+            correction is not learned: no fruit is near).
+        candidates: how many of the N crops are the image's candidates (the rest are second looks).
+    """
+
+    crops: np.ndarray
+    labels: np.ndarray
+    targets: np.ndarray
+    has_target: np.ndarray
+    candidates: int
+
+
+#: A circle learns its correction when it overlaps a fruit at least this much.
+TARGET_IOU = 0.25
+#: Second looks: each candidate near a fruit gives one circle on that fruit, moved by this much
+#: (standard deviation of the centre in radii, and of the log radius).
+SECOND_LOOK_JITTER = 0.12
+
+
+def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> HeadSamples | None:
+    """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth.
+
+    Every candidate gives a crop (a first look). Every candidate near a fruit (IoU >=
+    :data:`TARGET_IOU`) also gives a second look: a crop of a circle on that fruit, jittered by
+    :data:`SECOND_LOOK_JITTER`, as the corrected candidate will be at inference.
+    """
+    from ..recognition.candidate_head import box_circles, candidate_crops, circle_targets
+
+    if not _has_truth(sample):
+        return None
+    view = recognizer.image_candidates(read_image(sample.image_path))
+    truth = _truth_at_work(sample, view.scales)
+    first = view.cands.xyr.astype(np.float64).reshape(-1, 3)
+    best, which = _best_truth(first, truth)
+    near = np.flatnonzero(best >= TARGET_IOU)
+    fx, fy, fr = box_circles(truth[which[near]]).T
+    jitter = rng.normal(0.0, SECOND_LOOK_JITTER, (len(near), 3))
+    second = np.column_stack([fx + jitter[:, 0] * fr, fy + jitter[:, 1] * fr, fr * np.exp(jitter[:, 2])])
+    xyr = np.concatenate([first, second])
+    best, which = _best_truth(xyr, truth)
+    targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 3))
+    return HeadSamples(
+        candidate_crops(view.work, view.union, xyr), (best >= MATCH_IOU).astype(np.float64), targets,
+        best >= TARGET_IOU, len(first),
+    )  # fmt: skip
 
 
 def fit_bundle_scorer(
@@ -94,3 +168,58 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float:
     pos = label > 0
     n_pos, n_neg = int(pos.sum()), int((~pos).sum())
     return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def fit_bundle_head(
+    recognizer: Recognizer,
+    samples: Sequence[Sample],
+    epochs: int = 20,
+    seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[bytes, dict[str, object]]:
+    """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch).
+
+    Returns:
+        The head's ONNX bytes (:func:`~litchi_torch.candidate_net.export_candidate_net`) and a
+        summary of the fit (images, crops, fruit, AUC of the first look on its own candidates).
+
+    Raises:
+        DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
+    """
+    import torch
+
+    from ..candidate_net import export_candidate_net, fit_candidate_net
+
+    rng = np.random.default_rng(seed)
+    got = []
+    for k, sample in enumerate(samples):
+        one = head_samples(recognizer, sample, rng)
+        if one is None:
+            continue
+        got.append(one)
+        if progress:
+            progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit")
+    if not got:
+        raise DataError("no image has per-fruit truth (fruit boxes, outlines or synthetic scenes); the head needs it")
+    crops = np.concatenate([g.crops for g in got])
+    labels = np.concatenate([g.labels for g in got])
+    first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
+    if not 0 < labels.sum() < len(labels):
+        raise DataError(f"of {len(labels)} crops on {len(got)} images, {int(labels.sum())} are fruit: the head needs both kinds")
+    try:
+        net = fit_candidate_net(
+            crops, labels, np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got]),
+            epochs=epochs, seed=seed, progress=progress,
+        )  # fmt: skip
+    except InputError as err:
+        raise DataError(str(err)) from None
+    with torch.no_grad():
+        logit = net(torch.from_numpy(crops[first]))[:, 0].numpy()
+    summary = {
+        "kind": "cnn", "images": len(got), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
+        "crops": int(len(labels)), "epochs": epochs, "seed": seed, "auc": _auc(logit, labels[first]),
+        "fruit_diameter": "auto" if recognizer.cfg.image.estimate_fruit_diameter else recognizer.cfg.image.fruit_diameter_px,
+        "fruit_aspect": "auto" if recognizer.cfg.image.estimate_fruit_aspect else recognizer.cfg.image.fruit_aspect,
+        "fusion": recognizer.fusion,
+    }  # fmt: skip
+    return export_candidate_net(net), summary

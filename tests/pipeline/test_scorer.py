@@ -14,6 +14,7 @@ from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError
 from litchi_torch.io import read_image
+from litchi_torch.recognition.candidate_head import HEAD_MODEL_FILE, CandidateHead
 from litchi_torch.recognition.image_circles import candidate_set
 from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
 from litchi_torch.runtime.recognizer import Recognizer
@@ -33,7 +34,8 @@ def _constant(p_logit: float) -> CandidateScorer:
 
 
 def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['train']}", "--quiet"]) == 0
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "AUC" in out and SCORER_FILE in out
     scorer = read_scorer(bundle_copy)
@@ -46,6 +48,41 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     assert found.fruit and found.scored  # it still finds fruit, scored by their probabilities
     assert all(0 < c.score < 1 for c in found.fruit)
     assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).scorer is None
+
+
+def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
+    """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
+    candidates; a logistic fit afterwards replaces it, and a damaged head is a one-line error."""
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "CNN head" in out and SCORER_FILE in out
+    head = read_scorer(bundle_copy)
+    assert isinstance(head, CandidateHead) and head.threshold == 0.5
+    assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
+    assert head.summary["crops"] > head.summary["candidates"]  # the second looks
+    rec = Recognizer(bundle_copy)
+    assert isinstance(rec.scorer, CandidateHead)
+    scene = next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir())))
+    image = read_image(scene / "left.png")
+    work, _ = rec.working_image(image)
+    maps = rec._maps(work)[0]
+    ordered = rec._ordered_candidates(work, maps)
+    every = candidate_set(work, rec.work_cfg, rec._fruit_region(maps), rim_test=False).xyr
+    union = np.maximum.reduce(list(maps.values()))
+    moved, p = rec.scorer.judge(work, union, every)
+    keep = np.argsort(-p, kind="stable")[: len(ordered)]
+    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep]]))  # moved, judged, ordered
+    assert (ordered[:, 3] >= 0.5).all()
+    found = Recognizer(bundle_copy, fusion="scored").recognise(image)
+    assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
+    (bundle_copy / HEAD_MODEL_FILE).write_bytes(b"damaged")
+    assert main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")]) == 2
+    assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
+    assert isinstance(read_scorer(bundle_copy), CandidateScorer) and not (bundle_copy / HEAD_MODEL_FILE).exists()
 
 
 def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:

@@ -1,0 +1,125 @@
+"""The candidate head's network and its fit (torch; the runtime runs it as ONNX, see
+:mod:`~litchi_torch.recognition.candidate_head`).
+
+A small CNN: three 3x3 convolutions (16, 32, 64 channels), each followed by ReLU and 2x2 max
+pooling, then a 64-unit hidden layer and four outputs per crop: a fruit logit and the circle
+correction ``(dx, dy, ds)``. About 0.1 M weights and 3 M multiply-adds per 32x32 crop.
+
+The fit minimises the logistic loss of the labels plus twice the smooth-L1 loss (beta 0.1) of the
+corrections, the latter only on crops that have a fruit to move to (``has_target``). Crops are
+flipped left-right and up-down at random (the corrections' signs with them). AdamW with a
+one-cycle learning rate, seeded: the same samples give the same network.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .errors import InputError
+from .export import export_onnx
+from .recognition.candidate_head import CROP, INPUT, OUTPUT
+
+__all__ = ["CandidateNet", "export_candidate_net", "fit_candidate_net"]
+
+
+class CandidateNet(nn.Module):
+    """``(B, 4, CROP, CROP)`` crops -> ``(B, 4)``: fruit logit, dx, dy, ds.
+
+    Args:
+        width: channels of the first convolution (the others double it, then double again).
+        size: the crop side (px), divisible by 8.
+    """
+
+    def __init__(self, width: int = 16, size: int = CROP) -> None:
+        super().__init__()
+        if size % 8 or width < 1:
+            raise InputError(f"the crop side must be a multiple of 8 and the width positive, got {size}, {width}")
+        w = width
+        self.features = nn.Sequential(
+            nn.Conv2d(4, w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(w, 2 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(2 * w, 4 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+        )  # fmt: skip
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 4))
+
+    def forward(self, crops: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(crops))
+
+
+def _flip(crops: torch.Tensor, targets: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Random left-right and up-down flips of a batch; a flip negates dx (or dy)."""
+    crops, targets = crops.clone(), targets.clone()
+    for dim, col in ((-1, 0), (-2, 1)):
+        pick = torch.rand(len(crops), generator=generator) < 0.5
+        crops[pick] = crops[pick].flip(dim)
+        targets[pick, col] = -targets[pick, col]
+    return crops, targets
+
+
+def fit_candidate_net(
+    crops: np.ndarray,
+    labels: np.ndarray,
+    targets: np.ndarray,
+    has_target: np.ndarray,
+    epochs: int = 20,
+    seed: int = 0,
+    batch: int = 256,
+    lr: float = 3e-3,
+    progress: Callable[[str], None] | None = None,
+) -> CandidateNet:
+    """Fit a :class:`CandidateNet` on crops (:func:`~.recognition.candidate_head.candidate_crops`).
+
+    Args:
+        crops: ``(N, 4, CROP, CROP)`` float32.
+        labels: ``(N,)`` 1 for a fruit, 0 for none; both must occur.
+        targets: ``(N, 3)`` corrections (:func:`~.recognition.candidate_head.circle_targets`).
+        has_target: ``(N,)`` bool, the crops whose correction is learned.
+        epochs, seed, batch, lr: passes over the data, seed of the weights and the batches, batch
+            size, peak learning rate.
+    """
+    n = len(crops)
+    if crops.ndim != 4 or crops.shape[1:] != (4, CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
+        raise InputError(f"need crops (N, 4, {CROP}, {CROP}) with N labels, targets and flags, got {crops.shape}")
+    y = np.asarray(labels, np.float32)
+    if not 0 < y.sum() < n:
+        raise InputError("the head needs crops that are fruit and crops that are not")
+    if epochs < 1:
+        raise InputError(f"need at least one epoch, got {epochs}")
+    torch.manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed)
+    net = CandidateNet()
+    X, Y = torch.from_numpy(np.ascontiguousarray(crops, np.float32)), torch.from_numpy(y)
+    T, M = torch.from_numpy(np.asarray(targets, np.float32)), torch.from_numpy(np.asarray(has_target, bool))
+    steps = (n + batch - 1) // batch
+    opt = torch.optim.AdamW(net.parameters(), lr / 1.5, weight_decay=1e-3)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(opt, lr, total_steps=epochs * steps)
+    net.train()
+    for epoch in range(epochs):
+        order = torch.randperm(n, generator=generator)
+        total = 0.0
+        for start in range(0, n, batch):
+            i = order[start : start + batch]
+            x, t = _flip(X[i], T[i], generator)
+            out = net(x)
+            loss = F.binary_cross_entropy_with_logits(out[:, 0], Y[i])
+            m = M[i]
+            if m.any():
+                loss = loss + 2.0 * F.smooth_l1_loss(out[m, 1:], t[m], beta=0.1)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            schedule.step()
+            total += float(loss.detach()) * len(i)
+        if progress:
+            progress(f"head epoch {epoch + 1}/{epochs}: loss {total / n:.4f}")
+    return net.eval()
+
+
+def export_candidate_net(net: CandidateNet) -> bytes:
+    """The network as ONNX bytes, batch dynamic (input ``crops``, output ``out``)."""
+    return export_onnx(net, torch.zeros(2, 4, CROP, CROP), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=False, dynamic_batch=True)

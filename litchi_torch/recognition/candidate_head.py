@@ -1,0 +1,207 @@
+"""A learned second stage for candidate circles (ours, beyond the paper): a small CNN that looks at
+each candidate, says whether it is a fruit and moves it onto the fruit.
+
+The logistic scorer (:mod:`~litchi_torch.recognition.scoring`) reads 14 numbers per candidate and
+can only keep or drop it. On photographs of piled fruit many candidates sit near a fruit but off
+its centre or at the wrong size (on yisama train, 755 of 3,163 fruit had only such loose
+candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around each candidate:
+
+- **input**: ``CROP x CROP`` pixels (32) of a square ``2 * CONTEXT * r`` wide (``CONTEXT`` = 1.5, so
+  the fruit and a half-radius ring of its surroundings) centred on the candidate, four channels:
+  the working image's R, G, B in [0, 1] and the union of the classifiers' maps in use;
+- **output**: a fruit logit and the circle's correction ``(dx, dy, ds)``: the fruit's centre is
+  ``(x + dx r, y + dy r)`` and its radius ``r exp(ds)`` (:func:`refine_circles`).
+
+At inference each candidate is corrected once, then the corrected circle is cropped and judged
+again: its probability is the second look's, at the place the fruit is believed to be. The
+candidates at or above the threshold go on, most likely first, as the logistic scorer's do.
+
+On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
+raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.717
+(README). The network is :class:`~litchi_torch.candidate_net.CandidateNet`; here it runs as ONNX
+under onnxruntime, torch-free.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..errors import BundleError, InputError
+
+__all__ = [
+    "CONTEXT",
+    "CROP",
+    "HEAD_KIND",
+    "HEAD_MODEL_FILE",
+    "CandidateHead",
+    "box_circles",
+    "candidate_crops",
+    "circle_targets",
+    "refine_circles",
+]
+
+#: Crop side (px) the head sees.
+CROP = 32
+#: Half the crop's side, in candidate radii.
+CONTEXT = 1.5
+#: The ONNX file of a bundle's head, beside its ``scorer.json``.
+HEAD_MODEL_FILE = "scorer.onnx"
+#: The ``kind`` of a head in ``scorer.json``.
+HEAD_KIND = "cnn"
+#: The head's ONNX input and output names.
+INPUT, OUTPUT = "crops", "out"
+
+
+def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:
+    """The head's input: a crop around every candidate, ``float32 (N, 4, size, size)``.
+
+    Crop pixel ``(i, j)`` (row, column) of candidate ``(x, y, r)`` samples the image bilinearly at
+    ``(x + (j + 0.5 - size / 2) s, y + (i + 0.5 - size / 2) s)`` with ``s = 2 context r / size``
+    (pixel centres at integer coordinates); outside the image it is 0. One ``cv2.remap`` serves
+    up to a thousand candidates.
+
+    Args:
+        work: ``uint8 (H, W, 3)`` RGB working image.
+        fruit_map: ``(H, W)`` fruit probability in [0, 1] at the same pixels.
+        xyr: ``(N, 3)`` candidate circles (px).
+        size, context: crop side (px) and half-side in radii.
+    """
+    if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
+        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
+    xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
+    n = len(xyr)
+    if not n:
+        return np.zeros((0, 4, size, size), np.float32)
+    stack = np.dstack([work.astype(np.float32) * np.float32(1 / 255), fruit_map.astype(np.float32)])
+    offsets = np.arange(size) + 0.5 - size / 2  # (size,) in crop px from the centre
+    out = np.empty((n, 4, size, size), np.float32)
+    # cv2.remap takes maps under 2^15 rows: a few hundred candidates at a time.
+    chunk = max(1, (1 << 15) // size - 1)
+    for start in range(0, n, chunk):
+        part = xyr[start : start + chunk]
+        k = len(part)
+        step = 2.0 * context * part[:, 2] / size  # (k,) image px per crop px
+        map_x = np.broadcast_to(part[:, 0, None, None] + offsets[None, None, :] * step[:, None, None], (k, size, size))
+        map_y = np.broadcast_to(part[:, 1, None, None] + offsets[None, :, None] * step[:, None, None], (k, size, size))
+        crops = cv2.remap(
+            stack, map_x.reshape(k * size, size).astype(np.float32), map_y.reshape(k * size, size).astype(np.float32),
+            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0,
+        )  # fmt: skip
+        out[start : start + k] = crops.reshape(k, size, size, 4).transpose(0, 3, 1, 2)
+    return out
+
+
+def refine_circles(xyr: np.ndarray, correction: np.ndarray) -> np.ndarray:
+    """Circles moved by the head's correction: ``(x + dx r, y + dy r, r exp(ds))``, ``(N, 3)``."""
+    x, y, r = np.asarray(xyr, np.float64).reshape(-1, 3).T
+    dx, dy, ds = np.asarray(correction, np.float64).reshape(-1, 3).T
+    return np.column_stack([x + dx * r, y + dy * r, r * np.exp(ds)])
+
+
+def box_circles(boxes: np.ndarray) -> np.ndarray:
+    """The circle of each box ``(x1, y1, x2, y2)``: centred in it, radius ``(w + h) / 4`` (at least
+    0.5 px); ``(N, 3)``."""
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    return np.column_stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.maximum((b[:, 2] - b[:, 0] + b[:, 3] - b[:, 1]) / 4, 0.5)])
+
+
+def circle_targets(xyr: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """The correction that moves each circle onto its box's circle (:func:`box_circles`), the
+    inverse of :func:`refine_circles`: ``(N, 3)`` ``(dx, dy, ds)`` for circles ``(N, 3)`` and boxes ``(N, 4)``."""
+    x, y, r = np.asarray(xyr, np.float64).reshape(-1, 3).T
+    cx, cy, rt = box_circles(boxes).T
+    return np.column_stack([(cx - x) / r, (cy - y) / r, np.log(rt / r)])
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-np.clip(z, -60, 60)))
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@dataclass
+class CandidateHead:
+    """A bundle's fitted head: its ONNX network and how to use it.
+
+    Attributes:
+        model: path of the ONNX file (``scorer.onnx``).
+        threshold: candidates below this probability (after the second look) are no fruit, in [0, 1).
+        sha256: the ONNX file's digest, as written: a head whose file changed is refused.
+        size, context: the crops it was fitted on (:func:`candidate_crops`).
+        summary: what it was fitted on (counts, options), for the record.
+    """
+
+    model: Path
+    threshold: float
+    sha256: str
+    size: int = CROP
+    context: float = CONTEXT
+    summary: dict[str, Any] = field(default_factory=dict)
+    threads: int = 1
+    _session: Any = field(default=None, init=False, repr=False, compare=False)
+
+    def _run(self, crops: np.ndarray) -> np.ndarray:
+        if self._session is None:
+            from ..runtime.session import make_session
+
+            self._session = make_session(self.model, self.threads)
+        return self._session.run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
+
+    def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every candidate corrected once and judged at its corrected place.
+
+        Args:
+            work, fruit_map: the working image and the union of the maps in use (:func:`candidate_crops`).
+            xyr: ``(N, 3)`` candidate circles (px).
+
+        Returns:
+            ``(N, 3)`` corrected circles and ``(N,)`` their fruit probabilities.
+        """
+        xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
+        if not len(xyr):
+            return xyr, np.zeros(0)
+        first = self._run(candidate_crops(work, fruit_map, xyr, self.size, self.context))
+        moved = refine_circles(xyr, first[:, 1:])
+        second = self._run(candidate_crops(work, fruit_map, moved, self.size, self.context))
+        return moved, _sigmoid(second[:, 0])
+
+    def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
+        """``(K, 4)`` corrected circles with their probability, most likely first, none below the
+        threshold (ties keep the candidates' order)."""
+        moved, p = self.judge(work, fruit_map, xyr)
+        idx = np.argsort(-p, kind="stable")
+        idx = idx[p[idx] >= self.threshold]
+        return np.column_stack([moved[idx], p[idx]]).reshape(-1, 4)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``scorer.json`` record (the network itself is the ONNX file beside it)."""
+        return {
+            "kind": HEAD_KIND, "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold,
+            "crop": self.size, "context": self.context, "summary": self.summary,
+        }  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> CandidateHead:
+        """Raises ``BundleError`` when ``data`` is not a head or its ONNX file is missing or changed."""
+        try:
+            model = folder / str(data["model"])
+            threshold, size, context = float(data["threshold"]), int(data["crop"]), float(data["context"])
+            sha = str(data["sha256"])
+            summary = dict(data.get("summary", {}))
+        except (KeyError, TypeError, ValueError) as err:
+            raise BundleError(f"{source} is not a candidate head ({err}); refit it with `litchi fit-scorer`") from None
+        if not 0 <= threshold < 1 or size < 8 or context <= 0:
+            raise BundleError(f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; refit it with `litchi fit-scorer`")
+        if not model.is_file():
+            raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`")
+        if _sha256(model) != sha:
+            raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`")
+        return cls(model, threshold, sha, size, context, summary)

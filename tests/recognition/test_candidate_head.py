@@ -1,0 +1,156 @@
+"""The CNN head of candidate circles: crops against a plain bilinear loop, the correction and its
+inverse, the ONNX network against torch, the head's file, and the fit on a problem with a known answer."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from litchi_torch.candidate_net import CandidateNet, export_candidate_net, fit_candidate_net
+from litchi_torch.errors import BundleError, InputError
+from litchi_torch.recognition.candidate_head import (
+    CROP, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, refine_circles,
+)  # fmt: skip
+from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
+
+
+def _bilinear(image: np.ndarray, x: float, y: float) -> np.ndarray:
+    """``image (H, W, C)`` at ``(x, y)`` (pixel centres at integers), 0 outside, one point at a time."""
+    h, w = image.shape[:2]
+    x0, y0 = math.floor(x), math.floor(y)
+    out = np.zeros(image.shape[2])
+    for dy in (0, 1):
+        for dx in (0, 1):
+            xi, yi = x0 + dx, y0 + dy
+            weight = (1 - abs(x - xi)) * (1 - abs(y - yi))
+            if 0 <= xi < w and 0 <= yi < h:
+                out += weight * image[yi, xi]
+    return out
+
+
+def test_crops_against_a_plain_bilinear_loop() -> None:
+    h, w = 50, 70
+    yy, xx = np.mgrid[0:h, 0:w]
+    rgb = np.clip(100 + 60 * np.sin(xx / 6.0)[..., None] + 40 * np.cos(yy / 5.0)[..., None] * [1, 0.5, -1], 0, 255).astype(np.uint8)
+    fruit_map = (0.5 + 0.5 * np.sin(xx / 7.0 + yy / 9.0)).astype(np.float32)
+    xyr = np.array([[20.3, 25.7, 8.0], [3.0, 4.0, 6.5], [66.0, 45.5, 10.0]])  # the last two reach outside
+    got = candidate_crops(rgb, fruit_map, xyr, size=16, context=1.5)
+    assert got.shape == (3, 4, 16, 16) and got.dtype == np.float32
+    stack = np.dstack([rgb / 255.0, fruit_map])
+    for n, (x, y, r) in enumerate(xyr):
+        s = 2 * 1.5 * r / 16
+        for i in range(16):
+            for j in range(16):
+                want = _bilinear(stack, x + (j + 0.5 - 8) * s, y + (i + 0.5 - 8) * s)
+                # cv2.remap interpolates at 1/32 px; these images change by < 0.05 per px.
+                np.testing.assert_allclose(got[n, :, i, j], want, atol=4e-3)
+    assert candidate_crops(rgb, fruit_map, np.zeros((0, 3))).shape == (0, 4, CROP, CROP)
+    # Over a thousand candidates are cropped in parts (cv2.remap's map size limit), with the same result.
+    many = np.tile(xyr, (400, 1)) + np.repeat(np.arange(400.0), 3)[:, None] * [0.01, 0.01, 0]
+    np.testing.assert_array_equal(candidate_crops(rgb, fruit_map, many)[-3:], candidate_crops(rgb, fruit_map, many[-3:]))
+    with pytest.raises(InputError, match="uint8"):
+        candidate_crops(rgb.astype(np.float32), fruit_map, xyr)
+
+
+def test_correction_and_its_inverse() -> None:
+    rng = np.random.default_rng(0)
+    xyr = np.column_stack([rng.uniform(0, 100, 20), rng.uniform(0, 100, 20), rng.uniform(5, 30, 20)])
+    boxes = np.column_stack([rng.uniform(0, 50, 20), rng.uniform(0, 50, 20)])
+    boxes = np.column_stack([boxes, boxes + rng.uniform(10, 40, (20, 2))])
+    np.testing.assert_allclose(refine_circles(xyr, circle_targets(xyr, boxes)), box_circles(boxes), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(box_circles([[10, 20, 30, 60]]), [[20, 40, 15]])  # radius (20 + 40) / 4
+    np.testing.assert_allclose(refine_circles([[10, 10, 4]], [[0.5, -1, math.log(2)]]), [[12, 6, 8]])
+
+
+def _head(tmp_path, net: CandidateNet, threshold: float = 0.5) -> CandidateHead:
+    write_scorer(tmp_path, export_candidate_net(net), threshold, {"images": 1})
+    head = read_scorer(tmp_path)
+    assert isinstance(head, CandidateHead)
+    return head
+
+
+def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
+    torch.manual_seed(0)
+    net = CandidateNet().eval()
+    head = _head(tmp_path, net)
+    assert head.threshold == 0.5 and head.summary == {"images": 1} and head.model == tmp_path / HEAD_MODEL_FILE
+    rng = np.random.default_rng(1)
+    for n in (1, 5):
+        crops = rng.uniform(0, 1, (n, 4, CROP, CROP)).astype(np.float32)
+        with torch.no_grad():
+            want = net(torch.from_numpy(crops)).numpy()
+        np.testing.assert_allclose(head._run(crops), want, atol=1e-5)
+    work = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8)
+    fruit_map = rng.uniform(0, 1, (60, 80)).astype(np.float32)
+    xyr = np.array([[30.0, 30.0, 10.0], [50.0, 20.0, 8.0], [10.0, 50.0, 12.0]])
+    moved, p = head.judge(work, fruit_map, xyr)
+    with torch.no_grad():
+        first = net(torch.from_numpy(candidate_crops(work, fruit_map, xyr))).numpy()
+        want_moved = refine_circles(xyr, first[:, 1:])
+        second = net(torch.from_numpy(candidate_crops(work, fruit_map, want_moved))).numpy()
+    np.testing.assert_allclose(moved, want_moved, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
+    for threshold in (0.0, 0.999):
+        head.threshold = threshold
+        chosen = head.select(work, fruit_map, xyr)
+        keep = np.flatnonzero(p >= threshold)
+        assert chosen.shape == (len(keep), 4)
+        np.testing.assert_allclose(chosen[:, 3], np.sort(p[keep])[::-1], atol=1e-9)
+
+
+def test_head_file_is_checked(tmp_path) -> None:
+    head = _head(tmp_path, CandidateNet().eval())
+    record = head.to_dict()
+    with pytest.raises(BundleError, match="threshold"):
+        CandidateHead.from_dict(record | {"threshold": 1.0}, tmp_path)
+    with pytest.raises(BundleError, match="not a candidate head"):
+        CandidateHead.from_dict({"kind": "cnn"}, tmp_path)
+    (tmp_path / HEAD_MODEL_FILE).write_bytes(b"not a network")
+    with pytest.raises(BundleError, match="not the network") as err:
+        read_scorer(tmp_path)
+    assert "\n" not in str(err.value)
+    (tmp_path / HEAD_MODEL_FILE).unlink()
+    with pytest.raises(BundleError, match="not in"):
+        read_scorer(tmp_path)
+    assert (tmp_path / SCORER_FILE).is_file()
+
+
+def _disk_crops(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Crops of a red disk on green, off-centre by up to a third of its radius and scaled by up to
+    25% in half of them (fruit, with their correction), and green noise in the other half."""
+    yy, xx = (np.mgrid[0:CROP, 0:CROP] + 0.5 - CROP / 2) / (CROP / 3)  # in radii of a centred fruit
+    crops = np.zeros((n, 4, CROP, CROP), np.float32)
+    labels = np.arange(n) % 2 == 0
+    targets = np.zeros((n, 3))
+    for k in range(n):
+        crops[k, 1] = 0.5 + 0.1 * rng.standard_normal((CROP, CROP))
+        if labels[k]:
+            dx, dy, ds = rng.uniform(-0.33, 0.33), rng.uniform(-0.33, 0.33), rng.uniform(-0.22, 0.22)
+            disk = (xx - dx) ** 2 + (yy - dy) ** 2 <= math.exp(ds) ** 2
+            crops[k, 0][disk], crops[k, 1][disk], crops[k, 3][disk] = 0.8, 0.2, 1.0
+            targets[k] = dx, dy, ds
+    return crops, labels.astype(float), targets
+
+
+def test_fit_learns_a_known_answer_and_is_repeatable() -> None:
+    rng = np.random.default_rng(0)
+    crops, labels, targets = _disk_crops(rng, 480)
+    train, test = slice(0, 400), slice(400, 480)
+    fit = dict(epochs=12, seed=3, batch=64)
+    net = fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
+    with torch.no_grad():
+        out = net(torch.from_numpy(crops[test])).numpy()
+    y = labels[test] > 0
+    assert (out[y, 0] > 0).mean() > 0.95 and (out[~y, 0] < 0).mean() > 0.95
+    error = np.abs(out[y, 1:] - targets[test][y]).mean()
+    assert error < 0.5 * np.abs(targets[test][y]).mean()  # it corrects, not just classifies
+    again = fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
+    for a, b in zip(net.state_dict().values(), again.state_dict().values()):
+        assert torch.equal(a, b)
+    with pytest.raises(InputError, match="fruit and crops that are not"):
+        fit_candidate_net(crops[:10], np.ones(10), targets[:10], np.ones(10, bool), epochs=1)
+    with pytest.raises(InputError, match="crops"):
+        fit_candidate_net(crops[:10, :3], labels[:10], targets[:10], np.ones(10, bool), epochs=1)
