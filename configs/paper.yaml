@@ -86,7 +86,7 @@ recognition:
   image_blob_scales: 8         # ours: bright blobs (LoG maxima) as a third candidate source, for fruit whose outline the seams break (README)
   image_blob_rim_share: 0.7    # ours: a blob is kept when its rim falls outward on 70% of its length
   image_blob_rim_drop: 8.0     # ours: ... by more than 8 levels per px of the blurred edge channel
-  candidate_scorer: true       # ours: a bundle's learned candidate scorer (litchi fit-scorer), when it has one, orders and judges the candidates (README)
+  candidate_scorer: true       # ours: a bundle's learned judge of candidates (litchi fit-scorer: CNN head or logistic scorer), when it has one, orders and judges them (README)
 
 stereo:
   baseline_mm: 200.0          # sec. 2.1: 200 mm between the lens centres

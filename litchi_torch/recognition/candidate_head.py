@@ -42,6 +42,7 @@ __all__ = [
     "CandidateHead",
     "box_circles",
     "candidate_crops",
+    "crop_source",
     "circle_targets",
     "refine_circles",
 ]
@@ -58,7 +59,23 @@ HEAD_KIND = "cnn"
 INPUT, OUTPUT = "crops", "out"
 
 
-def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:
+def crop_source(work: np.ndarray, fruit_map: np.ndarray) -> np.ndarray:
+    """The image the crops are cut from: ``float32 (H, W, 4)``, R, G, B in [0, 1] and the map.
+
+    Args:
+        work: ``uint8 (H, W, 3)`` RGB working image.
+        fruit_map: ``(H, W)`` fruit probability in [0, 1] at the same pixels.
+    """
+    if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
+        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
+    # Channel by channel: several times faster than converting and stacking (H, W, 3) at once.
+    scale = np.float32(1 / 255)
+    return cv2.merge([c.astype(np.float32) * scale for c in cv2.split(work)] + [fruit_map.astype(np.float32)])
+
+
+def candidate_crops(
+    work: np.ndarray, fruit_map: np.ndarray | None, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT
+) -> np.ndarray:
     """The head's input: a crop around every candidate, ``float32 (N, 4, size, size)``.
 
     Crop pixel ``(i, j)`` (row, column) of candidate ``(x, y, r)`` samples the image bilinearly at
@@ -67,18 +84,14 @@ def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, si
     up to a thousand candidates.
 
     Args:
-        work: ``uint8 (H, W, 3)`` RGB working image.
-        fruit_map: ``(H, W)`` fruit probability in [0, 1] at the same pixels.
+        work: ``uint8 (H, W, 3)`` RGB working image, with ``fruit_map`` ``(H, W)`` its fruit
+            probability in [0, 1]; or, with ``fruit_map`` ``None``, their :func:`crop_source`.
         xyr: ``(N, 3)`` candidate circles (px).
         size, context: crop side (px) and half-side in radii.
     """
-    if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
-        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
+    stack = crop_source(work, fruit_map) if fruit_map is not None else work
     xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
     n = len(xyr)
-    if not n:
-        return np.zeros((0, 4, size, size), np.float32)
-    stack = np.dstack([work.astype(np.float32) * np.float32(1 / 255), fruit_map.astype(np.float32)])
     offsets = np.arange(size) + 0.5 - size / 2  # (size,) in crop px from the centre
     out = np.empty((n, 4, size, size), np.float32)
     # cv2.remap takes maps under 2^15 rows: a few hundred candidates at a time.
@@ -168,9 +181,12 @@ class CandidateHead:
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
         if not len(xyr):
             return xyr, np.zeros(0)
-        first = self._run(candidate_crops(work, fruit_map, xyr, self.size, self.context))
+        stack = crop_source(work, fruit_map)
+        first = self._run(candidate_crops(stack, None, xyr, self.size, self.context))
         moved = refine_circles(xyr, first[:, 1:])
-        second = self._run(candidate_crops(work, fruit_map, moved, self.size, self.context))
+        # Every candidate gets its second look: the first judges a circle where it was found, and
+        # many a loose one that it calls plainly no fruit is one once moved.
+        second = self._run(candidate_crops(stack, None, moved, self.size, self.context))
         return moved, _sigmoid(second[:, 0])
 
     def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:

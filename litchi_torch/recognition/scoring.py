@@ -14,6 +14,11 @@ quarters raised fruit F1 on that quarter from 0.513 to 0.543 (README). A scorer 
 it was fitted on: fitted on yisama and used on synthetic scenes it cost 0.07 of fruit F1, so each
 bundle gets its own (``litchi fit-scorer``), and a bundle without one keeps the searches' order.
 
+This is one of two kinds of judge a bundle's ``scorer.json`` can hold (``litchi fit-scorer
+--kind logistic``). The other, the default, is the CNN head of
+:mod:`~litchi_torch.recognition.candidate_head`, which also moves each candidate onto its fruit
+(``"kind": "cnn"``, its network in ``scorer.onnx``); :func:`read_scorer` returns either.
+
 numpy only; the fit is Newton's method on the L2-penalised log-likelihood (scikit-learn's
 ``LogisticRegression(C=1 / l2)`` optimum, which the tests compare against).
 """
