@@ -42,7 +42,6 @@ __all__ = [
     "CandidateHead",
     "box_circles",
     "candidate_crops",
-    "crop_source",
     "circle_targets",
     "refine_circles",
 ]
@@ -59,42 +58,29 @@ HEAD_KIND = "cnn"
 INPUT, OUTPUT = "crops", "out"
 
 
-def crop_source(work: np.ndarray, fruit_map: np.ndarray) -> np.ndarray:
-    """The image the crops are cut from: ``float32 (H, W, 4)``, R, G, B in [0, 1] and the map.
-
-    Args:
-        work: ``uint8 (H, W, 3)`` RGB working image.
-        fruit_map: ``(H, W)`` fruit probability in [0, 1] at the same pixels.
-    """
-    if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
-        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
-    # Channel by channel: several times faster than converting and stacking (H, W, 3) at once.
-    scale = np.float32(1 / 255)
-    return cv2.merge([c.astype(np.float32) * scale for c in cv2.split(work)] + [fruit_map.astype(np.float32)])
-
-
-def candidate_crops(
-    work: np.ndarray, fruit_map: np.ndarray | None, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT
-) -> np.ndarray:
+def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:
     """The head's input: a crop around every candidate, ``float32 (N, 4, size, size)``.
 
     Crop pixel ``(i, j)`` (row, column) of candidate ``(x, y, r)`` samples the image bilinearly at
     ``(x + (j + 0.5 - size / 2) s, y + (i + 0.5 - size / 2) s)`` with ``s = 2 context r / size``
-    (pixel centres at integer coordinates); outside the image it is 0. One ``cv2.remap`` serves
-    up to a thousand candidates.
+    (pixel centres at integer coordinates); outside the image it is 0. Channels: R, G, B in
+    [0, 1] (interpolated on the uint8 image, so to 1/255) and the map. One ``cv2.remap`` per
+    channel group serves up to a thousand candidates; the image is never converted whole.
 
     Args:
-        work: ``uint8 (H, W, 3)`` RGB working image, with ``fruit_map`` ``(H, W)`` its fruit
-            probability in [0, 1]; or, with ``fruit_map`` ``None``, their :func:`crop_source`.
+        work: ``uint8 (H, W, 3)`` RGB working image.
+        fruit_map: ``(H, W)`` fruit probability in [0, 1] at the same pixels.
         xyr: ``(N, 3)`` candidate circles (px).
         size, context: crop side (px) and half-side in radii.
     """
-    stack = crop_source(work, fruit_map) if fruit_map is not None else work
+    if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
+        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
+    fruit_map = np.ascontiguousarray(fruit_map, np.float32)
     xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
     n = len(xyr)
     offsets = np.arange(size) + 0.5 - size / 2  # (size,) in crop px from the centre
     out = np.empty((n, 4, size, size), np.float32)
-    # cv2.remap takes maps under 2^15 rows: a few hundred candidates at a time.
+    # cv2.remap takes maps under 2^15 rows: a thousand candidates at a time.
     chunk = max(1, (1 << 15) // size - 1)
     for start in range(0, n, chunk):
         part = xyr[start : start + chunk]
@@ -102,11 +88,11 @@ def candidate_crops(
         step = 2.0 * context * part[:, 2] / size  # (k,) image px per crop px
         map_x = np.broadcast_to(part[:, 0, None, None] + offsets[None, None, :] * step[:, None, None], (k, size, size))
         map_y = np.broadcast_to(part[:, 1, None, None] + offsets[None, :, None] * step[:, None, None], (k, size, size))
-        crops = cv2.remap(
-            stack, map_x.reshape(k * size, size).astype(np.float32), map_y.reshape(k * size, size).astype(np.float32),
-            cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0,
-        )  # fmt: skip
-        out[start : start + k] = crops.reshape(k, size, size, 4).transpose(0, 3, 1, 2)
+        mx, my = map_x.reshape(k * size, size).astype(np.float32), map_y.reshape(k * size, size).astype(np.float32)
+        rgb = cv2.remap(work, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        prob = cv2.remap(fruit_map, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        out[start : start + k, :3] = rgb.reshape(k, size, size, 3).transpose(0, 3, 1, 2) * np.float32(1 / 255)
+        out[start : start + k, 3] = prob.reshape(k, size, size)
     return out
 
 
@@ -181,12 +167,11 @@ class CandidateHead:
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
         if not len(xyr):
             return xyr, np.zeros(0)
-        stack = crop_source(work, fruit_map)
-        first = self._run(candidate_crops(stack, None, xyr, self.size, self.context))
+        first = self._run(candidate_crops(work, fruit_map, xyr, self.size, self.context))
         moved = refine_circles(xyr, first[:, 1:])
         # Every candidate gets its second look: the first judges a circle where it was found, and
         # many a loose one that it calls plainly no fruit is one once moved.
-        second = self._run(candidate_crops(stack, None, moved, self.size, self.context))
+        second = self._run(candidate_crops(work, fruit_map, moved, self.size, self.context))
         return moved, _sigmoid(second[:, 0])
 
     def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
