@@ -1,9 +1,11 @@
 """The candidate head's network and its fit (torch; the runtime runs it as ONNX, see
 :mod:`~litchi_torch.recognition.candidate_head`).
 
-A small CNN: three 3x3 convolutions (16, 32, 64 channels), each followed by ReLU and 2x2 max
+A small CNN: three 3x3 convolutions (24, 48, 96 channels), each followed by ReLU and 2x2 max
 pooling, then a 64-unit hidden layer and four outputs per crop: a fruit logit and the circle
-correction ``(dx, dy, ds)``. About 0.1 M weights and 3 M multiply-adds per 32x32 crop.
+correction ``(dx, dy, ds)``. About 0.15 M weights and 6 M multiply-adds per 32x32 crop. On the
+yisama validation quarter (README), widths 16 / 24 / 32 at 40 epochs gave fruit F1 0.725 / 0.743
+/ 0.737 (``--fusion scored``), and width 16 at 20 epochs 0.716.
 
 The fit minimises the logistic loss of the labels plus twice the smooth-L1 loss (beta 0.1) of the
 corrections, the latter only on crops that have a fruit to move to (``has_target``). Crops are
@@ -35,7 +37,7 @@ class CandidateNet(nn.Module):
         size: the crop side (px), divisible by 8.
     """
 
-    def __init__(self, width: int = 16, size: int = CROP) -> None:
+    def __init__(self, width: int = 24, size: int = CROP) -> None:
         super().__init__()
         if size % 8 or width < 1:
             raise InputError(f"the crop side must be a multiple of 8 and the width positive, got {size}, {width}")
@@ -66,7 +68,7 @@ def fit_candidate_net(
     labels: np.ndarray,
     targets: np.ndarray,
     has_target: np.ndarray,
-    epochs: int = 20,
+    epochs: int = 40,
     seed: int = 0,
     batch: int = 256,
     lr: float = 3e-3,

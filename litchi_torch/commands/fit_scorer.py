@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--threshold", type=float, help="candidates less likely than this are no fruit (default 0.5 cnn, 0.2 logistic)")
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
-    parser.add_argument("--epochs", type=int, default=20, help="cnn: passes over the crops (default 20)")
+    parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")

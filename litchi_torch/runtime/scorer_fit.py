@@ -173,7 +173,7 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float:
 def fit_bundle_head(
     recognizer: Recognizer,
     samples: Sequence[Sample],
-    epochs: int = 20,
+    epochs: int = 40,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
 ) -> tuple[bytes, dict[str, object]]:
