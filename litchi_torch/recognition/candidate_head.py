@@ -17,7 +17,7 @@ again: its probability is the second look's, at the place the fruit is believed 
 candidates at or above the threshold go on, most likely first, as the logistic scorer's do.
 
 On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
-raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.717
+raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.743
 (README). The network is :class:`~litchi_torch.candidate_net.CandidateNet`; here it runs as ONNX
 under onnxruntime, torch-free.
 """
@@ -136,6 +136,7 @@ class CandidateHead:
         sha256: the ONNX file's digest, as written: a head whose file changed is refused.
         size, context: the crops it was fitted on (:func:`candidate_crops`).
         summary: what it was fitted on (counts, options), for the record.
+        threads: onnxruntime intra-op threads of its session (opened at first use).
     """
 
     model: Path

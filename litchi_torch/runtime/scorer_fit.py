@@ -1,8 +1,10 @@
-"""Fitting a bundle's candidate scorer (:mod:`~litchi_torch.recognition.scoring`) on images with
-per-fruit truth: synthetic scenes, or real sets with fruit boxes or outlines.
+"""Fitting a bundle's judge of candidates on images with per-fruit truth (synthetic scenes, or
+real sets with fruit boxes or outlines): the logistic scorer (:mod:`~litchi_torch.recognition.scoring`,
+:func:`fit_bundle_scorer`) or the CNN head (:mod:`~litchi_torch.recognition.candidate_head`,
+:func:`fit_bundle_head`, which needs torch).
 
 Every image is recognised as at inference, with the recogniser's options (fruit size and aspect,
-estimated or given): the scorer learns the candidates that inference will see. A candidate is a
+estimated or given): the judge learns the candidates that inference will see. A candidate is a
 fruit when its square ``(x - r, y - r, x + r, y + r)`` overlaps a true fruit box at IoU >= 0.5,
 the rule the fruit metrics count by.
 """

@@ -13,6 +13,7 @@ from litchi_torch.cli import main
 from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError
+from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image
 from litchi_torch.recognition.candidate_head import HEAD_MODEL_FILE, CandidateHead
 from litchi_torch.recognition.image_circles import candidate_set
@@ -104,7 +105,6 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
 def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     """Labels: a candidate is a fruit when its square overlaps a true box at IoU >= 0.5."""
     from litchi_torch.evaluation.metrics import box_iou
-    from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 
     _, bundle = trained
     rec = Recognizer(bundle)
@@ -117,6 +117,32 @@ def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     want = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), fruit_truth_boxes(sample)).max(1) >= 0.5
     assert features.shape == (len(cands.xyr), len(FEATURES)) and labels.tolist() == want.astype(float).tolist()
     assert labels.sum() > 0
+
+
+def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
+    """The head's crops: every candidate, then one jittered circle per candidate near a fruit, each
+    labelled by the IoU rule, with the correction that moves it onto its best fruit."""
+    from litchi_torch.evaluation.metrics import box_iou
+    from litchi_torch.recognition.candidate_head import box_circles, refine_circles
+    from litchi_torch.runtime.scorer_fit import TARGET_IOU, head_samples
+
+    _, bundle = trained
+    rec = Recognizer(bundle)
+    sample = load_dataset(str(synthetic_sets["train"]))[0]
+    got = head_samples(rec, sample, np.random.default_rng(0))
+    view = rec.image_candidates(read_image(sample.image_path))
+    truth = fruit_truth_boxes(sample)  # a 640x480 scene at 40 px fruit: working px are input px
+    x, y, r = view.cands.xyr.T
+    iou = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), truth)
+    n_near = int((iou.max(1) >= TARGET_IOU).sum())
+    assert got.candidates == len(view.cands.xyr) and len(got.labels) == got.candidates + n_near > got.candidates
+    assert got.crops.shape == (len(got.labels), 4, 32, 32)
+    np.testing.assert_array_equal(got.labels[: got.candidates], (iou.max(1) >= 0.5).astype(float))
+    assert got.labels[got.candidates :].mean() > 0.7  # the second looks sit on their fruit
+    # Corrections undo to the best fruit's circle, where a fruit is near.
+    near = got.has_target[: got.candidates]
+    moved = refine_circles(view.cands.xyr[near], got.targets[: got.candidates][near])
+    np.testing.assert_allclose(moved, box_circles(truth[iou.argmax(1)[near]]), atol=1e-9)
 
 
 def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
