@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
@@ -40,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--threshold must be in [0, 1), --l2 positive and --epochs at least 1, got {threshold}, {args.l2}, {args.epochs}")
     if args.fusion == "scored":
         raise InputError("--fusion scored uses the judge this command fits; fit it with --fusion or, vote or learned")
+    if args.kind == "cnn" and importlib.util.find_spec("torch") is None:
+        raise InputError("--kind cnn fits a network with torch, which is not installed: install the [train] extra, or use --kind logistic")
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
     recognizer = recognizer_from_args(args)

@@ -159,6 +159,19 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     assert read_scorer(bundle) is None  # nothing written
 
 
+def test_fit_scorer_cnn_without_torch_is_a_one_line_error(trained, synthetic_sets, capsys, monkeypatch) -> None:
+    """The runtime install has no torch: fitting a CNN head says so and names the way out."""
+    import importlib.util
+
+    _, bundle = trained
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "torch" else find_spec(name, *a))
+    assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "torch" in err and "--kind logistic" in err
+    assert read_scorer(bundle) is None
+
+
 def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:
     """`--fusion scored`: one label set, every candidate the scorer keeps, suppressed as usual, with
     no mask gating; it needs a bundle with a scorer and the image circles."""
