@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
@@ -26,6 +27,16 @@ def _fmt(m: dict) -> str:
     return f"P {m['precision']:.3f}  R {m['recall']:.3f}  F1 {m['f1']:.3f}  AP50 {m['ap']:.3f}  (TP {m['tp']}, FP {m['fp']}, FN {m['fn']})"
 
 
+def _judge(recognizer: Any) -> dict[str, Any] | None:
+    """The bundle's judge of candidates in use, for the record: kind, threshold, what it was fitted on."""
+    from ..recognition.candidate_head import CandidateHead
+
+    judge = recognizer.scorer
+    if judge is None:
+        return None
+    return {"kind": "cnn" if isinstance(judge, CandidateHead) else "logistic", "threshold": judge.threshold, "summary": judge.summary}
+
+
 def run(args: argparse.Namespace) -> int:
     from ..evaluation.recognition_eval import evaluate_recognition
     from ..io import write_json
@@ -34,8 +45,13 @@ def run(args: argparse.Namespace) -> int:
     recognizer = recognizer_from_args(args)
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    result = {"data": args.data, "recognition": evaluate_recognition(recognizer, samples, progress)}
+    judge = _judge(recognizer)
+    result = {"data": args.data, "judge": judge, "recognition": evaluate_recognition(recognizer, samples, progress)}
     rec = result["recognition"]
+    if judge is None:
+        print("judge of candidates: none\n")
+    else:
+        print(f"judge of candidates: {judge['kind']} (threshold {judge['threshold']:g}, fitted on {judge['summary'].get('images', '?')} images)\n")
     if "table1_markdown" in rec:
         print("Table 1 (recognition, in clusters):\n")
         print(rec["table1_markdown"])

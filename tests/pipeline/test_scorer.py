@@ -14,7 +14,7 @@ from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError
 from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
-from litchi_torch.io import read_image
+from litchi_torch.io import read_image, read_json
 from litchi_torch.recognition.candidate_head import HEAD_MODEL_FILE, CandidateHead
 from litchi_torch.recognition.image_circles import candidate_set
 from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
@@ -77,6 +77,11 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert (ordered[:, 3] >= 0.5).all()
     found = Recognizer(bundle_copy, fusion="scored").recognise(image)
     assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
+    table = bundle_copy / "table.json"
+    assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet", "--out", str(table)]) == 0
+    assert "judge of candidates: cnn (threshold 0.5, fitted on 6 images)" in capsys.readouterr().out
+    recorded = read_json(table)["judge"]
+    assert recorded["kind"] == "cnn" and recorded["summary"]["epochs"] == 3
     (bundle_copy / HEAD_MODEL_FILE).write_bytes(b"damaged")
     assert main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")]) == 2
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
