@@ -152,7 +152,11 @@ class CandidateHead:
         if self._session is None:
             from ..runtime.session import make_session
 
-            self._session = make_session(self.model, self.threads)
+            session = make_session(self.model, self.threads)
+            shape = tuple(session.get_inputs()[0].shape[1:])
+            if shape != (4, self.size, self.size):
+                raise BundleError(f"{self.model} takes crops of shape {shape}, not (4, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-scorer`")
+            self._session = session
         return self._session.run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
 
     def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

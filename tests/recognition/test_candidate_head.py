@@ -108,6 +108,9 @@ def test_head_file_is_checked(tmp_path) -> None:
         CandidateHead.from_dict(record | {"threshold": 1.0}, tmp_path)
     with pytest.raises(BundleError, match="not a candidate head"):
         CandidateHead.from_dict({"kind": "cnn"}, tmp_path)
+    other_size = CandidateHead.from_dict(record | {"crop": 24}, tmp_path)  # the file is intact, the record not
+    with pytest.raises(BundleError, match="takes crops of shape"):
+        other_size.judge(np.zeros((40, 40, 3), np.uint8), np.zeros((40, 40), np.float32), [[20.0, 20.0, 8.0]])
     (tmp_path / HEAD_MODEL_FILE).write_bytes(b"not a network")
     with pytest.raises(BundleError, match="not the network") as err:
         read_scorer(tmp_path)
