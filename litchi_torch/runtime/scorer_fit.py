@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -21,7 +22,9 @@ from ..data.annotations import Sample
 from ..errors import DataError, InputError
 from ..io import read_image
 from ..recognition.scoring import CandidateScorer, fit_scorer
-from .recognizer import Recognizer
+from .recognizer import CandidateView, Recognizer
+
+T = TypeVar("T")
 
 __all__ = ["MATCH_IOU", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "head_samples", "scorer_samples"]
 
@@ -29,13 +32,18 @@ __all__ = ["MATCH_IOU", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "
 MATCH_IOU = 0.5
 
 
-def _truth_at_work(sample: Sample, scales: tuple[float, float]) -> np.ndarray:
-    """The sample's true fruit boxes ``(F, 4)`` in working px (the caller checked it has them)."""
+def _view_and_truth(recognizer: Recognizer, sample: Sample) -> tuple[CandidateView, np.ndarray] | None:
+    """The image's candidates as ``recognizer`` sees them, and its true fruit boxes ``(F, 4)`` in
+    working px; ``None`` when the sample has no per-fruit truth."""
     from ..evaluation.recognition_eval import fruit_truth_boxes
 
-    sx, sy = scales
+    boxes = fruit_truth_boxes(sample)
+    if boxes is None:
+        return None
+    view = recognizer.image_candidates(read_image(sample.image_path))
+    sx, sy = view.scales
     # Input px to working px: pixel centres map as x_w + 0.5 = (x + 0.5) s.
-    return (np.asarray(fruit_truth_boxes(sample), np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5
+    return view, (np.asarray(boxes, np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5
 
 
 def _best_truth(xyr: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -49,19 +57,44 @@ def _best_truth(xyr: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndar
     return iou.max(1), iou.argmax(1)
 
 
-def _has_truth(sample: Sample) -> bool:
-    from ..evaluation.recognition_eval import fruit_truth_boxes
+def _collect(samples: Sequence[Sample], make: Callable[[Sample], T | None], what: str, progress: Callable[[str], None] | None, line: Callable[[T], str]) -> list[T]:
+    """``make(sample)`` for every sample that has per-fruit truth (``make`` returns ``None`` for the
+    others), with a progress line each; ``what`` names the judge in the error.
 
-    return fruit_truth_boxes(sample) is not None
+    Raises:
+        DataError: no sample has per-fruit truth.
+    """
+    got = []
+    for k, sample in enumerate(samples):
+        one = make(sample)
+        if one is None:
+            continue
+        got.append(one)
+        if progress:
+            progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {line(one)}")
+    if not got:
+        raise DataError(f"no image has per-fruit truth (fruit boxes, outlines or synthetic scenes); the {what} needs it")
+    return got
+
+
+def _options(recognizer: Recognizer) -> dict[str, object]:
+    """The recogniser options a judge was fitted with, for its summary."""
+    ic = recognizer.cfg.image
+    return {
+        "fruit_diameter": "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px,
+        "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
+        "fusion": recognizer.fusion,
+    }
 
 
 def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, np.ndarray] | None:
     """One image's candidate features ``(N, 14)`` and labels ``(N,)`` (1 = a fruit), or ``None``
     when the sample has no per-fruit truth."""
-    if not _has_truth(sample):
+    got = _view_and_truth(recognizer, sample)
+    if got is None:
         return None
-    view = recognizer.image_candidates(read_image(sample.image_path))
-    best, _ = _best_truth(view.cands.xyr, _truth_at_work(sample, view.scales))
+    view, truth = got
+    best, _ = _best_truth(view.cands.xyr, truth)
     return recognizer.candidate_features(view.cands, view.maps), (best >= MATCH_IOU).astype(np.float64)
 
 
@@ -101,10 +134,10 @@ def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generato
     """
     from ..recognition.candidate_head import box_circles, candidate_crops, circle_targets
 
-    if not _has_truth(sample):
+    got = _view_and_truth(recognizer, sample)
+    if got is None:
         return None
-    view = recognizer.image_candidates(read_image(sample.image_path))
-    truth = _truth_at_work(sample, view.scales)
+    view, truth = got
     first = view.cands.xyr.astype(np.float64).reshape(-1, 3)
     best, which = _best_truth(first, truth)
     near = np.flatnonzero(best >= TARGET_IOU)
@@ -112,7 +145,8 @@ def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generato
     jitter = rng.normal(0.0, SECOND_LOOK_JITTER, (len(near), 3))
     second = np.column_stack([fx + jitter[:, 0] * fr, fy + jitter[:, 1] * fr, fr * np.exp(jitter[:, 2])])
     xyr = np.concatenate([first, second])
-    best, which = _best_truth(xyr, truth)
+    best2, which2 = _best_truth(second, truth)
+    best, which = np.concatenate([best, best2]), np.concatenate([which, which2])
     targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 3))
     return HeadSamples(
         candidate_crops(view.work, view.union, xyr), (best >= MATCH_IOU).astype(np.float64), targets,
@@ -132,28 +166,19 @@ def fit_bundle_scorer(
     Raises:
         DataError: no sample has per-fruit truth, or no candidate is (or every one is) a fruit.
     """
-    feats, labels, used = [], [], 0
-    for k, sample in enumerate(samples):
-        got = scorer_samples(recognizer, sample)
-        if got is None:
-            continue
-        used += 1
-        feats.append(got[0]), labels.append(got[1])
-        if progress:
-            progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {len(got[1])} candidates, {int(got[1].sum())} fruit")
-    if not used:
-        raise DataError("no image has per-fruit truth (fruit boxes, outlines or synthetic scenes); the scorer needs it")
-    X, y = np.concatenate(feats), np.concatenate(labels)
+    got = _collect(
+        samples, lambda sample: scorer_samples(recognizer, sample), "scorer", progress,
+        lambda one: f"{len(one[1])} candidates, {int(one[1].sum())} fruit",
+    )  # fmt: skip
+    used = len(got)
+    X, y = np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
     if not 0 < y.sum() < len(y):
         raise DataError(f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the scorer needs both kinds")
     scorer = fit_scorer(X, y, l2=l2, threshold=threshold)
     p = scorer.probability(X)
     summary = {
         "images": used, "candidates": int(len(y)), "fruit": int(y.sum()), "l2": l2,
-        "auc": _auc(p, y), "kept_share": float(np.mean(p >= threshold)),
-        "fruit_diameter": "auto" if recognizer.cfg.image.estimate_fruit_diameter else recognizer.cfg.image.fruit_diameter_px,
-        "fruit_aspect": "auto" if recognizer.cfg.image.estimate_fruit_aspect else recognizer.cfg.image.fruit_aspect,
-        "fusion": recognizer.fusion,
+        "auc": _auc(p, y), "kept_share": float(np.mean(p >= threshold)), **_options(recognizer),
     }  # fmt: skip
     return dataclasses.replace(scorer, summary=summary)
 
@@ -193,16 +218,10 @@ def fit_bundle_head(
     from ..candidate_net import export_candidate_net, fit_candidate_net
 
     rng = np.random.default_rng(seed)
-    got = []
-    for k, sample in enumerate(samples):
-        one = head_samples(recognizer, sample, rng)
-        if one is None:
-            continue
-        got.append(one)
-        if progress:
-            progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit")
-    if not got:
-        raise DataError("no image has per-fruit truth (fruit boxes, outlines or synthetic scenes); the head needs it")
+    got = _collect(
+        samples, lambda sample: head_samples(recognizer, sample, rng), "head", progress,
+        lambda one: f"{one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit",
+    )  # fmt: skip
     crops = np.concatenate([g.crops for g in got])
     labels = np.concatenate([g.labels for g in got])
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
@@ -220,8 +239,6 @@ def fit_bundle_head(
     summary = {
         "kind": "cnn", "images": len(got), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
         "crops": int(len(labels)), "epochs": epochs, "seed": seed, "auc": _auc(logit, labels[first]),
-        "fruit_diameter": "auto" if recognizer.cfg.image.estimate_fruit_diameter else recognizer.cfg.image.fruit_diameter_px,
-        "fruit_aspect": "auto" if recognizer.cfg.image.estimate_fruit_aspect else recognizer.cfg.image.fruit_aspect,
-        "fusion": recognizer.fusion,
+        **_options(recognizer),
     }  # fmt: skip
     return export_candidate_net(net), summary
