@@ -13,8 +13,10 @@ candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around
   ``(x + dx r, y + dy r)`` and its radius ``r exp(ds)`` (:func:`refine_circles`).
 
 At inference each candidate is corrected once, then the corrected circle is cropped and judged
-again: its probability is the second look's, at the place the fruit is believed to be. The
-candidates at or above the threshold go on, most likely first, as the logistic scorer's do.
+again: its probability is the second look's, at the place the fruit is believed to be, and its
+correction is applied too (it comes with the second look's output, so it costs nothing; the
+network was trained on such near-fruit crops). The candidates at or above the threshold go on,
+most likely first, as the logistic scorer's do.
 
 On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
 raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.743
@@ -160,14 +162,14 @@ class CandidateHead:
         return self._session.run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
 
     def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every candidate corrected once and judged at its corrected place.
+        """Every candidate corrected once, judged at its corrected place, and corrected again.
 
         Args:
             work, fruit_map: the working image and the union of the maps in use (:func:`candidate_crops`).
             xyr: ``(N, 3)`` candidate circles (px).
 
         Returns:
-            ``(N, 3)`` corrected circles and ``(N,)`` their fruit probabilities.
+            ``(N, 3)`` corrected circles and ``(N,)`` their fruit probabilities (the second look's).
         """
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
         if not len(xyr):
@@ -175,9 +177,11 @@ class CandidateHead:
         first = self._run(candidate_crops(work, fruit_map, xyr, self.size, self.context))
         moved = refine_circles(xyr, first[:, 1:])
         # Every candidate gets its second look: the first judges a circle where it was found, and
-        # many a loose one that it calls plainly no fruit is one once moved.
+        # many a loose one that it calls plainly no fruit is one once moved. The second look's
+        # correction, a smaller one, comes free with it: on the validation quarter of yisama
+        # train it raised fruit F1 from 0.746 to 0.758 (README).
         second = self._run(candidate_crops(work, fruit_map, moved, self.size, self.context))
-        return moved, _sigmoid(second[:, 0])
+        return refine_circles(moved, second[:, 1:]), _sigmoid(second[:, 0])
 
     def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
         """``(K, 4)`` corrected circles with their probability, most likely first, none below the

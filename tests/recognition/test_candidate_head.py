@@ -91,7 +91,7 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
         first = net(torch.from_numpy(candidate_crops(work, fruit_map, xyr))).numpy()
         want_moved = refine_circles(xyr, first[:, 1:])
         second = net(torch.from_numpy(candidate_crops(work, fruit_map, want_moved))).numpy()
-    np.testing.assert_allclose(moved, want_moved, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(moved, refine_circles(want_moved, second[:, 1:]), rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
     for threshold in (0.0, 0.999):
         head.threshold = threshold
