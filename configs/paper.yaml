@@ -34,7 +34,7 @@ classifiers:
   knn_k: 5                    # sec. 2.4.2, eq. 4: cosine kNN, k not given (ours: 5)
   knn_soft_temperature: 0.05  # ours: soft, differentiable kNN option
   knn_soft: false             # ours: soft kNN (softmax over the top-k) instead of the vote
-  knn_grid_step: 1            # ours: 2 = the kNN votes on a 2x coarser grid, 15 ms faster per 640x480 image (README)
+  knn_grid_step: 2            # ours: the kNN votes on a 2x coarser grid, about 20 ms faster per 640x480 image (README); 1 = every cell
   bayes_var_smoothing: 1.0e-9 # ours: as scikit-learn's GaussianNB (eq. 3 variances)
   bp_hidden: 7                # sec. 2.4.2, eq. 5: J = 7 sigmoid hidden units
   bp_epochs: 300              # ours

@@ -103,7 +103,7 @@ class ClassifierConfig:
     knn_k: int = _f(5, 1, 101, "k of the cosine kNN (paper: not given)")
     knn_soft_temperature: float = _f(0.05, 1e-4, 10, "temperature of the soft, differentiable kNN")
     knn_soft: bool = _f(False, doc="use the soft kNN (softmax over the top-k similarities) instead of the vote")
-    knn_grid_step: int = _f(1, 1, 4, "the kNN votes every this many feature cells, bilinear in between (speed)")
+    knn_grid_step: int = _f(2, 1, 4, "the kNN votes every this many feature cells, bilinear in between (speed)")
     bayes_var_smoothing: float = _f(1e-9, 0, 1, "share of the largest feature variance added to every variance")
     bp_hidden: int = _f(7, 1, 64, "J, hidden sigmoid units of the BP net (eq. 5)")
     bp_epochs: int = _f(300, 1, 100000, "full-batch training epochs of the BP net")
