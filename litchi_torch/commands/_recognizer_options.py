@@ -80,8 +80,9 @@ def _aspect(text: str) -> float | str:
     return value
 
 
-def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
-    """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe.
+def recognizer_from_args(args: argparse.Namespace, candidate_region: float | None = None) -> Recognizer:
+    """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe
+    (``candidate_region``: see there).
 
     Raises:
         InputError: ``--threads`` below 1 or a malformed ``--set``; ``ConfigError`` for a ``--set``
@@ -93,5 +94,5 @@ def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
         raise InputError("--threads must be at least 1")
     return Recognizer(
         args.model, args.threads, args.fusion, args.fruit_diameter, getattr(args, "circle_method", None),
-        overrides=config_overrides(args.set), fruit_aspect=args.fruit_aspect,
+        overrides=config_overrides(args.set), fruit_aspect=args.fruit_aspect, candidate_region=candidate_region,
     )  # fmt: skip

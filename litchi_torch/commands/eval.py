@@ -28,13 +28,17 @@ def _fmt(m: dict) -> str:
 
 
 def _judge(recognizer: Any) -> dict[str, Any] | None:
-    """The bundle's judge of candidates in use, for the record: kind, threshold, what it was fitted on."""
+    """The bundle's judge of candidates in use, for the record: kind, threshold, where its
+    candidates are searched, what it was fitted on."""
     from ..recognition.candidate_head import CandidateHead
 
     judge = recognizer.scorer
     if judge is None:
         return None
-    return {"kind": "cnn" if isinstance(judge, CandidateHead) else "logistic", "threshold": judge.threshold, "summary": judge.summary}
+    return {
+        "kind": "cnn" if isinstance(judge, CandidateHead) else "logistic", "threshold": judge.threshold,
+        "region_threshold": judge.region_threshold, "summary": judge.summary,
+    }  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,7 +55,10 @@ def run(args: argparse.Namespace) -> int:
     if judge is None:
         print("judge of candidates: none\n")
     else:
-        print(f"judge of candidates: {judge['kind']} (threshold {judge['threshold']:g}, fitted on {judge['summary'].get('images', '?')} images)\n")
+        print(
+            f"judge of candidates: {judge['kind']} (threshold {judge['threshold']:g}, candidates where the maps exceed "
+            f"{judge['region_threshold']:g}, fitted on {judge['summary'].get('images', '?')} images)\n"
+        )
     if "table1_markdown" in rec:
         print("Table 1 (recognition, in clusters):\n")
         print(rec["table1_markdown"])

@@ -12,6 +12,9 @@ HELP = "fit the bundle's learned judge of candidate circles on images with per-f
 
 #: Default probability thresholds per kind (chosen on the yisama validation quarter, README).
 THRESHOLDS = {"cnn": 0.5, "logistic": 0.2}
+#: Where the judge's candidates are searched by default: below the masks' threshold (0.5), so that
+#: it also sees fruit the classifiers see only faintly (chosen on real photos; README).
+REGION_THRESHOLD = 0.3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "default); logistic: a logistic regression over 14 numbers per candidate",
     )  # fmt: skip
     parser.add_argument("--threshold", type=float, help="candidates less likely than this are no fruit (default 0.5 cnn, 0.2 logistic)")
+    parser.add_argument(
+        "--region-threshold", type=float, default=REGION_THRESHOLD,
+        help="the judge's candidates are searched where the union of the classifiers' maps exceeds this, "
+        f"now and at inference (default {REGION_THRESHOLD:g}; the masks' own threshold is 0.5)",
+    )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
@@ -37,20 +45,23 @@ def run(args: argparse.Namespace) -> int:
     from .train import load_samples
 
     threshold = THRESHOLDS[args.kind] if args.threshold is None else args.threshold
-    if not 0 <= threshold < 1 or not args.l2 > 0 or args.epochs < 1:
-        raise InputError(f"--threshold must be in [0, 1), --l2 positive and --epochs at least 1, got {threshold}, {args.l2}, {args.epochs}")
+    if not 0 <= threshold < 1 or not 0 <= args.region_threshold < 1 or not args.l2 > 0 or args.epochs < 1:
+        raise InputError(
+            "--threshold and --region-threshold must be in [0, 1), --l2 positive and --epochs at least 1, "
+            f"got {threshold}, {args.region_threshold}, {args.l2}, {args.epochs}"
+        )
     if args.fusion == "scored":
         raise InputError("--fusion scored uses the judge this command fits; fit it with --fusion or, vote or learned")
     if args.kind == "cnn" and importlib.util.find_spec("torch") is None:
         raise InputError("--kind cnn fits a network with torch, which is not installed: install the [train] extra, or use --kind logistic")
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
-    recognizer = recognizer_from_args(args)
+    recognizer = recognizer_from_args(args, candidate_region=args.region_threshold)
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
         model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress)
-        path = write_scorer(args.model, model, threshold, summary)
+        path = write_scorer(args.model, model, threshold, summary, args.region_threshold)
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"

@@ -27,6 +27,7 @@ under onnxruntime, torch-free.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,10 +42,12 @@ __all__ = [
     "CROP",
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
+    "REGION_THRESHOLD_BEFORE",
     "CandidateHead",
     "box_circles",
     "candidate_crops",
     "circle_targets",
+    "read_region_threshold",
     "refine_circles",
 ]
 
@@ -56,6 +59,25 @@ CONTEXT = 1.5
 HEAD_MODEL_FILE = "scorer.onnx"
 #: The ``kind`` of a head in ``scorer.json``.
 HEAD_KIND = "cnn"
+#: A judge's candidates are searched where the union of the maps exceeds its ``region_threshold``
+#: (``litchi fit-scorer --region-threshold``), as when it was fitted. A judge written without one
+#: was fitted on candidates inside the masks, at the classifiers' threshold of 0.5.
+REGION_THRESHOLD_BEFORE = 0.5
+
+
+def read_region_threshold(data: dict[str, Any], source: str) -> float:
+    """A judge record's ``region_threshold`` (:data:`REGION_THRESHOLD_BEFORE` when absent).
+
+    Raises:
+        BundleError: it is not a number in [0, 1).
+    """
+    try:
+        value = float(data.get("region_threshold", REGION_THRESHOLD_BEFORE))
+    except (TypeError, ValueError):
+        value = math.nan
+    if not 0 <= value < 1:
+        raise BundleError(f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-scorer`")
+    return value
 #: The head's ONNX input and output names.
 INPUT, OUTPUT = "crops", "out"
 
@@ -137,6 +159,7 @@ class CandidateHead:
         threshold: candidates below this probability (after the second look) are no fruit, in [0, 1).
         sha256: the ONNX file's digest, as written: a head whose file changed is refused.
         size, context: the crops it was fitted on (:func:`candidate_crops`).
+        region_threshold: where its candidates are searched (:data:`REGION_THRESHOLD_BEFORE`).
         summary: what it was fitted on (counts, options), for the record.
         threads: onnxruntime intra-op threads of its session (opened at first use).
     """
@@ -146,6 +169,7 @@ class CandidateHead:
     sha256: str
     size: int = CROP
     context: float = CONTEXT
+    region_threshold: float = REGION_THRESHOLD_BEFORE
     summary: dict[str, Any] = field(default_factory=dict)
     threads: int = 1
     _session: Any = field(default=None, init=False, repr=False, compare=False)
@@ -195,7 +219,7 @@ class CandidateHead:
         """The ``scorer.json`` record (the network itself is the ONNX file beside it)."""
         return {
             "kind": HEAD_KIND, "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold,
-            "crop": self.size, "context": self.context, "summary": self.summary,
+            "crop": self.size, "context": self.context, "region_threshold": self.region_threshold, "summary": self.summary,
         }  # fmt: skip
 
     @classmethod
@@ -214,4 +238,4 @@ class CandidateHead:
             raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`")
         if _sha256(model) != sha:
             raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`")
-        return cls(model, threshold, sha, size, context, summary)
+        return cls(model, threshold, sha, size, context, read_region_threshold(data, source), summary)

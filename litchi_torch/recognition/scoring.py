@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import BundleError, InputError
 from ..io import atomic_write, read_json, write_json
-from .candidate_head import HEAD_KIND, HEAD_MODEL_FILE, CandidateHead
+from .candidate_head import HEAD_KIND, HEAD_MODEL_FILE, REGION_THRESHOLD_BEFORE, CandidateHead, read_region_threshold
 from .circles import circle_fill
 from .image_circles import SOURCES, CandidateSet, rim_supports
 
@@ -108,6 +108,8 @@ class CandidateScorer:
         mean, scale: per-feature standardisation (``(X - mean) / scale``).
         weights, bias: the model on the standardised features.
         threshold: candidates below this probability are no fruit, in [0, 1).
+        region_threshold: its candidates are searched where the union of the maps exceeds this
+            (:data:`REGION_THRESHOLD`), as when it was fitted.
         summary: what it was fitted on (counts, options), for the record.
     """
 
@@ -116,6 +118,7 @@ class CandidateScorer:
     weights: tuple[float, ...]
     bias: float
     threshold: float
+    region_threshold: float = REGION_THRESHOLD_BEFORE
     summary: dict[str, Any] = field(default_factory=dict)
 
     def probability(self, features: np.ndarray) -> np.ndarray:
@@ -132,7 +135,8 @@ class CandidateScorer:
     def to_dict(self) -> dict[str, Any]:
         return {
             "features": list(FEATURES), "mean": list(self.mean), "scale": list(self.scale),
-            "weights": list(self.weights), "bias": self.bias, "threshold": self.threshold, "summary": self.summary,
+            "weights": list(self.weights), "bias": self.bias, "threshold": self.threshold,
+            "region_threshold": self.region_threshold, "summary": self.summary,
         }  # fmt: skip
 
     @classmethod
@@ -145,10 +149,10 @@ class CandidateScorer:
             mean, scale, weights = (tuple(float(v) for v in data[k]) for k in ("mean", "scale", "weights"))
             if not len(mean) == len(scale) == len(weights) == n or min(scale) <= 0:
                 raise BundleError(f"{source} needs {n} means, positive scales and weights")
-            threshold = float(data["threshold"])
+            threshold, region = float(data["threshold"]), read_region_threshold(data, source)
             if not 0 <= threshold < 1:
                 raise BundleError(f"{source} threshold must be in [0, 1), got {threshold}")
-            return cls(mean, scale, weights, float(data["bias"]), threshold, dict(data.get("summary", {})))
+            return cls(mean, scale, weights, float(data["bias"]), threshold, region, dict(data.get("summary", {})))
         except (KeyError, TypeError, ValueError) as err:
             raise BundleError(f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-scorer`") from None
 
@@ -204,16 +208,25 @@ def read_scorer(bundle: str | Path, threads: int = 1) -> CandidateScorer | Candi
     return CandidateScorer.from_dict(data, str(path))
 
 
-def write_scorer(bundle: str | Path, scorer: CandidateScorer | bytes, threshold: float = 0.5, summary: dict[str, Any] | None = None) -> Path:
+def write_scorer(
+    bundle: str | Path,
+    scorer: CandidateScorer | bytes,
+    threshold: float = 0.5,
+    summary: dict[str, Any] | None = None,
+    region_threshold: float = REGION_THRESHOLD_BEFORE,
+) -> Path:
     """Write a judge of candidates into the bundle folder (atomically); returns the path of its
-    ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``
-    and ``summary`` go with it); either replaces the bundle's previous judge."""
+    ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
+    ``summary`` and ``region_threshold``, where its candidates were searched, go with it); either
+    replaces the bundle's previous judge."""
     folder = Path(bundle)
     path, model = folder / SCORER_FILE, folder / HEAD_MODEL_FILE
     if isinstance(scorer, bytes):
         with atomic_write(model, "wb") as fh:
             fh.write(scorer)
-        head = CandidateHead(model, float(threshold), hashlib.sha256(scorer).hexdigest(), summary=dict(summary or {}))
+        head = CandidateHead(
+            model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold), summary=dict(summary or {}),
+        )  # fmt: skip
         write_json(path, head.to_dict())
     else:
         write_json(path, scorer.to_dict())

@@ -160,6 +160,9 @@ class Recognizer:
             classifier alone, for ablations.
         overrides: nested ``{section: {key: value}}`` replacing values of the bundle's configuration
             (applied first; ``ConfigError`` when one is unknown or invalid).
+        candidate_region: a judge's candidates are searched where the union of the maps exceeds
+            this, in [0, 1); default the judge's own ``region_threshold`` (the masks' threshold
+            without a judge). For fitting a judge (:mod:`~litchi_torch.runtime.scorer_fit`).
 
     Raises:
         BundleError: the bundle is missing, of another version, or has no learned fusion when asked.
@@ -175,6 +178,7 @@ class Recognizer:
         classifiers: list[str] | tuple[str, ...] | None = None,
         overrides: dict[str, Any] | None = None,
         fruit_aspect: float | str | None = None,
+        candidate_region: float | None = None,
     ) -> None:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
@@ -209,6 +213,13 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         self.scorer = read_scorer(bundle, threads) if cfg.recognition.candidate_scorer else None
+        # A judge sees its candidates where it was fitted to see them (`litchi fit-scorer
+        # --region-threshold`); ``candidate_region`` sets it for fitting one.
+        if candidate_region is None:
+            candidate_region = self.scorer.region_threshold if self.scorer is not None else cfg.classifiers.probability_threshold
+        if not 0 <= candidate_region < 1:
+            raise InputError(f"the candidates' region threshold must be in [0, 1), got {candidate_region}")
+        self.candidate_region = float(candidate_region)
         if self.fusion == "scored":
             if self.scorer is None:
                 raise BundleError(f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned")
@@ -263,8 +274,14 @@ class Recognizer:
         work, scales = self.working_image(image, self.image_config(image))
         maps = self._maps(work)[0]
         union = _union_map(maps)
-        cands = candidate_set(work, self.work_cfg, self._fruit_region(maps, union), rim_test=False)
-        return CandidateView(work, maps, union, cands, scales)
+        return CandidateView(work, maps, union, self._judged_candidates(work, union), scales)
+
+    def _judged_candidates(self, work: np.ndarray, union: np.ndarray) -> CandidateSet:
+        """Every candidate a judge sees: searched where the union of the maps exceeds
+        ``candidate_region``. Below the masks' threshold, it also shows the judge fruit that the
+        classifiers see only faintly (on the validation quarter of yisama train, 76 of 206 fruit
+        without a candidate lay outside the masks; README)."""
+        return candidate_set(work, self.work_cfg, union > self.candidate_region, rim_test=False)
 
     def candidate_features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
         """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.scoring.candidate_features`)."""
@@ -278,10 +295,9 @@ class Recognizer:
         its fruit); the probability becomes the fruit's score. ``union``: :func:`_union_map` of
         ``maps``, if already computed."""
         union = _union_map(maps) if union is None else union
-        region = self._fruit_region(maps, union)
         if self.scorer is None:
-            return image_circle_candidates(work, self.work_cfg, region)
-        cands = candidate_set(work, self.work_cfg, region, rim_test=False)
+            return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps, union))
+        cands = self._judged_candidates(work, union)
         if isinstance(self.scorer, CandidateHead):
             return self.scorer.select(work, union, cands.xyr)
         features = self.candidate_features(cands, maps)

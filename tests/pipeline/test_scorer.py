@@ -12,7 +12,7 @@ import pytest
 from litchi_torch.cli import main
 from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
-from litchi_torch.errors import DataError
+from litchi_torch.errors import DataError, InputError
 from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image, read_json
 from litchi_torch.recognition.candidate_head import HEAD_MODEL_FILE, CandidateHead
@@ -59,7 +59,8 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     out = capsys.readouterr().out
     assert "CNN head" in out and SCORER_FILE in out
     head = read_scorer(bundle_copy)
-    assert isinstance(head, CandidateHead) and head.threshold == 0.5
+    assert isinstance(head, CandidateHead) and head.threshold == 0.5 and head.region_threshold == 0.3
+    assert head.summary["region_threshold"] == 0.3
     assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
@@ -69,8 +70,8 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     work, _ = rec.working_image(image)
     maps = rec._maps(work)[0]
     ordered = rec._ordered_candidates(work, maps)
-    every = candidate_set(work, rec.work_cfg, rec._fruit_region(maps), rim_test=False).xyr
     union = np.maximum.reduce(list(maps.values()))
+    every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr  # the head's region
     moved, p = rec.scorer.judge(work, union, every)
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep]]))  # moved, judged, ordered
@@ -79,9 +80,9 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
     table = bundle_copy / "table.json"
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet", "--out", str(table)]) == 0
-    assert "judge of candidates: cnn (threshold 0.5, fitted on 6 images)" in capsys.readouterr().out
+    assert "judge of candidates: cnn (threshold 0.5, candidates where the maps exceed 0.3, fitted on 6 images)" in capsys.readouterr().out
     recorded = read_json(table)["judge"]
-    assert recorded["kind"] == "cnn" and recorded["summary"]["epochs"] == 3
+    assert recorded["kind"] == "cnn" and recorded["region_threshold"] == 0.3 and recorded["summary"]["epochs"] == 3
     (bundle_copy / HEAD_MODEL_FILE).write_bytes(b"damaged")
     assert main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")]) == 2
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
@@ -93,16 +94,24 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
 
 def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:
     """A scorer that keeps everything passes every candidate, unfiltered blobs included, in the
-    searches' order; one that keeps nothing leaves no fruit."""
+    searches' order, searched where the maps' union exceeds the scorer's region threshold; one
+    that keeps nothing leaves no fruit."""
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
-    write_scorer(bundle_copy, _constant(10.0))
+    write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), region_threshold=0.3))
     rec = Recognizer(bundle_copy)
     work, _ = rec.working_image(image)
     maps = rec._maps(work)[0]
-    every = candidate_set(work, rec.work_cfg, rec._fruit_region(maps), rim_test=False).xyr
+    union = np.maximum.reduce(list(maps.values()))
+    every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr
     ordered = rec._ordered_candidates(work, maps)
     np.testing.assert_array_equal(ordered[:, :3], every)
     np.testing.assert_allclose(ordered[:, 3], 1 / (1 + np.exp(-10.0)))  # the probability, the fruit's score
+    in_masks = candidate_set(work, rec.work_cfg, union > 0.5, rim_test=False).xyr
+    assert len(in_masks) < len(every)  # the fainter region shows the judge more
+    write_scorer(bundle_copy, _constant(10.0))  # a scorer written without a region: inside the masks
+    np.testing.assert_array_equal(Recognizer(bundle_copy)._ordered_candidates(work, maps)[:, :3], in_masks)
+    with pytest.raises(InputError, match="region threshold"):
+        Recognizer(bundle_copy, candidate_region=1.0)
     write_scorer(bundle_copy, _constant(-10.0))
     assert Recognizer(bundle_copy).recognise(image).fruit == []
 
@@ -117,7 +126,7 @@ def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     features, labels = scorer_samples(rec, sample)
     image = read_image(sample.image_path)
     work, _ = rec.working_image(image)
-    cands = candidate_set(work, rec.work_cfg, rec._fruit_region(rec._maps(work)[0]), rim_test=False)
+    cands = candidate_set(work, rec.work_cfg, np.maximum.reduce(list(rec._maps(work)[0].values())) > 0.5, rim_test=False)  # no judge: the masks
     x, y, r = cands.xyr.T
     want = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), fruit_truth_boxes(sample)).max(1) >= 0.5
     assert features.shape == (len(cands.xyr), len(FEATURES)) and labels.tolist() == want.astype(float).tolist()

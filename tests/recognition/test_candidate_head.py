@@ -108,6 +108,12 @@ def test_head_file_is_checked(tmp_path) -> None:
         CandidateHead.from_dict(record | {"threshold": 1.0}, tmp_path)
     with pytest.raises(BundleError, match="not a candidate head"):
         CandidateHead.from_dict({"kind": "cnn"}, tmp_path)
+    assert head.region_threshold == 0.5 and CandidateHead.from_dict(record | {"region_threshold": 0.3}, tmp_path).region_threshold == 0.3
+    older = {k: v for k, v in record.items() if k != "region_threshold"}  # written before judges recorded it
+    assert CandidateHead.from_dict(older, tmp_path).region_threshold == 0.5
+    for bad in (1.0, -0.1, "high"):
+        with pytest.raises(BundleError, match="region_threshold must be a number in"):
+            CandidateHead.from_dict(record | {"region_threshold": bad}, tmp_path)
     other_size = CandidateHead.from_dict(record | {"crop": 24}, tmp_path)  # the file is intact, the record not
     with pytest.raises(BundleError, match="takes crops of shape"):
         other_size.judge(np.zeros((40, 40, 3), np.uint8), np.zeros((40, 40), np.float32), [[20.0, 20.0, 8.0]])
