@@ -150,7 +150,7 @@ class StereoLocator:
         matches = match_clusters(ml, mr, boxes, self.cfg, d_range, box_ranges=ranges)
         if sc.fruit_fallback:
             matches = [
-                m if m.matched or len(f) < 2
+                m if m.matched or not f
                 else match_by_fruit(ml, mr, m, f, self.cfg, d_range, [prior([c[2]]) for c in f] if sc.size_prior else None)
                 for m, f in zip(matches, fruit)
             ]  # fmt: skip

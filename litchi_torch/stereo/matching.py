@@ -459,12 +459,15 @@ def match_by_fruit(
     can hide behind a leaf in one view only: then no shift of the whole box reaches the threshold.
     Each fruit's box (its circle's square) is matched with :func:`match_clusters`. When at least
     half of them match, the cluster's disparity is the median of theirs, and its right box is its
-    left box shifted by it.
+    left box shifted by it. A single fruit gets the second chance too: its cluster's box also holds
+    the mask pixels the fruit owns, and the leaves or sky there lie at other depths, so its
+    circle's square is the tighter template (on the synthetic validation scenes val2 success rose
+    from 95.63% to 97.27%; README).
 
     Args:
         left, right: the views, as for :func:`match_clusters`.
         failed: the cluster's unmatched result (returned unchanged when the fruit do not match).
-        circles: the cluster's fruit ``(x, y, r)`` in the left view (px), two or more.
+        circles: the cluster's fruit ``(x, y, r)`` in the left view (px), one or more.
         cfg, disparity_range: as for :func:`match_clusters`.
         fruit_ranges: optional disparity range per fruit (:func:`disparity_range_from_size`).
 
@@ -474,7 +477,7 @@ def match_by_fruit(
     boxes = [(x - r, y - r, x + r, y + r) for x, y, r in (tuple(float(v) for v in c[:3]) for c in circles)]
     h, w = to_grey(left, "left image").shape
     inside = [k for k, b in enumerate(boxes) if b[0] < w - 1 and b[1] < h - 1 and b[2] > 0 and b[3] > 0]
-    if len(inside) < 2:
+    if not inside:
         return failed
     ranges = None if fruit_ranges is None else [fruit_ranges[k] for k in inside]
     found = [m for m in match_clusters(left, right, [boxes[k] for k in inside], cfg, disparity_range, box_ranges=ranges) if m.matched]

@@ -234,7 +234,8 @@ def test_torch_and_opencv_backends_agree() -> None:
 
 def test_match_by_fruit_when_the_box_fails() -> None:
     """Two fruit of one cluster at disparities 31 and 14: no shift of the whole box matches, each
-    fruit does; the cluster takes their median disparity."""
+    fruit does; the cluster takes their median disparity. A lone fruit whose wide box fails is
+    matched by its circle's square."""
     from litchi_torch.stereo.matching import match_by_fruit
 
     bg = _texture((120, 320), 11, sigma=3.0) * 0.3
@@ -254,7 +255,16 @@ def test_match_by_fruit_when_the_box_fails() -> None:
     assert m.left_box == whole.left_box and m.ncc > 0.9
     # When under half of the fruit match (here: per-fruit ranges exclude both), the failure stands.
     assert match_by_fruit(left, right, whole, circles, CFG, (10, 100), [(60.0, 90.0), (60.0, 90.0)]) is whole
-    assert match_by_fruit(left, right, whole, circles[:1], CFG, (10, 100)) is whole  # one fruit: no second chance
+    # One fruit: a cluster box wide with background at another depth fails, the fruit's square matches.
+    x, y, r, d = fruit[0]
+    one_l, one_r = _texture((120, 320), 11, sigma=3.0), _texture((120, 320), 12, sigma=3.0)  # unrelated backgrounds
+    one_l[y - r : y + r + 1, x - r : x + r + 1] = left[y - r : y + r + 1, x - r : x + r + 1]
+    one_r[y - r : y + r + 1, x - d - r : x - d + r + 1] = left[y - r : y + r + 1, x - r : x + r + 1]
+    (wide,) = match_clusters(one_l, one_r, [(x - 45.0, y - 45.0, x + 45.0, y + 45.0)], CFG, (10, 100))
+    assert not wide.matched
+    m = match_by_fruit(one_l, one_r, wide, [(x, y, r)], CFG, (10, 100))
+    assert m.matched and m.disparity == pytest.approx(d, abs=0.3) and m.reason.startswith("matched by 1 of its 1 fruit")
+    assert match_by_fruit(one_l, one_r, wide, [(x, y, r)], CFG, (10, 100), [(60.0, 90.0)]) is wide
 
 
 def test_a_match_must_agree_in_mean() -> None:
