@@ -59,6 +59,8 @@ CONTEXT = 1.5
 HEAD_MODEL_FILE = "scorer.onnx"
 #: The ``kind`` of a head in ``scorer.json``.
 HEAD_KIND = "cnn"
+#: The head's ONNX input and output names.
+INPUT, OUTPUT = "crops", "out"
 #: A judge's candidates are searched where the union of the maps exceeds its ``region_threshold``
 #: (``litchi fit-scorer --region-threshold``), as when it was fitted. A judge written without one
 #: was fitted on candidates inside the masks, at the classifiers' threshold of 0.5.
@@ -78,8 +80,6 @@ def read_region_threshold(data: dict[str, Any], source: str) -> float:
     if not 0 <= value < 1:
         raise BundleError(f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-scorer`")
     return value
-#: The head's ONNX input and output names.
-INPUT, OUTPUT = "crops", "out"
 
 
 def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:

@@ -109,7 +109,7 @@ class CandidateScorer:
         weights, bias: the model on the standardised features.
         threshold: candidates below this probability are no fruit, in [0, 1).
         region_threshold: its candidates are searched where the union of the maps exceeds this
-            (:data:`REGION_THRESHOLD`), as when it was fitted.
+            as when it was fitted (:data:`~.candidate_head.REGION_THRESHOLD_BEFORE` when not recorded).
         summary: what it was fitted on (counts, options), for the record.
     """
 
