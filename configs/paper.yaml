@@ -72,7 +72,7 @@ recognition:
   label_source: circle        # sec. 2.4.3: label = the circle's bounding box; mask: box of its own mask pixels
   cluster_label_source: union # sec. 2.4.4: union of member labels (circle); ours: of their mask boxes and circles (README)
   label_reach: 1.5            # ours: mask labels count pixels within 1.5 radii of the centre
-  image_radius_min_px: 6.0    # ours: image method radii at 40 px fruit (fruit 0.3-1.5x the expected size; 9 before the CNN head)
+  image_radius_min_px: 9.0    # ours: image method radii at 40 px fruit (fruit 0.45-1.5x the expected size); a judge of candidates records its own (fit-scorer --radius-min, 6)
   image_radius_max_px: 30.0   # ours
   image_blur_sigma_px: 1.5    # ours: hides the bumpy skin, keeps the outlines
   image_canny_high: 80.0      # ours: HoughCircles param1 on the 0..255 R-B/2 channel

@@ -153,7 +153,7 @@ class RecognitionConfig:
         "union", doc="cluster box: union of the members' circle squares (paper), of their mask boxes, or of both (ours)"
     )
     label_reach: float = _f(1.5, 1, 4, "mask labels: owned pixels lie within this many radii of the centre")
-    image_radius_min_px: float = _f(6.0, 1, 500, "image method: smallest circle radius searched (px)")
+    image_radius_min_px: float = _f(9.0, 1, 500, "image method: smallest circle radius searched (px; a judge of candidates records its own)")
     image_radius_max_px: float = _f(30.0, 1, 500, "image method: largest circle radius searched (px)")
     image_blur_sigma_px: float = _f(1.5, 0, 50, "image method: blur of the edge channel, hides the skin texture (px)")
     image_canny_high: float = _f(80.0, 1, 1000, "image method: Canny high threshold of HoughCircles (0..255 levels)")

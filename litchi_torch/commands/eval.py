@@ -37,7 +37,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         return None
     return {
         "kind": "cnn" if isinstance(judge, CandidateHead) else "logistic", "threshold": judge.threshold,
-        "region_threshold": judge.region_threshold, "summary": judge.summary,
+        "region_threshold": judge.region_threshold, "radius_min_px": judge.radius_min_px, "summary": judge.summary,
     }  # fmt: skip
 
 
@@ -56,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
         print("judge of candidates: none\n")
     else:
         print(
-            f"judge of candidates: {judge['kind']} (threshold {judge['threshold']:g}, candidates where the maps exceed "
-            f"{judge['region_threshold']:g}, fitted on {judge['summary'].get('images', '?')} images)\n"
+            f"judge of candidates: {judge['kind']} (threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
+            f"where the maps exceed {judge['region_threshold']:g}, fitted on {judge['summary'].get('images', '?')} images)\n"
         )
     if "table1_markdown" in rec:
         print("Table 1 (recognition, in clusters):\n")

@@ -15,6 +15,9 @@ THRESHOLDS = {"cnn": 0.5, "logistic": 0.2}
 #: Where the judge's candidates are searched by default: below the masks' threshold (0.5), so that
 #: it also sees fruit the classifiers see only faintly (chosen on real photos; README).
 REGION_THRESHOLD = 0.3
+#: Its candidates' smallest radius by default (px at a 40 px fruit): below the 9 px that suits the
+#: searches without a judge, because the judge drops the false small circles (README).
+RADIUS_MIN = 6.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,6 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--region-threshold", type=float, default=REGION_THRESHOLD,
         help="the judge's candidates are searched where the union of the classifiers' maps exceeds this, "
         f"now and at inference (default {REGION_THRESHOLD:g}; the masks' own threshold is 0.5)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--radius-min", type=float, default=RADIUS_MIN,
+        help=f"the judge's candidate circles start at this radius (px at a 40 px fruit), now and at inference (default {RADIUS_MIN:g})",
     )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
@@ -56,12 +63,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--kind cnn fits a network with torch, which is not installed: install the [train] extra, or use --kind logistic")
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
-    recognizer = recognizer_from_args(args, candidate_region=args.region_threshold)
+    recognizer = recognizer_from_args(args, candidate_region=args.region_threshold, candidate_radius_min=args.radius_min)
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
         model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress)
-        path = write_scorer(args.model, model, threshold, summary, args.region_threshold)
+        path = write_scorer(args.model, model, threshold, summary, recognizer.candidate_region, recognizer.cfg.recognition.image_radius_min_px)
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"

@@ -42,12 +42,13 @@ __all__ = [
     "CROP",
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
+    "RADIUS_MIN_BEFORE",
     "REGION_THRESHOLD_BEFORE",
     "CandidateHead",
     "box_circles",
     "candidate_crops",
     "circle_targets",
-    "read_region_threshold",
+    "read_candidate_search",
     "refine_circles",
 ]
 
@@ -61,25 +62,29 @@ HEAD_MODEL_FILE = "scorer.onnx"
 HEAD_KIND = "cnn"
 #: The head's ONNX input and output names.
 INPUT, OUTPUT = "crops", "out"
-#: A judge's candidates are searched where the union of the maps exceeds its ``region_threshold``
-#: (``litchi fit-scorer --region-threshold``), as when it was fitted. A judge written without one
-#: was fitted on candidates inside the masks, at the classifiers' threshold of 0.5.
-REGION_THRESHOLD_BEFORE = 0.5
+#: A judge sees the candidates it was fitted on: searched where the union of the maps exceeds its
+#: ``region_threshold``, from its ``radius_min_px`` (at a 40 px fruit) up (``litchi fit-scorer
+#: --region-threshold --radius-min``). A judge written without them was fitted inside the masks
+#: (the classifiers' threshold, 0.5) from 9 px.
+REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
 
 
-def read_region_threshold(data: dict[str, Any], source: str) -> float:
-    """A judge record's ``region_threshold`` (:data:`REGION_THRESHOLD_BEFORE` when absent).
+def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, float]:
+    """A judge record's ``(region_threshold, radius_min_px)`` (the ``*_BEFORE`` values when absent).
 
     Raises:
-        BundleError: it is not a number in [0, 1).
+        BundleError: the threshold is not a number in [0, 1), or the radius not one of at least 1 px.
     """
-    try:
-        value = float(data.get("region_threshold", REGION_THRESHOLD_BEFORE))
-    except (TypeError, ValueError):
-        value = math.nan
-    if not 0 <= value < 1:
-        raise BundleError(f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-scorer`")
-    return value
+    got = []
+    for key, before, ok in (("region_threshold", REGION_THRESHOLD_BEFORE, lambda v: 0 <= v < 1), ("radius_min_px", RADIUS_MIN_BEFORE, lambda v: v >= 1)):
+        try:
+            value = float(data.get(key, before))
+        except (TypeError, ValueError):
+            value = math.nan
+        if not ok(value):
+            raise BundleError(f"{source}: {key} must be a number {'in [0, 1)' if key == 'region_threshold' else '>= 1'}, got {data.get(key)!r}; refit it with `litchi fit-scorer`")
+        got.append(value)
+    return got[0], got[1]
 
 
 def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:
@@ -159,7 +164,8 @@ class CandidateHead:
         threshold: candidates below this probability (after the second look) are no fruit, in [0, 1).
         sha256: the ONNX file's digest, as written: a head whose file changed is refused.
         size, context: the crops it was fitted on (:func:`candidate_crops`).
-        region_threshold: where its candidates are searched (:data:`REGION_THRESHOLD_BEFORE`).
+        region_threshold, radius_min_px: where its candidates are searched and from which radius
+            (:data:`REGION_THRESHOLD_BEFORE`).
         summary: what it was fitted on (counts, options), for the record.
         threads: onnxruntime intra-op threads of its session (opened at first use).
     """
@@ -170,6 +176,7 @@ class CandidateHead:
     size: int = CROP
     context: float = CONTEXT
     region_threshold: float = REGION_THRESHOLD_BEFORE
+    radius_min_px: float = RADIUS_MIN_BEFORE
     summary: dict[str, Any] = field(default_factory=dict)
     threads: int = 1
     _session: Any = field(default=None, init=False, repr=False, compare=False)
@@ -219,7 +226,8 @@ class CandidateHead:
         """The ``scorer.json`` record (the network itself is the ONNX file beside it)."""
         return {
             "kind": HEAD_KIND, "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold,
-            "crop": self.size, "context": self.context, "region_threshold": self.region_threshold, "summary": self.summary,
+            "crop": self.size, "context": self.context, "region_threshold": self.region_threshold,
+            "radius_min_px": self.radius_min_px, "summary": self.summary,
         }  # fmt: skip
 
     @classmethod
@@ -238,4 +246,4 @@ class CandidateHead:
             raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`")
         if _sha256(model) != sha:
             raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`")
-        return cls(model, threshold, sha, size, context, read_region_threshold(data, source), summary)
+        return cls(model, threshold, sha, size, context, *read_candidate_search(data, source), summary)

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import BundleError, InputError
 from ..io import atomic_write, read_json, write_json
-from .candidate_head import HEAD_KIND, HEAD_MODEL_FILE, REGION_THRESHOLD_BEFORE, CandidateHead, read_region_threshold
+from .candidate_head import HEAD_KIND, HEAD_MODEL_FILE, RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, CandidateHead, read_candidate_search
 from .circles import circle_fill
 from .image_circles import SOURCES, CandidateSet, rim_supports
 
@@ -108,8 +108,9 @@ class CandidateScorer:
         mean, scale: per-feature standardisation (``(X - mean) / scale``).
         weights, bias: the model on the standardised features.
         threshold: candidates below this probability are no fruit, in [0, 1).
-        region_threshold: its candidates are searched where the union of the maps exceeds this
-            as when it was fitted (:data:`~.candidate_head.REGION_THRESHOLD_BEFORE` when not recorded).
+        region_threshold, radius_min_px: its candidates are searched where the union of the maps
+            exceeds this, from this radius (px at a 40 px fruit), as when it was fitted
+            (:data:`~.candidate_head.REGION_THRESHOLD_BEFORE` when not recorded).
         summary: what it was fitted on (counts, options), for the record.
     """
 
@@ -119,6 +120,7 @@ class CandidateScorer:
     bias: float
     threshold: float
     region_threshold: float = REGION_THRESHOLD_BEFORE
+    radius_min_px: float = RADIUS_MIN_BEFORE
     summary: dict[str, Any] = field(default_factory=dict)
 
     def probability(self, features: np.ndarray) -> np.ndarray:
@@ -136,7 +138,7 @@ class CandidateScorer:
         return {
             "features": list(FEATURES), "mean": list(self.mean), "scale": list(self.scale),
             "weights": list(self.weights), "bias": self.bias, "threshold": self.threshold,
-            "region_threshold": self.region_threshold, "summary": self.summary,
+            "region_threshold": self.region_threshold, "radius_min_px": self.radius_min_px, "summary": self.summary,
         }  # fmt: skip
 
     @classmethod
@@ -149,10 +151,10 @@ class CandidateScorer:
             mean, scale, weights = (tuple(float(v) for v in data[k]) for k in ("mean", "scale", "weights"))
             if not len(mean) == len(scale) == len(weights) == n or min(scale) <= 0:
                 raise BundleError(f"{source} needs {n} means, positive scales and weights")
-            threshold, region = float(data["threshold"]), read_region_threshold(data, source)
+            threshold, search = float(data["threshold"]), read_candidate_search(data, source)
             if not 0 <= threshold < 1:
                 raise BundleError(f"{source} threshold must be in [0, 1), got {threshold}")
-            return cls(mean, scale, weights, float(data["bias"]), threshold, region, dict(data.get("summary", {})))
+            return cls(mean, scale, weights, float(data["bias"]), threshold, *search, dict(data.get("summary", {})))
         except (KeyError, TypeError, ValueError) as err:
             raise BundleError(f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-scorer`") from None
 
@@ -214,10 +216,12 @@ def write_scorer(
     threshold: float = 0.5,
     summary: dict[str, Any] | None = None,
     region_threshold: float = REGION_THRESHOLD_BEFORE,
+    radius_min_px: float = RADIUS_MIN_BEFORE,
 ) -> Path:
     """Write a judge of candidates into the bundle folder (atomically); returns the path of its
     ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
-    ``summary`` and ``region_threshold``, where its candidates were searched, go with it); either
+    ``summary`` and where its candidates were searched, ``region_threshold`` and ``radius_min_px``,
+    go with it); either
     replaces the bundle's previous judge."""
     folder = Path(bundle)
     path, model = folder / SCORER_FILE, folder / HEAD_MODEL_FILE
@@ -225,7 +229,8 @@ def write_scorer(
         with atomic_write(model, "wb") as fh:
             fh.write(scorer)
         head = CandidateHead(
-            model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold), summary=dict(summary or {}),
+            model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold),
+            radius_min_px=float(radius_min_px), summary=dict(summary or {}),
         )  # fmt: skip
         write_json(path, head.to_dict())
     else:

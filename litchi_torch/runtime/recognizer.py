@@ -163,6 +163,9 @@ class Recognizer:
         candidate_region: a judge's candidates are searched where the union of the maps exceeds
             this, in [0, 1); default the judge's own ``region_threshold`` (the masks' threshold
             without a judge). For fitting a judge (:mod:`~litchi_torch.runtime.scorer_fit`).
+        candidate_radius_min: the image circles' smallest radius (``recognition.image_radius_min_px``,
+            px at a 40 px fruit); default the judge's own ``radius_min_px`` unless ``overrides``
+            sets it (the configuration's without a judge). For fitting a judge.
 
     Raises:
         BundleError: the bundle is missing, of another version, or has no learned fusion when asked.
@@ -179,6 +182,7 @@ class Recognizer:
         overrides: dict[str, Any] | None = None,
         fruit_aspect: float | str | None = None,
         candidate_region: float | None = None,
+        candidate_radius_min: float | None = None,
     ) -> None:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
@@ -206,20 +210,29 @@ class Recognizer:
         unknown = sorted(set(self.classifiers) - set(names))
         if unknown or not self.classifiers:
             raise InputError(f"classifiers must be some of {names}, got {self.classifiers}")
-        self.cfg = cfg
-        # Post-processing runs on the rescaled image, where a fruit is `window` px across.
-        self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
         self.threads = threads
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         self.scorer = read_scorer(bundle, threads) if cfg.recognition.candidate_scorer else None
-        # A judge sees its candidates where it was fitted to see them (`litchi fit-scorer
-        # --region-threshold`); ``candidate_region`` sets it for fitting one.
+        # A judge sees its candidates as it was fitted to see them (`litchi fit-scorer
+        # --region-threshold --radius-min`); the arguments set them for fitting one.
+        judge = self.scorer
         if candidate_region is None:
-            candidate_region = self.scorer.region_threshold if self.scorer is not None else cfg.classifiers.probability_threshold
+            candidate_region = judge.region_threshold if judge is not None else cfg.classifiers.probability_threshold
         if not 0 <= candidate_region < 1:
             raise InputError(f"the candidates' region threshold must be in [0, 1), got {candidate_region}")
         self.candidate_region = float(candidate_region)
+        if candidate_radius_min is None and judge is not None and "image_radius_min_px" not in self.overrides.get("recognition", {}):
+            candidate_radius_min = judge.radius_min_px
+        if candidate_radius_min is not None:
+            if not 1 <= candidate_radius_min <= cfg.recognition.image_radius_max_px:
+                raise InputError(
+                    f"the candidates' smallest radius must be 1..{cfg.recognition.image_radius_max_px:g} px, got {candidate_radius_min}"
+                )
+            cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(candidate_radius_min)))
+        self.cfg = cfg
+        # Post-processing runs on the rescaled image, where a fruit is `window` px across.
+        self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
         if self.fusion == "scored":
             if self.scorer is None:
                 raise BundleError(f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned")

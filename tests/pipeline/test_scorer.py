@@ -59,12 +59,13 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     out = capsys.readouterr().out
     assert "CNN head" in out and SCORER_FILE in out
     head = read_scorer(bundle_copy)
-    assert isinstance(head, CandidateHead) and head.threshold == 0.5 and head.region_threshold == 0.3
-    assert head.summary["region_threshold"] == 0.3
+    assert isinstance(head, CandidateHead) and head.threshold == 0.5 and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
+    assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0
     assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead)
+    assert rec.work_cfg.recognition.image_radius_min_px == 6.0 and Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).work_cfg.recognition.image_radius_min_px == 9.0
     scene = next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir())))
     image = read_image(scene / "left.png")
     work, _ = rec.working_image(image)
@@ -80,9 +81,9 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
     table = bundle_copy / "table.json"
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet", "--out", str(table)]) == 0
-    assert "judge of candidates: cnn (threshold 0.5, candidates where the maps exceed 0.3, fitted on 6 images)" in capsys.readouterr().out
+    assert "judge of candidates: cnn (threshold 0.5, candidates from 6 px where the maps exceed 0.3, fitted on 6 images)" in capsys.readouterr().out
     recorded = read_json(table)["judge"]
-    assert recorded["kind"] == "cnn" and recorded["region_threshold"] == 0.3 and recorded["summary"]["epochs"] == 3
+    assert recorded["kind"] == "cnn" and recorded["region_threshold"] == 0.3 and recorded["radius_min_px"] == 6.0 and recorded["summary"]["epochs"] == 3
     (bundle_copy / HEAD_MODEL_FILE).write_bytes(b"damaged")
     assert main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")]) == 2
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
@@ -112,6 +113,12 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     np.testing.assert_array_equal(Recognizer(bundle_copy)._ordered_candidates(work, maps)[:, :3], in_masks)
     with pytest.raises(InputError, match="region threshold"):
         Recognizer(bundle_copy, candidate_region=1.0)
+    with pytest.raises(InputError, match="smallest radius"):
+        Recognizer(bundle_copy, candidate_radius_min=0.5)
+    # A judge's smallest radius replaces the configuration's, unless --set gives one.
+    write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), radius_min_px=6.0))
+    assert Recognizer(bundle_copy).work_cfg.recognition.image_radius_min_px == 6.0
+    assert Recognizer(bundle_copy, overrides={"recognition": {"image_radius_min_px": 12.0}}).work_cfg.recognition.image_radius_min_px == 12.0
     write_scorer(bundle_copy, _constant(-10.0))
     assert Recognizer(bundle_copy).recognise(image).fruit == []
 

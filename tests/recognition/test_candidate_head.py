@@ -108,12 +108,14 @@ def test_head_file_is_checked(tmp_path) -> None:
         CandidateHead.from_dict(record | {"threshold": 1.0}, tmp_path)
     with pytest.raises(BundleError, match="not a candidate head"):
         CandidateHead.from_dict({"kind": "cnn"}, tmp_path)
-    assert head.region_threshold == 0.5 and CandidateHead.from_dict(record | {"region_threshold": 0.3}, tmp_path).region_threshold == 0.3
-    older = {k: v for k, v in record.items() if k != "region_threshold"}  # written before judges recorded it
-    assert CandidateHead.from_dict(older, tmp_path).region_threshold == 0.5
-    for bad in (1.0, -0.1, "high"):
-        with pytest.raises(BundleError, match="region_threshold must be a number in"):
-            CandidateHead.from_dict(record | {"region_threshold": bad}, tmp_path)
+    got = CandidateHead.from_dict(record | {"region_threshold": 0.3, "radius_min_px": 6.0}, tmp_path)
+    assert (got.region_threshold, got.radius_min_px) == (0.3, 6.0)
+    older = {k: v for k, v in record.items() if k not in ("region_threshold", "radius_min_px")}  # written before judges recorded them
+    got = CandidateHead.from_dict(older, tmp_path)
+    assert (got.region_threshold, got.radius_min_px) == (0.5, 9.0)
+    for key, bad in (("region_threshold", 1.0), ("region_threshold", -0.1), ("region_threshold", "high"), ("radius_min_px", 0.5), ("radius_min_px", None)):
+        with pytest.raises(BundleError, match=f"{key} must be a number"):
+            CandidateHead.from_dict(record | {key: bad}, tmp_path)
     other_size = CandidateHead.from_dict(record | {"crop": 24}, tmp_path)  # the file is intact, the record not
     with pytest.raises(BundleError, match="takes crops of shape"):
         other_size.judge(np.zeros((40, 40, 3), np.uint8), np.zeros((40, 40), np.float32), [[20.0, 20.0, 8.0]])

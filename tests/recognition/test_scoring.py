@@ -86,7 +86,7 @@ def test_order_threshold_and_file(tmp_path) -> None:
     n = len(FEATURES)
     w = [0.0] * n
     w[0] = 1.0
-    scorer = CandidateScorer((0.0,) * n, (1.0,) * n, tuple(w), 0.0, 0.4, 0.3, {"images": 3})
+    scorer = CandidateScorer((0.0,) * n, (1.0,) * n, tuple(w), 0.0, 0.4, 0.3, 6.0, {"images": 3})
     X = np.zeros((4, n))
     X[:, 0] = [0.0, 2.0, -3.0, 2.0]  # p = 0.5, 0.88, 0.05, 0.88
     assert scorer.order(X).tolist() == [1, 3, 0]  # most likely first, ties in order, 0.05 dropped
@@ -100,8 +100,9 @@ def test_order_threshold_and_file(tmp_path) -> None:
         CandidateScorer.from_dict(scorer.to_dict() | {"threshold": 1.5})
     with pytest.raises(BundleError, match="region_threshold"):
         CandidateScorer.from_dict(scorer.to_dict() | {"region_threshold": 1.5})
-    older = {k: v for k, v in scorer.to_dict().items() if k != "region_threshold"}
-    assert CandidateScorer.from_dict(older).region_threshold == 0.5  # fitted inside the masks
+    older = {k: v for k, v in scorer.to_dict().items() if k not in ("region_threshold", "radius_min_px")}
+    got = CandidateScorer.from_dict(older)
+    assert (got.region_threshold, got.radius_min_px) == (0.5, 9.0)  # fitted inside the masks, from 9 px
     with pytest.raises(BundleError, match="not a candidate scorer"):
         CandidateScorer.from_dict({"features": list(FEATURES)})
 
