@@ -57,13 +57,16 @@ def _t(a: np.ndarray) -> torch.Tensor:
 
 
 _FITTED: dict[tuple[str, int], object] = {}
+#: The kNN voting on every cell: these tests compare per-cell values (the default votes on a 2x
+#: coarser grid of the map, which has its own test against scikit-learn below).
+CELL_CFG = load_config(overrides={"classifiers": {"knn_grid_step": 1}})
 
 
 def fitted(name: str, seed: int = 0):
     """Our classifier ``name`` fitted on ``DATA[seed]`` (cached; tests must not modify it)."""
     if (name, seed) not in _FITTED:
         Xtr, _, ytr, _ = DATA[seed]
-        _FITTED[name, seed] = create_classifier(name).fit(_t(Xtr), torch.as_tensor(ytr), seed=seed)
+        _FITTED[name, seed] = create_classifier(name, CELL_CFG).fit(_t(Xtr), torch.as_tensor(ytr), seed=seed)
     return _FITTED[name, seed]
 
 
@@ -197,7 +200,7 @@ def test_neighbourhood_samples(name: str) -> None:
     Xtr, _, ytr, _ = DATA[0]
     rng = torch.Generator().manual_seed(0)
     hoods = _t(Xtr)[:, :, None, None] + 0.3 * torch.randn(len(Xtr), 10, 3, 3, generator=rng)
-    model = create_classifier(name).fit(hoods, torch.as_tensor(ytr))
+    model = create_classifier(name, CELL_CFG).fit(hoods, torch.as_tensor(ytr))
     with torch.no_grad():
         p = model.predict_proba(hoods)
         if name == "bp":
@@ -207,7 +210,7 @@ def test_neighbourhood_samples(name: str) -> None:
             broad = BPNet().fit(_t(Xtr)[:, :, None, None].expand(-1, -1, 3, 3), torch.as_tensor(ytr))
             assert torch.equal(flat.hidden_layer.weight, broad.hidden_layer.weight)
         else:
-            centre = create_classifier(name).fit(hoods[:, :, 1, 1].contiguous(), torch.as_tensor(ytr))
+            centre = create_classifier(name, CELL_CFG).fit(hoods[:, :, 1, 1].contiguous(), torch.as_tensor(ytr))
             expect = centre.predict_proba(hoods[:, :, 1, 1])
     torch.testing.assert_close(p, expect, atol=1e-6, rtol=1e-5)
 
@@ -365,7 +368,7 @@ def test_knn_k_clamped_to_bank() -> None:
 
 def test_bank(tmp_path) -> None:
     Xtr, Xte, ytr, _ = DATA[0]
-    bank = ClassifierBank().fit(_t(Xtr), torch.as_tensor(ytr))
+    bank = ClassifierBank(cfg=CELL_CFG).fit(_t(Xtr), torch.as_tensor(ytr))
     assert bank.names == ("bayes", "knn", "bp", "svm")
     fmap = torch.randn(2, 10, 5, 6)
     with torch.no_grad():
@@ -392,7 +395,8 @@ def test_bank(tmp_path) -> None:
 def test_fit_of_300_patches_is_fast() -> None:
     """Not a timing assertion (see DESIGN.md section 6): the default config fits 300 patches at all."""
     rng = torch.Generator().manual_seed(0)
-    X = torch.randn(300, 10, 3, 3, generator=rng)
+    # Neighbourhoods of a smooth map (as patches are), so the default kNN's 2x2 means keep the class.
+    X = torch.randn(300, 10, 1, 1, generator=rng) + 0.2 * torch.randn(300, 10, 3, 3, generator=rng)
     y = (X[:, 0, 1, 1] + 0.5 * X[:, 3, 1, 1] > 0).long()
     bank = ClassifierBank(cfg=load_config()).fit(X, y)
     with torch.no_grad():
