@@ -75,16 +75,21 @@ def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, flo
     Raises:
         BundleError: the threshold is not a number in [0, 1), or the radius not one of at least 1 px.
     """
-    got = []
-    for key, before, ok in (("region_threshold", REGION_THRESHOLD_BEFORE, lambda v: 0 <= v < 1), ("radius_min_px", RADIUS_MIN_BEFORE, lambda v: v >= 1)):
-        try:
-            value = float(data.get(key, before))
-        except (TypeError, ValueError):
-            value = math.nan
-        if not ok(value):
-            raise BundleError(f"{source}: {key} must be a number {'in [0, 1)' if key == 'region_threshold' else '>= 1'}, got {data.get(key)!r}; refit it with `litchi fit-scorer`")
-        got.append(value)
-    return got[0], got[1]
+    region = _number(data, "region_threshold", REGION_THRESHOLD_BEFORE)
+    radius = _number(data, "radius_min_px", RADIUS_MIN_BEFORE)
+    if not 0 <= region < 1:
+        raise BundleError(f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-scorer`")
+    if not radius >= 1:
+        raise BundleError(f"{source}: radius_min_px must be a number >= 1, got {data.get('radius_min_px')!r}; refit it with `litchi fit-scorer`")
+    return region, radius
+
+
+def _number(data: dict[str, Any], key: str, default: float) -> float:
+    """``data[key]`` as a float (``default`` when absent, NaN when not a number)."""
+    try:
+        return float(data.get(key, default))
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:

@@ -35,7 +35,7 @@ from ..recognition import (
 )  # fmt: skip
 from ..recognition.candidate_head import CandidateHead
 from ..recognition.image_circles import CandidateSet, candidate_set
-from ..recognition.scoring import candidate_features, read_scorer
+from ..recognition.scoring import CandidateScorer, candidate_features, read_scorer
 from .session import make_session
 
 __all__ = ["FUSIONS", "CandidateView", "Recognition", "Recognizer", "working_scale"]
@@ -142,6 +142,37 @@ def _box_px_to_input(box: tuple[float, float, float, float], sx: float, sy: floa
     return (_px_to_input(x1, sx), _px_to_input(y1, sy), _px_to_input(x2, sx), _px_to_input(y2, sy))
 
 
+def _candidate_search(
+    cfg: Config,
+    judge: CandidateScorer | CandidateHead | None,
+    region: float | None,
+    radius_min: float | None,
+    overrides: dict[str, Any],
+) -> tuple[float, Config]:
+    """Where a judge's candidates are searched, and ``cfg`` with their smallest radius.
+
+    A judge sees its candidates as it was fitted to see them (``litchi fit-scorer
+    --region-threshold --radius-min``); ``region`` and ``radius_min`` set them for fitting one. A
+    ``--set recognition.image_radius_min_px`` in ``overrides`` keeps its value. Without a judge
+    the region is the masks' and the radius the configuration's.
+
+    Raises:
+        InputError: the region threshold is outside [0, 1) or the radius outside 1 px..the largest radius.
+    """
+    if region is None:
+        region = judge.region_threshold if judge is not None else cfg.classifiers.probability_threshold
+    if not 0 <= region < 1:
+        raise InputError(f"the candidates' region threshold must be in [0, 1), got {region}")
+    if radius_min is None and judge is not None and "image_radius_min_px" not in overrides.get("recognition", {}):
+        radius_min = judge.radius_min_px
+    if radius_min is None:
+        return float(region), cfg
+    r_max = cfg.recognition.image_radius_max_px
+    if not 1 <= radius_min <= r_max:
+        raise InputError(f"the candidates' smallest radius must be 1..{r_max:g} px, got {radius_min}")
+    return float(region), dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min)))
+
+
 class Recognizer:
     """Loads a bundle once and recognises fruit and clusters in RGB images.
 
@@ -214,22 +245,7 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         self.scorer = read_scorer(bundle, threads) if cfg.recognition.candidate_scorer else None
-        # A judge sees its candidates as it was fitted to see them (`litchi fit-scorer
-        # --region-threshold --radius-min`); the arguments set them for fitting one.
-        judge = self.scorer
-        if candidate_region is None:
-            candidate_region = judge.region_threshold if judge is not None else cfg.classifiers.probability_threshold
-        if not 0 <= candidate_region < 1:
-            raise InputError(f"the candidates' region threshold must be in [0, 1), got {candidate_region}")
-        self.candidate_region = float(candidate_region)
-        if candidate_radius_min is None and judge is not None and "image_radius_min_px" not in self.overrides.get("recognition", {}):
-            candidate_radius_min = judge.radius_min_px
-        if candidate_radius_min is not None:
-            if not 1 <= candidate_radius_min <= cfg.recognition.image_radius_max_px:
-                raise InputError(
-                    f"the candidates' smallest radius must be 1..{cfg.recognition.image_radius_max_px:g} px, got {candidate_radius_min}"
-                )
-            cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(candidate_radius_min)))
+        self.candidate_region, cfg = _candidate_search(cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides)
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
