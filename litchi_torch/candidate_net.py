@@ -2,14 +2,15 @@
 :mod:`~litchi_torch.recognition.candidate_head`).
 
 A small CNN: three 3x3 convolutions (24, 48, 96 channels), each followed by ReLU and 2x2 max
-pooling, then a 64-unit hidden layer and four outputs per crop: a fruit logit and the circle
-correction ``(dx, dy, ds)``. About 0.15 M weights and 6 M multiply-adds per 32x32 crop. On the
+pooling, then a 64-unit hidden layer and five outputs per crop: a fruit logit, the circle
+correction ``(dx, dy, ds)`` and the box's log aspect ``da``. About 0.15 M weights and 6 M multiply-adds per 32x32 crop. On the
 yisama validation quarter (README), widths 16 / 24 / 32 at 40 epochs gave fruit F1 0.725 / 0.743
 / 0.737 (``--fusion scored``), and width 16 at 20 epochs 0.716.
 
 The fit minimises the logistic loss of the labels plus twice the smooth-L1 loss (beta 0.1) of the
-corrections, the latter only on crops that have a fruit to move to (``has_target``). Crops are
-flipped left-right and up-down at random (the corrections' signs with them). AdamW with a
+corrections and :data:`ASPECT_WEIGHT` times that of the aspect, the latter two only on crops that
+have a fruit to move to (``has_target``). Crops are flipped left-right and up-down at random (the corrections' signs with
+them; a flip keeps the aspect). AdamW with a
 one-cycle learning rate, seeded: the same samples give the same network.
 """
 
@@ -26,11 +27,16 @@ from .errors import InputError
 from .export import export_onnx
 from .recognition.candidate_head import CROP, INPUT, OUTPUT
 
-__all__ = ["CandidateNet", "export_candidate_net", "fit_candidate_net"]
+__all__ = ["ASPECT_WEIGHT", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
+
+#: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so the
+#: circle's own terms keep their weight: averaged in with them, it cost synthetic val2 fruit F1
+#: 0.012 through worse circles (README).
+ASPECT_WEIGHT = 0.5
 
 
 class CandidateNet(nn.Module):
-    """``(B, 4, CROP, CROP)`` crops -> ``(B, 4)``: fruit logit, dx, dy, ds.
+    """``(B, 4, CROP, CROP)`` crops -> ``(B, 5)``: fruit logit, dx, dy, ds, da.
 
     Args:
         width: channels of the first convolution (the others double it, then double again).
@@ -47,7 +53,7 @@ class CandidateNet(nn.Module):
             nn.Conv2d(w, 2 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(2 * w, 4 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
         )  # fmt: skip
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 4))
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 5))
 
     def forward(self, crops: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(crops))
@@ -79,7 +85,7 @@ def fit_candidate_net(
     Args:
         crops: ``(N, 4, CROP, CROP)`` float32.
         labels: ``(N,)`` 1 for a fruit, 0 for none; both must occur.
-        targets: ``(N, 3)`` corrections (:func:`~.recognition.candidate_head.circle_targets`).
+        targets: ``(N, 4)`` corrections and aspects (:func:`~.recognition.candidate_head.circle_targets`).
         has_target: ``(N,)`` bool, the crops whose correction is learned.
         epochs, seed, batch, lr: passes over the data, seed of the weights and the batches, batch
             size, peak learning rate.
@@ -87,6 +93,8 @@ def fit_candidate_net(
     n = len(crops)
     if crops.ndim != 4 or crops.shape[1:] != (4, CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
         raise InputError(f"need crops (N, 4, {CROP}, {CROP}) with N labels, targets and flags, got {crops.shape}")
+    if np.shape(targets)[1:] != (4,):
+        raise InputError(f"need (N, 4) targets (dx, dy, ds, da), got {np.shape(targets)}")
     y = np.asarray(labels, np.float32)
     if not 0 < y.sum() < n:
         raise InputError("the head needs crops that are fruit and crops that are not")
@@ -111,7 +119,8 @@ def fit_candidate_net(
             loss = F.binary_cross_entropy_with_logits(out[:, 0], Y[i])
             m = M[i]
             if m.any():
-                loss = loss + 2.0 * F.smooth_l1_loss(out[m, 1:], t[m], beta=0.1)
+                loss = loss + 2.0 * F.smooth_l1_loss(out[m, 1:4], t[m, :3], beta=0.1)
+                loss = loss + ASPECT_WEIGHT * F.smooth_l1_loss(out[m, 4], t[m, 3], beta=0.1)
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -9,12 +9,17 @@ candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around
 - **input**: ``CROP x CROP`` pixels (32) of a square ``2 * CONTEXT * r`` wide (``CONTEXT`` = 1.5, so
   the fruit and a half-radius ring of its surroundings) centred on the candidate, four channels:
   the working image's R, G, B in [0, 1] and the union of the classifiers' maps in use;
-- **output**: a fruit logit and the circle's correction ``(dx, dy, ds)``: the fruit's centre is
-  ``(x + dx r, y + dy r)`` and its radius ``r exp(ds)`` (:func:`refine_circles`).
+- **output**: a fruit logit, the circle's correction ``(dx, dy, ds)``: the fruit's centre is
+  ``(x + dx r, y + dy r)`` and its radius ``r exp(ds)`` (:func:`refine_circles`), and the log aspect
+  ``da`` of the fruit's box around that circle: width / height ``exp(da)``, the radius being the mean
+  half-side (:attr:`~litchi_torch.recognition.circles.Circle.box`). A square cannot meet an
+  annotated box of a fruit half hidden behind a leaf, 2.5 times as wide as high, at IoU 0.5; on the
+  yisama validation quarter a fifth of the fruit the head missed were that elongated. A head written
+  before the aspect (four outputs) gives squares.
 
 At inference each candidate is corrected once, then the corrected circle is cropped and judged
-again: its probability is the second look's, at the place the fruit is believed to be, and its
-correction is applied too (it comes with the second look's output, so it costs nothing; the
+again: its probability and aspect are the second look's, at the place the fruit is believed to be,
+and its correction is applied too (it comes with the second look's output, so it costs nothing; the
 network was trained on such near-fruit crops). The candidates at or above the threshold go on,
 most likely first, as the logistic scorer's do.
 
@@ -38,6 +43,7 @@ import numpy as np
 from ..errors import BundleError, InputError
 
 __all__ = [
+    "ASPECT_LIMIT",
     "CONTEXT",
     "CROP",
     "HEAD_KIND",
@@ -62,6 +68,9 @@ HEAD_MODEL_FILE = "scorer.onnx"
 HEAD_KIND = "cnn"
 #: The head's ONNX input and output names.
 INPUT, OUTPUT = "crops", "out"
+#: Largest learned aspect, as ``|log(width / height)|`` (4:1): a sliver of a fruit beside a leaf
+#: is annotated as thin as it is seen, but no fruit label should be thinner.
+ASPECT_LIMIT = math.log(4.0)
 #: A judge sees the candidates it was fitted on: searched where the union of the maps exceeds its
 #: ``region_threshold``, from its ``radius_min_px`` (at a 40 px fruit) up (``litchi fit-scorer
 #: --region-threshold --radius-min``). A judge written without them was fitted inside the masks
@@ -145,11 +154,15 @@ def box_circles(boxes: np.ndarray) -> np.ndarray:
 
 
 def circle_targets(xyr: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """The correction that moves each circle onto its box's circle (:func:`box_circles`), the
-    inverse of :func:`refine_circles`: ``(N, 3)`` ``(dx, dy, ds)`` for circles ``(N, 3)`` and boxes ``(N, 4)``."""
+    """What the head learns for each circle and its box: ``(N, 4)`` ``(dx, dy, ds, da)`` for circles
+    ``(N, 3)`` and boxes ``(N, 4)``. ``(dx, dy, ds)`` moves the circle onto its box's circle
+    (:func:`box_circles`), the inverse of :func:`refine_circles`; ``da`` is the box's log aspect
+    ``log(width / height)``, within :data:`ASPECT_LIMIT`."""
     x, y, r = np.asarray(xyr, np.float64).reshape(-1, 3).T
-    cx, cy, rt = box_circles(boxes).T
-    return np.column_stack([(cx - x) / r, (cy - y) / r, np.log(rt / r)])
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    cx, cy, rt = box_circles(b).T
+    aspect = np.log(np.maximum(b[:, 2] - b[:, 0], 0.5) / np.maximum(b[:, 3] - b[:, 1], 0.5))
+    return np.column_stack([(cx - x) / r, (cy - y) / r, np.log(rt / r), np.clip(aspect, -ASPECT_LIMIT, ASPECT_LIMIT)])
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -197,7 +210,7 @@ class CandidateHead:
             self._session = session
         return self._session.run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
 
-    def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every candidate corrected once, judged at its corrected place, and corrected again.
 
         Args:
@@ -205,27 +218,29 @@ class CandidateHead:
             xyr: ``(N, 3)`` candidate circles (px).
 
         Returns:
-            ``(N, 3)`` corrected circles and ``(N,)`` their fruit probabilities (the second look's).
+            ``(N, 3)`` corrected circles, ``(N,)`` their fruit probabilities and ``(N,)`` their
+            boxes' aspects, width / height (the second look's; 1 from a head without the aspect).
         """
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
         if not len(xyr):
-            return xyr, np.zeros(0)
+            return xyr, np.zeros(0), np.ones(0)
         first = self._run(candidate_crops(work, fruit_map, xyr, self.size, self.context))
-        moved = refine_circles(xyr, first[:, 1:])
+        moved = refine_circles(xyr, first[:, 1:4])
         # Every candidate gets its second look: the first judges a circle where it was found, and
         # many a loose one that it calls plainly no fruit is one once moved. The second look's
         # correction, a smaller one, comes free with it: on the validation quarter of yisama
         # train it raised fruit F1 from 0.746 to 0.758 (README).
         second = self._run(candidate_crops(work, fruit_map, moved, self.size, self.context))
-        return refine_circles(moved, second[:, 1:]), _sigmoid(second[:, 0])
+        aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(xyr))
+        return refine_circles(moved, second[:, 1:4]), _sigmoid(second[:, 0]), aspect
 
     def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
-        """``(K, 4)`` corrected circles with their probability, most likely first, none below the
-        threshold (ties keep the candidates' order)."""
-        moved, p = self.judge(work, fruit_map, xyr)
+        """``(K, 5)`` corrected circles with their probability and aspect ``(x, y, r, p, aspect)``,
+        most likely first, none below the threshold (ties keep the candidates' order)."""
+        moved, p, aspect = self.judge(work, fruit_map, xyr)
         idx = np.argsort(-p, kind="stable")
         idx = idx[p[idx] >= self.threshold]
-        return np.column_stack([moved[idx], p[idx]]).reshape(-1, 4)
+        return np.column_stack([moved[idx], p[idx], aspect[idx]]).reshape(-1, 5)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``scorer.json`` record (the network itself is the ONNX file beside it)."""

@@ -81,7 +81,9 @@ class Circle:
         score: support in [0, 1] (see the module docstring); after fusion the best member's.
         sources: names of the classifiers that found it (empty for an unnamed map).
         extent: ``(x1, y1, x2, y2)`` box of the mask pixels the circle owns (``label_source: mask``,
-            see :func:`mask_extents`), or None: the label is then the circle's square.
+            see :func:`mask_extents`), or None: the label is then the circle's box (below).
+        aspect: width / height of the circle's box, > 0: a CNN head's estimate of the fruit's
+            outline as seen (:mod:`~litchi_torch.recognition.candidate_head`); 1 is the square.
     """
 
     x: float
@@ -90,14 +92,18 @@ class Circle:
     score: float = 1.0
     sources: frozenset[str] = field(default_factory=frozenset)
     extent: tuple[float, float, float, float] | None = None
+    aspect: float = 1.0
 
     @property
     def box(self) -> tuple[float, float, float, float]:
         """The fruit label ``(x1, y1, x2, y2)``, not clipped: the mask ``extent`` when set, else the
-        circle's minimum bounding box (the paper's label)."""
+        circle's box: its minimum bounding box (the paper's label) at aspect 1, else the box of
+        that aspect around the centre whose mean half-side is ``r``."""
         if self.extent is not None:
             return self.extent
-        return (self.x - self.r, self.y - self.r, self.x + self.r, self.y + self.r)
+        half_w = 2.0 * self.r * self.aspect / (1.0 + self.aspect)
+        half_h = 2.0 * self.r / (1.0 + self.aspect)
+        return (self.x - half_w, self.y - half_h, self.x + half_w, self.y + half_h)
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able form: ``{"x", "y", "r", "score", "sources"}`` (sources sorted)."""
@@ -405,8 +411,9 @@ def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
     remaining circle (highest score, then most sources, then largest radius) takes every remaining
     circle whose centre is closer than ``distance`` to it. The merged circle has the score-weighted
     mean centre and radius of its group (the members are noisy estimates of one fruit), the best
-    member's score, and the union of the members' sources. When any member has a mask ``extent``,
-    the merged extent is the score-weighted mean of the members' labels (:attr:`Circle.box`).
+    member's score, and the union of the members' sources; its aspect is their score-weighted
+    geometric mean. When any member has a mask ``extent``, the merged extent is the score-weighted
+    mean of the members' labels (:attr:`Circle.box`).
 
     Args:
         circles: any circles (one classifier's, or the union of several).
@@ -434,7 +441,8 @@ def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
         extent = None
         if any(circles[j].extent is not None for j in group):
             extent = tuple(float(v) for v in (boxes[group] * wts[:, None]).sum(0) / wts.sum())
-        out.append(Circle(float(x), float(y), float(r), float(arr[i, 3]), sources, extent))
+        aspect = math.exp(sum(w * math.log(circles[j].aspect) for j, w in zip(group, wts)) / wts.sum())
+        out.append(Circle(float(x), float(y), float(r), float(arr[i, 3]), sources, extent, aspect))
     return out
 
 
@@ -450,7 +458,8 @@ def find_circles(
         method: ``"distance"``, ``"hough"`` or ``"image"``; default ``cfg.recognition.circle_method``.
         candidates: for ``"image"``, the image's circles ``(N, 3)`` best first
             (:func:`~litchi_torch.recognition.image_circles.image_circle_candidates`, one search per
-            image shared by the classifiers), or ``(N, 4)`` with a score each; the mask selects
+            image shared by the classifiers), or ``(N, 4)`` with a score each, or ``(N, 5)`` with a
+            score and the aspect of each one's box (a CNN head's); the mask selects
             among them (:func:`~litchi_torch.recognition.image_circles.select_in_mask`).
 
     Returns:
@@ -481,7 +490,14 @@ def find_circles(
     else:
         raise InputError(f"circle method must be 'distance', 'hough' or 'image', got {method!r}")
     names = frozenset([source]) if source else frozenset()
-    circles = merge_circles([Circle(float(x), float(y), float(r - growth), float(s), names) for x, y, r, s in found], merge)
+    rows = np.asarray(found, np.float64)
+    rows = rows.reshape(0, 4) if rows.size == 0 else rows
+    # A CNN head's candidates come with their boxes' aspects (a fifth column).
+    aspects = rows[:, 4] if rows.shape[1] > 4 else np.ones(len(rows))
+    circles = merge_circles(
+        [Circle(float(x), float(y), float(r - growth), float(s), names, aspect=float(a)) for (x, y, r, s), a in zip(rows[:, :4], aspects)],
+        merge,
+    )  # fmt: skip
     if (rc.label_source, rc.cluster_label_source) == ("circle", "circle") or not circles:
         return circles
     extents = mask_extents(circles_to_array(circles), mask, rc.label_reach, growth)

@@ -307,29 +307,31 @@ def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nm
 
     Args:
         candidates: ``(N, 3)`` circles ``(x, y, r)``, best first (:func:`image_circle_candidates`),
-            or ``(N, 4)`` with a score each (a candidate scorer's probability) as the fourth column.
+            or ``(N, 4)`` with a score each (a candidate scorer's probability) as the fourth column,
+            or ``(N, 5)`` with the aspect of each one's box as the fifth (a CNN head's).
         mask: ``(H, W)`` 0/1 fruit mask of one classifier, same pixels as the candidates.
         min_fill: share of a disk that must lie in the mask, in [0, 1].
         nms: a candidate whose centre is closer than ``nms * max(r, r_accepted)`` to an accepted
             circle's is the same fruit.
 
     Returns:
-        ``float64 (K, 4)`` rows ``(x, y, r, score)`` of the accepted circles; the score is the
-        candidate's own where given, else its fill.
+        ``float64 (K, 4)`` rows ``(x, y, r, score)`` of the accepted circles (``(K, 5)`` with the
+        aspect, when given); the score is the candidate's own where given, else its fill.
     """
     if not isinstance(mask, np.ndarray) or mask.ndim != 2:
         raise InputError(f"mask must be a numpy (H, W) array, got {getattr(mask, 'shape', type(mask).__name__)}")
     rows = np.asarray(candidates, np.float64)
     if rows.size == 0:
         rows = rows.reshape(0, 3)
-    if rows.ndim != 2 or rows.shape[1] not in (3, 4):
-        raise InputError(f"candidates must be (N, 3) or (N, 4), got {rows.shape}")
+    if rows.ndim != 2 or rows.shape[1] not in (3, 4, 5):
+        raise InputError(f"candidates must be (N, 3), (N, 4) or (N, 5), got {rows.shape}")
     xyr = rows[:, :3]
     fill = circle_fill(xyr, mask)
-    score = rows[:, 3] if rows.shape[1] == 4 else fill
-    kept: list[tuple[float, float, float, float]] = []
-    for (x, y, r), f, s in zip(xyr, fill, score):
-        if f < min_fill or any(math.hypot(x - kx, y - ky) < nms * max(r, kr) for kx, ky, kr, _ in kept):
+    if rows.shape[1] == 3:
+        rows = np.column_stack([xyr, fill])
+    kept: list[int] = []
+    for i, ((x, y, r), f) in enumerate(zip(xyr, fill)):
+        if f < min_fill or any(math.hypot(x - xyr[k, 0], y - xyr[k, 1]) < nms * max(r, xyr[k, 2]) for k in kept):
             continue
-        kept.append((float(x), float(y), float(r), float(s)))
-    return np.asarray(kept, np.float64).reshape(-1, 4)
+        kept.append(i)
+    return rows[kept].reshape(-1, rows.shape[1])

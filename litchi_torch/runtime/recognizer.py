@@ -127,10 +127,10 @@ def _px_to_input(v: float, scale: float) -> float:
 def _to_input(circle: Circle, sx: float, sy: float) -> Circle:
     """A working-px circle in input px, for scales ``(sx, sy)``; ``r`` becomes the half-width.
 
-    Its label keeps its mask extent, if any; where ``sx != sy`` the circle's square becomes a
-    rectangle, which is then the label (``extent``).
+    Its label keeps its mask extent, if any; where ``sx != sy``, or its box is not square, the
+    circle's box becomes the label (``extent``), scaled.
     """
-    box = circle.box if circle.extent is not None or sx != sy else None
+    box = circle.box if circle.extent is not None or sx != sy or circle.aspect != 1.0 else None
     return dataclasses.replace(
         circle, x=_px_to_input(circle.x, sx), y=_px_to_input(circle.y, sy), r=circle.r / sx,
         extent=None if box is None else _box_px_to_input(box, sx, sy),
@@ -321,7 +321,7 @@ class Recognizer:
         """The circles in the order the masks take them: ``(N, 3)`` in the searches' own order, or,
         with a judge of candidates, ``(N, 4)`` with its probability, most likely first and none
         below its threshold (it judges every blob; a CNN head has also moved each circle onto
-        its fruit); the probability becomes the fruit's score. ``union``: :func:`_union_map` of
+        its fruit, and adds its box's aspect: ``(N, 5)``); the probability becomes the fruit's score. ``union``: :func:`_union_map` of
         ``maps``, if already computed."""
         union = _union_map(maps) if union is None else union
         if self.scorer is None:

@@ -107,7 +107,7 @@ class HeadSamples:
     Attributes:
         crops: ``float32 (N, 4, CROP, CROP)``.
         labels: ``(N,)`` 1 where the crop's circle overlaps a true fruit at IoU >= 0.5.
-        targets: ``(N, 3)`` the correction onto the best-overlapping fruit.
+        targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
         has_target: ``(N,)`` whether that overlap is at least :data:`TARGET_IOU` (else the
             correction is not learned: no fruit is near).
         candidates: how many of the N crops are the image's candidates (the rest are second looks).
@@ -149,7 +149,7 @@ def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generato
     xyr = np.concatenate([first, second])
     best2, which2 = _best_truth(second, truth)
     best, which = np.concatenate([best, best2]), np.concatenate([which, which2])
-    targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 3))
+    targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 4))
     return HeadSamples(
         candidate_crops(view.work, view.union, xyr), (best >= MATCH_IOU).astype(np.float64), targets,
         best >= TARGET_IOU, len(first),

@@ -73,9 +73,9 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     ordered = rec._ordered_candidates(work, maps)
     union = np.maximum.reduce(list(maps.values()))
     every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr  # the head's region
-    moved, p = rec.scorer.judge(work, union, every)
+    moved, p, aspect = rec.scorer.judge(work, union, every)
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
-    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep]]))  # moved, judged, ordered
+    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))  # moved, judged, ordered
     assert (ordered[:, 3] >= 0.5).all()
     found = Recognizer(bundle_copy, fusion="scored").recognise(image)
     assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
@@ -162,8 +162,11 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     assert got.labels[got.candidates :].mean() > 0.7  # the second looks sit on their fruit
     # Corrections undo to the best fruit's circle, where a fruit is near.
     near = got.has_target[: got.candidates]
-    moved = refine_circles(view.cands.xyr[near], got.targets[: got.candidates][near])
-    np.testing.assert_allclose(moved, box_circles(truth[iou.argmax(1)[near]]), atol=1e-9)
+    best = truth[iou.argmax(1)[near]]
+    moved = refine_circles(view.cands.xyr[near], got.targets[: got.candidates][near, :3])
+    np.testing.assert_allclose(moved, box_circles(best), atol=1e-9)
+    aspect = np.log((best[:, 2] - best[:, 0]) / (best[:, 3] - best[:, 1]))
+    np.testing.assert_allclose(got.targets[: got.candidates][near, 3], aspect, atol=1e-9)  # and their boxes' shapes
 
 
 def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:

@@ -60,7 +60,11 @@ def test_correction_and_its_inverse() -> None:
     xyr = np.column_stack([rng.uniform(0, 100, 20), rng.uniform(0, 100, 20), rng.uniform(5, 30, 20)])
     boxes = np.column_stack([rng.uniform(0, 50, 20), rng.uniform(0, 50, 20)])
     boxes = np.column_stack([boxes, boxes + rng.uniform(10, 40, (20, 2))])
-    np.testing.assert_allclose(refine_circles(xyr, circle_targets(xyr, boxes)), box_circles(boxes), rtol=1e-12, atol=1e-9)
+    targets = circle_targets(xyr, boxes)
+    np.testing.assert_allclose(refine_circles(xyr, targets[:, :3]), box_circles(boxes), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(np.exp(targets[:, 3]), (boxes[:, 2] - boxes[:, 0]) / (boxes[:, 3] - boxes[:, 1]), rtol=1e-12)
+    # A thin sliver's aspect is held at 4:1.
+    np.testing.assert_allclose(circle_targets([[10, 10, 5]], [[0, 0, 100, 5], [0, 0, 5, 100]])[:, 3], [math.log(4), -math.log(4)])
     np.testing.assert_allclose(box_circles([[10, 20, 30, 60]]), [[20, 40, 15]])  # radius (20 + 40) / 4
     np.testing.assert_allclose(refine_circles([[10, 10, 4]], [[0.5, -1, math.log(2)]]), [[12, 6, 8]])
 
@@ -86,19 +90,34 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     work = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8)
     fruit_map = rng.uniform(0, 1, (60, 80)).astype(np.float32)
     xyr = np.array([[30.0, 30.0, 10.0], [50.0, 20.0, 8.0], [10.0, 50.0, 12.0]])
-    moved, p = head.judge(work, fruit_map, xyr)
+    moved, p, aspect = head.judge(work, fruit_map, xyr)
     with torch.no_grad():
         first = net(torch.from_numpy(candidate_crops(work, fruit_map, xyr))).numpy()
-        want_moved = refine_circles(xyr, first[:, 1:])
+        want_moved = refine_circles(xyr, first[:, 1:4])
         second = net(torch.from_numpy(candidate_crops(work, fruit_map, want_moved))).numpy()
-    np.testing.assert_allclose(moved, refine_circles(want_moved, second[:, 1:]), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(moved, refine_circles(want_moved, second[:, 1:4]), rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
+    np.testing.assert_allclose(aspect, np.exp(second[:, 4]), rtol=1e-4)  # the second look's
     for threshold in (0.0, 0.999):
         head.threshold = threshold
         chosen = head.select(work, fruit_map, xyr)
         keep = np.flatnonzero(p >= threshold)
-        assert chosen.shape == (len(keep), 4)
-        np.testing.assert_allclose(chosen[:, 3], np.sort(p[keep])[::-1], atol=1e-9)
+        assert chosen.shape == (len(keep), 5)
+        order = keep[np.argsort(-p[keep], kind="stable")]
+        np.testing.assert_allclose(chosen[:, 3], p[order], atol=1e-9)
+        np.testing.assert_allclose(chosen[:, 4], aspect[order], atol=1e-9)
+
+
+def test_a_head_without_the_aspect_gives_squares(tmp_path) -> None:
+    """Heads written before the aspect have four outputs: their boxes stay square."""
+    torch.manual_seed(0)
+    net = CandidateNet().eval()
+    net.head[-1] = torch.nn.Linear(64, 4)
+    head = _head(tmp_path, net)
+    rng = np.random.default_rng(2)
+    work, fruit_map = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), rng.uniform(0, 1, (60, 80)).astype(np.float32)
+    moved, p, aspect = head.judge(work, fruit_map, np.array([[30.0, 30.0, 10.0], [50.0, 20.0, 8.0]]))
+    assert moved.shape == (2, 3) and p.shape == (2,) and aspect.tolist() == [1.0, 1.0]
 
 
 def test_head_file_is_checked(tmp_path) -> None:
@@ -130,19 +149,22 @@ def test_head_file_is_checked(tmp_path) -> None:
 
 
 def _disk_crops(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Crops of a red disk on green, off-centre by up to a third of its radius and scaled by up to
-    25% in half of them (fruit, with their correction), and green noise in the other half."""
+    """Crops of a red ellipse on green, off-centre by up to a third of its mean radius, scaled by up
+    to 25% and as much as 1.5 times wider than high, or higher than wide, in half of them (fruit,
+    with their correction and aspect), and green noise in the other half."""
     yy, xx = (np.mgrid[0:CROP, 0:CROP] + 0.5 - CROP / 2) / (CROP / 3)  # in radii of a centred fruit
     crops = np.zeros((n, 4, CROP, CROP), np.float32)
     labels = np.arange(n) % 2 == 0
-    targets = np.zeros((n, 3))
+    targets = np.zeros((n, 4))
     for k in range(n):
         crops[k, 1] = 0.5 + 0.1 * rng.standard_normal((CROP, CROP))
         if labels[k]:
-            dx, dy, ds = rng.uniform(-0.33, 0.33), rng.uniform(-0.33, 0.33), rng.uniform(-0.22, 0.22)
-            disk = (xx - dx) ** 2 + (yy - dy) ** 2 <= math.exp(ds) ** 2
+            dx, dy, ds, da = rng.uniform(-0.33, 0.33), rng.uniform(-0.33, 0.33), rng.uniform(-0.22, 0.22), rng.uniform(-0.4, 0.4)
+            a = math.exp(da)  # width / height, mean half-side exp(ds)
+            half_w, half_h = math.exp(ds) * 2 * a / (1 + a), math.exp(ds) * 2 / (1 + a)
+            disk = ((xx - dx) / half_w) ** 2 + ((yy - dy) / half_h) ** 2 <= 1
             crops[k, 0][disk], crops[k, 1][disk], crops[k, 3][disk] = 0.8, 0.2, 1.0
-            targets[k] = dx, dy, ds
+            targets[k] = dx, dy, ds, da
     return crops, labels.astype(float), targets
 
 
@@ -156,8 +178,8 @@ def test_fit_learns_a_known_answer_and_is_repeatable() -> None:
         out = net(torch.from_numpy(crops[test])).numpy()
     y = labels[test] > 0
     assert (out[y, 0] > 0).mean() > 0.95 and (out[~y, 0] < 0).mean() > 0.95
-    error = np.abs(out[y, 1:] - targets[test][y]).mean()
-    assert error < 0.5 * np.abs(targets[test][y]).mean()  # it corrects, not just classifies
+    error = np.abs(out[y, 1:] - targets[test][y]).mean(0)
+    assert (error < 0.5 * np.abs(targets[test][y]).mean(0)).all()  # it corrects and shapes, not just classifies
     again = fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
     for a, b in zip(net.state_dict().values(), again.state_dict().values()):
         assert torch.equal(a, b)
@@ -165,3 +187,5 @@ def test_fit_learns_a_known_answer_and_is_repeatable() -> None:
         fit_candidate_net(crops[:10], np.ones(10), targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match="crops"):
         fit_candidate_net(crops[:10, :3], labels[:10], targets[:10], np.ones(10, bool), epochs=1)
+    with pytest.raises(InputError, match=r"\(N, 4\) targets"):
+        fit_candidate_net(crops[:10], labels[:10], targets[:10, :3], np.ones(10, bool), epochs=1)

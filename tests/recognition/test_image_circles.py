@@ -250,5 +250,9 @@ def test_select_in_mask_reports_a_given_score() -> None:
     mask[20:80, 20:80] = 1
     cands = np.array([[50.0, 50.0, 20.0, 0.9], [150.0, 50.0, 15.0, 0.8]])
     assert select_in_mask(cands, mask, 0.6, 0.7).tolist() == [[50.0, 50.0, 20.0, 0.9]]
-    with pytest.raises(InputError, match=r"\(N, 3\) or \(N, 4\)"):
-        select_in_mask(np.zeros((2, 5)), mask, 0.6, 0.7)
+    # A fifth column (a CNN head's aspect) travels with its row.
+    with_aspect = np.column_stack([cands, [1.5, 0.7]])
+    assert select_in_mask(with_aspect, mask, 0.6, 0.7).tolist() == [[50.0, 50.0, 20.0, 0.9, 1.5]]
+    assert select_in_mask(with_aspect, mask, 0.0, 0.7).tolist() == with_aspect.tolist()
+    with pytest.raises(InputError, match=r"\(N, 3\), \(N, 4\) or \(N, 5\)"):
+        select_in_mask(np.zeros((2, 6)), mask, 0.6, 0.7)

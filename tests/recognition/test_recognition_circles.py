@@ -209,3 +209,23 @@ def test_merge_averages_extents_and_find_circles_sets_them():
     assert len(found) == 1 and found[0].extent == (62.0, 38.0, 98.0, 82.0)  # the ellipse, not the circle
     rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle")
     assert C.find_circles(prob, dataclasses.replace(cfg, recognition=rc), method="distance")[0].extent is None
+
+
+def test_aspect_box_merge_and_find_circles_carry_a_heads_aspect():
+    """A CNN head's aspect shapes the circle's box around its centre, keeping the mean half-side r."""
+    c = Circle(50.0, 40.0, 10.0, aspect=1.5)
+    x1, y1, x2, y2 = c.box
+    assert (x2 - x1) / (y2 - y1) == pytest.approx(1.5) and ((x2 - x1) + (y2 - y1)) / 4 == pytest.approx(10.0)
+    assert ((x1 + x2) / 2, (y1 + y2) / 2) == (50.0, 40.0)
+    assert Circle(50.0, 40.0, 10.0).box == (40.0, 30.0, 60.0, 50.0)  # aspect 1: the paper's square
+    (m,) = C.merge_circles([Circle(10.0, 10.0, 5.0, 0.75, aspect=2.0), Circle(12.0, 10.0, 5.0, 0.25, aspect=0.5)], 15.0)
+    assert m.aspect == pytest.approx(math.exp(0.75 * math.log(2.0) + 0.25 * math.log(0.5)))  # weighted geometric mean
+    cfg = load_config()
+    rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle")
+    prob = np.zeros((120, 160), np.float32)
+    cv2.circle(prob, (80, 60), 20, 1.0, -1)
+    cands = np.array([[80.0, 60.0, 20.0, 0.9, 1.8]])
+    (found,) = C.find_circles(prob, dataclasses.replace(cfg, recognition=rc), method="image", candidates=cands)
+    assert found.aspect == pytest.approx(1.8) and found.extent is None
+    x1, y1, x2, y2 = found.box
+    assert (x2 - x1) / (y2 - y1) == pytest.approx(1.8)
