@@ -330,8 +330,10 @@ def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nm
     if rows.shape[1] == 3:
         rows = np.column_stack([xyr, fill])
     kept: list[int] = []
-    for i, ((x, y, r), f) in enumerate(zip(xyr, fill)):
-        if f < min_fill or any(math.hypot(x - xyr[k, 0], y - xyr[k, 1]) < nms * max(r, xyr[k, 2]) for k in kept):
+    circles: list[tuple[float, float, float]] = []  # the kept ones, as plain floats: the loop is hot
+    for i, ((x, y, r), f) in enumerate(zip(xyr.tolist(), fill.tolist())):
+        if f < min_fill or any(math.hypot(x - kx, y - ky) < nms * max(r, kr) for kx, ky, kr in circles):
             continue
         kept.append(i)
+        circles.append((x, y, r))
     return rows[kept].reshape(-1, rows.shape[1])
