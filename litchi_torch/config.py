@@ -147,7 +147,7 @@ class RecognitionConfig:
     min_fill: float = _f(0.9, 0, 1, "distance method: share of a circle's disk inside the mask")
     hough_candidates: bool = _f(True, doc="distance method: also verify HoughCircles circles as candidates")
     label_source: Literal["circle", "mask"] = _f(
-        "circle", doc="fruit label: the circle's square (paper) or the box of the mask pixels it owns (ours)"
+        "circle", doc="fruit label: the circle's square (paper; a CNN head's aspect shapes it) or the box of the mask pixels it owns (ours)"
     )
     cluster_label_source: Literal["circle", "mask", "union"] = _f(
         "union", doc="cluster box: union of the members' circle squares (paper), of their mask boxes, or of both (ours)"
