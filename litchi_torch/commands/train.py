@@ -17,7 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         required=True,
         metavar="DATASET",
         help="datasets: registered names (hope_diamond, yisama_lychee, gr1nc_canopy, ...), NAME:SPLIT, "
-        "synthetic:DIR, or paths (a synthetic folder, a COCO file, a YOLO or VOC folder)",
+        "synthetic:DIR, or paths (a synthetic folder, a COCO file, a YOLO or VOC folder); a suffix @K/N keeps "
+        "every N-th sample from the K-th, @~K/N the others (cross-validation folds)",
     )
     parser.add_argument("--out", type=Path, required=True, help="the model bundle folder to write")
     parser.add_argument("--seed", type=int, help="override training.seed")
@@ -28,16 +29,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_samples(names: list[str], lenient: bool) -> list:
-    """Samples of every ``NAME[:SPLIT]`` / path given on the command line."""
-    from ..data.datasets import DATASETS, load_dataset
+    """Samples of every ``NAME[:SPLIT][@FOLD]`` / path given on the command line (``@K/N`` or
+    ``@~K/N``: :func:`~litchi_torch.data.datasets.select_fold`)."""
+    from ..data.datasets import DATASETS, load_dataset, select_fold
 
     samples = []
-    for name in names:
+    for given in names:
+        name, at, fold = given.rpartition("@")
+        if not at:
+            name = given
         base, _, split = name.partition(":")
         if base in DATASETS and split:
-            samples += load_dataset(base, split, lenient=lenient)
+            found = load_dataset(base, split, lenient=lenient)
         else:
-            samples += load_dataset(name, lenient=lenient)
+            found = load_dataset(name, lenient=lenient)
+        samples += select_fold(found, fold) if at else found
     return samples
 
 

@@ -73,6 +73,7 @@ __all__ = [
     "is_on_tree",
     "on_tree_scores",
     "dataset_summary",
+    "select_fold",
 ]
 
 #: hope_diamond VOC classes: each ``litchi`` box is a whole cluster; stems are not fruit.
@@ -360,6 +361,29 @@ def load_dataset(
     if not samples:
         raise DataError(f"dataset {label} is empty: no annotated images were found")
     return samples
+
+
+_FOLD = re.compile(r"(~?)(\d+)/(\d+)")
+
+
+def select_fold(samples: list[Sample], fold: str) -> list[Sample]:
+    """One fold of a dataset, for cross-validation: ``"K/N"`` keeps samples ``K, K + N, K + 2N, ...``
+    (in the dataset's fixed order), ``"~K/N"`` keeps every other one.
+
+    So ``yisama_lychee:train@~0/4`` trains on three quarters of yisama train and
+    ``yisama_lychee:train@0/4`` evaluates on the fourth (:func:`~litchi_torch.commands.train.load_samples`).
+
+    Raises:
+        DataError: ``fold`` is not ``K/N`` or ``~K/N`` with ``0 <= K < N``, or selects no sample.
+    """
+    match = _FOLD.fullmatch(fold.strip())
+    if not match or not int(match[2]) < int(match[3]):
+        raise DataError(f"fold {fold!r} must be K/N or ~K/N with 0 <= K < N (e.g. @0/4, or @~0/4 for the other three quarters)")
+    rest, k, n = match[1] == "~", int(match[2]), int(match[3])
+    chosen = [s for i, s in enumerate(samples) if (i % n == k) != rest]
+    if not chosen:
+        raise DataError(f"fold {fold!r} of {len(samples)} samples is empty")
+    return chosen
 
 
 def dataset_summary(samples: list[Sample]) -> dict[str, int]:

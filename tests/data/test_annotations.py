@@ -376,3 +376,30 @@ def test_synthetic_scenes(tmp_path):
         truth = scene.instances > 0
         assert (mask & truth).sum() / (mask | truth).sum() > 0.8
         np.testing.assert_array_equal(s.cluster_boxes, [c["box_left"] for c in scene.truth["clusters"] if c["box_left"]])
+
+
+def test_folds_split_a_dataset_for_cross_validation(tmp_path, capsys):
+    """``@K/N`` keeps every N-th sample from the K-th, ``@~K/N`` the others: together, the whole set."""
+    from litchi_torch.cli import main
+    from litchi_torch.commands.train import load_samples
+    from litchi_torch.data.datasets import select_fold
+
+    (tmp_path / "images").mkdir()
+    (tmp_path / "labels").mkdir()
+    for k in range(7):
+        _image(tmp_path / "images" / f"{k}.png")
+        (tmp_path / "labels" / f"{k}.txt").write_text("0 0.5 0.5 0.2 0.2\n")
+    folder = str(tmp_path)
+    every = [s.image_path.name for s in load_samples([folder], False)]
+    assert every == [f"{k}.png" for k in range(7)]
+    assert [s.image_path.name for s in load_samples([f"{folder}@1/3"], False)] == ["1.png", "4.png"]
+    rest = [s.image_path.name for s in load_samples([f"{folder}@~1/3"], False)]
+    assert rest == ["0.png", "2.png", "3.png", "5.png", "6.png"]
+    for bad in ("3/3", "1/0", "a/4", "1-4", ""):
+        with pytest.raises(DataError, match="must be K/N or ~K/N"):
+            select_fold(load_samples([folder], False), bad)
+    with pytest.raises(DataError, match="is empty"):
+        select_fold(load_samples([folder], False)[:1], "1/2")
+    assert main(["train", "--data", f"{folder}@4/4", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "@4/4" not in err and "'4/4'" in err and not (tmp_path / "b").exists()
