@@ -3,15 +3,16 @@
 
 A small CNN: three 3x3 convolutions (24, 48, 96 channels), each followed by ReLU and 2x2 max
 pooling, then a 64-unit hidden layer and five outputs per crop: a fruit logit, the circle
-correction ``(dx, dy, ds)`` and the box's log aspect ``da``. About 0.15 M weights and 6 M multiply-adds per 32x32 crop. On the
-yisama validation quarter (README), widths 16 / 24 / 32 at 40 epochs gave fruit F1 0.725 / 0.743
-/ 0.737 (``--fusion scored``), and width 16 at 20 epochs 0.716.
+correction ``(dx, dy, ds)`` and the box's log aspect ``da``. About 0.15 M weights and 6 M
+multiply-adds per 32x32 crop. On the yisama validation quarter (README), widths 16 / 24 / 32 at
+40 epochs gave fruit F1 0.725 / 0.743 / 0.737 (``--fusion scored``), and width 16 at 20 epochs
+0.716.
 
 The fit minimises the logistic loss of the labels plus twice the smooth-L1 loss (beta 0.1) of the
 corrections and :data:`ASPECT_WEIGHT` times that of the aspect, the latter two only on crops that
-have a fruit to move to (``has_target``). Crops are flipped left-right and up-down at random (the corrections' signs with
-them; a flip keeps the aspect). AdamW with a
-one-cycle learning rate, seeded: the same samples give the same network.
+have a fruit to move to (``has_target``). Crops are flipped left-right and up-down at random (the
+corrections' signs with them; a flip keeps the aspect). AdamW with a one-cycle learning rate,
+seeded: the same samples give the same network.
 """
 
 from __future__ import annotations
