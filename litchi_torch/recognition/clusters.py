@@ -10,9 +10,9 @@ point the stereo stage matches and triangulates, section 2.5).
 Which labels (``recognition.cluster_label_source``): the paper's are the members' circle squares
 (``circle``; with a CNN head's aspect, its box of that shape around the circle); ``mask`` takes
 the boxes of the mask pixels each member owns, which find a member's pixels beyond its circle;
-``union`` (ours, the default) takes both, as the circle also covers the
-part of a fruit that a leaf hides. The box of what is seen (the mask boxes) is kept beside it as
-``seen_box``: the stereo stage matches that, since the hidden part looks different in the other view.
+``union`` (ours, the default) takes both, as the circle also covers the part of a fruit that a
+leaf hides. The box of what is seen (the mask boxes) is kept beside it as ``seen_box``: the stereo
+stage matches that, since the hidden part looks different in the other view.
 """
 
 from __future__ import annotations
