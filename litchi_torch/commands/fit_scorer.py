@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
         model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress)
-        path = write_scorer(args.model, model, threshold, summary, recognizer.candidate_region, recognizer.cfg.recognition.image_radius_min_px)
+        path = write_scorer(args.model, model, threshold, summary, **recognizer.candidate_search)
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"

@@ -221,8 +221,7 @@ def write_scorer(
     """Write a judge of candidates into the bundle folder (atomically); returns the path of its
     ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
     ``summary`` and where its candidates were searched, ``region_threshold`` and ``radius_min_px``,
-    go with it); either
-    replaces the bundle's previous judge."""
+    go with it); either replaces the bundle's previous judge."""
     folder = Path(bundle)
     path, model = folder / SCORER_FILE, folder / HEAD_MODEL_FILE
     if isinstance(scorer, bytes):

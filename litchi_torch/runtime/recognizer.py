@@ -305,6 +305,12 @@ class Recognizer:
         union = _union_map(maps)
         return CandidateView(work, maps, union, self._judged_candidates(work, union), scales)
 
+    @property
+    def candidate_search(self) -> dict[str, float]:
+        """Where this recogniser searches a judge's candidates, as a judge records it:
+        ``{"region_threshold", "radius_min_px"}`` (:func:`~litchi_torch.recognition.scoring.write_scorer`)."""
+        return {"region_threshold": self.candidate_region, "radius_min_px": self.cfg.recognition.image_radius_min_px}
+
     def _judged_candidates(self, work: np.ndarray, union: np.ndarray) -> CandidateSet:
         """Every candidate a judge sees: searched where the union of the maps exceeds
         ``candidate_region``. Below the masks' threshold, it also shows the judge fruit that the
@@ -321,8 +327,8 @@ class Recognizer:
         """The circles in the order the masks take them: ``(N, 3)`` in the searches' own order, or,
         with a judge of candidates, ``(N, 4)`` with its probability, most likely first and none
         below its threshold (it judges every blob; a CNN head has also moved each circle onto
-        its fruit, and adds its box's aspect: ``(N, 5)``); the probability becomes the fruit's score. ``union``: :func:`_union_map` of
-        ``maps``, if already computed."""
+        its fruit, and adds its box's aspect: ``(N, 5)``); the probability becomes the fruit's
+        score. ``union``: :func:`_union_map` of ``maps``, if already computed."""
         union = _union_map(maps) if union is None else union
         if self.scorer is None:
             return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps, union))

@@ -84,8 +84,7 @@ def _options(recognizer: Recognizer) -> dict[str, object]:
         "fruit_diameter": "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px,
         "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
         "fusion": recognizer.fusion,
-        "region_threshold": recognizer.candidate_region,
-        "radius_min_px": recognizer.cfg.recognition.image_radius_min_px,
+        **recognizer.candidate_search,
     }
 
 
@@ -182,9 +181,7 @@ def fit_bundle_scorer(
         "images": used, "candidates": int(len(y)), "fruit": int(y.sum()), "l2": l2,
         "auc": _auc(p, y), "kept_share": float(np.mean(p >= threshold)), **_options(recognizer),
     }  # fmt: skip
-    return dataclasses.replace(
-        scorer, region_threshold=recognizer.candidate_region, radius_min_px=recognizer.cfg.recognition.image_radius_min_px, summary=summary,
-    )  # fmt: skip
+    return dataclasses.replace(scorer, **recognizer.candidate_search, summary=summary)
 
 
 def _auc(score: np.ndarray, label: np.ndarray) -> float:
