@@ -7,8 +7,11 @@ found: a detected cluster box with IoU >= 0.3 to it, paired one-to-one. Its **ma
 when the matched right box overlaps the true right box with IoU >= 0.5 (the right cluster was
 found); a match whose right box misses the true one (IoU < 0.5) counts as **wrong**: its 3-D
 position may be off, which is worse for the arm than no position. Of **all** matched clusters
-(also false detections, and fruit the right camera cannot see), the share that are successes says
-how far the arm can trust a reported position.
+(also false detections, and clusters partly hidden in a view, which are not tested), the share
+that are **right positions** says how far the arm can trust a reported position: each detected
+cluster box is paired one-to-one with a true cluster, tested or not (IoU >= 0.3), and its match is
+right when its right box overlaps that cluster's true right box with IoU >= 0.5. A match of a
+false detection is never right.
 
 A left box that recognition drew around part of a cluster (detection IoU 0.3-0.5) cannot overlap
 the true right box at 0.5 even when matched perfectly. So a second rate judges the matcher alone:
@@ -67,6 +70,18 @@ def _success(right_box: Sequence[float] | None, truth_right: Sequence[float]) ->
     return right_box is not None and float(box_iou(np.array([right_box]), np.array([truth_right]))[0, 0]) >= _MATCH_IOU
 
 
+def _right_positions(matches: Sequence[Any], det_boxes: np.ndarray, clusters: Sequence[dict[str, Any]], scale: float) -> int:
+    """How many matches put their right box on the true right box of the cluster they detect
+    (any true cluster, paired one-to-one at IoU >= 0.3; boxes at the working size)."""
+    if not len(det_boxes) or not clusters:
+        return 0
+    t_left = np.array([cl["box_left"] for cl in clusters]) * scale
+    return sum(
+        bool(matches[i].matched and _success(matches[i].right_box, np.array(clusters[j]["box_right"]) * scale))
+        for i, j in greedy_match(box_iou(det_boxes, t_left), _DETECTION_IOU)
+    )
+
+
 def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Table 2 per condition and depth errors by band on the synthetic samples among ``samples``."""
     from ..stereo.baseline_cht import cluster_disparities, match_circles
@@ -92,13 +107,14 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
         tested = _tested_truth(truth)
         row = rows[sample.condition]
         row["true_clusters"] += len(tested)
+        det_boxes = np.array([cl.box for cl in loc.recognition.clusters]).reshape(-1, 4)
+        row["matched"] += sum(m.matched for m in loc.matches)
+        row["matched_right"] += _right_positions(loc.matches, det_boxes, truth["clusters"], s)
         if not tested:
             continue
         t_left = np.array([cl["box_left"] for cl in tested]) * s
-        det_boxes = np.array([cl.box for cl in loc.recognition.clusters]).reshape(-1, 4)
         pairs = greedy_match(box_iou(det_boxes, t_left), _DETECTION_IOU) if len(det_boxes) else []
         row["tested"] += len(pairs)
-        row["matched"] += sum(m.matched for m in loc.matches)
         # CHT baseline: circles of both views, single-fruit matching.
         rl, rr = loc.rectified
         right_rec = loc_er.recognizer.recognise(rr)
@@ -150,7 +166,8 @@ def _rates(r: dict[str, int]) -> dict[str, float | int]:
         "proposed_disparity": r.get("proposed_disparity", 0),
         "proposed_disparity_rate": r.get("proposed_disparity", 0) / n if n else 0.0,
         "matched": r.get("matched", 0),
-        "matched_correct_rate": r.get("proposed", 0) / r["matched"] if r.get("matched") else 0.0,
+        "matched_right": r.get("matched_right", 0),
+        "matched_right_rate": r.get("matched_right", 0) / r["matched"] if r.get("matched") else 0.0,
         "cht_baseline": r.get("cht_baseline", 0),
         "cht_baseline_rate": r.get("cht_baseline", 0) / n if n else 0.0,
         "truth_boxes_tested": nt,
@@ -182,7 +199,7 @@ def table2_markdown(result: dict[str, Any]) -> str:
     for cond, r in result["table2"].items():
         lines.append(
             f"| {cond} | {r['true_clusters']} | {r['tested']} | {100 * r['proposed_rate']:.2f} | "
-            f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['proposed_disparity_rate']:.2f} | {100 * r['matched_correct_rate']:.2f} | "
+            f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['proposed_disparity_rate']:.2f} | {100 * r['matched_right_rate']:.2f} | "
             f"{100 * r['cht_baseline_rate']:.2f} | {100 * r['truth_boxes_rate']:.2f} |"
         )
     lines += ["", "| distance (mm) | clusters | median abs(Z - Z_true) (mm) | 95th percentile (mm) |", "|---|---:|---:|---:|"]

@@ -8,6 +8,14 @@ threshold (0.6 in the paper), and the matches must keep the clusters' left-to-ri
 ordering constraint). The feature point of a cluster is its box centre, the intersection of the
 box's diagonals (section 2.5.1); disparity is that point's column difference.
 
+Beyond the paper, a peak is only a match when it passes two checks (else the next lower peak above
+the threshold is tried): its right window agrees with the box in mean (``max_mean_difference``;
+NCC ignores the mean), and the window, searched back along the same rows of the left view, peaks
+within ``consistency_px`` of the box (the left-right check: a window on a look-alike fruit finds
+that fruit's own left view). On the synthetic training and validation scenes (690 tested clusters)
+the two checks at 0.08 and 5 px chose the right disparity for 654 clusters and a wrong one for 2,
+against 648 and 4 for the mean check alone at 0.05 (README).
+
 Outcomes (:class:`MatchResult.status`):
 
 - ``matched``: best NCC >= threshold (and order kept, when enforced); ``disparity`` is sub-pixel when configured.
@@ -15,9 +23,9 @@ Outcomes (:class:`MatchResult.status`):
   (paper: "the corresponding position of the litchi could not be determined ... should be
   ignored"): either no disparity of the range fits inside the image, or the image edge cut the
   range and the visible part holds no score above the threshold.
-- ``rejected``: the whole range was searched and the best NCC is below the threshold, the box is
-  too small or has no texture, its fruit size allows no searched disparity, or no match satisfies
-  the ordering constraint.
+- ``rejected``: the whole range was searched and the best NCC is below the threshold, no peak
+  above it passes the mean and left-right checks, the box is too small or has no texture, its
+  fruit size allows no searched disparity, or no match satisfies the ordering constraint.
 
 Ordering constraint (``stereo.ordering_constraint``, off by default), as resolved here: it only
 binds clusters that share image rows (it is a statement about points on one epipolar line). Clusters are accepted in order of decreasing NCC; a
@@ -334,6 +342,8 @@ def match_clusters(
             return a
 
     right_in = to_input(right)
+    # The left-right check searches the mirrored left view (see _check).
+    left_back = to_input(np.ascontiguousarray(left[:, ::-1])) if stereo.consistency_px else None
     d_min, d_max = float(disparity_range[0]), float(disparity_range[1])
     if not (math.isfinite(d_min) and math.isfinite(d_max)) or d_min > d_max or d_max < 0:
         raise InputError(
@@ -406,28 +416,29 @@ def match_clusters(
                 "puts it on the wrong side of a cluster matched with a higher score)",
             )  # fmt: skip
             continue
-        # NCC ignores the mean: the best peak whose window also agrees in mean is the match. A bright
-        # fruit's best NCC can lie on a dim patch of leaves of the same shape, its true match second.
-        first_difference = None
+        # NCC ignores the mean: a bright fruit's best NCC can lie on a dim patch of leaves of the same
+        # shape. And a look-alike fruit on the same rows can outscore the true match. So the match is
+        # the best peak whose window agrees with the box in mean and, matched back into the left view,
+        # finds the box again (the left-right check).
+        first_failure = None
         for k in peaks[np.argsort(-cand.best[peaks], kind="stable")]:
             cand.k = int(k)
-            difference = abs(_window_mean(right, cand) - cand.mean)
-            first_difference = difference if first_difference is None else first_difference
-            if difference <= stereo.max_mean_difference:
+            failure = _check(left_back, right, cand, stereo)
+            first_failure = failure if first_failure is None else first_failure
+            if failure is None:
                 break
         else:
             cand.k = int(peaks[np.argmax(cand.best[peaks])])
             results[cand.index] = MatchResult(
                 **base, status="rejected", ncc=cand.score,
-                reason=f"best NCC {cand.score:.2f} at disparity {cand.disparity}, but the mean there differs from "
-                f"the box's by {first_difference:.3f} (more than {stereo.max_mean_difference:g}), as at every "
-                "other peak above the threshold",
+                reason=f"best NCC {cand.score:.2f} at disparity {cand.disparity}, but {first_failure}, "
+                "and no other peak above the threshold passes both checks",
             )  # fmt: skip
             continue
         if not allowed[top]:
             reason = "re-searched within the ordering constraint"
         elif cand.k != top:
-            reason = f"NCC peak that agrees in mean (the best, {float(cand.best[top]):.2f} at disparity {cand.band.d_lo + top}, does not)"
+            reason = f"NCC peak that passes the checks (the best, {float(cand.best[top]):.2f} at disparity {cand.band.d_lo + top}, does not)"
         else:
             reason = "best NCC above threshold"
         accepted.append(cand)
@@ -435,13 +446,41 @@ def match_clusters(
     return [results[i] for i in range(len(boxes_left))]
 
 
-def _window_mean(right: np.ndarray, cand: _Candidate) -> float:
-    """Mean of the right window at the candidate's chosen disparity and row. NCC ignores the mean,
-    so a bright fruit can match a dim patch of leaves of the same shape; the two cameras are alike,
-    so a true match has nearly the template's mean."""
+def _window(right: np.ndarray, cand: _Candidate) -> tuple[np.ndarray, int, int]:
+    """The right window at the candidate's chosen disparity and row, with its top row and left column."""
     dy = cand.band.row_lo + int(cand.best_row[cand.k])
     (r0, r1), (c0, c1), d = cand.rows, cand.cols, cand.disparity
-    return float(right[r0 + dy : r1 + dy + 1, c0 - d : c1 - d + 1].mean())
+    return right[r0 + dy : r1 + dy + 1, c0 - d : c1 - d + 1], r0 + dy, c0 - d
+
+
+def _check(left_flipped: Any, right: np.ndarray, cand: _Candidate, stereo: StereoConfig) -> str | None:
+    """Why the candidate's chosen peak is no match, or ``None`` when it passes both checks.
+
+    Mean: the two cameras are alike, so a true match has nearly the template's mean (NCC ignores it).
+    Left-right: the right window, searched back along the same rows of the left view over the same
+    disparities, must peak within ``stereo.consistency_px`` of the template. A window on a look-alike
+    fruit finds that fruit's own left view instead. The search runs on the mirrored left view
+    (``left_flipped``), where the backward search is an ordinary :func:`search_band`.
+    """
+    window, top, col = _window(right, cand)
+    difference = abs(float(window.mean()) - cand.mean)
+    if difference > stereo.max_mean_difference:
+        return f"the mean there differs from the box's by {difference:.3f} (more than {stereo.max_mean_difference:g})"
+    if not stereo.consistency_px:
+        return None
+    h, w = window.shape
+    mirrored = np.ascontiguousarray(window[:, ::-1])
+    if not isinstance(left_flipped, np.ndarray):
+        mirrored = left_flipped.new_tensor(mirrored)
+    width = int(left_flipped.shape[-1])
+    band = search_band(left_flipped, mirrored, top, width - col - w, cand.band.d_lo, cand.band.d_hi, int(stereo.row_tolerance_px))
+    if band is None:  # cannot happen: the template's own place is inside the left view
+        return None
+    profile, _ = band.profile()
+    back = band.d_lo + int(profile.argmax())
+    if abs(back - cand.disparity) > stereo.consistency_px:
+        return f"matched back into the left view it finds disparity {back} (more than {stereo.consistency_px} px off)"
+    return None
 
 
 def match_by_fruit(

@@ -101,10 +101,12 @@ def test_ordering_constraint_re_search_and_rejection() -> None:
     noisy = np.clip(tex + np.random.default_rng(0).normal(0, 0.05, tex.shape), 0, 1)
     right[40:70, 160:190] = noisy
     boxes = [(150, 40, 179, 69), (220, 40, 249, 69)]
+    # A and B look alike, so the left-right check would reject both; it is off here to test the order.
+    unordered = StereoConfig(consistency_px=0)
     # Off (the default), B takes its best score, A's position.
-    a, b = match_clusters(left, right, boxes, CFG, (20, 140))
+    a, b = match_clusters(left, right, boxes, unordered, (20, 140))
     assert a.matched and b.matched and b.disparity == pytest.approx(130, abs=0.3)
-    ordered = StereoConfig(ordering_constraint=True)
+    ordered = StereoConfig(ordering_constraint=True, consistency_px=0)
     a, b = match_clusters(left, right, boxes, ordered, (20, 140))
     assert a.matched and a.disparity == pytest.approx(60, abs=0.05)
     assert b.matched and b.reason == "re-searched within the ordering constraint"
@@ -297,12 +299,36 @@ def test_the_match_is_the_best_peak_that_agrees_in_mean() -> None:
     right[30:60, 150:180] = noisy  # d = 100: the true match
     (m,) = match_clusters(left, right, [(250, 30, 279, 59)], CFG, (10, 150))
     assert m.matched and m.disparity == pytest.approx(100, abs=0.3)
-    assert m.reason.startswith("NCC peak that agrees in mean") and "at disparity 50" in m.reason
+    assert m.reason.startswith("NCC peak that passes the checks") and "at disparity 50" in m.reason
     assert 0.6 <= m.ncc < 0.99
     # Without the true match, every peak above the threshold disagrees in mean: rejected.
     right[30:60, 150:180] = bg[30:60, 150:180]
     (m,) = match_clusters(left, right, [(250, 30, 279, 59)], CFG, (10, 150))
-    assert m.status == "rejected" and "as at every other peak" in m.reason
+    assert m.status == "rejected" and "no other peak above the threshold passes both checks" in m.reason
+
+
+def test_the_left_right_check_skips_a_look_alike() -> None:
+    """Fruit X looks like fruit A, and X's right view outscores A's own (noisier) one. Searched
+    back into the left view, X's right window finds X, not A: that peak fails the left-right check,
+    and A's true match, the lower peak, is taken."""
+    tex_a = _texture((30, 30), 3) * 0.6 + 0.4
+    tex_x = 0.9 * tex_a + 0.1 * (_texture((30, 30), 5) * 0.6 + 0.4)
+    bg = _texture((100, 320), 4, sigma=3.0) * 0.2
+    left, right = bg.copy(), bg.copy()
+    left[30:60, 250:280] = tex_a  # A, true d = 100
+    left[30:60, 180:210] = tex_x  # X, true d = 70
+    right[30:60, 110:140] = tex_x  # d = 140 for A's box: the look-alike
+    right[30:60, 150:180] = np.clip(tex_a + np.random.default_rng(1).normal(0, 0.06, tex_a.shape), 0, 1)
+    box = [(250, 30, 279, 59)]
+    (off,) = match_clusters(left, right, box, StereoConfig(consistency_px=0), (10, 150))
+    assert off.matched and off.disparity == pytest.approx(140, abs=0.3)
+    (m,) = match_clusters(left, right, box, CFG, (10, 150))
+    assert m.matched and m.disparity == pytest.approx(100, abs=0.3) and m.ncc < off.ncc
+    assert m.reason.startswith("NCC peak that passes the checks") and "at disparity 140" in m.reason
+    # Without A's true view, the look-alike alone is rejected, and the reason says why.
+    right[30:60, 150:180] = bg[30:60, 150:180]
+    (m,) = match_clusters(left, right, box, CFG, (10, 150))
+    assert m.status == "rejected" and "matched back into the left view it finds disparity 70" in m.reason
 
 
 def test_relabel_moves_the_match_to_the_label() -> None:
