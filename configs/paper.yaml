@@ -110,7 +110,7 @@ stereo:
   size_prior: true            # ours: a fruit of r px and D mm lies at Z = f D / 2r, so its disparity is B 2r / D
   fruit_diameter_range_mm: [25.0, 40.0]  # ours: litchi are 25-40 mm across
   fruit_fallback: true        # ours: a cluster box that finds no match gets a second chance, fruit by fruit
-  max_mean_difference: 0.08   # ours: NCC ignores the mean; a match must also agree in mean (0..1 channel units; 1 = off)
+  max_mean_difference: 0.06   # ours: NCC ignores the mean; a match must also agree in mean (0..1 channel units; 1 = off)
   consistency_px: 5           # ours: left-right check; the matched right window, searched back in the left view, must find its box (0 = off)
   radius_tolerance: 0.25      # ours: recognised radii are within ~25% of the true ones
 

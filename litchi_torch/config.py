@@ -194,7 +194,7 @@ class StereoConfig:
     ordering_constraint: bool = _f(False, doc="matches keep the clusters' left-to-right order (section 2.5.2)")
     size_prior: bool = _f(True, doc="search each cluster only at the disparities its fruit's pixel size allows")
     fruit_fallback: bool = _f(True, doc="a cluster whose box finds no match is matched by its fruit (ours)")
-    max_mean_difference: float = _f(0.08, 0, 1, "a match whose mean differs from the box's by more is rejected (ours)")
+    max_mean_difference: float = _f(0.06, 0, 1, "a match whose mean differs from the box's by more is rejected (ours)")
     consistency_px: int = _f(5, 0, 1000, "a match's right window, matched back into the left view, must land within this of the box (px; 0 = off; ours)")
     fruit_diameter_range_mm: list[float] = _f([25.0, 40.0], 1, 1000, "smallest and largest real fruit diameter (mm)")
     radius_tolerance: float = _f(0.25, 0, 0.9, "relative error allowed on a recognised fruit radius")

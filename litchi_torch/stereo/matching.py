@@ -12,9 +12,10 @@ Beyond the paper, a peak is only a match when it passes two checks (else the nex
 the threshold is tried): its right window agrees with the box in mean (``max_mean_difference``;
 NCC ignores the mean), and the window, searched back along the same rows of the left view, peaks
 within ``consistency_px`` of the box (the left-right check: a window on a look-alike fruit finds
-that fruit's own left view). On the synthetic training and validation scenes (690 tested clusters)
-the two checks at 0.08 and 5 px chose the right disparity for 654 clusters and a wrong one for 2,
-against 648 and 4 for the mean check alone at 0.05 (README).
+that fruit's own left view). On the synthetic training and validation scenes (seeds 7, 11 and
+3000; 574 tested clusters) the two checks at 0.06 and 5 px matched 554 clusters right and 10
+wrong, and 95.4% of all matched positions were right, against 549, 14 and 94.3% with the mean
+check alone at 0.05 (README).
 
 Outcomes (:class:`MatchResult.status`):
 
