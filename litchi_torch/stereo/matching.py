@@ -66,6 +66,7 @@ __all__ = [
     "relabel",
     "disparity_range_from_depth",
     "disparity_range_from_size",
+    "back_disparity",
     "box_centre",
     "to_grey",
     "matching_channel",
@@ -460,8 +461,8 @@ def _check(left_flipped: Any, right: np.ndarray, cand: _Candidate, stereo: Stere
     Mean: the two cameras are alike, so a true match has nearly the template's mean (NCC ignores it).
     Left-right: the right window, searched back along the same rows of the left view over the same
     disparities, must peak within ``stereo.consistency_px`` of the template. A window on a look-alike
-    fruit finds that fruit's own left view instead. The search runs on the mirrored left view
-    (``left_flipped``), where the backward search is an ordinary :func:`search_band`.
+    fruit finds that fruit's own left view instead (:func:`back_disparity`, on the mirrored left
+    view ``left_flipped``).
     """
     window, top, col = _window(right, cand)
     difference = abs(float(window.mean()) - cand.mean)
@@ -469,19 +470,41 @@ def _check(left_flipped: Any, right: np.ndarray, cand: _Candidate, stereo: Stere
         return f"the mean there differs from the box's by {difference:.3f} (more than {stereo.max_mean_difference:g})"
     if not stereo.consistency_px:
         return None
+    back = back_disparity(left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(stereo.row_tolerance_px))
+    if abs(back - cand.disparity) > stereo.consistency_px:
+        return f"matched back into the left view it finds disparity {back} (more than {stereo.consistency_px} px off)"
+    return None
+
+
+def back_disparity(left_flipped: Any, window: np.ndarray, top: int, col: int, d_lo: int, d_hi: int, row_tolerance: int = 0) -> int:
+    """The disparity at which a right-view window best matches the left view (the left-right check).
+
+    The left pixel of right column x at disparity d is x + d, so the search runs on the mirrored
+    left view, where it is an ordinary :func:`~litchi_torch.stereo.ncc.search_band`.
+
+    Args:
+        left_flipped: the left view mirrored left-right (``left[:, ::-1]``): a float32 (H, W) array,
+            or a (1, 1, H, W) tensor for the torch NCC.
+        window: (h, w) float32 right-view window, its top-left pixel at row ``top``, column ``col``.
+        d_lo, d_hi: disparities searched (px, integers); row_tolerance: rows above and below.
+
+    Returns:
+        The integer disparity whose left window has the best NCC over the rows (the range
+        clipped to the image).
+
+    Raises:
+        InputError: no disparity of the range keeps the left window inside the image.
+    """
     h, w = window.shape
     mirrored = np.ascontiguousarray(window[:, ::-1])
     if not isinstance(left_flipped, np.ndarray):
         mirrored = left_flipped.new_tensor(mirrored)
     width = int(left_flipped.shape[-1])
-    band = search_band(left_flipped, mirrored, top, width - col - w, cand.band.d_lo, cand.band.d_hi, int(stereo.row_tolerance_px))
-    if band is None:  # cannot happen: the template's own place is inside the left view
-        return None
+    band = search_band(left_flipped, mirrored, top, width - col - w, d_lo, d_hi, row_tolerance)
+    if band is None:
+        raise InputError(f"a {w}x{h} window at ({col}, {top}) has no disparity in [{d_lo}, {d_hi}] inside the left view")
     profile, _ = band.profile()
-    back = band.d_lo + int(profile.argmax())
-    if abs(back - cand.disparity) > stereo.consistency_px:
-        return f"matched back into the left view it finds disparity {back} (more than {stereo.consistency_px} px off)"
-    return None
+    return band.d_lo + int(profile.argmax())
 
 
 def match_by_fruit(
@@ -586,6 +609,7 @@ def middlebury_template_check(
     min_std: float = 12.0,
     seed: int = 0,
     subpixel: bool = True,
+    consistency_px: int = 1,
 ) -> dict[str, Any]:
     """Real-image check of the NCC matcher: templates at textured points against ground truth.
 
@@ -594,16 +618,21 @@ def middlebury_template_check(
     inside the right image, whose ground truth is known, and whose template's grey standard
     deviation is at least ``min_std`` (0..255). Each template is matched along its row (no row
     slack: the pairs are rectified) with :func:`~litchi_torch.stereo.ncc.search_band` and the
-    parabola refinement, and compared with the ground truth at its centre.
+    parabola refinement, and compared with the ground truth at its centre. Each match also gets the
+    matcher's left-right check (:func:`back_disparity`): its right window, searched back along
+    the row, must peak within ``consistency_px`` of it; the share of consistent matches within 1 px
+    says what the check keeps on real images.
 
     Args:
         left, right: uint8 (H, W, 3) RGB rectified views. gt: (H, W) left disparity (px), 0 = unknown.
         template: template side (px, odd). n_points: templates drawn. max_disparity: search range.
         min_std: texture threshold (grey levels). seed: sampling seed. subpixel: refine the peak.
+        consistency_px: tolerance of the left-right check (px).
 
     Returns:
-        ``{"points", "within_1px", "within_1px_share", "median_abs_error_px", "template",
-        "max_disparity", "min_std"}``.
+        ``{"points", "within_1px", "within_1px_share", "median_abs_error_px", "consistent",
+        "consistent_within_1px", "consistent_within_1px_share", "template", "max_disparity",
+        "min_std"}``.
     """
     if template % 2 != 1 or template < 3:
         raise InputError(f"template side must be odd and >= 3, got {template}")
@@ -621,7 +650,8 @@ def middlebury_template_check(
     if cand.size < n_points:
         raise InputError(f"only {cand.size} textured points with ground truth; lower min_std or n_points")
     picks = np.sort(np.random.default_rng(seed).choice(cand, size=n_points, replace=False))
-    errors = []
+    left_flipped = np.ascontiguousarray(grey_l[:, ::-1])
+    errors, consistent = [], []
     for p in picks:
         y, x = divmod(int(p), W)
         tpl = grey_l[y - half : y + half + 1, x - half : x + half + 1]
@@ -631,13 +661,21 @@ def middlebury_template_check(
         k = int(scores.argmax())
         d = band.d_lo + (refine_peak(scores, k) if subpixel else k)
         errors.append(abs(d - float(gt[y, x])))
-    err = np.asarray(errors)
+        d_int = band.d_lo + k
+        window = grey_r[y - half : y + half + 1, x - half - d_int : x + half + 1 - d_int]
+        back = back_disparity(left_flipped, window, y - half, x - half - d_int, 0, max_disparity)
+        consistent.append(abs(back - d_int) <= consistency_px)
+    err, ok = np.asarray(errors), np.asarray(consistent)
     within = int((err <= 1.0).sum())
+    kept_within = int((err[ok] <= 1.0).sum())
     return {
         "points": int(n_points),
         "within_1px": within,
         "within_1px_share": within / n_points,
         "median_abs_error_px": float(np.median(err)),
+        "consistent": int(ok.sum()),
+        "consistent_within_1px": kept_within,
+        "consistent_within_1px_share": kept_within / max(int(ok.sum()), 1),
         "template": template,
         "max_disparity": max_disparity,
         "min_std": min_std,

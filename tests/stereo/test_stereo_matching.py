@@ -11,6 +11,7 @@ import pytest
 from litchi_torch.config import StereoConfig, load_config
 from litchi_torch.errors import InputError
 from litchi_torch.stereo.matching import (
+    back_disparity,
     box_centre,
     disparity_range_from_depth,
     disparity_range_from_size,
@@ -165,9 +166,14 @@ def test_middlebury_41px_templates(shared_data, scene) -> None:
     assert left.shape == (375, 450, 3) and gt.max() <= 55.0
     res = middlebury_template_check(left, right, gt)
     print(f"\nmiddlebury {scene}: {res['within_1px']}/{res['points']} = {res['within_1px_share']:.1%} of 41x41 "
-          f"templates within 1 px of the GT (median |error| {res['median_abs_error_px']:.2f} px)")  # fmt: skip
+          f"templates within 1 px of the GT (median |error| {res['median_abs_error_px']:.2f} px); "
+          f"{res['consistent']} pass the left-right check, {res['consistent_within_1px_share']:.1%} of them within 1 px")  # fmt: skip
     # 41x41 windows straddle depth edges and slanted surfaces in these scenes; see the report.
     assert res["within_1px_share"] >= 0.5 and res["median_abs_error_px"] < 1.0
+    # The left-right check drops few templates, and mostly wrong ones.
+    assert res["consistent"] >= 0.85 * res["points"]
+    assert res["consistent_within_1px_share"] > res["within_1px_share"]
+    assert res["within_1px"] - res["consistent_within_1px"] < 0.5 * (res["points"] - res["consistent"])
     assert middlebury_template_check(left, right, gt) == res  # deterministic
 
 
@@ -305,6 +311,28 @@ def test_the_match_is_the_best_peak_that_agrees_in_mean() -> None:
     right[30:60, 150:180] = bg[30:60, 150:180]
     (m,) = match_clusters(left, right, [(250, 30, 279, 59)], CFG, (10, 150))
     assert m.status == "rejected" and "no other peak above the threshold passes both checks" in m.reason
+
+
+def test_back_disparity_against_a_plain_loop() -> None:
+    """The backward search on the mirrored left view equals a direct loop over left windows."""
+    left = _texture((60, 200), 21)
+    right = _texture((60, 200), 22)
+    right[20:40, 50:80] = left[20:40, 90:120] * 0.9 + 0.05  # the window's true match: d = 40
+    window = right[20:40, 50:80]
+    # The left window of disparity d starts at column 50 + d; rows 20 +- 2.
+    scores = np.array([
+        [cv2.matchTemplate(left[20 + dy : 40 + dy, 50 + d : 80 + d], window, cv2.TM_CCOEFF_NORMED)[0, 0] for dy in range(-2, 3)]
+        for d in range(120)
+    ])  # fmt: skip
+    best = int(scores.max(axis=1).argmax())
+    flipped = np.ascontiguousarray(left[:, ::-1])
+    assert best == 40 and back_disparity(flipped, window, 20, 50, 0, 119, 2) == 40
+    # Without a planted match the best is wherever the textures happen to agree most: the same place.
+    other = right[5:25, 10:40]
+    loop = np.array([cv2.matchTemplate(left[5:25, 10 + d : 40 + d], other, cv2.TM_CCOEFF_NORMED)[0, 0] for d in range(150)])
+    assert back_disparity(flipped, other, 5, 10, 0, 149) == int(loop.argmax())
+    with pytest.raises(InputError, match="no disparity"):
+        back_disparity(np.ascontiguousarray(left[:, ::-1]), window, 20, 50, 150, 160)
 
 
 def test_the_left_right_check_skips_a_look_alike() -> None:
