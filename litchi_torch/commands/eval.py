@@ -57,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(
             f"judge of candidates: {judge['kind']} (threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
-            f"where the maps exceed {judge['region_threshold']:g}, fitted on {judge['summary'].get('images', '?')} images)\n"
+            f"where the maps exceed {judge['region_threshold']:g}"
+            + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
+            + f", fitted on {judge['summary'].get('images', '?')} images)\n"
         )
     if "table1_markdown" in rec:
         print("Table 1 (recognition, in clusters):\n")

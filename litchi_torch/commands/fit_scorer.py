@@ -38,6 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--radius-min", type=float, default=RADIUS_MIN,
         help=f"the judge's candidate circles start at this radius (px at a 40 px fruit), now and at inference (default {RADIUS_MIN:g})",
     )  # fmt: skip
+    parser.add_argument(
+        "--grid-stride", type=float, default=0.0, metavar="PX",
+        help="cnn: also judge circles of the expected size on a grid of this stride (px at a 40 px fruit) wherever "
+        "the maps exceed 0.1, now and at inference; 0 = none (default). 20 raised yisama validation F1 (README) "
+        "and costs about 40%% more post-processing",
+    )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
@@ -57,18 +63,22 @@ def run(args: argparse.Namespace) -> int:
             "--threshold and --region-threshold must be in [0, 1), --l2 positive and --epochs at least 1, "
             f"got {threshold}, {args.region_threshold}, {args.l2}, {args.epochs}"
         )
+    if args.grid_stride and args.kind != "cnn":
+        raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.fusion == "scored":
         raise InputError("--fusion scored uses the judge this command fits; fit it with --fusion or, vote or learned")
     if args.kind == "cnn" and importlib.util.find_spec("torch") is None:
         raise InputError("--kind cnn fits a network with torch, which is not installed: install the [train] extra, or use --kind logistic")
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
-    recognizer = recognizer_from_args(args, candidate_region=args.region_threshold, candidate_radius_min=args.radius_min)
+    recognizer = recognizer_from_args(
+        args, candidate_region=args.region_threshold, candidate_radius_min=args.radius_min, candidate_grid=args.grid_stride
+    )
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
         model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress)
-        path = write_scorer(args.model, model, threshold, summary, **recognizer.candidate_search)
+        path = write_scorer(args.model, model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid)
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"

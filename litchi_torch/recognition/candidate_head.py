@@ -49,11 +49,13 @@ __all__ = [
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
     "RADIUS_MIN_BEFORE",
+    "GRID_REGION_THRESHOLD",
     "REGION_THRESHOLD_BEFORE",
     "CandidateHead",
     "box_circles",
     "candidate_crops",
     "circle_targets",
+    "grid_candidates",
     "read_candidate_search",
     "refine_circles",
 ]
@@ -76,6 +78,9 @@ ASPECT_LIMIT = math.log(4.0)
 #: --region-threshold --radius-min``). A judge written without them was fitted inside the masks
 #: (the classifiers' threshold, 0.5) from 9 px.
 REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
+#: Grid candidates (``litchi fit-scorer --grid-stride``) stand where the union of the maps exceeds
+#: this: fruit the classifiers barely see, as dim or blurred fruit behind the front ones are.
+GRID_REGION_THRESHOLD = 0.1
 
 
 def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, float]:
@@ -99,6 +104,24 @@ def _number(data: dict[str, Any], key: str, default: float) -> float:
         return float(data.get(key, default))
     except (TypeError, ValueError):
         return math.nan
+
+
+def grid_candidates(union: np.ndarray, radius_px: float, stride_px: float, threshold: float = GRID_REGION_THRESHOLD) -> np.ndarray:
+    """``(N, 3)`` circles of radius ``radius_px`` on a square grid of ``stride_px`` (px), the first at
+    half a stride from the top-left corner, wherever ``union`` (``(h, w)``) exceeds ``threshold``.
+
+    Beside the image searches' circles, they give the head a look at every part of the image where
+    a fruit may be, at the expected size: it moves and sizes each one itself. The searches find no
+    circle near a fruit that is small, elongated or faint, and the head cannot judge what it is not
+    shown (README: the yisama validation quarter).
+    """
+    if not (radius_px > 0 and stride_px > 0):
+        raise InputError(f"grid candidates need a positive radius and stride, got {radius_px}, {stride_px} px")
+    h, w = union.shape
+    ys, xs = np.mgrid[stride_px / 2 : h : stride_px, stride_px / 2 : w : stride_px]
+    xs, ys = xs.ravel(), ys.ravel()
+    keep = union[ys.astype(int), xs.astype(int)] > threshold
+    return np.column_stack([xs[keep], ys[keep], np.full(int(keep.sum()), float(radius_px))])
 
 
 def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:
@@ -184,6 +207,8 @@ class CandidateHead:
         size, context: the crops it was fitted on (:func:`candidate_crops`).
         region_threshold, radius_min_px: where its candidates are searched and from which radius
             (:data:`REGION_THRESHOLD_BEFORE`).
+        grid_stride_px: the stride of its grid candidates (px at a 40 px fruit; 0 = none,
+            :func:`grid_candidates`).
         summary: what it was fitted on (counts, options), for the record.
         threads: onnxruntime intra-op threads of its session (opened at first use).
     """
@@ -195,6 +220,7 @@ class CandidateHead:
     context: float = CONTEXT
     region_threshold: float = REGION_THRESHOLD_BEFORE
     radius_min_px: float = RADIUS_MIN_BEFORE
+    grid_stride_px: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
     threads: int = 1
     _session: Any = field(default=None, init=False, repr=False, compare=False)
@@ -247,7 +273,7 @@ class CandidateHead:
         return {
             "kind": HEAD_KIND, "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold,
             "crop": self.size, "context": self.context, "region_threshold": self.region_threshold,
-            "radius_min_px": self.radius_min_px, "summary": self.summary,
+            "radius_min_px": self.radius_min_px, "grid_stride_px": self.grid_stride_px, "summary": self.summary,
         }  # fmt: skip
 
     @classmethod
@@ -266,4 +292,8 @@ class CandidateHead:
             raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`")
         if _sha256(model) != sha:
             raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`")
-        return cls(model, threshold, sha, size, context, *read_candidate_search(data, source), summary)
+        grid = _number(data, "grid_stride_px", 0.0)  # heads written before the grid have none
+        if not grid >= 0:
+            raise BundleError(f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-scorer`")
+        region, radius = read_candidate_search(data, source)
+        return cls(model, threshold, sha, size, context, region, radius, grid, summary)

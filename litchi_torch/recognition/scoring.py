@@ -217,11 +217,12 @@ def write_scorer(
     summary: dict[str, Any] | None = None,
     region_threshold: float = REGION_THRESHOLD_BEFORE,
     radius_min_px: float = RADIUS_MIN_BEFORE,
+    grid_stride_px: float = 0.0,
 ) -> Path:
     """Write a judge of candidates into the bundle folder (atomically); returns the path of its
     ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
-    ``summary`` and where its candidates were searched, ``region_threshold`` and ``radius_min_px``,
-    go with it); either replaces the bundle's previous judge."""
+    ``summary`` and where its candidates were searched, ``region_threshold``, ``radius_min_px`` and
+    ``grid_stride_px``, go with it); either replaces the bundle's previous judge."""
     folder = Path(bundle)
     path, model = folder / SCORER_FILE, folder / HEAD_MODEL_FILE
     if isinstance(scorer, bytes):
@@ -229,7 +230,7 @@ def write_scorer(
             fh.write(scorer)
         head = CandidateHead(
             model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold),
-            radius_min_px=float(radius_min_px), summary=dict(summary or {}),
+            radius_min_px=float(radius_min_px), grid_stride_px=float(grid_stride_px), summary=dict(summary or {}),
         )  # fmt: skip
         write_json(path, head.to_dict())
     else:

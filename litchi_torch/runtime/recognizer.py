@@ -33,7 +33,7 @@ from ..recognition import (
     Circle, Cluster, cluster_fruit, detect_circles_distance, estimate_fruit_aspect, find_circles, fuse_or, fuse_vote,
     image_circle_candidates, upsample_to,
 )  # fmt: skip
-from ..recognition.candidate_head import CandidateHead
+from ..recognition.candidate_head import CandidateHead, grid_candidates
 from ..recognition.image_circles import CandidateSet, candidate_set
 from ..recognition.scoring import CandidateScorer, candidate_features, read_scorer
 from .session import make_session
@@ -75,8 +75,9 @@ class CandidateView:
         work: ``uint8 (h, w, 3)`` working image.
         maps: the fruit maps in use at its pixels.
         union: their element-wise maximum ``(h, w)``.
-        cands: every candidate, in working px.
+        cands: every candidate of the image searches, in working px.
         scales: input px -> working px ``(x, y)``.
+        grid: ``(M, 3)`` a CNN head's grid candidates (:func:`~litchi_torch.recognition.candidate_head.grid_candidates`; none when off).
     """
 
     work: np.ndarray
@@ -84,6 +85,12 @@ class CandidateView:
     union: np.ndarray
     cands: CandidateSet
     scales: tuple[float, float]
+    grid: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def head_xyr(self) -> np.ndarray:
+        """``(N + M, 3)``: the circles a CNN head judges, the searches' then the grid's."""
+        return np.vstack([self.cands.xyr.reshape(-1, 3), self.grid])
 
 
 @dataclass
@@ -197,6 +204,8 @@ class Recognizer:
         candidate_radius_min: the image circles' smallest radius (``recognition.image_radius_min_px``,
             px at a 40 px fruit); default the judge's own ``radius_min_px`` unless ``overrides``
             sets it (the configuration's without a judge). For fitting a judge.
+        candidate_grid: the stride of a CNN head's grid candidates (px at a 40 px fruit, 0 = none);
+            default the head's own ``grid_stride_px`` (0 without a head). For fitting a head.
 
     Raises:
         BundleError: the bundle is missing, of another version, or has no learned fusion when asked.
@@ -214,6 +223,7 @@ class Recognizer:
         fruit_aspect: float | str | None = None,
         candidate_region: float | None = None,
         candidate_radius_min: float | None = None,
+        candidate_grid: float | None = None,
     ) -> None:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
@@ -246,6 +256,11 @@ class Recognizer:
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         self.scorer = read_scorer(bundle, threads) if cfg.recognition.candidate_scorer else None
         self.candidate_region, cfg = _candidate_search(cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides)
+        if candidate_grid is None:
+            candidate_grid = self.scorer.grid_stride_px if isinstance(self.scorer, CandidateHead) else 0.0
+        if candidate_grid and not 5 <= candidate_grid <= 200:
+            raise InputError(f"the grid candidates' stride must be 0 (none) or 5..200 px at a 40 px fruit, got {candidate_grid}")
+        self.candidate_grid = float(candidate_grid)
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
@@ -303,7 +318,7 @@ class Recognizer:
         work, scales = self.working_image(image, self.image_config(image))
         maps = self._maps(work)[0]
         union = _union_map(maps)
-        return CandidateView(work, maps, union, self._judged_candidates(work, union), scales)
+        return CandidateView(work, maps, union, self._judged_candidates(work, union), scales, self._grid(union))
 
     @property
     def candidate_search(self) -> dict[str, float]:
@@ -317,6 +332,13 @@ class Recognizer:
         classifiers see only faintly (on the validation quarter of yisama train, 76 of 206 fruit
         without a candidate lay outside the masks; README)."""
         return candidate_set(work, self.work_cfg, union > self.candidate_region, rim_test=False)
+
+    def _grid(self, union: np.ndarray) -> np.ndarray:
+        """``(M, 3)`` grid candidates for a CNN head at the working scale (none when off)."""
+        if not self.candidate_grid:
+            return np.zeros((0, 3))
+        wc = self.work_cfg
+        return grid_candidates(union, wc.image.fruit_diameter_px / 2, wc.px(self.candidate_grid))
 
     def candidate_features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
         """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.scoring.candidate_features`)."""
@@ -334,7 +356,7 @@ class Recognizer:
             return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps, union))
         cands = self._judged_candidates(work, union)
         if isinstance(self.scorer, CandidateHead):
-            return self.scorer.select(work, union, cands.xyr)
+            return self.scorer.select(work, union, np.vstack([cands.xyr.reshape(-1, 3), self._grid(union)]))
         features = self.candidate_features(cands, maps)
         keep = self.scorer.order(features)
         return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])

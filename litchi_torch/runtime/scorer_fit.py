@@ -85,6 +85,7 @@ def _options(recognizer: Recognizer) -> dict[str, object]:
         "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
         "fusion": recognizer.fusion,
         **recognizer.candidate_search,
+        "grid_stride_px": recognizer.candidate_grid,
     }
 
 
@@ -139,7 +140,7 @@ def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generato
     if got is None:
         return None
     view, truth = got
-    first = view.cands.xyr.astype(np.float64).reshape(-1, 3)
+    first = view.head_xyr.astype(np.float64)
     best, which = _best_truth(first, truth)
     near = np.flatnonzero(best >= TARGET_IOU)
     fx, fy, fr = box_circles(truth[which[near]]).T

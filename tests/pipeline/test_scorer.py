@@ -15,7 +15,7 @@ from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image, read_json
-from litchi_torch.recognition.candidate_head import HEAD_MODEL_FILE, CandidateHead
+from litchi_torch.recognition.candidate_head import HEAD_MODEL_FILE, CandidateHead, grid_candidates
 from litchi_torch.recognition.image_circles import candidate_set
 from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
 from litchi_torch.runtime.recognizer import Recognizer
@@ -91,6 +91,33 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     assert isinstance(read_scorer(bundle_copy), CandidateScorer) and not (bundle_copy / HEAD_MODEL_FILE).exists()
+
+
+def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
+    """``--grid-stride`` fits the head on the searches' circles and a grid of expected-size ones, and
+    the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--quiet"]) == 0
+    capsys.readouterr()
+    head = read_scorer(bundle_copy)
+    assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
+    rec = Recognizer(bundle_copy)
+    assert rec.candidate_grid == 20.0 and Recognizer(bundle_copy, candidate_grid=0).candidate_grid == 0.0
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    view = rec.image_candidates(image)
+    grid = grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0)
+    assert len(grid) > 0 and np.array_equal(view.grid, grid)
+    assert np.array_equal(view.head_xyr, np.vstack([view.cands.xyr, grid]))
+    ordered = rec._ordered_candidates(view.work, view.maps, view.union)
+    moved, p, aspect = rec.scorer.judge(view.work, view.union, view.head_xyr)
+    keep = np.argsort(-p, kind="stable")[: len(ordered)]
+    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
+    for extra, message in ((["--kind", "logistic"], "use --kind cnn"), ([], "stride must be 0 (none) or 5..200")):
+        stride = "20" if extra else "3"
+        assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--grid-stride", stride, "--quiet", *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
+    assert read_scorer(bundle_copy).grid_stride_px == 20.0  # the refused fits wrote nothing
 
 
 def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:

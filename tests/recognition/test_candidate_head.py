@@ -12,7 +12,7 @@ import torch
 from litchi_torch.candidate_net import CandidateNet, export_candidate_net, fit_candidate_net
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidate_head import (
-    CROP, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, refine_circles,
+    CROP, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
 )  # fmt: skip
 from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
 
@@ -53,6 +53,19 @@ def test_crops_against_a_plain_bilinear_loop() -> None:
     np.testing.assert_array_equal(candidate_crops(rgb, fruit_map, many)[-3:], candidate_crops(rgb, fruit_map, many[-3:]))
     with pytest.raises(InputError, match="uint8"):
         candidate_crops(rgb.astype(np.float32), fruit_map, xyr)
+
+
+def test_grid_candidates_against_a_plain_loop() -> None:
+    """Circles every ``stride`` px from half a stride in, kept where the union exceeds the threshold."""
+    rng = np.random.default_rng(3)
+    union = rng.random((47, 61)).astype(np.float32)
+    got = grid_candidates(union, 9.0, 10.0, threshold=0.6)
+    want = [(x, y, 9.0) for y in np.arange(5.0, 47, 10.0) for x in np.arange(5.0, 61, 10.0) if union[int(y), int(x)] > 0.6]
+    np.testing.assert_array_equal(got, np.array(want))
+    assert len(grid_candidates(np.zeros((47, 61)), 9.0, 10.0)) == 0  # the default threshold: 0.1
+    assert len(grid_candidates(np.full((47, 61), 0.2), 9.0, 10.0)) == 5 * 6
+    with pytest.raises(InputError, match="positive radius and stride"):
+        grid_candidates(union, 9.0, 0.0)
 
 
 def test_correction_and_its_inverse() -> None:
@@ -129,10 +142,14 @@ def test_head_file_is_checked(tmp_path) -> None:
         CandidateHead.from_dict({"kind": "cnn"}, tmp_path)
     got = CandidateHead.from_dict(record | {"region_threshold": 0.3, "radius_min_px": 6.0}, tmp_path)
     assert (got.region_threshold, got.radius_min_px) == (0.3, 6.0)
-    older = {k: v for k, v in record.items() if k not in ("region_threshold", "radius_min_px")}  # written before judges recorded them
+    assert CandidateHead.from_dict(record | {"grid_stride_px": 20.0}, tmp_path).grid_stride_px == 20.0
+    older = {k: v for k, v in record.items() if k not in ("region_threshold", "radius_min_px", "grid_stride_px")}  # written before judges recorded them
     got = CandidateHead.from_dict(older, tmp_path)
-    assert (got.region_threshold, got.radius_min_px) == (0.5, 9.0)
-    for key, bad in (("region_threshold", 1.0), ("region_threshold", -0.1), ("region_threshold", "high"), ("radius_min_px", 0.5), ("radius_min_px", None)):
+    assert (got.region_threshold, got.radius_min_px, got.grid_stride_px) == (0.5, 9.0, 0.0)
+    for key, bad in (
+        ("region_threshold", 1.0), ("region_threshold", -0.1), ("region_threshold", "high"), ("radius_min_px", 0.5), ("radius_min_px", None),
+        ("grid_stride_px", -1.0), ("grid_stride_px", "dense"),
+    ):  # fmt: skip
         with pytest.raises(BundleError, match=f"{key} must be a number"):
             CandidateHead.from_dict(record | {key: bad}, tmp_path)
     other_size = CandidateHead.from_dict(record | {"crop": 24}, tmp_path)  # the file is intact, the record not
