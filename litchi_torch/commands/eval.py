@@ -37,7 +37,8 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         return None
     return {
         "kind": "cnn" if isinstance(judge, CandidateHead) else "logistic", "threshold": judge.threshold,
-        "region_threshold": judge.region_threshold, "radius_min_px": judge.radius_min_px, "summary": judge.summary,
+        "region_threshold": judge.region_threshold, "radius_min_px": judge.radius_min_px,
+        "grid_stride_px": recognizer.candidate_grid, "summary": judge.summary,
     }  # fmt: skip
 
 

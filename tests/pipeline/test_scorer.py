@@ -118,6 +118,8 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and message in err, err
     assert read_scorer(bundle_copy).grid_stride_px == 20.0  # the refused fits wrote nothing
+    assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
+    assert "where the maps exceed 0.3, a grid every 20 px, fitted on 6 images" in capsys.readouterr().out
 
 
 def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:
