@@ -89,8 +89,13 @@ class CandidateView:
 
     @property
     def head_xyr(self) -> np.ndarray:
-        """``(N + M, 3)``: the circles a CNN head judges, the searches' then the grid's."""
-        return np.vstack([self.cands.xyr.reshape(-1, 3), self.grid])
+        """``(N + M, 3)``: the circles a CNN head judges (:func:`_head_circles`)."""
+        return _head_circles(self.cands, self.grid)
+
+
+def _head_circles(cands: CandidateSet, grid: np.ndarray) -> np.ndarray:
+    """``(N + M, 3)``: the circles a CNN head judges, the searches' then the grid's."""
+    return np.vstack([cands.xyr.reshape(-1, 3), grid])
 
 
 @dataclass
@@ -155,17 +160,25 @@ def _candidate_search(
     region: float | None,
     radius_min: float | None,
     overrides: dict[str, Any],
-) -> tuple[float, Config]:
-    """Where a judge's candidates are searched, and ``cfg`` with their smallest radius.
+    grid: float | None = None,
+) -> tuple[float, float, Config]:
+    """Where a judge's candidates are searched, the stride of a head's grid candidates, and
+    ``cfg`` with their smallest radius.
 
     A judge sees its candidates as it was fitted to see them (``litchi fit-scorer
-    --region-threshold --radius-min``); ``region`` and ``radius_min`` set them for fitting one. A
+    --region-threshold --radius-min --grid-stride``); ``region``, ``radius_min`` and ``grid`` set
+    them for fitting one (a grid only for a CNN head; 0 without one). A
     ``--set recognition.image_radius_min_px`` in ``overrides`` keeps its value. Without a judge
     the region is the masks' and the radius the configuration's.
 
     Raises:
-        InputError: the region threshold is outside [0, 1) or the radius outside 1 px..the largest radius.
+        InputError: the region threshold is outside [0, 1), the radius outside 1 px..the largest
+            radius, or the grid stride neither 0 nor 5..200 px.
     """
+    if grid is None:
+        grid = judge.grid_stride_px if isinstance(judge, CandidateHead) else 0.0
+    if grid and not 5 <= grid <= 200:
+        raise InputError(f"the grid candidates' stride must be 0 (none) or 5..200 px at a 40 px fruit, got {grid}")
     if region is None:
         region = judge.region_threshold if judge is not None else cfg.classifiers.probability_threshold
     if not 0 <= region < 1:
@@ -173,11 +186,12 @@ def _candidate_search(
     if radius_min is None and judge is not None and "image_radius_min_px" not in overrides.get("recognition", {}):
         radius_min = judge.radius_min_px
     if radius_min is None:
-        return float(region), cfg
+        return float(region), float(grid), cfg
     r_max = cfg.recognition.image_radius_max_px
     if not 1 <= radius_min <= r_max:
         raise InputError(f"the candidates' smallest radius must be 1..{r_max:g} px, got {radius_min}")
-    return float(region), dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min)))
+    recognition = dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min))
+    return float(region), float(grid), dataclasses.replace(cfg, recognition=recognition)
 
 
 class Recognizer:
@@ -255,12 +269,9 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         self.scorer = read_scorer(bundle, threads) if cfg.recognition.candidate_scorer else None
-        self.candidate_region, cfg = _candidate_search(cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides)
-        if candidate_grid is None:
-            candidate_grid = self.scorer.grid_stride_px if isinstance(self.scorer, CandidateHead) else 0.0
-        if candidate_grid and not 5 <= candidate_grid <= 200:
-            raise InputError(f"the grid candidates' stride must be 0 (none) or 5..200 px at a 40 px fruit, got {candidate_grid}")
-        self.candidate_grid = float(candidate_grid)
+        self.candidate_region, self.candidate_grid, cfg = _candidate_search(
+            cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides, candidate_grid
+        )
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
@@ -356,7 +367,7 @@ class Recognizer:
             return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps, union))
         cands = self._judged_candidates(work, union)
         if isinstance(self.scorer, CandidateHead):
-            return self.scorer.select(work, union, np.vstack([cands.xyr.reshape(-1, 3), self._grid(union)]))
+            return self.scorer.select(work, union, _head_circles(cands, self._grid(union)))
         features = self.candidate_features(cands, maps)
         keep = self.scorer.order(features)
         return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])
