@@ -41,8 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--grid-stride", type=float, default=0.0, metavar="PX",
         help="cnn: also judge circles of the expected size on a grid of this stride (px at a 40 px fruit) wherever "
-        "the maps exceed 0.1, now and at inference; 0 = none (default). 20 raised yisama validation F1 (README) "
-        "and costs about 40%% more post-processing",
+        "the maps exceed 0.1, now and at inference; 0 = none (default). 20 raised validation F1 on yisama and on "
+        "synthetic scenes (README) and costs about 35 ms per 640x480 image",
     )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
