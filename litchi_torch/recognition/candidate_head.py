@@ -48,8 +48,8 @@ __all__ = [
     "CROP",
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
+    "GRID_FIT_THRESHOLD",
     "RADIUS_MIN_BEFORE",
-    "GRID_REGION_THRESHOLD",
     "REGION_THRESHOLD_BEFORE",
     "CandidateHead",
     "box_circles",
@@ -78,9 +78,12 @@ ASPECT_LIMIT = math.log(4.0)
 #: --region-threshold --radius-min``). A judge written without them was fitted inside the masks
 #: (the classifiers' threshold, 0.5) from 9 px.
 REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
-#: Grid candidates (``litchi fit-scorer --grid-stride``) stand where the union of the maps exceeds
-#: this: fruit the classifiers barely see, as dim or blurred fruit behind the front ones are.
-GRID_REGION_THRESHOLD = 0.1
+#: A head's grid candidates (``litchi fit-scorer --grid-stride``) stand, while it is fitted, where
+#: the union of the maps exceeds this: wider than where they stand at inference (its
+#: ``region_threshold``, where the searches look), so that it learns from more background. On the
+#: validation scenes and the yisama validation quarter this fitted the best heads, and laying the
+#: grid as wide at inference found no more fruit with two to three times the circles (README).
+GRID_FIT_THRESHOLD = 0.1
 
 
 def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, float]:
@@ -106,14 +109,15 @@ def _number(data: dict[str, Any], key: str, default: float) -> float:
         return math.nan
 
 
-def grid_candidates(union: np.ndarray, radius_px: float, stride_px: float, threshold: float = GRID_REGION_THRESHOLD) -> np.ndarray:
+def grid_candidates(union: np.ndarray, radius_px: float, stride_px: float, threshold: float) -> np.ndarray:
     """``(N, 3)`` circles of radius ``radius_px`` on a square grid of ``stride_px`` (px), the first at
     half a stride from the top-left corner, wherever ``union`` (``(h, w)``) exceeds ``threshold``.
 
     Beside the image searches' circles, they give the head a look at every part of the image where
     a fruit may be, at the expected size: it moves and sizes each one itself. The searches find no
     circle near a fruit that is small, elongated or faint, and the head cannot judge what it is not
-    shown (README: the yisama validation quarter).
+    shown (README: the yisama validation quarter). See :data:`GRID_FIT_THRESHOLD` for where the
+    recogniser lays them.
     """
     if not (radius_px > 0 and stride_px > 0):
         raise InputError(f"grid candidates need a positive radius and stride, got {radius_px}, {stride_px} px")

@@ -220,6 +220,9 @@ class Recognizer:
             sets it (the configuration's without a judge). For fitting a judge.
         candidate_grid: the stride of a CNN head's grid candidates (px at a 40 px fruit, 0 = none);
             default the head's own ``grid_stride_px`` (0 without a head). For fitting a head.
+        candidate_grid_region: the grid candidates stand where the union of the maps exceeds this;
+            default where the searches look (``candidate_region``). For fitting a head
+            (:data:`~litchi_torch.recognition.candidate_head.GRID_FIT_THRESHOLD`).
 
     Raises:
         BundleError: the bundle is missing, of another version, or has no learned fusion when asked.
@@ -238,6 +241,7 @@ class Recognizer:
         candidate_region: float | None = None,
         candidate_radius_min: float | None = None,
         candidate_grid: float | None = None,
+        candidate_grid_region: float | None = None,
     ) -> None:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
@@ -272,6 +276,9 @@ class Recognizer:
         self.candidate_region, self.candidate_grid, cfg = _candidate_search(
             cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides, candidate_grid
         )
+        self.candidate_grid_region = self.candidate_region if candidate_grid_region is None else float(candidate_grid_region)
+        if not 0 <= self.candidate_grid_region < 1:
+            raise InputError(f"the grid candidates' region threshold must be in [0, 1), got {candidate_grid_region}")
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
@@ -345,11 +352,12 @@ class Recognizer:
         return candidate_set(work, self.work_cfg, union > self.candidate_region, rim_test=False)
 
     def _grid(self, union: np.ndarray) -> np.ndarray:
-        """``(M, 3)`` grid candidates for a CNN head at the working scale (none when off)."""
+        """``(M, 3)`` grid candidates for a CNN head at the working scale, where the union exceeds
+        ``candidate_grid_region``; none when off."""
         if not self.candidate_grid:
             return np.zeros((0, 3))
         wc = self.work_cfg
-        return grid_candidates(union, wc.image.fruit_diameter_px / 2, wc.px(self.candidate_grid))
+        return grid_candidates(union, wc.image.fruit_diameter_px / 2, wc.px(self.candidate_grid), self.candidate_grid_region)
 
     def candidate_features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
         """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.scoring.candidate_features`)."""

@@ -86,6 +86,7 @@ def _options(recognizer: Recognizer) -> dict[str, object]:
         "fusion": recognizer.fusion,
         **recognizer.candidate_search,
         "grid_stride_px": recognizer.candidate_grid,
+        "grid_region_threshold": recognizer.candidate_grid_region,
     }
 
 

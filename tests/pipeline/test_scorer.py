@@ -15,7 +15,7 @@ from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image, read_json
-from litchi_torch.recognition.candidate_head import HEAD_MODEL_FILE, CandidateHead, grid_candidates
+from litchi_torch.recognition.candidate_head import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
 from litchi_torch.recognition.image_circles import candidate_set
 from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
 from litchi_torch.runtime.recognizer import Recognizer
@@ -53,9 +53,10 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
 
 def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
     """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
-    candidates; a logistic fit afterwards replaces it, and a damaged head is a one-line error."""
+    candidates (here without grid candidates: exactly the searches' circles); a logistic fit
+    afterwards replaces it, and a damaged head is a one-line error."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--grid-stride", "0", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "CNN head" in out and SCORER_FILE in out
     head = read_scorer(bundle_copy)
@@ -94,19 +95,27 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
 
 
 def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
-    """``--grid-stride`` fits the head on the searches' circles and a grid of expected-size ones, and
-    the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
+    """By default (``--grid-stride 20``) the head is fitted on the searches' circles and a grid of
+    expected-size ones, and keeps judging both; the logistic scorer and a tiny stride refuse a
+    grid in one line."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]) == 0
     capsys.readouterr()
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
+    assert head.summary["grid_region_threshold"] == GRID_FIT_THRESHOLD  # fitted on a wider grid
     rec = Recognizer(bundle_copy)
     assert rec.candidate_grid == 20.0 and Recognizer(bundle_copy, candidate_grid=0).candidate_grid == 0.0
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     view = rec.image_candidates(image)
-    grid = grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0)
+    # At inference the grid stands where the searches look (the head's region threshold, 0.3).
+    grid = grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, threshold=0.3)
     assert len(grid) > 0 and np.array_equal(view.grid, grid)
+    wide = Recognizer(bundle_copy, candidate_grid_region=GRID_FIT_THRESHOLD).image_candidates(image).grid
+    np.testing.assert_array_equal(wide, grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, GRID_FIT_THRESHOLD))
+    assert len(wide) > len(grid)
+    with pytest.raises(InputError, match="grid candidates' region threshold"):
+        Recognizer(bundle_copy, candidate_grid_region=1.0)
     assert np.array_equal(view.head_xyr, np.vstack([view.cands.xyr, grid]))
     ordered = rec._ordered_candidates(view.work, view.maps, view.union)
     moved, p, aspect = rec.scorer.judge(view.work, view.union, view.head_xyr)

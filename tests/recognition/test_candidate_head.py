@@ -62,10 +62,10 @@ def test_grid_candidates_against_a_plain_loop() -> None:
     got = grid_candidates(union, 9.0, 10.0, threshold=0.6)
     want = [(x, y, 9.0) for y in np.arange(5.0, 47, 10.0) for x in np.arange(5.0, 61, 10.0) if union[int(y), int(x)] > 0.6]
     np.testing.assert_array_equal(got, np.array(want))
-    assert len(grid_candidates(np.zeros((47, 61)), 9.0, 10.0)) == 0  # the default threshold: 0.1
-    assert len(grid_candidates(np.full((47, 61), 0.2), 9.0, 10.0)) == 5 * 6
+    assert len(grid_candidates(np.full((47, 61), 0.3), 9.0, 10.0, threshold=0.3)) == 0  # strictly above
+    assert len(grid_candidates(np.full((47, 61), 0.2), 9.0, 10.0, threshold=0.1)) == 5 * 6
     with pytest.raises(InputError, match="positive radius and stride"):
-        grid_candidates(union, 9.0, 0.0)
+        grid_candidates(union, 9.0, 0.0, threshold=0.5)
 
 
 def test_correction_and_its_inverse() -> None:
