@@ -18,9 +18,6 @@ REGION_THRESHOLD = 0.3
 #: Its candidates' smallest radius by default (px at a 40 px fruit): below the 9 px that suits the
 #: searches without a judge, because the judge drops the false small circles (README).
 RADIUS_MIN = 6.0
-#: A CNN head's grid candidates by default: every half fruit diameter (px at a 40 px fruit). They
-#: raised fruit and cluster F1 on every validation set, synthetic and real (README).
-GRID_STRIDE = 20.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,10 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"the judge's candidate circles start at this radius (px at a 40 px fruit), now and at inference (default {RADIUS_MIN:g})",
     )  # fmt: skip
     parser.add_argument(
-        "--grid-stride", type=float, metavar="PX",
+        "--grid-stride", type=float, default=0.0, metavar="PX",
         help="cnn: also judge circles of the expected size on a grid of this stride (px at a 40 px fruit): now "
-        f"wherever the maps exceed 0.1, at inference where the candidates are searched (default {GRID_STRIDE:g}; "
-        "0 = none, about 10-30 ms faster per image)",
+        "wherever the maps exceed 0.1, at inference where the candidates are searched; 0 = none (default). 20 "
+        "raised validation F1 on yisama and on synthetic scenes, but not F1 on gr1nc_canopy (README)",
     )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
@@ -69,7 +66,6 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.grid_stride and args.kind != "cnn":
         raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
-    grid = (GRID_STRIDE if args.kind == "cnn" else 0.0) if args.grid_stride is None else args.grid_stride
     if args.fusion == "scored":
         raise InputError("--fusion scored uses the judge this command fits; fit it with --fusion or, vote or learned")
     if args.kind == "cnn" and importlib.util.find_spec("torch") is None:
@@ -77,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
     recognizer = recognizer_from_args(
-        args, candidate_region=args.region_threshold, candidate_radius_min=args.radius_min, candidate_grid=grid,
+        args, candidate_region=args.region_threshold, candidate_radius_min=args.radius_min, candidate_grid=args.grid_stride,
         candidate_grid_region=GRID_FIT_THRESHOLD,
     )  # fmt: skip
     samples = load_samples(args.data, args.lenient)

@@ -53,15 +53,15 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
 
 def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
     """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
-    candidates (here without grid candidates: exactly the searches' circles); a logistic fit
-    afterwards replaces it, and a damaged head is a one-line error."""
+    candidates (by default exactly the searches' circles, no grid); a logistic fit afterwards
+    replaces it, and a damaged head is a one-line error."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--grid-stride", "0", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "CNN head" in out and SCORER_FILE in out
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.threshold == 0.5 and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
-    assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0
+    assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
     assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
@@ -95,11 +95,10 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
 
 
 def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
-    """By default (``--grid-stride 20``) the head is fitted on the searches' circles and a grid of
-    expected-size ones, and keeps judging both; the logistic scorer and a tiny stride refuse a
-    grid in one line."""
+    """``--grid-stride`` fits the head on the searches' circles and a grid of expected-size ones, and
+    the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--quiet"]) == 0
     capsys.readouterr()
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
