@@ -161,18 +161,20 @@ def _candidate_search(
     radius_min: float | None,
     overrides: dict[str, Any],
     grid: float | None = None,
-) -> tuple[float, float, Config]:
-    """Where a judge's candidates are searched, the stride of a head's grid candidates, and
-    ``cfg`` with their smallest radius.
+    grid_region: float | None = None,
+) -> tuple[float, float, float, Config]:
+    """Where a judge's candidates are searched, the stride of a head's grid candidates and where
+    they stand, and ``cfg`` with their smallest radius.
 
     A judge sees its candidates as it was fitted to see them (``litchi fit-scorer
     --region-threshold --radius-min --grid-stride``); ``region``, ``radius_min`` and ``grid`` set
-    them for fitting one (a grid only for a CNN head; 0 without one). A
+    them for fitting one (a grid only for a CNN head; 0 without one). The grid stands where the
+    candidates are searched unless ``grid_region`` says otherwise (for fitting). A
     ``--set recognition.image_radius_min_px`` in ``overrides`` keeps its value. Without a judge
     the region is the masks' and the radius the configuration's.
 
     Raises:
-        InputError: the region threshold is outside [0, 1), the radius outside 1 px..the largest
+        InputError: a region threshold is outside [0, 1), the radius outside 1 px..the largest
             radius, or the grid stride neither 0 nor 5..200 px.
     """
     if grid is None:
@@ -181,17 +183,17 @@ def _candidate_search(
         raise InputError(f"the grid candidates' stride must be 0 (none) or 5..200 px at a 40 px fruit, got {grid}")
     if region is None:
         region = judge.region_threshold if judge is not None else cfg.classifiers.probability_threshold
-    if not 0 <= region < 1:
-        raise InputError(f"the candidates' region threshold must be in [0, 1), got {region}")
+    for what, value in (("candidates'", region), ("grid candidates'", grid_region)):
+        if value is not None and not 0 <= value < 1:
+            raise InputError(f"the {what} region threshold must be in [0, 1), got {value}")
     if radius_min is None and judge is not None and "image_radius_min_px" not in overrides.get("recognition", {}):
         radius_min = judge.radius_min_px
-    if radius_min is None:
-        return float(region), float(grid), cfg
-    r_max = cfg.recognition.image_radius_max_px
-    if not 1 <= radius_min <= r_max:
-        raise InputError(f"the candidates' smallest radius must be 1..{r_max:g} px, got {radius_min}")
-    recognition = dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min))
-    return float(region), float(grid), dataclasses.replace(cfg, recognition=recognition)
+    if radius_min is not None:
+        r_max = cfg.recognition.image_radius_max_px
+        if not 1 <= radius_min <= r_max:
+            raise InputError(f"the candidates' smallest radius must be 1..{r_max:g} px, got {radius_min}")
+        cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min)))
+    return float(region), float(grid), float(region if grid_region is None else grid_region), cfg
 
 
 class Recognizer:
@@ -273,12 +275,9 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         self.scorer = read_scorer(bundle, threads) if cfg.recognition.candidate_scorer else None
-        self.candidate_region, self.candidate_grid, cfg = _candidate_search(
-            cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides, candidate_grid
+        self.candidate_region, self.candidate_grid, self.candidate_grid_region, cfg = _candidate_search(
+            cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides, candidate_grid, candidate_grid_region
         )
-        self.candidate_grid_region = self.candidate_region if candidate_grid_region is None else float(candidate_grid_region)
-        if not 0 <= self.candidate_grid_region < 1:
-            raise InputError(f"the grid candidates' region threshold must be in [0, 1), got {candidate_grid_region}")
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
