@@ -18,8 +18,9 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
     """``--model --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``."""
     parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
     parser.add_argument(
-        "--fusion", choices=["or", "vote", "learned", "scored"],
-        help="label fusion (default: the bundle's); scored: the bundle's candidate scorer alone (litchi fit-scorer)",
+        "--fusion", choices=["auto", "or", "vote", "learned", "scored"], default="auto",
+        help="label fusion; scored: the bundle's candidate scorer alone (litchi fit-scorer); auto (default): "
+        "scored when the bundle has a CNN head in use, else the bundle's own (or)",
     )  # fmt: skip
     parser.add_argument(
         "--fruit-diameter", type=_diameter, metavar="PX|auto",

@@ -38,9 +38,27 @@ from ..recognition.image_circles import CandidateSet, candidate_set
 from ..recognition.scoring import CandidateScorer, candidate_features, read_scorer
 from .session import make_session
 
-__all__ = ["FUSIONS", "CandidateView", "Recognition", "Recognizer", "working_scale"]
+__all__ = ["AUTO", "FUSIONS", "CandidateView", "Recognition", "Recognizer", "resolve_fusion", "working_scale"]
 
 FUSIONS = ("or", "vote", "learned", "scored")
+#: The default fusion's name: see :func:`resolve_fusion`.
+AUTO = "auto"
+
+
+def resolve_fusion(fusion: str, judge: CandidateScorer | CandidateHead | None, cfg: Config) -> str:
+    """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``scored`` when ``judge`` is a CNN
+    head and ``cfg``'s circles are the image's, else ``cfg``'s own (``classifiers.fusion``).
+
+    Why: judging alone, a CNN head finds fruit and places them better than the classifiers' labels
+    do, on real photographs and synthetic scenes alike (README, "Which fusion to use"), so a bundle
+    that has one uses it. The logistic scorer stays behind the fusion, as it was measured; the
+    mask-only circle methods give a judge nothing to judge.
+    """
+    if fusion != AUTO:
+        return fusion
+    if isinstance(judge, CandidateHead) and cfg.recognition.circle_method == "image":
+        return "scored"
+    return cfg.classifiers.fusion
 
 
 def working_scale(width: int, height: int, cfg: Config) -> tuple[float, float]:
@@ -202,9 +220,11 @@ class Recognizer:
     Args:
         bundle: the model bundle folder.
         threads: onnxruntime intra-op threads (1 is the embedded figure).
-        fusion: ``or`` (the paper's, at label level), ``vote``, ``learned`` (the graph's fused map) or
+        fusion: ``or`` (the paper's, at label level), ``vote``, ``learned`` (the graph's fused map),
             ``scored`` (the bundle's candidate scorer alone judges the image's circles, reading
-            every classifier's map; no mask must also hold the disk); default from the bundle.
+            every classifier's map; no mask must also hold the disk) or ``auto`` (the default):
+            ``scored`` when a CNN head is in use and the circles are the image's, else the bundle's
+            own fusion (:func:`resolve_fusion`).
         fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
             estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.
         circle_method: override ``recognition.circle_method`` (``image``, ``distance`` or ``hough``).
@@ -261,11 +281,9 @@ class Recognizer:
             if circle_method not in ("distance", "hough", "image"):
                 raise InputError(f"circle method must be 'distance', 'hough' or 'image', got '{circle_method}'")
             cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, circle_method=circle_method))
-        self.fusion = fusion or cfg.classifiers.fusion
-        if self.fusion not in FUSIONS:
-            raise InputError(f"fusion must be one of {', '.join(FUSIONS)}, got '{self.fusion}'")
-        if self.fusion == "learned" and not self.manifest.training.get("fusion_tiles", {}).get("fit"):
-            raise BundleError(f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote")
+        fusion = fusion or AUTO
+        if fusion not in (*FUSIONS, AUTO):
+            raise InputError(f"fusion must be one of {', '.join((*FUSIONS, AUTO))}, got '{fusion}'")
         names = list(self.manifest.classifiers)
         self.classifiers = list(classifiers or names)
         unknown = sorted(set(self.classifiers) - set(names))
@@ -281,6 +299,9 @@ class Recognizer:
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
+        self.fusion = resolve_fusion(fusion, self.scorer, cfg)
+        if self.fusion == "learned" and not self.manifest.training.get("fusion_tiles", {}).get("fit"):
+            raise BundleError(f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote")
         if self.fusion == "scored":
             if self.scorer is None:
                 raise BundleError(f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned")

@@ -66,6 +66,11 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead)
+    # The default fusion, auto, is the head judging alone; without the head, or without the image's
+    # circles, it is the bundle's own; a fusion named is kept.
+    assert rec.fusion == "scored" and Recognizer(bundle_copy, fusion="or").fusion == "or"
+    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).fusion == "or"
+    assert Recognizer(bundle_copy, circle_method="distance").fusion == "or"
     assert rec.work_cfg.recognition.image_radius_min_px == 6.0 and Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).work_cfg.recognition.image_radius_min_px == 9.0
     scene = next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir())))
     image = read_image(scene / "left.png")
@@ -80,6 +85,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert (ordered[:, 3] >= 0.5).all()
     found = Recognizer(bundle_copy, fusion="scored").recognise(image)
     assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
+    assert [c.box for c in rec.recognise(image).fruit] == [c.box for c in found.fruit]
     table = bundle_copy / "table.json"
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet", "--out", str(table)]) == 0
     assert "judge of candidates: cnn (threshold 0.5, candidates from 6 px where the maps exceed 0.3, fitted on 6 images)" in capsys.readouterr().out
@@ -92,6 +98,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     assert isinstance(read_scorer(bundle_copy), CandidateScorer) and not (bundle_copy / HEAD_MODEL_FILE).exists()
+    assert Recognizer(bundle_copy).fusion == "or"  # auto judges alone only with a CNN head
 
 
 def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
