@@ -11,8 +11,9 @@ multiply-adds per 32x32 crop. On the yisama validation quarter (README), widths 
 The fit minimises the logistic loss of the labels plus twice the smooth-L1 loss (beta 0.1) of the
 corrections and :data:`ASPECT_WEIGHT` times that of the aspect, the latter two only on crops that
 have a fruit to move to (``has_target``). Crops are flipped left-right and up-down at random (the
-corrections' signs with them; a flip keeps the aspect). AdamW with a one-cycle learning rate,
-seeded: the same samples give the same network.
+corrections' signs with them; a flip keeps the aspect), and with ``augment`` their colours and
+sharpness are varied too (:func:`_photometric`). AdamW with a one-cycle learning rate, seeded: the
+same samples give the same network.
 """
 
 from __future__ import annotations
@@ -22,18 +23,26 @@ from collections.abc import Callable
 import numpy as np
 import torch
 import torch.nn.functional as F
+from kornia.filters import gaussian_blur2d
 from torch import nn
 
 from .errors import InputError
 from .export import export_onnx
 from .recognition.candidate_head import CROP, INPUT, OUTPUT
 
-__all__ = ["ASPECT_WEIGHT", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
+__all__ = ["ASPECT_WEIGHT", "BLUR_SIGMA", "COLOUR_JITTER", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
 
 #: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so the
 #: circle's own terms keep their weight: averaged in with them, it cost synthetic val2 fruit F1
 #: 0.012 through worse circles (README).
 ASPECT_WEIGHT = 0.5
+#: Photometric augmentation (``augment``): standard deviation of the log brightness, contrast and
+#: per-channel (white balance) gains, the last at a third of it. Photographs from another orchard,
+#: camera or hour differ in all three from the ones a head is fitted on.
+COLOUR_JITTER = 0.15
+#: ... and the largest Gaussian blur (crop px), given to half the crops: a fruit far smaller than the
+#: working size (gr1nc_canopy's 17 px against 40) is upsampled, and so softer than a fitted one.
+BLUR_SIGMA = 1.2
 
 
 class CandidateNet(nn.Module):
@@ -70,6 +79,24 @@ def _flip(crops: torch.Tensor, targets: torch.Tensor, generator: torch.Generator
     return crops, targets
 
 
+def _photometric(crops: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Random brightness, contrast, white balance and blur of a batch's R, G, B (``(B, 4, S, S)``;
+    the map channel is the classifiers', kept). Clipped to [0, 1]; nothing moves, so the targets hold."""
+    b = len(crops)
+    rgb = crops[:, :3]
+
+    def log_gain(*shape: int, std: float) -> torch.Tensor:
+        return torch.randn(b, *shape, generator=generator) * std
+
+    mean = rgb.mean((1, 2, 3), keepdim=True)
+    rgb = (rgb - mean) * log_gain(1, 1, 1, std=COLOUR_JITTER).exp() + mean
+    rgb = rgb * (log_gain(1, 1, 1, std=COLOUR_JITTER) + log_gain(3, 1, 1, std=COLOUR_JITTER / 3)).exp()
+    sigma = torch.rand(b, generator=generator) * BLUR_SIGMA * (torch.rand(b, generator=generator) < 0.5)
+    # A sigma of 1e-3 px is a kernel of one 1 and zeros: those crops pass unblurred.
+    rgb = gaussian_blur2d(rgb, (7, 7), sigma.clamp_min(1e-3)[:, None].expand(b, 2).contiguous())
+    return torch.cat([rgb.clamp(0, 1), crops[:, 3:]], 1)
+
+
 def fit_candidate_net(
     crops: np.ndarray,
     labels: np.ndarray,
@@ -79,6 +106,7 @@ def fit_candidate_net(
     seed: int = 0,
     batch: int = 256,
     lr: float = 3e-3,
+    augment: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> CandidateNet:
     """Fit a :class:`CandidateNet` on crops (:func:`~.recognition.candidate_head.candidate_crops`).
@@ -90,6 +118,7 @@ def fit_candidate_net(
         has_target: ``(N,)`` bool, the crops whose correction is learned.
         epochs, seed, batch, lr: passes over the data, seed of the weights and the batches, batch
             size, peak learning rate.
+        augment: vary each batch's colours and sharpness (:func:`_photometric`) beside the flips.
     """
     n = len(crops)
     if crops.ndim != 4 or crops.shape[1:] != (4, CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
@@ -116,6 +145,8 @@ def fit_candidate_net(
         for start in range(0, n, batch):
             i = order[start : start + batch]
             x, t = _flip(X[i], T[i], generator)
+            if augment:
+                x = _photometric(x, generator)
             out = net(x)
             loss = F.binary_cross_entropy_with_logits(out[:, 0], Y[i])
             m = M[i]

@@ -47,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
+    parser.add_argument(
+        "--augment", action="store_true",
+        help="cnn: vary the crops' colours and sharpness while fitting, beside the flips (off by default; README)",
+    )  # fmt: skip
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -79,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
-        model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress)
+        model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, args.augment)
         path = write_scorer(args.model, model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid)
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "

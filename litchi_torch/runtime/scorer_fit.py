@@ -206,8 +206,10 @@ def fit_bundle_head(
     epochs: int = 40,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    augment: bool = False,
 ) -> tuple[bytes, dict[str, object]]:
-    """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch).
+    """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
+    ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
 
     Returns:
         The head's ONNX bytes (:func:`~litchi_torch.candidate_net.export_candidate_net`) and a
@@ -233,7 +235,7 @@ def fit_bundle_head(
     try:
         net = fit_candidate_net(
             crops, labels, np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got]),
-            epochs=epochs, seed=seed, progress=progress,
+            epochs=epochs, seed=seed, augment=augment, progress=progress,
         )  # fmt: skip
     except InputError as err:
         raise DataError(str(err)) from None
@@ -241,7 +243,7 @@ def fit_bundle_head(
         logit = net(torch.from_numpy(crops[first]))[:, 0].numpy()
     summary = {
         "kind": "cnn", "images": len(got), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
-        "crops": int(len(labels)), "epochs": epochs, "seed": seed, "auc": _auc(logit, labels[first]),
+        "crops": int(len(labels)), "epochs": epochs, "seed": seed, "augment": augment, "auc": _auc(logit, labels[first]),
         **_options(recognizer),
     }  # fmt: skip
     return export_candidate_net(net), summary

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 import torch
 
-from litchi_torch.candidate_net import CandidateNet, export_candidate_net, fit_candidate_net
+from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidate_head import (
     CROP, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
@@ -200,9 +201,39 @@ def test_fit_learns_a_known_answer_and_is_repeatable() -> None:
     again = fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
     for a, b in zip(net.state_dict().values(), again.state_dict().values()):
         assert torch.equal(a, b)
+    # Varied colours and sharpness change the fit, still learn these disks, and repeat too.
+    varied = [fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, augment=True, **fit) for _ in range(2)]
+    assert all(torch.equal(a, b) for a, b in zip(*(v.state_dict().values() for v in varied)))
+    assert not torch.equal(varied[0].head[-1].weight, net.head[-1].weight)
+    with torch.no_grad():
+        out = varied[0](torch.from_numpy(crops[test])).numpy()
+    assert (out[y, 0] > 0).mean() > 0.95 and (out[~y, 0] < 0).mean() > 0.95
     with pytest.raises(InputError, match="fruit and crops that are not"):
         fit_candidate_net(crops[:10], np.ones(10), targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match="crops"):
         fit_candidate_net(crops[:10, :3], labels[:10], targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match=r"\(N, 4\) targets"):
         fit_candidate_net(crops[:10], labels[:10], targets[:10, :3], np.ones(10, bool), epochs=1)
+
+
+def test_photometric_augmentation_varies_colour_and_sharpness_only() -> None:
+    n, generator = 4000, torch.Generator().manual_seed(0)
+    grey = torch.full((n, 4, CROP, CROP), 0.5)
+    grey[:, 3] = torch.rand(n, CROP, CROP)
+    out = _photometric(grey, generator)
+    assert torch.equal(out[:, 3], grey[:, 3])  # the classifiers' map is not an image: kept
+    # On a flat crop, contrast and blur do nothing: the log gain is brightness plus white balance.
+    log_gain = (out[:, :3].mean((2, 3)) / 0.5).log()
+    assert log_gain.std().item() == pytest.approx(math.hypot(COLOUR_JITTER, COLOUR_JITTER / 3), rel=0.1)
+    assert abs(log_gain.mean().item()) < 0.02
+    # An impulse: half the crops are blurred, by up to BLUR_SIGMA. The neighbour's rise over the
+    # background, against the peak's, is the kernel's k[1] / k[0]: under 1e-3 below sigma 0.27 px.
+    impulse = torch.zeros(n, 4, CROP, CROP)
+    impulse[:, :3, CROP // 2, CROP // 2] = 0.5
+    rgb = _photometric(impulse, generator)[:, :3, CROP // 2].double()
+    background = rgb[:, :, 0]
+    ratio = ((rgb[:, :, CROP // 2 + 1] - background) / (rgb[:, :, CROP // 2] - background)).min(1).values.numpy()
+    kernel = cv2.getGaussianKernel(7, BLUR_SIGMA)[3:, 0]
+    assert (ratio > 1e-3).mean() == pytest.approx(0.5 * (1 - 0.269 / BLUR_SIGMA), abs=0.03)
+    assert ratio.max() <= kernel[1] / kernel[0] + 1e-6
+    assert 0 <= rgb.min() and rgb.max() <= 1
