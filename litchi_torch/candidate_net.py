@@ -91,9 +91,10 @@ def _photometric(crops: torch.Tensor, generator: torch.Generator) -> torch.Tenso
     mean = rgb.mean((1, 2, 3), keepdim=True)
     rgb = (rgb - mean) * log_gain(1, 1, 1, std=COLOUR_JITTER).exp() + mean
     rgb = rgb * (log_gain(1, 1, 1, std=COLOUR_JITTER) + log_gain(3, 1, 1, std=COLOUR_JITTER / 3)).exp()
-    sigma = torch.rand(b, generator=generator) * BLUR_SIGMA * (torch.rand(b, generator=generator) < 0.5)
-    # A sigma of 1e-3 px is a kernel of one 1 and zeros: those crops pass unblurred.
-    rgb = gaussian_blur2d(rgb, (7, 7), sigma.clamp_min(1e-3)[:, None].expand(b, 2).contiguous())
+    sigma = (torch.rand(b, generator=generator) * BLUR_SIGMA).clamp_min(1e-3)  # a 0 px kernel divides by 0
+    blurred = torch.rand(b, generator=generator) < 0.5
+    if blurred.any():
+        rgb[blurred] = gaussian_blur2d(rgb[blurred], (7, 7), sigma[blurred, None].expand(-1, 2).contiguous())
     return torch.cat([rgb.clamp(0, 1), crops[:, 3:]], 1)
 
 

@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
-        model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, args.augment)
+        model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, augment=args.augment)
         path = write_scorer(args.model, model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid)
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
