@@ -160,6 +160,7 @@ class RecognitionConfig:
     image_circularity: float = _f(0.3, 0.01, 1, "image method: HOUGH_GRADIENT_ALT circle perfectness (param2)")
     image_min_fill: float = _f(0.6, 0, 1, "image method: share of a circle's disk inside the classifier's mask")
     image_nms: float = _f(0.7, 0, 2, "image method: centres closer than this times the larger radius are one fruit")
+    scored_merge: bool = _f(False, doc="fusion scored: also merge the judge's circles by the same-circle rule (merge_distance_px); off: the centre rule image_nms alone tells the same fruit (ours)")
     image_mask_weight: float = _f(0.0, 0, 1, "image method: weight of the blurred fruit region in the searched channel (0 = edges only)")
     image_fine_radius_max_px: float = _f(15.0, 0, 500, "image method: second search at 2x resolution for radii image_radius_min_px..this (px); 0 = none")
     image_fine_circularity: float = _f(0.6, 0.01, 1, "image method: HOUGH_GRADIENT_ALT param2 of the second search")

@@ -447,7 +447,12 @@ def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
 
 
 def find_circles(
-    prob: np.ndarray, cfg: Config, source: str | None = None, method: str | None = None, candidates: np.ndarray | None = None
+    prob: np.ndarray,
+    cfg: Config,
+    source: str | None = None,
+    method: str | None = None,
+    candidates: np.ndarray | None = None,
+    merge: bool = True,
 ) -> list[Circle]:
     """The per-classifier recognition chain: probability map -> mask -> circles -> merged circles.
 
@@ -461,6 +466,8 @@ def find_circles(
             image shared by the classifiers), or ``(N, 4)`` with a score each, or ``(N, 5)`` with a
             score and the aspect of each one's box (a CNN head's); the mask selects
             among them (:func:`~litchi_torch.recognition.image_circles.select_in_mask`).
+        merge: apply the same-circle merge (:func:`merge_circles`); ``False`` leaves the centre
+            rule of the ``image`` method (``image_nms``) alone to tell the same fruit.
 
     Returns:
         merged circles, best first, radii of the fruit (the dilation growth, if any, taken off); when
@@ -471,14 +478,14 @@ def find_circles(
     method = method or rc.circle_method
     mask, growth = fruit_mask(prob, cfg)
     r_min, r_max = radius_range(cfg)
-    merge = cfg.px(rc.merge_distance_px)
+    merge_px = cfg.px(rc.merge_distance_px)
     if method == "distance":
         found = detect_circles_distance(
-            mask, r_min + growth, r_max + growth, min_dist=merge, min_new_fraction=rc.min_new_fraction,
+            mask, r_min + growth, r_max + growth, min_dist=merge_px, min_new_fraction=rc.min_new_fraction,
             min_support=rc.min_support, min_fill=rc.min_fill, hough_candidates=rc.hough_candidates,
         )
     elif method == "hough":
-        found = detect_circles_hough(mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge)
+        found = detect_circles_hough(mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge_px)
     elif method == "image":
         from .image_circles import select_in_mask  # it builds on this module's circle_fill
 
@@ -494,10 +501,9 @@ def find_circles(
     rows = rows.reshape(0, 4) if rows.size == 0 else rows
     # A CNN head's candidates come with their boxes' aspects (a fifth column).
     aspects = rows[:, 4] if rows.shape[1] > 4 else np.ones(len(rows))
-    circles = merge_circles(
-        [Circle(float(x), float(y), float(r - growth), float(s), names, aspect=float(a)) for (x, y, r, s), a in zip(rows[:, :4], aspects)],
-        merge,
-    )  # fmt: skip
+    circles = [Circle(float(x), float(y), float(r - growth), float(s), names, aspect=float(a)) for (x, y, r, s), a in zip(rows[:, :4], aspects)]
+    if merge:
+        circles = merge_circles(circles, merge_px)
     if (rc.label_source, rc.cluster_label_source) == ("circle", "circle") or not circles:
         return circles
     extents = mask_extents(circles_to_array(circles), mask, rc.label_reach, growth)

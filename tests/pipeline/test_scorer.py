@@ -243,9 +243,11 @@ def test_fit_scorer_cnn_without_torch_is_a_one_line_error(trained, synthetic_set
 
 
 def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:
-    """`--fusion scored`: one label set, every candidate the scorer keeps, suppressed as usual, with
-    no mask gating; it needs a bundle with a scorer and the image circles."""
+    """`--fusion scored`: one label set, every candidate the scorer keeps, suppressed by the centre
+    rule and not merged (unless `scored_merge`), with no mask gating; it needs a bundle with a
+    scorer and the image circles."""
     from litchi_torch.errors import BundleError, InputError
+    from litchi_torch.recognition.circles import Circle, merge_circles
     from litchi_torch.recognition.image_circles import select_in_mask
 
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
@@ -258,10 +260,12 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     ordered = rec._ordered_candidates(work, rec._maps(work)[0])
     nms = rec.work_cfg.recognition.image_nms
     kept = select_in_mask(ordered, np.zeros(work.shape[:2], np.uint8), 0.0, nms)  # no mask holds anything
-    # Every suppression survivor is a fruit (up to the same-circle merge, which joins a few).
-    assert 0.8 * len(kept) <= len(found.fruit) <= len(kept)
-    for c in found.fruit:
-        assert np.hypot(kept[:, 0] - c.x, kept[:, 1] - c.y).min() < rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px)
+    # Every suppression survivor is a fruit, as it is: a judge's circles are not merged.
+    np.testing.assert_allclose([(c.x, c.y, c.r, c.score) for c in found.fruit], kept[:, :4])
+    merging = Recognizer(bundle_copy, fusion="scored", overrides={"recognition": {"scored_merge": True}})
+    merged = merge_circles([Circle(*row) for row in kept[:, :4].tolist()], rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px))
+    assert len(merged) < len(kept)  # the merge joins some
+    np.testing.assert_allclose([(c.x, c.y, c.r) for c in merging.recognise(image).fruit], [(c.x, c.y, c.r) for c in merged])
     _, plain = trained
     with pytest.raises(BundleError, match="no candidate scorer"):
         Recognizer(plain, fusion="scored")

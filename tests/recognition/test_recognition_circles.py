@@ -229,3 +229,16 @@ def test_aspect_box_merge_and_find_circles_carry_a_heads_aspect():
     assert found.aspect == pytest.approx(1.8) and found.extent is None
     x1, y1, x2, y2 = found.box
     assert (x2 - x1) / (y2 - y1) == pytest.approx(1.8)
+
+
+def test_find_circles_without_the_merge_keeps_small_touching_fruit_apart():
+    """``merge=False`` (a judge's circles): two 14 px fruit touching stay two and unaveraged; the
+    centre rule still takes a circle found twice for one."""
+    cfg = load_config()
+    rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle", image_min_fill=0.0)
+    cfg = dataclasses.replace(cfg, recognition=rc)
+    prob = np.ones((120, 160), np.float32)
+    cands = np.array([[50.0, 60.0, 7.0, 0.9], [63.0, 60.0, 7.0, 0.8], [51.0, 61.0, 7.5, 0.7]])
+    assert len(C.find_circles(prob, cfg, method="image", candidates=cands)) == 1  # 13 px apart, under the 15 px merge
+    kept = C.find_circles(prob, cfg, method="image", candidates=cands, merge=False)
+    assert [(c.x, c.y, c.r, c.score) for c in kept] == [(50.0, 60.0, 7.0, 0.9), (63.0, 60.0, 7.0, 0.8)]
