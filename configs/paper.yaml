@@ -79,7 +79,7 @@ recognition:
   image_circularity: 0.3      # ours: HoughCircles HOUGH_GRADIENT_ALT param2 (1 = perfect circle)
   image_min_fill: 0.6         # ours: a circle is fruit when 60% of its disk is in the classifier's mask
   image_nms: 0.7              # ours: one fruit per 0.7 radii
-  scored_merge: false         # ours: --fusion scored keeps the judge's circles unmerged (README, "merge")
+  scored_merge: false         # ours: --fusion scored keeps the judge's circles unmerged (README, "The same fruit twice")
   image_mask_weight: 0.0      # ours: 1 = search the edges times the blurred fruit region (better on synthetic scenes, worse on photographs: README)
   image_fine_radius_max_px: 15.0  # ours: a second search at 2x resolution finds the small fruit (radii 9-15 px) the first misses (README)
   image_fine_circularity: 0.6 # ours: it asks for rounder circles than the first, as small circles come easily from skin and leaves

@@ -527,7 +527,7 @@ class Recognizer:
             # One label set, the scorer's: its features read every map, so no mask must also hold
             # the disk; the union of the maps gives the fruit's mask boxes. A judge's circles sit
             # on their fruit, so the same-circle merge would mostly join small touching fruit
-            # (README, "merge").
+            # (README, "The same fruit twice").
             scored_cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_min_fill=0.0))
             fruit = find_circles(union, scored_cfg, source="scored", candidates=cands, merge=cfg.recognition.scored_merge)
         else:
