@@ -29,7 +29,7 @@ def _fmt(m: dict) -> str:
 
 def _judge(recognizer: Any) -> dict[str, Any] | None:
     """The bundle's judge of candidates in use, for the record: kind, threshold, where its
-    candidates are searched, what it was fitted on."""
+    candidates are searched (with a CNN head's centre map, if any), what it was fitted on."""
     from ..recognition.candidate_head import CandidateHead
 
     judge = recognizer.scorer
@@ -39,6 +39,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         "kind": "cnn" if isinstance(judge, CandidateHead) else "logistic", "threshold": judge.threshold,
         "region_threshold": judge.region_threshold, "radius_min_px": judge.radius_min_px,
         "grid_stride_px": recognizer.candidate_grid, "summary": judge.summary,
+        **({"proposals": judge.proposals.to_dict()} if getattr(judge, "proposals", None) else {}),
     }  # fmt: skip
 
 
@@ -60,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
             f"judge of candidates: {judge['kind']} (threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
             f"where the maps exceed {judge['region_threshold']:g}"
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
+            + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")
             + f", fitted on {judge['summary'].get('images', '?')} images)\n"
         )
     if "table1_markdown" in rec:

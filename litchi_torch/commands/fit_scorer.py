@@ -44,6 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "wherever the maps exceed 0.1, at inference where the candidates are searched; 0 = none (default). 20 "
         "raised validation F1 on yisama and on synthetic scenes, but not F1 on gr1nc_canopy (README)",
     )  # fmt: skip
+    parser.add_argument(
+        "--proposals", action="store_true",
+        help="cnn: first fit a map of fruit centres on the same images, whose peaks the head also judges, now and "
+        "at inference (off by default; README)",
+    )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
@@ -68,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
             "--threshold and --region-threshold must be in [0, 1), --l2 positive and --epochs at least 1, "
             f"got {threshold}, {args.region_threshold}, {args.l2}, {args.epochs}"
         )
+    if args.proposals and args.kind != "cnn":
+        raise InputError("--proposals gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.grid_stride and args.kind != "cnn":
         raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.fusion == "scored":
@@ -83,8 +90,12 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
-        model, summary = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, augment=args.augment)
-        path = write_scorer(args.model, model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid)
+        fitted = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=args.proposals)
+        summary = fitted.summary
+        path = write_scorer(
+            args.model, fitted.model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid,
+            proposals=fitted.proposals,
+        )  # fmt: skip
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"

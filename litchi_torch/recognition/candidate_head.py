@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from ..errors import BundleError, InputError
+from .proposals import ProposalMap
 
 __all__ = [
     "ASPECT_LIMIT",
@@ -214,7 +215,9 @@ class CandidateHead:
         grid_stride_px: the stride of its grid candidates (px at a 40 px fruit; 0 = none,
             :func:`grid_candidates`).
         summary: what it was fitted on (counts, options), for the record.
-        threads: onnxruntime intra-op threads of its session (opened at first use).
+        proposals: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.proposals`;
+            ``None``: none, as for every head written before it, ``litchi fit-scorer --proposals``).
+        threads: onnxruntime intra-op threads of its sessions (opened at first use).
     """
 
     model: Path
@@ -226,8 +229,13 @@ class CandidateHead:
     radius_min_px: float = RADIUS_MIN_BEFORE
     grid_stride_px: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
+    proposals: ProposalMap | None = None
     threads: int = 1
     _session: Any = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.proposals is not None:
+            self.proposals.threads = self.threads
 
     def _run(self, crops: np.ndarray) -> np.ndarray:
         if self._session is None:
@@ -278,6 +286,7 @@ class CandidateHead:
             "kind": HEAD_KIND, "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold,
             "crop": self.size, "context": self.context, "region_threshold": self.region_threshold,
             "radius_min_px": self.radius_min_px, "grid_stride_px": self.grid_stride_px, "summary": self.summary,
+            **({} if self.proposals is None else {"proposals": self.proposals.to_dict()}),
         }  # fmt: skip
 
     @classmethod
@@ -300,4 +309,5 @@ class CandidateHead:
         if not grid >= 0:
             raise BundleError(f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-scorer`")
         region, radius = read_candidate_search(data, source)
-        return cls(model, threshold, sha, size, context, region, radius, grid, summary)
+        proposals = ProposalMap.from_dict(data["proposals"], folder, source) if "proposals" in data else None
+        return cls(model, threshold, sha, size, context, region, radius, grid, summary, proposals)

@@ -39,6 +39,7 @@ from ..io import atomic_write, read_json, write_json
 from .candidate_head import HEAD_KIND, HEAD_MODEL_FILE, RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, CandidateHead, read_candidate_search
 from .circles import circle_fill
 from .image_circles import SOURCES, CandidateSet, rim_supports
+from .proposals import PROPOSAL_MODEL_FILE, ProposalMap
 
 __all__ = ["FEATURES", "SCORER_FILE", "CandidateScorer", "candidate_features", "fit_scorer", "read_scorer", "write_scorer"]
 
@@ -218,22 +219,29 @@ def write_scorer(
     region_threshold: float = REGION_THRESHOLD_BEFORE,
     radius_min_px: float = RADIUS_MIN_BEFORE,
     grid_stride_px: float = 0.0,
+    proposals: bytes | None = None,
 ) -> Path:
     """Write a judge of candidates into the bundle folder (atomically); returns the path of its
     ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
-    ``summary`` and where its candidates were searched, ``region_threshold``, ``radius_min_px`` and
-    ``grid_stride_px``, go with it); either replaces the bundle's previous judge."""
+    ``summary``, where its candidates were searched, ``region_threshold``, ``radius_min_px`` and
+    ``grid_stride_px``, and the ONNX bytes of its centre map, ``proposals``, go with it); either
+    replaces the bundle's previous judge."""
     folder = Path(bundle)
-    path, model = folder / SCORER_FILE, folder / HEAD_MODEL_FILE
+    path, model, centres = folder / SCORER_FILE, folder / HEAD_MODEL_FILE, folder / PROPOSAL_MODEL_FILE
     if isinstance(scorer, bytes):
-        with atomic_write(model, "wb") as fh:
-            fh.write(scorer)
+        for file, data in ((model, scorer), (centres, proposals)):
+            if data is not None:
+                with atomic_write(file, "wb") as fh:
+                    fh.write(data)
         head = CandidateHead(
             model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold),
             radius_min_px=float(radius_min_px), grid_stride_px=float(grid_stride_px), summary=dict(summary or {}),
+            proposals=None if proposals is None else ProposalMap(centres, hashlib.sha256(proposals).hexdigest()),
         )  # fmt: skip
         write_json(path, head.to_dict())
     else:
         write_json(path, scorer.to_dict())
         model.unlink(missing_ok=True)
+    if proposals is None or not isinstance(scorer, bytes):
+        centres.unlink(missing_ok=True)
     return path

@@ -111,9 +111,10 @@ class CandidateView:
         return _head_circles(self.cands, self.grid)
 
 
-def _head_circles(cands: CandidateSet, grid: np.ndarray) -> np.ndarray:
-    """``(N + M, 3)``: the circles a CNN head judges, the searches' then the grid's."""
-    return np.vstack([cands.xyr.reshape(-1, 3), grid])
+def _head_circles(cands: CandidateSet, grid: np.ndarray, proposals: np.ndarray | None = None) -> np.ndarray:
+    """``(N + M + K, 3)``: the circles a CNN head judges, the searches', the grid's, then its
+    centre map's peaks (:mod:`~litchi_torch.recognition.proposals`)."""
+    return np.vstack([cands.xyr.reshape(-1, 3), grid, np.zeros((0, 3)) if proposals is None else proposals])
 
 
 @dataclass
@@ -379,6 +380,12 @@ class Recognizer:
         wc = self.work_cfg
         return grid_candidates(union, wc.image.fruit_diameter_px / 2, wc.px(self.candidate_grid), self.candidate_grid_region)
 
+    def _proposals(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
+        """``(K, 3)`` the peaks of a CNN head's centre map at the working scale; none without one."""
+        if not isinstance(self.scorer, CandidateHead) or self.scorer.proposals is None:
+            return np.zeros((0, 3))
+        return self.scorer.proposals.propose(work, union, self.work_cfg.image.fruit_diameter_px)
+
     def candidate_features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
         """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.scoring.candidate_features`)."""
         cfg = self.work_cfg
@@ -395,7 +402,7 @@ class Recognizer:
             return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps, union))
         cands = self._judged_candidates(work, union)
         if isinstance(self.scorer, CandidateHead):
-            return self.scorer.select(work, union, _head_circles(cands, self._grid(union)))
+            return self.scorer.select(work, union, _head_circles(cands, self._grid(union), self._proposals(work, union)))
         features = self.candidate_features(cands, maps)
         keep = self.scorer.order(features)
         return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])

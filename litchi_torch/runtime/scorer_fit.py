@@ -26,7 +26,7 @@ from .recognizer import CandidateView, Recognizer
 
 T = TypeVar("T")
 
-__all__ = ["MATCH_IOU", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "head_samples", "scorer_samples"]
+__all__ = ["MATCH_IOU", "FittedHead", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "head_samples", "scorer_samples", "view_head_samples"]
 
 #: A candidate is a fruit at this IoU with a true fruit box.
 MATCH_IOU = 0.5
@@ -129,7 +129,15 @@ SECOND_LOOK_JITTER = 0.12
 
 
 def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> HeadSamples | None:
-    """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth.
+    """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth
+    (:func:`view_head_samples` of its candidates as ``recognizer`` sees them)."""
+    got = _view_and_truth(recognizer, sample)
+    return None if got is None else view_head_samples(*got, rng)
+
+
+def view_head_samples(view: CandidateView, truth: np.ndarray, rng: np.random.Generator, extra: np.ndarray | None = None) -> HeadSamples:
+    """The crops the head learns from on one image's view, with true fruit boxes ``truth`` ``(F, 4)``
+    in working px, and ``extra`` ``(K, 3)`` candidates beside the view's (its centre map's peaks).
 
     Every candidate gives a crop (a first look). Every candidate near a fruit (IoU >=
     :data:`TARGET_IOU`) also gives a second look: a crop of a circle on that fruit, jittered by
@@ -137,11 +145,9 @@ def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generato
     """
     from ..recognition.candidate_head import box_circles, candidate_crops, circle_targets
 
-    got = _view_and_truth(recognizer, sample)
-    if got is None:
-        return None
-    view, truth = got
     first = view.head_xyr.astype(np.float64)
+    if extra is not None:
+        first = np.vstack([first, extra])
     best, which = _best_truth(first, truth)
     near = np.flatnonzero(best >= TARGET_IOU)
     fx, fy, fr = box_circles(truth[which[near]]).T
@@ -200,6 +206,23 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float:
     return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
 
 
+@dataclass(frozen=True)
+class FittedHead:
+    """A fitted CNN head (:func:`fit_bundle_head`).
+
+    Attributes:
+        model: its ONNX bytes (:func:`~litchi_torch.candidate_net.export_candidate_net`).
+        summary: what it was fitted on (images, crops, fruit, AUC of the first look on its own
+            candidates, options).
+        proposals: its centre map's ONNX bytes (:func:`~litchi_torch.proposal_net.export_centre_net`),
+            or ``None`` when fitted without one.
+    """
+
+    model: bytes
+    summary: dict[str, object]
+    proposals: bytes | None = None
+
+
 def fit_bundle_head(
     recognizer: Recognizer,
     samples: Sequence[Sample],
@@ -207,13 +230,14 @@ def fit_bundle_head(
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
     augment: bool = False,
-) -> tuple[bytes, dict[str, object]]:
+    proposals: bool = False,
+) -> FittedHead:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
     ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
 
-    Returns:
-        The head's ONNX bytes (:func:`~litchi_torch.candidate_net.export_candidate_net`) and a
-        summary of the fit (images, crops, fruit, AUC of the first look on its own candidates).
+    With ``proposals`` a centre map (:mod:`~litchi_torch.recognition.proposals`) is fitted first
+    on the same working images and their fruit, and the head then learns from its peaks too, as
+    it will judge them at inference.
 
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
@@ -223,27 +247,62 @@ def fit_bundle_head(
     from ..candidate_net import export_candidate_net, fit_candidate_net
 
     rng = np.random.default_rng(seed)
-    got = _collect(
-        samples, lambda sample: head_samples(recognizer, sample, rng), "head", progress,
-        lambda one: f"{one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit",
-    )  # fmt: skip
+    centres = None
+    if proposals:
+        views = _collect(
+            samples, lambda sample: _light(_view_and_truth(recognizer, sample)), "head", progress,
+            lambda one: f"{len(one[0].head_xyr)} candidates, {len(one[1])} fruit",
+        )  # fmt: skip
+        peaks, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, progress)
+        got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(views, peaks)]
+    else:
+        got = _collect(
+            samples, lambda sample: head_samples(recognizer, sample, rng), "head", progress,
+            lambda one: f"{one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit",
+        )  # fmt: skip
     crops = np.concatenate([g.crops for g in got])
     labels = np.concatenate([g.labels for g in got])
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
     if not 0 < labels.sum() < len(labels):
         raise DataError(f"of {len(labels)} crops on {len(got)} images, {int(labels.sum())} are fruit: the head needs both kinds")
     try:
-        net = fit_candidate_net(
+        head = fit_candidate_net(
             crops, labels, np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got]),
             epochs=epochs, seed=seed, augment=augment, progress=progress,
         )  # fmt: skip
     except InputError as err:
         raise DataError(str(err)) from None
     with torch.no_grad():
-        logit = net(torch.from_numpy(crops[first]))[:, 0].numpy()
+        logit = head(torch.from_numpy(crops[first]))[:, 0].numpy()
     summary = {
         "kind": "cnn", "images": len(got), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
         "crops": int(len(labels)), "epochs": epochs, "seed": seed, "augment": augment, "auc": _auc(logit, labels[first]),
-        **_options(recognizer),
+        "proposals": proposals, **_options(recognizer),
     }  # fmt: skip
-    return export_candidate_net(net), summary
+    return FittedHead(export_candidate_net(head), summary, centres)
+
+
+def _light(got: tuple[CandidateView, np.ndarray] | None) -> tuple[CandidateView, np.ndarray] | None:
+    """A view without its per-classifier maps (the head reads the union only), kept for a second pass."""
+    return None if got is None else (dataclasses.replace(got[0], maps={}), got[1])
+
+
+def _fit_centres(
+    views: list[tuple[CandidateView, np.ndarray]], diameter_px: float, seed: int, progress: Callable[[str], None] | None
+) -> tuple[list[np.ndarray], bytes]:
+    """Fit a centre map on the views' working images and fruit; returns its peaks ``(K, 3)`` on each
+    view (:func:`~litchi_torch.recognition.proposals.map_peaks`) and its ONNX bytes."""
+    import torch
+
+    from ..proposal_net import export_centre_net, fit_centre_net
+    from ..recognition.proposals import map_input, map_peaks
+
+    try:
+        net = fit_centre_net([(v.work, v.union, truth) for v, truth in views], diameter_px, seed=seed, progress=progress)
+    except InputError as err:
+        raise DataError(str(err)) from None
+    with torch.no_grad():
+        peaks = [map_peaks(net(torch.from_numpy(map_input(v.work, v.union)))[0].numpy(), diameter_px)[:, :3] for v, _ in views]
+    if progress:
+        progress(f"centre map: {sum(map(len, peaks))} peaks on {len(views)} images")
+    return peaks, export_centre_net(net)

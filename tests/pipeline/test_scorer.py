@@ -17,6 +17,7 @@ from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image, read_json
 from litchi_torch.recognition.candidate_head import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
 from litchi_torch.recognition.image_circles import candidate_set
+from litchi_torch.recognition.proposals import PEAK_THRESHOLD, PROPOSAL_MODEL_FILE, ProposalMap, map_peaks
 from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
 from litchi_torch.runtime.recognizer import Recognizer
 from litchi_torch.runtime.scorer_fit import fit_bundle_scorer, scorer_samples
@@ -137,6 +138,33 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     assert read_scorer(bundle_copy).grid_stride_px == 20.0  # the refused fits wrote nothing
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
     assert "where the maps exceed 0.3, a grid every 20 px, fitted on 6 images" in capsys.readouterr().out
+
+
+def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_sets, capsys) -> None:
+    """``--proposals`` fits a centre map beside the head (proposals.onnx, recorded in scorer.json);
+    the head judges the map's peaks after the searches' circles, and a refit without it removes it."""
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--proposals", "--quiet"]) == 0
+    capsys.readouterr()
+    head = read_scorer(bundle_copy)
+    assert isinstance(head, CandidateHead) and isinstance(head.proposals, ProposalMap) and head.summary["proposals"] is True
+    assert head.proposals.model == bundle_copy / PROPOSAL_MODEL_FILE and head.proposals.threshold == PEAK_THRESHOLD
+    rec = Recognizer(bundle_copy)
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    view = rec.image_candidates(image)
+    peaks = map_peaks(head.proposals.run(view.work, view.union), rec.work_cfg.image.fruit_diameter_px)[:, :3]
+    assert len(peaks) > 0  # the scenes' fruit are big and plain: even a short fit finds some
+    ordered = rec._ordered_candidates(view.work, view.maps, view.union)
+    moved, p, aspect = rec.scorer.judge(view.work, view.union, np.vstack([view.head_xyr, peaks]))
+    keep = np.argsort(-p, kind="stable")[: len(ordered)]
+    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
+    assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
+    assert f"a centre map's peaks from {PEAK_THRESHOLD:g}, fitted on 6 images" in capsys.readouterr().out
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--proposals", "--kind", "logistic", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "use --kind cnn" in err
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]) == 0
+    assert read_scorer(bundle_copy).proposals is None and not (bundle_copy / PROPOSAL_MODEL_FILE).exists()
 
 
 def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:

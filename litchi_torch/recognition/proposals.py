@@ -1,0 +1,199 @@
+"""A dense map of fruit centres (ours, beyond the paper): a fourth source of candidates for the CNN
+head, beside the image searches' circles and the grid.
+
+The head can only judge and move the candidates it is shown, and the searches find no circle near
+a fruit that is small, elongated or faint: on the yisama validation quarter, 80 of 826 fruit had no
+candidate within IoU 0.3 (README, "The same fruit twice"). A small fully convolutional network
+looks at the whole working image once and says, for every cell of :data:`STRIDE` px, how likely a
+fruit's centre lies there and how wide and high that fruit is (a CenterNet-style map). Its peaks
+become circles the head judges like the others.
+
+- **input**: ``(1, 4, H, W)`` float32, the working image's R, G, B in [0, 1] and the union of the
+  classifiers' maps (the head's channels), zero-padded at the bottom and right to a multiple of
+  :data:`PAD`;
+- **output**: ``(1, 5, H / 4, W / 4)``: per cell the centre logit, the centre's offset inside the
+  cell ``(ox, oy)`` in cells, and the fruit's log width and height ``(sw, sh)`` against the working
+  fruit diameter ``D`` (the window): cell ``(i, j)`` (row, column) says a fruit is centred at
+  ``x = (j + 0.5 + ox) S - 0.5``, ``y = (i + 0.5 + oy) S - 0.5`` (pixel centres at integer
+  coordinates, as everywhere) with a box ``D exp(sw)`` wide and ``D exp(sh)`` high.
+
+A peak is a cell whose probability is the largest in its 3x3 neighbourhood and at least the map's
+threshold; the :data:`MAX_PEAKS` most likely are kept. Its circle is centred on the box, of radius
+``(w + h) / 4`` (:func:`~litchi_torch.recognition.candidate_head.box_circles`). The network and its
+fit are :mod:`~litchi_torch.proposal_net` (torch); here it runs as ONNX under onnxruntime.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..errors import BundleError, InputError
+
+__all__ = [
+    "MAX_PEAKS",
+    "PAD",
+    "PEAK_THRESHOLD",
+    "PROPOSAL_MODEL_FILE",
+    "STRIDE",
+    "ProposalMap",
+    "centre_targets",
+    "map_input",
+    "map_peaks",
+]
+
+#: Working px per cell of the map.
+STRIDE = 4
+#: The network's input sides are padded to a multiple of this (its deepest layers run at 1/8).
+PAD = 8
+#: The ONNX file of a head's centre map, beside its ``scorer.onnx``.
+PROPOSAL_MODEL_FILE = "proposals.onnx"
+#: The map's ONNX input and output names.
+INPUT, OUTPUT = "image", "centres"
+#: Peaks at or above this probability become candidates (the head then judges each one); low, so
+#: that a faint fruit is still shown to the head.
+PEAK_THRESHOLD = 0.2
+#: At most this many peaks per image, the most likely first: each costs the head two looks.
+MAX_PEAKS = 200
+#: Heat-map targets: a fruit's Gaussian has this standard deviation, in its radii (at least
+#: :data:`MIN_SIGMA_CELLS`), so that a small fruit's peak is as sharp as the cells allow.
+SIGMA_RADII, MIN_SIGMA_CELLS = 1 / 3, 0.6
+#: Largest ``|sw|``, ``|sh|``: boxes from a sixteenth to sixteen times the working diameter.
+SIZE_LIMIT = math.log(16.0)
+
+
+def map_input(work: np.ndarray, union: np.ndarray) -> np.ndarray:
+    """The network's input for a working image: ``float32 (1, 4, H', W')``, RGB in [0, 1] and the
+    union map, zero-padded at the bottom and right to multiples of :data:`PAD`.
+
+    Args:
+        work: ``uint8 (H, W, 3)`` RGB working image.
+        union: ``(H, W)`` union of the classifiers' maps in [0, 1].
+    """
+    if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or union.shape != work.shape[:2]:
+        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {union.shape}")
+    h, w = union.shape
+    x = np.zeros((1, 4, -(-h // PAD) * PAD, -(-w // PAD) * PAD), np.float32)
+    x[0, :3, :h, :w] = work.transpose(2, 0, 1) * np.float32(1 / 255)
+    x[0, 3, :h, :w] = union
+    return x
+
+
+def map_peaks(out: np.ndarray, diameter_px: float, threshold: float = PEAK_THRESHOLD, limit: int = MAX_PEAKS) -> np.ndarray:
+    """The circles of a map's peaks, ``(K, 4)`` ``(x, y, r, p)`` in working px, most likely first.
+
+    Args:
+        out: ``(5, h, w)`` the network's output for one image (logit, ox, oy, sw, sh per cell).
+        diameter_px: the working fruit diameter ``D`` (px) the sizes are relative to.
+        threshold: smallest peak probability.
+        limit: most peaks kept.
+    """
+    logit = np.asarray(out[0], np.float32)
+    p = 1.0 / (1.0 + np.exp(-np.clip(logit, -60, 60)))
+    # A peak is its 3x3 neighbourhood's maximum (cv2.dilate is that maximum; outside counts as -inf).
+    is_peak = (p >= cv2.dilate(p, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0.0)) & (p >= threshold)
+    i, j = np.nonzero(is_peak)
+    order = np.argsort(-p[i, j], kind="stable")[:limit]
+    i, j = i[order], j[order]
+    ox, oy, sw, sh = (np.asarray(out[k], np.float64)[i, j] for k in range(1, 5))
+    x = (j + 0.5 + ox) * STRIDE - 0.5
+    y = (i + 0.5 + oy) * STRIDE - 0.5
+    half_sides = diameter_px * (np.exp(np.clip(sw, -SIZE_LIMIT, SIZE_LIMIT)) + np.exp(np.clip(sh, -SIZE_LIMIT, SIZE_LIMIT))) / 2
+    return np.column_stack([x, y, half_sides / 2, p[i, j]]).reshape(-1, 4)
+
+
+def centre_targets(boxes: np.ndarray, shape: tuple[int, int], diameter_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What the map learns on an image of ``shape`` ``(H, W)`` working px with true fruit ``boxes``
+    ``(N, 4)`` ``(x1, y1, x2, y2)`` (working px): for the cells of a :data:`PAD`-padded input,
+
+    - ``heat (h, w)``: the largest of the fruit's Gaussians ``exp(-d^2 / 2 sigma^2)`` (``d`` the cell
+      distance to the fruit's centre cell, ``sigma`` :data:`SIGMA_RADII` of its radius in cells, at
+      least :data:`MIN_SIGMA_CELLS`), exactly 1 on each centre cell;
+    - ``regress (4, h, w)``: on the centre cells, the centre's offset in its cell and the log width
+      and height against ``diameter_px`` (where two fruit share a cell, the larger's);
+    - ``centre (h, w)`` bool: the centre cells.
+
+    Fruit whose centre lies outside the image are left out.
+    """
+    H, W = shape
+    h, w = -(-H // PAD) * PAD // STRIDE, -(-W // PAD) * PAD // STRIDE
+    heat = np.zeros((h, w), np.float32)
+    regress = np.zeros((4, h, w), np.float32)
+    centre = np.zeros((h, w), bool)
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    bw, bh = np.maximum(b[:, 2] - b[:, 0], 0.5), np.maximum(b[:, 3] - b[:, 1], 0.5)
+    # Smallest first, so that the larger fruit's regression wins a shared cell.
+    for k in np.argsort(bw + bh, kind="stable"):
+        cx, cy = (b[k, 0] + b[k, 2]) / 2, (b[k, 1] + b[k, 3]) / 2
+        if not (-0.5 <= cx < W - 0.5 and -0.5 <= cy < H - 0.5):
+            continue
+        u, v = (cx + 0.5) / STRIDE, (cy + 0.5) / STRIDE  # in cells, from the map's corner
+        j, i = int(u), int(v)
+        sigma = max(MIN_SIGMA_CELLS, SIGMA_RADII * (bw[k] + bh[k]) / 4 / STRIDE)
+        rows, cols = np.arange(h)[:, None] - i, np.arange(w)[None, :] - j
+        np.maximum(heat, np.exp(-(rows**2 + cols**2) / (2 * sigma**2)).astype(np.float32), out=heat)
+        regress[:, i, j] = (u - j - 0.5, v - i - 0.5, math.log(bw[k] / diameter_px), math.log(bh[k] / diameter_px))
+        centre[i, j] = True
+    np.clip(regress[2:], -SIZE_LIMIT, SIZE_LIMIT, out=regress[2:])
+    return heat, regress, centre
+
+
+@dataclass
+class ProposalMap:
+    """A head's fitted centre map: its ONNX network and how its peaks are taken.
+
+    Attributes:
+        model: path of the ONNX file (:data:`PROPOSAL_MODEL_FILE`).
+        sha256: the file's digest, as written: a map whose file changed is refused.
+        threshold: smallest peak probability, in [0, 1).
+        limit: most peaks per image.
+        summary: what it was fitted on, for the record.
+        threads: onnxruntime intra-op threads of its session (opened at first use).
+    """
+
+    model: Path
+    sha256: str
+    threshold: float = PEAK_THRESHOLD
+    limit: int = MAX_PEAKS
+    summary: dict[str, Any] = field(default_factory=dict)
+    threads: int = 1
+    _session: Any = field(default=None, init=False, repr=False, compare=False)
+
+    def run(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
+        """The network's output on a working image, ``(5, h, w)`` (:func:`map_input`)."""
+        if self._session is None:
+            from ..runtime.session import make_session
+
+            self._session = make_session(self.model, self.threads)
+        return self._session.run([OUTPUT], {INPUT: map_input(work, union)})[0][0]
+
+    def propose(self, work: np.ndarray, union: np.ndarray, diameter_px: float) -> np.ndarray:
+        """``(K, 3)`` candidate circles ``(x, y, r)`` (working px) at the map's peaks, most likely first."""
+        return map_peaks(self.run(work, union), diameter_px, self.threshold, self.limit)[:, :3]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Its record inside the head's ``scorer.json``."""
+        return {"model": self.model.name, "sha256": self.sha256, "threshold": self.threshold, "limit": self.limit, "summary": self.summary}
+
+    @classmethod
+    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> ProposalMap:
+        """Raises ``BundleError`` when ``data`` is not a centre map or its ONNX file is missing or changed."""
+        try:
+            model = folder / str(data["model"])
+            sha, threshold, limit = str(data["sha256"]), float(data["threshold"]), int(data["limit"])
+            summary = dict(data.get("summary", {}))
+        except (KeyError, TypeError, ValueError) as err:
+            raise BundleError(f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-scorer --proposals`") from None
+        if not 0 <= threshold < 1 or limit < 1:
+            raise BundleError(f"{source}: the proposals' threshold must be in [0, 1) and their limit >= 1; refit it with `litchi fit-scorer --proposals`")
+        if not model.is_file():
+            raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer --proposals`")
+        if hashlib.sha256(model.read_bytes()).hexdigest() != sha:
+            raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer --proposals`")
+        return cls(model, sha, threshold, limit, summary)

@@ -1,0 +1,187 @@
+"""The centre map: its input, targets and peaks against plain loops, its loss against the formula
+(and gradcheck), ONNX parity, a fit that finds known fruit, and its record in a head's scorer.json."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from litchi_torch.errors import BundleError, InputError
+from litchi_torch.proposal_net import CROP_PX, CentreNet, centre_loss, export_centre_net, fit_centre_net
+from litchi_torch.recognition.candidate_head import CandidateHead
+from litchi_torch.recognition.proposals import (
+    MIN_SIGMA_CELLS, PROPOSAL_MODEL_FILE, SIGMA_RADII, STRIDE, ProposalMap, centre_targets, map_input, map_peaks,
+)  # fmt: skip
+from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
+
+
+def test_map_input_pads_to_a_multiple_of_eight() -> None:
+    rng = np.random.default_rng(0)
+    work = rng.integers(0, 256, (13, 21, 3), dtype=np.uint8)
+    union = rng.random((13, 21)).astype(np.float32)
+    x = map_input(work, union)
+    assert x.shape == (1, 4, 16, 24) and x.dtype == np.float32
+    for c in range(3):
+        np.testing.assert_allclose(x[0, c, :13, :21], work[:, :, c] / 255.0, atol=1e-7)
+    np.testing.assert_array_equal(x[0, 3, :13, :21], union)
+    assert not x[0, :, 13:].any() and not x[0, :, :, 21:].any()
+    with pytest.raises(InputError, match="uint8"):
+        map_input(work.astype(np.float32), union)
+
+
+def test_peaks_against_a_plain_loop() -> None:
+    rng = np.random.default_rng(1)
+    out = rng.normal(0, 1, (5, 9, 11)).astype(np.float32)
+    out[0] = rng.normal(-1, 2, (9, 11))
+    got = map_peaks(out, 40.0, threshold=0.3, limit=1000)
+    p = 1 / (1 + np.exp(-out[0].astype(np.float64)))
+    want = []
+    for i in range(9):
+        for j in range(11):
+            hood = p[max(0, i - 1) : i + 2, max(0, j - 1) : j + 2]
+            if p[i, j] >= 0.3 and p[i, j] >= hood.max():
+                ox, oy, sw, sh = out[1:, i, j]
+                w, h = 40 * math.exp(sw), 40 * math.exp(sh)
+                want.append(((j + 0.5 + ox) * STRIDE - 0.5, (i + 0.5 + oy) * STRIDE - 0.5, (w + h) / 4, p[i, j]))
+    want = np.array(sorted(want, key=lambda t: -t[3]))
+    assert len(want) >= 3
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    assert len(map_peaks(out, 40.0, threshold=0.3, limit=2)) == 2
+    np.testing.assert_allclose(map_peaks(out, 40.0, threshold=0.3, limit=2), want[:2], rtol=1e-5, atol=1e-5)
+
+
+def test_targets_against_a_plain_loop() -> None:
+    boxes = np.array([[10.0, 12.0, 50.0, 44.0], [60.0, 5.0, 70.0, 13.0], [-30.0, 0.0, -10.0, 10.0]])
+    heat, regress, centre = centre_targets(boxes, (50, 90), 40.0)
+    assert heat.shape == (56 // STRIDE, 96 // STRIDE) and regress.shape == (4, *heat.shape)
+    want = np.zeros_like(heat, dtype=np.float64)
+    cells = []
+    for x1, y1, x2, y2 in boxes[:2]:  # the third's centre lies outside the image
+        cx, cy, w, h = (x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1
+        u, v = (cx + 0.5) / STRIDE, (cy + 0.5) / STRIDE
+        sigma = max(MIN_SIGMA_CELLS, SIGMA_RADII * (w + h) / 4 / STRIDE)
+        for i in range(heat.shape[0]):
+            for j in range(heat.shape[1]):
+                want[i, j] = max(want[i, j], math.exp(-((i - int(v)) ** 2 + (j - int(u)) ** 2) / (2 * sigma**2)))
+        cells.append((int(v), int(u), (u - int(u) - 0.5, v - int(v) - 0.5, math.log(w / 40), math.log(h / 40))))
+    np.testing.assert_allclose(heat, want, atol=1e-6)
+    assert centre.sum() == 2
+    for i, j, r in cells:
+        assert centre[i, j] and heat[i, j] == 1.0
+        np.testing.assert_allclose(regress[:, i, j], r, atol=1e-6)
+    # The peak of the targets' own map gives the boxes' circles back.
+    logit = np.log(np.clip(heat, 1e-6, 1 - 1e-6) / np.clip(1 - heat, 1e-6, 1))
+    logit[centre] = 10.0
+    peaks = map_peaks(np.concatenate([logit[None], regress]), 40.0, threshold=0.99)
+    np.testing.assert_allclose(peaks[np.argsort(peaks[:, 2])][:, :3], [[65, 9, 4.5], [30, 28, 18]], atol=1e-4)
+
+
+def test_loss_against_the_formula_and_gradcheck() -> None:
+    g = torch.Generator().manual_seed(0)
+    out = torch.randn(2, 5, 6, 7, generator=g, dtype=torch.float64)
+    heat = torch.rand(2, 6, 7, generator=g, dtype=torch.float64) * 0.9
+    centre = torch.zeros(2, 6, 7, dtype=torch.bool)
+    centre[0, 1, 2] = centre[1, 4, 5] = centre[1, 0, 0] = True
+    heat[centre] = 1.0
+    regress = torch.randn(2, 4, 6, 7, generator=g, dtype=torch.float64)
+    p = torch.sigmoid(out[:, 0]).numpy()
+    h, c = heat.numpy(), centre.numpy()
+    focal = -np.where(c, (1 - p) ** 2 * np.log(p), (1 - h) ** 4 * p**2 * np.log(1 - p)).sum()
+    l1 = sum(np.abs(out[b, 1:, i, j].numpy() - regress[b, :, i, j].numpy()).sum() for b, i, j in zip(*np.nonzero(c)))
+    want = focal / 3 + l1 / (4 * 3)
+    assert float(centre_loss(out, heat, regress, centre)) == pytest.approx(want, rel=1e-10)
+    # Without fruit, the focal term alone over one.
+    none = torch.zeros_like(centre)
+    assert float(centre_loss(out, heat * 0.5, regress, none)) == pytest.approx(-(((1 - h * 0.5) ** 4) * p**2 * np.log(1 - p)).sum(), rel=1e-10)
+    out.requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda o: centre_loss(o, heat, regress, centre), (out,))
+
+
+def test_onnx_map_matches_the_torch_network() -> None:
+    torch.manual_seed(0)
+    net = CentreNet().eval()
+    for p in net.parameters():  # away from the near-zero start, so every output is exercised
+        p.data.normal_(0, 0.2)
+    session = ort.InferenceSession(export_centre_net(net), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(0)
+    for h, w in ((37, 50), (96, 64)):
+        work = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        union = rng.random((h, w)).astype(np.float32)
+        x = map_input(work, union)
+        got = session.run(None, {"image": x})[0]
+        with torch.no_grad():
+            want = net(torch.from_numpy(x)).numpy()
+        assert got.shape == (1, 5, x.shape[2] // STRIDE, x.shape[3] // STRIDE)
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-4)
+
+
+def _disk_scene(rng: np.random.Generator, size: int = CROP_PX) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A green image with 4-6 red disks of radius 8-20 px, not touching; the map is the disks."""
+    work = np.zeros((size, size, 3), np.uint8)
+    work[:] = (40, 120, 40)
+    union = np.zeros((size, size), np.float32)
+    boxes: list[tuple[float, float, float, float]] = []
+    while len(boxes) < rng.integers(4, 7):
+        r = float(rng.uniform(8, 20))
+        x, y = rng.uniform(r, size - r, 2)
+        if all(math.hypot(x - (b[0] + b[2]) / 2, y - (b[1] + b[3]) / 2) > r + (b[2] - b[0]) / 2 + 4 for b in boxes):
+            cv2.circle(work, (round(x), round(y)), round(r), (200, 40, 50), -1)
+            cv2.circle(union, (round(x), round(y)), round(r), 1.0, -1)
+            boxes.append((round(x) - round(r) - 0.5, round(y) - round(r) - 0.5, round(x) + round(r) + 0.5, round(y) + round(r) + 0.5))
+    return work, union, np.array(boxes)
+
+
+def test_fit_finds_known_fruit_and_is_repeatable() -> None:
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    train = [_disk_scene(rng) for _ in range(12)]
+    net = fit_centre_net(train, 40.0, epochs=40, crops_per_image=4, seed=3, batch=8)
+    test = [_disk_scene(rng) for _ in range(4)]
+    found = total = extra = 0
+    for work, union, boxes in test:
+        with torch.no_grad():
+            peaks = map_peaks(net(torch.from_numpy(map_input(work, union)))[0].numpy(), 40.0, threshold=0.3)
+        cx, cy, r = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2, (boxes[:, 2] - boxes[:, 0]) / 2
+        d = np.hypot(peaks[:, None, 0] - cx, peaks[:, None, 1] - cy)  # (K, F)
+        hit = (d < 0.3 * r) & (np.abs(np.log(peaks[:, None, 2] / r)) < 0.3)
+        found += int(hit.any(0).sum())
+        total += len(boxes)
+        extra += int((~hit.any(1)).sum())
+    assert found >= 0.9 * total and extra <= 0.1 * total
+    again = fit_centre_net(train, 40.0, epochs=1, crops_per_image=2, seed=3)
+    once = fit_centre_net(train, 40.0, epochs=1, crops_per_image=2, seed=3)
+    for a, b in zip(again.parameters(), once.parameters()):
+        assert torch.equal(a, b)
+    with pytest.raises(InputError, match="fruit"):
+        fit_centre_net([(w, u, np.zeros((0, 4))) for w, u, _ in train[:2]], 40.0)
+
+
+def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
+    from litchi_torch.candidate_net import CandidateNet, export_candidate_net
+
+    head, centres = export_candidate_net(CandidateNet().eval()), export_centre_net(CentreNet().eval())
+    write_scorer(tmp_path, head, 0.5, {"n": 1}, proposals=centres)
+    judge = read_scorer(tmp_path, threads=2)
+    assert isinstance(judge, CandidateHead) and isinstance(judge.proposals, ProposalMap)
+    assert judge.proposals.threads == 2 and judge.proposals.model == tmp_path / PROPOSAL_MODEL_FILE
+    rng = np.random.default_rng(0)
+    work, union = rng.integers(0, 256, (40, 56, 3), dtype=np.uint8), rng.random((40, 56)).astype(np.float32)
+    assert judge.proposals.run(work, union).shape == (5, 10, 14)
+    data = json.loads((tmp_path / SCORER_FILE).read_text())
+    data["proposals"]["limit"] = 0
+    (tmp_path / SCORER_FILE).write_text(json.dumps(data))
+    with pytest.raises(BundleError, match="limit"):
+        read_scorer(tmp_path)
+    write_scorer(tmp_path, head, 0.5, proposals=centres)
+    (tmp_path / PROPOSAL_MODEL_FILE).write_bytes(centres[:-1])
+    with pytest.raises(BundleError, match="not the network"):
+        read_scorer(tmp_path)
+    # A head written without a map has none, and leaves no stale file behind.
+    write_scorer(tmp_path, head, 0.5)
+    assert read_scorer(tmp_path).proposals is None and not (tmp_path / PROPOSAL_MODEL_FILE).exists()
