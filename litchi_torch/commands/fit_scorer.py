@@ -45,9 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "raised validation F1 on yisama and on synthetic scenes, but not F1 on gr1nc_canopy (README)",
     )  # fmt: skip
     parser.add_argument(
-        "--proposals", action="store_true",
+        "--proposals", action=argparse.BooleanOptionalAction,
         help="cnn: first fit a map of fruit centres on the same images, whose peaks the head also judges, now and "
-        "at inference (off by default; README)",
+        "at inference (default; it raised validation F1 on yisama, README); --no-proposals: the searches' circles only",
     )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.proposals and args.kind != "cnn":
         raise InputError("--proposals gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
+    proposals = args.kind == "cnn" and args.proposals is not False  # a CNN head has its map unless told not to
     if args.grid_stride and args.kind != "cnn":
         raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.fusion == "scored":
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
-        fitted = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=args.proposals)
+        fitted = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals)
         summary = fitted.summary
         path = write_scorer(
             args.model, fitted.model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid,

@@ -17,6 +17,10 @@ candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around
   yisama validation quarter a fifth of the fruit the head missed were that elongated. A head written
   before the aspect (four outputs) gives squares.
 
+Its candidates are the image searches' circles, a grid of expected-size circles if it was fitted
+with one (:func:`grid_candidates`) and the peaks of its centre map if it has one
+(:mod:`~litchi_torch.recognition.proposals`, ``litchi fit-scorer``'s default).
+
 At inference each candidate is corrected once, then the corrected circle is cropped and judged
 again: its probability and aspect are the second look's, at the place the fruit is believed to be,
 and its correction is applied too (it comes with the second look's output, so it costs nothing; the

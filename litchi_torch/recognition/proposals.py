@@ -6,7 +6,10 @@ a fruit that is small, elongated or faint: on the yisama validation quarter, 80 
 candidate within IoU 0.3 (README, "The same fruit twice"). A small fully convolutional network
 looks at the whole working image once and says, for every cell of :data:`STRIDE` px, how likely a
 fruit's centre lies there and how wide and high that fruit is (a CenterNet-style map). Its peaks
-become circles the head judges like the others.
+become circles the head judges like the others. On that quarter (bundle, map and head fitted on
+the other three, ``auto`` size and aspect) the share of fruit with a candidate within IoU 0.3 rose
+from 0.831 to 0.891 at a peak threshold of 0.2 (22.6 peaks per image), and fruit F1 (``--fusion
+scored``) from 0.797 to 0.819; at 40 px from 0.732 to 0.765 (README, "The centre map").
 
 - **input**: ``(1, 4, H, W)`` float32, the working image's R, G, B in [0, 1] and the union of the
   classifiers' maps (the head's channels), zero-padded at the bottom and right to a multiple of

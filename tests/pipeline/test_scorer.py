@@ -54,17 +54,17 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
 
 def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
     """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
-    candidates (by default exactly the searches' circles, no grid); a logistic fit afterwards
-    replaces it, and a damaged head is a one-line error."""
+    candidates (without its centre map exactly the searches' circles, no grid); a logistic fit
+    afterwards replaces it, and a damaged head is a one-line error."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "CNN head" in out and SCORER_FILE in out
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.threshold == 0.5 and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
     assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
     assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
-    assert head.summary["augment"] is False  # photometric augmentation is opt-in
+    assert head.summary["augment"] is False and head.proposals is None  # photometric augmentation is opt-in
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead)
@@ -107,7 +107,7 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     """``--grid-stride`` (here with ``--augment``) fits the head on the searches' circles and a grid of
     expected-size ones, and the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--augment", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--augment", "--no-proposals", "--quiet"]) == 0
     capsys.readouterr()
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
@@ -141,10 +141,11 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
 
 
 def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_sets, capsys) -> None:
-    """``--proposals`` fits a centre map beside the head (proposals.onnx, recorded in scorer.json);
-    the head judges the map's peaks after the searches' circles, and a refit without it removes it."""
+    """By default a centre map is fitted beside the head (proposals.onnx, recorded in scorer.json);
+    the head judges the map's peaks after the searches' circles, and a refit with
+    ``--no-proposals`` removes it."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--proposals", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]) == 0
     capsys.readouterr()
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and isinstance(head.proposals, ProposalMap) and head.summary["proposals"] is True
@@ -163,7 +164,7 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--proposals", "--kind", "logistic", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "use --kind cnn" in err
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--quiet"]) == 0
     assert read_scorer(bundle_copy).proposals is None and not (bundle_copy / PROPOSAL_MODEL_FILE).exists()
 
 
