@@ -100,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"
+            + (" and its centre map" if fitted.proposals is not None else "")
         )
         return 0
     scorer = fit_bundle_scorer(recognizer, samples, threshold, args.l2, progress)

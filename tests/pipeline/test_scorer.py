@@ -146,7 +146,7 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     ``--no-proposals`` removes it."""
     data = f"synthetic:{synthetic_sets['train']}"
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]) == 0
-    capsys.readouterr()
+    assert capsys.readouterr().out.strip().endswith(f"{SCORER_FILE} and its centre map")
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and isinstance(head.proposals, ProposalMap) and head.summary["proposals"] is True
     assert head.proposals.model == bundle_copy / PROPOSAL_MODEL_FILE and head.proposals.threshold == PEAK_THRESHOLD
