@@ -1,11 +1,11 @@
 """The centre map's network and its fit (torch; the runtime runs it as ONNX, see
 :mod:`~litchi_torch.recognition.proposals`).
 
-A small fully convolutional network: 3x3 convolutions of 16, 32 and 48 channels at strides 2, 2
-and 2 (to 1/8), two more of 48 at 1/8 (the first dilated by 2), then upsampled to 1/4 and added to
-a 1x1 projection of the 1/4 features, and a 1x1 convolution to five outputs per cell. Its
-receptive field is 63 working px, a fruit (40 px) and its surroundings; about 0.1 M weights and
-0.45 G multiply-adds on a 640x480 working image.
+A small fully convolutional network: 3x3 convolutions of 24, 48 and 72 channels (:data:`WIDTH`
+and twice and three times it) at strides 2, 2 and 2 (to 1/8), two more of 72 at 1/8 (the first
+dilated by 2), then upsampled to 1/4 and added to a 1x1 projection of the 1/4 features, and a 1x1
+convolution to five outputs per cell. Its receptive field is 63 working px, a fruit (40 px) and
+its surroundings; about 0.14 M weights and 0.94 G multiply-adds on a 640x480 working image.
 
 The fit minimises CenterNet's penalty-reduced focal loss of the centre heat map (Zhou et al.,
 "Objects as Points", 2019: ``alpha`` 2, ``beta`` 4, normalised by the number of fruit) plus the
@@ -33,6 +33,10 @@ __all__ = ["CROP_PX", "CentreNet", "centre_loss", "export_centre_net", "fit_cent
 CROP_PX = 192
 #: Weight of the offsets' and sizes' L1 loss beside the heat map's.
 REGRESS_WEIGHT = 1.0
+#: Channels of the first convolution, and passes over the images. On the yisama validation quarter
+#: (map fitted on the other three) the share of fruit with a peak within IoU 0.3 at the default
+#: threshold was 0.774 at width 16 and 30 passes, 0.820 at 16 and 60, 0.846 at 24 and 60.
+WIDTH, EPOCHS = 24, 60
 
 
 class CentreNet(nn.Module):
@@ -42,7 +46,7 @@ class CentreNet(nn.Module):
         width: channels of the first convolution (then twice and three times it).
     """
 
-    def __init__(self, width: int = 16) -> None:
+    def __init__(self, width: int = WIDTH) -> None:
         super().__init__()
         if width < 1:
             raise InputError(f"the width must be positive, got {width}")
@@ -115,8 +119,9 @@ def _flip(x: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tuple[n
 def fit_centre_net(
     images: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     diameter_px: float,
-    epochs: int = 30,
+    epochs: int = EPOCHS,
     crops_per_image: int = 4,
+    width: int = WIDTH,
     seed: int = 0,
     batch: int = 16,
     lr: float = 3e-3,
@@ -127,8 +132,9 @@ def fit_centre_net(
     Args:
         images: ``(work uint8 (H, W, 3), union (H, W), boxes (N, 4))`` per image, in working px.
         diameter_px: the working fruit diameter the sizes are relative to.
-        epochs, crops_per_image, seed, batch, lr: passes, random crops of each image per pass, seed
-            of the weights and the crops, batch size, peak learning rate.
+        epochs, crops_per_image, width, seed, batch, lr: passes, random crops of each image per
+            pass, the network's width (:class:`CentreNet`), seed of the weights and the crops, batch
+            size, peak learning rate.
     """
     if not images or not any(len(b) for _, _, b in images):
         raise InputError("the centre map needs images with fruit")
@@ -137,7 +143,7 @@ def fit_centre_net(
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     inputs = [(map_input(work, union)[0], np.asarray(boxes, np.float64).reshape(-1, 4)) for work, union, boxes in images]
-    net = CentreNet()
+    net = CentreNet(width)
     n = len(inputs) * crops_per_image
     steps = -(-n // batch)
     opt = torch.optim.AdamW(net.parameters(), lr / 1.5, weight_decay=1e-3)
