@@ -1,11 +1,11 @@
 """The centre map's network and its fit (torch; the runtime runs it as ONNX, see
 :mod:`~litchi_torch.recognition.proposals`).
 
-A small fully convolutional network: 3x3 convolutions of 24, 48 and 72 channels (:data:`WIDTH`
-and twice and three times it) at strides 2, 2 and 2 (to 1/8), two more of 72 at 1/8 (the first
+A small fully convolutional network: 3x3 convolutions of 16, 32 and 48 channels (:data:`WIDTH`
+and twice and three times it) at strides 2, 2 and 2 (to 1/8), two more of 48 at 1/8 (the first
 dilated by 2), then upsampled to 1/4 and added to a 1x1 projection of the 1/4 features, and a 1x1
 convolution to five outputs per cell. Its receptive field is 63 working px, a fruit (40 px) and
-its surroundings; about 0.14 M weights and 0.94 G multiply-adds on a 640x480 working image.
+its surroundings; about 0.06 M weights and 0.43 G multiply-adds on a 640x480 working image.
 
 The fit minimises CenterNet's penalty-reduced focal loss of the centre heat map (Zhou et al.,
 "Objects as Points", 2019: ``alpha`` 2, ``beta`` 4, normalised by the number of fruit) plus the
@@ -35,8 +35,11 @@ CROP_PX = 192
 REGRESS_WEIGHT = 1.0
 #: Channels of the first convolution, and passes over the images. On the yisama validation quarter
 #: (map fitted on the other three) the share of fruit with a peak within IoU 0.3 at the default
-#: threshold was 0.774 at width 16 and 30 passes, 0.820 at 16 and 60, 0.846 at 24 and 60.
-WIDTH, EPOCHS = 24, 60
+#: threshold was 0.774 at width 16 and 30 passes, 0.820 at 16 and 60, and 0.846 at 24 and 60, and a
+#: head fitted on the last one's peaks raised fruit F1 from 0.819 to 0.823 (0.765 to 0.788 at 40 px).
+#: But width 24 at 60 passes fitted on six synthetic scenes learned no fruit at all (no cell above
+#: 0.03), where width 16 learned them, so the default stays until the wider fit is made robust.
+WIDTH, EPOCHS = 16, 30
 
 
 class CentreNet(nn.Module):
