@@ -37,8 +37,9 @@ REGRESS_WEIGHT = 1.0
 #: (map fitted on the other three) the share of fruit with a peak within IoU 0.3 at the default
 #: threshold was 0.774 at width 16 and 30 passes, 0.820 at 16 and 60, and 0.846 at 24 and 60, and a
 #: head fitted on the last one's peaks raised fruit F1 from 0.819 to 0.823 (0.765 to 0.788 at 40 px).
-#: But width 24 at 60 passes fitted on six synthetic scenes learned no fruit at all (no cell above
-#: 0.03), where width 16 learned them, so the default stays until the wider fit is made robust.
+#: But on the test splits it gained nothing (README, "the centre map" under "our choices"), and
+#: width 24 at 60 passes fitted on six synthetic scenes learned no fruit at all (no cell above
+#: 0.03) where width 16 learned them, so the defaults stay.
 WIDTH, EPOCHS = 16, 30
 
 
