@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
             f"where the maps exceed {judge['region_threshold']:g}"
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
             + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")
+            + (f" (and at {judge['proposals']['fine_scale']:g}x)" if judge.get("proposals", {}).get("fine_scale") else "")
             + f", fitted on {judge['summary'].get('images', '?')} images)\n"
         )
     if "table1_markdown" in rec:

@@ -6,6 +6,7 @@ import argparse
 import importlib.util
 import sys
 
+from ..recognition.proposals import FINE_SCALE, MAX_FINE_SCALE
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
 HELP = "fit the bundle's learned judge of candidate circles on images with per-fruit truth"
@@ -49,6 +50,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="cnn: first fit a map of fruit centres on the same images, whose peaks the head also judges, now and "
         "at inference (default; it raised validation F1 on yisama, README); --no-proposals: the searches' circles only",
     )  # fmt: skip
+    parser.add_argument(
+        "--fine-scale", type=float, default=FINE_SCALE, metavar="S",
+        help="cnn with its centre map: the map also looks at the working image enlarged S times, for fruit smaller than "
+        f"expected, now and at inference (default {FINE_SCALE:g}; 0: not; it raised recall and AP50 on yisama, README)",
+    )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
@@ -76,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
     if args.proposals and args.kind != "cnn":
         raise InputError("--proposals gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     proposals = args.kind == "cnn" and args.proposals is not False  # a CNN head has its map unless told not to
+    if not (args.fine_scale == 0 or 1 < args.fine_scale <= MAX_FINE_SCALE):
+        raise InputError(f"--fine-scale must be 0 (no fine pass) or in (1, {MAX_FINE_SCALE:g}], got {args.fine_scale:g}")
+    fine_scale = args.fine_scale if proposals else 0.0
     if args.grid_stride and args.kind != "cnn":
         raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.fusion == "scored":
@@ -91,11 +100,13 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
-        fitted = fit_bundle_head(recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals)
+        fitted = fit_bundle_head(
+            recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals, fine_scale=fine_scale
+        )  # fmt: skip
         summary = fitted.summary
         path = write_scorer(
             args.model, fitted.model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid,
-            proposals=fitted.proposals,
+            proposals=fitted.proposals, fine_scale=fine_scale,
         )  # fmt: skip
         print(
             f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "

@@ -24,12 +24,19 @@ A peak is a cell whose probability is the largest in its 3x3 neighbourhood and a
 threshold; the :data:`MAX_PEAKS` most likely are kept. Its circle is centred on the box, of radius
 ``(w + h) / 4`` (:func:`~litchi_torch.recognition.candidate_head.box_circles`). The network and its
 fit are :mod:`~litchi_torch.proposal_net` (torch); here it runs as ONNX under onnxruntime.
+
+The fine pass. Fruit within one photograph differ about 2x in size, and the map finds those well
+below the working size poorly (their cells are few, and it learned mostly fruit near it). A
+second look at the working image enlarged :data:`FINE_SCALE` times shows them near the working
+size; its peaks of fruit smaller than :data:`FINE_RADIUS` of the working diameter join the
+candidates (:func:`proposal_circles`). It costs the square of the scale in the map's time.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +47,9 @@ import numpy as np
 from ..errors import BundleError, InputError
 
 __all__ = [
+    "FINE_RADIUS",
+    "FINE_SCALE",
+    "MAX_FINE_SCALE",
     "MAX_PEAKS",
     "PAD",
     "PEAK_THRESHOLD",
@@ -49,6 +59,7 @@ __all__ = [
     "centre_targets",
     "map_input",
     "map_peaks",
+    "proposal_circles",
 ]
 
 #: Working px per cell of the map.
@@ -69,6 +80,15 @@ MAX_PEAKS = 200
 SIGMA_RADII, MIN_SIGMA_CELLS = 1 / 3, 0.6
 #: Largest ``|sw|``, ``|sh|``: boxes from a sixteenth to sixteen times the working diameter.
 SIZE_LIMIT = math.log(16.0)
+#: The fine pass (``litchi fit-scorer --fine-scale``, this by default): the map also looks at the
+#: working image enlarged this much, and keeps the peaks of fruit whose radius is under
+#: :data:`FINE_RADIUS` of the working diameter. The map sees fruit well near the working size
+#: only: on the yisama validation quarter, of the fruit under 0.6 of the estimated diameter, 0.52
+#: had a peak within IoU 0.3 at the working size and 0.79 in the image enlarged twice (README,
+#: "the centre map's fine pass").
+FINE_SCALE, FINE_RADIUS = 2.0, 0.4
+#: The largest fine scale accepted: the enlarged image costs the square of it.
+MAX_FINE_SCALE = 4.0
 
 
 def map_input(work: np.ndarray, union: np.ndarray) -> np.ndarray:
@@ -109,6 +129,38 @@ def map_peaks(out: np.ndarray, diameter_px: float, threshold: float = PEAK_THRES
     y = (i + 0.5 + oy) * STRIDE - 0.5
     half_sides = diameter_px * (np.exp(np.clip(sw, -SIZE_LIMIT, SIZE_LIMIT)) + np.exp(np.clip(sh, -SIZE_LIMIT, SIZE_LIMIT))) / 2
     return np.column_stack([x, y, half_sides / 2, p[i, j]]).reshape(-1, 4)
+
+
+def proposal_circles(
+    run: Callable[[np.ndarray], np.ndarray],
+    work: np.ndarray,
+    union: np.ndarray,
+    diameter_px: float,
+    threshold: float = PEAK_THRESHOLD,
+    limit: int = MAX_PEAKS,
+    fine_scale: float = 0.0,
+) -> np.ndarray:
+    """``(K, 3)`` candidate circles ``(x, y, r)`` (working px) at a map's peaks: the working
+    image's, most likely first, then, with a ``fine_scale``, those of the image enlarged that much
+    whose radius is under :data:`FINE_RADIUS` of ``diameter_px`` (the fine pass), mapped back.
+
+    Args:
+        run: the network, ``(1, 4, H, W)`` input (:func:`map_input`) -> ``(5, H / 4, W / 4)`` output.
+        work, union: ``uint8 (H, W, 3)`` RGB working image and ``(H, W)`` union of the maps.
+        diameter_px, threshold, limit: as for :func:`map_peaks` (the limit holds for each pass).
+        fine_scale: enlargement of the fine pass (> 1), or 0 for none.
+    """
+    xyr = map_peaks(run(map_input(work, union)), diameter_px, threshold, limit)[:, :3]
+    if not fine_scale:
+        return xyr
+    h, w = union.shape
+    size = (round(w * fine_scale), round(h * fine_scale))
+    big = cv2.resize(work, size, interpolation=cv2.INTER_LINEAR), cv2.resize(union.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
+    # The network's sizes are against the same working diameter in the enlarged image.
+    x, y, r, _ = map_peaks(run(map_input(*big)), diameter_px, threshold, limit).T
+    sx, sy = size[0] / w, size[1] / h
+    fine = np.column_stack([(x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5, r / math.sqrt(sx * sy)])
+    return np.vstack([xyr, fine[fine[:, 2] < FINE_RADIUS * diameter_px]])
 
 
 def centre_targets(boxes: np.ndarray, shape: tuple[int, int], diameter_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -155,7 +207,9 @@ class ProposalMap:
         model: path of the ONNX file (:data:`PROPOSAL_MODEL_FILE`).
         sha256: the file's digest, as written: a map whose file changed is refused.
         threshold: smallest peak probability, in [0, 1).
-        limit: most peaks per image.
+        limit: most peaks per image (and pass).
+        fine_scale: enlargement of its fine pass (:func:`proposal_circles`; 0: none, as for every
+            map written before it).
         summary: what it was fitted on, for the record.
         threads: onnxruntime intra-op threads of its session (opened at first use).
     """
@@ -164,25 +218,34 @@ class ProposalMap:
     sha256: str
     threshold: float = PEAK_THRESHOLD
     limit: int = MAX_PEAKS
+    fine_scale: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
     threads: int = 1
     _session: Any = field(default=None, init=False, repr=False, compare=False)
 
-    def run(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
-        """The network's output on a working image, ``(5, h, w)`` (:func:`map_input`)."""
+    def _infer(self, x: np.ndarray) -> np.ndarray:
+        """The network's output ``(5, h, w)`` for an input ``(1, 4, H, W)`` (:func:`map_input`)."""
         if self._session is None:
             from ..runtime.session import make_session
 
             self._session = make_session(self.model, self.threads)
-        return self._session.run([OUTPUT], {INPUT: map_input(work, union)})[0][0]
+        return self._session.run([OUTPUT], {INPUT: x})[0][0]
+
+    def run(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
+        """The network's output on a working image, ``(5, h, w)`` (:func:`map_input`)."""
+        return self._infer(map_input(work, union))
 
     def propose(self, work: np.ndarray, union: np.ndarray, diameter_px: float) -> np.ndarray:
-        """``(K, 3)`` candidate circles ``(x, y, r)`` (working px) at the map's peaks, most likely first."""
-        return map_peaks(self.run(work, union), diameter_px, self.threshold, self.limit)[:, :3]
+        """``(K, 3)`` candidate circles ``(x, y, r)`` (working px) at the map's peaks, with its fine
+        pass's (:func:`proposal_circles`)."""
+        return proposal_circles(self._infer, work, union, diameter_px, self.threshold, self.limit, self.fine_scale)
 
     def to_dict(self) -> dict[str, Any]:
         """Its record inside the head's ``scorer.json``."""
-        return {"model": self.model.name, "sha256": self.sha256, "threshold": self.threshold, "limit": self.limit, "summary": self.summary}
+        return {
+            "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold, "limit": self.limit,
+            "fine_scale": self.fine_scale, "summary": self.summary,
+        }  # fmt: skip
 
     @classmethod
     def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> ProposalMap:
@@ -190,13 +253,17 @@ class ProposalMap:
         try:
             model = folder / str(data["model"])
             sha, threshold, limit = str(data["sha256"]), float(data["threshold"]), int(data["limit"])
+            fine = float(data.get("fine_scale", 0.0))  # maps written before the fine pass have none
             summary = dict(data.get("summary", {}))
         except (KeyError, TypeError, ValueError) as err:
             raise BundleError(f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-scorer --proposals`") from None
-        if not 0 <= threshold < 1 or limit < 1:
-            raise BundleError(f"{source}: the proposals' threshold must be in [0, 1) and their limit >= 1; refit it with `litchi fit-scorer --proposals`")
+        if not 0 <= threshold < 1 or limit < 1 or not (fine == 0 or 1 < fine <= MAX_FINE_SCALE):
+            raise BundleError(
+                f"{source}: the proposals' threshold must be in [0, 1), their limit >= 1 and their fine_scale 0 or in "
+                f"(1, {MAX_FINE_SCALE:g}]; refit it with `litchi fit-scorer --proposals`"
+            )
         if not model.is_file():
             raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer --proposals`")
         if hashlib.sha256(model.read_bytes()).hexdigest() != sha:
             raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer --proposals`")
-        return cls(model, sha, threshold, limit, summary)
+        return cls(model, sha, threshold, limit, fine, summary)

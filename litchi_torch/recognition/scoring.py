@@ -220,11 +220,13 @@ def write_scorer(
     radius_min_px: float = RADIUS_MIN_BEFORE,
     grid_stride_px: float = 0.0,
     proposals: bytes | None = None,
+    fine_scale: float = 0.0,
 ) -> Path:
     """Write a judge of candidates into the bundle folder (atomically); returns the path of its
     ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
     ``summary``, where its candidates were searched, ``region_threshold``, ``radius_min_px`` and
-    ``grid_stride_px``, and the ONNX bytes of its centre map, ``proposals``, go with it); either
+    ``grid_stride_px``, and the ONNX bytes of its centre map, ``proposals``, with its fine pass's
+    enlargement ``fine_scale``, go with it); either
     replaces the bundle's previous judge."""
     folder = Path(bundle)
     path, model, centres = folder / SCORER_FILE, folder / HEAD_MODEL_FILE, folder / PROPOSAL_MODEL_FILE
@@ -236,7 +238,7 @@ def write_scorer(
         head = CandidateHead(
             model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold),
             radius_min_px=float(radius_min_px), grid_stride_px=float(grid_stride_px), summary=dict(summary or {}),
-            proposals=None if proposals is None else ProposalMap(centres, hashlib.sha256(proposals).hexdigest()),
+            proposals=None if proposals is None else ProposalMap(centres, hashlib.sha256(proposals).hexdigest(), fine_scale=float(fine_scale)),
         )  # fmt: skip
         write_json(path, head.to_dict())
     else:

@@ -231,13 +231,15 @@ def fit_bundle_head(
     progress: Callable[[str], None] | None = None,
     augment: bool = False,
     proposals: bool = False,
+    fine_scale: float = 0.0,
 ) -> FittedHead:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
     ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
 
     With ``proposals`` a centre map (:mod:`~litchi_torch.recognition.proposals`) is fitted first
     on the same working images and their fruit, and the head then learns from its peaks too, as
-    it will judge them at inference.
+    it will judge them at inference; ``fine_scale`` is its fine pass's enlargement (0: none,
+    :func:`~litchi_torch.recognition.proposals.proposal_circles`).
 
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
@@ -253,7 +255,7 @@ def fit_bundle_head(
             samples, lambda sample: _light(_view_and_truth(recognizer, sample)), "head", progress,
             lambda one: f"{len(one[0].head_xyr)} candidates, {len(one[1])} fruit",
         )  # fmt: skip
-        peaks, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, progress)
+        peaks, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, fine_scale, progress)
         got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(views, peaks)]
     else:
         got = _collect(
@@ -277,7 +279,7 @@ def fit_bundle_head(
     summary = {
         "kind": "cnn", "images": len(got), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
         "crops": int(len(labels)), "epochs": epochs, "seed": seed, "augment": augment, "auc": _auc(logit, labels[first]),
-        "proposals": proposals, **_options(recognizer),
+        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, **_options(recognizer),
     }  # fmt: skip
     return FittedHead(export_candidate_net(head), summary, centres)
 
@@ -288,21 +290,25 @@ def _light(got: tuple[CandidateView, np.ndarray] | None) -> tuple[CandidateView,
 
 
 def _fit_centres(
-    views: list[tuple[CandidateView, np.ndarray]], diameter_px: float, seed: int, progress: Callable[[str], None] | None
+    views: list[tuple[CandidateView, np.ndarray]], diameter_px: float, seed: int, fine_scale: float, progress: Callable[[str], None] | None
 ) -> tuple[list[np.ndarray], bytes]:
     """Fit a centre map on the views' working images and fruit; returns its peaks ``(K, 3)`` on each
-    view (:func:`~litchi_torch.recognition.proposals.map_peaks`) and its ONNX bytes."""
+    view, with its fine pass's (:func:`~litchi_torch.recognition.proposals.proposal_circles`), and
+    its ONNX bytes."""
     import torch
 
     from ..proposal_net import export_centre_net, fit_centre_net
-    from ..recognition.proposals import map_input, map_peaks
+    from ..recognition.proposals import proposal_circles
 
     try:
         net = fit_centre_net([(v.work, v.union, truth) for v, truth in views], diameter_px, seed=seed, progress=progress)
     except InputError as err:
         raise DataError(str(err)) from None
+    def run(x: np.ndarray) -> np.ndarray:
+        return net(torch.from_numpy(x))[0].numpy()
+
     with torch.no_grad():
-        peaks = [map_peaks(net(torch.from_numpy(map_input(v.work, v.union)))[0].numpy(), diameter_px)[:, :3] for v, _ in views]
+        peaks = [proposal_circles(run, v.work, v.union, diameter_px, fine_scale=fine_scale) for v, _ in views]
     if progress:
         progress(f"centre map: {sum(map(len, peaks))} peaks on {len(views)} images")
     return peaks, export_centre_net(net)

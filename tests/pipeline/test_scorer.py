@@ -17,7 +17,7 @@ from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image, read_json
 from litchi_torch.recognition.candidate_head import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
 from litchi_torch.recognition.image_circles import candidate_set
-from litchi_torch.recognition.proposals import PEAK_THRESHOLD, PROPOSAL_MODEL_FILE, ProposalMap, map_peaks
+from litchi_torch.recognition.proposals import FINE_SCALE, PEAK_THRESHOLD, PROPOSAL_MODEL_FILE, ProposalMap, map_peaks
 from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
 from litchi_torch.runtime.recognizer import Recognizer
 from litchi_torch.runtime.scorer_fit import fit_bundle_scorer, scorer_samples
@@ -141,29 +141,44 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
 
 
 def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_sets, capsys) -> None:
-    """By default a centre map is fitted beside the head (proposals.onnx, recorded in scorer.json);
-    the head judges the map's peaks after the searches' circles, and a refit with
+    """By default a centre map is fitted beside the head (proposals.onnx, recorded in scorer.json)
+    with its fine pass (``--fine-scale 0``: without); the head judges the map's peaks (the working
+    image's first, then the fine pass's) after the searches' circles, and a refit with
     ``--no-proposals`` removes it."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]) == 0
+    args = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]
+    assert main([*args, "--fine-scale", "0"]) == 0
+    assert read_scorer(bundle_copy).proposals.fine_scale == 0.0
+    assert main(args) == 0
     assert capsys.readouterr().out.strip().endswith(f"{SCORER_FILE} and its centre map")
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and isinstance(head.proposals, ProposalMap) and head.summary["proposals"] is True
     assert head.proposals.model == bundle_copy / PROPOSAL_MODEL_FILE and head.proposals.threshold == PEAK_THRESHOLD
+    assert head.proposals.fine_scale == FINE_SCALE == head.summary["fine_scale"]
     rec = Recognizer(bundle_copy)
+    # Fitted on six scenes, the map's best cells lie near the default threshold (0.2-0.25), and on
+    # some machines and thread counts below it: a lower one shows peaks everywhere.
+    rec.scorer.proposals.threshold = 0.05
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     view = rec.image_candidates(image)
-    peaks = map_peaks(head.proposals.run(view.work, view.union), rec.work_cfg.image.fruit_diameter_px)[:, :3]
-    assert len(peaks) > 0  # the scenes' fruit are big and plain: even a short fit finds some
+    diameter = rec.work_cfg.image.fruit_diameter_px
+    peaks = rec.scorer.proposals.propose(view.work, view.union, diameter)
+    coarse = map_peaks(rec.scorer.proposals.run(view.work, view.union), diameter, 0.05)[:, :3]
+    assert len(coarse) > 0  # the scenes' fruit are big and plain: even a short fit finds some
+    np.testing.assert_array_equal(peaks[: len(coarse)], coarse)  # the working image's peaks first, then the fine pass's
     ordered = rec._ordered_candidates(view.work, view.maps, view.union)
     moved, p, aspect = rec.scorer.judge(view.work, view.union, np.vstack([view.head_xyr, peaks]))
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
-    assert f"a centre map's peaks from {PEAK_THRESHOLD:g}, fitted on 6 images" in capsys.readouterr().out
+    assert f"a centre map's peaks from {PEAK_THRESHOLD:g} (and at {FINE_SCALE:g}x), fitted on 6 images" in capsys.readouterr().out
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--proposals", "--kind", "logistic", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "use --kind cnn" in err
+    for bad in ("1", "-2", "5"):
+        assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--fine-scale", bad, "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--fine-scale must be 0" in err
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--quiet"]) == 0
     assert read_scorer(bundle_copy).proposals is None and not (bundle_copy / PROPOSAL_MODEL_FILE).exists()
 

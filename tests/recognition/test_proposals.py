@@ -16,7 +16,8 @@ from litchi_torch.errors import BundleError, InputError
 from litchi_torch.proposal_net import CROP_PX, CentreNet, centre_loss, export_centre_net, fit_centre_net
 from litchi_torch.recognition.candidate_head import CandidateHead
 from litchi_torch.recognition.proposals import (
-    MIN_SIGMA_CELLS, PROPOSAL_MODEL_FILE, SIGMA_RADII, STRIDE, ProposalMap, centre_targets, map_input, map_peaks,
+    FINE_RADIUS, MIN_SIGMA_CELLS, PROPOSAL_MODEL_FILE, SIGMA_RADII, STRIDE, ProposalMap, centre_targets, map_input, map_peaks,
+    proposal_circles,
 )  # fmt: skip
 from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
 
@@ -54,6 +55,33 @@ def test_peaks_against_a_plain_loop() -> None:
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
     assert len(map_peaks(out, 40.0, threshold=0.3, limit=2)) == 2
     np.testing.assert_allclose(map_peaks(out, 40.0, threshold=0.3, limit=2), want[:2], rtol=1e-5, atol=1e-5)
+
+
+def test_fine_pass_maps_the_enlarged_peaks_back() -> None:
+    """A stand-in network that answers each pass with the exact map of known fruit (at that pass's
+    scale): the working image's peaks come first, then the fine pass's, mapped back to working px,
+    and only those under FINE_RADIUS of the diameter."""
+    boxes = np.array([[10.0, 20.0, 50.0, 60.0], [80.0, 30.0, 96.0, 44.0]])  # 40 px (r 20) and 15 px (r 7.5)
+    h, w, d = 80, 120, 40.0
+    work, union = np.zeros((h, w, 3), np.uint8), np.zeros((h, w), np.float32)
+    for scale in (2.0, 1.5):
+        seen = []
+
+        def run(x: np.ndarray, scale: float = scale) -> np.ndarray:
+            s = 1.0 if not seen else scale
+            seen.append(x.shape)
+            assert x.shape[2:] == (-(-round(h * s) // 8) * 8, -(-round(w * s) // 8) * 8)
+            heat, regress, centre = centre_targets((boxes + 0.5) * s - 0.5, (round(h * s), round(w * s)), d)
+            return np.concatenate([np.where(centre, 10.0, -10.0)[None], regress]).astype(np.float32)
+
+        got = proposal_circles(run, work, union, d, fine_scale=scale)
+        cx, cy, r = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2, (boxes[:, 2:] - boxes[:, :2]).sum(1) / 4
+        want = np.column_stack([cx, cy, r])[::-1]  # equally likely peaks come in row order: the small fruit first
+        assert want[0, 2] < FINE_RADIUS * d <= want[1, 2] and len(seen) == 2
+        np.testing.assert_allclose(got, np.vstack([want, want[:1]]), atol=1e-4)
+        seen.clear()
+        np.testing.assert_allclose(proposal_circles(run, work, union, d), want, atol=1e-4)
+        assert len(seen) == 1  # no fine pass: one look
 
 
 def test_targets_against_a_plain_loop() -> None:
@@ -178,6 +206,17 @@ def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
     (tmp_path / SCORER_FILE).write_text(json.dumps(data))
     with pytest.raises(BundleError, match="limit"):
         read_scorer(tmp_path)
+    write_scorer(tmp_path, head, 0.5, proposals=centres, fine_scale=2.0)
+    assert read_scorer(tmp_path).proposals.fine_scale == 2.0
+    data = json.loads((tmp_path / SCORER_FILE).read_text())
+    for bad in (1.0, 9.0, -1.0):
+        data["proposals"]["fine_scale"] = bad
+        (tmp_path / SCORER_FILE).write_text(json.dumps(data))
+        with pytest.raises(BundleError, match="fine_scale"):
+            read_scorer(tmp_path)
+    del data["proposals"]["fine_scale"]  # a map written before the fine pass has none
+    (tmp_path / SCORER_FILE).write_text(json.dumps(data))
+    assert read_scorer(tmp_path).proposals.fine_scale == 0.0
     write_scorer(tmp_path, head, 0.5, proposals=centres)
     (tmp_path / PROPOSAL_MODEL_FILE).write_bytes(centres[:-1])
     with pytest.raises(BundleError, match="not the network"):
