@@ -6,7 +6,7 @@ import argparse
 import importlib.util
 import sys
 
-from ..recognition.proposals import FINE_SCALE, MAX_FINE_SCALE
+from ..recognition.proposals import FINE_SCALE, MAX_FINE_SCALE, fine_scale_ok
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
 HELP = "fit the bundle's learned judge of candidate circles on images with per-fruit truth"
@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     if args.proposals and args.kind != "cnn":
         raise InputError("--proposals gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     proposals = args.kind == "cnn" and args.proposals is not False  # a CNN head has its map unless told not to
-    if not (args.fine_scale == 0 or 1 < args.fine_scale <= MAX_FINE_SCALE):
+    if not fine_scale_ok(args.fine_scale):
         raise InputError(f"--fine-scale must be 0 (no fine pass) or in (1, {MAX_FINE_SCALE:g}], got {args.fine_scale:g}")
     fine_scale = args.fine_scale if proposals else 0.0
     if args.grid_stride and args.kind != "cnn":

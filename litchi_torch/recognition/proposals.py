@@ -57,6 +57,7 @@ __all__ = [
     "STRIDE",
     "ProposalMap",
     "centre_targets",
+    "fine_scale_ok",
     "map_input",
     "map_peaks",
     "proposal_circles",
@@ -89,6 +90,11 @@ SIZE_LIMIT = math.log(16.0)
 FINE_SCALE, FINE_RADIUS = 2.0, 0.4
 #: The largest fine scale accepted: the enlarged image costs the square of it.
 MAX_FINE_SCALE = 4.0
+
+
+def fine_scale_ok(scale: float) -> bool:
+    """Whether ``scale`` is a fine pass's enlargement: 0 (none) or in (1, :data:`MAX_FINE_SCALE`]."""
+    return scale == 0 or 1 < scale <= MAX_FINE_SCALE
 
 
 def map_input(work: np.ndarray, union: np.ndarray) -> np.ndarray:
@@ -257,7 +263,7 @@ class ProposalMap:
             summary = dict(data.get("summary", {}))
         except (KeyError, TypeError, ValueError) as err:
             raise BundleError(f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-scorer --proposals`") from None
-        if not 0 <= threshold < 1 or limit < 1 or not (fine == 0 or 1 < fine <= MAX_FINE_SCALE):
+        if not 0 <= threshold < 1 or limit < 1 or not fine_scale_ok(fine):
             raise BundleError(
                 f"{source}: the proposals' threshold must be in [0, 1), their limit >= 1 and their fine_scale 0 or in "
                 f"(1, {MAX_FINE_SCALE:g}]; refit it with `litchi fit-scorer --proposals`"
