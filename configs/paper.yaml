@@ -87,6 +87,7 @@ recognition:
   image_blob_scales: 8         # ours: bright blobs (LoG maxima) as a third candidate source, for fruit whose outline the seams break (README)
   image_blob_rim_share: 0.7    # ours: a blob is kept when its rim falls outward on 70% of its length
   image_blob_rim_drop: 8.0     # ours: ... by more than 8 levels per px of the blurred edge channel
+  head_flips: 4                # ours: a CNN head's second look averages 4 mirror images of each crop (1 = none, fastest; README)
   candidate_scorer: true       # ours: a bundle's learned judge of candidates (litchi fit-scorer: CNN head or logistic scorer), when it has one, orders and judges them (README)
 
 stereo:

@@ -168,6 +168,7 @@ class RecognitionConfig:
     image_blob_scales: int = _f(8, 0, 32, "image method: scales of the bright-blob candidates (scale-normalised LoG) over the radius range; 0 = none")
     image_blob_rim_share: float = _f(0.7, 0, 1, "image method: share of a blob's rim where the edge channel falls outward steeply enough")
     image_blob_rim_drop: float = _f(8.0, 0, 255, "image method: outward fall of the edge channel that counts as rim (0..255 levels per px)")
+    head_flips: Literal[1, 2, 4] = _f(4, doc="a CNN head's second look averages this many mirror images of each crop (ours; 1 = none, the fastest)")
     candidate_scorer: bool = _f(True, doc="image method: order and judge the candidates by the bundle's learned judge (CNN head or logistic scorer), when it has one (litchi fit-scorer)")
 
 

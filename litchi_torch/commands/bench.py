@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import InputError
+from ._recognizer_options import config_overrides
 
 HELP = "time the pipeline's stages in torch and onnxruntime"
 
@@ -33,11 +34,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
     parser.add_argument("--repeat", type=int, default=20, help="timed runs per figure (default 20)")
     parser.add_argument("--model", type=Path, help="model bundle (needed by the pipeline stage)")
-    parser.add_argument("--config", type=Path, help="configuration YAML (default configs/paper.yaml)")
+    parser.add_argument("--config", type=Path, help="features: configuration YAML (default configs/paper.yaml); the pipeline runs its bundle's")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        help="replace a configuration value (repeatable): of the YAML for features, of the bundle's for the pipeline, e.g. recognition.head_flips=1",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 
 
-def bench_features(size: tuple[int, int], threads: list[int], repeat: int, config: Path | None = None) -> dict:
+def bench_features(size: tuple[int, int], threads: list[int], repeat: int, config: Path | None = None, overrides: dict | None = None) -> dict:
     """Time the feature extractor at ``size`` (W, H): torch and onnxruntime per thread count.
 
     The reference row is the same extractor at stride 1 (every feature at full resolution), timed
@@ -52,7 +57,7 @@ def bench_features(size: tuple[int, int], threads: list[int], repeat: int, confi
     from ..features.extractor import FeatureExtractor
     from ..runtime.session import make_session
 
-    cfg = load_config(config).features
+    cfg = load_config(config, overrides).features
     w, h = size
     rgb = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
     fx = FeatureExtractor(cfg).eval()
@@ -84,11 +89,14 @@ def _table(result: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     if any(t < 1 for t in args.threads) or args.repeat < 1:
         raise InputError("--threads and --repeat must be positive integers")
+    overrides = config_overrides(args.set)
     if args.stage == "features":
-        result = bench_features(args.size, args.threads, args.repeat, args.config)
+        result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)
     else:
         from ..evaluation.pipeline_bench import bench_pipeline
 
-        result = bench_pipeline(args.size, args.threads, args.repeat, args.model, args.config)
+        if args.config is not None:
+            raise InputError("bench pipeline runs the bundle's own configuration: change its values with --set SECTION.KEY=VALUE, not --config")
+        result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides)
     print(json.dumps(result, indent=2) if args.json else _table(result))
     return 0

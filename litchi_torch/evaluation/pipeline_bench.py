@@ -13,8 +13,9 @@ from ..errors import InputError
 __all__ = ["bench_pipeline"]
 
 
-def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, config: Path | None = None) -> dict:
-    """Stage medians (ms) of :class:`~litchi_torch.pipeline.StereoLocator` on a rendered pair."""
+def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, overrides: dict | None = None) -> dict:
+    """Stage medians (ms) of :class:`~litchi_torch.pipeline.StereoLocator` on a rendered pair, the
+    bundle's configuration replaced where ``overrides`` (``{section: {key: value}}``) says."""
     from ..data.synthetic import write_dataset
     from ..io import read_image
     from ..pipeline import StereoLocator, load_calibration
@@ -35,7 +36,7 @@ def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model
         for t in threads:
             for fusion in fusions:
                 with torch_threads(t):
-                    locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion)
+                    locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion, overrides=overrides)
                     for _ in range(3):
                         locator.locate(left, right)
                     runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]

@@ -24,7 +24,8 @@ with one (:func:`grid_candidates`) and the peaks of its centre map if it has one
 At inference each candidate is corrected once, then the corrected circle is cropped and judged
 again: its probability and aspect are the second look's, at the place the fruit is believed to be,
 and its correction is applied too (it comes with the second look's output, so it costs nothing; the
-network was trained on such near-fruit crops). The candidates at or above the threshold go on,
+network was trained on such near-fruit crops). The second look is averaged over mirror images of
+the crop (:data:`FLIPS`, ``recognition.head_flips``) unless the crop is plainly no fruit. The candidates at or above the threshold go on,
 most likely first, as the logistic scorer's do.
 
 On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
@@ -51,9 +52,11 @@ __all__ = [
     "ASPECT_LIMIT",
     "CONTEXT",
     "CROP",
+    "FLIPS",
     "GRID_FIT_THRESHOLD",
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
+    "MIRROR_LOGIT",
     "RADIUS_MIN_BEFORE",
     "REGION_THRESHOLD_BEFORE",
     "CandidateHead",
@@ -78,6 +81,18 @@ INPUT, OUTPUT = "crops", "out"
 #: Largest learned aspect, as ``|log(width / height)|`` (4:1): a sliver of a fruit beside a leaf
 #: is annotated as thin as it is seen, but no fruit label should be thinner.
 ASPECT_LIMIT = math.log(4.0)
+#: The mirror images a head's second look may average, by their number: the crop's own and its
+#: flips over these axes of ``(N, 4, S, S)`` (3: left-right, 2: up-down). Only flips: the head was
+#: fitted on flipped crops, not on transposed ones (all eight of the square's symmetries gained
+#: nothing over four on the yisama validation quarter).
+FLIPS: dict[int, tuple[tuple[int, ...], ...]] = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
+#: The output column a flip over a crop axis negates: x (axis 3) is dx's, y (axis 2) dy's.
+_NEGATED = {3: 1, 2: 2}
+#: ... and the logit above which a crop's mirrors are looked at: below it (p < 0.05) the network
+#: calls the crop plainly no fruit, and half the crops of a yisama image are such. Mirroring only
+#: the others gave the same fruit F1 on the yisama validation quarter and test split as mirroring
+#: all, at about 60% of the cost.
+MIRROR_LOGIT = -3.0
 #: A judge sees the candidates it was fitted on: searched where the union of the maps exceeds its
 #: ``region_threshold``, from its ``radius_min_px`` (at a 40 px fruit) up (``litchi fit-scorer
 #: --region-threshold --radius-min``). A judge written without them was fitted inside the masks
@@ -222,6 +237,8 @@ class CandidateHead:
         proposals: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.proposals`;
             ``None``: none, as for every head written before it, ``litchi fit-scorer --proposals``).
         threads: onnxruntime intra-op threads of its sessions (opened at first use).
+        flips: mirror images its second look averages (:data:`FLIPS`; a runtime choice, not
+            recorded: every head was fitted on crops flipped at random).
     """
 
     model: Path
@@ -235,9 +252,12 @@ class CandidateHead:
     summary: dict[str, Any] = field(default_factory=dict)
     proposals: ProposalMap | None = None
     threads: int = 1
+    flips: int = 4
     _session: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        if self.flips not in FLIPS:
+            raise InputError(f"a head's second look averages one of {sorted(FLIPS)} mirror images, not {self.flips}")
         if self.proposals is not None:
             self.proposals.threads = self.threads
 
@@ -251,6 +271,25 @@ class CandidateHead:
                 raise BundleError(f"{self.model} takes crops of shape {shape}, not (4, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-scorer`")
             self._session = session
         return self._session.run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
+
+    def _mirrored_run(self, crops: np.ndarray) -> np.ndarray:
+        """``(N, 5)`` outputs for ``(N, 4, S, S)`` crops, those whose own logit exceeds
+        :data:`MIRROR_LOGIT` averaged over :attr:`flips` mirror images of them (one batch): each
+        mirror's ``dx`` or ``dy`` is negated back, its logit and aspect kept (a mirror keeps a
+        box's aspect)."""
+        out = self._run(crops)
+        axes = FLIPS[self.flips]
+        again = out[:, 0] > MIRROR_LOGIT
+        if not axes or not again.any():
+            return out
+        picked = crops[again]
+        mirrored = self._run(np.ascontiguousarray(np.concatenate([np.flip(picked, a) for a in axes])))
+        mirrored = mirrored.reshape(len(axes), len(picked), -1)
+        for k, a in enumerate(axes):
+            for axis in a:
+                mirrored[k, :, _NEGATED[axis]] *= -1
+        out[again] = (out[again] + mirrored.sum(0)) / (len(axes) + 1)
+        return out
 
     def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every candidate corrected once, judged at its corrected place, and corrected again.
@@ -271,8 +310,11 @@ class CandidateHead:
         # Every candidate gets its second look: the first judges a circle where it was found, and
         # many a loose one that it calls plainly no fruit is one once moved. The second look's
         # correction, a smaller one, comes free with it: on the validation quarter of yisama
-        # train it raised fruit F1 from 0.746 to 0.758 (README).
-        second = self._run(candidate_crops(work, fruit_map, moved, self.size, self.context))
+        # train it raised fruit F1 from 0.746 to 0.758 (README). The second look decides, so it is
+        # averaged over mirror images of the crops (test-time augmentation): four raised fruit F1
+        # on that quarter from 0.819 to 0.842 and on the yisama test split from 0.819 to 0.830,
+        # mostly through precision (README).
+        second = self._mirrored_run(candidate_crops(work, fruit_map, moved, self.size, self.context))
         aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(xyr))
         return refine_circles(moved, second[:, 1:4]), _sigmoid(second[:, 0]), aspect
 

@@ -13,8 +13,9 @@ import torch
 from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidate_head import (
-    CROP, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
+    CROP, FLIPS, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
 )  # fmt: skip
+from litchi_torch.recognition import candidate_head
 from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
 
 
@@ -95,6 +96,8 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     net = CandidateNet().eval()
     head = _head(tmp_path, net)
     assert head.threshold == 0.5 and head.summary == {"images": 1} and head.model == tmp_path / HEAD_MODEL_FILE
+    assert head.flips == 4  # the default; here the plain second look
+    head.flips = 1
     rng = np.random.default_rng(1)
     for n in (1, 5):
         crops = rng.uniform(0, 1, (n, 4, CROP, CROP)).astype(np.float32)
@@ -120,6 +123,44 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
         order = keep[np.argsort(-p[keep], kind="stable")]
         np.testing.assert_allclose(chosen[:, 3], p[order], atol=1e-9)
         np.testing.assert_allclose(chosen[:, 4], aspect[order], atol=1e-9)
+
+
+@pytest.mark.parametrize("flips", [2, 4])
+def test_second_look_averages_mirrors_against_a_plain_loop(tmp_path, monkeypatch, flips) -> None:
+    """Crops above MIRROR_LOGIT get the mean of the network's outputs over their mirror images, the
+    mirrors' dx (left-right) and dy (up-down) negated back; the others their own outputs."""
+    torch.manual_seed(0)
+    net = CandidateNet().eval()
+    head = _head(tmp_path, net)
+    head.flips = flips
+    rng = np.random.default_rng(4)
+    crops = rng.uniform(0, 1, (6, 4, CROP, CROP)).astype(np.float32)
+    crops[:3] *= 0.2  # darker crops, other logits
+    with torch.no_grad():
+        own = net(torch.from_numpy(crops)).numpy().astype(np.float64)
+    limit = float(np.median(own[:, 0]))
+    monkeypatch.setattr(candidate_head, "MIRROR_LOGIT", limit)
+    want = own.copy()
+    mirrors = {2: [(False, True)], 4: [(False, True), (True, False), (True, True)]}[flips]
+    for n in range(len(crops)):
+        if own[n, 0] <= limit:
+            continue
+        outs = [own[n]]
+        for up_down, left_right in mirrors:
+            c = crops[n]
+            c = c[:, ::-1] if up_down else c
+            c = c[:, :, ::-1] if left_right else c
+            with torch.no_grad():
+                o = net(torch.from_numpy(c.copy())[None]).numpy()[0].astype(np.float64)
+            o[1] *= -1 if left_right else 1
+            o[2] *= -1 if up_down else 1
+            outs.append(o)
+        want[n] = np.mean(outs, 0)
+    assert 0 < np.sum(own[:, 0] > limit) < len(crops)
+    np.testing.assert_allclose(head._mirrored_run(crops), want, atol=1e-5)
+    assert sorted(FLIPS) == [1, 2, 4] and read_scorer(tmp_path, flips=2).flips == 2
+    with pytest.raises(InputError, match="mirror images"):
+        CandidateHead(head.model, 0.5, head.sha256, flips=3)
 
 
 def test_a_head_without_the_aspect_gives_squares(tmp_path) -> None:
