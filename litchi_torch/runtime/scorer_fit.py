@@ -5,8 +5,8 @@ real sets with fruit boxes or outlines): the logistic scorer (:mod:`~litchi_torc
 
 Every image is recognised as at inference, with the recogniser's options (fruit size and aspect,
 estimated or given): the judge learns the candidates that inference will see. A candidate is a
-fruit when its square ``(x - r, y - r, x + r, y + r)`` overlaps a true fruit box at IoU >= 0.5,
-the rule the fruit metrics count by.
+fruit when its square ``(x - r, y - r, x + r, y + r)``, clipped to the image as every fruit label
+is, overlaps a true fruit box at IoU >= 0.5: the rule the fruit metrics count by.
 """
 
 from __future__ import annotations
@@ -46,14 +46,22 @@ def _view_and_truth(recognizer: Recognizer, sample: Sample) -> tuple[CandidateVi
     return view, (np.asarray(boxes, np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5
 
 
-def _best_truth(xyr: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each circle's best IoU with a true box (its square against the boxes) and that box's index."""
+def _best_truth(xyr: np.ndarray, truth: np.ndarray, image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Each circle's best IoU with a true box (its square, clipped to the ``(h, w)`` image, against
+    the boxes) and that box's index.
+
+    Clipped, because a fruit label is (:func:`~litchi_torch.recognition.labels.fruit_labels`): a
+    circle on a fruit cut by the image's edge reaches past it, and unclipped it would be taught as
+    no fruit where its label counts as one. On yisama train a seventh of the second looks of such
+    fruit changed label (README).
+    """
     from ..evaluation.metrics import box_iou
+    from ..recognition.labels import clip_boxes
 
     x, y, r = np.asarray(xyr, np.float64).reshape(-1, 3).T
     if not len(truth) or not len(x):
         return np.zeros(len(x)), np.zeros(len(x), np.int64)
-    iou = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), truth)
+    iou = box_iou(clip_boxes(np.column_stack([x - r, y - r, x + r, y + r]), image_size), truth)
     return iou.max(1), iou.argmax(1)
 
 
@@ -97,7 +105,7 @@ def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, 
     if got is None:
         return None
     view, truth = got
-    best, _ = _best_truth(view.cands.xyr, truth)
+    best, _ = _best_truth(view.cands.xyr, truth, view.work.shape[:2])
     return recognizer.candidate_features(view.cands, view.maps), (best >= MATCH_IOU).astype(np.float64)
 
 
@@ -107,7 +115,7 @@ class HeadSamples:
 
     Attributes:
         crops: ``float32 (N, 4, CROP, CROP)``.
-        labels: ``(N,)`` 1 where the crop's circle overlaps a true fruit at IoU >= 0.5.
+        labels: ``(N,)`` 1 where the crop's circle (its square, clipped to the image) overlaps a true fruit at IoU >= 0.5.
         targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
         has_target: ``(N,)`` whether that overlap is at least :data:`TARGET_IOU` (else the
             correction is not learned: no fruit is near).
@@ -148,13 +156,14 @@ def view_head_samples(view: CandidateView, truth: np.ndarray, rng: np.random.Gen
     first = view.head_xyr.astype(np.float64)
     if extra is not None:
         first = np.vstack([first, extra])
-    best, which = _best_truth(first, truth)
+    size = view.work.shape[:2]
+    best, which = _best_truth(first, truth, size)
     near = np.flatnonzero(best >= TARGET_IOU)
     fx, fy, fr = box_circles(truth[which[near]]).T
     jitter = rng.normal(0.0, SECOND_LOOK_JITTER, (len(near), 3))
     second = np.column_stack([fx + jitter[:, 0] * fr, fy + jitter[:, 1] * fr, fr * np.exp(jitter[:, 2])])
     xyr = np.concatenate([first, second])
-    best2, which2 = _best_truth(second, truth)
+    best2, which2 = _best_truth(second, truth, size)
     best, which = np.concatenate([best, best2]), np.concatenate([which, which2])
     targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 4))
     return HeadSamples(

@@ -214,8 +214,15 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     assert Recognizer(bundle_copy).recognise(image).fruit == []
 
 
+def _clipped_squares(xyr: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """``(N, 4)`` each circle's square, clipped to the pixel centres of an ``(h, w)`` image."""
+    x, y, r = xyr.T
+    h, w = image_size
+    return np.column_stack([np.clip(x - r, 0, w - 1), np.clip(y - r, 0, h - 1), np.clip(x + r, 0, w - 1), np.clip(y + r, 0, h - 1)])
+
+
 def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
-    """Labels: a candidate is a fruit when its square overlaps a true box at IoU >= 0.5."""
+    """Labels: a candidate is a fruit when its square, clipped to the image, overlaps a true box at IoU >= 0.5."""
     from litchi_torch.evaluation.metrics import box_iou
 
     _, bundle = trained
@@ -225,8 +232,7 @@ def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     image = read_image(sample.image_path)
     work, _ = rec.working_image(image)
     cands = candidate_set(work, rec.work_cfg, np.maximum.reduce(list(rec._maps(work)[0].values())) > 0.5, rim_test=False)  # no judge: the masks
-    x, y, r = cands.xyr.T
-    want = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), fruit_truth_boxes(sample)).max(1) >= 0.5
+    want = box_iou(_clipped_squares(cands.xyr, work.shape[:2]), fruit_truth_boxes(sample)).max(1) >= 0.5
     assert features.shape == (len(cands.xyr), len(FEATURES)) and labels.tolist() == want.astype(float).tolist()
     assert labels.sum() > 0
 
@@ -244,8 +250,7 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     got = head_samples(rec, sample, np.random.default_rng(0))
     view = rec.image_candidates(read_image(sample.image_path))
     truth = fruit_truth_boxes(sample)  # a 640x480 scene at 40 px fruit: working px are input px
-    x, y, r = view.cands.xyr.T
-    iou = box_iou(np.column_stack([x - r, y - r, x + r, y + r]), truth)
+    iou = box_iou(_clipped_squares(view.cands.xyr, view.work.shape[:2]), truth)
     n_near = int((iou.max(1) >= TARGET_IOU).sum())
     assert got.candidates == len(view.cands.xyr) and len(got.labels) == got.candidates + n_near > got.candidates
     assert got.crops.shape == (len(got.labels), 4, 32, 32)
@@ -258,6 +263,22 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     np.testing.assert_allclose(moved, box_circles(best), atol=1e-9)
     aspect = np.log((best[:, 2] - best[:, 0]) / (best[:, 3] - best[:, 1]))
     np.testing.assert_allclose(got.targets[: got.candidates][near, 3], aspect, atol=1e-9)  # and their boxes' shapes
+
+
+def test_head_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:
+    """A circle on a fruit cut by the image's left edge reaches past it: clipped, as its label will
+    be, it covers the fruit's box at IoU 25/30 and is a fruit; unclipped it would not be (IoU 0.38)."""
+    from litchi_torch.evaluation.metrics import box_iou
+    from litchi_torch.runtime.scorer_fit import view_head_samples
+
+    _, bundle = trained
+    view = Recognizer(bundle).image_candidates(read_image(load_dataset(str(synthetic_sets["train"]))[0].image_path))
+    truth = np.array([[0.0, 100.0, 30.0, 160.0]])  # the right half of a 60 px fruit centred on x = 0
+    circle = np.array([[-5.0, 130.0, 30.0]])
+    assert box_iou(np.array([[-35.0, 100.0, 25.0, 160.0]]), truth)[0, 0] < 0.5
+    got = view_head_samples(view, truth, np.random.default_rng(0), extra=circle)
+    assert got.labels[got.candidates - 1] == 1.0 and got.has_target[got.candidates - 1]
+    np.testing.assert_allclose(got.targets[got.candidates - 1], [(15 + 5) / 30, 0.0, np.log(22.5 / 30), np.log(0.5)], atol=1e-12)
 
 
 def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
