@@ -28,7 +28,7 @@ from torch import nn
 
 from .errors import InputError
 from .export import export_onnx
-from .recognition.candidate_head import CROP, INPUT, OUTPUT
+from .recognition.candidate_head import CHANNELS, CROP, INPUT, OUTPUT
 
 __all__ = ["ASPECT_WEIGHT", "BLUR_SIGMA", "COLOUR_JITTER", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
 
@@ -46,20 +46,21 @@ BLUR_SIGMA = 1.2
 
 
 class CandidateNet(nn.Module):
-    """``(B, 4, CROP, CROP)`` crops -> ``(B, 5)``: fruit logit, dx, dy, ds, da.
+    """``(B, channels, CROP, CROP)`` crops -> ``(B, 5)``: fruit logit, dx, dy, ds, da.
 
     Args:
         width: channels of the first convolution (the others double it, then double again).
         size: the crop side (px), divisible by 8.
+        channels: the crops' (:data:`~.recognition.candidate_head.CHANNELS`; 4 as before the image's extent).
     """
 
-    def __init__(self, width: int = 24, size: int = CROP) -> None:
+    def __init__(self, width: int = 24, size: int = CROP, channels: int = CHANNELS) -> None:
         super().__init__()
         if size % 8 or width < 1:
             raise InputError(f"the crop side must be a multiple of 8 and the width positive, got {size}, {width}")
         w = width
         self.features = nn.Sequential(
-            nn.Conv2d(4, w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(channels, w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(w, 2 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
             nn.Conv2d(2 * w, 4 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
         )  # fmt: skip
@@ -80,8 +81,8 @@ def _flip(crops: torch.Tensor, targets: torch.Tensor, generator: torch.Generator
 
 
 def _photometric(crops: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """Random brightness, contrast, white balance and blur of a batch's R, G, B (``(B, 4, S, S)``;
-    the map channel is the classifiers', kept). Clipped to [0, 1]; nothing moves, so the targets hold."""
+    """Random brightness, contrast, white balance and blur of a batch's R, G, B (``(B, C, S, S)``;
+    the map and the image's extent are kept). Clipped to [0, 1]; nothing moves, so the targets hold."""
     b = len(crops)
     rgb = crops[:, :3]
 
@@ -113,7 +114,7 @@ def fit_candidate_net(
     """Fit a :class:`CandidateNet` on crops (:func:`~.recognition.candidate_head.candidate_crops`).
 
     Args:
-        crops: ``(N, 4, CROP, CROP)`` float32.
+        crops: ``(N, C, CROP, CROP)`` float32, C = 5 (or 4, for a network as before the image's extent).
         labels: ``(N,)`` 1 for a fruit, 0 for none; both must occur.
         targets: ``(N, 4)`` corrections and aspects (:func:`~.recognition.candidate_head.circle_targets`).
         has_target: ``(N,)`` bool, the crops whose correction is learned.
@@ -122,8 +123,8 @@ def fit_candidate_net(
         augment: vary each batch's colours and sharpness (:func:`_photometric`) beside the flips.
     """
     n = len(crops)
-    if crops.ndim != 4 or crops.shape[1:] != (4, CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
-        raise InputError(f"need crops (N, 4, {CROP}, {CROP}) with N labels, targets and flags, got {crops.shape}")
+    if crops.ndim != 4 or crops.shape[1] not in (4, CHANNELS) or crops.shape[2:] != (CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
+        raise InputError(f"need crops (N, {CHANNELS} or 4, {CROP}, {CROP}) with N labels, targets and flags, got {crops.shape}")
     if np.shape(targets)[1:] != (4,):
         raise InputError(f"need (N, 4) targets (dx, dy, ds, da), got {np.shape(targets)}")
     y = np.asarray(labels, np.float32)
@@ -133,7 +134,7 @@ def fit_candidate_net(
         raise InputError(f"need at least one epoch, got {epochs}")
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
-    net = CandidateNet()
+    net = CandidateNet(channels=crops.shape[1])
     X, Y = torch.from_numpy(np.ascontiguousarray(crops, np.float32)), torch.from_numpy(y)
     T, M = torch.from_numpy(np.asarray(targets, np.float32)), torch.from_numpy(np.asarray(has_target, bool))
     steps = (n + batch - 1) // batch
@@ -166,4 +167,4 @@ def fit_candidate_net(
 
 def export_candidate_net(net: CandidateNet) -> bytes:
     """The network as ONNX bytes, batch dynamic (input ``crops``, output ``out``)."""
-    return export_onnx(net, torch.zeros(2, 4, CROP, CROP), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=False, dynamic_batch=True)
+    return export_onnx(net, torch.zeros(2, net.features[0].in_channels, CROP, CROP), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=False, dynamic_batch=True)

@@ -7,8 +7,12 @@ its centre or at the wrong size (on yisama train, 755 of 3,163 fruit had only su
 candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around each candidate:
 
 - **input**: ``CROP x CROP`` pixels (32) of a square ``2 * CONTEXT * r`` wide (``CONTEXT`` = 1.5, so
-  the fruit and a half-radius ring of its surroundings) centred on the candidate, four channels:
-  the working image's R, G, B in [0, 1] and the union of the classifiers' maps in use;
+  the fruit and a half-radius ring of its surroundings) centred on the candidate, five channels
+  (:data:`CHANNELS`): the working image's R, G, B in [0, 1], the union of the classifiers' maps in
+  use, and how much of each crop pixel lies inside the image. Outside the image the other four are
+  0, which a black shadow can be too; a fruit cut by the image's edge is labelled by its part inside
+  (:func:`~litchi_torch.recognition.circles.clip_boxes`), and the head has to see where that part
+  ends. A head written before it takes the first four channels;
 - **output**: a fruit logit, the circle's correction ``(dx, dy, ds)``: the fruit's centre is
   ``(x + dx r, y + dy r)`` and its radius ``r exp(ds)`` (:func:`refine_circles`), and the log aspect
   ``da`` of the fruit's box around that circle: width / height ``exp(da)``, the radius being the mean
@@ -50,6 +54,7 @@ from .proposals import ProposalMap
 
 __all__ = [
     "ASPECT_LIMIT",
+    "CHANNELS",
     "CONTEXT",
     "CROP",
     "FLIPS",
@@ -72,6 +77,10 @@ __all__ = [
 CROP = 32
 #: Half the crop's side, in candidate radii.
 CONTEXT = 1.5
+#: The crops' channels: R, G, B, the map and the image's extent (:func:`candidate_crops`). Heads
+#: written before the extent take the first four; a head's ONNX input says which it takes.
+CHANNELS = 5
+_CHANNELS_KNOWN = (4, CHANNELS)
 #: The ONNX file of a bundle's head, beside its ``scorer.json``.
 HEAD_MODEL_FILE = "scorer.onnx"
 #: The ``kind`` of a head in ``scorer.json``.
@@ -82,7 +91,7 @@ INPUT, OUTPUT = "crops", "out"
 #: is annotated as thin as it is seen, but no fruit label should be thinner.
 ASPECT_LIMIT = math.log(4.0)
 #: The mirror images a head's second look may average, by their number: the crop's own and its
-#: flips over these axes of ``(N, 4, S, S)`` (3: left-right, 2: up-down). Only flips: the head was
+#: flips over these axes of ``(N, C, S, S)`` (3: left-right, 2: up-down). Only flips: the head was
 #: fitted on flipped crops, not on transposed ones (all eight of the square's symmetries gained
 #: nothing over four on the yisama validation quarter).
 FLIPS: dict[int, tuple[tuple[int, ...], ...]] = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
@@ -148,28 +157,36 @@ def grid_candidates(union: np.ndarray, radius_px: float, stride_px: float, thres
     return np.column_stack([xs[keep], ys[keep], np.full(int(keep.sum()), float(radius_px))])
 
 
-def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT) -> np.ndarray:
-    """The head's input: a crop around every candidate, ``float32 (N, 4, size, size)``.
+def candidate_crops(
+    work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT, channels: int = CHANNELS
+) -> np.ndarray:
+    """The head's input: a crop around every candidate, ``float32 (N, channels, size, size)``.
 
     Crop pixel ``(i, j)`` (row, column) of candidate ``(x, y, r)`` samples the image bilinearly at
     ``(x + (j + 0.5 - size / 2) s, y + (i + 0.5 - size / 2) s)`` with ``s = 2 context r / size``
     (pixel centres at integer coordinates); outside the image it is 0. Channels: R, G, B in
-    [0, 1] (interpolated on the uint8 image, so to 1/255) and the map. One ``cv2.remap`` per
-    channel group serves up to a thousand candidates; the image is never converted whole.
+    [0, 1] (interpolated on the uint8 image, so to 1/255), the map and, with ``channels`` 5, the
+    image's extent: the same sampling of an image of ones, in closed form (1 inside, 0 from a
+    pixel beyond the edge on, linear between). One ``cv2.remap`` per channel group serves up to a
+    thousand candidates; the image is never converted whole.
 
     Args:
         work: ``uint8 (H, W, 3)`` RGB working image.
         fruit_map: ``(H, W)`` fruit probability in [0, 1] at the same pixels.
         xyr: ``(N, 3)`` candidate circles (px).
         size, context: crop side (px) and half-side in radii.
+        channels: 5 (:data:`CHANNELS`), or 4 for a head written before the extent.
     """
     if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
         raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
+    if channels not in _CHANNELS_KNOWN:
+        raise InputError(f"crops have one of {_CHANNELS_KNOWN} channels, not {channels}")
     fruit_map = np.ascontiguousarray(fruit_map, np.float32)
     xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
     n = len(xyr)
+    h, w = fruit_map.shape
     offsets = np.arange(size) + 0.5 - size / 2  # (size,) in crop px from the centre
-    out = np.empty((n, 4, size, size), np.float32)
+    out = np.empty((n, channels, size, size), np.float32)
     # cv2.remap takes maps under 2^15 rows: a thousand candidates at a time.
     chunk = max(1, (1 << 15) // size - 1)
     for start in range(0, n, chunk):
@@ -183,6 +200,12 @@ def candidate_crops(work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, si
         prob = cv2.remap(fruit_map, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         out[start : start + k, :3] = rgb.reshape(k, size, size, 3).transpose(0, 3, 1, 2) * np.float32(1 / 255)
         out[start : start + k, 3] = prob.reshape(k, size, size)
+        if channels == CHANNELS:
+            # A crop is an axis-aligned grid, so its extent is the outer product of a row's and a column's.
+            xs, ys = map_x[:, 0, :], map_y[:, :, 0]  # (k, size) each
+            inside_x = np.clip(np.minimum(xs + 1, w - xs), 0, 1)
+            inside_y = np.clip(np.minimum(ys + 1, h - ys), 0, 1)
+            out[start : start + k, 4] = inside_y[:, :, None] * inside_x[:, None, :]
     return out
 
 
@@ -261,19 +284,33 @@ class CandidateHead:
         if self.proposals is not None:
             self.proposals.threads = self.threads
 
-    def _run(self, crops: np.ndarray) -> np.ndarray:
+    @property
+    def channels(self) -> int:
+        """The channels of the crops its network takes (:data:`CHANNELS`; 4 for a head written before
+        the image's extent), as its ONNX input says (the session opens on first use)."""
+        return self._open().get_inputs()[0].shape[1]
+
+    def _open(self) -> Any:
         if self._session is None:
             from ..runtime.session import make_session
 
             session = make_session(self.model, self.threads)
             shape = tuple(session.get_inputs()[0].shape[1:])
-            if shape != (4, self.size, self.size):
-                raise BundleError(f"{self.model} takes crops of shape {shape}, not (4, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-scorer`")
+            if shape[1:] != (self.size, self.size) or shape[0] not in _CHANNELS_KNOWN:
+                raise BundleError(
+                    f"{self.model} takes crops of shape {shape}, not (4 or 5, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-scorer`"
+                )
             self._session = session
-        return self._session.run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
+        return self._session
+
+    def _crops(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
+        return candidate_crops(work, fruit_map, xyr, self.size, self.context, self.channels)
+
+    def _run(self, crops: np.ndarray) -> np.ndarray:
+        return self._open().run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
 
     def _mirrored_run(self, crops: np.ndarray) -> np.ndarray:
-        """``(N, 5)`` outputs for ``(N, 4, S, S)`` crops, those whose own logit exceeds
+        """``(N, 5)`` outputs for ``(N, C, S, S)`` crops, those whose own logit exceeds
         :data:`MIRROR_LOGIT` averaged over :attr:`flips` mirror images of them (one batch): each
         mirror's ``dx`` or ``dy`` is negated back, its logit and aspect kept (a mirror keeps a
         box's aspect)."""
@@ -305,7 +342,7 @@ class CandidateHead:
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
         if not len(xyr):
             return xyr, np.zeros(0), np.ones(0)
-        first = self._run(candidate_crops(work, fruit_map, xyr, self.size, self.context))
+        first = self._run(self._crops(work, fruit_map, xyr))
         moved = refine_circles(xyr, first[:, 1:4])
         # Every candidate gets its second look: the first judges a circle where it was found, and
         # many a loose one that it calls plainly no fruit is one once moved. The second look's
@@ -314,7 +351,7 @@ class CandidateHead:
         # averaged over mirror images of the crops (test-time augmentation): four raised fruit F1
         # on that quarter from 0.819 to 0.842 and on the yisama test split from 0.819 to 0.830,
         # mostly through precision (README).
-        second = self._mirrored_run(candidate_crops(work, fruit_map, moved, self.size, self.context))
+        second = self._mirrored_run(self._crops(work, fruit_map, moved))
         aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(xyr))
         return refine_circles(moved, second[:, 1:4]), _sigmoid(second[:, 0]), aspect
 

@@ -114,7 +114,7 @@ class HeadSamples:
     """One image's training crops for the CNN head (:mod:`~litchi_torch.recognition.candidate_head`).
 
     Attributes:
-        crops: ``float32 (N, 4, CROP, CROP)``.
+        crops: ``float32 (N, CHANNELS, CROP, CROP)`` (:func:`~litchi_torch.recognition.candidate_head.candidate_crops`).
         labels: ``(N,)`` 1 where the crop's circle (its square, clipped to the image) overlaps a true fruit at IoU >= 0.5.
         targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
         has_target: ``(N,)`` whether that overlap is at least :data:`TARGET_IOU` (else the

@@ -253,7 +253,7 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     iou = box_iou(_clipped_squares(view.cands.xyr, view.work.shape[:2]), truth)
     n_near = int((iou.max(1) >= TARGET_IOU).sum())
     assert got.candidates == len(view.cands.xyr) and len(got.labels) == got.candidates + n_near > got.candidates
-    assert got.crops.shape == (len(got.labels), 4, 32, 32)
+    assert got.crops.shape == (len(got.labels), 5, 32, 32)
     np.testing.assert_array_equal(got.labels[: got.candidates], (iou.max(1) >= 0.5).astype(float))
     assert got.labels[got.candidates :].mean() > 0.7  # the second looks sit on their fruit
     # Corrections undo to the best fruit's circle, where a fruit is near.

@@ -13,7 +13,7 @@ import torch
 from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidate_head import (
-    CROP, FLIPS, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
+    CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
 )  # fmt: skip
 from litchi_torch.recognition import candidate_head
 from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
@@ -40,8 +40,8 @@ def test_crops_against_a_plain_bilinear_loop() -> None:
     fruit_map = (0.5 + 0.5 * np.sin(xx / 7.0 + yy / 9.0)).astype(np.float32)
     xyr = np.array([[20.3, 25.7, 8.0], [3.0, 4.0, 6.5], [66.0, 45.5, 10.0]])  # the last two reach outside
     got = candidate_crops(rgb, fruit_map, xyr, size=16, context=1.5)
-    assert got.shape == (3, 4, 16, 16) and got.dtype == np.float32
-    stack = np.dstack([rgb / 255.0, fruit_map])
+    assert CHANNELS == 5 and got.shape == (3, 5, 16, 16) and got.dtype == np.float32
+    stack = np.dstack([rgb / 255.0, fruit_map, np.ones((h, w))])  # the extent: an image of ones
     for n, (x, y, r) in enumerate(xyr):
         s = 2 * 1.5 * r / 16
         for i in range(16):
@@ -49,12 +49,17 @@ def test_crops_against_a_plain_bilinear_loop() -> None:
                 want = _bilinear(stack, x + (j + 0.5 - 8) * s, y + (i + 0.5 - 8) * s)
                 # cv2.remap interpolates at 1/32 px; these images change by < 0.05 per px.
                 np.testing.assert_allclose(got[n, :, i, j], want, atol=4e-3)
-    assert candidate_crops(rgb, fruit_map, np.zeros((0, 3))).shape == (0, 4, CROP, CROP)
+    assert got[0, 4].min() == 1 and 0 < got[1, 4].mean() < 1 and got[2, 4, 0, 0] == 1 and got[2, 4, -1, -1] == 0
+    # A head written before the extent gets the same first four channels.
+    np.testing.assert_array_equal(candidate_crops(rgb, fruit_map, xyr, size=16, context=1.5, channels=4), got[:, :4])
+    assert candidate_crops(rgb, fruit_map, np.zeros((0, 3))).shape == (0, CHANNELS, CROP, CROP)
     # Over a thousand candidates are cropped in parts (cv2.remap's map size limit), with the same result.
     many = np.tile(xyr, (400, 1)) + np.repeat(np.arange(400.0), 3)[:, None] * [0.01, 0.01, 0]
     np.testing.assert_array_equal(candidate_crops(rgb, fruit_map, many)[-3:], candidate_crops(rgb, fruit_map, many[-3:]))
     with pytest.raises(InputError, match="uint8"):
         candidate_crops(rgb.astype(np.float32), fruit_map, xyr)
+    with pytest.raises(InputError, match="channels, not 3"):
+        candidate_crops(rgb, fruit_map, xyr, channels=3)
 
 
 def test_grid_candidates_against_a_plain_loop() -> None:
@@ -100,7 +105,7 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     head.flips = 1
     rng = np.random.default_rng(1)
     for n in (1, 5):
-        crops = rng.uniform(0, 1, (n, 4, CROP, CROP)).astype(np.float32)
+        crops = rng.uniform(0, 1, (n, CHANNELS, CROP, CROP)).astype(np.float32)
         with torch.no_grad():
             want = net(torch.from_numpy(crops)).numpy()
         np.testing.assert_allclose(head._run(crops), want, atol=1e-5)
@@ -134,7 +139,7 @@ def test_second_look_averages_mirrors_against_a_plain_loop(tmp_path, monkeypatch
     head = _head(tmp_path, net)
     head.flips = flips
     rng = np.random.default_rng(4)
-    crops = rng.uniform(0, 1, (6, 4, CROP, CROP)).astype(np.float32)
+    crops = rng.uniform(0, 1, (6, CHANNELS, CROP, CROP)).astype(np.float32)
     crops[:3] *= 0.2  # darker crops, other logits
     with torch.no_grad():
         own = net(torch.from_numpy(crops)).numpy().astype(np.float64)
@@ -175,6 +180,27 @@ def test_a_head_without_the_aspect_gives_squares(tmp_path) -> None:
     assert moved.shape == (2, 3) and p.shape == (2,) and aspect.tolist() == [1.0, 1.0]
 
 
+def test_a_head_without_the_extent_judges_four_channels(tmp_path) -> None:
+    """Heads written before the image's extent take R, G, B and the map: their ONNX input says so,
+    and the head crops accordingly."""
+    torch.manual_seed(0)
+    net = CandidateNet(channels=4).eval()
+    head = _head(tmp_path, net)
+    head.flips = 1
+    assert head.channels == 4
+    rng = np.random.default_rng(5)
+    work, fruit_map = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), rng.uniform(0, 1, (60, 80)).astype(np.float32)
+    xyr = np.array([[30.0, 30.0, 10.0], [5.0, 50.0, 12.0]])
+    moved, p, _ = head.judge(work, fruit_map, xyr)
+    with torch.no_grad():
+        first = net(torch.from_numpy(candidate_crops(work, fruit_map, xyr, channels=4))).numpy()
+        want_moved = refine_circles(xyr, first[:, 1:4])
+        second = net(torch.from_numpy(candidate_crops(work, fruit_map, want_moved, channels=4))).numpy()
+    np.testing.assert_allclose(moved, refine_circles(want_moved, second[:, 1:4]), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
+    assert _head(tmp_path, CandidateNet().eval()).channels == CHANNELS
+
+
 def test_head_file_is_checked(tmp_path) -> None:
     head = _head(tmp_path, CandidateNet().eval())
     record = head.to_dict()
@@ -212,7 +238,8 @@ def _disk_crops(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarra
     to 25% and as much as 1.5 times wider than high, or higher than wide, in half of them (fruit,
     with their correction and aspect), and green noise in the other half."""
     yy, xx = (np.mgrid[0:CROP, 0:CROP] + 0.5 - CROP / 2) / (CROP / 3)  # in radii of a centred fruit
-    crops = np.zeros((n, 4, CROP, CROP), np.float32)
+    crops = np.zeros((n, CHANNELS, CROP, CROP), np.float32)
+    crops[:, 4] = 1  # all inside the image
     labels = np.arange(n) % 2 == 0
     targets = np.zeros((n, 4))
     for k in range(n):
