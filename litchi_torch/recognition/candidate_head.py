@@ -11,7 +11,7 @@ candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around
   (:data:`CHANNELS`): the working image's R, G, B in [0, 1], the union of the classifiers' maps in
   use, and how much of each crop pixel lies inside the image. Outside the image the other four are
   0, which a black shadow can be too; a fruit cut by the image's edge is labelled by its part inside
-  (:func:`~litchi_torch.recognition.circles.clip_boxes`), and the head has to see where that part
+  (:func:`~litchi_torch.recognition.labels.clip_boxes`), and the head has to see where that part
   ends. A head written before it takes the first four channels;
 - **output**: a fruit logit, the circle's correction ``(dx, dy, ds)``: the fruit's centre is
   ``(x + dx r, y + dy r)`` and its radius ``r exp(ds)`` (:func:`refine_circles`), and the log aspect
