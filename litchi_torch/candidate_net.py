@@ -14,11 +14,16 @@ have a fruit to move to (``has_target``). Crops are flipped left-right and up-do
 corrections' signs with them; a flip keeps the aspect), and with ``augment`` their colours and
 sharpness are varied too (:func:`_photometric`). AdamW with a one-cycle learning rate, seeded: the
 same samples give the same network.
+
+Several networks fitted on the same crops from different seeds judge together as one
+(:class:`CandidateEnsemble`, ``litchi fit-scorer --heads``): one ONNX graph whose output is the
+mean of theirs. A single fit's draw of weights moves fruit F1 on the yisama validation quarter by
+about 0.01 from seed to seed (README); the mean of two is steadier and, there, better than either.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -30,7 +35,7 @@ from .errors import InputError
 from .export import export_onnx
 from .recognition.candidate_head import CHANNELS, CROP, INPUT, OUTPUT
 
-__all__ = ["ASPECT_WEIGHT", "BLUR_SIGMA", "COLOUR_JITTER", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
+__all__ = ["ASPECT_WEIGHT", "BLUR_SIGMA", "COLOUR_JITTER", "CandidateEnsemble", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
 
 #: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so the
 #: circle's own terms keep their weight: averaged in with them, it cost synthetic val2 fruit F1
@@ -66,8 +71,38 @@ class CandidateNet(nn.Module):
         )  # fmt: skip
         self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 5))
 
+    @property
+    def channels(self) -> int:
+        """The channels of the crops it takes."""
+        return self.features[0].in_channels
+
     def forward(self, crops: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(crops))
+
+
+class CandidateEnsemble(nn.Module):
+    """Networks that take the same crops, judging as one: ``(B, C, CROP, CROP)`` -> ``(B, 5)``, the
+    mean of their outputs. The logit's mean is that of the log-odds (a geometric mean of the odds),
+    so one network sure of a crop outweighs another's doubt less than a mean of probabilities would
+    let it; the corrections and log aspects are averaged as they are.
+
+    Raises:
+        InputError: no member, or members that take crops of different channels.
+    """
+
+    def __init__(self, members: Sequence[CandidateNet]) -> None:
+        super().__init__()
+        if not members or len({m.channels for m in members}) != 1:
+            raise InputError(f"an ensemble needs at least one network, all taking the same crops, got channels {[m.channels for m in members]}")
+        self.members = nn.ModuleList(members)
+
+    @property
+    def channels(self) -> int:
+        """The channels of the crops it takes."""
+        return self.members[0].channels
+
+    def forward(self, crops: torch.Tensor) -> torch.Tensor:
+        return torch.stack([m(crops) for m in self.members]).mean(0)
 
 
 def _flip(crops: torch.Tensor, targets: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -165,6 +200,6 @@ def fit_candidate_net(
     return net.eval()
 
 
-def export_candidate_net(net: CandidateNet) -> bytes:
-    """The network as ONNX bytes, batch dynamic (input ``crops``, output ``out``)."""
-    return export_onnx(net, torch.zeros(2, net.features[0].in_channels, CROP, CROP), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=False, dynamic_batch=True)
+def export_candidate_net(net: CandidateNet | CandidateEnsemble) -> bytes:
+    """The network (or ensemble) as ONNX bytes, batch dynamic (input ``crops``, output ``out``)."""
+    return export_onnx(net, torch.zeros(2, net.channels, CROP, CROP), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=False, dynamic_batch=True)

@@ -16,6 +16,10 @@ from .io import atomic_write
 __all__ = ["OPSET", "export_onnx"]
 
 OPSET = 18
+#: The exporter's note on each node of the Python lines that made it. Dropped: it names the files
+#: of the machine that exported (its install paths), so the same network exported from another
+#: checkout would have other bytes and another digest, and a bundle would carry those paths.
+STACK_TRACE = "pkg.torch.onnx.stack_trace"
 
 
 def export_onnx(
@@ -64,8 +68,21 @@ def export_onnx(
             dynamic_shapes=dynamic_shapes,
             verbose=False,
         )
-    data = program.model_proto.SerializeToString()
+    proto = program.model_proto
+    _drop_stack_traces(proto.graph)
+    data = proto.SerializeToString()
     if path is not None:
         with atomic_write(path, "wb") as fh:
             fh.write(data)
     return data
+
+
+def _drop_stack_traces(graph: Any) -> None:
+    """Remove :data:`STACK_TRACE` from every node of an ONNX ``GraphProto``, its subgraphs' too."""
+    for node in graph.node:
+        kept = [p for p in node.metadata_props if p.key != STACK_TRACE]
+        del node.metadata_props[:]
+        node.metadata_props.extend(kept)
+        for attr in node.attribute:
+            for sub in ([attr.g] if attr.HasField("g") else []) + list(attr.graphs):
+                _drop_stack_traces(sub)

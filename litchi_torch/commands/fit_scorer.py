@@ -59,6 +59,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
     parser.add_argument(
+        "--heads", type=int, default=1, metavar="N",
+        help="cnn: fit N networks on the same crops, from seeds SEED, SEED+1, ..., that judge by the mean of their outputs "
+        "(default 1; 2 costs twice the head's time at inference and in the fit, README)",
+    )  # fmt: skip
+    parser.add_argument(
         "--augment", action="store_true",
         help="cnn: vary the crops' colours and sharpness while fitting, beside the flips (off by default; README)",
     )  # fmt: skip
@@ -74,11 +79,13 @@ def run(args: argparse.Namespace) -> int:
     from .train import load_samples
 
     threshold = THRESHOLDS[args.kind] if args.threshold is None else args.threshold
-    if not 0 <= threshold < 1 or not 0 <= args.region_threshold < 1 or not args.l2 > 0 or args.epochs < 1:
+    if not 0 <= threshold < 1 or not 0 <= args.region_threshold < 1 or not args.l2 > 0 or args.epochs < 1 or args.heads < 1:
         raise InputError(
-            "--threshold and --region-threshold must be in [0, 1), --l2 positive and --epochs at least 1, "
-            f"got {threshold}, {args.region_threshold}, {args.l2}, {args.epochs}"
+            "--threshold and --region-threshold must be in [0, 1), --l2 positive, --epochs and --heads at least 1, "
+            f"got {threshold}, {args.region_threshold}, {args.l2}, {args.epochs}, {args.heads}"
         )
+    if args.heads > 1 and args.kind != "cnn":
+        raise InputError("--heads fits several CNN networks; the logistic scorer is one regression, use --kind cnn")
     if args.proposals and args.kind != "cnn":
         raise InputError("--proposals gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     proposals = args.kind == "cnn" and args.proposals is not False  # a CNN head has its map unless told not to
@@ -101,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
         fitted = fit_bundle_head(
-            recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals, fine_scale=fine_scale
+            recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals, fine_scale=fine_scale,
+            heads=args.heads,
         )  # fmt: skip
         summary = fitted.summary
         path = write_scorer(
@@ -109,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             proposals=fitted.proposals, fine_scale=fine_scale,
         )  # fmt: skip
         print(
-            f"CNN head fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
+            f"CNN head{f' of {args.heads} networks' if args.heads > 1 else ''} fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"
             + (" and its centre map" if fitted.proposals is not None else "")
         )

@@ -241,9 +241,14 @@ def fit_bundle_head(
     augment: bool = False,
     proposals: bool = False,
     fine_scale: float = 0.0,
+    heads: int = 1,
 ) -> FittedHead:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
     ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
+
+    With ``heads`` > 1 that many networks are fitted on the same crops, from seeds ``seed``,
+    ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.candidate_net.CandidateEnsemble`);
+    the first is the network a single head's fit gives.
 
     With ``proposals`` a centre map (:mod:`~litchi_torch.recognition.proposals`) is fitted first
     on the same working images and their fruit, and the head then learns from its peaks too, as
@@ -255,8 +260,10 @@ def fit_bundle_head(
     """
     import torch
 
-    from ..candidate_net import export_candidate_net, fit_candidate_net
+    from ..candidate_net import CandidateEnsemble, export_candidate_net, fit_candidate_net
 
+    if heads < 1:
+        raise InputError(f"a head needs at least one network, got {heads}")
     rng = np.random.default_rng(seed)
     centres = None
     if proposals:
@@ -276,18 +283,20 @@ def fit_bundle_head(
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
     if not 0 < labels.sum() < len(labels):
         raise DataError(f"of {len(labels)} crops on {len(got)} images, {int(labels.sum())} are fruit: the head needs both kinds")
-    try:
-        head = fit_candidate_net(
-            crops, labels, np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got]),
-            epochs=epochs, seed=seed, augment=augment, progress=progress,
-        )  # fmt: skip
-    except InputError as err:
-        raise DataError(str(err)) from None
+    targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
+    nets = []
+    for k in range(heads):
+        said = progress if progress is None or heads == 1 else (lambda m, k=k: progress(f"network {k + 1}/{heads}: {m}"))
+        try:
+            nets.append(fit_candidate_net(crops, labels, targets, has_target, epochs=epochs, seed=seed + k, augment=augment, progress=said))
+        except InputError as err:
+            raise DataError(str(err)) from None
+    head = nets[0] if heads == 1 else CandidateEnsemble(nets).eval()
     with torch.no_grad():
         logit = head(torch.from_numpy(crops[first]))[:, 0].numpy()
     summary = {
         "kind": "cnn", "images": len(got), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
-        "crops": int(len(labels)), "epochs": epochs, "seed": seed, "augment": augment, "auc": _auc(logit, labels[first]),
+        "crops": int(len(labels)), "epochs": epochs, "seed": seed, "heads": heads, "augment": augment, "auc": _auc(logit, labels[first]),
         "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, **_options(recognizer),
     }  # fmt: skip
     return FittedHead(export_candidate_net(head), summary, centres)

@@ -281,6 +281,41 @@ def test_head_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:
     np.testing.assert_allclose(got.targets[got.candidates - 1], [(15 + 5) / 30, 0.0, np.log(22.5 / 30), np.log(0.5)], atol=1e-12)
 
 
+def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
+    """--heads 2: two networks fitted on the same crops from seeds 0 and 1 (the first the single
+    head's fit), written as one graph whose output is their mean; eval names them; 0 is refused."""
+    import torch
+
+    import litchi_torch.candidate_net as candidate_net
+
+    fitted: list[tuple[int, np.ndarray, torch.nn.Module]] = []
+    real_fit = candidate_net.fit_candidate_net
+
+    def spy(crops, *args, seed, **kwargs):
+        net = real_fit(crops, *args, seed=seed, **kwargs)
+        fitted.append((seed, crops, net))
+        return net
+
+    monkeypatch.setattr(candidate_net, "fit_candidate_net", spy)
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--heads", "2", "--quiet"]) == 0
+    assert "CNN head of 2 networks" in capsys.readouterr().out
+    assert [seed for seed, _, _ in fitted] == [0, 1] and fitted[0][1] is fitted[1][1]
+    head = read_scorer(bundle_copy)
+    assert isinstance(head, CandidateHead) and head.summary["heads"] == 2 and head.summary["seed"] == 0
+    crops = fitted[0][1][:16]
+    with torch.no_grad():
+        want = np.mean([net(torch.from_numpy(crops)).numpy() for _, _, net in fitted], 0)
+    np.testing.assert_allclose(head._run(crops), want, atol=1e-5)
+    assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
+    assert "judge of candidates: cnn of 2 networks (threshold" in capsys.readouterr().out
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "0", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--heads" in err
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "2", "--kind", "logistic", "--quiet"]) == 2
+    assert "--kind cnn" in capsys.readouterr().err
+
+
 def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     _, bundle = trained
     sample = load_dataset(str(synthetic_sets["train"]))[0]

@@ -4,19 +4,21 @@ inverse, the ONNX network against torch, the head's file, and the fit on a probl
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
 
-from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
+from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateEnsemble, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidate_head import (
-    CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
+    CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, INPUT, OUTPUT, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
 )  # fmt: skip
 from litchi_torch.recognition import candidate_head
 from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
+from litchi_torch.runtime.session import make_session
 
 
 def _bilinear(image: np.ndarray, x: float, y: float) -> np.ndarray:
@@ -199,6 +201,42 @@ def test_a_head_without_the_extent_judges_four_channels(tmp_path) -> None:
     np.testing.assert_allclose(moved, refine_circles(want_moved, second[:, 1:4]), rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
     assert _head(tmp_path, CandidateNet().eval()).channels == CHANNELS
+
+
+def test_an_ensemble_judges_by_the_mean_of_its_networks(tmp_path) -> None:
+    """Several networks exported as one graph: its ONNX output is the plain mean of each member's
+    torch output (logits, corrections and aspects alike), and the head reads it like any other."""
+    torch.manual_seed(0)
+    members = [CandidateNet().eval() for _ in range(3)]
+    head = _head(tmp_path, CandidateEnsemble(members))
+    head.flips = 1
+    assert head.channels == CHANNELS
+    crops = np.random.default_rng(2).uniform(0, 1, (7, CHANNELS, CROP, CROP)).astype(np.float32)
+    with torch.no_grad():
+        each = [m(torch.from_numpy(crops)).numpy().astype(np.float64) for m in members]
+    want = sum(each) / len(each)
+    np.testing.assert_allclose(head._run(crops), want, atol=1e-5)
+    assert np.abs(each[0] - want).max() > 1e-3  # the members differ, so the mean is not any one of them
+    with pytest.raises(InputError, match="same crops"):
+        CandidateEnsemble([CandidateNet(), CandidateNet(channels=4)])
+    with pytest.raises(InputError, match="at least one"):
+        CandidateEnsemble([])
+
+
+def test_exported_bytes_name_no_file_of_the_checkout() -> None:
+    """The exporter notes each node's Python stack, with this checkout's paths; export drops it, so
+    the same network gives the same bytes (and digest) from any install."""
+    import litchi_torch
+
+    torch.manual_seed(0)
+    net = CandidateNet().eval()
+    data = export_candidate_net(net)
+    assert str(Path(litchi_torch.__file__).parent).encode() not in data and b"stack_trace" not in data
+    assert export_candidate_net(net) == data
+    crops = np.random.default_rng(0).uniform(0, 1, (3, CHANNELS, CROP, CROP)).astype(np.float32)
+    with torch.no_grad():
+        want = net(torch.from_numpy(crops)).numpy()
+    np.testing.assert_allclose(make_session(data).run([OUTPUT], {INPUT: crops})[0], want, atol=1e-5)
 
 
 def test_head_file_is_checked(tmp_path) -> None:
