@@ -34,7 +34,7 @@ from torch import nn
 
 from .errors import InputError
 from .export import export_onnx
-from .recognition.candidate_head import CHANNELS, CROP, INPUT, OUTPUT
+from .recognition.candidate_head import CHANNELS, CROP, INPUT, KNOWN_CHANNELS, OUTPUT
 
 __all__ = ["ASPECT_WEIGHT", "BLUR_SIGMA", "COLOUR_JITTER", "CandidateEnsemble", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
 
@@ -159,7 +159,7 @@ def fit_candidate_net(
         augment: vary each batch's colours and sharpness (:func:`_photometric`) beside the flips.
     """
     n = len(crops)
-    if crops.ndim != 4 or crops.shape[1] not in (4, CHANNELS) or crops.shape[2:] != (CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
+    if crops.ndim != 4 or crops.shape[1] not in KNOWN_CHANNELS or crops.shape[2:] != (CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
         raise InputError(f"need crops (N, {CHANNELS} or 4, {CROP}, {CROP}) with N labels, targets and flags, got {crops.shape}")
     if np.shape(targets)[1:] != (4,):
         raise InputError(f"need (N, 4) targets (dx, dy, ds, da), got {np.shape(targets)}")

@@ -57,8 +57,9 @@ def run(args: argparse.Namespace) -> int:
     if judge is None:
         print("judge of candidates: none\n")
     else:
+        heads = judge["summary"].get("heads", 1)  # heads written before --heads have one network
         print(
-            f"judge of candidates: {judge['kind']}{f' of {heads} networks' if (heads := judge['summary'].get('heads', 1)) > 1 else ''} (threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
+            f"judge of candidates: {judge['kind']}{f' of {heads} networks' if heads > 1 else ''} (threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
             f"where the maps exceed {judge['region_threshold']:g}"
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
             + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")

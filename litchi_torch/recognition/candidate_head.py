@@ -61,6 +61,7 @@ __all__ = [
     "GRID_FIT_THRESHOLD",
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
+    "KNOWN_CHANNELS",
     "MIRROR_LOGIT",
     "RADIUS_MIN_BEFORE",
     "REGION_THRESHOLD_BEFORE",
@@ -80,7 +81,8 @@ CONTEXT = 1.5
 #: The crops' channels: R, G, B, the map and the image's extent (:func:`candidate_crops`). Heads
 #: written before the extent take the first four; a head's ONNX input says which it takes.
 CHANNELS = 5
-_CHANNELS_KNOWN = (4, CHANNELS)
+#: Every channel count a head may take.
+KNOWN_CHANNELS = (4, CHANNELS)
 #: The ONNX file of a bundle's head, beside its ``scorer.json``.
 HEAD_MODEL_FILE = "scorer.onnx"
 #: The ``kind`` of a head in ``scorer.json``.
@@ -179,8 +181,8 @@ def candidate_crops(
     """
     if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
         raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
-    if channels not in _CHANNELS_KNOWN:
-        raise InputError(f"crops have one of {_CHANNELS_KNOWN} channels, not {channels}")
+    if channels not in KNOWN_CHANNELS:
+        raise InputError(f"crops have one of {KNOWN_CHANNELS} channels, not {channels}")
     fruit_map = np.ascontiguousarray(fruit_map, np.float32)
     xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
     n = len(xyr)
@@ -296,7 +298,7 @@ class CandidateHead:
 
             session = make_session(self.model, self.threads)
             shape = tuple(session.get_inputs()[0].shape[1:])
-            if shape[1:] != (self.size, self.size) or shape[0] not in _CHANNELS_KNOWN:
+            if shape[1:] != (self.size, self.size) or shape[0] not in KNOWN_CHANNELS:
                 raise BundleError(
                     f"{self.model} takes crops of shape {shape}, not (4 or 5, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-scorer`"
                 )
