@@ -29,7 +29,8 @@ def _fmt(m: dict) -> str:
 
 def _judge(recognizer: Any) -> dict[str, Any] | None:
     """The bundle's judge of candidates in use, for the record: kind, threshold, where its
-    candidates are searched (with a CNN head's centre map, if any), what it was fitted on."""
+    candidates are searched (with a CNN head's centre map, if any, and its small-fruit pass), what
+    it was fitted on."""
     from ..recognition.candidate_head import CandidateHead
 
     judge = recognizer.scorer
@@ -40,6 +41,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         "region_threshold": judge.region_threshold, "radius_min_px": judge.radius_min_px,
         "grid_stride_px": recognizer.candidate_grid, "summary": judge.summary,
         **({"proposals": judge.proposals.to_dict()} if getattr(judge, "proposals", None) else {}),
+        "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the head's, or as --set
     }  # fmt: skip
 
 
@@ -64,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
             + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")
             + (f" (and at {judge['proposals']['fine_scale']:g}x)" if judge.get("proposals", {}).get("fine_scale") else "")
+            + (f", a small-fruit pass at {judge['small_fruit_pass']:g} of the fruit size" if judge.get("small_fruit_pass") else "")
             + f", fitted on {judge['summary'].get('images', '?')} images)\n"
         )
     if "table1_markdown" in rec:

@@ -55,6 +55,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="cnn with its centre map: the map also looks at the working image enlarged S times, for fruit smaller than "
         f"expected, now and at inference (default {FINE_SCALE:g}; 0: not; it raised recall and AP50 on yisama, README)",
     )  # fmt: skip
+    parser.add_argument(
+        "--small-fruit-pass", type=float, default=0.0, metavar="SHARE",
+        help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
+        "window across, and judge that pass at inference too (recognition.small_fruit_pass; 0 = none, the default; README)",
+    )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
     parser.add_argument("--seed", type=int, default=0, help="cnn: seed of the weights, batches and second looks (default 0)")
@@ -73,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
-    from ..recognition.candidate_head import GRID_FIT_THRESHOLD
+    from ..recognition.candidate_head import GRID_FIT_THRESHOLD, MAX_SMALL_FRUIT_PASS
     from ..recognition.scoring import write_scorer
     from ..runtime.scorer_fit import fit_bundle_head, fit_bundle_scorer
     from .train import load_samples
@@ -92,6 +97,10 @@ def run(args: argparse.Namespace) -> int:
     if not fine_scale_ok(args.fine_scale):
         raise InputError(f"--fine-scale must be 0 (no fine pass) or in (1, {MAX_FINE_SCALE:g}], got {args.fine_scale:g}")
     fine_scale = args.fine_scale if proposals else 0.0
+    if not 0 <= args.small_fruit_pass <= MAX_SMALL_FRUIT_PASS:
+        raise InputError(f"--small-fruit-pass must be 0 (none) or a share of the fruit size up to {MAX_SMALL_FRUIT_PASS:g}, got {args.small_fruit_pass:g}")
+    if args.small_fruit_pass and args.kind != "cnn":
+        raise InputError("--small-fruit-pass fits a CNN head on enlarged images too; the logistic scorer has no such pass, use --kind cnn")
     if args.grid_stride and args.kind != "cnn":
         raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.fusion == "scored":
@@ -109,12 +118,12 @@ def run(args: argparse.Namespace) -> int:
     if args.kind == "cnn":
         fitted = fit_bundle_head(
             recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals, fine_scale=fine_scale,
-            heads=args.heads,
+            heads=args.heads, small_fruit_pass=args.small_fruit_pass,
         )  # fmt: skip
         summary = fitted.summary
         path = write_scorer(
             args.model, fitted.model, threshold, summary, **recognizer.candidate_search, grid_stride_px=recognizer.candidate_grid,
-            proposals=fitted.proposals, fine_scale=fine_scale,
+            proposals=fitted.proposals, fine_scale=fine_scale, small_fruit_pass=args.small_fruit_pass,
         )  # fmt: skip
         print(
             f"CNN head{f' of {args.heads} networks' if args.heads > 1 else ''} fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "

@@ -49,6 +49,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ..config import RecognitionConfig
 from ..errors import BundleError, InputError
 from .proposals import ProposalMap
 
@@ -62,6 +63,7 @@ __all__ = [
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
     "KNOWN_CHANNELS",
+    "MAX_SMALL_FRUIT_PASS",
     "MIRROR_LOGIT",
     "RADIUS_MIN_BEFORE",
     "REGION_THRESHOLD_BEFORE",
@@ -115,6 +117,8 @@ REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
 #: validation scenes and the yisama validation quarter this fitted the best heads, and laying the
 #: grid as wide at inference found no more fruit with two to three times the circles (README).
 GRID_FIT_THRESHOLD = 0.1
+#: The largest share of the fruit size a small-fruit pass is made for (``recognition.small_fruit_pass``'s range).
+MAX_SMALL_FRUIT_PASS: float = RecognitionConfig.__dataclass_fields__["small_fruit_pass"].metadata["hi"]
 
 
 def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, float]:
@@ -261,6 +265,9 @@ class CandidateHead:
         summary: what it was fitted on (counts, options), for the record.
         proposals: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.proposals`;
             ``None``: none, as for every head written before it, ``litchi fit-scorer --proposals``).
+        small_fruit_pass: the share of the fruit size at which it was also fitted on each image
+            enlarged, and judges it enlarged at inference (``recognition.small_fruit_pass``,
+            ``litchi fit-scorer --small-fruit-pass``; 0 = none, as for every head written before it).
         threads: onnxruntime intra-op threads of its sessions (opened at first use).
         flips: mirror images its second look averages (:data:`FLIPS`; a runtime choice, not
             recorded: every head was fitted on crops flipped at random).
@@ -276,6 +283,7 @@ class CandidateHead:
     grid_stride_px: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
     proposals: ProposalMap | None = None
+    small_fruit_pass: float = 0.0
     threads: int = 1
     flips: int = 4
     _session: Any = field(default=None, init=False, repr=False, compare=False)
@@ -372,6 +380,7 @@ class CandidateHead:
             "crop": self.size, "context": self.context, "region_threshold": self.region_threshold,
             "radius_min_px": self.radius_min_px, "grid_stride_px": self.grid_stride_px, "summary": self.summary,
             **({} if self.proposals is None else {"proposals": self.proposals.to_dict()}),
+            **({"small_fruit_pass": self.small_fruit_pass} if self.small_fruit_pass else {}),
         }  # fmt: skip
 
     @classmethod
@@ -393,6 +402,9 @@ class CandidateHead:
         grid = _number(data, "grid_stride_px", 0.0)  # heads written before the grid have none
         if not grid >= 0:
             raise BundleError(f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-scorer`")
+        small = _number(data, "small_fruit_pass", 0.0)  # heads written before the small-fruit pass have none
+        if not 0 <= small <= MAX_SMALL_FRUIT_PASS:
+            raise BundleError(f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-scorer`")
         region, radius = read_candidate_search(data, source)
         proposals = ProposalMap.from_dict(data["proposals"], folder, source) if "proposals" in data else None
-        return cls(model, threshold, sha, size, context, region, radius, grid, summary, proposals)
+        return cls(model, threshold, sha, size, context, region, radius, grid, summary, proposals, small)

@@ -222,13 +222,14 @@ def write_scorer(
     grid_stride_px: float = 0.0,
     proposals: bytes | None = None,
     fine_scale: float = 0.0,
+    small_fruit_pass: float = 0.0,
 ) -> Path:
     """Write a judge of candidates into the bundle folder (atomically); returns the path of its
     ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
     ``summary``, where its candidates were searched, ``region_threshold``, ``radius_min_px`` and
     ``grid_stride_px``, and the ONNX bytes of its centre map, ``proposals``, with its fine pass's
-    enlargement ``fine_scale``, go with it); either
-    replaces the bundle's previous judge."""
+    enlargement ``fine_scale``, and the share of the fruit size of its small-fruit pass,
+    ``small_fruit_pass``, go with it); either replaces the bundle's previous judge."""
     folder = Path(bundle)
     path, model, centres = folder / SCORER_FILE, folder / HEAD_MODEL_FILE, folder / PROPOSAL_MODEL_FILE
     if isinstance(scorer, bytes):
@@ -240,6 +241,7 @@ def write_scorer(
             model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold),
             radius_min_px=float(radius_min_px), grid_stride_px=float(grid_stride_px), summary=dict(summary or {}),
             proposals=None if proposals is None else ProposalMap(centres, hashlib.sha256(proposals).hexdigest(), fine_scale=float(fine_scale)),
+            small_fruit_pass=float(small_fruit_pass),
         )  # fmt: skip
         write_json(path, head.to_dict())
     else:

@@ -183,13 +183,13 @@ def _candidate_search(
     grid_region: float | None = None,
 ) -> tuple[float, float, float, Config]:
     """Where a judge's candidates are searched, the stride of a head's grid candidates and where
-    they stand, and ``cfg`` with their smallest radius.
+    they stand, and ``cfg`` with their smallest radius (and a head's small-fruit pass).
 
     A judge sees its candidates as it was fitted to see them (``litchi fit-scorer
     --region-threshold --radius-min --grid-stride``); ``region``, ``radius_min`` and ``grid`` set
     them for fitting one (a grid only for a CNN head; 0 without one). The grid stands where the
     candidates are searched unless ``grid_region`` says otherwise (for fitting). A
-    ``--set recognition.image_radius_min_px`` in ``overrides`` keeps its value. Without a judge
+    ``--set recognition.image_radius_min_px`` (or ``small_fruit_pass``) in ``overrides`` keeps its value. Without a judge
     the region is the masks' and the radius the configuration's.
 
     Raises:
@@ -207,6 +207,9 @@ def _candidate_search(
             raise InputError(f"the {what} region threshold must be in [0, 1), got {value}")
     if radius_min is None and judge is not None and "image_radius_min_px" not in overrides.get("recognition", {}):
         radius_min = judge.radius_min_px
+    if isinstance(judge, CandidateHead) and judge.small_fruit_pass and "small_fruit_pass" not in overrides.get("recognition", {}):
+        # A head fitted with the small-fruit pass judges it at inference too.
+        cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, small_fruit_pass=judge.small_fruit_pass))
     if radius_min is not None:
         r_max = cfg.recognition.image_radius_max_px
         if not 1 <= radius_min <= r_max:
@@ -309,6 +312,10 @@ class Recognizer:
                 raise BundleError(f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned")
             if cfg.recognition.circle_method != "image":
                 raise InputError(f"--fusion scored judges the image's candidate circles; it needs --circle-method image, not {cfg.recognition.circle_method}")
+        if cfg.recognition.small_fruit_pass and not (isinstance(self.scorer, CandidateHead) and cfg.recognition.circle_method == "image"):
+            raise InputError(
+                "recognition.small_fruit_pass needs a bundle with a CNN head in use (`litchi fit-scorer`) and --circle-method image; set it to 0"
+            )
 
     def working_image(self, image: np.ndarray, cfg: Config | None = None) -> tuple[np.ndarray, tuple[float, float]]:
         """The image resized so that a fruit of ``cfg.image.fruit_diameter_px`` (default: this
@@ -348,14 +355,17 @@ class Recognizer:
         }  # fmt: skip
         return maps, probs, fused
 
-    def image_candidates(self, image: np.ndarray) -> CandidateView:
+    def image_candidates(self, image: np.ndarray, diameter_share: float = 1.0) -> CandidateView:
         """Every candidate circle of an image, as a judge of candidates sees them (every blob, no
         rim test), with the working image and maps they were found on.
 
         Args:
             image: ``uint8 (H, W, 3)`` RGB, at this recogniser's (or its estimated) size and aspect.
+            diameter_share: the working image is made for fruit this share of that size (the
+                small-fruit pass's enlarged image, ``recognition.small_fruit_pass``; 1 = the first pass).
         """
-        work, scales = self.working_image(image, self.image_config(image))
+        cfg = self.image_config(image)
+        work, scales = self.working_image(image, cfg.with_fruit_diameter(cfg.image.fruit_diameter_px * diameter_share))
         maps = self._maps(work)[0]
         union = _union_map(maps)
         return CandidateView(work, maps, union, self._judged_candidates(work, union), scales, self._grid(union))
@@ -407,6 +417,41 @@ class Recognizer:
         features = self.candidate_features(cands, maps)
         keep = self.scorer.order(features)
         return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])
+
+    def _image_candidates(
+        self, image: np.ndarray, image_cfg: Config, work: np.ndarray, maps: dict[str, np.ndarray], union: np.ndarray, scale: float
+    ) -> np.ndarray:
+        """The circles the masks take, in the order they take them (:meth:`_ordered_candidates`),
+        with the small-fruit pass's among them when it is on (:meth:`_small_fruit_candidates`).
+
+        Args:
+            image: the input image; image_cfg: its configuration (:meth:`image_config`).
+            work, maps, union: its working image at ``image_cfg`` (input px -> working px
+                ``scale`` along x), the maps in use there and their union.
+        """
+        cands = self._ordered_candidates(work, maps, union)
+        if not self.cfg.recognition.small_fruit_pass:
+            return cands
+        return _most_likely_first(cands, self._small_fruit_candidates(image, image_cfg, scale))
+
+    def _small_fruit_candidates(self, image: np.ndarray, image_cfg: Config, scale: float) -> np.ndarray:
+        """``(K, 5)`` the CNN head's fruit ``(x, y, r, p, aspect)`` in ``image`` enlarged for small
+        fruit (``recognition.small_fruit_pass``), those under ``small_fruit_keep`` of the expected
+        diameter, in the working px of the first pass (input px -> working px ``scale`` along x).
+
+        Why: the head and the maps know fruit near the working size. On the validation quarter of
+        yisama train, 197 of 826 fruit are under 0.6 of the estimated diameter, and 0.61 of them
+        are found against 0.82-0.87 of the others (README, "A small-fruit pass"). Enlarged so that
+        such a fruit is the window across, they look like the fruit the head knows; the larger
+        ones stay the first pass's, since at the enlarged size the head sees parts of them.
+        """
+        rc = self.cfg.recognition
+        small_cfg = image_cfg.with_fruit_diameter(image_cfg.image.fruit_diameter_px * rc.small_fruit_pass)
+        work, (small_scale, _) = self.working_image(image, small_cfg)
+        found = self._ordered_candidates(work, self._maps(work)[0])
+        ratio = scale / small_scale  # the pass's px -> the first pass's (the same along y: the aspect is shared)
+        keep = found[:, 2] * ratio < rc.small_fruit_keep * self.work_cfg.image.fruit_diameter_px / 2
+        return _rescale_circles(found[keep], ratio)
 
     def _fruit_region(self, maps: dict[str, np.ndarray], union: np.ndarray | None = None) -> np.ndarray:
         """``bool (h, w)``: where any map says fruit (``union``: :func:`_union_map` of ``maps``, if
@@ -528,7 +573,7 @@ class Recognizer:
         union = _union_map(maps)
         if cfg.recognition.circle_method == "image":
             # The image's own circles, searched once where any map says fruit, shared by the masks.
-            cands = self._ordered_candidates(work, maps, union)
+            cands = self._image_candidates(image, image_cfg, work, maps, union, sx)
         if self.fusion == "learned":
             fruit = find_circles(maps["learned"], cfg, source="learned", candidates=cands)
         elif self.fusion == "scored":
@@ -573,6 +618,22 @@ class Recognizer:
         if keep_maps:
             result.working = {"maps": maps, "probs": probs, "fused": fused}
         return result
+
+
+def _rescale_circles(rows: np.ndarray, ratio: float) -> np.ndarray:
+    """``(N, C)`` circles ``(x, y, r, ...)`` of one working image in the px of another, ``ratio``
+    times its size (pixel centres, as :func:`_px_to_input`); the other columns are kept."""
+    out = np.array(rows, np.float64)  # a copy
+    out[:, :2] = _px_to_input(out[:, :2], 1.0 / ratio)
+    out[:, 2] *= ratio
+    return out
+
+
+def _most_likely_first(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """``(N + M, C)`` two lists of judged circles ``(x, y, r, p, ...)`` as one, most likely first;
+    ties keep ``first``'s before ``second``'s and each list's own order."""
+    rows = np.vstack([first, second])
+    return rows[np.argsort(-rows[:, 3], kind="stable")]
 
 
 def _union_map(maps: dict[str, np.ndarray]) -> np.ndarray:

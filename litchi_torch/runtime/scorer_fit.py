@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -32,15 +32,16 @@ __all__ = ["MATCH_IOU", "FittedHead", "HeadSamples", "fit_bundle_head", "fit_bun
 MATCH_IOU = 0.5
 
 
-def _view_and_truth(recognizer: Recognizer, sample: Sample) -> tuple[CandidateView, np.ndarray] | None:
-    """The image's candidates as ``recognizer`` sees them, and its true fruit boxes ``(F, 4)`` in
-    working px; ``None`` when the sample has no per-fruit truth."""
+def _view_and_truth(recognizer: Recognizer, sample: Sample, diameter_share: float = 1.0) -> tuple[CandidateView, np.ndarray] | None:
+    """The image's candidates as ``recognizer`` sees them (at ``diameter_share`` of the fruit size:
+    :meth:`~litchi_torch.runtime.recognizer.Recognizer.image_candidates`), and its true fruit boxes
+    ``(F, 4)`` in working px; ``None`` when the sample has no per-fruit truth."""
     from ..evaluation.recognition_eval import fruit_truth_boxes
 
     boxes = fruit_truth_boxes(sample)
     if boxes is None:
         return None
-    view = recognizer.image_candidates(read_image(sample.image_path))
+    view = recognizer.image_candidates(read_image(sample.image_path), diameter_share)
     sx, sy = view.scales
     # Input px to working px: pixel centres map as x_w + 0.5 = (x + 0.5) s.
     return view, (np.asarray(boxes, np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5
@@ -136,10 +137,11 @@ TARGET_IOU = 0.25
 SECOND_LOOK_JITTER = 0.12
 
 
-def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> HeadSamples | None:
+def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator, diameter_share: float = 1.0) -> HeadSamples | None:
     """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth
-    (:func:`view_head_samples` of its candidates as ``recognizer`` sees them)."""
-    got = _view_and_truth(recognizer, sample)
+    (:func:`view_head_samples` of its candidates as ``recognizer`` sees them, at ``diameter_share``
+    of the fruit size)."""
+    got = _view_and_truth(recognizer, sample, diameter_share)
     return None if got is None else view_head_samples(*got, rng)
 
 
@@ -242,6 +244,7 @@ def fit_bundle_head(
     proposals: bool = False,
     fine_scale: float = 0.0,
     heads: int = 1,
+    small_fruit_pass: float = 0.0,
 ) -> FittedHead:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
     ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
@@ -255,34 +258,45 @@ def fit_bundle_head(
     it will judge them at inference; ``fine_scale`` is its fine pass's enlargement (0: none,
     :func:`~litchi_torch.recognition.proposals.proposal_circles`).
 
+    With ``small_fruit_pass`` (a share of the fruit size, 0 = none) the head also learns from
+    every image enlarged so that such a fruit is the window across, as
+    ``recognition.small_fruit_pass`` shows it at inference: its candidates and the centre map's
+    peaks there (the map itself is fitted on the first pass alone).
+
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
     """
-    import torch
-
     from ..candidate_net import CandidateEnsemble, export_candidate_net, fit_candidate_net
 
     if heads < 1:
         raise InputError(f"a head needs at least one network, got {heads}")
     rng = np.random.default_rng(seed)
     centres = None
+    shares = (1.0, small_fruit_pass) if small_fruit_pass else (1.0,)
     if proposals:
-        views = _collect(
-            samples, lambda sample: _light(_view_and_truth(recognizer, sample)), "head", progress,
-            lambda one: f"{len(one[0].head_xyr)} candidates, {len(one[1])} fruit",
-        )  # fmt: skip
+        views = [
+            _collect(
+                samples, lambda sample, share=share: _light(_view_and_truth(recognizer, sample, share)), "head", progress,
+                lambda one: f"{len(one[0].head_xyr)} candidates, {len(one[1])} fruit",
+            )
+            for share in shares
+        ]  # fmt: skip
         peaks, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, fine_scale, progress)
-        got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(views, peaks)]
+        got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(sum(views, []), peaks)]
     else:
-        got = _collect(
-            samples, lambda sample: head_samples(recognizer, sample, rng), "head", progress,
-            lambda one: f"{one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit",
-        )  # fmt: skip
+        got = [
+            one
+            for share in shares
+            for one in _collect(
+                samples, lambda sample, share=share: head_samples(recognizer, sample, rng, share), "head", progress,
+                lambda one: f"{one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit",
+            )
+        ]  # fmt: skip
     crops = np.concatenate([g.crops for g in got])
     labels = np.concatenate([g.labels for g in got])
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
     if not 0 < labels.sum() < len(labels):
-        raise DataError(f"of {len(labels)} crops on {len(got)} images, {int(labels.sum())} are fruit: the head needs both kinds")
+        raise DataError(f"of {len(labels)} crops on {len(got) // len(shares)} images, {int(labels.sum())} are fruit: the head needs both kinds")
     targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
     nets = []
     for k in range(heads):
@@ -292,14 +306,30 @@ def fit_bundle_head(
         except InputError as err:
             raise DataError(str(err)) from None
     head = nets[0] if heads == 1 else CandidateEnsemble(nets).eval()
-    with torch.no_grad():
-        logit = head(torch.from_numpy(crops[first]))[:, 0].numpy()
+    logit = _logits(head, crops, np.flatnonzero(first))
     summary = {
-        "kind": "cnn", "images": len(got), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
+        "kind": "cnn", "images": len(got) // len(shares), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
         "crops": int(len(labels)), "epochs": epochs, "seed": seed, "heads": heads, "augment": augment, "auc": _auc(logit, labels[first]),
-        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, **_options(recognizer),
+        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, "small_fruit_pass": small_fruit_pass, **_options(recognizer),
     }  # fmt: skip
     return FittedHead(export_candidate_net(head), summary, centres)
+
+
+#: Crops per batch when a fitted head judges the crops it was fitted on (for its AUC).
+LOGIT_BATCH = 4096
+
+
+def _logits(net: Any, crops: np.ndarray, index: np.ndarray, batch: int = LOGIT_BATCH) -> np.ndarray:
+    """``(len(index),)`` the fruit logits of a torch head for ``crops[index]``, ``batch`` crops at a
+    time: at once, the fit with the small-fruit pass on three quarters of yisama train (about three
+    times the usual crops) ran out of memory (24 GB)."""
+    import torch
+
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(index), batch):
+            out.append(net(torch.from_numpy(crops[index[start : start + batch]]))[:, 0].numpy())
+    return np.concatenate(out) if out else np.zeros(0, np.float32)
 
 
 def _light(got: tuple[CandidateView, np.ndarray] | None) -> tuple[CandidateView, np.ndarray] | None:
@@ -308,25 +338,25 @@ def _light(got: tuple[CandidateView, np.ndarray] | None) -> tuple[CandidateView,
 
 
 def _fit_centres(
-    views: list[tuple[CandidateView, np.ndarray]], diameter_px: float, seed: int, fine_scale: float, progress: Callable[[str], None] | None
+    views: list[list[tuple[CandidateView, np.ndarray]]], diameter_px: float, seed: int, fine_scale: float, progress: Callable[[str], None] | None
 ) -> tuple[list[np.ndarray], bytes]:
-    """Fit a centre map on the views' working images and fruit; returns its peaks ``(K, 3)`` on each
-    view, with its fine pass's (:func:`~litchi_torch.recognition.proposals.proposal_circles`), and
-    its ONNX bytes."""
+    """Fit a centre map on the first list of views' working images and fruit; returns its peaks
+    ``(K, 3)`` on each view of every list, in order, with its fine pass's
+    (:func:`~litchi_torch.recognition.proposals.proposal_circles`), and its ONNX bytes."""
     import torch
 
     from ..proposal_net import export_centre_net, fit_centre_net
     from ..recognition.proposals import proposal_circles
 
     try:
-        net = fit_centre_net([(v.work, v.union, truth) for v, truth in views], diameter_px, seed=seed, progress=progress)
+        net = fit_centre_net([(v.work, v.union, truth) for v, truth in views[0]], diameter_px, seed=seed, progress=progress)
     except InputError as err:
         raise DataError(str(err)) from None
     def run(x: np.ndarray) -> np.ndarray:
         return net(torch.from_numpy(x))[0].numpy()
 
     with torch.no_grad():
-        peaks = [proposal_circles(run, v.work, v.union, diameter_px, fine_scale=fine_scale) for v, _ in views]
+        peaks = [proposal_circles(run, v.work, v.union, diameter_px, fine_scale=fine_scale) for v, _ in sum(views, [])]
     if progress:
-        progress(f"centre map: {sum(map(len, peaks))} peaks on {len(views)} images")
+        progress(f"centre map: {sum(map(len, peaks))} peaks on {len(peaks)} images")
     return peaks, export_centre_net(net)

@@ -14,7 +14,7 @@ from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
-from litchi_torch.io import read_image, read_json
+from litchi_torch.io import read_image, read_json, write_json
 from litchi_torch.recognition.candidate_head import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
 from litchi_torch.recognition.image_circles import candidate_set
 from litchi_torch.recognition.proposals import FINE_SCALE, PEAK_THRESHOLD, PROPOSAL_MODEL_FILE, ProposalMap, map_peaks
@@ -314,6 +314,71 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     assert len(err.splitlines()) == 1 and "--heads" in err
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "2", "--kind", "logistic", "--quiet"]) == 2
     assert "--kind cnn" in capsys.readouterr().err
+
+
+def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, synthetic_sets, trained, capsys) -> None:
+    """``fit-scorer --small-fruit-pass 0.6``: the head is also fitted on every image enlarged so that
+    a fruit 0.6 of the expected size is the window across, and records the pass, which inference
+    then runs (``recognition.small_fruit_pass``): of the enlarged image's fruit, those under
+    ``small_fruit_keep`` of the expected diameter join the first pass's candidates in its px, most
+    likely first, and the masks take them from there. Bad values and a bundle without a CNN head
+    are one-line errors."""
+    from litchi_torch.errors import BundleError, ConfigError
+    from litchi_torch.recognition.image_circles import select_in_mask
+
+    data = f"synthetic:{synthetic_sets['train']}"
+    f, keep = 0.6, 0.75
+    argv = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--quiet"]
+    assert main([*argv, "--threshold", "0.05", "--small-fruit-pass", str(f)]) == 0
+    head = read_scorer(bundle_copy)
+    assert head.small_fruit_pass == f and head.summary["small_fruit_pass"] == f and head.summary["images"] == 6
+    # It learned from both passes' candidates, as a fit's recogniser sees them.
+    fitting = Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0)
+    images = [read_image(sm.image_path) for sm in load_dataset(str(synthetic_sets["train"]))]
+    assert head.summary["candidates"] == sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in (1.0, f))
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    rec = Recognizer(bundle_copy)
+    assert rec.cfg.recognition.small_fruit_pass == f and rec.cfg.recognition.small_fruit_keep == keep  # the head's pass
+    off = {"recognition": {"small_fruit_pass": 0.0}}
+    assert Recognizer(bundle_copy, overrides=off).cfg.recognition.small_fruit_pass == 0.0  # --set turns it off
+    work, (sx, _) = rec.working_image(image)
+    maps = rec._maps(work)[0]
+    union = np.maximum.reduce(list(maps.values()))
+    merged = rec._image_candidates(image, rec.cfg, work, maps, union, sx)
+    # The two passes recognised on their own, the second as a recogniser expecting the smaller fruit.
+    first = Recognizer(bundle_copy, overrides=off)._ordered_candidates(work, maps)
+    enlarged = Recognizer(bundle_copy, fruit_diameter_px=rec.cfg.image.fruit_diameter_px * f, overrides=off)
+    big, (s2, _) = enlarged.working_image(image)
+    assert big.shape[1] == round(image.shape[1] * sx / f)
+    second = enlarged._ordered_candidates(big, enlarged._maps(big)[0])
+    # Into input px by the pixel-centre rule, then into the first pass's px.
+    xy = ((second[:, :2] + 0.5) / s2 - 0.5 + 0.5) * sx - 0.5
+    r = second[:, 2] / s2 * sx
+    small = r < keep * 20.0  # a 40 px fruit at the first pass's working size
+    assert 0 < small.sum() < len(second)  # some of the pass's fruit are small, some not
+    both = np.vstack([first, np.column_stack([xy, r, second[:, 3:]])[small]])
+    expected = both[np.argsort(-both[:, 3], kind="stable")]
+    np.testing.assert_allclose(merged, expected)
+    # Judged alone (the default fusion with a head), the centre rule keeps what it keeps of them.
+    kept = select_in_mask(expected, np.zeros(work.shape[:2], np.uint8), 0.0, rec.work_cfg.recognition.image_nms)
+    found = rec.recognise(image).fruit
+    np.testing.assert_allclose([(c.x, c.y, c.r, c.score, c.aspect) for c in found], kept)
+    assert any(np.isclose(expected[len(first):, :3], row[:3]).all(1).any() for row in kept)  # the pass's own among them
+    assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
+    assert ", a small-fruit pass at 0.6 of the fruit size, fitted on 6 images)" in capsys.readouterr().out
+    for bad in (["--small-fruit-pass", "1.5"], ["--small-fruit-pass", "0.6", "--kind", "logistic"]):
+        assert main([*argv, *bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--small-fruit-pass" in err
+    _, plain = trained
+    with pytest.raises(InputError, match="small_fruit_pass needs a bundle with a CNN head"):
+        Recognizer(plain, overrides={"recognition": {"small_fruit_pass": f}})
+    with pytest.raises(ConfigError, match="small_fruit_pass"):
+        Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_pass": 1.0}})
+    record = read_json(bundle_copy / SCORER_FILE)
+    write_json(bundle_copy / SCORER_FILE, {**record, "small_fruit_pass": 2.0})
+    with pytest.raises(BundleError, match="small_fruit_pass must be in"):
+        read_scorer(bundle_copy)
 
 
 def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:

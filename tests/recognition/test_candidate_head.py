@@ -343,3 +343,18 @@ def test_photometric_augmentation_varies_colour_and_sharpness_only() -> None:
     assert (ratio > 1e-3).mean() == pytest.approx(0.5 * (1 - 0.269 / BLUR_SIGMA), abs=0.03)
     assert ratio.max() <= kernel[1] / kernel[0] + 1e-6
     assert 0 <= rgb.min() and rgb.max() <= 1
+
+
+def test_fitted_head_logits_in_batches_match_one_batch() -> None:
+    """The fit's AUC judges its crops a batch at a time (all at once ran out of memory):
+    the same logits as the whole index at once, in the index's order."""
+    from litchi_torch.runtime.scorer_fit import _logits
+
+    torch.manual_seed(0)
+    net = CandidateNet().eval()
+    crops = np.random.default_rng(0).random((11, CHANNELS, CROP, CROP), dtype=np.float32)
+    index = np.array([9, 0, 3, 4, 10, 7, 1])
+    with torch.no_grad():
+        whole = net(torch.from_numpy(crops[index]))[:, 0].numpy()
+    np.testing.assert_allclose(_logits(net, crops, index, batch=3), whole, rtol=1e-5, atol=1e-6)
+    assert _logits(net, crops, index[:0]).shape == (0,)
