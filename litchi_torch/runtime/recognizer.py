@@ -355,7 +355,7 @@ class Recognizer:
         }  # fmt: skip
         return maps, probs, fused
 
-    def image_candidates(self, image: np.ndarray, diameter_share: float = 1.0) -> CandidateView:
+    def image_candidates(self, image: np.ndarray, diameter_share: float = 1.0, image_cfg: Config | None = None) -> CandidateView:
         """Every candidate circle of an image, as a judge of candidates sees them (every blob, no
         rim test), with the working image and maps they were found on.
 
@@ -363,8 +363,10 @@ class Recognizer:
             image: ``uint8 (H, W, 3)`` RGB, at this recogniser's (or its estimated) size and aspect.
             diameter_share: the working image is made for fruit this share of that size (the
                 small-fruit pass's enlarged image, ``recognition.small_fruit_pass``; 1 = the first pass).
+            image_cfg: the image's configuration, if already known (:meth:`image_config`: the
+                size estimate is the costly part).
         """
-        cfg = self.image_config(image)
+        cfg = self.image_config(image) if image_cfg is None else image_cfg
         work, scales = self.working_image(image, cfg.with_fruit_diameter(cfg.image.fruit_diameter_px * diameter_share))
         maps = self._maps(work)[0]
         union = _union_map(maps)

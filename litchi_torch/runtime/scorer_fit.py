@@ -32,19 +32,31 @@ __all__ = ["MATCH_IOU", "FittedHead", "HeadSamples", "fit_bundle_head", "fit_bun
 MATCH_IOU = 0.5
 
 
-def _view_and_truth(recognizer: Recognizer, sample: Sample, diameter_share: float = 1.0) -> tuple[CandidateView, np.ndarray] | None:
-    """The image's candidates as ``recognizer`` sees them (at ``diameter_share`` of the fruit size:
-    :meth:`~litchi_torch.runtime.recognizer.Recognizer.image_candidates`), and its true fruit boxes
-    ``(F, 4)`` in working px; ``None`` when the sample has no per-fruit truth."""
+def _view_and_truth(recognizer: Recognizer, sample: Sample) -> tuple[CandidateView, np.ndarray] | None:
+    """The image's candidates as ``recognizer`` sees them, and its true fruit boxes ``(F, 4)`` in
+    working px; ``None`` when the sample has no per-fruit truth."""
+    got = _views_and_truth(recognizer, sample)
+    return None if got is None else got[0]
+
+
+def _views_and_truth(recognizer: Recognizer, sample: Sample, shares: Sequence[float] = (1.0,)) -> list[tuple[CandidateView, np.ndarray]] | None:
+    """:func:`_view_and_truth` at each of ``shares`` of the fruit size (the small-fruit pass's
+    enlarged images: :meth:`~litchi_torch.runtime.recognizer.Recognizer.image_candidates`), the
+    image read and its size estimated once; ``None`` when the sample has no per-fruit truth."""
     from ..evaluation.recognition_eval import fruit_truth_boxes
 
     boxes = fruit_truth_boxes(sample)
     if boxes is None:
         return None
-    view = recognizer.image_candidates(read_image(sample.image_path), diameter_share)
-    sx, sy = view.scales
-    # Input px to working px: pixel centres map as x_w + 0.5 = (x + 0.5) s.
-    return view, (np.asarray(boxes, np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5
+    image = read_image(sample.image_path)
+    image_cfg = recognizer.image_config(image)
+    got = []
+    for share in shares:
+        view = recognizer.image_candidates(image, share, image_cfg)
+        sx, sy = view.scales
+        # Input px to working px: pixel centres map as x_w + 0.5 = (x + 0.5) s.
+        got.append((view, (np.asarray(boxes, np.float64).reshape(-1, 4) + 0.5) * (sx, sy, sx, sy) - 0.5))
+    return got
 
 
 def _best_truth(xyr: np.ndarray, truth: np.ndarray, image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -137,11 +149,10 @@ TARGET_IOU = 0.25
 SECOND_LOOK_JITTER = 0.12
 
 
-def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator, diameter_share: float = 1.0) -> HeadSamples | None:
+def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> HeadSamples | None:
     """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth
-    (:func:`view_head_samples` of its candidates as ``recognizer`` sees them, at ``diameter_share``
-    of the fruit size)."""
-    got = _view_and_truth(recognizer, sample, diameter_share)
+    (:func:`view_head_samples` of its candidates as ``recognizer`` sees them)."""
+    got = _view_and_truth(recognizer, sample)
     return None if got is None else view_head_samples(*got, rng)
 
 
@@ -273,30 +284,21 @@ def fit_bundle_head(
     rng = np.random.default_rng(seed)
     centres = None
     shares = (1.0, small_fruit_pass) if small_fruit_pass else (1.0,)
+    per_image = _collect(
+        samples, lambda sample: _light(_views_and_truth(recognizer, sample, shares)), "head", progress,
+        lambda views: f"{sum(len(v.head_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
+    )  # fmt: skip
+    # Every image's first pass, then (with the small-fruit pass) every image's enlarged one.
+    views = [[one[k] for one in per_image] for k in range(len(shares))]
+    extras: list[np.ndarray | None] = [None] * len(per_image) * len(shares)
     if proposals:
-        views = [
-            _collect(
-                samples, lambda sample, share=share: _light(_view_and_truth(recognizer, sample, share)), "head", progress,
-                lambda one: f"{len(one[0].head_xyr)} candidates, {len(one[1])} fruit",
-            )
-            for share in shares
-        ]  # fmt: skip
-        peaks, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, fine_scale, progress)
-        got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(sum(views, []), peaks)]
-    else:
-        got = [
-            one
-            for share in shares
-            for one in _collect(
-                samples, lambda sample, share=share: head_samples(recognizer, sample, rng, share), "head", progress,
-                lambda one: f"{one.candidates} candidates, {int(one.labels[: one.candidates].sum())} fruit",
-            )
-        ]  # fmt: skip
+        extras, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, fine_scale, progress)
+    got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(sum(views, []), extras)]
     crops = np.concatenate([g.crops for g in got])
     labels = np.concatenate([g.labels for g in got])
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
     if not 0 < labels.sum() < len(labels):
-        raise DataError(f"of {len(labels)} crops on {len(got) // len(shares)} images, {int(labels.sum())} are fruit: the head needs both kinds")
+        raise DataError(f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: the head needs both kinds")
     targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
     nets = []
     for k in range(heads):
@@ -308,7 +310,7 @@ def fit_bundle_head(
     head = nets[0] if heads == 1 else CandidateEnsemble(nets).eval()
     logit = _logits(head, crops, np.flatnonzero(first))
     summary = {
-        "kind": "cnn", "images": len(got) // len(shares), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
+        "kind": "cnn", "images": len(per_image), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
         "crops": int(len(labels)), "epochs": epochs, "seed": seed, "heads": heads, "augment": augment, "auc": _auc(logit, labels[first]),
         "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, "small_fruit_pass": small_fruit_pass, **_options(recognizer),
     }  # fmt: skip
@@ -332,9 +334,9 @@ def _logits(net: Any, crops: np.ndarray, index: np.ndarray, batch: int = LOGIT_B
     return np.concatenate(out) if out else np.zeros(0, np.float32)
 
 
-def _light(got: tuple[CandidateView, np.ndarray] | None) -> tuple[CandidateView, np.ndarray] | None:
-    """A view without its per-classifier maps (the head reads the union only), kept for a second pass."""
-    return None if got is None else (dataclasses.replace(got[0], maps={}), got[1])
+def _light(got: list[tuple[CandidateView, np.ndarray]] | None) -> list[tuple[CandidateView, np.ndarray]] | None:
+    """Views without their per-classifier maps (the head reads the union only), kept for a second pass."""
+    return None if got is None else [(dataclasses.replace(view, maps={}), truth) for view, truth in got]
 
 
 def _fit_centres(
