@@ -67,7 +67,9 @@ def run(args: argparse.Namespace) -> int:
             + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")
             + (f" (and at {judge['proposals']['fine_scale']:g}x)" if judge.get("proposals", {}).get("fine_scale") else "")
             + (f", a small-fruit pass at {judge['small_fruit_pass']:g} of the fruit size" if judge.get("small_fruit_pass") else "")
-            + f", fitted on {judge['summary'].get('images', '?')} images)\n"
+            + f", fitted on {judge['summary'].get('images', '?')} images"
+            + (f" and on them enlarged for fruit {judge['summary']['enlarged_views']:g} of the size" if judge["summary"].get("enlarged_views") else "")
+            + ")\n"
         )
     if "table1_markdown" in rec:
         print("Table 1 (recognition, in clusters):\n")

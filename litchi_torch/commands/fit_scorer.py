@@ -58,7 +58,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--small-fruit-pass", type=float, default=0.0, metavar="SHARE",
         help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
-        "window across, and judge that pass at inference too (recognition.small_fruit_pass; 0 = none, the default; README)",
+        "window across, and judge that pass at inference too (recognition.small_fruit_pass; 0 = none, the default; "
+        "it implies --enlarged-views SHARE; README)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--enlarged-views", type=float, metavar="SHARE",
+        help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
+        "window across, without that pass at inference: a scale augmentation at about three times the fit's time and "
+        "memory (0 = none, the default without --small-fruit-pass; 0.6 raised F1 on yisama, README)",
     )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
@@ -101,6 +108,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--small-fruit-pass must be 0 (none) or a share of the fruit size up to {MAX_SMALL_FRUIT_PASS:g}, got {args.small_fruit_pass:g}")
     if args.small_fruit_pass and args.kind != "cnn":
         raise InputError("--small-fruit-pass fits a CNN head on enlarged images too; the logistic scorer has no such pass, use --kind cnn")
+    enlarged = args.small_fruit_pass if args.enlarged_views is None else args.enlarged_views
+    if args.small_fruit_pass and enlarged != args.small_fruit_pass:
+        raise InputError(f"--small-fruit-pass {args.small_fruit_pass:g} fits the head on the views it judges; leave out --enlarged-views or give the same share")
+    if not 0 <= enlarged <= MAX_SMALL_FRUIT_PASS or (enlarged and args.kind != "cnn"):
+        raise InputError(f"--enlarged-views must be 0 (none) or a share of the fruit size up to {MAX_SMALL_FRUIT_PASS:g}, for --kind cnn; got {enlarged:g}")
     if args.grid_stride and args.kind != "cnn":
         raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.fusion == "scored":
@@ -118,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     if args.kind == "cnn":
         fitted = fit_bundle_head(
             recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals, fine_scale=fine_scale,
-            heads=args.heads, small_fruit_pass=args.small_fruit_pass,
+            heads=args.heads, enlarged_views=enlarged,
         )  # fmt: skip
         summary = fitted.summary
         path = write_scorer(

@@ -439,7 +439,8 @@ class Recognizer:
     def _small_fruit_candidates(self, image: np.ndarray, image_cfg: Config, scale: float) -> np.ndarray:
         """``(K, 5)`` the CNN head's fruit ``(x, y, r, p, aspect)`` in ``image`` enlarged for small
         fruit (``recognition.small_fruit_pass``), those under ``small_fruit_keep`` of the expected
-        diameter, in the working px of the first pass (input px -> working px ``scale`` along x).
+        diameter and at least ``small_fruit_min_score`` likely, in the working px of the first pass
+        (input px -> working px ``scale`` along x).
 
         Why: the head and the maps know fruit near the working size. On the validation quarter of
         yisama train, 197 of 826 fruit are under 0.6 of the estimated diameter, and 0.61 of them
@@ -452,7 +453,7 @@ class Recognizer:
         work, (small_scale, _) = self.working_image(image, small_cfg)
         found = self._ordered_candidates(work, self._maps(work)[0])
         ratio = scale / small_scale  # the pass's px -> the first pass's (the same along y: the aspect is shared)
-        keep = found[:, 2] * ratio < rc.small_fruit_keep * self.work_cfg.image.fruit_diameter_px / 2
+        keep = (found[:, 2] * ratio < rc.small_fruit_keep * self.work_cfg.image.fruit_diameter_px / 2) & (found[:, 3] >= rc.small_fruit_min_score)
         return _rescale_circles(found[keep], ratio)
 
     def _fruit_region(self, maps: dict[str, np.ndarray], union: np.ndarray | None = None) -> np.ndarray:

@@ -255,7 +255,7 @@ def fit_bundle_head(
     proposals: bool = False,
     fine_scale: float = 0.0,
     heads: int = 1,
-    small_fruit_pass: float = 0.0,
+    enlarged_views: float = 0.0,
 ) -> FittedHead:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
     ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
@@ -269,10 +269,12 @@ def fit_bundle_head(
     it will judge them at inference; ``fine_scale`` is its fine pass's enlargement (0: none,
     :func:`~litchi_torch.recognition.proposals.proposal_circles`).
 
-    With ``small_fruit_pass`` (a share of the fruit size, 0 = none) the head also learns from
-    every image enlarged so that such a fruit is the window across, as
-    ``recognition.small_fruit_pass`` shows it at inference: its candidates and the centre map's
-    peaks there (the map itself is fitted on the first pass alone).
+    With ``enlarged_views`` (a share of the fruit size, 0 = none) the head also learns from every
+    image enlarged so that such a fruit is the window across, as the small-fruit pass
+    (``recognition.small_fruit_pass``) shows it at inference: its candidates and the centre map's
+    peaks there (the map itself is fitted on the first pass alone). Without the pass at
+    inference it is a scale augmentation (``fit-scorer --enlarged-views``): on yisama it raised
+    F1 with the first pass alone (README, "Enlarged views").
 
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
@@ -283,12 +285,12 @@ def fit_bundle_head(
         raise InputError(f"a head needs at least one network, got {heads}")
     rng = np.random.default_rng(seed)
     centres = None
-    shares = (1.0, small_fruit_pass) if small_fruit_pass else (1.0,)
+    shares = (1.0, enlarged_views) if enlarged_views else (1.0,)
     per_image = _collect(
         samples, lambda sample: _light(_views_and_truth(recognizer, sample, shares)), "head", progress,
         lambda views: f"{sum(len(v.head_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
     )  # fmt: skip
-    # Every image's first pass, then (with the small-fruit pass) every image's enlarged one.
+    # Every image's first pass, then (with enlarged views) every image's enlarged one.
     views = [[one[k] for one in per_image] for k in range(len(shares))]
     extras: list[np.ndarray | None] = [None] * len(per_image) * len(shares)
     if proposals:
@@ -312,7 +314,7 @@ def fit_bundle_head(
     summary = {
         "kind": "cnn", "images": len(per_image), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
         "crops": int(len(labels)), "epochs": epochs, "seed": seed, "heads": heads, "augment": augment, "auc": _auc(logit, labels[first]),
-        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, "small_fruit_pass": small_fruit_pass, **_options(recognizer),
+        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, "enlarged_views": enlarged_views, **_options(recognizer),
     }  # fmt: skip
     return FittedHead(export_candidate_net(head), summary, centres)
 

@@ -331,7 +331,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     argv = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--quiet"]
     assert main([*argv, "--threshold", "0.05", "--small-fruit-pass", str(f)]) == 0
     head = read_scorer(bundle_copy)
-    assert head.small_fruit_pass == f and head.summary["small_fruit_pass"] == f and head.summary["images"] == 6
+    assert head.small_fruit_pass == f and head.summary["enlarged_views"] == f and head.summary["images"] == 6
     # It learned from both passes' candidates, as a fit's recogniser sees them.
     fitting = Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0)
     images = [read_image(sm.image_path) for sm in load_dataset(str(synthetic_sets["train"]))]
@@ -359,17 +359,27 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     both = np.vstack([first, np.column_stack([xy, r, second[:, 3:]])[small]])
     expected = both[np.argsort(-both[:, 3], kind="stable")]
     np.testing.assert_allclose(merged, expected)
+    # With small_fruit_min_score, only the pass's fruit at least that likely join; the first pass's stay.
+    bar = float(np.median(second[small, 3]))
+    strict = Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_min_score": bar}})
+    likely = np.vstack([first, np.column_stack([xy, r, second[:, 3:]])[small & (second[:, 3] >= bar)]])
+    assert len(first) < len(likely) < len(both)
+    np.testing.assert_allclose(strict._image_candidates(image, strict.cfg, work, maps, union, sx), likely[np.argsort(-likely[:, 3], kind="stable")])
     # Judged alone (the default fusion with a head), the centre rule keeps what it keeps of them.
     kept = select_in_mask(expected, np.zeros(work.shape[:2], np.uint8), 0.0, rec.work_cfg.recognition.image_nms)
     found = rec.recognise(image).fruit
     np.testing.assert_allclose([(c.x, c.y, c.r, c.score, c.aspect) for c in found], kept)
     assert any(np.isclose(expected[len(first):, :3], row[:3]).all(1).any() for row in kept)  # the pass's own among them
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
-    assert ", a small-fruit pass at 0.6 of the fruit size, fitted on 6 images)" in capsys.readouterr().out
-    for bad in (["--small-fruit-pass", "1.5"], ["--small-fruit-pass", "0.6", "--kind", "logistic"]):
+    assert ", a small-fruit pass at 0.6 of the fruit size, fitted on 6 images and on them enlarged for fruit 0.6 of the size)" in capsys.readouterr().out
+    for bad, flag in (
+        (["--small-fruit-pass", "1.5"], "--small-fruit-pass"), (["--small-fruit-pass", "0.6", "--kind", "logistic"], "--small-fruit-pass"),
+        (["--small-fruit-pass", "0.6", "--enlarged-views", "0.5"], "--enlarged-views"), (["--enlarged-views", "1.5"], "--enlarged-views"),
+        (["--enlarged-views", "0.6", "--kind", "logistic"], "--enlarged-views"),
+    ):  # fmt: skip
         assert main([*argv, *bad]) == 2
         err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and "--small-fruit-pass" in err
+        assert len(err.splitlines()) == 1 and flag in err
     _, plain = trained
     with pytest.raises(InputError, match="small_fruit_pass needs a bundle with a CNN head"):
         Recognizer(plain, overrides={"recognition": {"small_fruit_pass": f}})
@@ -379,6 +389,24 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     write_json(bundle_copy / SCORER_FILE, {**record, "small_fruit_pass": 2.0})
     with pytest.raises(BundleError, match="small_fruit_pass must be in"):
         read_scorer(bundle_copy)
+
+
+def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_first_pass(bundle_copy, synthetic_sets, capsys) -> None:
+    """``fit-scorer --enlarged-views 0.6``: the head learns from both views' candidates, as with the
+    small-fruit pass, but records no pass: inference judges the first pass alone."""
+    f = 0.6
+    argv = ["fit-scorer", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['train']}", "--epochs", "3", "--no-proposals"]
+    assert main([*argv, "--quiet", "--threshold", "0.05", "--enlarged-views", str(f)]) == 0
+    head = read_scorer(bundle_copy)
+    assert head.small_fruit_pass == 0.0 and head.summary["enlarged_views"] == f
+    fitting = Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0)
+    images = [read_image(sm.image_path) for sm in load_dataset(str(synthetic_sets["train"]))]
+    assert head.summary["candidates"] == sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in (1.0, f))
+    assert Recognizer(bundle_copy).cfg.recognition.small_fruit_pass == 0.0
+    capsys.readouterr()
+    assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "fitted on 6 images and on them enlarged for fruit 0.6 of the size)" in out and "small-fruit pass" not in out
 
 
 def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
