@@ -91,7 +91,7 @@ recognition:
   candidate_scorer: true       # ours: a bundle's learned judge of candidates (litchi fit-scorer: CNN head or logistic scorer), when it has one, orders and judges them (README)
   small_fruit_pass: 0.0        # ours: 0.6 = a CNN head also judges the image enlarged 1/0.6 times, for fruit smaller than expected (README, "A small-fruit pass"; a head fitted with fit-scorer --small-fruit-pass records its own)
   small_fruit_keep: 0.75       # ours: ... and keeps from it the fruit under 0.75 of the expected diameter
-  small_fruit_min_score: 0.0   # ours: ... that the head judged at least this likely (0 = all it keeps)
+  small_fruit_min_score: 0.9   # ours: ... that the head judged at least 0.9 likely (0 = all it keeps; chosen on the yisama validation quarter, README)
 
 stereo:
   baseline_mm: 200.0          # sec. 2.1: 200 mm between the lens centres

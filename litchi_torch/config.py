@@ -172,7 +172,7 @@ class RecognitionConfig:
     candidate_scorer: bool = _f(True, doc="image method: order and judge the candidates by the bundle's learned judge (CNN head or logistic scorer), when it has one (litchi fit-scorer)")
     small_fruit_pass: float = _f(0.0, 0, 0.95, "a CNN head also judges the image enlarged so that a fruit this share of the expected diameter is the window across (ours; 0 = off)")
     small_fruit_keep: float = _f(0.75, 0.05, 1, "of that pass, the fruit under this share of the expected diameter join the first pass's candidates")
-    small_fruit_min_score: float = _f(0.0, 0, 1, "of those, only the ones the head judged at least this likely join (0 = all the head keeps)")
+    small_fruit_min_score: float = _f(0.9, 0, 1, "of those, only the ones the head judged at least this likely join (0 = all the head keeps; 0.9 chosen on the yisama validation quarter)")
 
 
 @dataclass(frozen=True)

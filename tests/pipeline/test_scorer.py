@@ -337,7 +337,8 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     images = [read_image(sm.image_path) for sm in load_dataset(str(synthetic_sets["train"]))]
     assert head.summary["candidates"] == sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in (1.0, f))
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
-    rec = Recognizer(bundle_copy)
+    assert Recognizer(bundle_copy).cfg.recognition.small_fruit_min_score == 0.9  # the pass's fruit join from 0.9 by default
+    rec = Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_min_score": 0.0}})  # all of them, to see the merge
     assert rec.cfg.recognition.small_fruit_pass == f and rec.cfg.recognition.small_fruit_keep == keep  # the head's pass
     off = {"recognition": {"small_fruit_pass": 0.0}}
     assert Recognizer(bundle_copy, overrides=off).cfg.recognition.small_fruit_pass == 0.0  # --set turns it off
