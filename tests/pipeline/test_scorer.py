@@ -316,6 +316,14 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     assert "--kind cnn" in capsys.readouterr().err
 
 
+def _fit_candidates(bundle, scenes, shares) -> int:
+    """How many candidates a head's fit sees on the scenes at each of ``shares`` of the fruit size,
+    counted with a recogniser as the fit makes it (its defaults, without a judge)."""
+    fitting = Recognizer(bundle, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0)
+    images = [read_image(sm.image_path) for sm in load_dataset(str(scenes))]
+    return sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in shares)
+
+
 def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, synthetic_sets, trained, capsys) -> None:
     """``fit-scorer --small-fruit-pass 0.6``: the head is also fitted on every image enlarged so that
     a fruit 0.6 of the expected size is the window across, and records the pass, which inference
@@ -333,9 +341,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     head = read_scorer(bundle_copy)
     assert head.small_fruit_pass == f and head.summary["enlarged_views"] == f and head.summary["images"] == 6
     # It learned from both passes' candidates, as a fit's recogniser sees them.
-    fitting = Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0)
-    images = [read_image(sm.image_path) for sm in load_dataset(str(synthetic_sets["train"]))]
-    assert head.summary["candidates"] == sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in (1.0, f))
+    assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     assert Recognizer(bundle_copy).cfg.recognition.small_fruit_min_score == 0.9  # the pass's fruit join from 0.9 by default
     rec = Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_min_score": 0.0}})  # all of them, to see the merge
@@ -357,13 +363,14 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     r = second[:, 2] / s2 * sx
     small = r < keep * 20.0  # a 40 px fruit at the first pass's working size
     assert 0 < small.sum() < len(second)  # some of the pass's fruit are small, some not
-    both = np.vstack([first, np.column_stack([xy, r, second[:, 3:]])[small]])
+    mapped = np.column_stack([xy, r, second[:, 3:]])
+    both = np.vstack([first, mapped[small]])
     expected = both[np.argsort(-both[:, 3], kind="stable")]
     np.testing.assert_allclose(merged, expected)
     # With small_fruit_min_score, only the pass's fruit at least that likely join; the first pass's stay.
     bar = float(np.median(second[small, 3]))
     strict = Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_min_score": bar}})
-    likely = np.vstack([first, np.column_stack([xy, r, second[:, 3:]])[small & (second[:, 3] >= bar)]])
+    likely = np.vstack([first, mapped[small & (second[:, 3] >= bar)]])
     assert len(first) < len(likely) < len(both)
     np.testing.assert_allclose(strict._image_candidates(image, strict.cfg, work, maps, union, sx), likely[np.argsort(-likely[:, 3], kind="stable")])
     # Judged alone (the default fusion with a head), the centre rule keeps what it keeps of them.
@@ -400,9 +407,7 @@ def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_
     assert main([*argv, "--quiet", "--threshold", "0.05", "--enlarged-views", str(f)]) == 0
     head = read_scorer(bundle_copy)
     assert head.small_fruit_pass == 0.0 and head.summary["enlarged_views"] == f
-    fitting = Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0)
-    images = [read_image(sm.image_path) for sm in load_dataset(str(synthetic_sets["train"]))]
-    assert head.summary["candidates"] == sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in (1.0, f))
+    assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
     assert Recognizer(bundle_copy).cfg.recognition.small_fruit_pass == 0.0
     capsys.readouterr()
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
