@@ -19,6 +19,10 @@ REGION_THRESHOLD = 0.3
 #: Its candidates' smallest radius by default (px at a 40 px fruit): below the 9 px that suits the
 #: searches without a judge, because the judge drops the false small circles (README).
 RADIUS_MIN = 6.0
+#: A CNN head also learns from every image enlarged so that a fruit this share of the expected
+#: diameter is the window across (a scale augmentation; it raised F1 on the yisama validation
+#: quarter and test split at the same inference cost, for about three times the fit's time; README).
+ENLARGED_VIEWS = 0.6
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,15 +61,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--small-fruit-pass", type=float, default=0.0, metavar="SHARE",
-        help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
+        help="cnn: fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
         "window across, and judge that pass at inference too (recognition.small_fruit_pass; 0 = none, the default; "
-        "it implies --enlarged-views SHARE; README)",
+        "it fits the enlarged views at SHARE; README)",
     )  # fmt: skip
     parser.add_argument(
         "--enlarged-views", type=float, metavar="SHARE",
         help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
         "window across, without that pass at inference: a scale augmentation at about three times the fit's time and "
-        "memory (0 = none, the default without --small-fruit-pass; 0.6 raised F1 on yisama, README)",
+        f"memory (default {ENLARGED_VIEWS:g}, or --small-fruit-pass's share; 0 = none, a faster fit; it raised F1 on yisama, README)",
     )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
@@ -108,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--small-fruit-pass must be 0 (none) or a share of the fruit size up to {MAX_SMALL_FRUIT_PASS:g}, got {args.small_fruit_pass:g}")
     if args.small_fruit_pass and args.kind != "cnn":
         raise InputError("--small-fruit-pass fits a CNN head on enlarged images too; the logistic scorer has no such pass, use --kind cnn")
-    enlarged = args.small_fruit_pass if args.enlarged_views is None else args.enlarged_views
+    # By default the pass's share (the head must have seen what it judges); a logistic scorer has no views.
+    default_views = args.small_fruit_pass or (ENLARGED_VIEWS if args.kind == "cnn" else 0.0)
+    enlarged = default_views if args.enlarged_views is None else args.enlarged_views
     if args.small_fruit_pass and enlarged != args.small_fruit_pass:
         raise InputError(f"--small-fruit-pass {args.small_fruit_pass:g} fits the head on the views it judges; leave out --enlarged-views or give the same share")
     if not 0 <= enlarged <= MAX_SMALL_FRUIT_PASS or (enlarged and args.kind != "cnn"):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from litchi_torch.cli import main
+from litchi_torch.commands.fit_scorer import ENLARGED_VIEWS
 from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
@@ -54,10 +55,11 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
 
 def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
     """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
-    candidates (without its centre map exactly the searches' circles, no grid); a logistic fit
-    afterwards replaces it, and a damaged head is a one-line error."""
+    candidates (without its centre map exactly the searches' circles, no grid; fitted here without
+    the enlarged views, which a test below fits); a logistic fit afterwards replaces it, and a
+    damaged head is a one-line error."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "CNN head" in out and SCORER_FILE in out
     head = read_scorer(bundle_copy)
@@ -65,6 +67,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
     assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
     assert head.summary["augment"] is False and head.proposals is None  # photometric augmentation is opt-in
+    assert head.summary["enlarged_views"] == 0.0
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead) and rec.scorer.flips == 4
@@ -108,7 +111,7 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     """``--grid-stride`` (here with ``--augment``) fits the head on the searches' circles and a grid of
     expected-size ones, and the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--augment", "--no-proposals", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--augment", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
     capsys.readouterr()
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
@@ -147,7 +150,7 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     image's first, then the fine pass's) after the searches' circles, and a refit with
     ``--no-proposals`` removes it."""
     data = f"synthetic:{synthetic_sets['train']}"
-    args = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--quiet"]
+    args = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--enlarged-views", "0", "--quiet"]
     assert main([*args, "--fine-scale", "0"]) == 0
     assert read_scorer(bundle_copy).proposals.fine_scale == 0.0
     assert main(args) == 0
@@ -180,7 +183,7 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
         assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--fine-scale", bad, "--quiet"]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--fine-scale must be 0" in err
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
     assert read_scorer(bundle_copy).proposals is None and not (bundle_copy / PROPOSAL_MODEL_FILE).exists()
 
 
@@ -298,7 +301,7 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
 
     monkeypatch.setattr(candidate_net, "fit_candidate_net", spy)
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--heads", "2", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--heads", "2", "--enlarged-views", "0", "--quiet"]) == 0
     assert "CNN head of 2 networks" in capsys.readouterr().out
     assert [seed for seed, _, _ in fitted] == [0, 1] and fitted[0][1] is fitted[1][1]
     head = read_scorer(bundle_copy)
@@ -400,11 +403,12 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
 
 
 def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_first_pass(bundle_copy, synthetic_sets, capsys) -> None:
-    """``fit-scorer --enlarged-views 0.6``: the head learns from both views' candidates, as with the
-    small-fruit pass, but records no pass: inference judges the first pass alone."""
-    f = 0.6
+    """``fit-scorer``'s default enlarged views (``--enlarged-views 0.6``): the head learns from both
+    views' candidates, as with the small-fruit pass, but records no pass: inference judges the
+    first pass alone."""
+    f = ENLARGED_VIEWS
     argv = ["fit-scorer", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['train']}", "--epochs", "3", "--no-proposals"]
-    assert main([*argv, "--quiet", "--threshold", "0.05", "--enlarged-views", str(f)]) == 0
+    assert f == 0.6 and main([*argv, "--quiet", "--threshold", "0.05"]) == 0
     head = read_scorer(bundle_copy)
     assert head.small_fruit_pass == 0.0 and head.summary["enlarged_views"] == f
     assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
