@@ -61,9 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--small-fruit-pass", type=float, default=0.0, metavar="SHARE",
-        help="cnn: fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
+        help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
         "window across, and judge that pass at inference too (recognition.small_fruit_pass; 0 = none, the default; "
-        "it fits the enlarged views at SHARE; README)",
+        "the head's enlarged views are then at SHARE; README)",
     )  # fmt: skip
     parser.add_argument(
         "--enlarged-views", type=float, metavar="SHARE",
