@@ -23,6 +23,9 @@ RADIUS_MIN = 6.0
 #: diameter is the window across (a scale augmentation; it raised F1 on the yisama validation
 #: quarter and test split at the same inference cost, for about three times the fit's time; README).
 ENLARGED_VIEWS = 0.6
+#: A CNN head's crops get random colours and sharpness while fitting by default (it held the yisama
+#: test split and raised F1 on the orchard no model was fitted on; README).
+AUGMENT = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,8 +83,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default 1; 2 costs twice the head's time at inference and in the fit, README)",
     )  # fmt: skip
     parser.add_argument(
-        "--augment", action="store_true",
-        help="cnn: vary the crops' colours and sharpness while fitting, beside the flips (off by default; README)",
+        "--augment", action=argparse.BooleanOptionalAction,
+        help="cnn: vary the crops' colours and sharpness while fitting, beside the flips (default; it raised F1 on "
+        "another orchard, README); --no-augment: the flips only",
     )  # fmt: skip
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -105,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
     if args.proposals and args.kind != "cnn":
         raise InputError("--proposals gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     proposals = args.kind == "cnn" and args.proposals is not False  # a CNN head has its map unless told not to
+    if args.augment and args.kind != "cnn":
+        raise InputError("--augment varies a CNN head's crops; the logistic scorer is fitted on numbers, not crops, use --kind cnn")
+    augment = args.kind == "cnn" and (AUGMENT if args.augment is None else args.augment)
     if not fine_scale_ok(args.fine_scale):
         raise InputError(f"--fine-scale must be 0 (no fine pass) or in (1, {MAX_FINE_SCALE:g}], got {args.fine_scale:g}")
     fine_scale = args.fine_scale if proposals else 0.0
@@ -135,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
         fitted = fit_bundle_head(
-            recognizer, samples, args.epochs, args.seed, progress, augment=args.augment, proposals=proposals, fine_scale=fine_scale,
+            recognizer, samples, args.epochs, args.seed, progress, augment=augment, proposals=proposals, fine_scale=fine_scale,
             heads=args.heads, enlarged_views=enlarged,
         )  # fmt: skip
         summary = fitted.summary

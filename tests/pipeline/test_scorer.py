@@ -56,8 +56,8 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
 def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
     """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
     candidates (without its centre map exactly the searches' circles, no grid; fitted here without
-    the enlarged views, which a test below fits); a logistic fit afterwards replaces it, and a
-    damaged head is a one-line error."""
+    the enlarged views, which a test below fits; with photometric augmentation, the default); a
+    logistic fit afterwards replaces it, refuses --augment, and a damaged head is a one-line error."""
     data = f"synthetic:{synthetic_sets['train']}"
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
     out = capsys.readouterr().out
@@ -66,7 +66,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert isinstance(head, CandidateHead) and head.threshold == 0.5 and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
     assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
     assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
-    assert head.summary["augment"] is False and head.proposals is None  # photometric augmentation is opt-in
+    assert head.summary["augment"] is True and head.proposals is None  # photometric augmentation by default
     assert head.summary["enlarged_views"] == 0.0
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
@@ -104,18 +104,21 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     assert isinstance(read_scorer(bundle_copy), CandidateScorer) and not (bundle_copy / HEAD_MODEL_FILE).exists()
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--augment", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--augment" in err and "use --kind cnn" in err
     assert Recognizer(bundle_copy).fusion == "or"  # auto judges alone only with a CNN head
 
 
 def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
-    """``--grid-stride`` (here with ``--augment``) fits the head on the searches' circles and a grid of
+    """``--grid-stride`` (here with ``--no-augment``) fits the head on the searches' circles and a grid of
     expected-size ones, and the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--augment", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--no-augment", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
     capsys.readouterr()
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
-    assert head.summary["augment"] is True
+    assert head.summary["augment"] is False
     assert head.summary["grid_region_threshold"] == GRID_FIT_THRESHOLD  # fitted on a wider grid
     rec = Recognizer(bundle_copy)
     assert rec.candidate_grid == 20.0 and Recognizer(bundle_copy, candidate_grid=0).candidate_grid == 0.0
