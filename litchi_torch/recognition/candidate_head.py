@@ -29,8 +29,9 @@ At inference each candidate is corrected once, then the corrected circle is crop
 again: its probability and aspect are the second look's, at the place the fruit is believed to be,
 and its correction is applied too (it comes with the second look's output, so it costs nothing; the
 network was trained on such near-fruit crops). The second look is averaged over mirror images of
-the crop (:data:`FLIPS`, ``recognition.head_flips``) unless the crop is plainly no fruit. The candidates at or above the threshold go on,
-most likely first, as the logistic scorer's do.
+the crop (:data:`FLIPS`, ``recognition.head_flips``) and over crops a little larger and smaller
+around the same centre (``recognition.head_scales``) unless the crop is plainly no fruit. The
+candidates at or above the threshold go on, most likely first, as the logistic scorer's do.
 
 On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
 raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.743
@@ -271,6 +272,9 @@ class CandidateHead:
         threads: onnxruntime intra-op threads of its sessions (opened at first use).
         flips: mirror images its second look averages (:data:`FLIPS`; a runtime choice, not
             recorded: every head was fitted on crops flipped at random).
+        scales: the crop sizes, in the circle's radii, of its second look's further looks, one at
+            each, averaged in with the mirrors (``recognition.head_scales``; a runtime choice, not
+            recorded: every head was fitted on crops of loose candidates, too large and too small).
     """
 
     model: Path
@@ -286,11 +290,15 @@ class CandidateHead:
     small_fruit_pass: float = 0.0
     threads: int = 1
     flips: int = 4
+    scales: tuple[float, ...] = ()
     _session: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.flips not in FLIPS:
             raise InputError(f"a head's second look averages one of {sorted(FLIPS)} mirror images, not {self.flips}")
+        if not all(s > 0 for s in self.scales):
+            raise InputError(f"a head's second look takes crops of positive sizes, not {list(self.scales)}")
+        self.scales = tuple(float(s) for s in self.scales)
         if self.proposals is not None:
             self.proposals.threads = self.threads
 
@@ -319,23 +327,30 @@ class CandidateHead:
     def _run(self, crops: np.ndarray) -> np.ndarray:
         return self._open().run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
 
-    def _mirrored_run(self, crops: np.ndarray) -> np.ndarray:
-        """``(N, 5)`` outputs for ``(N, C, S, S)`` crops, those whose own logit exceeds
-        :data:`MIRROR_LOGIT` averaged over :attr:`flips` mirror images of them (one batch): each
-        mirror's ``dx`` or ``dy`` is negated back, its logit and aspect kept (a mirror keeps a
-        box's aspect)."""
+    def _second_look(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
+        """``(N, 5)`` outputs for the crops of ``(N, 3)`` circles; those whose own logit exceeds
+        :data:`MIRROR_LOGIT` averaged over :attr:`flips` mirror images of the crop and one crop of
+        each of :attr:`scales` times the radius (one batch). A mirror's ``dx`` or ``dy`` is negated
+        back and its logit and aspect kept (a mirror keeps a box's aspect); a crop of ``k`` radii
+        says ``(dx, dy)`` in ``k`` radii and the size ``k exp(ds)``, so those are read back in radii
+        of the circle: ``k dx``, ``k dy``, ``ds + log k``."""
+        crops = self._crops(work, fruit_map, xyr)
         out = self._run(crops)
         axes = FLIPS[self.flips]
         again = out[:, 0] > MIRROR_LOGIT
-        if not axes or not again.any():
+        if not (axes or self.scales) or not again.any():
             return out
         picked = crops[again]
-        mirrored = self._run(np.ascontiguousarray(np.concatenate([np.flip(picked, a) for a in axes])))
-        mirrored = mirrored.reshape(len(axes), len(picked), -1)
+        resized = [self._crops(work, fruit_map, xyr[again] * (1.0, 1.0, k)) for k in self.scales]
+        looks = self._run(np.ascontiguousarray(np.concatenate([np.flip(picked, a) for a in axes] + resized)))
+        looks = looks.reshape(len(axes) + len(self.scales), len(picked), -1)
         for k, a in enumerate(axes):
             for axis in a:
-                mirrored[k, :, _NEGATED[axis]] *= -1
-        out[again] = (out[again] + mirrored.sum(0)) / (len(axes) + 1)
+                looks[k, :, _NEGATED[axis]] *= -1
+        for k, scale in enumerate(self.scales, start=len(axes)):
+            looks[k, :, 1:3] *= scale
+            looks[k, :, 3] += math.log(scale)
+        out[again] = (out[again] + looks.sum(0)) / (len(looks) + 1)
         return out
 
     def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -360,8 +375,9 @@ class CandidateHead:
         # train it raised fruit F1 from 0.746 to 0.758 (README). The second look decides, so it is
         # averaged over mirror images of the crops (test-time augmentation): four raised fruit F1
         # on that quarter from 0.819 to 0.842 and on the yisama test split from 0.819 to 0.830,
-        # mostly through precision (README).
-        second = self._mirrored_run(self._crops(work, fruit_map, moved))
+        # mostly through precision, and two more sizes of the crop, with a head fitted with
+        # enlarged views, 0.852 to 0.859 on the quarter (README).
+        second = self._second_look(work, fruit_map, moved)
         aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(xyr))
         return refine_circles(moved, second[:, 1:4]), _sigmoid(second[:, 0]), aspect
 

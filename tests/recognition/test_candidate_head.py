@@ -132,42 +132,54 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
         np.testing.assert_allclose(chosen[:, 4], aspect[order], atol=1e-9)
 
 
-@pytest.mark.parametrize("flips", [2, 4])
-def test_second_look_averages_mirrors_against_a_plain_loop(tmp_path, monkeypatch, flips) -> None:
-    """Crops above MIRROR_LOGIT get the mean of the network's outputs over their mirror images, the
-    mirrors' dx (left-right) and dy (up-down) negated back; the others their own outputs."""
+@pytest.mark.parametrize("flips, scales", [(2, ()), (4, ()), (1, (0.8, 1.25)), (4, (0.87, 1.15))])
+def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, monkeypatch, flips, scales) -> None:
+    """Circles whose crop is above MIRROR_LOGIT get the mean of the network's outputs over the
+    crop's mirror images (the mirrors' dx, left-right, and dy, up-down, negated back) and over
+    crops of ``k`` times the radius (their circles, moved as they say, read back in the circle's
+    radii); the others their own crop's outputs."""
     torch.manual_seed(0)
     net = CandidateNet().eval()
     head = _head(tmp_path, net)
-    head.flips = flips
+    head.flips, head.scales = flips, scales
     rng = np.random.default_rng(4)
-    crops = rng.uniform(0, 1, (6, CHANNELS, CROP, CROP)).astype(np.float32)
-    crops[:3] *= 0.2  # darker crops, other logits
-    with torch.no_grad():
-        own = net(torch.from_numpy(crops)).numpy().astype(np.float64)
+    work, fruit_map = rng.integers(0, 256, (80, 120, 3)).astype(np.uint8), rng.uniform(0, 1, (80, 120)).astype(np.float32)
+    work[:, :40] //= 5  # a darker part, other logits
+    xyr = np.array([[15.0, 20.0, 9.0], [20.0, 60.0, 12.0], [30.0, 40.0, 7.0], [70.0, 30.0, 10.0], [90.0, 55.0, 8.0], [105.0, 20.0, 11.0]])
+
+    def run(circle: np.ndarray, up_down: bool = False, left_right: bool = False) -> np.ndarray:
+        c = candidate_crops(work, fruit_map, circle[None])[0]
+        c = c[:, ::-1] if up_down else c
+        c = c[:, :, ::-1] if left_right else c
+        with torch.no_grad():
+            return net(torch.from_numpy(c.copy())[None]).numpy()[0].astype(np.float64)
+
+    own = np.stack([run(c) for c in xyr])
     limit = float(np.median(own[:, 0]))
     monkeypatch.setattr(candidate_head, "MIRROR_LOGIT", limit)
     want = own.copy()
-    mirrors = {2: [(False, True)], 4: [(False, True), (True, False), (True, True)]}[flips]
-    for n in range(len(crops)):
+    mirrors = {1: [], 2: [(False, True)], 4: [(False, True), (True, False), (True, True)]}[flips]
+    for n, (x, y, r) in enumerate(xyr):
         if own[n, 0] <= limit:
             continue
         outs = [own[n]]
         for up_down, left_right in mirrors:
-            c = crops[n]
-            c = c[:, ::-1] if up_down else c
-            c = c[:, :, ::-1] if left_right else c
-            with torch.no_grad():
-                o = net(torch.from_numpy(c.copy())[None]).numpy()[0].astype(np.float64)
+            o = run(xyr[n], up_down, left_right)
             o[1] *= -1 if left_right else 1
             o[2] *= -1 if up_down else 1
             outs.append(o)
+        for k in scales:
+            o = run(np.array([x, y, k * r]))
+            cx, cy, cr = refine_circles(np.array([x, y, k * r]), o[1:4])[0]
+            outs.append(np.array([o[0], (cx - x) / r, (cy - y) / r, math.log(cr / r), o[4]]))
         want[n] = np.mean(outs, 0)
-    assert 0 < np.sum(own[:, 0] > limit) < len(crops)
-    np.testing.assert_allclose(head._mirrored_run(crops), want, atol=1e-5)
-    assert sorted(FLIPS) == [1, 2, 4] and read_scorer(tmp_path, flips=2).flips == 2
+    assert 0 < np.sum(own[:, 0] > limit) < len(xyr)
+    np.testing.assert_allclose(head._second_look(work, fruit_map, xyr), want, atol=1e-5)
+    assert sorted(FLIPS) == [1, 2, 4] and read_scorer(tmp_path, flips=2, scales=(0.9,)).scales == (0.9,)
     with pytest.raises(InputError, match="mirror images"):
         CandidateHead(head.model, 0.5, head.sha256, flips=3)
+    with pytest.raises(InputError, match="positive sizes"):
+        CandidateHead(head.model, 0.5, head.sha256, scales=(1.1, 0.0))
 
 
 def test_a_head_without_the_aspect_gives_squares(tmp_path) -> None:
