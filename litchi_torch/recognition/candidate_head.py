@@ -73,6 +73,7 @@ __all__ = [
     "candidate_crops",
     "circle_targets",
     "grid_candidates",
+    "look_groups",
     "read_candidate_search",
     "refine_circles",
 ]
@@ -242,6 +243,22 @@ def circle_targets(xyr: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     return np.column_stack([(cx - x) / r, (cy - y) / r, np.log(rt / r), np.clip(aspect, -ASPECT_LIMIT, ASPECT_LIMIT)])
 
 
+def look_groups(xyr: np.ndarray, tolerance: float) -> np.ndarray:
+    """``int (N,)``: for each of the circles ``(N, 3)``, the index of the first circle (in order)
+    that it lies near, itself if none: centres closer than ``tolerance`` times that circle's radius
+    and log radii closer than ``tolerance``. A circle near a circle that is itself near an earlier
+    one joins neither (no chains): every group is its first circle's neighbourhood."""
+    xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
+    lead = np.full(len(xyr), -1)
+    log_r = np.log(xyr[:, 2])
+    for i in range(len(xyr)):
+        if lead[i] >= 0:
+            continue
+        near = (np.hypot(xyr[i:, 0] - xyr[i, 0], xyr[i:, 1] - xyr[i, 1]) < tolerance * xyr[i, 2]) & (np.abs(log_r[i:] - log_r[i]) < tolerance)
+        lead[i:][near & (lead[i:] < 0)] = i
+    return lead
+
+
 def _sigmoid(z: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-np.clip(z, -60, 60)))
 
@@ -275,6 +292,10 @@ class CandidateHead:
         scales: the crop sizes, in the circle's radii, of its second look's further looks, one at
             each, averaged in with the mirrors (``recognition.head_scales``; a runtime choice, not
             recorded: every head was fitted on crops of loose candidates, too large and too small).
+        group: corrected circles within this many radii of an earlier one (centres) and this
+            log-radius of it share its second look and its final circle (``recognition.head_group``,
+            :func:`look_groups`; 0: each its own). Many candidates of one fruit land on it after the
+            first correction; their second looks would be the same.
     """
 
     model: Path
@@ -291,6 +312,7 @@ class CandidateHead:
     threads: int = 1
     flips: int = 4
     scales: tuple[float, ...] = ()
+    group: float = 0.0
     _session: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -298,6 +320,8 @@ class CandidateHead:
             raise InputError(f"a head's second look averages one of {sorted(FLIPS)} mirror images, not {self.flips}")
         if not all(s > 0 for s in self.scales):
             raise InputError(f"a head's second look takes crops of positive sizes, not {list(self.scales)}")
+        if not self.group >= 0:
+            raise InputError(f"a head's second looks are shared within a distance of 0 radii or more, not {self.group}")
         self.scales = tuple(float(s) for s in self.scales)
         if self.proposals is not None:
             self.proposals.threads = self.threads
@@ -369,6 +393,17 @@ class CandidateHead:
             return xyr, np.zeros(0), np.ones(0)
         first = self._run(self._crops(work, fruit_map, xyr))
         moved = refine_circles(xyr, first[:, 1:4])
+        if self.group:
+            # Each group's first circle looks for all of it (on yisama a tenth less post-processing
+            # at 0.1 and the same F1; README).
+            lead = look_groups(moved, self.group)
+            heads, member = np.unique(lead, return_inverse=True)
+            moved, p, aspect = self._look_again(work, fruit_map, moved[heads])
+            return moved[member], p[member], aspect[member]
+        return self._look_again(work, fruit_map, moved)
+
+    def _look_again(self, work: np.ndarray, fruit_map: np.ndarray, moved: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`judge` from the first correction on: ``moved`` ``(N, 3)`` judged and corrected again."""
         # Every candidate gets its second look: the first judges a circle where it was found, and
         # many a loose one that it calls plainly no fruit is one once moved. The second look's
         # correction, a smaller one, comes free with it: on the validation quarter of yisama
@@ -378,7 +413,7 @@ class CandidateHead:
         # mostly through precision, and two more sizes of the crop, with a head fitted with
         # enlarged views, 0.852 to 0.859 on the quarter (README).
         second = self._second_look(work, fruit_map, moved)
-        aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(xyr))
+        aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(moved))
         return refine_circles(moved, second[:, 1:4]), _sigmoid(second[:, 0]), aspect
 
     def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:

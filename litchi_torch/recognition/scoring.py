@@ -199,16 +199,19 @@ def fit_scorer(features: np.ndarray, labels: np.ndarray, l2: float = 1.0, thresh
     return CandidateScorer(tuple(mean), tuple(scale), tuple(theta[:-1]), float(theta[-1]), float(threshold))
 
 
-def read_scorer(bundle: str | Path, threads: int = 1, flips: int = 4, scales: Sequence[float] = ()) -> CandidateScorer | CandidateHead | None:
+def read_scorer(
+    bundle: str | Path, threads: int = 1, flips: int = 4, scales: Sequence[float] = (), group: float = 0.0
+) -> CandidateScorer | CandidateHead | None:
     """The bundle's judge of candidates: a logistic scorer, a CNN head (``"kind": "cnn"``, run with
     ``threads`` onnxruntime threads, its second look averaging ``flips`` mirror images and crops of
-    ``scales`` times the radius), or ``None`` when it has none."""
+    ``scales`` times the radius, shared by corrected circles within ``group`` of each other), or
+    ``None`` when it has none."""
     path = Path(bundle) / SCORER_FILE
     if not path.is_file():
         return None
     data = read_json(path)
     if isinstance(data, dict) and data.get("kind") == HEAD_KIND:
-        return replace(CandidateHead.from_dict(data, path.parent, str(path)), threads=threads, flips=flips, scales=tuple(scales))
+        return replace(CandidateHead.from_dict(data, path.parent, str(path)), threads=threads, flips=flips, scales=tuple(scales), group=group)
     return CandidateScorer.from_dict(data, str(path))
 
 

@@ -297,7 +297,7 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads)
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         rc = cfg.recognition
-        self.scorer = read_scorer(bundle, threads, rc.head_flips, rc.head_scales) if rc.candidate_scorer else None
+        self.scorer = read_scorer(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None
         self.candidate_region, self.candidate_grid, self.candidate_grid_region, cfg = _candidate_search(
             cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides, candidate_grid, candidate_grid_region
         )

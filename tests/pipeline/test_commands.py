@@ -96,6 +96,7 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
         (["bench", "pipeline", "--model", "BUNDLE", "--set", "recognition.head_flips=3"], "head_flips"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_scales=[0]"], "'recognition.head_scales[0]' = 0.0 is out of range"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_scales=1.1"], "'recognition.head_scales' must be a list"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_group=-0.1"], "'recognition.head_group' = -0.1 is out of range"),
         (["bench", "features", "--set", "features.window=7"], "features.window"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.nope=1"], "unknown key 'recognition.nope'"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "image_nms=1"], "SECTION.KEY=VALUE"),

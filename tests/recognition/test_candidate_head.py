@@ -3,6 +3,7 @@ inverse, the ONNX network against torch, the head's file, and the fit on a probl
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,7 +15,8 @@ import torch
 from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateEnsemble, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidate_head import (
-    CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, INPUT, OUTPUT, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, refine_circles,
+    CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, INPUT, OUTPUT, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, look_groups,
+    refine_circles,
 )  # fmt: skip
 from litchi_torch.recognition import candidate_head
 from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
@@ -180,6 +182,59 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
         CandidateHead(head.model, 0.5, head.sha256, flips=3)
     with pytest.raises(InputError, match="positive sizes"):
         CandidateHead(head.model, 0.5, head.sha256, scales=(1.1, 0.0))
+
+
+def test_look_groups_against_a_plain_loop() -> None:
+    rng = np.random.default_rng(7)
+    base = np.column_stack([rng.uniform(0, 200, 40), rng.uniform(0, 200, 40), rng.uniform(5, 20, 40)])
+    # Near copies of some circles: a candidate's first correction often lands on the same fruit.
+    copies = base[rng.integers(0, 40, 60)] * (1 + rng.normal(0, 0.03, (60, 3)))
+    xyr = np.vstack([base, copies])[rng.permutation(100)]
+    want = []
+    for i, (x, y, r) in enumerate(xyr):
+        lead = i
+        for j in range(i):
+            if want[j] != j:
+                continue  # a member of another group leads none
+            xj, yj, rj = xyr[j]
+            if math.hypot(x - xj, y - yj) < 0.1 * rj and abs(math.log(r / rj)) < 0.1:
+                lead = j
+                break
+        want.append(lead)
+    got = look_groups(xyr, 0.1)
+    assert got.tolist() == want and 40 <= len(set(want)) < 100
+    assert look_groups(xyr, 1e-9).tolist() == list(range(100))
+
+
+def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
+    """``recognition.head_group``: corrected circles near an earlier one take its second look and
+    its final circle; each group's first is judged as without groups."""
+    torch.manual_seed(0)
+    net = CandidateNet().eval()
+    head = _head(tmp_path, net)
+    rng = np.random.default_rng(8)
+    work, fruit_map = rng.integers(0, 256, (80, 100, 3)).astype(np.uint8), rng.uniform(0, 1, (80, 100)).astype(np.float32)
+    base = np.column_stack([rng.uniform(15, 85, 12), rng.uniform(15, 65, 12), rng.uniform(6, 12, 12)])
+    xyr = np.vstack([base, base[:6] + rng.normal(0, 0.05, (6, 3))])  # six candidates twice, nearly
+    plain = head.judge(work, fruit_map, xyr)
+    moved = refine_circles(xyr, head._run(head._crops(work, fruit_map, xyr))[:, 1:4])
+    lead = look_groups(moved, 0.1)
+    assert len(set(lead.tolist())) < len(xyr)
+    grouped = dataclasses.replace(head, group=0.1)
+    got = grouped.judge(work, fruit_map, xyr)
+    firsts = np.unique(lead)
+    second = head._second_look(work, fruit_map, moved[firsts])
+    position = np.searchsorted(firsts, lead)
+    np.testing.assert_allclose(got[0], refine_circles(moved[firsts], second[:, 1:4])[position], rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(got[1], 1 / (1 + np.exp(-second[position, 0])), atol=1e-5)
+    for k in firsts:  # a group's first is judged as without groups
+        np.testing.assert_allclose([g[k] for g in got[1:]], [p[k] for p in plain[1:]], atol=1e-5)
+    untouched = dataclasses.replace(head, group=1e-9).judge(work, fruit_map, xyr)
+    for a, b in zip(untouched, plain):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    assert read_scorer(tmp_path, group=0.1).group == 0.1
+    with pytest.raises(InputError, match="0 radii or more"):
+        CandidateHead(head.model, 0.5, head.sha256, group=-0.1)
 
 
 def test_a_head_without_the_aspect_gives_squares(tmp_path) -> None:
