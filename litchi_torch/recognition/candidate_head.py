@@ -246,8 +246,8 @@ def circle_targets(xyr: np.ndarray, boxes: np.ndarray) -> np.ndarray:
 def look_groups(xyr: np.ndarray, tolerance: float) -> np.ndarray:
     """``int (N,)``: for each of the circles ``(N, 3)``, the index of the first circle (in order)
     that it lies near, itself if none: centres closer than ``tolerance`` times that circle's radius
-    and log radii closer than ``tolerance``. A circle near a circle that is itself near an earlier
-    one joins neither (no chains): every group is its first circle's neighbourhood."""
+    and log radii closer than ``tolerance``. Circles are compared with the groups' first circles
+    alone (no chains): every group lies within its first circle's neighbourhood."""
     xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
     lead = np.full(len(xyr), -1)
     log_r = np.log(xyr[:, 2])
@@ -386,7 +386,8 @@ class CandidateHead:
 
         Returns:
             ``(N, 3)`` corrected circles, ``(N,)`` their fruit probabilities and ``(N,)`` their
-            boxes' aspects, width / height (the second look's; 1 from a head without the aspect).
+            boxes' aspects, width / height (the second look's; 1 from a head without the aspect);
+            with :attr:`group`, a group's members have its first circle's.
         """
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
         if not len(xyr):
@@ -396,9 +397,8 @@ class CandidateHead:
         if self.group:
             # Each group's first circle looks for all of it (on yisama a tenth less post-processing
             # at 0.1 and the same F1; README).
-            lead = look_groups(moved, self.group)
-            heads, member = np.unique(lead, return_inverse=True)
-            moved, p, aspect = self._look_again(work, fruit_map, moved[heads])
+            firsts, member = np.unique(look_groups(moved, self.group), return_inverse=True)
+            moved, p, aspect = self._look_again(work, fruit_map, moved[firsts])
             return moved[member], p[member], aspect[member]
         return self._look_again(work, fruit_map, moved)
 
