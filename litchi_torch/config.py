@@ -170,7 +170,7 @@ class RecognitionConfig:
     image_blob_rim_drop: float = _f(8.0, 0, 255, "image method: outward fall of the edge channel that counts as rim (0..255 levels per px)")
     head_flips: Literal[1, 2, 4] = _f(4, doc="a CNN head's second look averages this many mirror images of each crop (ours; 1 = none, the fastest)")
     head_scales: list[float] = _f([0.87, 1.15], 0.5, 2, "a CNN head's second look also takes one look at a crop of each of these times the circle's radius, averaged in with the mirrors (ours; [] = none)")
-    head_group: float = _f(0.0, 0, 0.5, "a CNN head's second look is taken once for corrected circles within this many radii and this log-radius of an earlier one, which share it (ours; 0 = each its own, faster when above)")
+    head_group: float = _f(0.1, 0, 0.5, "a CNN head's second look is taken once for corrected circles within this many radii and this log-radius of an earlier one, which share it (ours; 0 = each its own, slower)")
     candidate_scorer: bool = _f(True, doc="image method: order and judge the candidates by the bundle's learned judge (CNN head or logistic scorer), when it has one (litchi fit-scorer)")
     small_fruit_pass: float = _f(0.0, 0, 0.95, "a CNN head also judges the image enlarged so that a fruit this share of the expected diameter is the window across (ours; 0 = off)")
     small_fruit_keep: float = _f(0.75, 0.05, 1, "of that pass, the fruit under this share of the expected diameter join the first pass's candidates")

@@ -72,8 +72,8 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead) and rec.scorer.flips == 4 and rec.scorer.scales == (0.87, 1.15)
     plain = Recognizer(bundle_copy, overrides={"recognition": {"head_flips": 1, "head_scales": []}}).scorer
-    assert (plain.flips, plain.scales) == (1, ()) and rec.scorer.group == 0.0  # the fastest; groups off by default
-    assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0.1}}).scorer.group == 0.1
+    assert (plain.flips, plain.scales) == (1, ()) and rec.scorer.group == 0.1  # the fastest; shared second looks by default
+    assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).scorer.group == 0.0
     # The default fusion, auto, is the head judging alone; without the head, or without the image's
     # circles, it is the bundle's own; a fusion named is kept.
     assert rec.fusion == "scored" and Recognizer(bundle_copy, fusion="or").fusion == "or"
