@@ -89,7 +89,7 @@ recognition:
   image_blob_rim_drop: 8.0     # ours: ... by more than 8 levels per px of the blurred edge channel
   head_flips: 4                # ours: a CNN head's second look averages 4 mirror images of each crop (1 = none, fastest; README)
   head_scales: [0.87, 1.15]    # ours: ... and crops of these times the circle's radius ([] = none, faster; README)
-  head_group: 0.1              # ours: near-identical corrected circles share one second look (a sixth less time per pair with scored at the same F1; 0 = each its own; README)
+  head_group: 0.1              # ours: near-identical corrected circles share one second look (a tenth to a sixth less time per pair with scored at the same F1; 0 = each its own; README)
   candidate_scorer: true       # ours: a bundle's learned judge of candidates (litchi fit-scorer: CNN head or logistic scorer), when it has one, orders and judges them (README)
   small_fruit_pass: 0.0        # ours: 0.6 = a CNN head also judges the image enlarged 1/0.6 times, for fruit smaller than expected (README, "A small-fruit pass"; a head fitted with fit-scorer --small-fruit-pass records its own)
   small_fruit_keep: 0.75       # ours: ... and keeps from it the fruit under 0.75 of the expected diameter
