@@ -64,6 +64,9 @@ __all__ = [
     "HEAD_KIND",
     "HEAD_MODEL_FILE",
     "KNOWN_CHANNELS",
+    "LOOK_FLIPS",
+    "LOOK_GROUP",
+    "LOOK_SCALES",
     "MAX_SMALL_FRUIT_PASS",
     "MIRROR_LOGIT",
     "RADIUS_MIN_BEFORE",
@@ -121,6 +124,11 @@ REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
 GRID_FIT_THRESHOLD = 0.1
 #: The largest share of the fruit size a small-fruit pass is made for (``recognition.small_fruit_pass``'s range).
 MAX_SMALL_FRUIT_PASS: float = RecognitionConfig.__dataclass_fields__["small_fruit_pass"].metadata["hi"]
+#: The second look a head takes unless told otherwise: the configuration's defaults
+#: (``recognition.head_flips``, ``head_scales``, ``head_group``), so that a head read by the library
+#: judges as the recogniser's does.
+_LOOK = RecognitionConfig()
+LOOK_FLIPS, LOOK_SCALES, LOOK_GROUP = _LOOK.head_flips, tuple(_LOOK.head_scales), _LOOK.head_group
 
 
 def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, float]:
@@ -288,7 +296,8 @@ class CandidateHead:
             ``litchi fit-scorer --small-fruit-pass``; 0 = none, as for every head written before it).
         threads: onnxruntime intra-op threads of its sessions (opened at first use).
         flips: mirror images its second look averages (:data:`FLIPS`; a runtime choice, not
-            recorded: every head was fitted on crops flipped at random).
+            recorded: every head was fitted on crops flipped at random). It, :attr:`scales` and
+            :attr:`group` default to the configuration's (:data:`LOOK_FLIPS` and the others).
         scales: the crop sizes, in the circle's radii, of its second look's further looks, one at
             each, averaged in with the mirrors (``recognition.head_scales``; a runtime choice, not
             recorded: every head was fitted on crops of loose candidates, too large and too small).
@@ -310,9 +319,9 @@ class CandidateHead:
     proposals: ProposalMap | None = None
     small_fruit_pass: float = 0.0
     threads: int = 1
-    flips: int = 4
-    scales: tuple[float, ...] = ()
-    group: float = 0.0
+    flips: int = LOOK_FLIPS
+    scales: tuple[float, ...] = LOOK_SCALES
+    group: float = LOOK_GROUP
     _session: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:

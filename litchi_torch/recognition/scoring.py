@@ -36,7 +36,9 @@ import numpy as np
 
 from ..errors import BundleError, InputError
 from ..io import atomic_write, read_json, write_json
-from .candidate_head import HEAD_KIND, HEAD_MODEL_FILE, RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, CandidateHead, read_candidate_search
+from .candidate_head import (
+    HEAD_KIND, HEAD_MODEL_FILE, LOOK_FLIPS, LOOK_GROUP, LOOK_SCALES, RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, CandidateHead, read_candidate_search,
+)  # fmt: skip
 from .circles import circle_fill
 from .image_circles import SOURCES, CandidateSet, rim_supports
 from .proposals import PROPOSAL_MODEL_FILE, ProposalMap
@@ -200,7 +202,7 @@ def fit_scorer(features: np.ndarray, labels: np.ndarray, l2: float = 1.0, thresh
 
 
 def read_scorer(
-    bundle: str | Path, threads: int = 1, flips: int = 4, scales: Sequence[float] = (), group: float = 0.0
+    bundle: str | Path, threads: int = 1, flips: int = LOOK_FLIPS, scales: Sequence[float] = LOOK_SCALES, group: float = LOOK_GROUP
 ) -> CandidateScorer | CandidateHead | None:
     """The bundle's judge of candidates: a logistic scorer, a CNN head (``"kind": "cnn"``, run with
     ``threads`` onnxruntime threads, its second look averaging ``flips`` mirror images and crops of

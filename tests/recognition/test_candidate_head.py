@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateEnsemble, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
+from litchi_torch.config import RecognitionConfig
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidate_head import (
     CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, INPUT, OUTPUT, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, look_groups,
@@ -94,8 +95,10 @@ def test_correction_and_its_inverse() -> None:
 
 
 def _head(tmp_path, net: CandidateNet, threshold: float = 0.5) -> CandidateHead:
+    """``net``'s head written into ``tmp_path`` and read back with the plain second look (no
+    mirrors, sizes or groups), whose outputs are the torch network's."""
     write_scorer(tmp_path, export_candidate_net(net), threshold, {"images": 1})
-    head = read_scorer(tmp_path)
+    head = read_scorer(tmp_path, flips=1, scales=(), group=0.0)
     assert isinstance(head, CandidateHead)
     return head
 
@@ -105,8 +108,10 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     net = CandidateNet().eval()
     head = _head(tmp_path, net)
     assert head.threshold == 0.5 and head.summary == {"images": 1} and head.model == tmp_path / HEAD_MODEL_FILE
-    assert head.flips == 4  # the default; here the plain second look
-    head.flips = 1
+    # Read without options, a head takes the recogniser's default second look.
+    rc = RecognitionConfig()
+    default = read_scorer(tmp_path)
+    assert (default.flips, default.scales, default.group) == (rc.head_flips, tuple(rc.head_scales), rc.head_group) == (4, (0.87, 1.15), 0.1)
     rng = np.random.default_rng(1)
     for n in (1, 5):
         crops = rng.uniform(0, 1, (n, CHANNELS, CROP, CROP)).astype(np.float32)
@@ -212,6 +217,7 @@ def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
     torch.manual_seed(0)
     net = CandidateNet().eval()
     head = _head(tmp_path, net)
+    head.flips, head.scales = 4, (0.87, 1.15)  # groups share the whole second look
     rng = np.random.default_rng(8)
     work, fruit_map = rng.integers(0, 256, (80, 100, 3)).astype(np.uint8), rng.uniform(0, 1, (80, 100)).astype(np.float32)
     base = np.column_stack([rng.uniform(15, 85, 12), rng.uniform(15, 65, 12), rng.uniform(6, 12, 12)])
@@ -255,7 +261,6 @@ def test_a_head_without_the_extent_judges_four_channels(tmp_path) -> None:
     torch.manual_seed(0)
     net = CandidateNet(channels=4).eval()
     head = _head(tmp_path, net)
-    head.flips = 1
     assert head.channels == 4
     rng = np.random.default_rng(5)
     work, fruit_map = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), rng.uniform(0, 1, (60, 80)).astype(np.float32)
@@ -276,7 +281,6 @@ def test_an_ensemble_judges_by_the_mean_of_its_networks(tmp_path) -> None:
     torch.manual_seed(0)
     members = [CandidateNet().eval() for _ in range(3)]
     head = _head(tmp_path, CandidateEnsemble(members))
-    head.flips = 1
     assert head.channels == CHANNELS
     crops = np.random.default_rng(2).uniform(0, 1, (7, CHANNELS, CROP, CROP)).astype(np.float32)
     with torch.no_grad():
