@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["LitchiError", "InputError", "ConfigError", "DataError", "BundleError", "CalibrationError"]
+__all__ = ["LitchiError", "InputError", "ConfigError", "DataError", "BundleError", "CalibrationError", "OutputError"]
 
 
 class LitchiError(Exception):
@@ -27,3 +27,7 @@ class BundleError(LitchiError, ValueError):
 
 class CalibrationError(LitchiError, ValueError):
     """A calibration could not be computed, or does not fit the images it is applied to."""
+
+
+class OutputError(LitchiError, OSError):
+    """A result cannot be written where asked: no such place, no permission, no room."""

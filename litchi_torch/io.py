@@ -8,6 +8,7 @@ written file where a result was expected.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import tempfile
@@ -19,10 +20,12 @@ import cv2
 import numpy as np
 import yaml
 
-from .errors import DataError, InputError
+from .errors import DataError, InputError, OutputError
 
 __all__ = [
     "atomic_write",
+    "check_writable",
+    "output_errors",
     "read_image",
     "write_image",
     "write_json",
@@ -34,19 +37,59 @@ __all__ = [
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Open a temporary file beside ``path``; move it over ``path`` only if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def output_errors(path: str | Path) -> Iterator[None]:
+    """The block's OS errors (a missing or read-only place, a file where a folder must be, a full
+    disk) as one :class:`~litchi_torch.errors.OutputError` that names ``path``, the output asked for."""
     try:
-        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
-            yield fh
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        yield
+    except OutputError:
         raise
+    except OSError as exc:
+        # mkdir's "File exists" would not say that a file stands where a folder must.
+        why = "a file stands in its path where a folder must be" if isinstance(exc, (FileExistsError, NotADirectoryError)) else exc.strerror or str(exc)
+        where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
+        raise OutputError(f"cannot write {path}: {why}{where}; choose another output path") from None
+
+
+def check_writable(path: str | Path, folder: bool = False) -> Path:
+    """``path``, once it is sure that a file (or with ``folder``, a folder of files) can be written
+    there: its folder is made and a file tried in it. Commands call it before the work, so that an
+    hour's training does not end in an error about its output.
+
+    Raises:
+        OutputError: it cannot (:func:`output_errors`), or a file is asked for where a folder is.
+    """
+    path = Path(path)
+    place = path if folder else path.parent
+    with output_errors(path):
+        place.mkdir(parents=True, exist_ok=True)
+        if not folder and path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, "a folder is there", str(path))
+        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=place)
+        os.close(fd)
+        os.unlink(probe)
+    return path
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path``; move it over ``path`` only if the block succeeds.
+
+    Raises:
+        OutputError: the file cannot be written there (:func:`output_errors`).
+    """
+    path = Path(path)
+    with output_errors(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
+                yield fh
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise
 
 
 def check_rgb_uint8(image: Any, name: str = "image") -> np.ndarray:
@@ -73,7 +116,10 @@ def read_image(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"image not found: {path}")
-    data = np.fromfile(str(path), dtype=np.uint8)
+    try:
+        data = np.fromfile(str(path), dtype=np.uint8)
+    except OSError as exc:
+        raise DataError(f"cannot read image: {path} ({exc.strerror or exc})") from None
     img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if img is None:
         raise DataError(f"cannot decode image: {path} (is it a PNG/JPEG file?)")

@@ -24,6 +24,7 @@ from .errors import BundleError
 from .export import export_onnx
 from .features.extractor import FeatureExtractor
 from .features.names import FEATURE_NAMES
+from .io import output_errors
 
 __all__ = ["LitchiNet", "save_bundle", "load_model"]
 
@@ -81,28 +82,32 @@ def save_bundle(net: LitchiNet, out: str | Path, training: dict[str, Any], examp
 
     The bundle is built in a temporary folder beside ``out`` and moved into place only when every
     file is written, so an interrupted run leaves the previous bundle (or nothing) behind.
+
+    Raises:
+        OutputError: the folder cannot be written there (:func:`~litchi_torch.io.output_errors`).
     """
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        net = net.eval()
-        w, h = example_size
-        example = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
-        export_onnx(net, example, tmp / GRAPH, output_names=["probs", "fused"], min_size=net.cfg.features.window)
-        torch.save(net.state_payload(), tmp / STATE)
-        write_manifest(tmp, Manifest(config=net.cfg, feature_names=list(FEATURE_NAMES), training=training))
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with output_errors(out):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+        try:
+            net = net.eval()
+            w, h = example_size
+            example = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+            export_onnx(net, example, tmp / GRAPH, output_names=["probs", "fused"], min_size=net.cfg.features.window)
+            torch.save(net.state_payload(), tmp / STATE)
+            write_manifest(tmp, Manifest(config=net.cfg, feature_names=list(FEATURE_NAMES), training=training))
+            if out.exists():
+                old = out.with_name(f".{out.name}.old")
+                shutil.rmtree(old, ignore_errors=True)
+                os.replace(out, old)
+                os.replace(tmp, out)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     return out
 
 

@@ -27,10 +27,13 @@ def overlay_names(paths: list[Path]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import read_image, write_image, write_json
+    from ..io import check_writable, read_image, write_image, write_json
     from ..results import document, recognition_to_dict
     from ..viz import draw_recognition
 
+    check_writable(args.out)
+    if args.viz:
+        check_writable(args.viz, folder=True)
     rec = recognizer_from_args(args)
     records = []
     for path, overlay in zip(args.images, overlay_names(args.images)):

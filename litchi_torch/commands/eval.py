@@ -47,9 +47,11 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
 
 def run(args: argparse.Namespace) -> int:
     from ..evaluation.recognition_eval import evaluate_recognition
-    from ..io import write_json
+    from ..io import check_writable, write_json
     from .train import load_samples
 
+    if args.out:
+        check_writable(args.out)
     recognizer = recognizer_from_args(args)
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))

@@ -20,10 +20,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import read_image, write_image, write_json
+    from ..io import check_writable, read_image, write_image, write_json
     from ..pipeline import StereoLocator, load_calibration, location_to_dict
     from ..results import document
 
+    check_writable(args.out)
+    if args.viz:
+        check_writable(args.viz, folder=True)
     locator = StereoLocator(recognizer_from_args(args), load_calibration(args.calib))
     left, right = read_image(args.left), read_image(args.right)
     loc = locator.locate(left, right, keep_images=args.viz is not None)

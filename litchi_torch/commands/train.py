@@ -50,10 +50,11 @@ def load_samples(names: list[str], lenient: bool) -> list:
 def run(args: argparse.Namespace) -> int:
     from ..config import load_config
     from ..errors import InputError
-    from ..io import write_json
+    from ..io import check_writable, write_json
     from ..model import save_bundle
     from ..training import train_model
 
+    check_writable(args.out.parent, folder=True)  # the bundle is built beside it, then replaces it
     overrides: dict = {"training": {}}
     if args.seed is not None:
         overrides["training"]["seed"] = args.seed

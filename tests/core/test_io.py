@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from litchi_torch.errors import DataError, InputError
-from litchi_torch.io import atomic_write, check_rgb_uint8, read_image, read_json, read_yaml, write_image, write_json
+from litchi_torch.errors import DataError, InputError, OutputError
+from litchi_torch.io import atomic_write, check_rgb_uint8, check_writable, read_image, read_json, read_yaml, write_image, write_json
 
 
 def test_images_are_rgb_at_the_api_edge(tmp_path) -> None:
@@ -41,6 +41,35 @@ def test_atomic_write_leaves_the_old_file_on_failure(tmp_path) -> None:
             raise RuntimeError("interrupted")
     assert read_json(path) == {"ok": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_a_place_that_cannot_be_written_is_an_output_error(tmp_path) -> None:
+    """A file where a folder must be, or a folder where the file must be: one error that names the
+    output asked for, and nothing left behind (the old file intact)."""
+    (tmp_path / "taken").write_text("a file")
+    with pytest.raises(OutputError, match=r"cannot write .*taken/sub/r.json: a file stands in its path where a folder must be \(.*taken/sub\); choose another output path"):
+        write_json(tmp_path / "taken" / "sub" / "r.json", {"ok": 1})
+    with pytest.raises(OutputError, match="taken/a.png"):
+        write_image(tmp_path / "taken" / "a.png", np.zeros((4, 4, 3), np.uint8))
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(OutputError, match="cannot write .*folder"):
+        write_json(tmp_path / "folder", {"ok": 1})
+    assert (tmp_path / "taken").read_text() == "a file" and not list((tmp_path / "folder").iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder", "taken"]
+    assert issubclass(OutputError, OSError)  # callers that catch OS errors still do
+
+
+def test_outputs_are_checked_before_the_work(tmp_path) -> None:
+    """``check_writable`` makes the output's folder and leaves nothing else; a file asked for where
+    a folder is, or a folder where a file is, is refused."""
+    assert check_writable(tmp_path / "new" / "r.json") == tmp_path / "new" / "r.json"
+    assert check_writable(tmp_path / "viz", folder=True) == tmp_path / "viz"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "viz"] and not any(tmp_path.rglob("*.*"))
+    with pytest.raises(OutputError, match="viz: a folder is there"):
+        check_writable(tmp_path / "viz")
+    (tmp_path / "r.json").write_text("{}")
+    with pytest.raises(OutputError, match="r.json: a file stands in its path"):
+        check_writable(tmp_path / "r.json", folder=True)
 
 
 @pytest.mark.parametrize("bad", [np.zeros((4, 4), np.uint8), np.zeros((4, 4, 4), np.uint8), np.zeros((4, 4, 3), np.float32), [1, 2]])

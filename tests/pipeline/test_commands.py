@@ -103,13 +103,17 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
         (["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "recognition.image_nms=lots"], "image_nms"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-diameter", "big"], "'auto'"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-aspect", "9"], "fruit aspect"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "taken/r.json"], "cannot write taken/r.json: a file stands in its path where a folder must be (taken)"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--viz", "taken"], "cannot write taken: a file stands in its path where a folder must be;"),
+        (["train", "--data", "SYNTH", "--out", "taken/b"], "cannot write taken: a file stands"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(argv, message, trained, synthetic_sets, tmp_path, capsys, monkeypatch) -> None:
     _, bundle = trained
     monkeypatch.chdir(tmp_path)
     image = str(_scene(synthetic_sets) / "left.png")
-    argv = [{"BUNDLE": str(bundle), "IMAGE": image}.get(a, a) for a in argv]
+    (tmp_path / "taken").write_text("a file where a folder must be")
+    argv = [{"BUNDLE": str(bundle), "IMAGE": image, "SYNTH": f"synthetic:{synthetic_sets['test']}"}.get(a, a) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
