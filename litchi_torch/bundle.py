@@ -9,6 +9,7 @@ Layout::
                       and "fused" (1, 1, h, w) (the learned fusion)
       state.pt        the torch state (extractor buffers, classifiers, fusion) for research and
                       fine-tuning; the runtime never reads it
+      training_report.json  the training report alone (the manifest's ``training``), to read
       scorer.json     optional: the learned judge of candidate circles (`litchi fit-scorer`,
                       :mod:`~litchi_torch.recognition.scoring`)
 
@@ -36,6 +37,7 @@ CLASSIFIER_ORDER = ("bayes", "knn", "bp", "svm")
 MANIFEST = "manifest.json"
 GRAPH = "model.onnx"
 STATE = "state.pt"
+REPORT = "training_report.json"
 
 
 def package_versions() -> dict[str, str]:

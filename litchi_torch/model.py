@@ -16,7 +16,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from .bundle import GRAPH, STATE, Manifest, read_manifest, write_manifest
+from .bundle import GRAPH, REPORT, STATE, Manifest, read_manifest, write_manifest
 from .classifiers import ClassifierBank
 from .classifiers.fusion import LearnedFusion
 from .config import Config, config_from_dict, config_to_dict
@@ -24,7 +24,7 @@ from .errors import BundleError
 from .export import export_onnx
 from .features.extractor import FeatureExtractor
 from .features.names import FEATURE_NAMES
-from .io import output_errors
+from .io import output_errors, write_json
 
 __all__ = ["LitchiNet", "save_bundle", "load_model"]
 
@@ -97,6 +97,7 @@ def save_bundle(net: LitchiNet, out: str | Path, training: dict[str, Any], examp
             export_onnx(net, example, tmp / GRAPH, output_names=["probs", "fused"], min_size=net.cfg.features.window)
             torch.save(net.state_payload(), tmp / STATE)
             write_manifest(tmp, Manifest(config=net.cfg, feature_names=list(FEATURE_NAMES), training=training))
+            write_json(tmp / REPORT, training)
             if out.exists():
                 old = out.with_name(f".{out.name}.old")
                 shutil.rmtree(old, ignore_errors=True)

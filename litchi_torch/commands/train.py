@@ -50,7 +50,7 @@ def load_samples(names: list[str], lenient: bool) -> list:
 def run(args: argparse.Namespace) -> int:
     from ..config import load_config
     from ..errors import InputError
-    from ..io import check_writable, write_json
+    from ..io import check_writable
     from ..model import save_bundle
     from ..training import train_model
 
@@ -66,7 +66,6 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     result = train_model(samples, cfg, progress=not args.quiet, lenient=args.lenient, data_names=args.data)
     save_bundle(result.net, args.out, result.report)
-    write_json(args.out / "training_report.json", result.report)
     if args.save_patches:
         result.patches.save(args.out / "patches")
     if not args.quiet:

@@ -11,20 +11,23 @@ import numpy as np
 import pytest
 import torch
 
-from litchi_torch.bundle import read_manifest
+from litchi_torch.bundle import REPORT, read_manifest
 from litchi_torch.config import load_config
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import BundleError, DataError
 from litchi_torch.features.names import FEATURE_NAMES
-from litchi_torch.io import read_image, write_json
+from litchi_torch.io import read_image, read_json, write_json
 from litchi_torch.model import load_model
 from litchi_torch.runtime.recognizer import Recognizer
 from litchi_torch.training import train_model
 
 
 def test_training_report_and_determinism(trained, synthetic_sets, small_config) -> None:
-    result, _ = trained
+    result, bundle = trained
     report = result.report
+    # The bundle carries it, written before the bundle's move into place, as the manifest's training.
+    written = read_json(bundle / REPORT)
+    assert written == read_json(bundle / "manifest.json")["training"] and written["heldout_patches"].keys() == report["heldout_patches"].keys()
     assert set(report["heldout_patches"]) >= {"bayes", "knn", "bp", "svm", "fusion_or", "fusion_vote", "fusion_learned"}
     # Synthetic fruit are easy to tell from leaves: every classifier must do far better than chance.
     assert all(v["accuracy"] > 0.8 for v in report["heldout_patches"].values()), report["heldout_patches"]
