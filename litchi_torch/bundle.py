@@ -9,7 +9,7 @@ Layout::
                       and "fused" (1, 1, h, w) (the learned fusion)
       state.pt        the torch state (extractor buffers, classifiers, fusion) for research and
                       fine-tuning; the runtime never reads it
-      training_report.json  the training report alone (the manifest's ``training``), to read
+      training_report.json  the training report (the manifest's ``training``) as a file of its own
       scorer.json     optional: the learned judge of candidate circles (`litchi fit-scorer`,
                       :mod:`~litchi_torch.recognition.scoring`)
 
