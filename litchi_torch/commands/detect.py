@@ -27,6 +27,7 @@ def overlay_names(paths: list[Path]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..errors import InputError
     from ..io import check_writable, read_image, write_image, write_json
     from ..results import document, recognition_to_dict
     from ..viz import draw_recognition
@@ -38,7 +39,10 @@ def run(args: argparse.Namespace) -> int:
     records = []
     for path, overlay in zip(args.images, overlay_names(args.images)):
         image = read_image(path)
-        result = rec.recognise(image)
+        try:
+            result = rec.recognise(image)
+        except InputError as err:  # of several images, say which one
+            raise InputError(f"{path}: {err}") from None
         records.append(recognition_to_dict(path, result))
         if args.viz:
             write_image(args.viz / overlay, draw_recognition(image, result))

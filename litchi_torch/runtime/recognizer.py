@@ -43,6 +43,10 @@ __all__ = ["AUTO", "FUSIONS", "CandidateView", "Recognition", "Recognizer", "res
 FUSIONS = ("or", "vote", "learned", "scored")
 #: The default fusion's name: see :func:`resolve_fusion`.
 AUTO = "auto"
+#: The smallest expected fruit (px across its narrower side, in the input image) an image is
+#: recognised at: a smaller one is enlarged over ten times to the window, where the circles come
+#: from noise and compression blocks, not fruit (8x12 px of noise gave several "fruit").
+MIN_FRUIT_PX = 4.0
 
 
 def resolve_fusion(fusion: str, judge: CandidateScorer | CandidateHead | None, cfg: Config) -> str:
@@ -77,6 +81,21 @@ def _aspect_limits(width: int, height: int, cfg: Config) -> tuple[float, float]:
     # width w * window / d * min(W_w / w, H_w a / h) >= window.
     d = ic.fruit_diameter_px
     return max(0.25, d * height / (width * ic.working_height)), min(4.0, height * ic.working_width / (d * width))
+
+
+def _check_fruit_fits(image: np.ndarray, cfg: Config) -> None:
+    """Refuse an image in which a fruit of ``cfg``'s size would be under :data:`MIN_FRUIT_PX`.
+
+    Raises:
+        InputError: it would be.
+    """
+    h, w = image.shape[:2]
+    fw, fh = (cfg.features.window / s for s in working_scale(w, h, cfg))
+    if min(fw, fh) < MIN_FRUIT_PX:
+        raise InputError(
+            f"image of {w}x{h} px is too small: a fruit of the expected size would be {fw:.1f}x{fh:.1f} px in it, under the "
+            f"{MIN_FRUIT_PX:g} px the recogniser needs; pass a larger image, or a larger --fruit-diameter if its fruit are larger"
+        )
 
 
 def _fit(width: int, height: int, cfg: Config) -> float:
@@ -546,6 +565,7 @@ class Recognizer:
         at the right size.
         """
         cfg = self.cfg
+        _check_fruit_fits(check_rgb_uint8(image), cfg)
         ic = cfg.image
         steps = ic.aspect_steps if ic.estimate_fruit_aspect else 0
         if steps:

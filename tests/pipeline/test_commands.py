@@ -242,3 +242,29 @@ def test_aspect_limits_keep_the_working_image_a_window_across(trained) -> None:
     with pytest.raises(InputError, match="fruit aspect nearer 1"):
         rec.working_image(wide, rec.cfg.with_fruit_aspect(hi * 1.1))
     assert _aspect_limits(640, 480, rec.cfg) == (0.25, 4.0)
+
+
+def test_an_image_too_small_for_its_fruit_is_refused(trained, tmp_path, capsys) -> None:
+    """An image in which the expected fruit would be under 4 px is refused, not enlarged over ten
+    times into circles of noise; at 4 px it is recognised, and a larger --fruit-diameter admits it."""
+    import cv2
+
+    from litchi_torch.errors import InputError
+    from litchi_torch.runtime.recognizer import MIN_FRUIT_PX, Recognizer
+
+    _, bundle = trained
+    rec = Recognizer(bundle)
+    noise = np.random.default_rng(0).integers(0, 256, (12, 8, 3), np.uint8)
+    # Fitted into 640x480 it is 320x480 (x40), so a 40 px fruit there is 1x1 px here.
+    with pytest.raises(InputError, match=r"8x12 px is too small: a fruit of the expected size would be 1\.0x1\.0 px"):
+        rec.recognise(noise)
+    assert MIN_FRUIT_PX == 4.0
+    rec.recognise(np.zeros((48, 64, 3), np.uint8))  # x10: a 4 px fruit
+    with pytest.raises(InputError, match="too small"):
+        rec.recognise(np.zeros((47, 63, 3), np.uint8))
+    Recognizer(bundle, fruit_diameter_px=160.0).recognise(noise)  # 4x4 px
+    path = tmp_path / "tiny.png"
+    cv2.imwrite(str(path), noise)
+    assert main(["detect", str(path), "--model", str(bundle), "--out", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{path}: image of 8x12 px is too small" in err and not (tmp_path / "r.json").exists()
