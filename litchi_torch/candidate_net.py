@@ -151,7 +151,8 @@ def fit_candidate_net(
 
     Args:
         crops: ``(N, C, CROP, CROP)`` float32, C = 5 (or 4, for a network as before the image's extent).
-        labels: ``(N,)`` 1 for a fruit, 0 for none; both must occur.
+        labels: ``(N,)`` 1 for a fruit, 0 for none, or a target between (IoU-aware labels,
+            :func:`~.runtime.scorer_fit.soft_labels`); crops above 0 and below 1 must both occur.
         targets: ``(N, 4)`` corrections and aspects (:func:`~.recognition.candidate_head.circle_targets`).
         has_target: ``(N,)`` bool, the crops whose correction is learned.
         epochs, seed, batch, lr: passes over the data, seed of the weights and the batches, batch
@@ -164,6 +165,8 @@ def fit_candidate_net(
     if np.shape(targets)[1:] != (4,):
         raise InputError(f"need (N, 4) targets (dx, dy, ds, da), got {np.shape(targets)}")
     y = np.asarray(labels, np.float32)
+    if not np.all((y >= 0) & (y <= 1)):
+        raise InputError("the head's labels must be in [0, 1] (1 fruit, 0 none)")
     if not 0 < y.sum() < n:
         raise InputError("the head needs crops that are fruit and crops that are not")
     if epochs < 1:

@@ -26,6 +26,9 @@ ENLARGED_VIEWS = 0.6
 #: A CNN head's crops get random colours and sharpness while fitting by default (it held the yisama
 #: test split and raised F1 on the orchard no model was fitted on; README).
 AUGMENT = True
+#: A CNN head learns 0 / 1 labels by default; IoU-aware ones (``--soft-labels``) gave a gain within
+#: a refit's spread on the cheaper recipe (README).
+SOFT_LABELS = False
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,6 +76,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
         "window across, without that pass at inference: a scale augmentation at about three times the fit's time and "
         f"memory (default {ENLARGED_VIEWS:g}, or --small-fruit-pass's share; 0 = none, a faster fit; it raised F1 on yisama, README)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--soft-labels", action=argparse.BooleanOptionalAction,
+        help="cnn: teach each crop a fruit target that rises from 0 at IoU 0.35 with its best fruit to 1 at 0.65, in "
+        f"place of 0 / 1 at IoU 0.5 (default {'on' if SOFT_LABELS else 'off'}; README)",
     )  # fmt: skip
     parser.add_argument("--l2", type=float, default=1.0, help="logistic: L2 penalty (default 1)")
     parser.add_argument("--epochs", type=int, default=40, help="cnn: passes over the crops (default 40)")
@@ -130,6 +138,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn")
     if args.fusion == "scored":
         raise InputError("--fusion scored uses the judge this command fits; fit it with --fusion or, vote or learned")
+    if args.soft_labels and args.kind != "cnn":
+        raise InputError("--soft-labels teaches a CNN head; the logistic scorer is fitted on 0 / 1 labels, use --kind cnn")
+    soft = args.kind == "cnn" and (SOFT_LABELS if args.soft_labels is None else args.soft_labels)
     if args.kind == "cnn" and importlib.util.find_spec("torch") is None:
         raise InputError("--kind cnn fits a network with torch, which is not installed: install the [train] extra, or use --kind logistic")
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
@@ -143,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     if args.kind == "cnn":
         fitted = fit_bundle_head(
             recognizer, samples, args.epochs, args.seed, progress, augment=augment, proposals=proposals, fine_scale=fine_scale,
-            heads=args.heads, enlarged_views=enlarged,
+            heads=args.heads, enlarged_views=enlarged, soft=soft,
         )  # fmt: skip
         summary = fitted.summary
         path = write_scorer(

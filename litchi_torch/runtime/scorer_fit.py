@@ -26,7 +26,7 @@ from .recognizer import CandidateView, Recognizer
 
 T = TypeVar("T")
 
-__all__ = ["MATCH_IOU", "FittedHead", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "head_samples", "scorer_samples", "view_head_samples"]
+__all__ = ["MATCH_IOU", "FittedHead", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "head_samples", "scorer_samples", "soft_labels", "view_head_samples"]
 
 #: A candidate is a fruit at this IoU with a true fruit box.
 MATCH_IOU = 0.5
@@ -129,6 +129,7 @@ class HeadSamples:
     Attributes:
         crops: ``float32 (N, CHANNELS, CROP, CROP)`` (:func:`~litchi_torch.recognition.candidate_head.candidate_crops`).
         labels: ``(N,)`` 1 where the crop's circle (its square, clipped to the image) overlaps a true fruit at IoU >= 0.5.
+        overlaps: ``(N,)`` that best IoU (0 where the image has no fruit), for :func:`soft_labels`.
         targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
         has_target: ``(N,)`` whether that overlap is at least :data:`TARGET_IOU` (else the
             correction is not learned: no fruit is near).
@@ -137,6 +138,7 @@ class HeadSamples:
 
     crops: np.ndarray
     labels: np.ndarray
+    overlaps: np.ndarray
     targets: np.ndarray
     has_target: np.ndarray
     candidates: int
@@ -147,6 +149,17 @@ TARGET_IOU = 0.25
 #: Second looks: each candidate near a fruit gives one circle on that fruit, moved by this much
 #: (standard deviation of the centre in radii, and of the log radius).
 SECOND_LOOK_JITTER = 0.12
+#: IoU-aware labels (``fit-scorer --soft-labels``): a crop's fruit target rises linearly from 0 at
+#: the first IoU with its best fruit to 1 at the second, and is 0.5 at :data:`MATCH_IOU`.
+SOFT_LABEL_RAMP = (0.35, 0.65)
+
+
+def soft_labels(overlaps: np.ndarray) -> np.ndarray:
+    """``(N,)`` fruit targets in [0, 1] from crops' best IoU with a true fruit (:data:`SOFT_LABEL_RAMP`):
+    a circle a little off its fruit is neither taught plainly fruit nor plainly none, so the head
+    may order the circles of one fruit by how well they sit on it."""
+    lo, hi = SOFT_LABEL_RAMP
+    return np.clip((np.asarray(overlaps, np.float64) - lo) / (hi - lo), 0.0, 1.0)
 
 
 def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> HeadSamples | None:
@@ -180,7 +193,7 @@ def view_head_samples(view: CandidateView, truth: np.ndarray, rng: np.random.Gen
     best, which = np.concatenate([best, best2]), np.concatenate([which, which2])
     targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 4))
     return HeadSamples(
-        candidate_crops(view.work, view.union, xyr), (best >= MATCH_IOU).astype(np.float64), targets,
+        candidate_crops(view.work, view.union, xyr), (best >= MATCH_IOU).astype(np.float64), best, targets,
         best >= TARGET_IOU, len(first),
     )  # fmt: skip
 
@@ -256,6 +269,7 @@ def fit_bundle_head(
     fine_scale: float = 0.0,
     heads: int = 1,
     enlarged_views: float = 0.0,
+    soft: bool = False,
 ) -> FittedHead:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
     ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
@@ -275,6 +289,9 @@ def fit_bundle_head(
     peaks there (the map itself is fitted on the first pass alone). Without the pass at
     inference it is a scale augmentation (``fit-scorer``'s default, ``--enlarged-views``): on yisama it raised
     F1 with the first pass alone (README, "Enlarged views").
+
+    With ``soft`` the head learns IoU-aware targets (:func:`soft_labels`) in place of the 0 / 1
+    labels; its AUC and fruit count still read the labels.
 
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
@@ -302,11 +319,12 @@ def fit_bundle_head(
     if not 0 < labels.sum() < len(labels):
         raise DataError(f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: the head needs both kinds")
     targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
+    taught = soft_labels(np.concatenate([g.overlaps for g in got])) if soft else labels
     nets = []
     for k in range(heads):
         said = progress if progress is None or heads == 1 else (lambda m, k=k: progress(f"network {k + 1}/{heads}: {m}"))
         try:
-            nets.append(fit_candidate_net(crops, labels, targets, has_target, epochs=epochs, seed=seed + k, augment=augment, progress=said))
+            nets.append(fit_candidate_net(crops, taught, targets, has_target, epochs=epochs, seed=seed + k, augment=augment, progress=said))
         except InputError as err:
             raise DataError(str(err)) from None
     head = nets[0] if heads == 1 else CandidateEnsemble(nets).eval()
@@ -314,7 +332,8 @@ def fit_bundle_head(
     summary = {
         "kind": "cnn", "images": len(per_image), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
         "crops": int(len(labels)), "epochs": epochs, "seed": seed, "heads": heads, "augment": augment, "auc": _auc(logit, labels[first]),
-        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, "enlarged_views": enlarged_views, **_options(recognizer),
+        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, "enlarged_views": enlarged_views,
+        "soft_labels": soft, **_options(recognizer),
     }  # fmt: skip
     return FittedHead(export_candidate_net(head), summary, centres)
 

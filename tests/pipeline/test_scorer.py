@@ -67,7 +67,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
     assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
     assert head.summary["augment"] is True and head.proposals is None  # photometric augmentation by default
-    assert head.summary["enlarged_views"] == 0.0
+    assert head.summary["enlarged_views"] == 0.0 and head.summary["soft_labels"] is False
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead) and rec.scorer.flips == 4 and rec.scorer.scales == (0.87, 1.15)
@@ -263,6 +263,8 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     assert got.candidates == len(view.cands.xyr) and len(got.labels) == got.candidates + n_near > got.candidates
     assert got.crops.shape == (len(got.labels), 5, 32, 32)
     np.testing.assert_array_equal(got.labels[: got.candidates], (iou.max(1) >= 0.5).astype(float))
+    np.testing.assert_allclose(got.overlaps[: got.candidates], iou.max(1), atol=1e-12)
+    np.testing.assert_array_equal(got.labels, (got.overlaps >= 0.5).astype(float))
     assert got.labels[got.candidates :].mean() > 0.7  # the second looks sit on their fruit
     # Corrections undo to the best fruit's circle, where a fruit is near.
     near = got.has_target[: got.candidates]
@@ -271,6 +273,55 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     np.testing.assert_allclose(moved, box_circles(best), atol=1e-9)
     aspect = np.log((best[:, 2] - best[:, 0]) / (best[:, 3] - best[:, 1]))
     np.testing.assert_allclose(got.targets[: got.candidates][near, 3], aspect, atol=1e-9)  # and their boxes' shapes
+
+
+def test_soft_labels_ramp_with_the_overlap() -> None:
+    """IoU-aware targets: 0 up to IoU 0.35, 1 from 0.65, a straight line between through 0.5 at the
+    counting rule's IoU."""
+    from litchi_torch.runtime.scorer_fit import MATCH_IOU, SOFT_LABEL_RAMP, soft_labels
+
+    iou = np.array([0.0, 0.2, 0.35, 0.41, MATCH_IOU, 0.6, 0.65, 0.9, 1.0])
+    want = [min(1.0, max(0.0, (v - 0.35) / 0.3)) for v in iou]
+    assert SOFT_LABEL_RAMP == (0.35, 0.65)
+    np.testing.assert_allclose(soft_labels(iou), want, atol=1e-12)
+    assert soft_labels(np.array([MATCH_IOU]))[0] == pytest.approx(0.5)
+
+
+def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
+    """--soft-labels: the network learns each crop's ramped IoU with its best fruit, while the
+    head's fruit count and AUC still read the 0 / 1 labels; a logistic scorer refuses it."""
+    import litchi_torch.candidate_net as candidate_net
+    from litchi_torch.runtime import scorer_fit
+    from litchi_torch.runtime.scorer_fit import soft_labels
+
+    taught: list[np.ndarray] = []
+    real_fit, real_samples = candidate_net.fit_candidate_net, scorer_fit.view_head_samples
+    samples: list = []
+
+    def spy(crops, labels, *args, **kwargs):
+        taught.append(np.asarray(labels))
+        return real_fit(crops, labels, *args, **kwargs)
+
+    def kept(*args, **kwargs):
+        samples.append(real_samples(*args, **kwargs))
+        return samples[-1]
+
+    monkeypatch.setattr(candidate_net, "fit_candidate_net", spy)
+    monkeypatch.setattr(scorer_fit, "view_head_samples", kept)
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--enlarged-views", "0", "--soft-labels", "--quiet"]) == 0
+    overlaps = np.concatenate([g.overlaps for g in samples])
+    labels = np.concatenate([g.labels for g in samples])
+    np.testing.assert_array_equal(labels, (overlaps >= 0.5).astype(float))
+    np.testing.assert_allclose(taught[0], soft_labels(overlaps))
+    assert 0 < np.mean((taught[0] > 0) & (taught[0] < 1)) < 0.5  # some crops sit between
+    head = read_scorer(bundle_copy)
+    first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in samples])
+    assert head.summary["soft_labels"] is True and head.summary["fruit"] == int(labels[first].sum())
+    capsys.readouterr()
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--soft-labels", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--kind cnn" in err
 
 
 def test_head_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:

@@ -387,6 +387,8 @@ def test_fit_learns_a_known_answer_and_is_repeatable() -> None:
     assert (out[y, 0] > 0).mean() > 0.95 and (out[~y, 0] < 0).mean() > 0.95
     with pytest.raises(InputError, match="fruit and crops that are not"):
         fit_candidate_net(crops[:10], np.ones(10), targets[:10], np.ones(10, bool), epochs=1)
+    with pytest.raises(InputError, match=r"in \[0, 1\]"):
+        fit_candidate_net(crops[:10], labels[:10] * 2, targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match="crops"):
         fit_candidate_net(crops[:10, :3], labels[:10], targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match=r"\(N, 4\) targets"):
