@@ -26,8 +26,8 @@ ENLARGED_VIEWS = 0.6
 #: A CNN head's crops get random colours and sharpness while fitting by default (it held the yisama
 #: test split and raised F1 on the orchard no model was fitted on; README).
 AUGMENT = True
-#: A CNN head learns 0 / 1 labels by default; IoU-aware ones (``--soft-labels``) gave a gain within
-#: a refit's spread on the cheaper recipe (README).
+#: A CNN head learns 0 / 1 labels by default; IoU-aware ones (``--soft-labels``) gained within a
+#: refit's spread on a cheaper recipe and lost a little with the default one (README).
 SOFT_LABELS = False
 
 
