@@ -563,6 +563,10 @@ class Recognizer:
         estimate unstretched, then the aspect again (``image.aspect_steps``) at that size and on
         that image: the first estimate leans towards round, and the classifiers' region is better
         at the right size.
+
+        Raises:
+            InputError: ``image`` is not ``uint8 (H, W, 3)``, or a fruit of the configured size
+                would be under :data:`MIN_FRUIT_PX` in it (estimates start from that size).
         """
         cfg = self.cfg
         _check_fruit_fits(check_rgb_uint8(image), cfg)
