@@ -128,20 +128,27 @@ class HeadSamples:
 
     Attributes:
         crops: ``float32 (N, CHANNELS, CROP, CROP)`` (:func:`~litchi_torch.recognition.candidate_head.candidate_crops`).
-        labels: ``(N,)`` 1 where the crop's circle (its square, clipped to the image) overlaps a true fruit at IoU >= 0.5.
-        overlaps: ``(N,)`` that best IoU (0 where the image has no fruit), for :func:`soft_labels`.
+        overlaps: ``(N,)`` the best IoU of the crop's circle (its square, clipped to the image)
+            with a true fruit box (0 where the image has no fruit).
         targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
-        has_target: ``(N,)`` whether that overlap is at least :data:`TARGET_IOU` (else the
-            correction is not learned: no fruit is near).
         candidates: how many of the N crops are the image's candidates (the rest are second looks).
     """
 
     crops: np.ndarray
-    labels: np.ndarray
     overlaps: np.ndarray
     targets: np.ndarray
-    has_target: np.ndarray
     candidates: int
+
+    @property
+    def labels(self) -> np.ndarray:
+        """``(N,)`` 1 where the overlap is at least :data:`MATCH_IOU` (a fruit), else 0."""
+        return (self.overlaps >= MATCH_IOU).astype(np.float64)
+
+    @property
+    def has_target(self) -> np.ndarray:
+        """``(N,)`` whether the overlap is at least :data:`TARGET_IOU` (else the correction is not
+        learned: no fruit is near)."""
+        return self.overlaps >= TARGET_IOU
 
 
 #: A circle learns its correction when it overlaps a fruit at least this much.
@@ -192,10 +199,7 @@ def view_head_samples(view: CandidateView, truth: np.ndarray, rng: np.random.Gen
     best2, which2 = _best_truth(second, truth, size)
     best, which = np.concatenate([best, best2]), np.concatenate([which, which2])
     targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 4))
-    return HeadSamples(
-        candidate_crops(view.work, view.union, xyr), (best >= MATCH_IOU).astype(np.float64), best, targets,
-        best >= TARGET_IOU, len(first),
-    )  # fmt: skip
+    return HeadSamples(candidate_crops(view.work, view.union, xyr), best, targets, len(first))
 
 
 def fit_bundle_scorer(
