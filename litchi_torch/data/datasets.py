@@ -14,8 +14,10 @@ and are read in place, never copied. Their layouts and quirks are described in t
     ``train`` / ``test`` splits here are our own, made from the **on-tree** images only
     (:func:`is_on_tree`): an image goes to ``test`` when it is the shipped test image or when the
     SHA-1 of its source-image id (the file-name part before ``_jpg.rf.``) is 0 modulo 4 (about a
-    quarter), else to ``train``. ``all`` is every on-tree image; ``shipped_train`` /
-    ``shipped_test`` / ``shipped_all`` are the folders as shipped, with no filtering.
+    quarter), else to ``train``. ``all`` is every on-tree image; ``off_tree`` every other one (206:
+    stock shots of single fruit and piles, mostly on white; never in ``test``, so it can be added to
+    ``train`` without touching the held-out split); ``shipped_train`` / ``shipped_test`` /
+    ``shipped_all`` are the folders as shipped, with no filtering.
 ``gr1nc_canopy``
     Pascal VOC with Chinese phenology-stage class names; the three fruit stages are ``fruit``,
     the flowering and new-shoot stages ``ignore``. Split ``all``: the 8 fruit-stage images (697
@@ -179,6 +181,8 @@ def _yisama(root: Path, split: str, lenient: bool) -> list[Sample]:
         which = split.removeprefix("shipped_")
         return shipped("train") + shipped("test") if which == "all" else shipped(which)
     tagged = [(s, False) for s in shipped("train")] + [(s, True) for s in shipped("test")]
+    if split == "off_tree":
+        return [s for s, _ in tagged if not is_on_tree(s.image_path)]
     on_tree = [(s, t) for s, t in tagged if is_on_tree(s.image_path)]
     if split == "all":
         return [s for s, _ in on_tree]
@@ -238,9 +242,9 @@ DATASETS: dict[str, DatasetSpec] = {
         DatasetSpec(
             "yisama_lychee",
             "litchi/yisama_lychee",
-            ("train", "test", "all", "shipped_train", "shipped_test", "shipped_all"),
+            ("train", "test", "all", "off_tree", "shipped_train", "shipped_test", "shipped_all"),
             "train",
-            "429 photos (512x512) with per-fruit polygons; train/test/all = on-tree images only",
+            "429 photos (512x512) with per-fruit polygons; train/test/all = on-tree images only, off_tree the rest",
             _yisama,
         ),
         DatasetSpec(

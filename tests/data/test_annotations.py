@@ -339,6 +339,9 @@ def test_real_yisama(shared_data):
     assert {s.image_path for s in train}.isdisjoint(s.image_path for s in test)
     assert {s.image_path for s in train} | {s.image_path for s in test} == {s.image_path for s in every}
     assert (len(train), len(test)) == (161, 62)
+    off = load_dataset("yisama_lychee", "off_tree")  # the rest of the shipped images, none on-tree
+    assert len(off) == 206 and not any(is_on_tree(s.image_path) for s in off)
+    assert {s.image_path for s in off} | {s.image_path for s in every} == {s.image_path for s in shipped}
 
 
 def test_real_gr1nc(shared_data):
