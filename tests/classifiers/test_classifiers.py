@@ -11,6 +11,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from scipy.optimize import minimize_scalar
 from sklearn.datasets import make_classification
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import train_test_split
@@ -155,6 +156,39 @@ def test_svm_solves_linearsvc_problem() -> None:
     assert float(((_proba(hinge, Xte) > 0.5) == ref.predict(Xte).astype(bool)).mean()) >= 0.99
     with pytest.raises(ConfigError, match="squared_hinge"):
         LinearSVM(loss="l1")
+
+
+def test_svm_platt_scale_minimises_the_platt_loss() -> None:
+    """The probability's slope, fitted again by scipy on LinearSVC's decision values: the logistic
+    loss against Platt's targets ``(N+ + 1) / (N+ + 2)`` and ``1 / (N- + 2)``, with no offset."""
+    for seed in SEEDS:
+        Xtr, _, ytr, _ = DATA[seed]
+        f = _sklearn("svm", seed).decision_function(Xtr)
+        n_pos, n_neg = ytr.sum(), len(ytr) - ytr.sum()
+        t = np.where(ytr > 0, (n_pos + 1) / (n_pos + 2), 1 / (n_neg + 2))
+
+        def loss(log_a: float) -> float:
+            z = np.exp(log_a) * f
+            return float(np.sum(np.logaddexp(0.0, z) - t * z))
+
+        best = minimize_scalar(loss, bounds=(-10, 10), method="bounded", options={"xatol": 1e-10})
+        assert float(fitted("svm", seed).scale) == pytest.approx(math.exp(best.x), rel=2e-3)
+
+
+def test_soft_knn_equals_a_softmax_loop() -> None:
+    """The soft kNN's probability is ``sum softmax(sim / T) * label`` over the ``k`` most cosine-similar
+    training vectors (all of them when ``k`` exceeds the bank), checked sample by sample."""
+    Xtr, Xte, ytr, _ = DATA[0]
+    unit = lambda a: a / np.linalg.norm(a, axis=-1, keepdims=True)  # noqa: E731
+    for k, temperature in ((5, 0.05), (50, 0.2), (10_000, 0.1)):
+        model = CosineKNN(Xtr.shape[1], k=k, soft=True, temperature=temperature).fit(_t(Xtr), torch.as_tensor(ytr))
+        sims = unit(Xte) @ unit(Xtr).T
+        expected = []
+        for row in sims:
+            top = np.argsort(-row, kind="stable")[: min(k, len(row))]
+            w = np.exp((row[top] - row[top].max()) / temperature)
+            expected.append(np.dot(w / w.sum(), ytr[top]))
+        np.testing.assert_allclose(_proba(model, Xte), expected, atol=1e-5)
 
 
 def _pixel_reference(name: str, model, fmap: np.ndarray) -> np.ndarray:

@@ -33,6 +33,8 @@ _HOPE = "litchi/hope_diamond/Calculate_picking_points/object_detect_data_voc"
 _YISAMA = "litchi/yisama_lychee/lychee_dataset/lychee3/train"
 #: Spearman floors of issue 2: coarseness, contrast, directionality >= 0.9, the other three >= 0.7.
 _FLOORS = dict(zip(TEXTURE_CHANNELS, (0.9, 0.9, 0.9, 0.7, 0.7, 0.7)))
+#: Largest median |approximation - exact| per feature at a patch's centre cell (``_assert_values_close``).
+_VALUE_TOLERANCE = dict(zip(TEXTURE_CHANNELS, (1.0, 1e-3, 0.07, 0.09, 0.04, 1.0)))
 
 
 def _smooth_image(h: int, w: int, seed: int = 0) -> torch.Tensor:
@@ -122,15 +124,19 @@ def _synthetic_patches(n: int = 240, size: int = 40, seed: int = 0) -> np.ndarra
     return np.stack(out)
 
 
-def _spearman_figures(patches: np.ndarray, label: str) -> dict[str, float]:
+def _centre_values(patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, 6)`` the approximation at each patch's centre cell and ``(N, 6)`` the exact reference."""
     cfg = FeatureConfig()
     exact = np.array([[r[name] for name in TEXTURE_CHANNELS] for r in map(ref.tamura_reference, patches)])
     with torch.no_grad():
         maps = tamura_features(torch.tensor(patches / 255.0, dtype=torch.float32)[:, None], cfg)
     c = patch_cell_index(cfg.window, cfg.stride)
-    approx = maps[:, :, c, c].numpy()
+    return maps[:, :, c, c].numpy(), exact
+
+
+def _spearman_figures(approx: np.ndarray, exact: np.ndarray, label: str) -> dict[str, float]:
     figures = {name: float(spearmanr(approx[:, i], exact[:, i]).statistic) for i, name in enumerate(TEXTURE_CHANNELS)}
-    print(f"\nSpearman, approximation vs exact Tamura, {len(patches)} {label} 40x40 patches:")
+    print(f"\nSpearman, approximation vs exact Tamura, {len(approx)} {label} 40x40 patches:")
     print("  " + "  ".join(f"{k}={v:.3f}" for k, v in figures.items()))
     return figures
 
@@ -140,15 +146,30 @@ def _assert_floors(figures: dict[str, float]) -> None:
     assert not low, f"below the floors {_FLOORS}: {low}"
 
 
+def _assert_values_close(approx: np.ndarray, exact: np.ndarray) -> None:
+    """The approximations also keep the reference's scale, which a rank correlation cannot see:
+    the median absolute difference per feature stays under :data:`_VALUE_TOLERANCE` (about 1.7
+    times the largest seen on the synthetic and real patches: coarseness 0.33 / 0.60, in 2^k px,
+    and roughness with it; directionality 0.04 / 0.03; line-likeness 0.05 / 0.05; regularity
+    0.02 / 0.02; contrast exact)."""
+    errors = {name: float(np.median(np.abs(approx[:, i] - exact[:, i]))) for i, name in enumerate(TEXTURE_CHANNELS)}
+    high = {k: round(v, 4) for k, v in errors.items() if not v <= _VALUE_TOLERANCE[k]}
+    assert not high, f"median |approximation - exact| above {_VALUE_TOLERANCE}: {high}"
+
+
 def test_spearman_on_real_patches(shared_data: Path) -> None:
     patches = _real_patches(shared_data)
     assert len(patches) >= 200
-    _assert_floors(_spearman_figures(patches, "real (hope_diamond + yisama_lychee train)"))
+    approx, exact = _centre_values(patches)
+    _assert_floors(_spearman_figures(approx, exact, "real (hope_diamond + yisama_lychee train)"))
+    _assert_values_close(approx, exact)
 
 
 def test_spearman_on_synthetic_patches() -> None:
     """The same floors on generated textures, so that the check runs without the real data."""
-    _assert_floors(_spearman_figures(_synthetic_patches(), "synthetic"))
+    approx, exact = _centre_values(_synthetic_patches())
+    _assert_floors(_spearman_figures(approx, exact, "synthetic"))
+    _assert_values_close(approx, exact)
 
 
 # ------------------------------------------------------------------------------ unit values
