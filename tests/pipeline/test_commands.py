@@ -10,6 +10,7 @@ import pytest
 
 from litchi_torch.cli import main
 from litchi_torch.evaluation.metrics import box_iou
+from litchi_torch.evaluation.recognition_eval import MIN_VISIBLE_FRACTION
 from litchi_torch.io import read_image, read_json
 
 
@@ -77,9 +78,22 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
     text = capsys.readouterr().out
     assert "| Condition | Litchi clusters | TP |" in text and "Table 2" in text
     result = read_json(out)
+    truths = [read_json(p) for p in sorted((synthetic_sets["test"] / "scenes").glob("*/truth.json"))]
+    countable = lambda f, side: f[f"visible_fraction_{side}"] >= MIN_VISIBLE_FRACTION  # noqa: E731
+    # Table 1 counts every true cluster with a countable member; most are found on these scenes.
     total = result["recognition"]["table1"]["Total"]
-    assert total["tp"] + total["fn"] > 0
-    assert "Total" in result["stereo"]["table2"]
+    actual = sum(any(countable(f, "left") for f in t["fruit"] if f["id"] in cl["fruit_ids"]) for t in truths for cl in t["clusters"])
+    assert total["actual"] == total["tp"] + total["fn"] == actual > 0
+    assert total["recall"] >= 0.5, total
+    # Table 2 tests the clusters whose every member is countable in both views and that were found;
+    # the NCC matcher places most of them, and nearly all from the true boxes.
+    table2 = result["stereo"]["table2"]["Total"]
+    both = sum(
+        all(countable(f, "left") and countable(f, "right") for f in t["fruit"] if f["id"] in cl["fruit_ids"]) for t in truths for cl in t["clusters"]
+    )
+    assert table2["true_clusters"] == table2["truth_boxes_tested"] == both > 0
+    assert 0 < table2["tested"] <= both and 0 < table2["proposed"] <= table2["tested"]
+    assert table2["proposed_rate"] >= 0.5 and table2["truth_boxes_rate"] >= 0.8, table2
 
 
 @pytest.mark.parametrize(
