@@ -11,8 +11,9 @@ import contextlib
 import errno
 import json
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -24,6 +25,7 @@ from .errors import DataError, InputError, OutputError
 
 __all__ = [
     "atomic_write",
+    "check_replaceable",
     "check_writable",
     "output_errors",
     "read_image",
@@ -32,6 +34,7 @@ __all__ = [
     "read_json",
     "write_yaml",
     "read_yaml",
+    "replacing_folder",
     "check_rgb_uint8",
 ]
 
@@ -71,6 +74,59 @@ def check_writable(path: str | Path, folder: bool = False) -> Path:
     return path
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it, then set back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def check_replaceable(path: str | Path, is_kind: Callable[[Path], bool], kind: str) -> Path:
+    """``path``, once it is sure that a folder of ``kind`` may be written there by
+    :func:`replacing_folder`: nothing stands there yet, or an empty folder, or a folder for which
+    ``is_kind`` holds (the output of an earlier run, which it will replace), and a folder can be
+    made beside it. Anything else is a user's and is never replaced. Commands call it before the work.
+
+    Raises:
+        OutputError: something else stands there, the path names no folder (``.``, ``/``), or it
+            cannot be written (:func:`check_writable`).
+    """
+    path = Path(path)
+    if not path.resolve().name or path.name in ("", ".", ".."):
+        raise OutputError(f"cannot write {kind} to {path}: name a new folder for it, e.g. {Path('runs') / kind.split()[-1]}")
+    if path.exists() and not (path.is_dir() and (is_kind(path) or not any(path.iterdir()))):
+        raise OutputError(f"{path} is there and is not {kind}, so it is not replaced; choose a new folder or remove it")
+    check_writable(path.parent, folder=True)
+    return path
+
+
+@contextlib.contextmanager
+def replacing_folder(path: str | Path, is_kind: Callable[[Path], bool], kind: str) -> Iterator[Path]:
+    """A temporary folder beside ``path`` to write ``kind`` into; moved over ``path`` only if the
+    block succeeds, so an interrupted run leaves the previous folder (or nothing) behind.
+
+    Raises:
+        OutputError: as :func:`check_replaceable`, or the folder cannot be written (:func:`output_errors`).
+    """
+    path = check_replaceable(path, is_kind, kind)
+    with output_errors(path):
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+        try:
+            os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp's folder is private (0700); a result is not
+            yield tmp
+            if path.exists():
+                old = path.with_name(f".{path.name}.old")
+                shutil.rmtree(old, ignore_errors=True)
+                os.replace(path, old)
+                os.replace(tmp, path)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, path)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; move it over ``path`` only if the block succeeds.
@@ -83,6 +139,7 @@ def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         try:
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's file is private (0600); a result is not
             with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
                 yield fh
             os.replace(tmp, path)

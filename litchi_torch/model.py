@@ -7,16 +7,13 @@ torch-free runtime (:mod:`litchi_torch.runtime`).
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
 
-from .bundle import GRAPH, REPORT, STATE, Manifest, read_manifest, write_manifest
+from .bundle import GRAPH, MANIFEST, REPORT, STATE, Manifest, read_manifest, write_manifest
 from .classifiers import ClassifierBank
 from .classifiers.fusion import LearnedFusion
 from .config import Config, config_from_dict, config_to_dict
@@ -24,9 +21,9 @@ from .errors import BundleError
 from .export import export_onnx
 from .features.extractor import FeatureExtractor
 from .features.names import FEATURE_NAMES
-from .io import output_errors, write_json
+from .io import check_replaceable, replacing_folder, write_json
 
-__all__ = ["LitchiNet", "save_bundle", "load_model"]
+__all__ = ["LitchiNet", "check_bundle_out", "is_bundle", "load_model", "save_bundle"]
 
 
 class LitchiNet(nn.Module):
@@ -77,38 +74,37 @@ class LitchiNet(nn.Module):
         return cls(cfg, extractor, bank, fusion).eval()
 
 
+def is_bundle(folder: Path) -> bool:
+    """Whether ``folder`` holds a model bundle (its manifest), which a new one may replace."""
+    return (folder / MANIFEST).is_file()
+
+
+def check_bundle_out(out: str | Path) -> Path:
+    """``out``, once a bundle may be written there (nothing, an empty folder or a bundle stands
+    there; :func:`~litchi_torch.io.check_replaceable`). Commands call it before training."""
+    return check_replaceable(out, is_bundle, "a model bundle")
+
+
 def save_bundle(net: LitchiNet, out: str | Path, training: dict[str, Any], example_size: tuple[int, int] = (160, 120)) -> Path:
     """Write a model bundle folder (see :mod:`litchi_torch.bundle`), replacing ``out`` atomically.
 
     The bundle is built in a temporary folder beside ``out`` and moved into place only when every
-    file is written, so an interrupted run leaves the previous bundle (or nothing) behind.
+    file is written, so an interrupted run leaves the previous bundle (or nothing) behind. Only a
+    bundle (or an empty folder) is replaced.
 
     Raises:
-        OutputError: the folder cannot be written there (:func:`~litchi_torch.io.output_errors`).
+        OutputError: something else stands at ``out``, or the folder cannot be written there
+            (:func:`~litchi_torch.io.replacing_folder`).
     """
     out = Path(out)
-    with output_errors(out):
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-        try:
-            net = net.eval()
-            w, h = example_size
-            example = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
-            export_onnx(net, example, tmp / GRAPH, output_names=["probs", "fused"], min_size=net.cfg.features.window)
-            torch.save(net.state_payload(), tmp / STATE)
-            write_manifest(tmp, Manifest(config=net.cfg, feature_names=list(FEATURE_NAMES), training=training))
-            write_json(tmp / REPORT, training)
-            if out.exists():
-                old = out.with_name(f".{out.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(out, old)
-                os.replace(tmp, out)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+    with replacing_folder(out, is_bundle, "a model bundle") as tmp:
+        net = net.eval()
+        w, h = example_size
+        example = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
+        export_onnx(net, example, tmp / GRAPH, output_names=["probs", "fused"], min_size=net.cfg.features.window)
+        torch.save(net.state_payload(), tmp / STATE)
+        write_manifest(tmp, Manifest(config=net.cfg, feature_names=list(FEATURE_NAMES), training=training))
+        write_json(tmp / REPORT, training)
     return out
 
 

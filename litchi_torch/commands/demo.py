@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from ..data.synthetic import write_dataset
     from ..errors import InputError
     from ..io import read_image, read_json, write_image, write_json
-    from ..model import save_bundle
+    from ..data.synthetic.scene import check_condition
+    from ..model import check_bundle_out, save_bundle
     from ..pipeline import StereoLocator, load_calibration, location_to_dict
     from ..results import document
     from ..training import train_model
@@ -62,6 +63,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.train_scenes < 2:
         raise InputError("--train-scenes must be at least 2")
+    # Checked before a minute of rendering and training, not after.
+    check_condition(args.condition)
+    if args.seed < 0:
+        raise InputError(f"--seed must be 0 or more, got {args.seed}")
+    check_bundle_out(args.out / "bundle")
     cfg = load_config()
     out = args.out
     print(f"[demo] rendering {args.train_scenes} synthetic training scenes into {out / 'train'} ...")

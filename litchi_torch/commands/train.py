@@ -50,11 +50,10 @@ def load_samples(names: list[str], lenient: bool) -> list:
 def run(args: argparse.Namespace) -> int:
     from ..config import load_config
     from ..errors import InputError
-    from ..io import check_writable
-    from ..model import save_bundle
+    from ..model import check_bundle_out, save_bundle
     from ..training import train_model
 
-    check_writable(args.out.parent, folder=True)  # the bundle is built beside it, then replaces it
+    check_bundle_out(args.out)  # before the training: only a bundle (or nothing) is replaced
     overrides: dict = {"training": {}}
     if args.seed is not None:
         overrides["training"]["seed"] = args.seed

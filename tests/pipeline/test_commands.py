@@ -134,6 +134,34 @@ def test_user_mistakes_are_one_line_exit_2(argv, message, trained, synthetic_set
     assert not (tmp_path / "x.json").exists()
 
 
+def test_outputs_never_replace_what_a_user_keeps(synthetic_sets, tmp_path, capsys, monkeypatch) -> None:
+    """A bundle or a synthetic set replaces only an earlier one (or an empty folder): a folder or
+    file of the user's standing there is refused before the work, and left as it was."""
+    monkeypatch.chdir(tmp_path)
+    keep = tmp_path / "mine"
+    keep.mkdir()
+    (keep / "notes.txt").write_text("precious")
+    (tmp_path / "file.txt").write_text("precious too")
+    data = f"synthetic:{synthetic_sets['test']}"
+    for argv, message in [
+        (["train", "--data", data, "--out", "mine"], "mine is there and is not a model bundle, so it is not replaced"),
+        (["train", "--data", data, "--out", "file.txt"], "file.txt is there and is not a model bundle"),
+        (["train", "--data", data, "--out", "."], "name a new folder for it"),
+        (["synth", "--out", "mine", "--scenes", "1"], "mine is there and is not a synthetic dataset"),
+    ]:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
+    assert sorted(p.name for p in keep.iterdir()) == ["notes.txt"] and (keep / "notes.txt").read_text() == "precious"
+    assert (tmp_path / "file.txt").read_text() == "precious too"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt", "mine"]  # no temporary folder left
+    # A set written again replaces the earlier one whole: no scene of it is left over.
+    assert main(["synth", "--out", "set", "--scenes", "2"]) == 0
+    assert main(["synth", "--out", "set", "--scenes", "1", "--seed", "5"]) == 0
+    assert sorted(p.name for p in (tmp_path / "set" / "scenes").iterdir()) == ["0000"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
 def test_locate_refuses_a_calibration_for_another_size(trained, synthetic_sets, tmp_path, capsys) -> None:
     import cv2
 

@@ -44,7 +44,7 @@ import numpy as np
 
 from ...config import Config, load_config
 from ...errors import DataError, InputError
-from ...io import atomic_write, read_image, read_json, read_yaml, write_image, write_json, write_yaml
+from ...io import atomic_write, read_image, read_json, read_yaml, replacing_folder, write_image, write_json, write_yaml
 from .rig import StereoRig, make_rig
 from .render import Backdrop, finish, render_view, shadow_map
 from .scene import CONDITIONS, Scene, check_condition, cluster_fruit, sample_scene
@@ -57,6 +57,7 @@ __all__ = [
     "scene_truth",
     "write_scene",
     "write_dataset",
+    "is_dataset",
     "read_scene",
     "read_dataset",
 ]
@@ -310,20 +311,26 @@ def write_dataset(
     _scene_rng(seed, 0)
     rig = make_rig(cfg, size)
     out = Path(out_dir)
-    write_yaml(out / "calibration_true.yaml", rig.to_dict())
-    folders, conds, n_fruit, cats = [], [], 0, {"A": 0, "B": 0, "C": 0}
-    for i in range(n_scenes):
-        cond = condition or CONDITIONS[i % len(CONDITIONS)]
-        s = render_scene(seed, cond, size, cfg, index=i)
-        folders.append(write_scene(out / "scenes" / f"{i:04d}", s))
-        conds.append(cond)
-        n_fruit += len(s.truth["fruit"])
-        for c in s.truth["clusters"]:
-            cats[c["category"]] += 1
-    board_dir = None
-    if boards:
-        from .boards import write_boards
+    conds, n_fruit, cats = [], 0, {"A": 0, "B": 0, "C": 0}
+    # Built beside and moved into place whole: an earlier set's scenes never mix with these.
+    with replacing_folder(out, is_dataset, "a synthetic dataset") as tmp:
+        write_yaml(tmp / "calibration_true.yaml", rig.to_dict())
+        for i in range(n_scenes):
+            cond = condition or CONDITIONS[i % len(CONDITIONS)]
+            s = render_scene(seed, cond, size, cfg, index=i)
+            write_scene(tmp / "scenes" / f"{i:04d}", s)
+            conds.append(cond)
+            n_fruit += len(s.truth["fruit"])
+            for c in s.truth["clusters"]:
+                cats[c["category"]] += 1
+        if boards:
+            from .boards import write_boards
 
-        board_dir = write_boards(out / "boards", cfg, size, seed)
-    return {"out_dir": str(out), "scenes": [str(f) for f in folders], "conditions": conds, "fruit": n_fruit,
-            "clusters": cats, "boards": None if board_dir is None else str(board_dir), "format": FORMAT}
+            write_boards(tmp / "boards", cfg, size, seed)
+    return {"out_dir": str(out), "scenes": [str(out / "scenes" / f"{i:04d}") for i in range(n_scenes)], "conditions": conds,
+            "fruit": n_fruit, "clusters": cats, "boards": str(out / "boards") if boards else None, "format": FORMAT}
+
+
+def is_dataset(folder: Path) -> bool:
+    """Whether ``folder`` holds a synthetic dataset (:data:`FORMAT`), which a new one may replace."""
+    return (folder / "calibration_true.yaml").is_file() and (folder / "scenes").is_dir()
