@@ -345,7 +345,7 @@ class CandidateHead:
         if self._session is None:
             from ..runtime.session import make_session
 
-            session = make_session(self.model, self.threads)
+            session = make_session(self.model, self.threads, inputs=(INPUT,), outputs=(OUTPUT,))
             shape = tuple(session.get_inputs()[0].shape[1:])
             if shape[1:] != (self.size, self.size) or shape[0] not in KNOWN_CHANNELS:
                 raise BundleError(

@@ -234,7 +234,7 @@ class ProposalMap:
         if self._session is None:
             from ..runtime.session import make_session
 
-            self._session = make_session(self.model, self.threads)
+            self._session = make_session(self.model, self.threads, inputs=(INPUT,), outputs=(OUTPUT,))
         return self._session.run([OUTPUT], {INPUT: x})[0][0]
 
     def run(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:

@@ -313,7 +313,7 @@ class Recognizer:
         if unknown or not self.classifiers:
             raise InputError(f"classifiers must be some of {names}, got {self.classifiers}")
         self.threads = threads
-        self.session = make_session(Path(bundle) / GRAPH, threads)
+        self.session = make_session(Path(bundle) / GRAPH, threads, inputs=("rgb",), outputs=("probs", "fused"))
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         rc = cfg.recognition
         self.scorer = read_scorer(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None

@@ -2,17 +2,32 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import onnxruntime as ort
 
+from ..errors import BundleError
+
 __all__ = ["make_session"]
 
 
-def make_session(model: str | Path | bytes, threads: int = 1) -> ort.InferenceSession:
+def make_session(
+    model: str | Path | bytes, threads: int = 1, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None
+) -> ort.InferenceSession:
     """A CPU session with ``threads`` intra-op threads (1 is the embedded figure).
 
     Spinning is turned off: on a small shared CPU a spinning pool steals time from the other stage.
+
+    Args:
+        model: the ONNX file, or its bytes.
+        threads: intra-op threads.
+        inputs, outputs: the names the caller will feed and fetch; a graph without them is refused
+            here rather than at its first run.
+
+    Raises:
+        BundleError: the file is not an ONNX graph onnxruntime can load (damaged, truncated, another
+            format), or it lacks the named inputs or outputs (another graph put in its place).
     """
     so = ort.SessionOptions()
     so.intra_op_num_threads = int(threads)
@@ -22,4 +37,14 @@ def make_session(model: str | Path | bytes, threads: int = 1) -> ort.InferenceSe
     so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     so.log_severity_level = 3
     source = model if isinstance(model, bytes) else str(model)
-    return ort.InferenceSession(source, sess_options=so, providers=["CPUExecutionProvider"])
+    name = "the ONNX graph" if isinstance(model, bytes) else str(model)
+    try:
+        session = ort.InferenceSession(source, sess_options=so, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime's errors derive from Exception only (InvalidProtobuf, Fail, ...)
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise BundleError(f"{name}: onnxruntime cannot load it as an ONNX graph ({why[:160]}); re-export or retrain the bundle") from None
+    for kind, wanted, have in (("inputs", inputs, session.get_inputs()), ("outputs", outputs, session.get_outputs())):
+        names = [n.name for n in have]
+        if wanted is not None and not set(wanted) <= set(names):
+            raise BundleError(f"{name} has {kind} {names}, not {list(wanted)}: it is another graph; re-export or retrain the bundle")
+    return session

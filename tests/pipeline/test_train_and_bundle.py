@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ from litchi_torch.bundle import REPORT, read_manifest
 from litchi_torch.config import load_config
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import BundleError, DataError
+from litchi_torch.export import export_onnx
 from litchi_torch.features.names import FEATURE_NAMES
 from litchi_torch.io import read_image, read_json, write_json
 from litchi_torch.model import load_model
@@ -74,6 +76,32 @@ def test_bundle_errors(trained, tmp_path) -> None:
     write_json(bad / "manifest.json", {**manifest, "config": {**manifest["config"], "features": {"window": 36, "stride": 5}}})
     with pytest.raises(BundleError, match="retrain"):
         read_manifest(bad, FEATURE_NAMES)
+
+
+@pytest.mark.parametrize(
+    "graph, message",
+    [
+        (b"", "onnxruntime cannot load it as an ONNX graph"),
+        (bytes(range(256)) * 4, "onnxruntime cannot load it as an ONNX graph"),
+        ("truncated", "onnxruntime cannot load it as an ONNX graph"),
+        ("another", "has inputs ['x'], not ['rgb']: it is another graph"),
+    ],
+)
+def test_a_damaged_graph_is_a_bundle_error(graph, message, trained, tmp_path) -> None:
+    """An empty, foreign, truncated or swapped model.onnx is refused when the recogniser opens it."""
+    _, bundle = trained
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "manifest.json").write_bytes((bundle / "manifest.json").read_bytes())
+    data = (bundle / "model.onnx").read_bytes()
+    if graph == "truncated":
+        graph = data[: len(data) // 2]
+    elif graph == "another":
+        export_onnx(torch.nn.Conv2d(3, 1, 1), torch.zeros(1, 3, 8, 8), bad / "x.onnx", input_name="x")
+        graph = (bad / "x.onnx").read_bytes()
+    (bad / "model.onnx").write_bytes(graph)
+    with pytest.raises(BundleError, match=re.escape(message)):
+        Recognizer(bad)
 
 
 def test_training_data_errors() -> None:
