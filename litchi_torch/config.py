@@ -19,6 +19,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -333,6 +334,8 @@ def _check_value(value: Any, tp: Any, key: str, lo: float | None, hi: float | No
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: '{key}' must be a number, got {value!r}")
         value = float(value)
+        if not math.isfinite(value):  # NaN passes every range check below
+            raise ConfigError(f"{where}: '{key}' must be a finite number, got {value}")
     elif tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: '{key}' must be a string, got {value!r}")
@@ -400,6 +403,8 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
             data = yaml.safe_load(file.read_text(encoding="utf-8")) or {}
         except FileNotFoundError:
             raise ConfigError(f"config file not found: {where}") from None
+        except OSError as exc:  # a folder, no permission
+            raise ConfigError(f"cannot read the config file {where}: {exc.strerror or exc}; pass a YAML file") from None
         except (yaml.YAMLError, UnicodeDecodeError) as exc:
             raise ConfigError(f"{where}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if overrides:

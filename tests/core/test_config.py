@@ -52,6 +52,8 @@ def test_pixel_constants_scale_with_fruit_diameter() -> None:
         ("training:\n  near_miss_distance_px: [8.0, 2.0]\n", r"near_miss_distance_px must be \[nearest, farthest\]"),
         ("training:\n  near_miss_share: 1.5\n", r"'training.near_miss_share' = 1.5 is out of range"),
         ("training:\n  fruit_window: crop\n", "'training.fruit_window' must be one of"),
+        ("recognition:\n  cluster_distance_px: .nan\n", "'recognition.cluster_distance_px' must be a finite number, got nan"),
+        ("image:\n  fruit_diameter_px: .inf\n", "'image.fruit_diameter_px' must be a finite number, got inf"),
     ],
 )
 def test_bad_config_names_key_and_file(tmp_path, text: str, message: str) -> None:
@@ -65,6 +67,8 @@ def test_bad_config_names_key_and_file(tmp_path, text: str, message: str) -> Non
 def test_missing_file(tmp_path) -> None:
     with pytest.raises(ConfigError, match="not found"):
         load_config(tmp_path / "none.yaml")
+    with pytest.raises(ConfigError, match="cannot read the config file .*: Is a directory; pass a YAML file"):
+        load_config(tmp_path)
 
 
 def test_overrides_are_validated() -> None:
