@@ -212,13 +212,24 @@ def write_json(path: str | Path, data: Any) -> None:
         fh.write("\n")
 
 
+def _read_text(path: Path) -> str:
+    """A UTF-8 text file's contents. Raises :class:`DataError` naming the file."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DataError(f"file not found: {path}") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not a text file (byte {exc.start} is not UTF-8); is it the right file?") from None
+    except OSError as exc:  # a folder, no permission
+        raise DataError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
 def read_json(path: str | Path) -> Any:
     """Read a JSON file. Raises :class:`DataError` naming the file and the line of a syntax error."""
     path = Path(path)
+    text = _read_text(path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError(f"file not found: {path}") from None
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise DataError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
 
@@ -232,10 +243,9 @@ def write_yaml(path: str | Path, data: Any) -> None:
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file. Raises :class:`DataError` naming the file and the line of a syntax error."""
     path = Path(path)
+    text = _read_text(path)
     try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError(f"file not found: {path}") from None
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f":{mark.line + 1}" if mark is not None else ""

@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import os
+
 import cv2
 import numpy as np
 import pytest
 
 from litchi_torch.errors import DataError, InputError, OutputError
-from litchi_torch.io import atomic_write, check_rgb_uint8, check_writable, read_image, read_json, read_yaml, write_image, write_json
+from litchi_torch.io import (
+    atomic_write,
+    check_rgb_uint8,
+    check_writable,
+    read_image,
+    read_json,
+    read_yaml,
+    replacing_folder,
+    write_image,
+    write_json,
+)
 
 
 def test_images_are_rgb_at_the_api_edge(tmp_path) -> None:
@@ -30,6 +42,45 @@ def test_read_errors(tmp_path) -> None:
     (tmp_path / "bad.yaml").write_text("a: [1\nb: 2\n")
     with pytest.raises(DataError, match="bad.yaml"):
         read_yaml(tmp_path / "bad.yaml")
+    (tmp_path / "binary.json").write_bytes(bytes([0x7B, 0xFF, 0xFE]))
+    with pytest.raises(DataError, match=r"binary.json: not a text file \(byte 1 is not UTF-8\)"):
+        read_json(tmp_path / "binary.json")
+    with pytest.raises(DataError, match="cannot read .*: Is a directory"):
+        read_yaml(tmp_path)
+
+
+def test_results_keep_the_umask_permissions(tmp_path) -> None:
+    """A result is as readable as any file the user makes (temporary files are born private)."""
+    write_json(tmp_path / "r.json", {"ok": 1})
+    with replacing_folder(tmp_path / "out", lambda p: False, "a folder") as tmp:
+        (tmp / "a.txt").write_text("x")
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert (tmp_path / "r.json").stat().st_mode & 0o777 == 0o666 & ~mask
+    assert (tmp_path / "out").stat().st_mode & 0o777 == 0o777 & ~mask
+
+
+def test_a_replaced_folder_is_only_ever_its_own_kind(tmp_path) -> None:
+    """``replacing_folder`` replaces a folder of its kind or an empty one whole, refuses anything
+    else before the block runs, and leaves nothing behind when the block fails."""
+    is_kind = lambda p: (p / "mark").is_file()  # noqa: E731
+    for run in range(2):
+        with replacing_folder(tmp_path / "kind", is_kind, "a kind") as tmp:
+            (tmp / "mark").write_text(str(run))
+            (tmp / f"only_{run}").write_text("")
+    assert sorted(p.name for p in (tmp_path / "kind").iterdir()) == ["mark", "only_1"]
+    with pytest.raises(RuntimeError), replacing_folder(tmp_path / "kind", is_kind, "a kind") as tmp:
+        (tmp / "mark").write_text("2")
+        raise RuntimeError("interrupted")
+    assert (tmp_path / "kind" / "mark").read_text() == "1"
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "notes").write_text("keep")
+    ran = []
+    with pytest.raises(OutputError, match="user is there and is not a kind, so it is not replaced"):
+        with replacing_folder(tmp_path / "user", is_kind, "a kind"):
+            ran.append(1)
+    assert not ran and (tmp_path / "user" / "notes").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kind", "user"]
 
 
 def test_atomic_write_leaves_the_old_file_on_failure(tmp_path) -> None:

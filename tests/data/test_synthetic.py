@@ -25,8 +25,8 @@ from litchi_torch.data.synthetic import (
     write_dataset,
 )
 from litchi_torch.data.synthetic.render import render_view
-from litchi_torch.errors import InputError
-from litchi_torch.io import read_image, read_yaml
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.io import read_image, read_json, read_yaml, write_json
 
 SMALL = (320, 240)
 
@@ -302,6 +302,31 @@ def test_write_read_round_trip(tmp_path, cfg):
     np.testing.assert_allclose(calib["T"], ref.rig.T)
     assert calib["image_size"] == list(SMALL)
     np.testing.assert_allclose(got.rig.R, ref.rig.R)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda t: [], "must be a mapping, got list"),
+        (lambda t: {**t, "schema_version": 9}, "schema version 9 (expected 1)"),
+        (lambda t: {k: v for k, v in t.items() if k != "fruit"}, "'fruit' must be a list, got None"),
+        (lambda t: {**t, "fruit": [{**t["fruit"][0], "box_left": [1, 2, 3]}]}, "fruit 0: 'box_left' must be a list of 4 numbers, got [1, 2, 3]"),
+        (lambda t: {**t, "fruit": [{**t["fruit"][0], "visible_fraction_left": "most"}]}, "fruit 0: 'visible_fraction_left' must be a float"),
+        (lambda t: {**t, "clusters": [{**t["clusters"][0], "fruit_ids": [999]}]}, "cluster 0: 'fruit_ids' [999] name fruit that are not in 'fruit'"),
+        (lambda t: {**t, "image_size": [640]}, "'image_size' must be [width, height] in px"),
+    ],
+)
+def test_a_damaged_truth_is_one_data_error(damage, message, tmp_path, cfg, capsys):
+    """Each fault of a scene's truth.json is named with its file, not met later as a KeyError."""
+    write_dataset(tmp_path / "ds", 1, seed=2, size=SMALL, cfg=cfg)
+    path = tmp_path / "ds" / "scenes" / "0000" / "truth.json"
+    write_json(path, damage(read_json(path)))
+    with pytest.raises(DataError) as info:
+        read_scene(path.parent)
+    assert str(path) in str(info.value) and message in str(info.value) and "litchi synth" in str(info.value)
+    assert main(["train", "--data", f"synthetic:{tmp_path / 'ds'}", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
 
 
 def test_bad_arguments(tmp_path, cfg):

@@ -59,6 +59,7 @@ __all__ = [
     "write_dataset",
     "is_dataset",
     "read_scene",
+    "check_truth",
     "read_dataset",
 ]
 
@@ -233,6 +234,64 @@ def _read_u16(path: Path) -> np.ndarray:
     return img.astype(np.uint16)
 
 
+#: What the readers of ``truth.json`` rely on: per fruit and per cluster, each key's length (a list
+#: of numbers) or type. A cluster box is ``None`` where no member is in that view.
+_FRUIT_KEYS: dict[str, int | type] = {
+    "id": int, "centre_mm": 3, "circle_left": 3, "circle_right": 3, "box_left": 4, "box_right": 4,
+    "visible_fraction_left": float, "visible_fraction_right": float,
+}  # fmt: skip
+_CLUSTER_KEYS: dict[str, int | type] = {"category": str, "fruit_ids": list, "centre_mm": 3, "box_left": 4, "box_right": 4}
+
+
+def _check_entry(entry: Any, keys: dict[str, int | type], where: str) -> None:
+    if not isinstance(entry, dict):
+        raise DataError(f"{where} must be a mapping, got {type(entry).__name__}")
+    for key, want in keys.items():
+        value = entry.get(key)
+        if key.startswith("box") and where.startswith("cluster") and value is None:
+            continue
+        number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+        ok = (
+            (isinstance(want, int) and isinstance(value, list) and len(value) == want and all(map(number, value)))
+            or (want is float and number(value))
+            or (want is int and isinstance(value, int) and not isinstance(value, bool))
+            or (want in (str, list) and isinstance(value, want))
+        )  # fmt: skip
+        if not ok:
+            shape = f"a list of {want} numbers" if isinstance(want, int) else f"a {want.__name__}"
+            raise DataError(f"{where}: '{key}' must be {shape}, got {value!r}")
+
+
+def check_truth(truth: Any, source: str | Path) -> dict[str, Any]:
+    """``truth`` (a scene's ``truth.json``, read from ``source``) once it has the schema version and
+    the keys, lengths and types its readers rely on (:data:`FORMAT`).
+
+    Raises:
+        DataError: one line naming the file and the first fault, with what to do.
+    """
+    fix = "render the set again with `litchi synth`"
+    try:
+        if not isinstance(truth, dict):
+            raise DataError(f"must be a mapping, got {type(truth).__name__}")
+        if truth.get("schema_version") != SCHEMA_VERSION:
+            raise DataError(f"schema version {truth.get('schema_version')} (expected {SCHEMA_VERSION})")
+        size = truth.get("image_size")
+        if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
+            raise DataError(f"'image_size' must be [width, height] in px, got {size!r}")
+        for key, keys in (("fruit", _FRUIT_KEYS), ("clusters", _CLUSTER_KEYS)):
+            if not isinstance(truth.get(key), list):
+                raise DataError(f"'{key}' must be a list, got {truth.get(key)!r}")
+            for k, entry in enumerate(truth[key]):
+                _check_entry(entry, keys, f"{key[:-1] if key == 'clusters' else key} {k}")
+        ids = {f["id"] for f in truth["fruit"]}
+        for k, cl in enumerate(truth["clusters"]):
+            if not set(cl["fruit_ids"]) <= ids:
+                raise DataError(f"cluster {k}: 'fruit_ids' {cl['fruit_ids']} name fruit that are not in 'fruit'")
+    except DataError as exc:
+        raise DataError(f"{source}: {exc}; {fix}") from None
+    return truth
+
+
 def read_scene(path: str | Path) -> SyntheticScene:
     """Read one scene folder (``DIR/scenes/NNNN``) written by :func:`write_scene`.
 
@@ -244,9 +303,7 @@ def read_scene(path: str | Path) -> SyntheticScene:
     path = Path(path)
     if not (path / "truth.json").is_file():
         raise DataError(f"not a synthetic scene folder (no truth.json): {path}")
-    truth = read_json(path / "truth.json")
-    if truth.get("schema_version") != SCHEMA_VERSION:
-        raise DataError(f"{path}/truth.json: schema version {truth.get('schema_version')} (expected {SCHEMA_VERSION})")
+    truth = check_truth(read_json(path / "truth.json"), path / "truth.json")
     calib = path.parent.parent / "calibration_true.yaml"
     if calib.is_file():
         rig = StereoRig.from_dict(read_yaml(calib))
