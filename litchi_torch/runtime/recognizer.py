@@ -26,7 +26,7 @@ import numpy as np
 
 from ..bundle import GRAPH, Manifest, read_manifest
 from ..config import Config, with_overrides
-from ..errors import BundleError, InputError
+from ..errors import BundleError, ConfigError, InputError
 from ..features.names import FEATURE_NAMES
 from ..io import check_rgb_uint8
 from ..recognition import (
@@ -169,6 +169,27 @@ class Recognition:
     working: dict[str, Any] = field(default_factory=dict, repr=False)
 
 
+#: The ``classifiers`` keys read after the graph (thresholds and the label fusion); the others, as
+#: all of ``features`` and ``training``, were fixed when the bundle was trained.
+_RUN_TIME_CLASSIFIER_KEYS = frozenset({"probability_threshold", "vote_min", "fusion"})
+
+
+def _check_run_time_overrides(overrides: dict[str, Any], bundle: Path) -> None:
+    """Refuse ``--set`` values that the bundle's graph fixed: the post-processing would read the new
+    value (a feature stride, a window) while the graph kept the old one, a silently wrong answer.
+
+    Raises:
+        ConfigError: names the first such key and how to change it (train again).
+    """
+    for section, keys in overrides.items():
+        for key in keys if isinstance(keys, dict) else ():
+            if section in ("features", "training") or (section == "classifiers" and key not in _RUN_TIME_CLASSIFIER_KEYS):
+                raise ConfigError(
+                    f"--set {section}.{key}: fixed when {bundle} was trained, so it cannot change at run time; "
+                    f"train a bundle with it (`litchi train --config` a YAML that sets it)"
+                )
+
+
 def _px_to_input(v: float, scale: float) -> float:
     """A working-px coordinate in input px (pixel centres: x_in + 0.5 = (x_work + 0.5) / scale)."""
     return (v + 0.5) / scale - 0.5
@@ -291,6 +312,7 @@ class Recognizer:
         self.bundle = Path(bundle)
         self.manifest: Manifest = read_manifest(bundle, FEATURE_NAMES)
         self.overrides = overrides or {}
+        _check_run_time_overrides(self.overrides, self.bundle)
         cfg = with_overrides(self.manifest.config, self.overrides, "--set") if overrides else self.manifest.config
         if fruit_diameter_px == "auto":
             cfg = dataclasses.replace(cfg, image=dataclasses.replace(cfg.image, estimate_fruit_diameter=True))
