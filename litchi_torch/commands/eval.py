@@ -54,6 +54,15 @@ def run(args: argparse.Namespace) -> int:
         check_writable(args.out)
     recognizer = recognizer_from_args(args)
     samples = load_samples(args.data, args.lenient)
+    # What the extra tables need is checked before Table 1's run, not after it.
+    if args.stereo:
+        from ..evaluation.stereo_eval import stereo_scenes
+
+        stereo_scenes(samples)
+    if args.patches:
+        from ..model import load_model
+
+        net, _ = load_model(args.model)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     judge = _judge(recognizer)
     result = {"data": args.data, "judge": judge, "recognition": evaluate_recognition(recognizer, samples, progress)}
@@ -96,10 +105,8 @@ def run(args: argparse.Namespace) -> int:
         print("\nablation:\n" + ablation_markdown(result["ablation"]))
     if args.patches:
         from ..data.patches import build_patches
-        from ..model import load_model
         from ..training import evaluate_patch_set
 
-        net, _ = load_model(args.model)
         patches = build_patches(samples, net.cfg, net.cfg.training.seed, lenient=args.lenient)
         result["patches"] = {"counts": patches.counts, "scores": evaluate_patch_set(net, patches)}
         print(f"\npatches ({patches.counts}):\n| model | accuracy | precision | recall | F1 |\n|---|---|---|---|---|")

@@ -39,13 +39,14 @@ from typing import Any
 import numpy as np
 
 from ..data.annotations import Sample
+from ..errors import DataError, InputError
 from ..io import read_image, read_json
 from ..pipeline import StereoLocator, load_calibration
 from ..runtime.recognizer import Recognizer
 from .metrics import box_iou, greedy_match
 from .recognition_eval import MIN_VISIBLE_FRACTION
 
-__all__ = ["DEPTH_BANDS_MM", "evaluate_stereo", "table2_markdown"]
+__all__ = ["DEPTH_BANDS_MM", "evaluate_stereo", "stereo_scenes", "table2_markdown"]
 
 DEPTH_BANDS_MM = ((400.0, 700.0), (700.0, 1000.0), (1000.0, 1500.0))
 _DETECTION_IOU = 0.3
@@ -82,8 +83,26 @@ def _right_positions(matches: Sequence[Any], det_boxes: np.ndarray, clusters: Se
     )
 
 
+def stereo_scenes(samples: Sequence[Sample]) -> list[Sample]:
+    """The synthetic stereo scenes among ``samples``: those with a condition, a ``right.png`` beside
+    their left view and their set's ``calibration_true.yaml``.
+
+    Raises:
+        InputError: there is none (Table 2 needs exact stereo truth).
+        DataError: a scene's set has lost its calibration.
+    """
+    scenes = [s for s in samples if s.condition is not None and (s.image_path.parent / "right.png").is_file()]
+    if not scenes:
+        raise InputError("--stereo needs synthetic stereo scenes with exact truth (a folder made by `litchi synth`); none of the data has any")
+    for root in {s.image_path.parent.parent.parent for s in scenes}:
+        if not (root / "calibration_true.yaml").is_file():
+            raise DataError(f"{root} has stereo scenes but no calibration_true.yaml; render the set again with `litchi synth`")
+    return scenes
+
+
 def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Table 2 per condition and depth errors by band on the synthetic samples among ``samples``."""
+    """Table 2 per condition and depth errors by band on the synthetic stereo scenes among
+    ``samples`` (:func:`stereo_scenes`, whose errors it raises)."""
     from ..stereo.baseline_cht import cluster_disparities, match_circles
     from ..stereo.matching import disparity_range_from_depth
 
@@ -91,10 +110,8 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     depth: list[tuple[float, float]] = []
     totals_ms = []
-    for sample in samples:
+    for sample in stereo_scenes(samples):
         folder = sample.image_path.parent
-        if sample.condition is None or not (folder / "right.png").is_file():
-            continue
         root = folder.parent.parent
         if root not in locators:
             locators[root] = StereoLocator(recognizer, load_calibration(root / "calibration_true.yaml"))

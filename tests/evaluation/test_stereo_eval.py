@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from litchi_torch.evaluation.stereo_eval import _right_positions
+from litchi_torch.data.annotations import Sample
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.evaluation.stereo_eval import _right_positions, stereo_scenes
 from litchi_torch.stereo.matching import MatchResult
 
 
@@ -36,3 +39,20 @@ def test_right_positions_count_untested_clusters_and_never_false_detections() ->
     half = [_match(tuple(det[0] / 2), (30.5, 50, 50.5, 70))]
     assert _right_positions(half, det[:1] / 2, clusters, 0.5) == 1
     assert _right_positions([], np.zeros((0, 4)), clusters, 1.0) == 0
+
+
+def test_stereo_scenes_are_those_with_a_right_view_and_a_calibration(tmp_path) -> None:
+    """Table 2 runs on synthetic stereo scenes only; data without any, or a set that lost its
+    calibration, is refused before any work."""
+    scene = tmp_path / "set" / "scenes" / "0000"
+    scene.mkdir(parents=True)
+    for name in ("left.png", "right.png"):
+        (scene / name).write_bytes(b"")
+    photo = Sample(image_path=tmp_path / "photo.jpg")
+    stereo = Sample(image_path=scene / "left.png", condition="SFP")
+    with pytest.raises(InputError, match="--stereo needs synthetic stereo scenes"):
+        stereo_scenes([photo, Sample(image_path=scene / "left.png")])  # no condition: not a scene
+    with pytest.raises(DataError, match="set has stereo scenes but no calibration_true.yaml"):
+        stereo_scenes([photo, stereo])
+    (tmp_path / "set" / "calibration_true.yaml").write_text("{}")
+    assert stereo_scenes([photo, stereo]) == [stereo]
