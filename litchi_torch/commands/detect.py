@@ -27,26 +27,38 @@ def overlay_names(paths: list[Path]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
+    import tempfile
+
     from ..errors import InputError
     from ..io import check_writable, read_image, write_image, write_json
     from ..results import document, recognition_to_dict
     from ..viz import draw_recognition
 
+    if args.viz and args.viz.resolve() == args.out.resolve():
+        raise InputError(f"--viz {args.viz} is the --out file; give the overlays a folder of their own")
     check_writable(args.out)
     if args.viz:
         check_writable(args.viz, folder=True)
     rec = recognizer_from_args(args)
     records = []
-    for path, overlay in zip(args.images, overlay_names(args.images)):
-        image = read_image(path)
-        try:
-            result = rec.recognise(image)
-        except InputError as err:  # of several images, say which one
-            raise InputError(f"{path}: {err}") from None
-        records.append(recognition_to_dict(path, result))
-        if args.viz:
-            write_image(args.viz / overlay, draw_recognition(image, result))
-        counts = {k: sum(c.category == k for c in result.clusters) for k in "ABC"}
-        print(f"{path}: {len(result.fruit)} fruit, clusters A={counts['A']} B={counts['B']} C={counts['C']}")
-    write_json(args.out, document("detect", images=records))
+    # Overlays wait beside the others until every image is done: a bad image among several
+    # leaves no results of the ones before it.
+    with tempfile.TemporaryDirectory(prefix=".detect.", dir=args.viz or args.out.parent) as staging:
+        done = []
+        for path, overlay in zip(args.images, overlay_names(args.images)):
+            image = read_image(path)
+            try:
+                result = rec.recognise(image)
+            except InputError as err:  # of several images, say which one
+                raise InputError(f"{path}: {err}") from None
+            records.append(recognition_to_dict(path, result))
+            if args.viz:
+                write_image(Path(staging) / overlay, draw_recognition(image, result))
+                done.append(overlay)
+            counts = {k: sum(c.category == k for c in result.clusters) for k in "ABC"}
+            print(f"{path}: {len(result.fruit)} fruit, clusters A={counts['A']} B={counts['B']} C={counts['C']}")
+        write_json(args.out, document("detect", images=records))
+        for overlay in done:
+            os.replace(Path(staging) / overlay, args.viz / overlay)
     return 0

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..data.annotations import Sample, polygons_to_boxes
+from ..errors import InputError
 from ..io import read_image, read_json
 from ..runtime.recognizer import Recognition, Recognizer
 from .metrics import Counts, box_iou, cluster_metrics, detection_metrics, fruit_boxes, table1, table1_image, table1_markdown
@@ -105,7 +106,10 @@ def evaluate_recognition(
     timings = defaultdict(list)
     for k, sample in enumerate(samples):
         image = read_image(sample.image_path)
-        rec = recognizer.recognise(image)
+        try:
+            rec = recognizer.recognise(image)
+        except InputError as err:  # of a dataset's images, say which one
+            raise InputError(f"{sample.image_path}: {err}") from None
         for key, ms in rec.timing_ms.items():
             timings[key].append(ms)
         hw = image.shape[:2]

@@ -98,6 +98,20 @@ def _check_fruit_fits(image: np.ndarray, cfg: Config) -> None:
         )
 
 
+def _check_colour(image: np.ndarray) -> None:
+    """Refuse a grey image (its three channels equal everywhere): every colour feature (R-B, Cb,
+    b*) is flat in it, so the classifiers see no fruit and the answer would be a silent none.
+
+    Raises:
+        InputError: it is grey.
+    """
+    # A sparse look first: a colour photograph differs there at once, so the full check is rare.
+    sparse = image[::7, ::7]
+    if np.array_equal(sparse[..., 0], sparse[..., 1]) and np.array_equal(sparse[..., 1], sparse[..., 2]):
+        if np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 1], image[..., 2]):
+            raise InputError("the image is grey (its three channels are equal): the recogniser reads colour (R-B, Cb, b*); pass the camera's colour image")
+
+
 def _fit(width: int, height: int, cfg: Config) -> float:
     """The factor that fits the image, unstretched by ``image.fruit_aspect``, into the working size."""
     ic = cfg.image
@@ -587,11 +601,12 @@ class Recognizer:
         at the right size.
 
         Raises:
-            InputError: ``image`` is not ``uint8 (H, W, 3)``, or a fruit of the configured size
-                would be under :data:`MIN_FRUIT_PX` in it (estimates start from that size).
+            InputError: ``image`` is not ``uint8 (H, W, 3)``, is grey, or a fruit of the configured
+                size would be under :data:`MIN_FRUIT_PX` in it (estimates start from that size).
         """
         cfg = self.cfg
         _check_fruit_fits(check_rgb_uint8(image), cfg)
+        _check_colour(image)
         ic = cfg.image
         steps = ic.aspect_steps if ic.estimate_fruit_aspect else 0
         if steps:

@@ -11,7 +11,7 @@ import pytest
 from litchi_torch.cli import main
 from litchi_torch.evaluation.metrics import box_iou
 from litchi_torch.evaluation.recognition_eval import MIN_VISIBLE_FRACTION
-from litchi_torch.io import read_image, read_json
+from litchi_torch.io import read_image, read_json, write_image
 
 
 def _scene(sets, k: int = 0) -> Path:
@@ -163,6 +163,23 @@ def test_outputs_never_replace_what_a_user_keeps(synthetic_sets, tmp_path, capsy
     assert main(["synth", "--out", "set", "--scenes", "1", "--seed", "5"]) == 0
     assert sorted(p.name for p in (tmp_path / "set" / "scenes").iterdir()) == ["0000"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_bad_image_among_several_leaves_no_results(trained, synthetic_sets, tmp_path, capsys) -> None:
+    """detect names the image at fault (here a grey one, which has no colour to read) and writes
+    neither the results nor the overlays of the images before it."""
+    _, bundle = trained
+    good = _scene(synthetic_sets) / "left.png"
+    grey = tmp_path / "grey.png"
+    write_image(grey, np.repeat(read_image(good).mean(axis=2, keepdims=True).astype(np.uint8), 3, axis=2))
+    viz = tmp_path / "viz"
+    argv = ["detect", str(good), str(grey), "--model", str(bundle), "--out", str(tmp_path / "r.json"), "--viz", str(viz)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{grey}: the image is grey" in err, err
+    assert not (tmp_path / "r.json").exists() and list(viz.iterdir()) == []
+    assert main(["detect", str(good), "--model", str(bundle), "--out", str(viz), "--viz", str(viz)]) == 2
+    assert "give the overlays a folder of their own" in capsys.readouterr().err
 
 
 def test_locate_refuses_a_calibration_for_another_size(trained, synthetic_sets, tmp_path, capsys) -> None:
