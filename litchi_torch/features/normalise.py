@@ -14,6 +14,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ..errors import InputError
+
 __all__ = ["grey_world", "local_contrast", "IlluminationNorm"]
 
 _EPS = 1e-4
@@ -44,7 +46,7 @@ class IlluminationNorm(torch.nn.Module):
     def __init__(self, mode: str = "none", window: int = 40) -> None:
         super().__init__()
         if mode not in ("none", "grey_world", "local_contrast"):
-            raise ValueError(f"unknown illumination normalisation '{mode}'")
+            raise InputError(f"unknown illumination normalisation '{mode}': use none, grey_world or local_contrast")
         self.mode = mode
         self.size = 4 * window
 
