@@ -101,6 +101,28 @@ def test_learned_fusion_beats_or_vote_and_each_map() -> None:
     assert not torch.equal(other.mix.weight, fusion.mix.weight)
 
 
+def test_learned_fusion_equals_a_numpy_loop() -> None:
+    """The fused probability, cell by cell from the module's weights: the maps' logits (clamped
+    to [1e-6, 1 - 1e-6]), a 1x1 mix, a sigmoid, a 3x3 convolution over the edge-replicated
+    hidden maps, a sigmoid."""
+    maps, masks = _scene(0)
+    fusion = LearnedFusion().fit(maps, masks, seed=0)
+    probs = _probs(3).double().numpy()
+    with torch.no_grad():
+        got = fusion(torch.from_numpy(probs).float()).double().numpy()
+    w1, b1 = fusion.mix.weight.detach().double().numpy()[:, :, 0, 0], fusion.mix.bias.detach().double().numpy()
+    w2, b2 = fusion.spatial.weight.detach().double().numpy()[0], fusion.spatial.bias.item()
+    sig = lambda v: 1 / (1 + np.exp(-v))  # noqa: E731
+    p = np.clip(probs, 1e-6, 1 - 1e-6)
+    hidden = sig(np.einsum("kc,bcij->bkij", w1, np.log(p / (1 - p))) + b1[None, :, None, None])
+    b, _, h, w = probs.shape
+    want = np.zeros((b, 1, h, w))
+    for n, i, j in itertools.product(range(b), range(h), range(w)):
+        rows, cols = np.clip(np.arange(i - 1, i + 2), 0, h - 1), np.clip(np.arange(j - 1, j + 2), 0, w - 1)
+        want[n, 0, i, j] = sig(np.sum(w2 * hidden[n][:, rows][:, :, cols]) + b2)
+    np.testing.assert_allclose(got, want, atol=2e-5)
+
+
 def test_learned_fusion_round_trip_and_errors(tmp_path) -> None:
     maps, masks = _scene(2, n=2, size=10)
     fusion = LearnedFusion(epochs=20).fit(maps, masks)
