@@ -1,12 +1,24 @@
-"""Shared fixtures. Tests that need the real data in ../shared/data skip with a reason when it is absent."""
+"""Shared fixtures. Tests that need the real data in ../shared/data skip with a reason when it is
+absent, or when the set they read is not there; they are marked ``realdata`` (``-m "not realdata"``
+leaves them out)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from litchi_torch.data.paths import shared_data_root
+
+_REAL = ("shared_data", "shared_set")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test that reads the real data is a ``realdata`` test, whether or not it says so."""
+    for item in items:
+        if any(name in getattr(item, "fixturenames", ()) for name in _REAL):
+            item.add_marker(pytest.mark.realdata)
 
 
 @pytest.fixture(scope="session")
@@ -16,3 +28,17 @@ def shared_data() -> Path:
     if root is None:
         pytest.skip("real data not found: ../shared/data is absent (set LITCHI_SHARED_DATA to its path)")
     return root
+
+
+@pytest.fixture(scope="session")
+def shared_set(shared_data: Path) -> Callable[..., Path]:
+    """``shared_set("litchi", "hope_diamond")``: that folder of the real data; skips the test when
+    it is not there (a partial copy of ../shared/data)."""
+
+    def need(*parts: str) -> Path:
+        folder = shared_data.joinpath(*parts)
+        if not folder.is_dir():
+            pytest.skip(f"real data not found: {folder} is absent (see ../shared/data/MANIFEST.md)")
+        return folder
+
+    return need

@@ -318,7 +318,8 @@ def test_on_tree_rule(tmp_path):
 # ----------------------------------------------------------------------------- real data (MANIFEST counts)
 
 
-def test_real_hope_diamond(shared_data):
+def test_real_hope_diamond(shared_data, shared_set):
+    shared_set("litchi", "hope_diamond")
     train, test = load_dataset("hope_diamond", "train"), load_dataset("hope_diamond", "test")
     assert (len(train), len(test)) == (140, 60)
     assert sum(len(s.cluster_boxes) for s in train + test) == 521
@@ -330,7 +331,8 @@ def test_real_hope_diamond(shared_data):
         np.testing.assert_allclose(y.cluster_boxes, v.cluster_boxes, atol=0.01)
 
 
-def test_real_yisama(shared_data):
+def test_real_yisama(shared_set):
+    shared_set("litchi", "yisama_lychee")
     shipped = load_dataset("yisama_lychee", "shipped_all")
     assert len(shipped) == 429 and sum(s.num_fruit for s in shipped) == 6775
     assert all(s.image_size == (512, 512) for s in shipped)
@@ -344,7 +346,8 @@ def test_real_yisama(shared_data):
     assert {s.image_path for s in off} | {s.image_path for s in every} == {s.image_path for s in shipped}
 
 
-def test_real_gr1nc(shared_data):
+def test_real_gr1nc(shared_set):
+    shared_set("litchi", "gr1nc_canopy")
     fruit = load_dataset("gr1nc_canopy")
     assert len(fruit) == 8 and sum(s.num_fruit for s in fruit) == 697
     mature = load_dataset("gr1nc_canopy", "mature")
@@ -357,7 +360,8 @@ def test_real_gr1nc(shared_data):
     assert any("tree_201_xh7_20210319064500" in str(w.message) for w in caught)
 
 
-def test_real_ataraxia(shared_data):
+def test_real_ataraxia(shared_set):
+    shared_set("litchi", "ataraxia_closeups")
     train, test = load_dataset("ataraxia_closeups", "train"), load_dataset("ataraxia_closeups", "test")
     assert (len(train), len(test)) == (1088, 60)
     assert all(s.fruit_only and s.fruit_boxes is None for s in train + test)

@@ -196,9 +196,10 @@ def test_errors(tmp_path):
         build_patches([wrong], _cfg())
 
 
-def test_real_sets_give_balanced_patches(shared_data):
+def test_real_sets_give_balanced_patches(shared_set):
     cfg = load_config()
     for name in ("hope_diamond", "yisama_lychee", "gr1nc_canopy"):
+        shared_set("litchi", name)
         samples = load_dataset(name)
         ps = build_patches(samples, cfg, seed=0)
         assert ps.counts == {"fruit": 150, "background": 150}, name

@@ -423,12 +423,10 @@ def test_colour_stats_against_numpy_reference():
 
 
 @pytest.mark.realdata
-def test_colour_stats_synthetic_vs_real(shared_data, scenes):
+def test_colour_stats_synthetic_vs_real(shared_set, scenes):
     """Synthetic fruit / other pixels vs real photographs inside / outside their litchi boxes (printed)."""
     synth = colour_stats([s.left for s in scenes.values()], [s.mask for s in scenes.values()])
-    base = shared_data / "litchi/hope_diamond/Calculate_picking_points/object_detect_data_voc/train_140"
-    if not (base / "train_img").is_dir():
-        pytest.skip(f"hope_diamond training images not found under {base}")
+    base = shared_set("litchi", "hope_diamond", "Calculate_picking_points", "object_detect_data_voc", "train_140")
     real = voc_colour_stats(base / "train_img", base / "train_hlm", limit=60, max_side=320)
     print("\n" + format_stats_table({"synthetic": synth, "real (hope_diamond)": real}))
     for side in ("fruit", "other"):

@@ -45,8 +45,8 @@ def test_random_image_matches_opencv() -> None:
 
 
 @pytest.mark.realdata
-def test_real_image_matches_opencv(shared_data) -> None:
-    path = sorted((shared_data / "litchi/hope_diamond").rglob("*.jpg"))[0]
+def test_real_image_matches_opencv(shared_set) -> None:
+    path = sorted(shared_set("litchi", "hope_diamond").rglob("*.jpg"))[0]
     img = read_image(path)[:200, :200].astype(np.float32) / 255.0
     _check_against_opencv(img)
 
@@ -67,8 +67,8 @@ def test_window_means_of_affine_components_are_exact() -> None:
 
 
 @pytest.mark.realdata
-def test_block_b_star_is_close_to_the_per_pixel_mean(shared_data) -> None:
-    path = sorted((shared_data / "litchi/hope_diamond").rglob("*.jpg"))[1]
+def test_block_b_star_is_close_to_the_per_pixel_mean(shared_set) -> None:
+    path = sorted(shared_set("litchi", "hope_diamond").rglob("*.jpg"))[1]
     rgb = _to_tensor(read_image(path).astype(np.float32) / 255.0)
     fast = colour_window_means(rgb, 40, 4)[:, 3]
     slow = window_mean(colour_components(rgb), 40, 4)[:, 3]

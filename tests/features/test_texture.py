@@ -157,7 +157,8 @@ def _assert_values_close(approx: np.ndarray, exact: np.ndarray) -> None:
     assert not high, f"median |approximation - exact| above {_VALUE_TOLERANCE}: {high}"
 
 
-def test_spearman_on_real_patches(shared_data: Path) -> None:
+def test_spearman_on_real_patches(shared_data: Path, shared_set) -> None:
+    shared_set("litchi", "hope_diamond"), shared_set("litchi", "yisama_lychee")
     patches = _real_patches(shared_data)
     assert len(patches) >= 200
     approx, exact = _centre_values(patches)

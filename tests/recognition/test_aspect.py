@@ -76,7 +76,7 @@ def test_estimate_needs_a_region() -> None:
     assert estimate_fruit_aspect(img, np.zeros_like(mask), 1.5) is None
 
 
-def test_estimate_on_real_stretched_photos(shared_data) -> None:
+def test_estimate_on_real_stretched_photos(shared_set) -> None:
     """yisama_lychee photos were squashed to 512x512 from every shape: with their annotated fruit
     outlines as the region, the estimate follows each image's median box aspect (the truth here:
     a litchi's own shape is close to round), far better than assuming round."""
@@ -84,6 +84,7 @@ def test_estimate_on_real_stretched_photos(shared_data) -> None:
     from litchi_torch.data.datasets import load_dataset
     from litchi_torch.io import read_image
 
+    shared_set("litchi", "yisama_lychee")
     errors, round_errors = [], []
     for sample in load_dataset("yisama_lychee", "train")[:40]:
         boxes = polygons_to_boxes(sample.fruit_polygons)

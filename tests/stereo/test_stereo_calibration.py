@@ -87,8 +87,8 @@ def synthetic_calib(boards) -> StereoCalibration:
 
 # ------------------------------------------------------------------------------------ real sample set
 @pytest.fixture(scope="module")
-def chessboard_dir(shared_data):
-    return shared_data / "stereo" / "opencv_stereo_chessboard"
+def chessboard_dir(shared_set):
+    return shared_set("stereo", "opencv_stereo_chessboard")
 
 
 @pytest.fixture(scope="module")

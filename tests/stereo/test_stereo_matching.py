@@ -161,8 +161,8 @@ def test_disparity_range_from_depth() -> None:
 
 @pytest.mark.realdata
 @pytest.mark.parametrize("scene", ["cones", "teddy"])
-def test_middlebury_41px_templates(shared_data, scene) -> None:
-    left, right, gt = load_middlebury(shared_data / "stereo" / f"middlebury2003_{scene}")
+def test_middlebury_41px_templates(shared_set, scene) -> None:
+    left, right, gt = load_middlebury(shared_set("stereo", f"middlebury2003_{scene}"))
     assert left.shape == (375, 450, 3) and gt.max() <= 55.0
     res = middlebury_template_check(left, right, gt)
     print(f"\nmiddlebury {scene}: {res['within_1px']}/{res['points']} = {res['within_1px_share']:.1%} of 41x41 "

@@ -57,8 +57,8 @@ def _exact_ncc(img: np.ndarray, tpl: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.realdata
-def test_parity_with_opencv_real(shared_data) -> None:
-    folder = shared_data / "stereo" / "middlebury2003_teddy"
+def test_parity_with_opencv_real(shared_set) -> None:
+    folder = shared_set("stereo", "middlebury2003_teddy")
     left = cv2.imread(str(folder / "im2.png")).mean(axis=2).astype(np.float32) / 255
     right = cv2.imread(str(folder / "im6.png")).mean(axis=2).astype(np.float32) / 255
     for y, x in ((100, 200), (250, 80), (30, 330)):

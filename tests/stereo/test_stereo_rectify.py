@@ -70,8 +70,8 @@ def test_onnx_export_matches_onnxruntime(tmp_path) -> None:
 
 
 @pytest.fixture(scope="module")
-def real_set(shared_data):
-    folder = shared_data / "stereo" / "opencv_stereo_chessboard"
+def real_set(shared_set):
+    folder = shared_set("stereo", "opencv_stereo_chessboard")
     left = sorted(glob.glob(str(folder / "left*.jpg")))
     right = sorted(glob.glob(str(folder / "right*.jpg")))
     return left, right, calibrate_stereo(left, right, pattern=(9, 6), square_mm=1.0)
@@ -131,8 +131,8 @@ def test_size_and_shape_errors(real_set) -> None:
 
 
 @pytest.mark.realdata
-def test_row_alignment_check(shared_data) -> None:
-    folder = shared_data / "stereo" / "middlebury2003_cones"
+def test_row_alignment_check(shared_set) -> None:
+    folder = shared_set("stereo", "middlebury2003_cones")
     left = cv2.imread(str(folder / "im2.png"), cv2.IMREAD_GRAYSCALE)
     right = cv2.imread(str(folder / "im6.png"), cv2.IMREAD_GRAYSCALE)
     assert check_row_alignment(left, right, max_error_px=1.0) < 0.5  # a rectified pair
