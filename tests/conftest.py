@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import torch
 
 from litchi_torch.data.paths import shared_data_root
 
@@ -19,6 +20,13 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if any(name in getattr(item, "fixturenames", ()) for name in _REAL):
             item.add_marker(pytest.mark.realdata)
+
+
+@pytest.fixture(autouse=True)
+def _seeded_torch() -> None:
+    """Each test starts from the same global torch generator, so a test's random tensors (the
+    inputs of a gradcheck, of a parity check) are the same on every run and in any order."""
+    torch.manual_seed(0)
 
 
 @pytest.fixture(scope="session")

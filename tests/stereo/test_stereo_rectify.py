@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from litchi_torch.errors import CalibrationError, InputError
+from litchi_torch.runtime.session import make_session
 from litchi_torch.stereo.calibration import StereoCalibration, calibrate_stereo, detect_chessboard
-from litchi_torch.stereo.rectify import Rectifier, StereoRectifier, check_row_alignment, rectify_image
+from litchi_torch.stereo.rectify import Rectifier, StereoRectifier, check_row_alignment, rectify_image, row_misalignment
 
 
 def _maps(w: int, h: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -56,14 +57,13 @@ def test_gradcheck() -> None:
 
 
 def test_onnx_export_matches_onnxruntime(tmp_path) -> None:
-    ort = pytest.importorskip("onnxruntime")
     w, h = 40, 30
     mx, my = _maps(w, h)
     rect = Rectifier(mx, my, (w, h)).eval()
     x = torch.rand(2, 3, h, w)
     path = tmp_path / "rectify.onnx"
     torch.onnx.export(rect, (x,), str(path), dynamo=True, opset_version=18, external_data=False)
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    session = make_session(path)
     for batch in (x, torch.rand(2, 3, h, w)):
         (out,) = session.run(None, {session.get_inputs()[0].name: batch.numpy()})
         np.testing.assert_allclose(out, rect(batch).numpy(), atol=1e-5)
@@ -128,6 +128,23 @@ def test_size_and_shape_errors(real_set) -> None:
         rect(torch.rand(1, 1, 480, 640), torch.rand(1, 1, 480, 600))
     with pytest.raises(InputError):
         rect.left(torch.zeros(480, 640))
+
+
+def test_row_misalignment_on_a_rendered_pair() -> None:
+    """On a synthetic pair of the ideal rig (rows agree exactly), the feature matches give 0 px of
+    row offset and the scene's positive disparity; the right view 5 rows lower gives 5 px, and
+    swapped views a negative disparity (the same as the real-data test, without the data)."""
+    from litchi_torch.data.synthetic import render_scene
+
+    scene = render_scene(seed=3, condition="SFP")
+    dy, d = row_misalignment(scene.left, scene.right)
+    assert dy == pytest.approx(0.0, abs=0.25) and d > 10
+    assert row_misalignment(scene.left, np.roll(scene.right, 5, axis=0))[0] == pytest.approx(5.0, abs=0.25)
+    assert row_misalignment(scene.right, scene.left)[1] == pytest.approx(-d, abs=0.5)
+    assert check_row_alignment(scene.left, scene.right, max_error_px=1.0) < 0.25
+    with pytest.raises(CalibrationError, match="rows of the two views differ"):
+        check_row_alignment(scene.left, np.roll(scene.right, 5, axis=0), max_error_px=1.0)
+    assert row_misalignment(np.full((120, 160), 128, np.uint8), np.full((120, 160), 128, np.uint8)) is None  # no texture
 
 
 @pytest.mark.realdata
