@@ -54,9 +54,10 @@ def test_real_image_matches_opencv(shared_set) -> None:
 def test_known_values() -> None:
     red = torch.tensor([1.0, 0.0, 0.0]).view(1, 3, 1, 1)
     green = torch.tensor([0.0, 1.0, 0.0]).view(1, 3, 1, 1)
-    np.testing.assert_allclose(colour_components(red).flatten().numpy(), [1.0, 1 / 3, 0.5 - 0.564 * 0.299, 67.2], atol=0.05)
-    # Red fruit is yellow-ish in b* (positive), green leaves too but with negative R-B: the classifiers need both.
-    assert colour_components(green)[0, 0].item() == 0.0
+    # b* of sRGB's primaries, the textbook values (D65): red (53.24, 80.09, 67.20), green (87.73, -86.18, 83.18).
+    np.testing.assert_allclose(colour_components(red).flatten().numpy(), [1.0, 1 / 3, 0.5 - 0.564 * 0.299, 67.20], atol=0.01)
+    np.testing.assert_allclose(colour_components(green).flatten().numpy(), [0.0, 1 / 3, 0.5 - 0.564 * 0.587, 83.18], atol=0.01)
+    # Red fruit and green leaves are both yellow-ish in b* (positive): R-B tells them apart, so the classifiers need both.
 
 
 def test_window_means_of_affine_components_are_exact() -> None:
