@@ -104,6 +104,8 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
     """
     bundle = Path(bundle)
     path = bundle / MANIFEST
+    if bundle.is_file():
+        raise BundleError(f"{bundle} is a file; a model bundle is the folder that `litchi train --out` writes")
     if not bundle.is_dir():
         raise BundleError(f"model bundle not found: {bundle} (train one with `litchi train ... --out {bundle}`)")
     if not path.is_file():

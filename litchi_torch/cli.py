@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
+from collections.abc import Callable
 
-from .errors import LitchiError
+from .errors import LitchiError, LitchiWarning
 
 # name -> one-line help. The order is the order of the pipeline.
 COMMANDS: dict[str, str] = {
@@ -63,14 +65,29 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv[1:])
     except SystemExit as exc:  # --help (0) or a usage error (2), already printed
         return int(exc.code or 0)
-    try:
-        return int(module.run(args) or 0)
-    except LitchiError as exc:
-        print(f"litchi {name}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"litchi {name}: interrupted", file=sys.stderr)
-        return 130
+    with warnings.catch_warnings():  # restores the hook after the command
+        warnings.showwarning = _one_line_warnings(name, warnings.showwarning)
+        try:
+            return int(module.run(args) or 0)
+        except LitchiError as exc:
+            print(f"litchi {name}: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print(f"litchi {name}: interrupted", file=sys.stderr)
+            return 130
+
+
+def _one_line_warnings(name: str, show: Callable[..., None]) -> Callable[..., None]:
+    """The warnings hook of a command: a warning about the user's data (:class:`LitchiWarning`) in
+    one line like the errors, without the source line Python adds; any other as ``show`` does."""
+
+    def hook(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+        if issubclass(category, LitchiWarning):
+            print(f"litchi {name}: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            show(message, category, filename, lineno, file, line)
+
+    return hook
 
 
 if __name__ == "__main__":

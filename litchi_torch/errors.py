@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-__all__ = ["LitchiError", "InputError", "ConfigError", "DataError", "BundleError", "CalibrationError", "OutputError"]
+__all__ = [
+    "LitchiError", "InputError", "ConfigError", "DataError", "BundleError", "CalibrationError", "OutputError", "LitchiWarning",
+]  # fmt: skip
 
 
 class LitchiError(Exception):
@@ -31,3 +33,8 @@ class CalibrationError(LitchiError, ValueError):
 
 class OutputError(LitchiError, OSError):
     """A result cannot be written where asked: no such place, no permission, no room."""
+
+
+class LitchiWarning(UserWarning):
+    """Base class of the warnings about a user's data (something skipped, fewer than asked for):
+    the command line prints each as one line."""

@@ -171,6 +171,8 @@ def read_image(path: str | Path) -> np.ndarray:
         DataError: the file is missing or does not decode as an image.
     """
     path = Path(path)
+    if path.is_dir():
+        raise DataError(f"{path} is a folder, not an image file; name the image files (a shell glob such as {path}/*.png does)")
     if not path.is_file():
         raise DataError(f"image not found: {path}")
     try:

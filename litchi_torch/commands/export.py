@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 
 HELP = "export a model bundle's graph to ONNX for the torch-free runtime"
+#: The largest side of the parity check's image (px): a camera frame, not a memory test.
+MAX_CHECK_SIDE = 4096
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,6 +22,7 @@ def run(args: argparse.Namespace) -> int:
     from ..bundle import GRAPH
     from ..errors import BundleError, InputError
     from ..export import export_onnx
+    from ..io import atomic_write
     from ..model import load_model
     from ..runtime.session import make_session
 
@@ -29,15 +32,17 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--check-size must look like 640x480, got '{args.check_size}'") from None
     net, manifest = load_model(args.model)
     window = manifest.window
-    if w < window or h < window:
-        raise InputError(f"--check-size must be at least {window}x{window}")
-    data = export_onnx(net, torch.rand(1, 3, 120, 160), args.model / GRAPH, output_names=["probs", "fused"], min_size=window)
+    if not (window <= w <= MAX_CHECK_SIDE and window <= h <= MAX_CHECK_SIDE):
+        raise InputError(f"--check-size sides must be {window} to {MAX_CHECK_SIDE} px, got {w}x{h}")
+    data = export_onnx(net, torch.rand(1, 3, 120, 160), None, output_names=["probs", "fused"], min_size=window)
     rgb = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
     got = make_session(data).run(None, {"rgb": rgb.numpy()})
     with torch.no_grad():
         want = [t.numpy() for t in net(rgb)]
     err = max(float(np.abs(a - b).max()) for a, b in zip(got, want))
+    if err > 1e-3:  # the bundle keeps its graph
+        raise BundleError(f"onnxruntime disagrees with torch by {err:.2e}; {args.model / GRAPH} is left as it was; please report this bundle")
+    with atomic_write(args.model / GRAPH, "wb") as fh:
+        fh.write(data)
     print(f"exported {args.model / GRAPH}; onnxruntime vs torch at {w}x{h}: max |diff| {err:.2e}")
-    if err > 1e-3:
-        raise BundleError(f"onnxruntime disagrees with torch by {err:.2e}; please report this bundle")
     return 0

@@ -42,7 +42,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, LitchiWarning
 from ..io import read_image
 
 __all__ = [
@@ -71,7 +71,7 @@ _ROLES = ("fruit", "cluster", "ignore")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
-class AnnotationWarning(UserWarning):
+class AnnotationWarning(LitchiWarning):
     """A malformed annotation line or file was skipped under ``lenient=True``."""
 
 

@@ -53,7 +53,7 @@ import cv2
 import numpy as np
 
 from ..config import Config, TrainingConfig
-from ..errors import DataError
+from ..errors import DataError, LitchiWarning
 from ..io import read_image, read_json, write_image, write_json
 from .annotations import Sample, boxes_to_mask, polygons_to_boxes, polygons_to_mask
 
@@ -92,7 +92,7 @@ _FORMAT = "litchi_patches"
 _VERSION = 1
 
 
-class PatchWarning(UserWarning):
+class PatchWarning(LitchiWarning):
     """Fewer patches than asked for, or an image skipped under ``lenient=True``."""
 
 

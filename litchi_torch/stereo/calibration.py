@@ -528,7 +528,9 @@ def calibrate_stereo(
     if len(used) < min_views:
         raise CalibrationError(
             f"only {len(used)} of {len(left)} pairs show the {pattern[0]}x{pattern[1]} board in both views; "
-            f"need at least {min_views} (check --pattern: it counts inner corners)"
+            f"need at least {min_views} ("
+            + ("check --pattern: it counts inner corners" if len(used) < len(left) else "photograph more pairs of the board")
+            + ")"
         )
     assert size is not None
     fit = _fit_rig(obj, pts_l, pts_r, size)

@@ -12,6 +12,7 @@ from litchi_torch.cli import main
 from litchi_torch.evaluation.metrics import box_iou
 from litchi_torch.evaluation.recognition_eval import MIN_VISIBLE_FRACTION
 from litchi_torch.io import read_image, read_json, write_image
+from litchi_torch.runtime.recognizer import Recognizer
 
 
 def _scene(sets, k: int = 0) -> Path:
@@ -105,6 +106,11 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
         (["locate", "IMAGE", "IMAGE", "--calib", "missing.yaml", "--model", "BUNDLE", "--out", "x.json"], "missing.yaml"),
         (["train", "--data", "/nonexistent/folder", "--out", "b"], "nonexistent"),
         (["synth", "--out", "s", "--scenes", "0"], "scenes"),
+        (["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "c.yaml", "--min-views", "2"], "--min-views must be at least 3"),
+        (["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "taken/c.yaml"], "cannot write taken/c.yaml: a file stands"),
+        (["detect", ".", "--model", "BUNDLE", "--out", "x.json"], "is a folder, not an image file"),
+        (["detect", "IMAGE", "--model", "IMAGE", "--out", "x.json"], "is a file; a model bundle is the folder"),
+        (["demo", "--out", "d", "--condition", "XX"], "unknown condition"),
         (["bench", "features", "--threads", "0"], "threads"),
         (["bench", "pipeline", "--model", "BUNDLE", "--config", "c.yaml"], "--set SECTION.KEY=VALUE, not --config"),
         (["bench", "pipeline", "--model", "BUNDLE", "--set", "recognition.head_flips=3"], "head_flips"),
@@ -180,6 +186,32 @@ def test_a_bad_image_among_several_leaves_no_results(trained, synthetic_sets, tm
     assert not (tmp_path / "r.json").exists() and list(viz.iterdir()) == []
     assert main(["detect", str(good), "--model", str(bundle), "--out", str(viz), "--viz", str(viz)]) == 2
     assert "give the overlays a folder of their own" in capsys.readouterr().err
+
+
+def test_warnings_about_the_data_are_one_line(synthetic_sets, tmp_path, capsys) -> None:
+    """A warning about the user's data prints as one line, as the errors do (no source line)."""
+    argv = ["train", "--data", f"synthetic:{synthetic_sets['test']}", "--out", str(tmp_path / "b"), "--quiet", "--finetune-epochs", "0"]
+    assert main(argv) == 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines and all(line.startswith("litchi train: warning: ") for line in lines), lines
+
+
+def test_export_rewrites_the_graph_only_when_it_agrees(trained, tmp_path, capsys) -> None:
+    """export writes a graph that onnxruntime runs as torch does; a refused check leaves the old one."""
+    import shutil
+
+    _, bundle = trained
+    copy = tmp_path / "bundle"
+    shutil.copytree(bundle, copy)
+    (copy / "model.onnx").write_bytes(b"an old graph")
+    assert main(["export", "--model", str(copy), "--check-size", "100000x100"]) == 2
+    assert "--check-size sides must be" in capsys.readouterr().err
+    assert (copy / "model.onnx").read_bytes() == b"an old graph"
+    assert main(["export", "--model", str(copy), "--check-size", "96x80"]) == 0
+    assert "onnxruntime vs torch at 96x80" in capsys.readouterr().out
+    rgb = np.random.default_rng(0).random((1, 3, 120, 160), dtype=np.float32)
+    for new, old in zip(Recognizer(copy).session.run(None, {"rgb": rgb}), Recognizer(bundle).session.run(None, {"rgb": rgb}), strict=True):
+        np.testing.assert_allclose(new, old, atol=1e-5)
 
 
 def test_locate_refuses_a_calibration_for_another_size(trained, synthetic_sets, tmp_path, capsys) -> None:
