@@ -353,9 +353,10 @@ def test_an_image_too_small_for_its_fruit_is_refused(trained, tmp_path, capsys) 
     with pytest.raises(InputError, match=r"8x12 px is too small: a fruit of the expected size would be 1\.0x1\.0 px"):
         rec.recognise(noise)
     assert MIN_FRUIT_PX == 4.0
-    rec.recognise(np.zeros((48, 64, 3), np.uint8))  # x10: a 4 px fruit
+    colour = np.random.default_rng(1).integers(0, 256, (48, 64, 3), np.uint8)
+    rec.recognise(colour)  # x10: a 4 px fruit
     with pytest.raises(InputError, match="too small"):
-        rec.recognise(np.zeros((47, 63, 3), np.uint8))
+        rec.recognise(colour[:47, :63])
     Recognizer(bundle, fruit_diameter_px=160.0).recognise(noise)  # 4x4 px
     path = tmp_path / "tiny.png"
     cv2.imwrite(str(path), noise)
