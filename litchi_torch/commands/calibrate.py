@@ -49,9 +49,8 @@ def _expand(pattern: str, side: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..stereo.calibration import calibrate_stereo
-
     from ..io import check_writable
+    from ..stereo.calibration import calibrate_stereo
 
     check_writable(args.out)  # before the boards are searched, not after
     if args.min_views is not None and args.min_views < 3:

@@ -52,9 +52,9 @@ def run(args: argparse.Namespace) -> int:
     from ..config import load_config
     from ..data.datasets import load_dataset
     from ..data.synthetic import write_dataset
+    from ..data.synthetic.scene import check_condition
     from ..errors import InputError
     from ..io import read_image, read_json, write_image, write_json
-    from ..data.synthetic.scene import check_condition
     from ..model import check_bundle_out, save_bundle
     from ..pipeline import StereoLocator, load_calibration, location_to_dict
     from ..results import document

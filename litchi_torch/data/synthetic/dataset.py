@@ -243,17 +243,21 @@ _FRUIT_KEYS: dict[str, int | type] = {
 _CLUSTER_KEYS: dict[str, int | type] = {"category": str, "fruit_ids": list, "centre_mm": 3, "box_left": 4, "box_right": 4}
 
 
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _check_entry(entry: Any, keys: dict[str, int | type], where: str) -> None:
+    """Raise a DataError naming ``where`` and the first key of ``entry`` not as ``keys`` say."""
     if not isinstance(entry, dict):
         raise DataError(f"{where} must be a mapping, got {type(entry).__name__}")
     for key, want in keys.items():
         value = entry.get(key)
         if key.startswith("box") and where.startswith("cluster") and value is None:
             continue
-        number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
         ok = (
-            (isinstance(want, int) and isinstance(value, list) and len(value) == want and all(map(number, value)))
-            or (want is float and number(value))
+            (isinstance(want, int) and isinstance(value, list) and len(value) == want and all(map(_is_number, value)))
+            or (want is float and _is_number(value))
             or (want is int and isinstance(value, int) and not isinstance(value, bool))
             or (want in (str, list) and isinstance(value, want))
         )  # fmt: skip
