@@ -1,6 +1,7 @@
 """The ``litchi`` command. Each sub-command lives in ``litchi_torch/commands/<name>.py``.
 
-A command module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
+A command module defines ``add_arguments(parser)`` and ``run(args) -> int``; its one-line help is in
+:data:`COMMANDS`, so that listing the commands imports none of them.
 Only the chosen command's module is imported, so the torch-free commands (``detect`` and ``locate``
 on an exported bundle) start without torch. A user mistake (:class:`~litchi_torch.errors.LitchiError`)
 is printed as one line and exits with code 2.

@@ -15,8 +15,6 @@ from pathlib import Path
 from ..errors import InputError
 from ._recognizer_options import config_overrides
 
-HELP = "time the pipeline's stages in torch and onnxruntime"
-
 
 def _size(text: str) -> tuple[int, int]:
     try:

@@ -15,8 +15,6 @@ from pathlib import Path
 from ..config import load_config
 from ..errors import InputError
 
-HELP = "calibrate a stereo rig from chessboard pairs"
-
 
 def _pattern(text: str) -> tuple[int, int]:
     try:

@@ -7,8 +7,6 @@ from pathlib import Path
 
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
-HELP = "recognise fruit and clusters in images"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="image files (PNG / JPEG)")

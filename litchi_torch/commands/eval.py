@@ -9,8 +9,6 @@ from typing import Any
 
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
-HELP = "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_recognizer_options(parser)

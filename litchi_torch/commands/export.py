@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-HELP = "export a model bundle's graph to ONNX for the torch-free runtime"
 #: The largest side of the parity check's image (px): a camera frame, not a memory test.
 MAX_CHECK_SIDE = 4096
 

@@ -9,7 +9,6 @@ import sys
 from ..recognition.proposals import FINE_SCALE, MAX_FINE_SCALE, fine_scale_ok
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
-HELP = "fit the bundle's learned judge of candidate circles on images with per-fruit truth"
 
 #: Default probability thresholds per kind (chosen on the yisama validation quarter, README).
 THRESHOLDS = {"cnn": 0.5, "logistic": 0.2}

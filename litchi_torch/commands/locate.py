@@ -7,8 +7,6 @@ from pathlib import Path
 
 from ._recognizer_options import add_recognizer_options, recognizer_from_args
 
-HELP = "the whole pipeline on a stereo pair: clusters with 3-D positions in mm"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("left", type=Path, help="left image (raw, as the camera gave it)")

@@ -7,7 +7,6 @@ import argparse
 from ..config import load_config
 from ..errors import InputError
 
-HELP = "render synthetic stereo orchard scenes and calibration boards with exact truth"
 SIZES = {"640x480": (640, 480), "1280x960": (1280, 960)}
 
 

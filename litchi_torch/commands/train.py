@@ -6,8 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-HELP = "build patches, fit the four classifiers and the fusion, write a model bundle"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, help="configuration YAML (default configs/paper.yaml)")

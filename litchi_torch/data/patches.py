@@ -42,7 +42,6 @@ and seed always give the same patches.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -55,6 +54,7 @@ import numpy as np
 from ..config import Config, TrainingConfig
 from ..errors import DataError, LitchiWarning
 from ..io import read_image, read_json, write_image, write_json
+from ..numeric import file_sha256
 from .annotations import Sample, boxes_to_mask, polygons_to_boxes, polygons_to_mask
 
 __all__ = [
@@ -204,7 +204,7 @@ class PatchSet:
         grid[:n] = self.images
         grid = grid.reshape(rows, GRID_COLUMNS, s, s, 3).transpose(0, 2, 1, 3, 4).reshape(rows * s, GRID_COLUMNS * s, 3)
         write_image(folder / "patches.png", grid)
-        digest = hashlib.sha256((folder / "patches.png").read_bytes()).hexdigest()
+        digest = file_sha256(folder / "patches.png")
         write_json(
             folder / "patches.json",
             {
@@ -236,7 +236,7 @@ class PatchSet:
         png = folder / "patches.png"
         if not png.is_file():
             raise DataError(f"patch grid not found: {png}")
-        if hashlib.sha256(png.read_bytes()).hexdigest() != meta["png_sha256"]:
+        if file_sha256(png) != meta["png_sha256"]:
             raise DataError(f"{png} does not belong to {folder / 'patches.json'} (checksum differs): save the patch set again")
         s, cols, n = int(meta["patch_size"]), int(meta["columns"]), int(meta["count"])
         grid = read_image(png)

@@ -183,26 +183,27 @@ def circle_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def recognised_fraction(detections: np.ndarray, truth: np.ndarray, kind: str = "circles") -> np.ndarray:
-    """The recognised part of each true fruit by each detected circle (section 3.1's missed rule).
+    """The recognised part of each true fruit by each detection (section 3.1's missed rule).
 
     Args:
-        detections: ``(N, >=3)`` detected circles ``(x, y, r, ...)``.
-        truth: by ``kind``: ``"circles"`` ``(M, 3)``; ``"boxes"`` ``(M, 4)`` (the detections' labels
-            are used); ``"masks"`` ``bool (M, H, W)`` instance masks.
+        detections: ``(N, >=3)`` detected circles ``(x, y, r, ...)``; with ``kind="boxes"`` their
+            labels ``(N, 4)`` ``(x1, y1, x2, y2)`` instead (:attr:`Circle.box`: a mask extent, or the
+            box of the circle's aspect).
+        truth: by ``kind``: ``"circles"`` ``(M, 3)``; ``"boxes"`` ``(M, 4)``; ``"masks"`` ``bool (M, H, W)``
+            instance masks.
         kind: ``"circles"``, ``"boxes"`` or ``"masks"``.
 
     Returns:
         ``float64 (N, M)``: ``area(detection ∩ truth_j) / area(truth_j)`` in [0, 1].
     """
+    if kind == "boxes":
+        d, t = _arr(detections, 4, "detected labels"), _arr(truth, 4, "true boxes")
+        area = ((t[:, 2] - t[:, 0]) * (t[:, 3] - t[:, 1])).clip(1e-12)
+        return _box_inter(d, t) / area[None, :]
     det = _arr(detections, 3, "detections")
     if kind == "circles":
         t = _arr(truth, 3, "true circles")
         return circle_intersection_area(det, t) / np.maximum(np.pi * t[:, 2] ** 2, 1e-12)[None, :]
-    if kind == "boxes":
-        t = _arr(truth, 4, "true boxes")
-        d = np.column_stack([det[:, 0] - det[:, 2], det[:, 1] - det[:, 2], det[:, 0] + det[:, 2], det[:, 1] + det[:, 2]])
-        area = ((t[:, 2] - t[:, 0]) * (t[:, 3] - t[:, 1])).clip(1e-12)
-        return _box_inter(d, t) / area[None, :]
     if kind == "masks":
         masks = np.asarray(truth)
         if masks.ndim != 3:
@@ -278,7 +279,8 @@ def table1_image(
     Returns:
         :class:`Counts`.
     """
-    det = circles_to_array(detections)
+    # Box truth is met by the detections' labels (as the fruit box metrics), the others by their disks.
+    det = np.array([c.box for c in detections], np.float64).reshape(-1, 4) if truth_kind == "boxes" else circles_to_array(detections)
     frac = recognised_fraction(det, truth, truth_kind)
     n_truth = frac.shape[1]
     pairs = greedy_match(frac, missed_fraction)

@@ -41,7 +41,6 @@ under onnxruntime, torch-free.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +51,7 @@ import numpy as np
 
 from ..config import RecognitionConfig
 from ..errors import BundleError, InputError
+from ..numeric import file_sha256, sigmoid
 from .proposals import ProposalMap
 
 __all__ = [
@@ -267,14 +267,6 @@ def look_groups(xyr: np.ndarray, tolerance: float) -> np.ndarray:
     return lead
 
 
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-np.clip(z, -60, 60)))
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 @dataclass
 class CandidateHead:
     """A bundle's fitted head: its ONNX network and how to use it.
@@ -423,7 +415,7 @@ class CandidateHead:
         # enlarged views, 0.852 to 0.859 on the quarter (README).
         second = self._second_look(work, fruit_map, moved)
         aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(moved))
-        return refine_circles(moved, second[:, 1:4]), _sigmoid(second[:, 0]), aspect
+        return refine_circles(moved, second[:, 1:4]), sigmoid(second[:, 0]), aspect
 
     def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
         """``(K, 5)`` corrected circles with their probability and aspect ``(x, y, r, p, aspect)``,
@@ -457,7 +449,7 @@ class CandidateHead:
             raise BundleError(f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; refit it with `litchi fit-scorer`")
         if not model.is_file():
             raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`")
-        if _sha256(model) != sha:
+        if file_sha256(model) != sha:
             raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`")
         grid = _number(data, "grid_stride_px", 0.0)  # heads written before the grid have none
         if not grid >= 0:

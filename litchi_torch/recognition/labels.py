@@ -1,7 +1,9 @@
 """Fruit labels and the label-level fusion of the four classifiers (paper section 2.4.3).
 
-A fruit **label** is the minimum bounding box of its circle, ``(x - r, y - r, x + r, y + r)``,
-clipped to the image. The paper fuses the four classifiers by the **OR** of their label sets: every
+A fruit **label** is its circle's :attr:`~litchi_torch.recognition.circles.Circle.box`, clipped to
+the image: the paper's minimum bounding box of the circle, ``(x - r, y - r, x + r, y + r)``, unless
+the circle carries the extent of its mask pixels (``label_source: mask``) or a CNN head's aspect
+(the box of that aspect around the centre). The paper fuses the four classifiers by the **OR** of their label sets: every
 fruit found by any classifier is kept, and circles of different classifiers whose centres are closer
 than the same-circle distance (15 px) are one fruit. :func:`fuse_or` does exactly that with
 :func:`~litchi_torch.recognition.circles.merge_circles` (score-weighted mean circle, union of the
@@ -41,7 +43,8 @@ def _check_size(image_size: tuple[int, int]) -> tuple[int, int]:
 
 
 def fruit_labels(circles: Sequence[Circle], image_size: tuple[int, int]) -> np.ndarray:
-    """The fruit labels: each circle's minimum bounding box, clipped to the image.
+    """The fruit labels: each circle's :attr:`~litchi_torch.recognition.circles.Circle.box` (module
+    notes), clipped to the image.
 
     Args:
         circles: fruit circles.

@@ -34,7 +34,6 @@ candidates (:func:`proposal_circles`). It costs the square of the scale in the m
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,6 +44,7 @@ import cv2
 import numpy as np
 
 from ..errors import BundleError, InputError
+from ..numeric import file_sha256, sigmoid
 
 __all__ = [
     "FINE_RADIUS",
@@ -124,7 +124,7 @@ def map_peaks(out: np.ndarray, diameter_px: float, threshold: float = PEAK_THRES
         limit: most peaks kept.
     """
     logit = np.asarray(out[0], np.float32)
-    p = 1.0 / (1.0 + np.exp(-np.clip(logit, -60, 60)))
+    p = sigmoid(logit)
     # A peak is its 3x3 neighbourhood's maximum (cv2.dilate is that maximum; outside counts as -inf).
     is_peak = (p >= cv2.dilate(p, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0.0)) & (p >= threshold)
     i, j = np.nonzero(is_peak)
@@ -270,6 +270,6 @@ class ProposalMap:
             )
         if not model.is_file():
             raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer --proposals`")
-        if hashlib.sha256(model.read_bytes()).hexdigest() != sha:
+        if file_sha256(model) != sha:
             raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer --proposals`")
         return cls(model, sha, threshold, limit, fine, summary)

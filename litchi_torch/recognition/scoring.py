@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import BundleError, InputError
 from ..io import atomic_write, read_json, write_json
+from ..numeric import sigmoid
 from .candidate_head import (
     HEAD_KIND, HEAD_MODEL_FILE, LOOK_FLIPS, LOOK_GROUP, LOOK_SCALES, RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, CandidateHead, read_candidate_search,
 )  # fmt: skip
@@ -129,7 +130,7 @@ class CandidateScorer:
     def probability(self, features: np.ndarray) -> np.ndarray:
         """``(N,)`` probability that each candidate is a fruit (IoU >= 0.5 with one)."""
         z = ((np.asarray(features, np.float64) - self.mean) / self.scale) @ np.asarray(self.weights) + self.bias
-        return 1.0 / (1.0 + np.exp(-z))
+        return sigmoid(z)
 
     def order(self, features: np.ndarray) -> np.ndarray:
         """Indices of the candidates at or above the threshold, most likely first (ties keep order)."""
@@ -191,7 +192,7 @@ def fit_scorer(features: np.ndarray, labels: np.ndarray, l2: float = 1.0, thresh
     penalty = np.full(Z.shape[1], l2)
     penalty[-1] = 0.0
     for _ in range(iterations):
-        p = 1.0 / (1.0 + np.exp(-(Z @ theta)))
+        p = sigmoid(Z @ theta)
         grad = Z.T @ (p - y) + penalty * theta
         hess = (Z * (p * (1.0 - p))[:, None]).T @ Z + np.diag(penalty) + 1e-9 * np.eye(len(theta))
         step = np.linalg.solve(hess, grad)

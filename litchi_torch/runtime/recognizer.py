@@ -180,7 +180,6 @@ class Recognition:
     fruit_aspect: float = 1.0
     scored: bool = False
     timing_ms: dict[str, float] = field(default_factory=dict)
-    working: dict[str, Any] = field(default_factory=dict, repr=False)
 
 
 #: The ``classifiers`` keys read after the graph (thresholds and the label fusion); the others, as
@@ -396,19 +395,18 @@ class Recognizer:
         probs, fused = self.session.run(None, {"rgb": x})
         return probs[0], fused[0, 0]
 
-    def _maps(self, work: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-        """The fruit maps that post-processing uses, at the working image's pixels (``learned``, or
-        one per classifier in use), and the graph's raw outputs ``probs``, ``fused``."""
+    def _maps(self, work: np.ndarray) -> dict[str, np.ndarray]:
+        """The fruit maps that post-processing uses, at the working image's pixels: ``learned``, or
+        one per classifier in use."""
         probs, fused = self.probability_maps(work)
         fc, work_hw = self.work_cfg.features, work.shape[:2]
         if self.fusion == "learned":
-            return {"learned": upsample_to(fused, work_hw, window=fc.window, stride=fc.stride)}, probs, fused
-        maps = {
+            return {"learned": upsample_to(fused, work_hw, window=fc.window, stride=fc.stride)}
+        return {
             name: upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
             for k, name in enumerate(self.manifest.classifiers)
             if name in self.classifiers
         }  # fmt: skip
-        return maps, probs, fused
 
     def image_candidates(self, image: np.ndarray, diameter_share: float = 1.0, image_cfg: Config | None = None) -> CandidateView:
         """Every candidate circle of an image, as a judge of candidates sees them (every blob, no
@@ -423,7 +421,7 @@ class Recognizer:
         """
         cfg = self.image_config(image) if image_cfg is None else image_cfg
         work, scales = self.working_image(image, cfg.with_fruit_diameter(cfg.image.fruit_diameter_px * diameter_share))
-        maps = self._maps(work)[0]
+        maps = self._maps(work)
         union = _union_map(maps)
         return CandidateView(work, maps, union, self._judged_candidates(work, union), scales, self._grid(union))
 
@@ -506,7 +504,7 @@ class Recognizer:
         rc = self.cfg.recognition
         small_cfg = image_cfg.with_fruit_diameter(image_cfg.image.fruit_diameter_px * rc.small_fruit_pass)
         work, (small_scale, _) = self.working_image(image, small_cfg)
-        found = self._ordered_candidates(work, self._maps(work)[0])
+        found = self._ordered_candidates(work, self._maps(work))
         ratio = scale / small_scale  # the pass's px -> the first pass's (the same along y: the aspect is shared)
         keep = (found[:, 2] * ratio < rc.small_fruit_keep * self.work_cfg.image.fruit_diameter_px / 2) & (found[:, 3] >= rc.small_fruit_min_score)
         return _rescale_circles(found[keep], ratio)
@@ -519,7 +517,7 @@ class Recognizer:
     def _region_at(self, image: np.ndarray, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
         """The working image at ``cfg``'s fruit size and aspect, and where any map says fruit there."""
         work, _ = self.working_image(image, cfg)
-        return work, self._fruit_region(self._maps(work)[0])
+        return work, self._fruit_region(self._maps(work))
 
     def estimate_fruit_diameter(self, image: np.ndarray, cfg: Config | None = None) -> float | None:
         """This image's fruit diameter at the working size (px, as ``image.fruit_diameter_px``), or
@@ -623,12 +621,12 @@ class Recognizer:
         aspect = self.estimate_fruit_aspect(image, cfg)
         return cfg if aspect is None else cfg.with_fruit_aspect(aspect)
 
-    def recognise(self, image: np.ndarray, keep_maps: bool = False) -> Recognition:
+    def recognise(self, image: np.ndarray) -> Recognition:
         """Fruit circles and clusters of one ``uint8 (H, W, 3)`` RGB image (input pixel coordinates)."""
         t0 = time.perf_counter()
         image_cfg = self.image_config(image)
         work, (sx, sy) = self.working_image(image, image_cfg)
-        maps, probs, fused = self._maps(work)
+        maps = self._maps(work)
         t1 = time.perf_counter()
         cfg = self.work_cfg
         work_hw = work.shape[:2]
@@ -667,7 +665,7 @@ class Recognizer:
             )
             for cl in clusters_work
         ]  # fmt: skip
-        result = Recognition(
+        return Recognition(
             fruit=fruit_in,
             clusters=clusters,
             per_classifier={k: [_to_input(c, sx, sy) for c in v] for k, v in per.items()},
@@ -679,9 +677,6 @@ class Recognizer:
             scored=self.scorer is not None and cfg.recognition.circle_method == "image",
             timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (t2 - t1) * 1e3},
         )
-        if keep_maps:
-            result.working = {"maps": maps, "probs": probs, "fused": fused}
-        return result
 
 
 def _rescale_circles(rows: np.ndarray, ratio: float) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 
 import numpy as np
@@ -91,7 +93,8 @@ def test_recognised_fraction_kinds_agree():
     np.testing.assert_allclose(by_mask, by_circle, atol=0.03)
     assert by_circle[0, 0] == pytest.approx(1) and by_circle[2, 1] == pytest.approx(0.25)
     boxes = np.column_stack([truth[:, :2] - truth[:, 2:], truth[:, :2] + truth[:, 2:]])
-    by_box = E.recognised_fraction(det, boxes, "boxes")
+    squares = np.column_stack([det[:, :2] - det[:, 2:], det[:, :2] + det[:, 2:]])
+    by_box = E.recognised_fraction(squares, boxes, "boxes")
     assert by_box[0, 0] == pytest.approx(1) and by_box[1, 0] == pytest.approx(22 / 30) and by_box[3].max() == 0
     with pytest.raises(InputError):
         E.recognised_fraction(det, truth, "polygons")
@@ -138,6 +141,12 @@ def test_table1_image_hand_layout():
         E.table1_image(det, clusters, truth)
     with pytest.raises(InputError):
         E.table1_image(det, clusters, truth, truth_clusters=[(0, 11)])
+    # Box truth is met by each detection's label: a label narrowed to a sliver of its fruit
+    # recognises under 25% of it (its circle's square would cover it all).
+    boxes = np.column_stack([truth[:, :2] - truth[:, 2:], truth[:, :2] + truth[:, 2:]])
+    assert E.table1_image(det, clusters, boxes, truth_kind="boxes", cluster_distance=40) == counts
+    sliver = [dataclasses.replace(det[0], extent=(31.0, 31.0, 39.0, 69.0)), *det[1:]]  # 8x38 of 40x40
+    assert E.table1_image(sliver, clusters, boxes, truth_kind="boxes", cluster_distance=40) == Counts(tp=1, fp=3, fn=4)
 
 
 def test_voc_ap_hand_example():

@@ -83,7 +83,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     scene = next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir())))
     image = read_image(scene / "left.png")
     work, _ = rec.working_image(image)
-    maps = rec._maps(work)[0]
+    maps = rec._maps(work)
     ordered = rec._ordered_candidates(work, maps)
     union = np.maximum.reduce(list(maps.values()))
     every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr  # the head's region
@@ -200,7 +200,7 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), region_threshold=0.3))
     rec = Recognizer(bundle_copy)
     work, _ = rec.working_image(image)
-    maps = rec._maps(work)[0]
+    maps = rec._maps(work)
     union = np.maximum.reduce(list(maps.values()))
     every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr
     ordered = rec._ordered_candidates(work, maps)
@@ -239,7 +239,7 @@ def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     features, labels = scorer_samples(rec, sample)
     image = read_image(sample.image_path)
     work, _ = rec.working_image(image)
-    cands = candidate_set(work, rec.work_cfg, np.maximum.reduce(list(rec._maps(work)[0].values())) > 0.5, rim_test=False)  # no judge: the masks
+    cands = candidate_set(work, rec.work_cfg, np.maximum.reduce(list(rec._maps(work).values())) > 0.5, rim_test=False)  # no judge: the masks
     want = box_iou(_clipped_squares(cands.xyr, work.shape[:2]), fruit_truth_boxes(sample)).max(1) >= 0.5
     assert features.shape == (len(cands.xyr), len(FEATURES)) and labels.tolist() == want.astype(float).tolist()
     assert labels.sum() > 0
@@ -408,7 +408,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     off = {"recognition": {"small_fruit_pass": 0.0}}
     assert Recognizer(bundle_copy, overrides=off).cfg.recognition.small_fruit_pass == 0.0  # --set turns it off
     work, (sx, _) = rec.working_image(image)
-    maps = rec._maps(work)[0]
+    maps = rec._maps(work)
     union = np.maximum.reduce(list(maps.values()))
     merged = rec._image_candidates(image, rec.cfg, work, maps, union, sx)
     # The two passes recognised on their own, the second as a recogniser expecting the smaller fruit.
@@ -416,7 +416,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     enlarged = Recognizer(bundle_copy, fruit_diameter_px=rec.cfg.image.fruit_diameter_px * f, overrides=off)
     big, (s2, _) = enlarged.working_image(image)
     assert big.shape[1] == round(image.shape[1] * sx / f)
-    second = enlarged._ordered_candidates(big, enlarged._maps(big)[0])
+    second = enlarged._ordered_candidates(big, enlarged._maps(big))
     # Into input px by the pixel-centre rule, then into the first pass's px.
     xy = ((second[:, :2] + 0.5) / s2 - 0.5 + 0.5) * sx - 0.5
     r = second[:, 2] / s2 * sx
@@ -517,7 +517,7 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     assert found.per_classifier == {} and found.fruit and all(c.sources == frozenset({"scored"}) for c in found.fruit)
     work, (sx, _) = rec.working_image(image)
     assert sx == 1.0  # a 640x480 scene at 40 px fruit: working px are input px
-    ordered = rec._ordered_candidates(work, rec._maps(work)[0])
+    ordered = rec._ordered_candidates(work, rec._maps(work))
     nms = rec.work_cfg.recognition.image_nms
     kept = select_in_mask(ordered, np.zeros(work.shape[:2], np.uint8), 0.0, nms)  # no mask holds anything
     # Every suppression survivor is a fruit, as it is: a judge's circles are not merged.
