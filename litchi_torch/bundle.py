@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .config import Config, config_from_dict, config_to_dict
-from .errors import BundleError, ConfigError
+from .errors import BundleError, ConfigError, DataError
 from .io import read_json, write_json
 
 __all__ = ["BUNDLE_FORMAT", "BUNDLE_VERSION", "CLASSIFIER_ORDER", "Manifest", "read_manifest", "write_manifest", "package_versions"]
@@ -112,7 +112,7 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
         raise BundleError(f"{bundle} is not a model bundle: {MANIFEST} is missing")
     try:
         data = read_json(path)
-    except Exception as exc:  # DataError with file:line
+    except DataError as exc:  # with file:line
         raise BundleError(str(exc)) from None
     if not isinstance(data, dict) or data.get("format") != BUNDLE_FORMAT:
         raise BundleError(f"{path}: not a litchi_torch bundle manifest (format is {data.get('format') if isinstance(data, dict) else None!r})")

@@ -29,7 +29,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .errors import CalibrationError, InputError
+from .errors import CalibrationError, DataError, InputError
 from .io import check_rgb_uint8, read_yaml
 from .runtime.recognizer import Recognition, Recognizer
 from .stereo.calibration import CALIBRATION_FORMAT, StereoCalibration, calibration_from_rig
@@ -46,7 +46,7 @@ def load_calibration(path: str | Path) -> StereoCalibration:
     """
     try:
         data = read_yaml(path)
-    except Exception as exc:  # DataError from io, with file and line
+    except DataError as exc:  # with file and line
         raise CalibrationError(str(exc)) from None
     if isinstance(data, dict) and data.get("format") == CALIBRATION_FORMAT:
         return StereoCalibration.load(path)

@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from .classifiers import ClassifierBank
 from .classifiers.fusion import LearnedFusion, vote_fusion
 from .config import Config
-from .data.annotations import Sample, polygons_to_boxes, polygons_to_mask
+from .data.annotations import Sample, polygons_to_mask
 from .data.datasets import dataset_summary
 from .data.patches import PatchSet, build_patches, context_crops, hard_negative_patches
 from .errors import DataError
@@ -88,17 +88,9 @@ def _patch_features(extractor: FeatureExtractor, patches: PatchSet, raw: bool) -
     return extractor.patch_features(rgb, neighbourhood=True, raw=raw, context=extractor.context_px)
 
 
-def _fruit_boxes(sample: Sample) -> np.ndarray | None:
-    if sample.fruit_polygons is not None and len(sample.fruit_polygons):
-        return polygons_to_boxes(sample.fruit_polygons)
-    if sample.fruit_boxes is not None and len(sample.fruit_boxes):
-        return sample.fruit_boxes
-    return None
-
-
 def fruit_scale(sample: Sample, window: int) -> float | None:
     """The resize factor that makes the sample's median fruit ``window`` px across (None: no fruit)."""
-    boxes = _fruit_boxes(sample)
+    boxes = sample.boxes_of_fruit
     if boxes is None:
         return None
     sides = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])

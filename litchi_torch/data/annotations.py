@@ -112,6 +112,15 @@ class Sample:
         return self.fruit_boxes is not None or self.fruit_polygons is not None
 
     @property
+    def boxes_of_fruit(self) -> np.ndarray | None:
+        """``(N, 4)`` per-fruit boxes ``(x1, y1, x2, y2)`` px: the annotated boxes, else the outlines'
+        bounding boxes (a COCO fruit has both, and they may differ: the box is the annotator's);
+        ``None`` when fruit are not localised. Training, patches and evaluation all read this one."""
+        if self.fruit_boxes is not None:
+            return self.fruit_boxes
+        return None if self.fruit_polygons is None else polygons_to_boxes(self.fruit_polygons)
+
+    @property
     def num_fruit(self) -> int:
         """Annotated fruit (0 when not given)."""
         if self.fruit_polygons is not None:

@@ -286,7 +286,7 @@ def _auto_detect(path: Path, lenient: bool) -> list[Sample]:
         if isinstance(data, dict) and "annotations" in data and "categories" in data:
             names = {c.get("name") for c in data["categories"] if isinstance(c, dict)}
             return read_coco(path, {n: "fruit" for n in names if n is not None}, lenient=lenient)
-        raise DataError(f"{path}: a JSON dataset must be a COCO file (with 'images', 'annotations', 'categories')")
+        raise DataError(f"{path}: a JSON dataset must be a COCO file (with 'annotations' and 'categories')")
     if not path.is_dir():
         raise DataError(f"dataset not found: {path} (give a registered name: {', '.join(list_datasets())}, or a path)")
     if _is_synthetic_dir(path):

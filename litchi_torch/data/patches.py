@@ -55,7 +55,7 @@ from ..config import Config, TrainingConfig
 from ..errors import DataError, LitchiWarning
 from ..io import read_image, read_json, write_image, write_json
 from ..numeric import file_sha256
-from .annotations import Sample, boxes_to_mask, polygons_to_boxes, polygons_to_mask
+from .annotations import Sample, boxes_to_mask, polygons_to_mask
 
 __all__ = [
     "PatchSource",
@@ -381,17 +381,11 @@ class _Plan:
     used_fruit: set[int] = field(default_factory=set)
 
 
-def _fruit_boxes(sample: Sample) -> np.ndarray:
-    if sample.fruit_boxes is not None:
-        return sample.fruit_boxes
-    return polygons_to_boxes(sample.fruit_polygons or ())
-
-
 def _fruit_capacity(sample: Sample) -> int:
     if sample.fruit_only:
         return 1
     if sample.has_fruit_annotation:
-        boxes = _fruit_boxes(sample)
+        boxes = sample.boxes_of_fruit
         return int((np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]) >= MIN_FRUIT_SIDE_PX).sum())
     return 0 if sample.cluster_boxes is None else len(sample.cluster_boxes)
 
@@ -426,7 +420,7 @@ def _usable_fruit_boxes(sample: Sample, image: np.ndarray) -> tuple[list[np.ndar
         box = _closeup_fruit_box(image)
         boxes, kind = ([] if box is None else [box]), "closeup"
     elif sample.has_fruit_annotation:
-        boxes, kind = list(_fruit_boxes(sample)), "polygon" if sample.fruit_polygons is not None else "fruit_box"
+        boxes, kind = list(sample.boxes_of_fruit), "polygon" if sample.fruit_polygons is not None else "fruit_box"
     else:
         boxes, kind = _cluster_fruit_boxes(image, sample.cluster_boxes), "cluster_red"
     return [b for b in boxes if max(b[2] - b[0], b[3] - b[1]) >= MIN_FRUIT_SIDE_PX], kind

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..data.annotations import Sample, polygons_to_boxes
+from ..data.annotations import Sample
 from ..errors import InputError
 from ..io import read_image, read_json
 from ..runtime.recognizer import Recognition, Recognizer
@@ -64,9 +64,7 @@ def fruit_truth_boxes(sample: Sample) -> np.ndarray | None:
     truth_file = sample.image_path.parent / "truth.json"
     if sample.condition is not None and truth_file.is_file():
         return synthetic_truth(read_json(truth_file))["boxes"]
-    if not sample.has_fruit_annotation:
-        return None
-    return sample.fruit_boxes if sample.fruit_boxes is not None else polygons_to_boxes(sample.fruit_polygons)
+    return sample.boxes_of_fruit
 
 
 def _drop_on_hidden(rec: Recognition, hidden: np.ndarray, visible: np.ndarray) -> tuple[list, list]:

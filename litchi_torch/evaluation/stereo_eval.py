@@ -192,7 +192,7 @@ def _rates(r: dict[str, int]) -> dict[str, float | int]:
     }
 
 
-def _depth_bands(depth: list[tuple[float, float]]) -> dict[str, dict[str, float | int]]:
+def _depth_bands(depth: list[tuple[float, float]]) -> dict[str, dict[str, float | int | None]]:
     out = {}
     arr = np.array(depth).reshape(-1, 2)
     for lo, hi in DEPTH_BANDS_MM:

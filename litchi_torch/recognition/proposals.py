@@ -1,4 +1,4 @@
-"""A dense map of fruit centres (ours, beyond the paper): a fourth source of candidates for the CNN
+"""A dense map of fruit centres (ours, beyond the paper): a third source of candidates for the CNN
 head, beside the image searches' circles and the grid.
 
 The head can only judge and move the candidates it is shown, and the searches find no circle near
@@ -125,7 +125,8 @@ def map_peaks(out: np.ndarray, diameter_px: float, threshold: float = PEAK_THRES
     """
     logit = np.asarray(out[0], np.float32)
     p = sigmoid(logit)
-    # A peak is its 3x3 neighbourhood's maximum (cv2.dilate is that maximum; outside counts as -inf).
+    # A peak is its 3x3 neighbourhood's maximum (cv2.dilate is that maximum; outside counts as 0,
+    # which no probability is under).
     is_peak = (p >= cv2.dilate(p, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0.0)) & (p >= threshold)
     i, j = np.nonzero(is_peak)
     order = np.argsort(-p[i, j], kind="stable")[:limit]

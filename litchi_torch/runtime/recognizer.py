@@ -203,7 +203,7 @@ def _check_run_time_overrides(overrides: dict[str, Any], bundle: Path) -> None:
                 )
 
 
-def _px_to_input(v: float, scale: float) -> float:
+def _px_to_input(v: float | np.ndarray, scale: float) -> float | np.ndarray:
     """A working-px coordinate in input px (pixel centres: x_in + 0.5 = (x_work + 0.5) / scale)."""
     return (v + 0.5) / scale - 0.5
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 from litchi_torch.data import datasets
 from litchi_torch.data.annotations import (
     AnnotationWarning,
+    Sample,
     boxes_to_mask,
     image_size,
     polygon_to_box,
@@ -410,3 +412,13 @@ def test_folds_split_a_dataset_for_cross_validation(tmp_path, capsys):
     assert main(["train", "--data", f"{folder}@4/4", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "@4/4" not in err and "'4/4'" in err and not (tmp_path / "b").exists()
+
+
+def test_boxes_of_fruit_are_the_annotated_boxes_else_the_outlines():
+    """One precedence for training, patches and evaluation: a COCO fruit's box over its outline."""
+    outline = np.array([[10.0, 20.0], [30.0, 20.0], [30.0, 50.0], [10.0, 50.0]])
+    both = Sample(image_path=Path("a.png"), fruit_boxes=np.array([[8.0, 18.0, 33.0, 52.0]]), fruit_polygons=(outline,))
+    np.testing.assert_array_equal(both.boxes_of_fruit, [[8.0, 18.0, 33.0, 52.0]])
+    np.testing.assert_array_equal(Sample(image_path=Path("a.png"), fruit_polygons=(outline,)).boxes_of_fruit, [[10.0, 20.0, 30.0, 50.0]])
+    assert Sample(image_path=Path("a.png")).boxes_of_fruit is None
+    assert Sample(image_path=Path("a.png"), fruit_polygons=()).boxes_of_fruit.shape == (0, 4)
