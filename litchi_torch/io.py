@@ -92,7 +92,7 @@ def check_replaceable(path: str | Path, is_kind: Callable[[Path], bool], kind: s
             cannot be written (:func:`check_writable`).
     """
     path = Path(path)
-    if not path.resolve().name or path.name in ("", ".", ".."):
+    if path.name in ("", ".."):  # ".", "/" and "" have no name
         raise OutputError(f"cannot write {kind} to {path}: name a new folder for it, e.g. {Path('runs') / kind.split()[-1]}")
     if path.exists() and not (path.is_dir() and (is_kind(path) or not any(path.iterdir()))):
         raise OutputError(f"{path} is there and is not {kind}, so it is not replaced; choose a new folder or remove it")

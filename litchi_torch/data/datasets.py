@@ -14,9 +14,9 @@ and are read in place, never copied. Their layouts and quirks are described in t
     ``train`` / ``test`` splits here are our own, made from the **on-tree** images only
     (:func:`is_on_tree`): an image goes to ``test`` when it is the shipped test image or when the
     first 32 bits (8 hex digits) of the SHA-1 of its source-image id (the file-name part before
-    ``_jpg.rf.``) are 0 modulo 4 (about a quarter), else to ``train``. ``all`` is every on-tree image; ``off_tree`` every other one (206:
-    stock shots of single fruit and piles, mostly on white; never in ``test``, so it can be added to
-    ``train`` without touching the held-out split); ``shipped_train`` / ``shipped_test`` /
+    ``_jpg.rf.``) are 0 modulo 4 (about a quarter), else to ``train``. ``all`` is every on-tree
+    image; ``off_tree`` every other one (206: stock shots of single fruit and piles, mostly on
+    white; never in ``test``, so it can be added to ``train`` without touching the held-out split); ``shipped_train`` / ``shipped_test`` /
     ``shipped_all`` are the folders as shipped, with no filtering.
 ``gr1nc_canopy``
     Pascal VOC with Chinese phenology-stage class names; the three fruit stages are ``fruit``,

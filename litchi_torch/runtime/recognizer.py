@@ -105,11 +105,10 @@ def _check_colour(image: np.ndarray) -> None:
     Raises:
         InputError: it is grey.
     """
+    grey = lambda a: np.array_equal(a[..., 0], a[..., 1]) and np.array_equal(a[..., 1], a[..., 2])  # noqa: E731
     # A sparse look first: a colour photograph differs there at once, so the full check is rare.
-    sparse = image[::7, ::7]
-    if np.array_equal(sparse[..., 0], sparse[..., 1]) and np.array_equal(sparse[..., 1], sparse[..., 2]):
-        if np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 1], image[..., 2]):
-            raise InputError("the image is grey (its three channels are equal): the recogniser reads colour (R-B, Cb, b*); pass the camera's colour image")
+    if grey(image[::7, ::7]) and grey(image):
+        raise InputError("the image is grey (its three channels are equal): the recogniser reads colour (R-B, Cb, b*); pass the camera's colour image")
 
 
 def _fit(width: int, height: int, cfg: Config) -> float:
