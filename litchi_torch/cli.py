@@ -15,7 +15,7 @@ import sys
 import warnings
 from collections.abc import Callable
 
-from .errors import LitchiError, LitchiWarning
+from litchi_torch.errors import LitchiError, LitchiWarning
 
 # name -> one-line help. The order is the order of the pipeline.
 COMMANDS: dict[str, str] = {

@@ -27,7 +27,7 @@ from typing import Any, Literal
 
 import yaml
 
-from .errors import ConfigError
+from litchi_torch.errors import ConfigError
 
 __all__ = [
     "Config",

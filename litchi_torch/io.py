@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 import yaml
 
-from .errors import DataError, InputError, OutputError
+from litchi_torch.errors import DataError, InputError, OutputError
 
 __all__ = [
     "atomic_write",

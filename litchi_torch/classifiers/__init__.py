@@ -10,7 +10,7 @@ and SVM) and ``LearnedFusion.finetune_parameters()``; Bayes and kNN hold buffers
 
 from __future__ import annotations
 
-from .base import (
+from litchi_torch.classifiers.base import (
     CLASSIFIERS,
     NUM_FEATURES,
     Classifier,
@@ -20,11 +20,11 @@ from .base import (
     load_classifier,
     register_classifier,
 )
-from .bayes import NaiveBayes
-from .knn import CosineKNN
-from .mlp import BPNet
-from .svm import LinearSVM
-from .fusion import FUSIONS, LearnedFusion, OrFusion, VoteFusion, make_fusion
+from litchi_torch.classifiers.bayes import NaiveBayes
+from litchi_torch.classifiers.knn import CosineKNN
+from litchi_torch.classifiers.mlp import BPNet
+from litchi_torch.classifiers.svm import LinearSVM
+from litchi_torch.classifiers.fusion import FUSIONS, LearnedFusion, OrFusion, VoteFusion, make_fusion
 
 __all__ = [
     "CLASSIFIERS",

@@ -41,11 +41,11 @@ from typing import Any, ClassVar, TypeVar
 import torch
 from torch import nn
 
-from ..checks import check_image_tensor
-from ..config import ClassifierConfig, Config
-from ..errors import BundleError, ConfigError, DataError, InputError
-from ..features.names import FEATURE_NAMES
-from ..io import atomic_write
+from litchi_torch.nn.checks import check_image_tensor
+from litchi_torch.config import ClassifierConfig, Config
+from litchi_torch.errors import BundleError, ConfigError, DataError, InputError
+from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.io import atomic_write
 
 __all__ = [
     "NUM_FEATURES",

@@ -20,8 +20,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from ..config import ClassifierConfig, Config
-from .base import NUM_FEATURES, Classifier, classifier_config, register_classifier
+from litchi_torch.config import ClassifierConfig, Config
+from litchi_torch.classifiers.base import NUM_FEATURES, Classifier, classifier_config, register_classifier
 
 __all__ = ["CosineKNN", "knn_fruit_probability"]
 

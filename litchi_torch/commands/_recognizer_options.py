@@ -8,10 +8,10 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from ..errors import InputError
+from litchi_torch.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..runtime.recognizer import Recognizer
+    from litchi_torch.runtime.recognizer import Recognizer
 
 
 def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool = True) -> None:
@@ -93,7 +93,7 @@ def recognizer_from_args(
         InputError: ``--threads`` below 1 or a malformed ``--set``; ``ConfigError`` for a ``--set``
             key the configuration does not have or an invalid value.
     """
-    from ..runtime.recognizer import Recognizer
+    from litchi_torch.runtime.recognizer import Recognizer
 
     if args.threads < 1:
         raise InputError("--threads must be at least 1")

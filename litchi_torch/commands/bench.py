@@ -12,8 +12,8 @@ import json
 import tempfile
 from pathlib import Path
 
-from ..errors import InputError
-from ._recognizer_options import config_overrides
+from litchi_torch.errors import InputError
+from litchi_torch.commands._recognizer_options import config_overrides
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -49,11 +49,11 @@ def bench_features(size: tuple[int, int], threads: list[int], repeat: int, confi
     import numpy as np
     import torch
 
-    from ..config import load_config
-    from ..evaluation.bench import median_ms, torch_threads
-    from ..export import export_onnx
-    from ..features.extractor import FeatureExtractor
-    from ..runtime.session import make_session
+    from litchi_torch.config import load_config
+    from litchi_torch.evaluation.bench import median_ms, torch_threads
+    from litchi_torch.training.export import export_onnx
+    from litchi_torch.features.extractor import FeatureExtractor
+    from litchi_torch.sessions import make_session
 
     cfg = load_config(config, overrides).features
     w, h = size
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if args.stage == "features":
         result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)
     else:
-        from ..evaluation.pipeline_bench import bench_pipeline
+        from litchi_torch.evaluation.pipeline_bench import bench_pipeline
 
         if args.config is not None:
             raise InputError("bench pipeline runs the bundle's own configuration: change its values with --set SECTION.KEY=VALUE, not --config")

@@ -12,8 +12,8 @@ import argparse
 import glob
 from pathlib import Path
 
-from ..config import load_config
-from ..errors import InputError
+from litchi_torch.config import load_config
+from litchi_torch.errors import InputError
 
 
 def _pattern(text: str) -> tuple[int, int]:
@@ -47,8 +47,8 @@ def _expand(pattern: str, side: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import check_writable
-    from ..stereo.calibration import calibrate_stereo
+    from litchi_torch.io import check_writable
+    from litchi_torch.stereo.calibration import calibrate_stereo
 
     check_writable(args.out)  # before the boards are searched, not after
     if args.min_views is not None and args.min_views < 3:

@@ -27,8 +27,8 @@ def feature_picture(left, cfg) -> "object":
     import numpy as np
     import torch
 
-    from ..features.extractor import FeatureExtractor
-    from ..features.names import FEATURE_NAMES
+    from litchi_torch.features.extractor import FeatureExtractor
+    from litchi_torch.feature_maps import FEATURE_NAMES
 
     fx = FeatureExtractor(cfg.features)
     with torch.no_grad():
@@ -47,17 +47,17 @@ def feature_picture(left, cfg) -> "object":
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..config import load_config
-    from ..data.datasets import load_dataset
-    from ..data.synthetic import write_dataset
-    from ..data.synthetic.scene import check_condition
-    from ..errors import InputError
-    from ..io import read_image, read_json, write_image, write_json
-    from ..model import check_bundle_out, save_bundle
-    from ..pipeline import StereoLocator, load_calibration, location_to_dict
-    from ..results import document
-    from ..training import train_model
-    from ..viz import draw_location
+    from litchi_torch.config import load_config
+    from litchi_torch.data.datasets import load_dataset
+    from litchi_torch.data.synthetic import write_dataset
+    from litchi_torch.data.synthetic.scene import check_condition
+    from litchi_torch.errors import InputError
+    from litchi_torch.io import read_image, read_json, write_image, write_json
+    from litchi_torch.training.model import check_bundle_out, save_bundle
+    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
+    from litchi_torch.runtime.results import document
+    from litchi_torch.training.classifiers import train_model
+    from litchi_torch.runtime.viz import draw_location
 
     if args.train_scenes < 2:
         raise InputError("--train-scenes must be at least 2")

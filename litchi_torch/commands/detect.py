@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._recognizer_options import add_recognizer_options, recognizer_from_args
+from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,10 +28,10 @@ def run(args: argparse.Namespace) -> int:
     import os
     import tempfile
 
-    from ..errors import InputError
-    from ..io import check_writable, read_image, write_image, write_json
-    from ..results import document, recognition_to_dict
-    from ..viz import draw_recognition
+    from litchi_torch.errors import InputError
+    from litchi_torch.io import check_writable, read_image, write_image, write_json
+    from litchi_torch.runtime.results import document, recognition_to_dict
+    from litchi_torch.runtime.viz import draw_recognition
 
     if args.viz and args.viz.resolve() == args.out.resolve():
         raise InputError(f"--viz {args.viz} is the --out file; give the overlays a folder of their own")

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ._recognizer_options import add_recognizer_options, recognizer_from_args
+from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,7 +29,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
     """The bundle's judge of candidates in use, for the record: kind, threshold, where its
     candidates are searched (with a CNN head's centre map, if any, and its small-fruit pass), what
     it was fitted on."""
-    from ..recognition.candidate_head import CandidateHead
+    from litchi_torch.recognition.judge.cnn import CandidateHead
 
     judge = recognizer.scorer
     if judge is None:
@@ -44,9 +44,9 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..evaluation.recognition_eval import evaluate_recognition
-    from ..io import check_writable, write_json
-    from .train import load_samples
+    from litchi_torch.evaluation.recognition_eval import evaluate_recognition
+    from litchi_torch.io import check_writable, write_json
+    from litchi_torch.commands.train import load_samples
 
     if args.out:
         check_writable(args.out)
@@ -54,11 +54,11 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     # What the extra tables need is checked before Table 1's run, not after it.
     if args.stereo:
-        from ..evaluation.stereo_eval import stereo_scenes
+        from litchi_torch.evaluation.stereo_eval import stereo_scenes
 
         stereo_scenes(samples)
     if args.patches:
-        from ..model import load_model
+        from litchi_torch.training.model import load_model
 
         net, _ = load_model(args.model)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
@@ -91,19 +91,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"fruit at IoU 0.5:    {_fmt(rec['fruit'])}")
     print("mean time per image: " + ", ".join(f"{k} {v:.1f} ms" for k, v in rec["mean_ms"].items()))
     if args.stereo:
-        from ..evaluation.stereo_eval import evaluate_stereo, table2_markdown
+        from litchi_torch.evaluation.stereo_eval import evaluate_stereo, table2_markdown
 
         result["stereo"] = evaluate_stereo(recognizer, samples, progress)
         print("\nTable 2 (matching):\n")
         print(table2_markdown(result["stereo"]))
     if args.ablation:
-        from ..evaluation.ablation import ablation_markdown, run_ablation
+        from litchi_torch.evaluation.ablation import ablation_markdown, run_ablation
 
         result["ablation"] = run_ablation(recognizer, samples)
         print("\nablation:\n" + ablation_markdown(result["ablation"]))
     if args.patches:
-        from ..data.patches import build_patches
-        from ..training import evaluate_patch_set
+        from litchi_torch.data.patches import build_patches
+        from litchi_torch.training.classifiers import evaluate_patch_set
 
         patches = build_patches(samples, net.cfg, net.cfg.training.seed, lenient=args.lenient)
         result["patches"] = {"counts": patches.counts, "scores": evaluate_patch_set(net, patches)}

@@ -18,12 +18,12 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from ..bundle import GRAPH
-    from ..errors import BundleError, InputError
-    from ..export import export_onnx
-    from ..io import atomic_write
-    from ..model import load_model
-    from ..runtime.session import make_session
+    from litchi_torch.runtime.bundle import GRAPH
+    from litchi_torch.errors import BundleError, InputError
+    from litchi_torch.training.export import export_onnx
+    from litchi_torch.io import atomic_write
+    from litchi_torch.training.model import load_model
+    from litchi_torch.sessions import make_session
 
     try:
         w, h = (int(v) for v in args.check_size.lower().split("x"))

@@ -6,8 +6,8 @@ import argparse
 import importlib.util
 import sys
 
-from ..recognition.proposals import FINE_SCALE, MAX_FINE_SCALE, fine_scale_ok
-from ._recognizer_options import add_recognizer_options, recognizer_from_args
+from litchi_torch.recognition.judge.centres import FINE_SCALE, MAX_FINE_SCALE, fine_scale_ok
+from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
 
 
 #: Default probability thresholds per kind (chosen on the yisama validation quarter, README).
@@ -99,11 +99,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import InputError
-    from ..recognition.candidate_head import GRID_FIT_THRESHOLD, MAX_SMALL_FRUIT_PASS
-    from ..recognition.scoring import write_scorer
-    from ..runtime.scorer_fit import fit_bundle_head, fit_bundle_scorer
-    from .train import load_samples
+    from litchi_torch.errors import InputError
+    from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, MAX_SMALL_FRUIT_PASS
+    from litchi_torch.recognition.judge.logistic import write_scorer
+    from litchi_torch.training.judge.fit import fit_bundle_head, fit_bundle_scorer
+    from litchi_torch.commands.train import load_samples
 
     threshold = THRESHOLDS[args.kind] if args.threshold is None else args.threshold
     if not 0 <= threshold < 1 or not 0 <= args.region_threshold < 1 or not args.l2 > 0 or args.epochs < 1 or args.heads < 1:

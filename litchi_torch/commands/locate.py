@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._recognizer_options import add_recognizer_options, recognizer_from_args
+from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,9 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import check_writable, read_image, write_image, write_json
-    from ..pipeline import StereoLocator, load_calibration, location_to_dict
-    from ..results import document
+    from litchi_torch.io import check_writable, read_image, write_image, write_json
+    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
+    from litchi_torch.runtime.results import document
 
     check_writable(args.out)
     if args.viz:
@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     loc = locator.locate(left, right, keep_images=args.viz is not None)
     write_json(args.out, document("locate", pairs=[location_to_dict(args.left, args.right, loc)]))
     if args.viz:
-        from ..viz import draw_location
+        from litchi_torch.runtime.viz import draw_location
 
         write_image(args.viz / f"{args.left.stem}_locate.png", draw_location(loc))
     for k, (cl, m) in enumerate(zip(loc.recognition.clusters, loc.matches)):

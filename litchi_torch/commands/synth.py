@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import load_config
-from ..errors import InputError
+from litchi_torch.config import load_config
+from litchi_torch.errors import InputError
 
 SIZES = {"640x480": (640, 480), "1280x960": (1280, 960)}
 
@@ -22,8 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..data.synthetic import write_dataset
-    from ..data.synthetic.scene import check_condition
+    from litchi_torch.data.synthetic import write_dataset
+    from litchi_torch.data.synthetic.scene import check_condition
 
     if args.condition is not None:
         check_condition(args.condition)

@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def load_samples(names: list[str], lenient: bool) -> list:
     """Samples of every ``NAME[:SPLIT][@FOLD]`` / path given on the command line (``@K/N`` or
     ``@~K/N``: :func:`~litchi_torch.data.datasets.select_fold`)."""
-    from ..data.datasets import DATASETS, load_dataset, select_fold
+    from litchi_torch.data.datasets import DATASETS, load_dataset, select_fold
 
     samples = []
     for given in names:
@@ -46,10 +46,10 @@ def load_samples(names: list[str], lenient: bool) -> list:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config import load_config
-    from ..errors import InputError
-    from ..model import check_bundle_out, save_bundle
-    from ..training import train_model
+    from litchi_torch.config import load_config
+    from litchi_torch.errors import InputError
+    from litchi_torch.training.model import check_bundle_out, save_bundle
+    from litchi_torch.training.classifiers import train_model
 
     check_bundle_out(args.out)  # before the training: only a bundle (or nothing) is replaced
     overrides: dict = {"training": {}}

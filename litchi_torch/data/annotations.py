@@ -42,8 +42,8 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from ..errors import DataError, LitchiWarning
-from ..io import read_image
+from litchi_torch.errors import DataError, LitchiWarning
+from litchi_torch.io import read_image
 
 __all__ = [
     "Role",
@@ -742,7 +742,7 @@ def read_synthetic(path: str | Path) -> list[Sample]:
         DataError: not a synthetic dataset or scene, or a malformed scene file.
     """
     # Imported here: the renderer is a large package that the other readers do not need.
-    from .synthetic import dataset as synthetic
+    from litchi_torch.data.synthetic import dataset as synthetic
 
     path = Path(path)
     folders = [path] if (path / "truth.json").is_file() else synthetic.read_dataset(path)

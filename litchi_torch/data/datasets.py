@@ -52,9 +52,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import DataError
-from ..io import read_image, read_json
-from .annotations import (
+from litchi_torch.errors import DataError
+from litchi_torch.io import read_image, read_json
+from litchi_torch.data.annotations import (
     IMAGE_SUFFIXES,
     Sample,
     read_coco,
@@ -63,7 +63,7 @@ from .annotations import (
     read_voc_dir,
     read_yolo_dir,
 )
-from .paths import shared_data_root
+from litchi_torch.data.paths import shared_data_root
 
 __all__ = [
     "DatasetSpec",

@@ -30,7 +30,7 @@ The paper trained its classifiers on 150 mature-fruit samples and background sam
 
 **Hard negatives** (ours, ``training.hard_negatives``): :func:`hard_negative_patches` adds, after
 a first fit, the non-fruit windows that the classifiers call fruit most confidently (same window
-scale and overlap rule as the other non-fruit patches); :func:`~litchi_torch.training.train_model`
+scale and overlap rule as the other non-fruit patches); :func:`~litchi_torch.training.classifiers.train_model`
 then fits again with them.
 
 Counts come from ``training.fruit_patches`` and ``training.background_patches``; they are spread
@@ -51,11 +51,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..config import Config, TrainingConfig
-from ..errors import DataError, LitchiWarning
-from ..io import read_image, read_json, write_image, write_json
-from ..numeric import file_sha256
-from .annotations import Sample, boxes_to_mask, polygons_to_mask
+from litchi_torch.config import Config, TrainingConfig
+from litchi_torch.errors import DataError, LitchiWarning
+from litchi_torch.io import read_image, read_json, write_image, write_json
+from litchi_torch.numeric import file_sha256
+from litchi_torch.data.annotations import Sample, boxes_to_mask, polygons_to_mask
 
 __all__ = [
     "PatchSource",

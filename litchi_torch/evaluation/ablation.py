@@ -11,9 +11,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from ..data.annotations import Sample
-from ..runtime.recognizer import Recognizer
-from .recognition_eval import evaluate_recognition
+from litchi_torch.data.annotations import Sample
+from litchi_torch.runtime.recognizer import Recognizer
+from litchi_torch.evaluation.recognition_eval import evaluate_recognition
 
 __all__ = ["VARIANTS", "run_ablation", "ablation_markdown"]
 

@@ -42,10 +42,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..recognition.circles import Circle, circles_to_array
-from ..recognition.clusters import Cluster, category_of, link_components
-from ..recognition.labels import fruit_labels
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.circles import Circle, circles_to_array
+from litchi_torch.recognition.clusters import Cluster, category_of, link_components
+from litchi_torch.recognition.labels import fruit_labels
 
 __all__ = [
     "Counts",

@@ -8,19 +8,19 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from ..errors import InputError
+from litchi_torch.errors import InputError
 
 __all__ = ["bench_pipeline"]
 
 
 def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, overrides: dict | None = None) -> dict:
-    """Stage medians (ms) of :class:`~litchi_torch.pipeline.StereoLocator` on a rendered pair, the
+    """Stage medians (ms) of :class:`~litchi_torch.runtime.pipeline.StereoLocator` on a rendered pair, the
     bundle's configuration replaced where ``overrides`` (``{section: {key: value}}``) says."""
-    from ..data.synthetic import write_dataset
-    from ..io import read_image
-    from ..pipeline import StereoLocator, load_calibration
-    from ..recognition.scoring import read_scorer
-    from .bench import torch_threads
+    from litchi_torch.data.synthetic import write_dataset
+    from litchi_torch.io import read_image
+    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
+    from litchi_torch.recognition.judge.logistic import read_scorer
+    from litchi_torch.evaluation.bench import torch_threads
 
     if model is None:
         raise InputError("the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. runs/demo/bundle from `litchi demo`)")

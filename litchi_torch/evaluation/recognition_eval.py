@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from ..data.annotations import Sample
-from ..errors import InputError
-from ..io import read_image, read_json
-from ..runtime.recognizer import Recognition, Recognizer
-from .metrics import Counts, box_iou, cluster_metrics, detection_metrics, fruit_boxes, table1, table1_image, table1_markdown
+from litchi_torch.data.annotations import Sample
+from litchi_torch.errors import InputError
+from litchi_torch.io import read_image, read_json
+from litchi_torch.runtime.recognizer import Recognition, Recognizer
+from litchi_torch.evaluation.metrics import Counts, box_iou, cluster_metrics, detection_metrics, fruit_boxes, table1, table1_image, table1_markdown
 
 __all__ = ["MIN_VISIBLE_FRACTION", "evaluate_recognition", "fruit_truth_boxes", "synthetic_truth"]
 

@@ -1,6 +1,6 @@
 """Table 2 (matching, section 3.2) and depth errors on synthetic stereo scenes with exact truth.
 
-For every scene, the whole pipeline runs on the raw pair (:class:`~litchi_torch.pipeline.StereoLocator`
+For every scene, the whole pipeline runs on the raw pair (:class:`~litchi_torch.runtime.pipeline.StereoLocator`
 with the scene's true calibration). A **tested cluster** is a true cluster visible in both views
 (members at least :data:`~.recognition_eval.MIN_VISIBLE_FRACTION` visible in each) that recognition
 found: a detected cluster box with IoU >= 0.3 to it, paired one-to-one. Its **match is a success**
@@ -38,13 +38,13 @@ from typing import Any
 
 import numpy as np
 
-from ..data.annotations import Sample
-from ..errors import DataError, InputError
-from ..io import read_image, read_json
-from ..pipeline import StereoLocator, load_calibration
-from ..runtime.recognizer import Recognizer
-from .metrics import box_iou, greedy_match
-from .recognition_eval import MIN_VISIBLE_FRACTION
+from litchi_torch.data.annotations import Sample
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.io import read_image, read_json
+from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
+from litchi_torch.runtime.recognizer import Recognizer
+from litchi_torch.evaluation.metrics import box_iou, greedy_match
+from litchi_torch.evaluation.recognition_eval import MIN_VISIBLE_FRACTION
 
 __all__ = ["DEPTH_BANDS_MM", "evaluate_stereo", "stereo_scenes", "table2_markdown"]
 
@@ -103,8 +103,8 @@ def stereo_scenes(samples: Sequence[Sample]) -> list[Sample]:
 def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Table 2 per condition and depth errors by band on the synthetic stereo scenes among
     ``samples`` (:func:`stereo_scenes`, whose errors it raises)."""
-    from ..stereo.baseline_cht import cluster_disparities, match_circles
-    from ..stereo.matching import disparity_range_from_depth
+    from litchi_torch.stereo.baseline_cht import cluster_disparities, match_circles
+    from litchi_torch.stereo.matching import disparity_range_from_depth
 
     locators: dict[Path, StereoLocator] = {}
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import torch
 
-from ..checks import check_image_tensor
-from ..config import FeatureConfig
-from ..errors import InputError
-from .colour import colour_window_means
-from .names import FEATURE_NAMES
-from .normalise import IlluminationNorm
-from .pooling import patch_cell_index
-from .texture import TamuraTexture
+from litchi_torch.nn.checks import check_image_tensor
+from litchi_torch.config import FeatureConfig
+from litchi_torch.errors import InputError
+from litchi_torch.features.colour import colour_window_means
+from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.features.normalise import IlluminationNorm
+from litchi_torch.features.pooling import patch_cell_index
+from litchi_torch.features.texture import TamuraTexture
 
 __all__ = ["FEATURE_NAMES", "FeatureExtractor"]
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from ..errors import InputError
+from litchi_torch.errors import InputError
 
 __all__ = ["grey_world", "local_contrast", "IlluminationNorm"]
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .grid import cell_centre, grid_size, patch_cell_index
+from litchi_torch.feature_maps import cell_centre, grid_size, patch_cell_index
 
 __all__ = ["block_mean", "window_mean", "cell_centre", "patch_cell_index", "grid_size"]
 

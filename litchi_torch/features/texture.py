@@ -54,12 +54,12 @@ import math
 import torch
 import torch.nn.functional as F
 
-from ..checks import check_image_tensor
-from ..config import FeatureConfig
-from ..errors import ConfigError
-from .names import TEXTURE_CHANNELS
-from .pooling import block_mean, window_mean
-from .tamura_reference import REGULARITY_R, REGULARITY_RANGES
+from litchi_torch.nn.checks import check_image_tensor
+from litchi_torch.config import FeatureConfig
+from litchi_torch.errors import ConfigError
+from litchi_torch.feature_maps import TEXTURE_CHANNELS
+from litchi_torch.features.pooling import block_mean, window_mean
+from litchi_torch.features.tamura_reference import REGULARITY_R, REGULARITY_RANGES
 
 __all__ = ["TEXTURE_CHANNELS", "tamura_features", "TamuraTexture"]
 

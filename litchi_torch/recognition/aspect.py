@@ -26,8 +26,8 @@ import math
 import cv2
 import numpy as np
 
-from ..errors import InputError
-from .image_circles import edge_channel
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.candidates import edge_channel
 
 __all__ = ["aspect_from_ratio", "ellipse_normal_ratio", "estimate_fruit_aspect", "normal_ratio"]
 

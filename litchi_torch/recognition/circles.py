@@ -3,7 +3,7 @@
 Three detectors, chosen by ``cfg.recognition.circle_method``:
 
 - ``image`` (default, ours): the image's own circles, kept where the mask says fruit; see
-  :mod:`litchi_torch.recognition.image_circles`. The two below look at the mask alone.
+  :mod:`litchi_torch.recognition.candidates`. The two below look at the mask alone.
 - ``distance`` (ours): verified selection of candidate circles. Candidates are (1) the local
   maxima of the mask's Euclidean distance transform: inside a union of disks the distance to the
   background peaks at each disk centre with the disk's radius as value, also where two fruit touch
@@ -47,11 +47,11 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from ..errors import InputError
-from .masks import fruit_mask
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.masks import fruit_mask
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..config import Config
+    from litchi_torch.config import Config
 
 __all__ = [
     "Circle",
@@ -60,6 +60,7 @@ __all__ = [
     "signed_distance",
     "circle_support",
     "circle_fill",
+    "select_in_mask",
     "hough_params",
     "detect_circles_distance",
     "detect_circles_hough",
@@ -83,7 +84,7 @@ class Circle:
         extent: ``(x1, y1, x2, y2)`` box of the mask pixels the circle owns (``label_source: mask``,
             see :func:`mask_extents`), or None: the label is then the circle's box (below).
         aspect: width / height of the circle's box, > 0: a CNN head's estimate of the fruit's
-            outline as seen (:mod:`~litchi_torch.recognition.candidate_head`); 1 is the square.
+            outline as seen (:mod:`~litchi_torch.recognition.judge.cnn`); 1 is the square.
     """
 
     x: float
@@ -446,6 +447,44 @@ def merge_circles(circles: Sequence[Circle], distance: float) -> list[Circle]:
     return out
 
 
+def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nms: float) -> np.ndarray:
+    """The candidates that a mask confirms, best first.
+
+    Args:
+        candidates: ``(N, 3)`` circles ``(x, y, r)``, best first
+            (:func:`~litchi_torch.recognition.candidates.image_circle_candidates`),
+            or ``(N, 4)`` with a score each (a candidate scorer's probability) as the fourth column,
+            or ``(N, 5)`` with the aspect of each one's box as the fifth (a CNN head's).
+        mask: ``(H, W)`` 0/1 fruit mask of one classifier, same pixels as the candidates.
+        min_fill: share of a disk that must lie in the mask, in [0, 1].
+        nms: a candidate whose centre is closer than ``nms * max(r, r_accepted)`` to an accepted
+            circle's is the same fruit.
+
+    Returns:
+        ``float64 (K, 4)`` rows ``(x, y, r, score)`` of the accepted circles (``(K, 5)`` with the
+        aspect, when given); the score is the candidate's own where given, else its fill.
+    """
+    if not isinstance(mask, np.ndarray) or mask.ndim != 2:
+        raise InputError(f"mask must be a numpy (H, W) array, got {getattr(mask, 'shape', type(mask).__name__)}")
+    rows = np.asarray(candidates, np.float64)
+    if rows.size == 0:
+        rows = rows.reshape(0, 3)
+    if rows.ndim != 2 or rows.shape[1] not in (3, 4, 5):
+        raise InputError(f"candidates must be (N, 3), (N, 4) or (N, 5), got {rows.shape}")
+    xyr = rows[:, :3]
+    fill = circle_fill(xyr, mask)
+    if rows.shape[1] == 3:
+        rows = np.column_stack([xyr, fill])
+    kept: list[int] = []
+    circles: list[tuple[float, float, float]] = []  # the kept ones, as plain floats: the loop is hot
+    for i, ((x, y, r), f) in enumerate(zip(xyr.tolist(), fill.tolist())):
+        if f < min_fill or any(math.hypot(x - kx, y - ky) < nms * max(r, kr) for kx, ky, kr in circles):
+            continue
+        kept.append(i)
+        circles.append((x, y, r))
+    return rows[kept].reshape(-1, rows.shape[1])
+
+
 def find_circles(
     prob: np.ndarray,
     cfg: Config,
@@ -462,10 +501,10 @@ def find_circles(
         source: classifier name stored in each circle's ``sources``.
         method: ``"distance"``, ``"hough"`` or ``"image"``; default ``cfg.recognition.circle_method``.
         candidates: for ``"image"``, the image's circles ``(N, 3)`` best first
-            (:func:`~litchi_torch.recognition.image_circles.image_circle_candidates`, one search per
+            (:func:`~litchi_torch.recognition.candidates.image_circle_candidates`, one search per
             image shared by the classifiers), or ``(N, 4)`` with a score each, or ``(N, 5)`` with a
             score and the aspect of each one's box (a CNN head's); the mask selects
-            among them (:func:`~litchi_torch.recognition.image_circles.select_in_mask`).
+            among them (:func:`select_in_mask`).
         merge: apply the same-circle merge (:func:`merge_circles`); ``False`` leaves the centre
             rule of the ``image`` method (``image_nms``) alone to tell the same fruit.
 
@@ -487,8 +526,6 @@ def find_circles(
     elif method == "hough":
         found = detect_circles_hough(mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge_px)
     elif method == "image":
-        from .image_circles import select_in_mask  # it builds on this module's circle_fill
-
         if candidates is None:
             raise InputError("circle method 'image' needs the image's candidate circles")
         # The image's circles have the fruit's own radii: no dilation growth to take off.

@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from .circles import Circle
-from .labels import fruit_labels
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.circles import Circle
+from litchi_torch.recognition.labels import fruit_labels
 
 __all__ = ["Cluster", "link_components", "category_of", "cluster_fruit"]
 

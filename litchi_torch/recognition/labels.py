@@ -17,8 +17,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ..errors import InputError
-from .circles import Circle, merge_circles
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.circles import Circle, merge_circles
 
 __all__ = ["fruit_labels", "clip_boxes", "fuse_or", "fuse_vote"]
 

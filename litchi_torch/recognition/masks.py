@@ -42,13 +42,13 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from ..errors import InputError
-from ..features.grid import cell_centre
+from litchi_torch.errors import InputError
+from litchi_torch.feature_maps import cell_centre
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; torch stays optional at runtime
     import torch
 
-    from ..config import Config
+    from litchi_torch.config import Config
 
 __all__ = [
     "disk_kernel",

@@ -24,19 +24,19 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..bundle import GRAPH, Manifest, read_manifest
-from ..config import Config, with_overrides
-from ..errors import BundleError, ConfigError, InputError
-from ..features.names import FEATURE_NAMES
-from ..io import check_rgb_uint8
-from ..recognition import (
+from litchi_torch.runtime.bundle import GRAPH, Manifest, read_manifest
+from litchi_torch.config import Config, with_overrides
+from litchi_torch.errors import BundleError, ConfigError, InputError
+from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.io import check_rgb_uint8
+from litchi_torch.recognition import (
     Circle, Cluster, cluster_fruit, detect_circles_distance, estimate_fruit_aspect, find_circles, fuse_or, fuse_vote,
     image_circle_candidates, upsample_to,
 )  # fmt: skip
-from ..recognition.candidate_head import CandidateHead, grid_candidates
-from ..recognition.image_circles import CandidateSet, candidate_set
-from ..recognition.scoring import CandidateScorer, candidate_features, read_scorer
-from .session import make_session
+from litchi_torch.recognition.judge.cnn import CandidateHead, grid_candidates
+from litchi_torch.recognition.candidates import CandidateSet, candidate_set
+from litchi_torch.recognition.judge.logistic import CandidateScorer, candidate_features, read_scorer
+from litchi_torch.sessions import make_session
 
 __all__ = ["AUTO", "FUSIONS", "CandidateView", "Recognition", "Recognizer", "resolve_fusion", "working_scale"]
 
@@ -127,7 +127,7 @@ class CandidateView:
         union: their element-wise maximum ``(h, w)``.
         cands: every candidate of the image searches, in working px.
         scales: input px -> working px ``(x, y)``.
-        grid: ``(M, 3)`` a CNN head's grid candidates (:func:`~litchi_torch.recognition.candidate_head.grid_candidates`; none when off).
+        grid: ``(M, 3)`` a CNN head's grid candidates (:func:`~litchi_torch.recognition.judge.cnn.grid_candidates`; none when off).
     """
 
     work: np.ndarray
@@ -145,7 +145,7 @@ class CandidateView:
 
 def _head_circles(cands: CandidateSet, grid: np.ndarray, proposals: np.ndarray | None = None) -> np.ndarray:
     """``(N + M + K, 3)``: the circles a CNN head judges, the searches', the grid's, then its
-    centre map's peaks (:mod:`~litchi_torch.recognition.proposals`)."""
+    centre map's peaks (:mod:`~litchi_torch.recognition.judge.centres`)."""
     return np.vstack([cands.xyr.reshape(-1, 3), grid, np.zeros((0, 3)) if proposals is None else proposals])
 
 
@@ -292,7 +292,7 @@ class Recognizer:
             (applied first; ``ConfigError`` when one is unknown or invalid).
         candidate_region: a judge's candidates are searched where the union of the maps exceeds
             this, in [0, 1); default the judge's own ``region_threshold`` (the masks' threshold
-            without a judge). For fitting a judge (:mod:`~litchi_torch.runtime.scorer_fit`).
+            without a judge). For fitting a judge (:mod:`~litchi_torch.training.judge.fit`).
         candidate_radius_min: the image circles' smallest radius (``recognition.image_radius_min_px``,
             px at a 40 px fruit); default the judge's own ``radius_min_px`` unless ``overrides``
             sets it (the configuration's without a judge). For fitting a judge.
@@ -300,7 +300,7 @@ class Recognizer:
             default the head's own ``grid_stride_px`` (0 without a head). For fitting a head.
         candidate_grid_region: the grid candidates stand where the union of the maps exceeds this;
             default where the searches look (``candidate_region``). For fitting a head
-            (:data:`~litchi_torch.recognition.candidate_head.GRID_FIT_THRESHOLD`).
+            (:data:`~litchi_torch.recognition.judge.cnn.GRID_FIT_THRESHOLD`).
 
     Raises:
         BundleError: the bundle is missing, of another version, or has no learned fusion when asked.
@@ -427,7 +427,7 @@ class Recognizer:
     @property
     def candidate_search(self) -> dict[str, float]:
         """Where this recogniser searches a judge's candidates, as a judge records it:
-        ``{"region_threshold", "radius_min_px"}`` (:func:`~litchi_torch.recognition.scoring.write_scorer`)."""
+        ``{"region_threshold", "radius_min_px"}`` (:func:`~litchi_torch.recognition.judge.logistic.write_scorer`)."""
         return {"region_threshold": self.candidate_region, "radius_min_px": self.cfg.recognition.image_radius_min_px}
 
     def _judged_candidates(self, work: np.ndarray, union: np.ndarray) -> CandidateSet:
@@ -452,7 +452,7 @@ class Recognizer:
         return self.scorer.proposals.propose(work, union, self.work_cfg.image.fruit_diameter_px)
 
     def candidate_features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
-        """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.scoring.candidate_features`)."""
+        """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.judge.logistic.candidate_features`)."""
         cfg = self.work_cfg
         return candidate_features(cands, list(maps.values()), cfg.classifiers.probability_threshold, cfg.image.fruit_diameter_px / 2)
 

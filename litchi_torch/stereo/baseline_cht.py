@@ -17,8 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..recognition.circles import Circle
-from ..recognition.clusters import Cluster
+from litchi_torch.recognition.circles import Circle
+from litchi_torch.recognition.clusters import Cluster
 
 __all__ = ["match_circles", "cluster_disparities"]
 

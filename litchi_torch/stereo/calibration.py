@@ -39,8 +39,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..errors import CalibrationError, DataError, InputError
-from ..io import read_image, read_yaml, write_yaml
+from litchi_torch.errors import CalibrationError, DataError, InputError
+from litchi_torch.io import read_image, read_yaml, write_yaml
 
 __all__ = [
     "StereoCalibration",
@@ -192,7 +192,7 @@ class StereoCalibration:
         Returns:
             ``(left_x, left_y, right_x, right_y)``, each float32 (H, W): for every rectified pixel the
             source column / row in the raw image (px), as ``cv2.remap`` and
-            :class:`~litchi_torch.stereo.rectify.Rectifier` take them.
+            :class:`~litchi_torch.nn.rectify.Rectifier` take them.
         """
         size = self.image_size
         lx, ly = cv2.initUndistortRectifyMap(self.K1, self.D1, self.R1, self.P1, size, cv2.CV_32FC1)

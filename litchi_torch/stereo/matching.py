@@ -54,10 +54,10 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from ..config import Config, StereoConfig
-from ..errors import DataError, InputError
-from ..io import read_image
-from .ncc import BandScores, refine_peak, search_band
+from litchi_torch.config import Config, StereoConfig
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.io import read_image
+from litchi_torch.stereo.ncc import BandScores, refine_peak, search_band
 
 __all__ = [
     "MatchResult",

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from ..errors import InputError
+from litchi_torch.errors import InputError
 
 if TYPE_CHECKING:
     import torch

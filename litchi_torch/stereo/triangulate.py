@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import InputError
-from .matching import MatchResult
+from litchi_torch.errors import InputError
+from litchi_torch.stereo.matching import MatchResult
 
 if TYPE_CHECKING:
     import torch

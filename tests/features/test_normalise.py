@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from litchi_torch.errors import InputError
-from litchi_torch.export import export_onnx
+from litchi_torch.training.export import export_onnx
 from litchi_torch.features.normalise import IlluminationNorm, grey_world, local_contrast
-from litchi_torch.runtime.session import make_session
+from litchi_torch.sessions import make_session
 
 
 def _scene(h: int, w: int, seed: int = 0) -> torch.Tensor:

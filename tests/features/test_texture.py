@@ -16,9 +16,9 @@ from scipy.stats import spearmanr
 
 from litchi_torch.config import FeatureConfig
 from litchi_torch.errors import ConfigError, InputError
-from litchi_torch.export import export_onnx
+from litchi_torch.training.export import export_onnx
 from litchi_torch.features import tamura_reference as ref
-from litchi_torch.features.names import TEXTURE_CHANNELS
+from litchi_torch.feature_maps import TEXTURE_CHANNELS
 from litchi_torch.features.pooling import grid_size, patch_cell_index, window_mean
 from litchi_torch.features.texture import (
     TamuraTexture,
@@ -27,7 +27,7 @@ from litchi_torch.features.texture import (
     tamura_features,
 )
 from litchi_torch.io import read_image
-from litchi_torch.runtime.session import make_session
+from litchi_torch.sessions import make_session
 
 _HOPE = "litchi/hope_diamond/Calculate_picking_points/object_detect_data_voc"
 _YISAMA = "litchi/yisama_lychee/lychee_dataset/lychee3/train"

@@ -16,12 +16,12 @@ from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image, read_json, write_json
-from litchi_torch.recognition.candidate_head import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
-from litchi_torch.recognition.image_circles import candidate_set
-from litchi_torch.recognition.proposals import FINE_SCALE, PEAK_THRESHOLD, PROPOSAL_MODEL_FILE, ProposalMap, map_peaks
-from litchi_torch.recognition.scoring import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
+from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
+from litchi_torch.recognition.candidates import candidate_set
+from litchi_torch.recognition.judge.centres import FINE_SCALE, PEAK_THRESHOLD, PROPOSAL_MODEL_FILE, ProposalMap, map_peaks
+from litchi_torch.recognition.judge.logistic import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
 from litchi_torch.runtime.recognizer import Recognizer
-from litchi_torch.runtime.scorer_fit import fit_bundle_scorer, scorer_samples
+from litchi_torch.training.judge.fit import fit_bundle_scorer, scorer_samples
 
 
 @pytest.fixture()
@@ -249,8 +249,8 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     """The head's crops: every candidate, then one jittered circle per candidate near a fruit, each
     labelled by the IoU rule, with the correction that moves it onto its best fruit."""
     from litchi_torch.evaluation.metrics import box_iou
-    from litchi_torch.recognition.candidate_head import box_circles, refine_circles
-    from litchi_torch.runtime.scorer_fit import TARGET_IOU, head_samples
+    from litchi_torch.recognition.judge.cnn import box_circles, refine_circles
+    from litchi_torch.training.judge.fit import TARGET_IOU, head_samples
 
     _, bundle = trained
     rec = Recognizer(bundle)
@@ -278,7 +278,7 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
 def test_soft_labels_ramp_with_the_overlap() -> None:
     """IoU-aware targets: 0 up to IoU 0.35, 1 from 0.65, a straight line between through 0.5 at the
     counting rule's IoU."""
-    from litchi_torch.runtime.scorer_fit import MATCH_IOU, SOFT_LABEL_RAMP, soft_labels
+    from litchi_torch.training.judge.fit import MATCH_IOU, SOFT_LABEL_RAMP, soft_labels
 
     iou = np.array([0.0, 0.2, 0.35, 0.41, MATCH_IOU, 0.6, 0.65, 0.9, 1.0])
     want = [min(1.0, max(0.0, (v - 0.35) / 0.3)) for v in iou]
@@ -290,9 +290,9 @@ def test_soft_labels_ramp_with_the_overlap() -> None:
 def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
     """--soft-labels: the network learns each crop's ramped IoU with its best fruit, while the
     head's fruit count and AUC still read the 0 / 1 labels; a logistic scorer refuses it."""
-    import litchi_torch.candidate_net as candidate_net
-    from litchi_torch.runtime import scorer_fit
-    from litchi_torch.runtime.scorer_fit import soft_labels
+    import litchi_torch.training.judge.cnn_net as candidate_net
+    from litchi_torch.training.classifiers.judge import fit as scorer_fit
+    from litchi_torch.training.judge.fit import soft_labels
 
     taught: list[np.ndarray] = []
     real_fit, real_samples = candidate_net.fit_candidate_net, scorer_fit.view_head_samples
@@ -328,7 +328,7 @@ def test_head_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:
     """A circle on a fruit cut by the image's left edge reaches past it: clipped, as its label will
     be, it covers the fruit's box at IoU 25/30 and is a fruit; unclipped it would not be (IoU 0.38)."""
     from litchi_torch.evaluation.metrics import box_iou
-    from litchi_torch.runtime.scorer_fit import view_head_samples
+    from litchi_torch.training.judge.fit import view_head_samples
 
     _, bundle = trained
     view = Recognizer(bundle).image_candidates(read_image(load_dataset(str(synthetic_sets["train"]))[0].image_path))
@@ -345,7 +345,7 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     head's fit), written as one graph whose output is their mean; eval names them; 0 is refused."""
     import torch
 
-    import litchi_torch.candidate_net as candidate_net
+    import litchi_torch.training.judge.cnn_net as candidate_net
 
     fitted: list[tuple[int, np.ndarray, torch.nn.Module]] = []
     real_fit = candidate_net.fit_candidate_net
@@ -391,7 +391,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     likely first, and the masks take them from there. Bad values and a bundle without a CNN head
     are one-line errors."""
     from litchi_torch.errors import BundleError, ConfigError
-    from litchi_torch.recognition.image_circles import select_in_mask
+    from litchi_torch.recognition.circles import select_in_mask
 
     data = f"synthetic:{synthetic_sets['train']}"
     f, keep = 0.6, 0.75
@@ -508,7 +508,7 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     scorer and the image circles."""
     from litchi_torch.errors import BundleError, InputError
     from litchi_torch.recognition.circles import Circle, merge_circles
-    from litchi_torch.recognition.image_circles import select_in_mask
+    from litchi_torch.recognition.circles import select_in_mask
 
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     write_scorer(bundle_copy, _constant(10.0))

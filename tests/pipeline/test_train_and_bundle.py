@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 import torch
 
-from litchi_torch.bundle import REPORT, read_manifest
+from litchi_torch.runtime.bundle import REPORT, read_manifest
 from litchi_torch.config import load_config
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import BundleError, DataError
-from litchi_torch.export import export_onnx
-from litchi_torch.features.names import FEATURE_NAMES
+from litchi_torch.training.export import export_onnx
+from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import read_image, read_json, write_json
-from litchi_torch.model import load_model
+from litchi_torch.training.model import load_model
 from litchi_torch.runtime.recognizer import Recognizer
-from litchi_torch.training import train_model
+from litchi_torch.training.classifiers import train_model
 
 
 def test_training_report_and_determinism(trained, synthetic_sets, small_config) -> None:
@@ -130,6 +130,6 @@ sys.exit(rc)
     assert proc.returncode == 0, proc.stderr
     assert "fruit" in proc.stdout and "clusters in" in proc.stdout
     doc = json.loads((out / "torchfree.json").read_text())
-    assert doc["schema"] == "litchi_torch.results" and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
+    assert doc["schema"] == "litchi_torch.runtime.results" and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
     pair = json.loads((out / "torchfree_locate.json").read_text())["pairs"][0]
     assert any(m["xyz_mm"] is not None for m in pair["matches"])

@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 import torch
 
-from litchi_torch.candidate_net import BLUR_SIGMA, COLOUR_JITTER, CandidateEnsemble, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
+from litchi_torch.training.judge.cnn_net import BLUR_SIGMA, COLOUR_JITTER, CandidateEnsemble, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
 from litchi_torch.config import RecognitionConfig
 from litchi_torch.errors import BundleError, InputError
-from litchi_torch.recognition.candidate_head import (
+from litchi_torch.recognition.judge.cnn import (
     CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, INPUT, OUTPUT, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, look_groups,
     refine_circles,
 )  # fmt: skip
-from litchi_torch.recognition import candidate_head
-from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
-from litchi_torch.runtime.session import make_session
+from litchi_torch.recognition.judge import cnn as candidate_head
+from litchi_torch.recognition.judge.logistic import SCORER_FILE, read_scorer, write_scorer
+from litchi_torch.sessions import make_session
 
 
 def _bilinear(image: np.ndarray, x: float, y: float) -> np.ndarray:
@@ -421,7 +421,7 @@ def test_photometric_augmentation_varies_colour_and_sharpness_only() -> None:
 def test_fitted_head_logits_in_batches_match_one_batch() -> None:
     """The fit's AUC judges its crops a batch at a time (all at once ran out of memory):
     the same logits as the whole index at once, in the index's order."""
-    from litchi_torch.runtime.scorer_fit import _logits
+    from litchi_torch.training.judge.fit import _logits
 
     torch.manual_seed(0)
     net = CandidateNet().eval()

@@ -13,13 +13,13 @@ import pytest
 import torch
 
 from litchi_torch.errors import BundleError, InputError
-from litchi_torch.proposal_net import CROP_PX, CentreNet, centre_loss, export_centre_net, fit_centre_net
-from litchi_torch.recognition.candidate_head import CandidateHead
-from litchi_torch.recognition.proposals import (
+from litchi_torch.training.judge.centre_net import CROP_PX, CentreNet, centre_loss, export_centre_net, fit_centre_net
+from litchi_torch.recognition.judge.cnn import CandidateHead
+from litchi_torch.recognition.judge.centres import (
     FINE_RADIUS, MIN_SIGMA_CELLS, PROPOSAL_MODEL_FILE, SIGMA_RADII, STRIDE, ProposalMap, centre_targets, map_input, map_peaks,
     proposal_circles,
 )  # fmt: skip
-from litchi_torch.recognition.scoring import SCORER_FILE, read_scorer, write_scorer
+from litchi_torch.recognition.judge.logistic import SCORER_FILE, read_scorer, write_scorer
 
 
 def test_map_input_pads_to_a_multiple_of_eight() -> None:
@@ -191,7 +191,7 @@ def test_fit_finds_known_fruit_and_is_repeatable() -> None:
 
 
 def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
-    from litchi_torch.candidate_net import CandidateNet, export_candidate_net
+    from litchi_torch.training.judge.cnn_net import CandidateNet, export_candidate_net
 
     head, centres = export_candidate_net(CandidateNet().eval()), export_centre_net(CentreNet().eval())
     write_scorer(tmp_path, head, 0.5, {"n": 1}, proposals=centres)

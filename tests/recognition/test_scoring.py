@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from litchi_torch.errors import BundleError, InputError
-from litchi_torch.recognition.image_circles import CandidateSet, rim_support
-from litchi_torch.recognition.scoring import FEATURES, CandidateScorer, candidate_features, fit_scorer, read_scorer, write_scorer
+from litchi_torch.recognition.candidates import CandidateSet, rim_support
+from litchi_torch.recognition.judge.logistic import FEATURES, CandidateScorer, candidate_features, fit_scorer, read_scorer, write_scorer
 
 
 def _set(rng: np.random.Generator, n: int = 12, shape: tuple[int, int] = (60, 80)) -> CandidateSet:
@@ -109,7 +109,7 @@ def test_order_threshold_and_file(tmp_path) -> None:
 
 def test_auc_against_scikit_learn() -> None:
     metrics = pytest.importorskip("sklearn.metrics")
-    from litchi_torch.runtime.scorer_fit import _auc
+    from litchi_torch.training.judge.fit import _auc
 
     rng = np.random.default_rng(4)
     label = rng.integers(0, 2, 300).astype(float)

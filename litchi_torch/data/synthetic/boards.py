@@ -17,10 +17,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ...config import Config
-from ...io import write_image, write_yaml
-from .render import finish
-from .rig import StereoRig, make_rig
+from litchi_torch.config import Config
+from litchi_torch.io import write_image, write_yaml
+from litchi_torch.data.synthetic.render import finish
+from litchi_torch.data.synthetic.rig import StereoRig, make_rig
 
 __all__ = ["board_object_points", "sample_board_poses", "render_board", "render_boards", "write_boards"]
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ...errors import DataError, InputError
-from ...features.colour import COLOUR_CHANNELS, colour_components
-from ...io import check_rgb_uint8, read_image
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.features.colour import COLOUR_CHANNELS, colour_components
+from litchi_torch.io import check_rgb_uint8, read_image
 
 __all__ = ["STAT_CHANNELS", "colour_stats", "voc_box_mask", "voc_colour_stats", "format_stats_table"]
 

@@ -42,12 +42,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ...config import Config, load_config
-from ...errors import DataError, InputError
-from ...io import atomic_write, read_image, read_json, read_yaml, replacing_folder, write_image, write_json, write_yaml
-from .rig import StereoRig, make_rig
-from .render import Backdrop, finish, render_view, shadow_map
-from .scene import CONDITIONS, Scene, check_condition, cluster_fruit, sample_scene
+from litchi_torch.config import Config, load_config
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.io import atomic_write, read_image, read_json, read_yaml, replacing_folder, write_image, write_json, write_yaml
+from litchi_torch.data.synthetic.rig import StereoRig, make_rig
+from litchi_torch.data.synthetic.render import Backdrop, finish, render_view, shadow_map
+from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, check_condition, cluster_fruit, sample_scene
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -385,7 +385,7 @@ def write_dataset(
             for c in s.truth["clusters"]:
                 cats[c["category"]] += 1
         if boards:
-            from .boards import write_boards
+            from litchi_torch.data.synthetic.boards import write_boards
 
             write_boards(tmp / "boards", cfg, size, seed)
     return {"out_dir": str(out), "scenes": [str(out / "scenes" / f"{i:04d}") for i in range(n_scenes)], "conditions": conds,

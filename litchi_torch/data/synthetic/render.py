@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .rig import StereoRig
-from .scene import Scene
-from .texture import Texture2D, fbm, value_noise, worley
+from litchi_torch.data.synthetic.rig import StereoRig
+from litchi_torch.data.synthetic.scene import Scene
+from litchi_torch.data.synthetic.texture import Texture2D, fbm, value_noise, worley
 
 __all__ = ["ViewRender", "render_view", "ShadowMap", "shadow_map", "Backdrop", "tone_map", "finish"]
 

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ...config import Config
-from ...errors import InputError
+from litchi_torch.config import Config
+from litchi_torch.errors import InputError
 
 __all__ = ["StereoRig", "make_rig", "check_size", "VIEWS"]
 

@@ -26,9 +26,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from ...config import Config
-from ...errors import ConfigError, InputError
-from .rig import StereoRig
+from litchi_torch.config import Config
+from litchi_torch.errors import ConfigError, InputError
+from litchi_torch.data.synthetic.rig import StereoRig
 
 __all__ = ["CONDITIONS", "Light", "Scene", "check_condition", "cluster_fruit", "sample_scene"]
 

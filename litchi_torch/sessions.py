@@ -7,7 +7,7 @@ from pathlib import Path
 
 import onnxruntime as ort
 
-from ..errors import BundleError
+from litchi_torch.errors import BundleError
 
 __all__ = ["make_session"]
 

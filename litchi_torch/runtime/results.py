@@ -2,7 +2,7 @@
 
 A results document::
 
-    {"schema": "litchi_torch.results", "version": 1, "command": "detect" | "locate",
+    {"schema": "litchi_torch.runtime.results", "version": 1, "command": "detect" | "locate",
      "images": [IMAGE, ...]                       # detect
      "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
 
@@ -28,12 +28,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .recognition.labels import fruit_labels
-from .runtime.recognizer import Recognition
+from litchi_torch.recognition.labels import fruit_labels
+from litchi_torch.runtime.recognizer import Recognition
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
 
-SCHEMA = "litchi_torch.results"
+SCHEMA = "litchi_torch.runtime.results"
 SCHEMA_VERSION = 1
 
 

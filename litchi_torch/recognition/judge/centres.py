@@ -22,8 +22,8 @@ scored``) from 0.797 to 0.819; at 40 px from 0.732 to 0.765 (README, "The centre
 
 A peak is a cell whose probability is the largest in its 3x3 neighbourhood and at least the map's
 threshold; the :data:`MAX_PEAKS` most likely are kept. Its circle is centred on the box, of radius
-``(w + h) / 4`` (:func:`~litchi_torch.recognition.candidate_head.box_circles`). The network and its
-fit are :mod:`~litchi_torch.proposal_net` (torch); here it runs as ONNX under onnxruntime.
+``(w + h) / 4`` (:func:`~litchi_torch.recognition.judge.cnn.box_circles`). The network and its
+fit are :mod:`~litchi_torch.training.judge.centre_net` (torch); here it runs as ONNX under onnxruntime.
 
 The fine pass. Fruit within one photograph differ about 2x in size, and the map finds those well
 below the working size poorly (their cells are few, and it learned mostly fruit near it). A
@@ -43,8 +43,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..errors import BundleError, InputError
-from ..numeric import file_sha256, sigmoid
+from litchi_torch.errors import BundleError, InputError
+from litchi_torch.numeric import file_sha256, sigmoid
 
 __all__ = [
     "FINE_RADIUS",
@@ -233,7 +233,7 @@ class ProposalMap:
     def _infer(self, x: np.ndarray) -> np.ndarray:
         """The network's output ``(5, h, w)`` for an input ``(1, 4, H, W)`` (:func:`map_input`)."""
         if self._session is None:
-            from ..runtime.session import make_session
+            from litchi_torch.sessions import make_session
 
             self._session = make_session(self.model, self.threads, inputs=(INPUT,), outputs=(OUTPUT,))
         return self._session.run([OUTPUT], {INPUT: x})[0][0]

@@ -10,9 +10,10 @@ import pytest
 
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
-from litchi_torch.recognition.image_circles import (
-    blob_candidates, edge_channel, image_circle_candidates, rim_support, select_in_mask,
+from litchi_torch.recognition.candidates import (
+    blob_candidates, edge_channel, image_circle_candidates, rim_support,
 )  # fmt: skip
+from litchi_torch.recognition.circles import select_in_mask
 
 CFG = load_config()
 #: Hough searches only (no blob candidates appended).
@@ -129,7 +130,7 @@ def test_region_weight_lets_the_region_outline_cast_votes() -> None:
 
 def test_region_weight_against_numpy() -> None:
     """channel * ((1 - w) + w * blur(region)): unchanged deep inside the region, scaled by 1 - w far outside."""
-    from litchi_torch.recognition.image_circles import _weight_by_region
+    from litchi_torch.recognition.candidates import _weight_by_region
 
     channel = np.full((60, 60), 200, np.uint8)
     region = np.zeros((60, 60), bool)

@@ -1,7 +1,7 @@
 """A learned second stage for candidate circles (ours, beyond the paper): a small CNN that looks at
 each candidate, says whether it is a fruit and moves it onto the fruit.
 
-The logistic scorer (:mod:`~litchi_torch.recognition.scoring`) reads 14 numbers per candidate and
+The logistic scorer (:mod:`~litchi_torch.recognition.judge.logistic`) reads 14 numbers per candidate and
 can only keep or drop it. On photographs of piled fruit many candidates sit near a fruit but off
 its centre or at the wrong size (on yisama train, 755 of 3,163 fruit had only such loose
 candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around each candidate:
@@ -23,7 +23,7 @@ candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around
 
 Its candidates are the image searches' circles, a grid of expected-size circles if it was fitted
 with one (:func:`grid_candidates`) and the peaks of its centre map if it has one
-(:mod:`~litchi_torch.recognition.proposals`, ``litchi fit-scorer``'s default).
+(:mod:`~litchi_torch.recognition.judge.centres`, ``litchi fit-scorer``'s default).
 
 At inference each candidate is corrected once, then the corrected circle is cropped and judged
 again: its probability and aspect are the second look's, at the place the fruit is believed to be,
@@ -35,7 +35,7 @@ candidates at or above the threshold go on, most likely first, as the logistic s
 
 On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
 raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.743
-(README). The network is :class:`~litchi_torch.candidate_net.CandidateNet`; here it runs as ONNX
+(README). The network is :class:`~litchi_torch.training.judge.cnn_net.CandidateNet`; here it runs as ONNX
 under onnxruntime, torch-free.
 """
 
@@ -49,10 +49,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..config import RecognitionConfig
-from ..errors import BundleError, InputError
-from ..numeric import file_sha256, sigmoid
-from .proposals import ProposalMap
+from litchi_torch.config import RecognitionConfig
+from litchi_torch.errors import BundleError, InputError
+from litchi_torch.numeric import file_sha256, sigmoid
+from litchi_torch.recognition.judge.centres import ProposalMap
 
 __all__ = [
     "ASPECT_LIMIT",
@@ -281,7 +281,7 @@ class CandidateHead:
         grid_stride_px: the stride of its grid candidates (px at a 40 px fruit; 0 = none,
             :func:`grid_candidates`).
         summary: what it was fitted on (counts, options), for the record.
-        proposals: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.proposals`;
+        proposals: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.judge.centres`;
             ``None``: none, as for every head written before it, ``litchi fit-scorer --proposals``).
         small_fruit_pass: the share of the fruit size at which it was also fitted on each image
             enlarged, and judges it enlarged at inference (``recognition.small_fruit_pass``,
@@ -335,7 +335,7 @@ class CandidateHead:
 
     def _open(self) -> Any:
         if self._session is None:
-            from ..runtime.session import make_session
+            from litchi_torch.sessions import make_session
 
             session = make_session(self.model, self.threads, inputs=(INPUT,), outputs=(OUTPUT,))
             shape = tuple(session.get_inputs()[0].shape[1:])

@@ -19,9 +19,9 @@ import torch
 from kornia.geometry.transform import remap
 from torch import nn
 
-from ..checks import check_image_tensor
-from ..errors import CalibrationError, InputError
-from .calibration import StereoCalibration
+from litchi_torch.nn.checks import check_image_tensor
+from litchi_torch.errors import CalibrationError, InputError
+from litchi_torch.stereo.calibration import StereoCalibration
 
 __all__ = ["rectify_image", "Rectifier", "StereoRectifier", "row_misalignment", "check_row_alignment"]
 

@@ -31,18 +31,18 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .classifiers import ClassifierBank
-from .classifiers.fusion import LearnedFusion, vote_fusion
-from .config import Config
-from .data.annotations import Sample, polygons_to_mask
-from .data.datasets import dataset_summary
-from .data.patches import PatchSet, build_patches, context_crops, hard_negative_patches
-from .errors import DataError
-from .features.extractor import FeatureExtractor
-from .features.pooling import block_mean
-from .io import read_image
-from .model import LitchiNet
-from .recognition.masks import upsample_to
+from litchi_torch.classifiers import ClassifierBank
+from litchi_torch.classifiers.fusion import LearnedFusion, vote_fusion
+from litchi_torch.config import Config
+from litchi_torch.data.annotations import Sample, polygons_to_mask
+from litchi_torch.data.datasets import dataset_summary
+from litchi_torch.data.patches import PatchSet, build_patches, context_crops, hard_negative_patches
+from litchi_torch.errors import DataError
+from litchi_torch.features.extractor import FeatureExtractor
+from litchi_torch.features.pooling import block_mean
+from litchi_torch.io import read_image
+from litchi_torch.training.model import LitchiNet
+from litchi_torch.recognition.masks import upsample_to
 
 __all__ = ["TrainResult", "train_model", "evaluate_patch_set", "binary_scores", "fruit_mask", "fruit_scale"]
 

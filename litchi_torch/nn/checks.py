@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .errors import InputError
+from litchi_torch.errors import InputError
 
 __all__ = ["check_image_tensor"]
 

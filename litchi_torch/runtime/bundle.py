@@ -11,7 +11,7 @@ Layout::
                       fine-tuning; the runtime never reads it
       training_report.json  the training report (the manifest's ``training``) as a file of its own
       scorer.json     optional: the learned judge of candidate circles (`litchi fit-scorer`,
-                      :mod:`~litchi_torch.recognition.scoring`)
+                      :mod:`~litchi_torch.recognition.judge.logistic`)
 
 The runtime refuses a bundle whose manifest does not fit this version of the code.
 """
@@ -24,13 +24,13 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .config import Config, config_from_dict, config_to_dict
-from .errors import BundleError, ConfigError, DataError
-from .io import read_json, write_json
+from litchi_torch.config import Config, config_from_dict, config_to_dict
+from litchi_torch.errors import BundleError, ConfigError, DataError
+from litchi_torch.io import read_json, write_json
 
 __all__ = ["BUNDLE_FORMAT", "BUNDLE_VERSION", "CLASSIFIER_ORDER", "Manifest", "read_manifest", "write_manifest", "package_versions"]
 
-BUNDLE_FORMAT = "litchi_torch.bundle"
+BUNDLE_FORMAT = "litchi_torch.runtime.bundle"
 BUNDLE_VERSION = 1
 #: Channel order of the graph's "probs" output.
 CLASSIFIER_ORDER = ("bayes", "knn", "bp", "svm")

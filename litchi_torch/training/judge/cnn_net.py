@@ -1,5 +1,5 @@
 """The candidate head's network and its fit (torch; the runtime runs it as ONNX, see
-:mod:`~litchi_torch.recognition.candidate_head`).
+:mod:`~litchi_torch.recognition.judge.cnn`).
 
 A small CNN: three 3x3 convolutions (24, 48, 96 channels), each followed by ReLU and 2x2 max
 pooling, then a 64-unit hidden layer and five outputs per crop: a fruit logit, the circle
@@ -32,9 +32,9 @@ import torch.nn.functional as F
 from kornia.filters import gaussian_blur2d
 from torch import nn
 
-from .errors import InputError
-from .export import export_onnx
-from .recognition.candidate_head import CHANNELS, CROP, INPUT, KNOWN_CHANNELS, OUTPUT
+from litchi_torch.errors import InputError
+from litchi_torch.training.export import export_onnx
+from litchi_torch.recognition.judge.cnn import CHANNELS, CROP, INPUT, KNOWN_CHANNELS, OUTPUT
 
 __all__ = ["ASPECT_WEIGHT", "BLUR_SIGMA", "COLOUR_JITTER", "CandidateEnsemble", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
 

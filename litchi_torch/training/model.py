@@ -13,15 +13,15 @@ from typing import Any
 import torch
 from torch import nn
 
-from .bundle import GRAPH, MANIFEST, REPORT, STATE, Manifest, read_manifest, write_manifest
-from .classifiers import ClassifierBank
-from .classifiers.fusion import LearnedFusion
-from .config import Config, config_from_dict, config_to_dict
-from .errors import BundleError
-from .export import export_onnx
-from .features.extractor import FeatureExtractor
-from .features.names import FEATURE_NAMES
-from .io import check_replaceable, replacing_folder, write_json
+from litchi_torch.runtime.bundle import GRAPH, MANIFEST, REPORT, STATE, Manifest, read_manifest, write_manifest
+from litchi_torch.classifiers import ClassifierBank
+from litchi_torch.classifiers.fusion import LearnedFusion
+from litchi_torch.config import Config, config_from_dict, config_to_dict
+from litchi_torch.errors import BundleError
+from litchi_torch.training.export import export_onnx
+from litchi_torch.features.extractor import FeatureExtractor
+from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.io import check_replaceable, replacing_folder, write_json
 
 __all__ = ["LitchiNet", "check_bundle_out", "is_bundle", "load_model", "save_bundle"]
 
@@ -86,7 +86,7 @@ def check_bundle_out(out: str | Path) -> Path:
 
 
 def save_bundle(net: LitchiNet, out: str | Path, training: dict[str, Any], example_size: tuple[int, int] = (160, 120)) -> Path:
-    """Write a model bundle folder (see :mod:`litchi_torch.bundle`), replacing ``out`` atomically.
+    """Write a model bundle folder (see :mod:`litchi_torch.runtime.bundle`), replacing ``out`` atomically.
 
     The bundle is built in a temporary folder beside ``out`` and moved into place only when every
     file is written, so an interrupted run leaves the previous bundle (or nothing) behind. Only a

@@ -10,7 +10,7 @@
 Everything here runs without torch: recognition is the exported graph in onnxruntime; matching
 scores with ``cv2.matchTemplate`` (``TM_CCOEFF_NORMED``), which the NCC convolution of
 :mod:`litchi_torch.stereo.ncc` equals to 1e-6; rectification is OpenCV's ``remap`` with the
-calibration's maps, which the kornia :class:`~litchi_torch.stereo.rectify.Rectifier` equals to 2e-5.
+calibration's maps, which the kornia :class:`~litchi_torch.nn.rectify.Rectifier` equals to 2e-5.
 
 Depth of a cluster: the NCC of a cluster box aligns the fruit's outlines against the background
 (the limb of a sphere lies at the depth of its centre) more than their front surfaces: on the
@@ -29,10 +29,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .errors import CalibrationError, DataError, InputError
-from .io import check_rgb_uint8, read_yaml
-from .runtime.recognizer import Recognition, Recognizer
-from .stereo.calibration import CALIBRATION_FORMAT, StereoCalibration, calibration_from_rig
+from litchi_torch.errors import CalibrationError, DataError, InputError
+from litchi_torch.io import check_rgb_uint8, read_yaml
+from litchi_torch.runtime.recognizer import Recognition, Recognizer
+from litchi_torch.stereo.calibration import CALIBRATION_FORMAT, StereoCalibration, calibration_from_rig
 
 __all__ = ["StereoLocation", "StereoLocator", "load_calibration", "location_to_dict"]
 
@@ -133,10 +133,10 @@ class StereoLocator:
         Returns:
             One triangulated :class:`~litchi_torch.stereo.matching.MatchResult` per box.
         """
-        from .stereo.matching import (
+        from litchi_torch.stereo.matching import (
             disparity_range_from_depth, disparity_range_from_size, match_by_fruit, match_clusters, matching_channel, relabel,
         )  # fmt: skip
-        from .stereo.triangulate import triangulate_matches
+        from litchi_torch.stereo.triangulate import triangulate_matches
 
         sc, work = self.cfg.stereo, self.working_calibration
         d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
@@ -174,8 +174,8 @@ class StereoLocator:
 
 
 def location_to_dict(left: str | Path, right: str | Path, loc: StereoLocation) -> dict[str, Any]:
-    """The ``pairs`` record of the results schema (see :mod:`litchi_torch.results`)."""
-    from .results import recognition_to_dict
+    """The ``pairs`` record of the results schema (see :mod:`litchi_torch.runtime.results`)."""
+    from litchi_torch.runtime.results import recognition_to_dict
 
     image = recognition_to_dict(left, loc.recognition)
     image["frame"] = "rectified left view, resized by rectified_scale"

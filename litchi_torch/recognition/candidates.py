@@ -26,7 +26,7 @@ and the seams between touching fruit are shaded. This detector takes the circles
    fruit the seams break most outlines into arcs. On yisama train the candidates of both Hough
    searches reach 1,350 of 3,163 fruit (IoU 0.5, in a mask), the blobs 1,212, both 1,752. They
    come last, so a Hough circle wins where both find a fruit;
-3. :func:`select_in_mask`: per classifier, a candidate is a fruit when ``image_min_fill`` of its
+3. :func:`~litchi_torch.recognition.circles.select_in_mask`: per classifier, a candidate is a fruit when ``image_min_fill`` of its
    disk lies in that classifier's mask, and not already explained: a candidate whose centre lies
    within ``image_nms`` times the larger radius of an accepted one is dropped (HoughCircles
    returns them best first).
@@ -45,15 +45,15 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from ..errors import InputError
-from .circles import circle_fill
+from litchi_torch.errors import InputError
+from litchi_torch.recognition.circles import circle_fill
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..config import Config
+    from litchi_torch.config import Config
 
 __all__ = [
     "CandidateSet", "SOURCES", "blob_candidates", "candidate_set", "edge_channel", "image_circle_candidates", "rim_support",
-    "rim_supports", "select_in_mask",
+    "rim_supports",
 ]  # fmt: skip
 
 #: Accumulator resolution of HOUGH_GRADIENT_ALT (OpenCV recommends 1.5).
@@ -137,7 +137,7 @@ def candidate_set(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None
             synthetic scene, and finds the same circles inside the region (searching crops instead
             would not: the accumulator's grid and ranking change with the crop).
         rim_test: keep only the blobs whose rim passes; ``False`` keeps every blob, for a
-            learned scorer (:mod:`~litchi_torch.recognition.scoring`) to judge.
+            learned scorer (:mod:`~litchi_torch.recognition.judge.logistic`) to judge.
     """
     rc = cfg.recognition
     r_min, r_max = cfg.px(rc.image_radius_min_px), cfg.px(rc.image_radius_max_px)
@@ -300,40 +300,3 @@ def _weight_by_region(channel: np.ndarray, region: np.ndarray, weight: float, si
     """
     soft = cv2.GaussianBlur(region.astype(np.float32), (0, 0), max(sigma_px, 0.5))
     return np.rint(channel * ((1.0 - weight) + weight * soft)).astype(np.uint8)
-
-
-def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nms: float) -> np.ndarray:
-    """The candidates that a mask confirms, best first.
-
-    Args:
-        candidates: ``(N, 3)`` circles ``(x, y, r)``, best first (:func:`image_circle_candidates`),
-            or ``(N, 4)`` with a score each (a candidate scorer's probability) as the fourth column,
-            or ``(N, 5)`` with the aspect of each one's box as the fifth (a CNN head's).
-        mask: ``(H, W)`` 0/1 fruit mask of one classifier, same pixels as the candidates.
-        min_fill: share of a disk that must lie in the mask, in [0, 1].
-        nms: a candidate whose centre is closer than ``nms * max(r, r_accepted)`` to an accepted
-            circle's is the same fruit.
-
-    Returns:
-        ``float64 (K, 4)`` rows ``(x, y, r, score)`` of the accepted circles (``(K, 5)`` with the
-        aspect, when given); the score is the candidate's own where given, else its fill.
-    """
-    if not isinstance(mask, np.ndarray) or mask.ndim != 2:
-        raise InputError(f"mask must be a numpy (H, W) array, got {getattr(mask, 'shape', type(mask).__name__)}")
-    rows = np.asarray(candidates, np.float64)
-    if rows.size == 0:
-        rows = rows.reshape(0, 3)
-    if rows.ndim != 2 or rows.shape[1] not in (3, 4, 5):
-        raise InputError(f"candidates must be (N, 3), (N, 4) or (N, 5), got {rows.shape}")
-    xyr = rows[:, :3]
-    fill = circle_fill(xyr, mask)
-    if rows.shape[1] == 3:
-        rows = np.column_stack([xyr, fill])
-    kept: list[int] = []
-    circles: list[tuple[float, float, float]] = []  # the kept ones, as plain floats: the loop is hot
-    for i, ((x, y, r), f) in enumerate(zip(xyr.tolist(), fill.tolist())):
-        if f < min_fill or any(math.hypot(x - kx, y - ky) < nms * max(r, kr) for kx, ky, kr in circles):
-            continue
-        kept.append(i)
-        circles.append((x, y, r))
-    return rows[kept].reshape(-1, rows.shape[1])

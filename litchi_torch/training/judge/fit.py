@@ -1,6 +1,6 @@
 """Fitting a bundle's judge of candidates on images with per-fruit truth (synthetic scenes, or
-real sets with fruit boxes or outlines): the logistic scorer (:mod:`~litchi_torch.recognition.scoring`,
-:func:`fit_bundle_scorer`) or the CNN head (:mod:`~litchi_torch.recognition.candidate_head`,
+real sets with fruit boxes or outlines): the logistic scorer (:mod:`~litchi_torch.recognition.judge.logistic`,
+:func:`fit_bundle_scorer`) or the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`,
 :func:`fit_bundle_head`, which needs torch).
 
 Every image is recognised as at inference, with the recogniser's options (fruit size and aspect,
@@ -18,11 +18,11 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ..data.annotations import Sample
-from ..errors import DataError, InputError
-from ..io import read_image
-from ..recognition.scoring import CandidateScorer, fit_scorer
-from .recognizer import CandidateView, Recognizer
+from litchi_torch.data.annotations import Sample
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.io import read_image
+from litchi_torch.recognition.judge.logistic import CandidateScorer, fit_scorer
+from litchi_torch.runtime.recognizer import CandidateView, Recognizer
 
 T = TypeVar("T")
 
@@ -43,7 +43,7 @@ def _views_and_truth(recognizer: Recognizer, sample: Sample, shares: Sequence[fl
     """:func:`_view_and_truth` at each of ``shares`` of the fruit size (the small-fruit pass's
     enlarged images: :meth:`~litchi_torch.runtime.recognizer.Recognizer.image_candidates`), the
     image read and its size estimated once; ``None`` when the sample has no per-fruit truth."""
-    from ..evaluation.recognition_eval import fruit_truth_boxes
+    from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 
     boxes = fruit_truth_boxes(sample)
     if boxes is None:
@@ -68,8 +68,8 @@ def _best_truth(xyr: np.ndarray, truth: np.ndarray, image_size: tuple[int, int])
     no fruit where its label counts as one. On yisama train a seventh of the second looks of such
     fruit changed label (README).
     """
-    from ..evaluation.metrics import box_iou
-    from ..recognition.labels import clip_boxes
+    from litchi_torch.evaluation.metrics import box_iou
+    from litchi_torch.recognition.labels import clip_boxes
 
     x, y, r = np.asarray(xyr, np.float64).reshape(-1, 3).T
     if not len(truth) or not len(x):
@@ -124,10 +124,10 @@ def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, 
 
 @dataclass(frozen=True)
 class HeadSamples:
-    """One image's training crops for the CNN head (:mod:`~litchi_torch.recognition.candidate_head`).
+    """One image's training crops for the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`).
 
     Attributes:
-        crops: ``float32 (N, CHANNELS, CROP, CROP)`` (:func:`~litchi_torch.recognition.candidate_head.candidate_crops`).
+        crops: ``float32 (N, CHANNELS, CROP, CROP)`` (:func:`~litchi_torch.recognition.judge.cnn.candidate_crops`).
         overlaps: ``(N,)`` the best IoU of the crop's circle (its square, clipped to the image)
             with a true fruit box (0 where the image has no fruit).
         targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
@@ -184,7 +184,7 @@ def view_head_samples(view: CandidateView, truth: np.ndarray, rng: np.random.Gen
     :data:`TARGET_IOU`) also gives a second look: a crop of a circle on that fruit, jittered by
     :data:`SECOND_LOOK_JITTER`, as the corrected candidate will be at inference.
     """
-    from ..recognition.candidate_head import box_circles, candidate_crops, circle_targets
+    from litchi_torch.recognition.judge.cnn import box_circles, candidate_crops, circle_targets
 
     first = view.head_xyr.astype(np.float64)
     if extra is not None:
@@ -250,10 +250,10 @@ class FittedHead:
     """A fitted CNN head (:func:`fit_bundle_head`).
 
     Attributes:
-        model: its ONNX bytes (:func:`~litchi_torch.candidate_net.export_candidate_net`).
+        model: its ONNX bytes (:func:`~litchi_torch.training.judge.cnn_net.export_candidate_net`).
         summary: what it was fitted on (images, crops, fruit, AUC of the first look on its own
             candidates, options).
-        proposals: its centre map's ONNX bytes (:func:`~litchi_torch.proposal_net.export_centre_net`),
+        proposals: its centre map's ONNX bytes (:func:`~litchi_torch.training.judge.centre_net.export_centre_net`),
             or ``None`` when fitted without one.
     """
 
@@ -276,16 +276,16 @@ def fit_bundle_head(
     soft: bool = False,
 ) -> FittedHead:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
-    ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.candidate_net.fit_candidate_net`).
+    ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.training.judge.cnn_net.fit_candidate_net`).
 
     With ``heads`` > 1 that many networks are fitted on the same crops, from seeds ``seed``,
-    ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.candidate_net.CandidateEnsemble`);
+    ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.training.judge.cnn_net.CandidateEnsemble`);
     the first is the network a single head's fit gives.
 
-    With ``proposals`` a centre map (:mod:`~litchi_torch.recognition.proposals`) is fitted first
+    With ``proposals`` a centre map (:mod:`~litchi_torch.recognition.judge.centres`) is fitted first
     on the same working images and their fruit, and the head then learns from its peaks too, as
     it will judge them at inference; ``fine_scale`` is its fine pass's enlargement (0: none,
-    :func:`~litchi_torch.recognition.proposals.proposal_circles`).
+    :func:`~litchi_torch.recognition.judge.centres.proposal_circles`).
 
     With ``enlarged_views`` (a share of the fruit size, 0 = none) the head also learns from every
     image enlarged so that such a fruit is the window across, as the small-fruit pass
@@ -300,7 +300,7 @@ def fit_bundle_head(
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
     """
-    from ..candidate_net import CandidateEnsemble, export_candidate_net, fit_candidate_net
+    from litchi_torch.training.judge.cnn_net import CandidateEnsemble, export_candidate_net, fit_candidate_net
 
     if heads < 1:
         raise InputError(f"a head needs at least one network, got {heads}")
@@ -369,11 +369,11 @@ def _fit_centres(
 ) -> tuple[list[np.ndarray], bytes]:
     """Fit a centre map on the first list of views' working images and fruit; returns its peaks
     ``(K, 3)`` on each view of every list, in order, with its fine pass's
-    (:func:`~litchi_torch.recognition.proposals.proposal_circles`), and its ONNX bytes."""
+    (:func:`~litchi_torch.recognition.judge.centres.proposal_circles`), and its ONNX bytes."""
     import torch
 
-    from ..proposal_net import export_centre_net, fit_centre_net
-    from ..recognition.proposals import proposal_circles
+    from litchi_torch.training.judge.centre_net import export_centre_net, fit_centre_net
+    from litchi_torch.recognition.judge.centres import proposal_circles
 
     try:
         net = fit_centre_net([(v.work, v.union, truth) for v, truth in views[0]], diameter_px, seed=seed, progress=progress)

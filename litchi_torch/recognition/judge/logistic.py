@@ -1,6 +1,6 @@
 """A learned judge of candidate circles (ours, beyond the paper): which of the image's circles are fruit.
 
-The three searches of :mod:`~litchi_torch.recognition.image_circles` give many more circles than
+The three searches of :mod:`~litchi_torch.recognition.candidates` give many more circles than
 fruit, and the masks keep them greedily in the searches' own order. That order knows the edges
 only, and the hand-set rim test of the blobs knows the rim only. A logistic regression over a
 few numbers per candidate, fitted on images with per-fruit truth, weighs the edges, the rim, the
@@ -16,7 +16,7 @@ bundle gets its own (``litchi fit-scorer``), and a bundle without one keeps the 
 
 This is one of two kinds of judge a bundle's ``scorer.json`` can hold (``litchi fit-scorer
 --kind logistic``). The other, the default, is the CNN head of
-:mod:`~litchi_torch.recognition.candidate_head`, which also moves each candidate onto its fruit
+:mod:`~litchi_torch.recognition.judge.cnn`, which also moves each candidate onto its fruit
 (``"kind": "cnn"``, its network in ``scorer.onnx``); :func:`read_scorer` returns either.
 
 numpy only; the fit is Newton's method on the L2-penalised log-likelihood (scikit-learn's
@@ -34,15 +34,15 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import BundleError, InputError
-from ..io import atomic_write, read_json, write_json
-from ..numeric import sigmoid
-from .candidate_head import (
+from litchi_torch.errors import BundleError, InputError
+from litchi_torch.io import atomic_write, read_json, write_json
+from litchi_torch.numeric import sigmoid
+from litchi_torch.recognition.judge.cnn import (
     HEAD_KIND, HEAD_MODEL_FILE, LOOK_FLIPS, LOOK_GROUP, LOOK_SCALES, RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, CandidateHead, read_candidate_search,
 )  # fmt: skip
-from .circles import circle_fill
-from .image_circles import SOURCES, CandidateSet, rim_supports
-from .proposals import PROPOSAL_MODEL_FILE, ProposalMap
+from litchi_torch.recognition.circles import circle_fill
+from litchi_torch.recognition.candidates import SOURCES, CandidateSet, rim_supports
+from litchi_torch.recognition.judge.centres import PROPOSAL_MODEL_FILE, ProposalMap
 
 __all__ = ["FEATURES", "SCORER_FILE", "CandidateScorer", "candidate_features", "fit_scorer", "read_scorer", "write_scorer"]
 

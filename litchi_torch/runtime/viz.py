@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .recognition.circles import Circle
-from .runtime.recognizer import Recognition
+from litchi_torch.recognition.circles import Circle
+from litchi_torch.runtime.recognizer import Recognition
 
 __all__ = ["CLASSIFIER_COLOURS", "CATEGORY_COLOURS", "draw_recognition", "draw_legend", "side_by_side"]
 

@@ -1,5 +1,5 @@
 """The centre map's network and its fit (torch; the runtime runs it as ONNX, see
-:mod:`~litchi_torch.recognition.proposals`).
+:mod:`~litchi_torch.recognition.judge.centres`).
 
 A small fully convolutional network: 3x3 convolutions of 16, 32 and 48 channels (:data:`WIDTH`
 and twice and three times it) at strides 2, 2 and 2 (to 1/8), two more of 48 at 1/8 (the first
@@ -23,9 +23,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .errors import InputError
-from .export import export_onnx
-from .recognition.proposals import INPUT, OUTPUT, PAD, STRIDE, centre_targets, map_input
+from litchi_torch.errors import InputError
+from litchi_torch.training.export import export_onnx
+from litchi_torch.recognition.judge.centres import INPUT, OUTPUT, PAD, STRIDE, centre_targets, map_input
 
 __all__ = ["CROP_PX", "CentreNet", "centre_loss", "export_centre_net", "fit_centre_net"]
 
