@@ -68,13 +68,19 @@ class ImageConfig:
     working_height: int = _f(480, 32, 8192, "height the pipeline resizes each image to (px)")
     fruit_diameter_px: float = _f(40.0, 4, 1000, "expected fruit diameter at the working size (px)")
     estimate_fruit_diameter: bool = _f(False, doc="estimate each image's fruit diameter from its own circles (ours)")
-    estimate_radius_range: list[float] = _f([0.3, 5.0], 0.05, 20, "radii searched for the estimate, times the expected radius")
+    estimate_radius_range: list[float] = _f(
+        [0.3, 5.0], 0.05, 20, "radii searched for the estimate, times the expected radius"
+    )
     estimate_min_fruit: int = _f(3, 1, 1000, "fewest fruit an estimate needs; with fewer the configured diameter holds")
     estimate_steps: int = _f(1, 1, 20, "estimation steps, each starting from the previous answer")
-    fruit_aspect: float = _f(1.0, 0.25, 4, "fruit height / width in the input image; 1 = round, 1.5 = stretched 1.5x vertically")
+    fruit_aspect: float = _f(
+        1.0, 0.25, 4, "fruit height / width in the input image; 1 = round, 1.5 = stretched 1.5x vertically"
+    )
     estimate_fruit_aspect: bool = _f(False, doc="estimate each image's fruit aspect from its edges (ours)")
     aspect_tolerance: float = _f(1.1, 1, 4, "an estimated aspect within this factor of round counts as round")
-    aspect_steps: int = _f(2, 1, 10, "aspect estimation steps: the first at the configured size, the next after the size estimate")
+    aspect_steps: int = _f(
+        2, 1, 10, "aspect estimation steps: the first at the configured size, the next after the size estimate"
+    )
 
 
 @dataclass(frozen=True)
@@ -129,8 +135,12 @@ class RecognitionConfig:
     hough_radius_max_px: float = _f(25.0, 1, 500, "largest circle radius searched (px)")
     hough_sensitivity: float = _f(0.97, 0, 1, "imfindcircles sensitivity (paper: 0.97)")
     merge_distance_px: float = _f(15.0, 0, 500, "circles whose centres are closer are one (px)")
-    cluster_distance_px: float = _f(40.0, 0, 1000, "the paper's cluster rule: fruit whose centres are closer share a cluster (px)")
-    link_distance_px: float = _f(44.0, 0, 1000, "recognised fruit whose circle centres are closer are linked into one cluster (px)")
+    cluster_distance_px: float = _f(
+        40.0, 0, 1000, "the paper's cluster rule: fruit whose centres are closer share a cluster (px)"
+    )
+    link_distance_px: float = _f(
+        44.0, 0, 1000, "recognised fruit whose circle centres are closer are linked into one cluster (px)"
+    )
     missed_fraction: float = _f(0.25, 0, 1, "a fruit recognised below this share of its area is missed")
     iou_threshold: float = _f(0.5, 0, 1, "IoU for box-level true positives")
     mask_morphology: Literal["close", "dilate"] = _f(
@@ -148,34 +158,85 @@ class RecognitionConfig:
     min_fill: float = _f(0.9, 0, 1, "distance method: share of a circle's disk inside the mask")
     hough_candidates: bool = _f(True, doc="distance method: also verify HoughCircles circles as candidates")
     label_source: Literal["circle", "mask"] = _f(
-        "circle", doc="fruit label: the circle's square (paper; a CNN head's aspect shapes it) or the box of the mask pixels it owns (ours)"
+        "circle",
+        doc="fruit label: the circle's square (paper; a CNN head's aspect shapes it) or the box of the mask pixels it owns (ours)",
     )
     cluster_label_source: Literal["circle", "mask", "union"] = _f(
         "union", doc="cluster box: union of the members' circle squares (paper), of their mask boxes, or of both (ours)"
     )
     label_reach: float = _f(1.5, 1, 4, "mask labels: owned pixels lie within this many radii of the centre")
-    image_radius_min_px: float = _f(9.0, 1, 500, "image method: smallest circle radius searched (px; a judge of candidates records its own)")
+    image_radius_min_px: float = _f(
+        9.0, 1, 500, "image method: smallest circle radius searched (px; a judge of candidates records its own)"
+    )
     image_radius_max_px: float = _f(30.0, 1, 500, "image method: largest circle radius searched (px)")
     image_blur_sigma_px: float = _f(1.5, 0, 50, "image method: blur of the edge channel, hides the skin texture (px)")
     image_canny_high: float = _f(80.0, 1, 1000, "image method: Canny high threshold of HoughCircles (0..255 levels)")
     image_circularity: float = _f(0.3, 0.01, 1, "image method: HOUGH_GRADIENT_ALT circle perfectness (param2)")
     image_min_fill: float = _f(0.6, 0, 1, "image method: share of a circle's disk inside the classifier's mask")
     image_nms: float = _f(0.7, 0, 2, "image method: centres closer than this times the larger radius are one fruit")
-    scored_merge: bool = _f(False, doc="fusion scored: also merge the judge's circles by the same-circle rule (merge_distance_px); off: the centre rule image_nms alone tells the same fruit (ours)")
-    image_mask_weight: float = _f(0.0, 0, 1, "image method: weight of the blurred fruit region in the searched channel (0 = edges only)")
-    image_fine_radius_max_px: float = _f(15.0, 0, 500, "image method: second search at 2x resolution for radii image_radius_min_px..this (px); 0 = none")
+    scored_merge: bool = _f(
+        False,
+        doc="fusion scored: also merge the judge's circles by the same-circle rule (merge_distance_px); off: the centre rule image_nms alone tells the same fruit (ours)",
+    )
+    image_mask_weight: float = _f(
+        0.0, 0, 1, "image method: weight of the blurred fruit region in the searched channel (0 = edges only)"
+    )
+    image_fine_radius_max_px: float = _f(
+        15.0, 0, 500, "image method: second search at 2x resolution for radii image_radius_min_px..this (px); 0 = none"
+    )
     image_fine_circularity: float = _f(0.6, 0.01, 1, "image method: HOUGH_GRADIENT_ALT param2 of the second search")
-    image_fine_blur_sigma_px: float = _f(1.0, 0, 50, "image method: blur of the edge channel for the second search (px)")
-    image_blob_scales: int = _f(8, 0, 32, "image method: scales of the bright-blob candidates (scale-normalised LoG) over the radius range; 0 = none")
-    image_blob_rim_share: float = _f(0.7, 0, 1, "image method: share of a blob's rim where the edge channel falls outward steeply enough")
-    image_blob_rim_drop: float = _f(8.0, 0, 255, "image method: outward fall of the edge channel that counts as rim (0..255 levels per px)")
-    head_flips: Literal[1, 2, 4] = _f(4, doc="a CNN head's second look averages this many mirror images of each crop (ours; 1 = none, the fastest)")
-    head_scales: list[float] = _f([0.87, 1.15], 0.5, 2, "a CNN head's second look also takes one look at a crop of each of these times the circle's radius, averaged in with the mirrors (ours; [] = none)")
-    head_group: float = _f(0.1, 0, 0.5, "a CNN head's second look is taken once for corrected circles within this many radii and this log-radius of an earlier one, which share it (ours; 0 = each its own, slower)")
-    candidate_scorer: bool = _f(True, doc="image method: order and judge the candidates by the bundle's learned judge (CNN head or logistic scorer), when it has one (litchi fit-scorer)")
-    small_fruit_pass: float = _f(0.0, 0, 0.95, "a CNN head also judges the image enlarged so that a fruit this share of the expected diameter is the window across (ours; 0 = off)")
-    small_fruit_keep: float = _f(0.75, 0.05, 1, "of that pass, the fruit under this share of the expected diameter join the first pass's candidates")
-    small_fruit_min_score: float = _f(0.9, 0, 1, "of those, only the ones the head judged at least this likely join (0 = all the head keeps; 0.9 chosen on the yisama validation quarter)")
+    image_fine_blur_sigma_px: float = _f(
+        1.0, 0, 50, "image method: blur of the edge channel for the second search (px)"
+    )
+    image_blob_scales: int = _f(
+        8,
+        0,
+        32,
+        "image method: scales of the bright-blob candidates (scale-normalised LoG) over the radius range; 0 = none",
+    )
+    image_blob_rim_share: float = _f(
+        0.7, 0, 1, "image method: share of a blob's rim where the edge channel falls outward steeply enough"
+    )
+    image_blob_rim_drop: float = _f(
+        8.0, 0, 255, "image method: outward fall of the edge channel that counts as rim (0..255 levels per px)"
+    )
+    head_flips: Literal[1, 2, 4] = _f(
+        4, doc="a CNN head's second look averages this many mirror images of each crop (ours; 1 = none, the fastest)"
+    )
+    head_scales: list[float] = _f(
+        [0.87, 1.15],
+        0.5,
+        2,
+        "a CNN head's second look also takes one look at a crop of each of these times the circle's radius, averaged in with the mirrors (ours; [] = none)",
+    )
+    head_group: float = _f(
+        0.1,
+        0,
+        0.5,
+        "a CNN head's second look is taken once for corrected circles within this many radii and this log-radius of an earlier one, which share it (ours; 0 = each its own, slower)",
+    )
+    candidate_scorer: bool = _f(
+        True,
+        doc="image method: order and judge the candidates by the bundle's learned judge (CNN head or logistic scorer), when it has one (litchi fit-scorer)",
+    )
+    small_fruit_pass: float = _f(
+        0.0,
+        0,
+        0.95,
+        "a CNN head also judges the image enlarged so that a fruit this share of the expected diameter is the window across (ours; 0 = off)",
+    )
+    small_fruit_keep: float = _f(
+        0.75,
+        0.05,
+        1,
+        "of that pass, the fruit under this share of the expected diameter join the first pass's candidates",
+    )
+    small_fruit_min_score: float = _f(
+        0.9,
+        0,
+        1,
+        "of those, only the ones the head judged at least this likely join (0 = all the head keeps; 0.9 chosen on the yisama validation quarter)",
+    )
 
 
 @dataclass(frozen=True)
@@ -203,7 +264,12 @@ class StereoConfig:
     size_prior: bool = _f(True, doc="search each cluster only at the disparities its fruit's pixel size allows")
     fruit_fallback: bool = _f(True, doc="a cluster whose box finds no match is matched by its fruit (ours)")
     max_mean_difference: float = _f(0.06, 0, 1, "a match whose mean differs from the box's by more is rejected (ours)")
-    consistency_px: int = _f(5, 0, 1000, "a match's right window, matched back into the left view, must land within this of the box (px; 0 = off; ours)")
+    consistency_px: int = _f(
+        5,
+        0,
+        1000,
+        "a match's right window, matched back into the left view, must land within this of the box (px; 0 = off; ours)",
+    )
     fruit_diameter_range_mm: list[float] = _f([25.0, 40.0], 1, 1000, "smallest and largest real fruit diameter (mm)")
     radius_tolerance: float = _f(0.25, 0, 0.9, "relative error allowed on a recognised fruit radius")
 
@@ -217,10 +283,16 @@ class TrainingConfig:
     background_patches: int = _f(150, 1, 1000000, "non-fruit patches to sample")
     background_max_overlap: float = _f(0.05, 0, 1, "largest share of a non-fruit patch on annotated fruit")
     fruit_window: Literal["box", "median", "expected"] = _f(
-        "box", doc="fruit crop: the fruit's box (paper) | a fruit-scale window at the image's median | expected fruit size"
+        "box",
+        doc="fruit crop: the fruit's box (paper) | a fruit-scale window at the image's median | expected fruit size",
     )
     near_miss_share: float = _f(0.0, 0, 1, "share of non-fruit patches centred just outside a fruit's outline")
-    hard_negatives: int = _f(150, 0, 100000, "non-fruit windows the first fit calls fruit, added for a second fit (0 = off; scaled down with a patch shortfall)")
+    hard_negatives: int = _f(
+        150,
+        0,
+        100000,
+        "non-fruit windows the first fit calls fruit, added for a second fit (0 = off; scaled down with a patch shortfall)",
+    )
     near_miss_distance_px: list[float] = _f(
         [2.0, 8.0], 0, 1000, "[nearest, farthest] distance of a near-miss centre from fruit (px at a 40 px window)"
     )
@@ -247,7 +319,9 @@ class SyntheticConfig:
     depth_shape: list[float] = _f([1.3, 3.0], 0.1, 100, "Beta(a, b) of the bunch depth within depth_range_mm")
     min_fruit: int = _f(3, 1, 100, "fewest fruit in a scene")
     max_fruit: int = _f(12, 1, 100, "most fruit in a scene")
-    bunch_size_weights: list[float] = _f([0.3, 0.3, 0.15, 0.12, 0.08, 0.05], 0, 100, "weights of bunch sizes 1, 2, 3...")
+    bunch_size_weights: list[float] = _f(
+        [0.3, 0.3, 0.15, 0.12, 0.08, 0.05], 0, 100, "weights of bunch sizes 1, 2, 3..."
+    )
     canopy_leaves: int = _f(70, 0, 10000, "leaves of the canopy behind the fruit (mean)")
     blur_sigma_px: float = _f(0.6, 0, 10, "optical blur (Gaussian sigma, px at 640x480)")
     noise_std: float = _f(0.008, 0, 0.2, "sensor noise (std, image values in [0, 1])")
@@ -417,4 +491,3 @@ def _merge(base: Any, over: dict[str, Any]) -> dict[str, Any]:
     for key, value in over.items():
         out[key] = _merge(out.get(key), value) if isinstance(value, dict) else value
     return out
-

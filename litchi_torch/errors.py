@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 __all__ = [
-    "LitchiError", "InputError", "ConfigError", "DataError", "BundleError", "CalibrationError", "OutputError", "LitchiWarning",
-]  # fmt: skip
+    "LitchiError",
+    "InputError",
+    "ConfigError",
+    "DataError",
+    "BundleError",
+    "CalibrationError",
+    "OutputError",
+    "LitchiWarning",
+]
 
 
 class LitchiError(Exception):

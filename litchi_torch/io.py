@@ -49,7 +49,11 @@ def output_errors(path: str | Path) -> Iterator[None]:
         raise
     except OSError as exc:
         # mkdir's "File exists" would not say that a file stands where a folder must.
-        why = "a file stands in its path where a folder must be" if isinstance(exc, (FileExistsError, NotADirectoryError)) else exc.strerror or str(exc)
+        why = (
+            "a file stands in its path where a folder must be"
+            if isinstance(exc, (FileExistsError, NotADirectoryError))
+            else exc.strerror or str(exc)
+        )
         where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
         raise OutputError(f"cannot write {path}: {why}{where}; choose another output path") from None
 
@@ -93,7 +97,9 @@ def check_replaceable(path: str | Path, is_kind: Callable[[Path], bool], kind: s
     """
     path = Path(path)
     if path.name in ("", ".."):  # ".", "/" and "" have no name
-        raise OutputError(f"cannot write {kind} to {path}: name a new folder for it, e.g. {Path('runs') / kind.split()[-1]}")
+        raise OutputError(
+            f"cannot write {kind} to {path}: name a new folder for it, e.g. {Path('runs') / kind.split()[-1]}"
+        )
     if path.exists() and not (path.is_dir() and (is_kind(path) or not any(path.iterdir()))):
         raise OutputError(f"{path} is there and is not {kind}, so it is not replaced; choose a new folder or remove it")
     check_writable(path.parent, folder=True)
@@ -172,7 +178,9 @@ def read_image(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     if path.is_dir():
-        raise DataError(f"{path} is a folder, not an image file; name the image files (a shell glob such as {path}/*.png does)")
+        raise DataError(
+            f"{path} is a folder, not an image file; name the image files (a shell glob such as {path}/*.png does)"
+        )
     if not path.is_file():
         raise DataError(f"image not found: {path}")
     try:

@@ -13,7 +13,10 @@ __all__ = ["make_session"]
 
 
 def make_session(
-    model: str | Path | bytes, threads: int = 1, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None
+    model: str | Path | bytes,
+    threads: int = 1,
+    inputs: Sequence[str] | None = None,
+    outputs: Sequence[str] | None = None,
 ) -> ort.InferenceSession:
     """A CPU session with ``threads`` intra-op threads (1 is the embedded figure).
 
@@ -42,9 +45,13 @@ def make_session(
         session = ort.InferenceSession(source, sess_options=so, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime's errors derive from Exception only (InvalidProtobuf, Fail, ...)
         why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise BundleError(f"{name}: onnxruntime cannot load it as an ONNX graph ({why[:160]}); re-export or retrain the bundle") from None
+        raise BundleError(
+            f"{name}: onnxruntime cannot load it as an ONNX graph ({why[:160]}); re-export or retrain the bundle"
+        ) from None
     for kind, wanted, have in (("inputs", inputs, session.get_inputs()), ("outputs", outputs, session.get_outputs())):
         names = [n.name for n in have]
         if wanted is not None and not set(wanted) <= set(names):
-            raise BundleError(f"{name} has {kind} {names}, not {list(wanted)}: it is another graph; re-export or retrain the bundle")
+            raise BundleError(
+                f"{name} has {kind} {names}, not {list(wanted)}: it is another graph; re-export or retrain the bundle"
+            )
     return session

@@ -21,10 +21,10 @@ from litchi_torch.classifiers.base import (
     register_classifier,
 )
 from litchi_torch.classifiers.bayes import NaiveBayes
+from litchi_torch.classifiers.fusion import FUSIONS, LearnedFusion, OrFusion, VoteFusion, make_fusion
 from litchi_torch.classifiers.knn import CosineKNN
 from litchi_torch.classifiers.mlp import BPNet
 from litchi_torch.classifiers.svm import LinearSVM
-from litchi_torch.classifiers.fusion import FUSIONS, LearnedFusion, OrFusion, VoteFusion, make_fusion
 
 __all__ = [
     "CLASSIFIERS",

@@ -41,11 +41,11 @@ from typing import Any, ClassVar, TypeVar
 import torch
 from torch import nn
 
-from litchi_torch.nn.checks import check_image_tensor
 from litchi_torch.config import ClassifierConfig, Config
 from litchi_torch.errors import BundleError, ConfigError, DataError, InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import atomic_write
+from litchi_torch.nn.checks import check_image_tensor
 
 __all__ = [
     "NUM_FEATURES",
@@ -110,7 +110,13 @@ class Persistent(nn.Module):
     def _payload_header(self, config: dict[str, Any]) -> dict[str, Any]:
         """The fields every saved file starts with (checked on load)."""
         self.require_fitted()
-        return {"format": FILE_FORMAT, "family": self.family, "kind": self.kind, "n_features": self.n_features, "config": config}
+        return {
+            "format": FILE_FORMAT,
+            "family": self.family,
+            "kind": self.kind,
+            "n_features": self.n_features,
+            "config": config,
+        }
 
     def to_payload(self) -> dict[str, Any]:
         """The file contents: a plain dict of strings, numbers and CPU tensors."""
@@ -475,7 +481,10 @@ class ClassifierBank(Persistent):
         return [p for member in self.members.values() for p in member.finetune_parameters()]
 
     def to_payload(self) -> dict[str, Any]:
-        return {**self._payload_header({}), "members": {name: member.to_payload() for name, member in self.members.items()}}
+        return {
+            **self._payload_header({}),
+            "members": {name: member.to_payload() for name, member in self.members.items()},
+        }
 
     @classmethod
     def from_payload(

@@ -13,8 +13,8 @@ import math
 
 import torch
 
-from litchi_torch.config import ClassifierConfig, Config
 from litchi_torch.classifiers.base import NUM_FEATURES, Classifier, classifier_config, register_classifier
+from litchi_torch.config import ClassifierConfig, Config
 
 __all__ = ["NaiveBayes", "gaussian_nb_log_posterior"]
 

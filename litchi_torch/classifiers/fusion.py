@@ -24,10 +24,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from litchi_torch.nn.checks import check_image_tensor
+from litchi_torch.classifiers.base import CLASSIFIERS, Persistent, classifier_config, fit_full_batch, glorot_uniform_
 from litchi_torch.config import ClassifierConfig, Config
 from litchi_torch.errors import ConfigError, DataError, InputError
-from litchi_torch.classifiers.base import CLASSIFIERS, Persistent, classifier_config, fit_full_batch, glorot_uniform_
+from litchi_torch.nn.checks import check_image_tensor
 
 __all__ = ["VoteFusion", "OrFusion", "LearnedFusion", "FUSIONS", "make_fusion", "vote_fusion", "probability_logit"]
 

@@ -20,8 +20,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from litchi_torch.config import ClassifierConfig, Config
 from litchi_torch.classifiers.base import NUM_FEATURES, Classifier, classifier_config, register_classifier
+from litchi_torch.config import ClassifierConfig, Config
 
 __all__ = ["CosineKNN", "knn_fruit_probability"]
 
@@ -95,7 +95,9 @@ class CosineKNN(Classifier):
     @classmethod
     def from_config(cls, cfg: ClassifierConfig | Config | None = None, n_features: int = NUM_FEATURES) -> CosineKNN:
         c = classifier_config(cfg)
-        return cls(n_features, k=c.knn_k, soft=c.knn_soft, temperature=c.knn_soft_temperature, grid_step=c.knn_grid_step)
+        return cls(
+            n_features, k=c.knn_k, soft=c.knn_soft, temperature=c.knn_soft_temperature, grid_step=c.knn_grid_step
+        )
 
     def _fit(self, X: torch.Tensor, y: torch.Tensor, generator: torch.Generator) -> None:
         self.bank = F.normalize(X.detach().clone(), dim=1)

@@ -19,8 +19,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from litchi_torch.classifiers.base import (
+    NUM_FEATURES,
+    Classifier,
+    classifier_config,
+    fit_full_batch,
+    glorot_uniform_,
+    register_classifier,
+)
 from litchi_torch.config import ClassifierConfig, Config
-from litchi_torch.classifiers.base import NUM_FEATURES, Classifier, classifier_config, fit_full_batch, glorot_uniform_, register_classifier
 
 __all__ = ["BPNet"]
 

@@ -25,9 +25,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from litchi_torch.classifiers.base import NUM_FEATURES, Classifier, classifier_config, register_classifier
 from litchi_torch.config import ClassifierConfig, Config
 from litchi_torch.errors import ConfigError
-from litchi_torch.classifiers.base import NUM_FEATURES, Classifier, classifier_config, register_classifier
 
 __all__ = ["LinearSVM", "svm_primal_objective"]
 

@@ -18,25 +18,36 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
     """``--model --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``."""
     parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
     parser.add_argument(
-        "--fusion", choices=["auto", "or", "vote", "learned", "scored"], default="auto",
+        "--fusion",
+        choices=["auto", "or", "vote", "learned", "scored"],
+        default="auto",
         help="label fusion; scored: the bundle's candidate scorer alone (litchi fit-scorer); auto (default): "
         "scored when the bundle has a CNN head in use, else the bundle's own (or)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--fruit-diameter", type=_diameter, metavar="PX|auto",
+        "--fruit-diameter",
+        type=_diameter,
+        metavar="PX|auto",
         help="expected fruit diameter at the working size (px), or 'auto' to estimate it per image",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--fruit-aspect", type=_aspect, metavar="A|auto",
+        "--fruit-aspect",
+        type=_aspect,
+        metavar="A|auto",
         help="fruit height / width in the images (1 = round; photos resized to a square are not), or 'auto' to estimate it per image",
-    )  # fmt: skip
+    )
     if circle_method:
-        parser.add_argument("--circle-method", choices=["distance", "hough", "image"], help="circle detector (default: the bundle's)")
+        parser.add_argument(
+            "--circle-method", choices=["distance", "hough", "image"], help="circle detector (default: the bundle's)"
+        )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
     parser.add_argument(
-        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
         help="replace a value of the bundle's configuration (repeatable), e.g. recognition.link_distance_px=60",
-    )  # fmt: skip
+    )
 
 
 def config_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -82,8 +93,11 @@ def _aspect(text: str) -> float | str:
 
 
 def recognizer_from_args(
-    args: argparse.Namespace, candidate_region: float | None = None, candidate_radius_min: float | None = None,
-    candidate_grid: float | None = None, candidate_grid_region: float | None = None,
+    args: argparse.Namespace,
+    candidate_region: float | None = None,
+    candidate_radius_min: float | None = None,
+    candidate_grid: float | None = None,
+    candidate_grid_region: float | None = None,
 ) -> Recognizer:
     """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe
     (``candidate_region``, ``candidate_radius_min``, ``candidate_grid``, ``candidate_grid_region``:
@@ -98,8 +112,15 @@ def recognizer_from_args(
     if args.threads < 1:
         raise InputError("--threads must be at least 1")
     return Recognizer(
-        args.model, args.threads, args.fusion, args.fruit_diameter, getattr(args, "circle_method", None),
-        overrides=config_overrides(args.set), fruit_aspect=args.fruit_aspect, candidate_region=candidate_region,
-        candidate_radius_min=candidate_radius_min, candidate_grid=candidate_grid,
+        args.model,
+        args.threads,
+        args.fusion,
+        args.fruit_diameter,
+        getattr(args, "circle_method", None),
+        overrides=config_overrides(args.set),
+        fruit_aspect=args.fruit_aspect,
+        candidate_region=candidate_region,
+        candidate_radius_min=candidate_radius_min,
+        candidate_grid=candidate_grid,
         candidate_grid_region=candidate_grid_region,
-    )  # fmt: skip
+    )

@@ -12,8 +12,8 @@ import json
 import tempfile
 from pathlib import Path
 
-from litchi_torch.errors import InputError
 from litchi_torch.commands._recognizer_options import config_overrides
+from litchi_torch.errors import InputError
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -32,15 +32,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
     parser.add_argument("--repeat", type=int, default=20, help="timed runs per figure (default 20)")
     parser.add_argument("--model", type=Path, help="model bundle (needed by the pipeline stage)")
-    parser.add_argument("--config", type=Path, help="features: configuration YAML (default configs/paper.yaml); the pipeline runs its bundle's")
     parser.add_argument(
-        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        "--config",
+        type=Path,
+        help="features: configuration YAML (default configs/paper.yaml); the pipeline runs its bundle's",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
         help="replace a configuration value (repeatable): of the YAML for features, of the bundle's for the pipeline, e.g. recognition.head_flips=1",
-    )  # fmt: skip
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 
 
-def bench_features(size: tuple[int, int], threads: list[int], repeat: int, config: Path | None = None, overrides: dict | None = None) -> dict:
+def bench_features(
+    size: tuple[int, int], threads: list[int], repeat: int, config: Path | None = None, overrides: dict | None = None
+) -> dict:
     """Time the feature extractor at ``size`` (W, H): torch and onnxruntime per thread count.
 
     The reference row is the same extractor at stride 1 (every feature at full resolution), timed
@@ -51,9 +60,9 @@ def bench_features(size: tuple[int, int], threads: list[int], repeat: int, confi
 
     from litchi_torch.config import load_config
     from litchi_torch.evaluation.bench import median_ms, torch_threads
-    from litchi_torch.training.export import export_onnx
     from litchi_torch.features.extractor import FeatureExtractor
     from litchi_torch.sessions import make_session
+    from litchi_torch.training.export import export_onnx
 
     cfg = load_config(config, overrides).features
     w, h = size
@@ -67,9 +76,30 @@ def bench_features(size: tuple[int, int], threads: list[int], repeat: int, confi
         sess = make_session(model, threads=t)
         x = rgb.numpy()
         with torch_threads(t), torch.inference_mode():
-            rows.append({"engine": "torch", "stride": cfg.stride, "threads": t, "median_ms": median_ms(lambda: fx(rgb), repeat=repeat)})
-            rows.append({"engine": "torch (reference: stride 1)", "stride": 1, "threads": t, "median_ms": median_ms(lambda: full(rgb), warmup=1, repeat=max(3, repeat // 5))})
-        rows.append({"engine": "onnxruntime", "stride": cfg.stride, "threads": t, "median_ms": median_ms(lambda: sess.run(None, {"rgb": x}), repeat=repeat)})
+            rows.append(
+                {
+                    "engine": "torch",
+                    "stride": cfg.stride,
+                    "threads": t,
+                    "median_ms": median_ms(lambda: fx(rgb), repeat=repeat),
+                }
+            )
+            rows.append(
+                {
+                    "engine": "torch (reference: stride 1)",
+                    "stride": 1,
+                    "threads": t,
+                    "median_ms": median_ms(lambda: full(rgb), warmup=1, repeat=max(3, repeat // 5)),
+                }
+            )
+        rows.append(
+            {
+                "engine": "onnxruntime",
+                "stride": cfg.stride,
+                "threads": t,
+                "median_ms": median_ms(lambda: sess.run(None, {"rgb": x}), repeat=repeat),
+            }
+        )
     np.testing.assert_allclose(sess.run(None, {"rgb": rgb.numpy()})[0], fx(rgb).detach().numpy(), atol=1e-3)
     return {"stage": "features", "size": f"{w}x{h}", "window": cfg.window, "rows": rows}
 
@@ -94,7 +124,9 @@ def run(args: argparse.Namespace) -> int:
         from litchi_torch.evaluation.pipeline_bench import bench_pipeline
 
         if args.config is not None:
-            raise InputError("bench pipeline runs the bundle's own configuration: change its values with --set SECTION.KEY=VALUE, not --config")
+            raise InputError(
+                "bench pipeline runs the bundle's own configuration: change its values with --set SECTION.KEY=VALUE, not --config"
+            )
         result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides)
     print(json.dumps(result, indent=2) if args.json else _table(result))
     return 0

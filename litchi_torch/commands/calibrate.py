@@ -52,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
 
     check_writable(args.out)  # before the boards are searched, not after
     if args.min_views is not None and args.min_views < 3:
-        raise InputError(f"--min-views must be at least 3 (a stereo fit needs three views of the board), got {args.min_views}")
+        raise InputError(
+            f"--min-views must be at least 3 (a stereo fit needs three views of the board), got {args.min_views}"
+        )
     cfg = load_config(args.config).stereo
     left, right = _expand(args.left, "left"), _expand(args.right, "right")
     if len(left) != len(right):

@@ -27,8 +27,8 @@ def feature_picture(left, cfg) -> "object":
     import numpy as np
     import torch
 
-    from litchi_torch.features.extractor import FeatureExtractor
     from litchi_torch.feature_maps import FEATURE_NAMES
+    from litchi_torch.features.extractor import FeatureExtractor
 
     fx = FeatureExtractor(cfg.features)
     with torch.no_grad():
@@ -37,7 +37,9 @@ def feature_picture(left, cfg) -> "object":
     for name, m in zip(FEATURE_NAMES, maps):
         lo, hi = np.percentile(m, [1, 99])
         grey = (np.clip((m - lo) / max(hi - lo, 1e-9), 0, 1) * 255).astype(np.uint8)
-        tile = cv2.applyColorMap(cv2.resize(grey, (320, 240), interpolation=cv2.INTER_NEAREST), cv2.COLORMAP_VIRIDIS)[..., ::-1].copy()
+        tile = cv2.applyColorMap(cv2.resize(grey, (320, 240), interpolation=cv2.INTER_NEAREST), cv2.COLORMAP_VIRIDIS)[
+            ..., ::-1
+        ].copy()
         cv2.putText(tile, name, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
         tiles.append(tile)
     rows = [np.concatenate(tiles[i : i + 5], axis=1) for i in (0, 5)]
@@ -53,11 +55,11 @@ def run(args: argparse.Namespace) -> int:
     from litchi_torch.data.synthetic.scene import check_condition
     from litchi_torch.errors import InputError
     from litchi_torch.io import read_image, read_json, write_image, write_json
-    from litchi_torch.training.model import check_bundle_out, save_bundle
     from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
     from litchi_torch.runtime.results import document
-    from litchi_torch.training.classifiers import train_model
     from litchi_torch.runtime.viz import draw_location
+    from litchi_torch.training.classifiers import train_model
+    from litchi_torch.training.model import check_bundle_out, save_bundle
 
     if args.train_scenes < 2:
         raise InputError("--train-scenes must be at least 2")
@@ -80,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
     locator = StereoLocator.from_bundle(bundle, load_calibration(out / "test" / "calibration_true.yaml"))
     locator.locate(left, right)  # warm-up: the first run pays for onnxruntime's set-up
     loc = locator.locate(left, right, keep_images=True)
-    write_json(out / "result.json", document("locate", pairs=[location_to_dict(scene / "left.png", scene / "right.png", loc)]))
+    write_json(
+        out / "result.json", document("locate", pairs=[location_to_dict(scene / "left.png", scene / "right.png", loc)])
+    )
     write_image(out / "locate.png", draw_location(loc))
     write_image(out / "features.png", feature_picture(left, cfg))
     truth = read_json(scene / "truth.json")
@@ -97,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
             f"   truth Z {nearest[2]:7.1f} mm, |error| {np.linalg.norm(err):5.1f} mm"
         )
     t = loc.timing_ms
-    print(f"\n[demo] stereo pair in {t['total']:.1f} ms (rectify {t['rectify']:.1f}, graph {t['graph']:.1f}, post-processing {t['postprocess']:.1f}, matching {t['match']:.1f})")
+    print(
+        f"\n[demo] stereo pair in {t['total']:.1f} ms (rectify {t['rectify']:.1f}, graph {t['graph']:.1f}, post-processing {t['postprocess']:.1f}, matching {t['match']:.1f})"
+    )
     print(f"[demo] wrote {out / 'result.json'}, {out / 'locate.png'}, {out / 'features.png'} and the bundle {bundle}")
     return 0

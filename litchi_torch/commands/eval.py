@@ -13,9 +13,15 @@ from litchi_torch.commands._recognizer_options import add_recognizer_options, re
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_recognizer_options(parser)
     parser.add_argument("--data", nargs="+", required=True, metavar="DATASET", help="datasets, as for `litchi train`")
-    parser.add_argument("--stereo", action="store_true", help="also Table 2: matching and depth on synthetic stereo scenes")
-    parser.add_argument("--patches", action="store_true", help="also patch-level accuracy per classifier on patches of the data")
-    parser.add_argument("--ablation", action="store_true", help="also each classifier alone against OR, vote and learned fusion")
+    parser.add_argument(
+        "--stereo", action="store_true", help="also Table 2: matching and depth on synthetic stereo scenes"
+    )
+    parser.add_argument(
+        "--patches", action="store_true", help="also patch-level accuracy per classifier on patches of the data"
+    )
+    parser.add_argument(
+        "--ablation", action="store_true", help="also each classifier alone against OR, vote and learned fusion"
+    )
     parser.add_argument("--out", type=Path, help="write the tables as JSON here")
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -35,18 +41,21 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
     if judge is None:
         return None
     return {
-        "kind": "cnn" if isinstance(judge, CandidateHead) else "logistic", "threshold": judge.threshold,
-        "region_threshold": judge.region_threshold, "radius_min_px": judge.radius_min_px,
-        "grid_stride_px": recognizer.candidate_grid, "summary": judge.summary,
+        "kind": "cnn" if isinstance(judge, CandidateHead) else "logistic",
+        "threshold": judge.threshold,
+        "region_threshold": judge.region_threshold,
+        "radius_min_px": judge.radius_min_px,
+        "grid_stride_px": recognizer.candidate_grid,
+        "summary": judge.summary,
         **({"proposals": judge.proposals.to_dict()} if getattr(judge, "proposals", None) else {}),
         "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the head's, or as --set
-    }  # fmt: skip
+    }
 
 
 def run(args: argparse.Namespace) -> int:
+    from litchi_torch.commands.train import load_samples
     from litchi_torch.evaluation.recognition_eval import evaluate_recognition
     from litchi_torch.io import check_writable, write_json
-    from litchi_torch.commands.train import load_samples
 
     if args.out:
         check_writable(args.out)
@@ -74,10 +83,22 @@ def run(args: argparse.Namespace) -> int:
             f"where the maps exceed {judge['region_threshold']:g}"
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
             + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")
-            + (f" (and at {judge['proposals']['fine_scale']:g}x)" if judge.get("proposals", {}).get("fine_scale") else "")
-            + (f", a small-fruit pass at {judge['small_fruit_pass']:g} of the fruit size" if judge.get("small_fruit_pass") else "")
+            + (
+                f" (and at {judge['proposals']['fine_scale']:g}x)"
+                if judge.get("proposals", {}).get("fine_scale")
+                else ""
+            )
+            + (
+                f", a small-fruit pass at {judge['small_fruit_pass']:g} of the fruit size"
+                if judge.get("small_fruit_pass")
+                else ""
+            )
             + f", fitted on {judge['summary'].get('images', '?')} images"
-            + (f" and on them enlarged for fruit {judge['summary']['enlarged_views']:g} of the size" if judge["summary"].get("enlarged_views") else "")
+            + (
+                f" and on them enlarged for fruit {judge['summary']['enlarged_views']:g} of the size"
+                if judge["summary"].get("enlarged_views")
+                else ""
+            )
             + ")\n"
         )
     if "table1_markdown" in rec:

@@ -18,12 +18,12 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from litchi_torch.runtime.bundle import GRAPH
     from litchi_torch.errors import BundleError, InputError
-    from litchi_torch.training.export import export_onnx
     from litchi_torch.io import atomic_write
-    from litchi_torch.training.model import load_model
+    from litchi_torch.runtime.bundle import GRAPH
     from litchi_torch.sessions import make_session
+    from litchi_torch.training.export import export_onnx
+    from litchi_torch.training.model import load_model
 
     try:
         w, h = (int(v) for v in args.check_size.lower().split("x"))
@@ -40,7 +40,9 @@ def run(args: argparse.Namespace) -> int:
         want = [t.numpy() for t in net(rgb)]
     err = max(float(np.abs(a - b).max()) for a, b in zip(got, want))
     if err > 1e-3:  # the bundle keeps its graph
-        raise BundleError(f"onnxruntime disagrees with torch by {err:.2e}; {args.model / GRAPH} is left as it was; please report this bundle")
+        raise BundleError(
+            f"onnxruntime disagrees with torch by {err:.2e}; {args.model / GRAPH} is left as it was; please report this bundle"
+        )
     with atomic_write(args.model / GRAPH, "wb") as fh:
         fh.write(data)
     print(f"exported {args.model / GRAPH}; onnxruntime vs torch at {w}x{h}: max |diff| {err:.2e}")

@@ -14,8 +14,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder (created)")
     parser.add_argument("--scenes", type=int, default=6, help="number of stereo scenes (default 6)")
     parser.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
-    parser.add_argument("--condition", default=None,
-                        help="one of SFP SFN SBP SBN CP CN for every scene (default: cycle through them)")
+    parser.add_argument(
+        "--condition", default=None, help="one of SFP SFN SBP SBN CP CN for every scene (default: cycle through them)"
+    )
     parser.add_argument("--size", default="640x480", help="image size: 640x480 (default) or 1280x960")
     parser.add_argument("--boards", action="store_true", help="also render 15 calibration board pairs")
     parser.add_argument("--config", default=None, help="YAML configuration (default configs/paper.yaml)")
@@ -31,11 +32,20 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"unsupported --size {args.size!r}: use one of {', '.join(SIZES)}")
     if args.scenes < 1:
         raise InputError(f"--scenes must be at least 1, got {args.scenes}")
-    summary = write_dataset(args.out, args.scenes, seed=args.seed, condition=args.condition,
-                            size=SIZES[args.size], boards=args.boards, cfg=load_config(args.config))
+    summary = write_dataset(
+        args.out,
+        args.scenes,
+        seed=args.seed,
+        condition=args.condition,
+        size=SIZES[args.size],
+        boards=args.boards,
+        cfg=load_config(args.config),
+    )
     cats = summary["clusters"]
-    print(f"wrote {len(summary['scenes'])} scenes ({summary['fruit']} fruit; clusters A {cats['A']}, "
-          f"B {cats['B']}, C {cats['C']}) to {summary['out_dir']}")
+    print(
+        f"wrote {len(summary['scenes'])} scenes ({summary['fruit']} fruit; clusters A {cats['A']}, "
+        f"B {cats['B']}, C {cats['C']}) to {summary['out_dir']}"
+    )
     if summary["boards"]:
         print(f"calibration boards: {summary['boards']}")
     print(summary["format"])

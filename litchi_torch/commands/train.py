@@ -20,7 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", type=Path, required=True, help="the model bundle folder to write")
     parser.add_argument("--seed", type=int, help="override training.seed")
-    parser.add_argument("--finetune-epochs", type=int, help="override training.finetune_epochs (end-to-end fine-tuning)")
+    parser.add_argument(
+        "--finetune-epochs", type=int, help="override training.finetune_epochs (end-to-end fine-tuning)"
+    )
     parser.add_argument("--save-patches", action="store_true", help="also write the patch set into BUNDLE/patches")
     parser.add_argument("--lenient", action="store_true", help="warn about and skip malformed annotations and images")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -48,8 +50,8 @@ def load_samples(names: list[str], lenient: bool) -> list:
 def run(args: argparse.Namespace) -> int:
     from litchi_torch.config import load_config
     from litchi_torch.errors import InputError
-    from litchi_torch.training.model import check_bundle_out, save_bundle
     from litchi_torch.training.classifiers import train_model
+    from litchi_torch.training.model import check_bundle_out, save_bundle
 
     check_bundle_out(args.out)  # before the training: only a bundle (or nothing) is replaced
     overrides: dict = {"training": {}}
@@ -74,8 +76,13 @@ def run(args: argparse.Namespace) -> int:
 def _summary(report: dict) -> str:
     rows = report.get("heldout_patches", {})
     lines = ["held-out patches:", "| model | accuracy | precision | recall | F1 |", "|---|---|---|---|---|"]
-    lines += [f"| {k} | {v['accuracy']:.3f} | {v['precision']:.3f} | {v['recall']:.3f} | {v['f1']:.3f} |" for k, v in rows.items()]
+    lines += [
+        f"| {k} | {v['accuracy']:.3f} | {v['precision']:.3f} | {v['recall']:.3f} | {v['f1']:.3f} |"
+        for k, v in rows.items()
+    ]
     for key in ("heldout_tiles_patch_training", "heldout_tiles_finetuned"):
         if key in report:
-            lines.append(f"{key}: " + json.dumps({k: round(v['f1'], 3) for k, v in report[key].items()}) + " (pixel F1)")
+            lines.append(
+                f"{key}: " + json.dumps({k: round(v["f1"], 3) for k, v in report[key].items()}) + " (pixel F1)"
+            )
     return "\n".join(lines)

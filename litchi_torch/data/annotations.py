@@ -638,14 +638,19 @@ def read_coco(
         raise DataError(f"COCO file not found: {json_path}") from None
     except json.JSONDecodeError as exc:
         raise DataError(f"{json_path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
-    if not isinstance(data, dict) or not all(isinstance(data.get(k), list) for k in ("images", "annotations", "categories")):
+    if not isinstance(data, dict) or not all(
+        isinstance(data.get(k), list) for k in ("images", "annotations", "categories")
+    ):
         raise DataError(f"{json_path}: a COCO file needs the lists 'images', 'annotations' and 'categories'")
     root = Path(images_root) if images_root is not None else json_path.parent
     cat_role: dict[Any, str] = {}
     for i, cat in enumerate(data["categories"]):
         name = cat.get("name") if isinstance(cat, dict) else None
         if name not in classes:
-            _problem(f"{json_path}: categories[{i}]: category {name!r} is not in the class mapping {sorted(classes)}", lenient)
+            _problem(
+                f"{json_path}: categories[{i}]: category {name!r} is not in the class mapping {sorted(classes)}",
+                lenient,
+            )
             continue
         cat_role[cat.get("id")] = classes[name]
     images: dict[Any, dict[str, Any]] = {}
@@ -655,7 +660,9 @@ def read_coco(
             continue
         images[img["id"]] = {"entry": img, "fruit": [], "polys": [], "clusters": []}
     for i, ann in enumerate(data["annotations"]):
-        where = f"{json_path}: annotations[{i}]" + (f" (id {ann.get('id')})" if isinstance(ann, dict) and "id" in ann else "")
+        where = f"{json_path}: annotations[{i}]" + (
+            f" (id {ann.get('id')})" if isinstance(ann, dict) and "id" in ann else ""
+        )
         parsed = _parse_coco_annotation(ann, where, cat_role, images, lenient)
         if parsed is None:
             continue
@@ -702,7 +709,10 @@ def _parse_coco_annotation(
         _problem(f"{where}: category_id {ann['category_id']!r} is not a mapped category", lenient)
         return None
     bbox = ann["bbox"]
-    if not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(v, (int, float)) for v in bbox)) or min(bbox[2:]) < 0:
+    if (
+        not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(v, (int, float)) for v in bbox))
+        or min(bbox[2:]) < 0
+    ):
         _problem(f"{where}: 'bbox' must be [x, y, width, height] with width, height >= 0, got {bbox!r}", lenient)
         return None
     x, y, w, h = (float(v) for v in bbox)

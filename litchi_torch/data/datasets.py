@@ -52,8 +52,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from litchi_torch.errors import DataError
-from litchi_torch.io import read_image, read_json
 from litchi_torch.data.annotations import (
     IMAGE_SUFFIXES,
     Sample,
@@ -64,6 +62,8 @@ from litchi_torch.data.annotations import (
     read_yolo_dir,
 )
 from litchi_torch.data.paths import shared_data_root
+from litchi_torch.errors import DataError
+from litchi_torch.io import read_image, read_json
 
 __all__ = [
     "DatasetSpec",
@@ -298,7 +298,11 @@ def _auto_detect(path: Path, lenient: bool) -> list[Sample]:
         # Every class id that parses is fruit; the reader reports the lines that do not parse.
         classes = {int(float(r[0])): "fruit" for r in rows if re.fullmatch(r"\d+(\.0*)?", r[0])}
         return read_yolo_dir(path / "images", path / "labels", classes or {0: "fruit"}, seg=seg, lenient=lenient)
-    for xml_dir, img_dir in ((path, path), (path / "annotations", path / "images"), (path / "Annotations", path / "JPEGImages")):
+    for xml_dir, img_dir in (
+        (path, path),
+        (path / "annotations", path / "images"),
+        (path / "Annotations", path / "JPEGImages"),
+    ):
         xmls = sorted(xml_dir.glob("*.xml")) if xml_dir.is_dir() else []
         if xmls:
             names = set()
@@ -361,7 +365,9 @@ def load_dataset(
             raise DataError(f"a dataset path takes no split (got split {split!r} for {text})")
         samples, label = _auto_detect(Path(text), lenient), text
     else:
-        raise DataError(f"unknown dataset {text!r}: use one of {', '.join(list_datasets())}, 'synthetic:<DIR>' or a path")
+        raise DataError(
+            f"unknown dataset {text!r}: use one of {', '.join(list_datasets())}, 'synthetic:<DIR>' or a path"
+        )
     if not samples:
         raise DataError(f"dataset {label} is empty: no annotated images were found")
     return samples
@@ -382,7 +388,9 @@ def select_fold(samples: list[Sample], fold: str) -> list[Sample]:
     """
     match = _FOLD.fullmatch(fold.strip())
     if not match or not int(match[2]) < int(match[3]):
-        raise DataError(f"fold {fold!r} must be K/N or ~K/N with 0 <= K < N (e.g. @0/4, or @~0/4 for the other three quarters)")
+        raise DataError(
+            f"fold {fold!r} must be K/N or ~K/N with 0 <= K < N (e.g. @0/4, or @~0/4 for the other three quarters)"
+        )
     rest, k, n = match[1] == "~", int(match[2]), int(match[3])
     chosen = [s for i, s in enumerate(samples) if (i % n == k) != rest]
     if not chosen:

@@ -52,10 +52,10 @@ import cv2
 import numpy as np
 
 from litchi_torch.config import Config, TrainingConfig
+from litchi_torch.data.annotations import Sample, boxes_to_mask, polygons_to_mask
 from litchi_torch.errors import DataError, LitchiWarning
 from litchi_torch.io import read_image, read_json, write_image, write_json
 from litchi_torch.numeric import file_sha256
-from litchi_torch.data.annotations import Sample, boxes_to_mask, polygons_to_mask
 
 __all__ = [
     "PatchSource",
@@ -131,7 +131,9 @@ class PatchSet:
         if im.ndim != 4 or im.shape[3] != 3 or im.shape[1] != im.shape[2] or im.dtype != np.uint8:
             raise DataError(f"patch images must be uint8 (N, S, S, 3), got {im.dtype} {tuple(im.shape)}")
         if lab.shape != (len(im),) or lab.dtype != np.int64 or not np.isin(lab, (0, 1)).all():
-            raise DataError(f"patch labels must be int64 (N,) of 0/1 with N = {len(im)}, got {lab.dtype} {tuple(lab.shape)}")
+            raise DataError(
+                f"patch labels must be int64 (N,) of 0/1 with N = {len(im)}, got {lab.dtype} {tuple(lab.shape)}"
+            )
         if len(self.sources) != len(im):
             raise DataError(f"a patch set needs one source per patch: {len(self.sources)} sources, {len(im)} patches")
 
@@ -166,7 +168,9 @@ class PatchSet:
         if other.patch_size != self.patch_size:
             raise DataError(f"cannot join {self.patch_size} px and {other.patch_size} px patches")
         return PatchSet(
-            np.concatenate([self.images, other.images]), np.concatenate([self.labels, other.labels]), self.sources + other.sources
+            np.concatenate([self.images, other.images]),
+            np.concatenate([self.labels, other.labels]),
+            self.sources + other.sources,
         )
 
     def split(self, heldout_fraction: float, seed: int = 0) -> tuple[PatchSet, PatchSet]:
@@ -232,19 +236,25 @@ class PatchSet:
         if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
             raise DataError(f"{folder / 'patches.json'} is not a patch-set file (written by PatchSet.save)")
         if meta.get("version") != _VERSION:
-            raise DataError(f"{folder / 'patches.json'}: patch-set version {meta.get('version')}, this reader needs {_VERSION}")
+            raise DataError(
+                f"{folder / 'patches.json'}: patch-set version {meta.get('version')}, this reader needs {_VERSION}"
+            )
         png = folder / "patches.png"
         if not png.is_file():
             raise DataError(f"patch grid not found: {png}")
         if file_sha256(png) != meta["png_sha256"]:
-            raise DataError(f"{png} does not belong to {folder / 'patches.json'} (checksum differs): save the patch set again")
+            raise DataError(
+                f"{png} does not belong to {folder / 'patches.json'} (checksum differs): save the patch set again"
+            )
         s, cols, n = int(meta["patch_size"]), int(meta["columns"]), int(meta["count"])
         grid = read_image(png)
         rows = max(1, math.ceil(n / cols))
         if grid.shape != (rows * s, cols * s, 3):
             raise DataError(f"{png}: grid is {grid.shape[1]}x{grid.shape[0]}, expected {cols * s}x{rows * s}")
         images = grid.reshape(rows, s, cols, s, 3).transpose(0, 2, 1, 3, 4).reshape(rows * cols, s, s, 3)[:n]
-        sources = tuple(PatchSource(str(p["image"]), tuple(int(v) for v in p["box"]), str(p["kind"])) for p in meta["sources"])
+        sources = tuple(
+            PatchSource(str(p["image"]), tuple(int(v) for v in p["box"]), str(p["kind"])) for p in meta["sources"]
+        )
         return cls(np.ascontiguousarray(images), np.asarray(meta["labels"], np.int64), sources)
 
 
@@ -284,8 +294,14 @@ def crop_patch(image: np.ndarray, x0: int, y0: int, side: int, size: int) -> np.
     enlarging, ``INTER_LINEAR``.
     """
     h, w = image.shape[:2]
-    crop = cv2.copyMakeBorder(image[max(0, y0) : y0 + side, max(0, x0) : x0 + side],
-                              max(0, -y0), max(0, y0 + side - h), max(0, -x0), max(0, x0 + side - w), cv2.BORDER_REPLICATE)
+    crop = cv2.copyMakeBorder(
+        image[max(0, y0) : y0 + side, max(0, x0) : x0 + side],
+        max(0, -y0),
+        max(0, y0 + side - h),
+        max(0, -x0),
+        max(0, x0 + side - w),
+        cv2.BORDER_REPLICATE,
+    )
     if side == size:
         return np.ascontiguousarray(crop)
     interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
@@ -554,7 +570,13 @@ def _spread(total: int, capacity: np.ndarray, order: np.ndarray) -> np.ndarray:
 
 
 def _image_hard_negatives(
-    sample: Sample, image: np.ndarray, side: int, size: int, tc: TrainingConfig, fruit_probability: Callable[[np.ndarray], np.ndarray], keep: int
+    sample: Sample,
+    image: np.ndarray,
+    side: int,
+    size: int,
+    tc: TrainingConfig,
+    fruit_probability: Callable[[np.ndarray], np.ndarray],
+    keep: int,
 ) -> list[tuple[float, int, int]]:
     """Up to ``keep`` ``(probability, x0, y0)`` non-fruit windows of ``side`` px (input pixels) that
     the classifiers call fruit, most confident first, no two centres closer than half a window."""
@@ -685,10 +707,14 @@ def build_patches(
         store = fruit if kind == "fruit" else background
         for _ in range(_MAX_ROUNDS):
             have = sum(len(v[0]) for v in store.values())
-            cap = np.array([
-                (p.fruit_capacity - p.fruit_taken) if kind == "fruit" else (p.background_capacity - p.background_taken)
-                for p in plans
-            ])
+            cap = np.array(
+                [
+                    (p.fruit_capacity - p.fruit_taken)
+                    if kind == "fruit"
+                    else (p.background_capacity - p.background_taken)
+                    for p in plans
+                ]
+            )
             quota = _spread(target - have, np.maximum(cap, 0), order)
             if quota.sum() == 0:
                 break
@@ -702,7 +728,9 @@ def build_patches(
                 patches_sources = (
                     _take_fruit(plan, image, int(quota[i]), size, tc, rng, window_side, i, fruit_share_of_width)
                     if kind == "fruit"
-                    else _take_background(plan, image, int(quota[i]), size, tc, rng, window_side, i, fruit_share_of_width)
+                    else _take_background(
+                        plan, image, int(quota[i]), size, tc, rng, window_side, i, fruit_share_of_width
+                    )
                 )
                 got = store.setdefault(i, ([], []))
                 got[0].extend(patches_sources[0])

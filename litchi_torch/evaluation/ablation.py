@@ -12,8 +12,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from litchi_torch.data.annotations import Sample
-from litchi_torch.runtime.recognizer import Recognizer
 from litchi_torch.evaluation.recognition_eval import evaluate_recognition
+from litchi_torch.runtime.recognizer import Recognizer
 
 __all__ = ["VARIANTS", "run_ablation", "ablation_markdown"]
 
@@ -41,14 +41,24 @@ def run_ablation(base: Recognizer, samples: Sequence[Sample]) -> list[dict[str, 
         if fusion == "scored" and base.scorer is None:
             continue  # a bundle without a scorer has no such variant
         rec = Recognizer(
-            base.bundle, base.threads, fusion, diameter, base.cfg.recognition.circle_method,
-            classifiers=list(classifiers) if classifiers else None, overrides=base.overrides, fruit_aspect=aspect,
-        )  # fmt: skip
+            base.bundle,
+            base.threads,
+            fusion,
+            diameter,
+            base.cfg.recognition.circle_method,
+            classifiers=list(classifiers) if classifiers else None,
+            overrides=base.overrides,
+            fruit_aspect=aspect,
+        )
         res = evaluate_recognition(rec, samples)
         row: dict[str, Any] = {"variant": label, "ms_per_image": sum(res["mean_ms"].values())}
         if "table1" in res:
             total = res["table1"]["Total"]
-            row["table1_precision"], row["table1_recall"], row["table1_f1"] = total["precision"], total["recall"], total["f1"]
+            row["table1_precision"], row["table1_recall"], row["table1_f1"] = (
+                total["precision"],
+                total["recall"],
+                total["f1"],
+            )
         for level in ("clusters", "fruit"):
             if level in res:
                 row[f"{level}_f1"] = res[level]["f1"]
@@ -60,5 +70,9 @@ def ablation_markdown(rows: list[dict[str, Any]]) -> str:
     keys = [k for k in rows[0] if k != "variant"]
     lines = ["| variant | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
     for r in rows:
-        lines.append(f"| {r['variant']} | " + " | ".join(f"{r[k]:.3f}" if k != "ms_per_image" else f"{r[k]:.1f}" for k in keys) + " |")
+        lines.append(
+            f"| {r['variant']} | "
+            + " | ".join(f"{r[k]:.3f}" if k != "ms_per_image" else f"{r[k]:.1f}" for k in keys)
+            + " |"
+        )
     return "\n".join(lines)

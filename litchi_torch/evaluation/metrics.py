@@ -115,9 +115,16 @@ class Counts:
     def to_dict(self) -> dict[str, float | int]:
         """JSON-able: the counts and every rate (fractions in [0, 1])."""
         return {
-            "actual": self.actual, "tp": self.tp, "fp": self.fp, "fn": self.fn,
-            "tp_rate": self.tp_rate, "fp_rate": self.fp_rate, "fn_rate": self.fn_rate,
-            "precision": self.precision, "recall": self.recall, "f1": self.f1,
+            "actual": self.actual,
+            "tp": self.tp,
+            "fp": self.fp,
+            "fn": self.fn,
+            "tp_rate": self.tp_rate,
+            "fp_rate": self.fp_rate,
+            "fn_rate": self.fn_rate,
+            "precision": self.precision,
+            "recall": self.recall,
+            "f1": self.f1,
         }
 
 
@@ -280,7 +287,11 @@ def table1_image(
         :class:`Counts`.
     """
     # Box truth is met by the detections' labels (as the fruit box metrics), the others by their disks.
-    det = np.array([c.box for c in detections], np.float64).reshape(-1, 4) if truth_kind == "boxes" else circles_to_array(detections)
+    det = (
+        np.array([c.box for c in detections], np.float64).reshape(-1, 4)
+        if truth_kind == "boxes"
+        else circles_to_array(detections)
+    )
     frac = recognised_fraction(det, truth, truth_kind)
     n_truth = frac.shape[1]
     pairs = greedy_match(frac, missed_fraction)
@@ -344,7 +355,10 @@ def table1_markdown(rows: Mapping[str, Counts]) -> str:
 
 
 def voc_match(
-    pred_boxes: Sequence[np.ndarray], pred_scores: Sequence[np.ndarray], gt_boxes: Sequence[np.ndarray], iou_threshold: float
+    pred_boxes: Sequence[np.ndarray],
+    pred_scores: Sequence[np.ndarray],
+    gt_boxes: Sequence[np.ndarray],
+    iou_threshold: float,
 ) -> tuple[np.ndarray, np.ndarray, list[list[tuple[int, int]]]]:
     """PASCAL VOC matching over a set of images.
 
@@ -419,8 +433,15 @@ def detection_metrics(
     _, flags, _ = voc_match(pred_boxes, pred_scores, gt_boxes, iou_threshold)
     n_truth = sum(len(_arr(g, 4, "true boxes")) for g in gt_boxes)
     c = Counts(int(flags.sum()), int((~flags).sum()), n_truth - int(flags.sum()))
-    return {"tp": c.tp, "fp": c.fp, "fn": c.fn, "precision": c.precision, "recall": c.recall, "f1": c.f1,
-            "ap": average_precision(flags, n_truth)}
+    return {
+        "tp": c.tp,
+        "fp": c.fp,
+        "fn": c.fn,
+        "precision": c.precision,
+        "recall": c.recall,
+        "f1": c.f1,
+        "ap": average_precision(flags, n_truth),
+    }
 
 
 def cluster_metrics(

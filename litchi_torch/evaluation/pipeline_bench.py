@@ -13,17 +13,21 @@ from litchi_torch.errors import InputError
 __all__ = ["bench_pipeline"]
 
 
-def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, overrides: dict | None = None) -> dict:
+def bench_pipeline(
+    size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, overrides: dict | None = None
+) -> dict:
     """Stage medians (ms) of :class:`~litchi_torch.runtime.pipeline.StereoLocator` on a rendered pair, the
     bundle's configuration replaced where ``overrides`` (``{section: {key: value}}``) says."""
     from litchi_torch.data.synthetic import write_dataset
-    from litchi_torch.io import read_image
-    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
-    from litchi_torch.recognition.judge.logistic import read_scorer
     from litchi_torch.evaluation.bench import torch_threads
+    from litchi_torch.io import read_image
+    from litchi_torch.recognition.judge.logistic import read_scorer
+    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
 
     if model is None:
-        raise InputError("the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. runs/demo/bundle from `litchi demo`)")
+        raise InputError(
+            "the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. runs/demo/bundle from `litchi demo`)"
+        )
     if size not in ((640, 480), (1280, 960)):
         raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")
     fusions = ("or", "learned", "scored") if read_scorer(model) is not None else ("or", "learned")
@@ -42,4 +46,9 @@ def bench_pipeline(size: tuple[int, int], threads: list[int], repeat: int, model
                     runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
                 med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
                 rows.append({"fusion": fusion, "threads": t, **{k: round(v, 2) for k, v in med.items()}})
-    return {"stage": "pipeline", "size": f"{size[0]}x{size[1]}", "rows": rows, "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)"}
+    return {
+        "stage": "pipeline",
+        "size": f"{size[0]}x{size[1]}",
+        "rows": rows,
+        "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)",
+    }

@@ -24,9 +24,18 @@ import numpy as np
 
 from litchi_torch.data.annotations import Sample
 from litchi_torch.errors import InputError
+from litchi_torch.evaluation.metrics import (
+    Counts,
+    box_iou,
+    cluster_metrics,
+    detection_metrics,
+    fruit_boxes,
+    table1,
+    table1_image,
+    table1_markdown,
+)
 from litchi_torch.io import read_image, read_json
 from litchi_torch.runtime.recognizer import Recognition, Recognizer
-from litchi_torch.evaluation.metrics import Counts, box_iou, cluster_metrics, detection_metrics, fruit_boxes, table1, table1_image, table1_markdown
 
 __all__ = ["MIN_VISIBLE_FRACTION", "evaluate_recognition", "fruit_truth_boxes", "synthetic_truth"]
 
@@ -117,7 +126,11 @@ def evaluate_recognition(
             fruit, clusters = _drop_on_hidden(rec, t["hidden_boxes"], t["boxes"])
             scale_cfg = recognizer.work_cfg
             counts[sample.condition] = counts[sample.condition] + table1_image(
-                fruit, clusters, t["circles"], truth_kind="circles", truth_clusters=t["clusters"],
+                fruit,
+                clusters,
+                t["circles"],
+                truth_kind="circles",
+                truth_clusters=t["clusters"],
                 missed_fraction=scale_cfg.recognition.missed_fraction,
             )
             boxes, scores = fruit_boxes(fruit, hw)
@@ -131,13 +144,16 @@ def evaluate_recognition(
             if sample.cluster_boxes is not None:
                 cl_pred.append(rec.clusters), cl_truth.append(sample.cluster_boxes)
         if progress:
-            progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {len(rec.fruit)} fruit, {len(rec.clusters)} clusters")
+            progress(
+                f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {len(rec.fruit)} fruit, {len(rec.clusters)} clusters"
+            )
     ic = cfg.image
     out: dict[str, Any] = {
-        "images": len(samples), "fusion": recognizer.fusion,
+        "images": len(samples),
+        "fusion": recognizer.fusion,
         "fruit_diameter_px": "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px,
         "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
-    }  # fmt: skip
+    }
     iou = cfg.recognition.iou_threshold
     if counts:
         out["table1"] = table1(dict(counts))
@@ -157,6 +173,12 @@ def _clusters_per_condition(samples, cl_pred, cl_truth, cl_cats, iou) -> dict[st
     for k, s in enumerate(samples):
         groups[s.condition].append(k)
     return {
-        cond: {key: v for key, v in cluster_metrics([cl_pred[k] for k in idx], [cl_truth[k] for k in idx], [cl_cats[k] for k in idx], iou).items() if key != "confusion"}
+        cond: {
+            key: v
+            for key, v in cluster_metrics(
+                [cl_pred[k] for k in idx], [cl_truth[k] for k in idx], [cl_cats[k] for k in idx], iou
+            ).items()
+            if key != "confusion"
+        }
         for cond, idx in sorted(groups.items())
     }

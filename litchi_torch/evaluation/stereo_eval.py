@@ -40,11 +40,11 @@ import numpy as np
 
 from litchi_torch.data.annotations import Sample
 from litchi_torch.errors import DataError, InputError
+from litchi_torch.evaluation.metrics import box_iou, greedy_match
+from litchi_torch.evaluation.recognition_eval import MIN_VISIBLE_FRACTION
 from litchi_torch.io import read_image, read_json
 from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
 from litchi_torch.runtime.recognizer import Recognizer
-from litchi_torch.evaluation.metrics import box_iou, greedy_match
-from litchi_torch.evaluation.recognition_eval import MIN_VISIBLE_FRACTION
 
 __all__ = ["DEPTH_BANDS_MM", "evaluate_stereo", "stereo_scenes", "table2_markdown"]
 
@@ -71,7 +71,9 @@ def _success(right_box: Sequence[float] | None, truth_right: Sequence[float]) ->
     return right_box is not None and float(box_iou(np.array([right_box]), np.array([truth_right]))[0, 0]) >= _MATCH_IOU
 
 
-def _right_positions(matches: Sequence[Any], det_boxes: np.ndarray, clusters: Sequence[dict[str, Any]], scale: float) -> int:
+def _right_positions(
+    matches: Sequence[Any], det_boxes: np.ndarray, clusters: Sequence[dict[str, Any]], scale: float
+) -> int:
     """How many matches put their right box on the true right box of the cluster they detect
     (any true cluster, paired one-to-one at IoU >= 0.3; boxes at the working size)."""
     if not len(det_boxes) or not clusters:
@@ -93,14 +95,20 @@ def stereo_scenes(samples: Sequence[Sample]) -> list[Sample]:
     """
     scenes = [s for s in samples if s.condition is not None and (s.image_path.parent / "right.png").is_file()]
     if not scenes:
-        raise InputError("--stereo needs synthetic stereo scenes with exact truth (a folder made by `litchi synth`); none of the data has any")
+        raise InputError(
+            "--stereo needs synthetic stereo scenes with exact truth (a folder made by `litchi synth`); none of the data has any"
+        )
     for root in {s.image_path.parent.parent.parent for s in scenes}:
         if not (root / "calibration_true.yaml").is_file():
-            raise DataError(f"{root} has stereo scenes but no calibration_true.yaml; render the set again with `litchi synth`")
+            raise DataError(
+                f"{root} has stereo scenes but no calibration_true.yaml; render the set again with `litchi synth`"
+            )
     return scenes
 
 
-def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def evaluate_stereo(
+    recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Table 2 per condition and depth errors by band on the synthetic stereo scenes among
     ``samples`` (:func:`stereo_scenes`, whose errors it raises)."""
     from litchi_torch.stereo.baseline_cht import cluster_disparities, match_circles
@@ -159,7 +167,9 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
             row["truth_boxes_tested"] += 1
             row["truth_boxes"] += int(m.matched and _success(m.right_box, np.array(truth_cl["box_right"]) * s))
         if progress:
-            progress(f"{folder.name} {sample.condition}: {len(pairs)}/{len(tested)} clusters tested, {loc.timing_ms['total']:.0f} ms")
+            progress(
+                f"{folder.name} {sample.condition}: {len(pairs)}/{len(tested)} clusters tested, {loc.timing_ms['total']:.0f} ms"
+            )
     table = {}
     for cond, r in sorted(rows.items()):
         table[cond] = _rates(r)
@@ -168,7 +178,11 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
         for k, v in r.items():
             total[k] += v
     table["Total"] = _rates(total)
-    return {"table2": table, "depth_error_mm": _depth_bands(depth), "mean_pipeline_ms": float(np.mean(totals_ms)) if totals_ms else None}
+    return {
+        "table2": table,
+        "depth_error_mm": _depth_bands(depth),
+        "mean_pipeline_ms": float(np.mean(totals_ms)) if totals_ms else None,
+    }
 
 
 def _rates(r: dict[str, int]) -> dict[str, float | int]:
@@ -219,7 +233,11 @@ def table2_markdown(result: dict[str, Any]) -> str:
             f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['proposed_disparity_rate']:.2f} | {100 * r['matched_right_rate']:.2f} | "
             f"{100 * r['cht_baseline_rate']:.2f} | {100 * r['truth_boxes_rate']:.2f} |"
         )
-    lines += ["", "| distance (mm) | clusters | median abs(Z - Z_true) (mm) | 95th percentile (mm) |", "|---|---:|---:|---:|"]
+    lines += [
+        "",
+        "| distance (mm) | clusters | median abs(Z - Z_true) (mm) | 95th percentile (mm) |",
+        "|---|---:|---:|---:|",
+    ]
     for band, d in result["depth_error_mm"].items():
         med = "-" if d["median"] is None else f"{d['median']:.1f}"
         p95 = "-" if d["p95"] is None else f"{d['p95']:.1f}"

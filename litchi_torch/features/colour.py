@@ -29,9 +29,9 @@ from __future__ import annotations
 import torch
 from kornia.color import rgb_to_lab, rgb_to_ycbcr
 
-from litchi_torch.nn.checks import check_image_tensor
 from litchi_torch.feature_maps import COLOUR_CHANNELS
 from litchi_torch.features.pooling import block_mean, window_mean
+from litchi_torch.nn.checks import check_image_tensor
 
 __all__ = ["COLOUR_CHANNELS", "colour_components", "colour_window_means", "ColourComponents"]
 

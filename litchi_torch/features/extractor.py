@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import torch
 
-from litchi_torch.nn.checks import check_image_tensor
 from litchi_torch.config import FeatureConfig
 from litchi_torch.errors import InputError
-from litchi_torch.features.colour import colour_window_means
 from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.features.colour import colour_window_means
 from litchi_torch.features.normalise import IlluminationNorm
 from litchi_torch.features.pooling import patch_cell_index
 from litchi_torch.features.texture import TamuraTexture
+from litchi_torch.nn.checks import check_image_tensor
 
 __all__ = ["FEATURE_NAMES", "FeatureExtractor"]
 
@@ -73,7 +73,9 @@ class FeatureExtractor(torch.nn.Module):
     def fit_standardisation(self, raw: torch.Tensor) -> None:
         """Fit mean and std on raw patch features ``(N, 10)`` (std floored at 1e-6 for constant features)."""
         if raw.ndim != 2 or raw.shape[1] != len(FEATURE_NAMES) or raw.shape[0] < 2:
-            raise InputError(f"standardisation needs raw features of shape (N >= 2, {len(FEATURE_NAMES)}), got {tuple(raw.shape)}")
+            raise InputError(
+                f"standardisation needs raw features of shape (N >= 2, {len(FEATURE_NAMES)}), got {tuple(raw.shape)}"
+            )
         self.mean.copy_(raw.mean(dim=0))
         self.std.copy_(raw.std(dim=0).clamp_min(1e-6))
 
@@ -104,7 +106,9 @@ class FeatureExtractor(torch.nn.Module):
             raise InputError(f"patch context ({context} px) must be a multiple of the stride ({self.stride})")
         check_image_tensor(patches, 3, min_size=self.window, name="patches")
         if patches.shape[-1] != side or patches.shape[-2] != side:
-            raise InputError(f"patches must be {side}x{side} px ({self.window} + 2 x {context} context), got {tuple(patches.shape[-2:])}")
+            raise InputError(
+                f"patches must be {side}x{side} px ({self.window} + 2 x {context} context), got {tuple(patches.shape[-2:])}"
+            )
         maps = self.raw(patches) if raw else self(patches)
         c = patch_cell_index(self.window, self.stride) + context // self.stride
         if not neighbourhood:

@@ -118,7 +118,7 @@ def coarseness(patch: np.ndarray, max_k: int = 5) -> float:
             ((y - half, y + half, x - 2 * half, x), (y - half, y + half, x, x + 2 * half)),
             ((y - 2 * half, y, x - half, x + half), (y, y + 2 * half, x - half, x + half)),
         )
-        for (a, b) in layouts:
+        for a, b in layouts:
             # a is the left / upper window, b the right / lower one: both inside the patch.
             valid = (a[0] >= 0) & (a[2] >= 0) & (b[1] <= h_) & (b[3] <= w_)
             e = np.full((h_, w_), -np.inf)
@@ -286,7 +286,14 @@ def regularity(
                 )
             )
     std = np.asarray(values).std(axis=0)
-    ranges = np.array([2.0**max_k, REGULARITY_RANGES["contrast"], REGULARITY_RANGES["directionality"], REGULARITY_RANGES["line_likeness"]])
+    ranges = np.array(
+        [
+            2.0**max_k,
+            REGULARITY_RANGES["contrast"],
+            REGULARITY_RANGES["directionality"],
+            REGULARITY_RANGES["line_likeness"],
+        ]
+    )
     return float(1.0 - REGULARITY_R * np.sum(std / ranges))
 
 

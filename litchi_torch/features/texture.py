@@ -54,12 +54,12 @@ import math
 import torch
 import torch.nn.functional as F
 
-from litchi_torch.nn.checks import check_image_tensor
 from litchi_torch.config import FeatureConfig
 from litchi_torch.errors import ConfigError
 from litchi_torch.feature_maps import TEXTURE_CHANNELS
 from litchi_torch.features.pooling import block_mean, window_mean
 from litchi_torch.features.tamura_reference import REGULARITY_R, REGULARITY_RANGES
+from litchi_torch.nn.checks import check_image_tensor
 
 __all__ = ["TEXTURE_CHANNELS", "tamura_features", "TamuraTexture"]
 
@@ -133,7 +133,10 @@ def _coarseness_candidates(half: torch.Tensor, max_k: int, padded: tuple[int, in
 
         raw += [at(ortho, 0) - at(ortho, m), at(0, ortho) - at(m, ortho)]
         # (row start before the sample, row span, col start, col span) in px, for E_h then E_v.
-        spans += [(ortho * b, 2 * half_px, 2 * half_px, 4 * half_px), (2 * half_px, 4 * half_px, ortho * b, 2 * half_px)]
+        spans += [
+            (ortho * b, 2 * half_px, 2 * half_px, 4 * half_px),
+            (2 * half_px, 4 * half_px, ortho * b, 2 * half_px),
+        ]
     e = torch.cat(raw, dim=1).abs()
     span = torch.tensor(spans, dtype=e.dtype, device=e.device)  # (2K, 4)
     # Invalid candidates lose by a margin beyond any temperature: a penalty of 2 per axis whose
@@ -185,7 +188,9 @@ def _prewitt_diagonal(g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torc
     return dh_a, dv_a, dh_b, dv_b
 
 
-def _edge_vectors(dh: torch.Tensor, dv: torch.Tensor, cfg: FeatureConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _edge_vectors(
+    dh: torch.Tensor, dv: torch.Tensor, cfg: FeatureConfig
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Soft edge weight w and the doubled-angle vector ``(cos 2theta, sin 2theta)`` of each sample.
 
     ``theta = atan(dV/dH) + pi/2``, so ``cos 2theta = (dV^2 - dH^2) / |g|^2`` and
@@ -220,10 +225,15 @@ def _line_pairs(w: torch.Tensor, c2: torch.Tensor, s2: torch.Tensor, distance: i
     padded = F.pad(vec, (r, r, r, r))
     total = None
     for k, (dy, dx) in enumerate(offsets):
-        partner = padded[..., r + dy : r + dy + h, r + dx : r + dx + wd] + padded[..., r - dy : r - dy + h, r - dx : r - dx + wd]
+        partner = (
+            padded[..., r + dy : r + dy + h, r + dx : r + dx + wd]
+            + padded[..., r - dy : r - dy + h, r - dx : r - dx + wd]
+        )
         share = shares[:, k * c : (k + 1) * c]
         # (w_q, w_q cos 2theta_q, w_q sin 2theta_q) against (1, cos 2theta_p, sin 2theta_p), weighted by w_p share_k(p)
-        part = torch.cat([partner[:, :c] * share, (partner[:, c : 2 * c] * c2 + partner[:, 2 * c :] * s2) * share], dim=1)
+        part = torch.cat(
+            [partner[:, :c] * share, (partner[:, c : 2 * c] * c2 + partner[:, 2 * c :] * s2) * share], dim=1
+        )
         total = part if total is None else total + part
     total = total * torch.cat([w, w], dim=1)  # the weight w_p of the pixel itself
     return torch.cat([total[:, c:].sum(dim=1, keepdim=True), total[:, :c].sum(dim=1, keepdim=True)], dim=1)
@@ -347,7 +357,12 @@ def tamura_features(grey: torch.Tensor, cfg: FeatureConfig | None = None) -> tor
         whole = window_mean(blocks[:, :12], cfg.window, s, blocks=True)
     feats = _window_features(whole[:, :11], whole[:, 11:12], cfg)
     ranges = torch.tensor(
-        [2.0**k, REGULARITY_RANGES["contrast"], REGULARITY_RANGES["directionality"], REGULARITY_RANGES["line_likeness"]],
+        [
+            2.0**k,
+            REGULARITY_RANGES["contrast"],
+            REGULARITY_RANGES["directionality"],
+            REGULARITY_RANGES["line_likeness"],
+        ],
         dtype=grey.dtype,
         device=grey.device,
     ).view(1, 4, 1, 1)

@@ -19,8 +19,8 @@ import torch
 from kornia.geometry.transform import remap
 from torch import nn
 
-from litchi_torch.nn.checks import check_image_tensor
 from litchi_torch.errors import CalibrationError, InputError
+from litchi_torch.nn.checks import check_image_tensor
 from litchi_torch.stereo.calibration import StereoCalibration
 
 __all__ = ["rectify_image", "Rectifier", "StereoRectifier", "row_misalignment", "check_row_alignment"]
@@ -116,9 +116,7 @@ class StereoRectifier(nn.Module):
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Raises :class:`InputError` when the two views differ in shape."""
         if tuple(left.shape) != tuple(right.shape):
-            raise InputError(
-                f"left and right images differ in shape: {tuple(left.shape)} vs {tuple(right.shape)}"
-            )
+            raise InputError(f"left and right images differ in shape: {tuple(left.shape)} vs {tuple(right.shape)}")
         return self.left(left), self.right(right)
 
 

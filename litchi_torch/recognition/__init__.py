@@ -10,11 +10,16 @@ torch / kornia variants in :mod:`.masks` import torch when they are called.
 from __future__ import annotations
 
 from litchi_torch.recognition.aspect import estimate_fruit_aspect
-from litchi_torch.recognition.circles import (
-    Circle, detect_circles_distance, find_circles, merge_circles, radius_range, select_in_mask,
-)  # fmt: skip
-from litchi_torch.recognition.clusters import Cluster, category_of, cluster_fruit
 from litchi_torch.recognition.candidates import image_circle_candidates
+from litchi_torch.recognition.circles import (
+    Circle,
+    detect_circles_distance,
+    find_circles,
+    merge_circles,
+    radius_range,
+    select_in_mask,
+)
+from litchi_torch.recognition.clusters import Cluster, category_of, cluster_fruit
 from litchi_torch.recognition.labels import fruit_labels, fuse_or, fuse_vote
 from litchi_torch.recognition.masks import fruit_mask, upsample_to
 

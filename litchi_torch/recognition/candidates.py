@@ -46,15 +46,20 @@ import cv2
 import numpy as np
 
 from litchi_torch.errors import InputError
-from litchi_torch.recognition.circles import circle_fill
 
 if TYPE_CHECKING:  # pragma: no cover
     from litchi_torch.config import Config
 
 __all__ = [
-    "CandidateSet", "SOURCES", "blob_candidates", "candidate_set", "edge_channel", "image_circle_candidates", "rim_support",
+    "CandidateSet",
+    "SOURCES",
+    "blob_candidates",
+    "candidate_set",
+    "edge_channel",
+    "image_circle_candidates",
+    "rim_support",
     "rim_supports",
-]  # fmt: skip
+]
 
 #: Accumulator resolution of HOUGH_GRADIENT_ALT (OpenCV recommends 1.5).
 _DP = 1.5
@@ -125,7 +130,9 @@ def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | N
     return candidate_set(rgb, cfg, region).xyr
 
 
-def candidate_set(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None, rim_test: bool = True) -> CandidateSet:
+def candidate_set(
+    rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None, rim_test: bool = True
+) -> CandidateSet:
     """The candidates of all three searches, with where each comes from (module notes 2).
 
     Args:
@@ -155,7 +162,9 @@ def candidate_set(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None
         found.append(np.zeros((0, 3)))
     if rc.image_blob_scales > 0:
         blobs = blob_candidates(stretched, region, r_min, r_max, rc.image_blob_scales)
-        found.append(blobs[rim_support(blurred, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share] if rim_test else blobs)
+        found.append(
+            blobs[rim_support(blurred, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share] if rim_test else blobs
+        )
     counts = [len(f) for f in found]
     return CandidateSet(
         xyr=np.concatenate(found),
@@ -165,7 +174,9 @@ def candidate_set(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None
     )
 
 
-def _coarse_candidates(blurred: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
+def _coarse_candidates(
+    blurred: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float
+) -> np.ndarray:
     """The first search, at the working scale (see :func:`image_circle_candidates`), on the
     blurred edge channel (left unchanged)."""
     rc = cfg.recognition
@@ -179,15 +190,23 @@ def _coarse_candidates(blurred: np.ndarray, cfg: Config, region: np.ndarray | No
         if outside.any():
             channel[outside] = np.median(channel[outside])
     found = cv2.HoughCircles(
-        channel, cv2.HOUGH_GRADIENT_ALT, _DP, r_min, param1=rc.image_canny_high, param2=rc.image_circularity,
-        minRadius=int(math.floor(r_min)), maxRadius=int(math.ceil(r_max)),
-    )  # fmt: skip
+        channel,
+        cv2.HOUGH_GRADIENT_ALT,
+        _DP,
+        r_min,
+        param1=rc.image_canny_high,
+        param2=rc.image_circularity,
+        minRadius=int(math.floor(r_min)),
+        maxRadius=int(math.ceil(r_max)),
+    )
     if found is None:
         return np.zeros((0, 3))
     return found[0, :, :3].astype(np.float64)
 
 
-def _fine_candidates(stretched: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float) -> np.ndarray:
+def _fine_candidates(
+    stretched: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float
+) -> np.ndarray:
     """The second search, for small fruit: ``(N, 3)`` circles in working px, searched at 2x on
     crops around each part of ``region`` (grown by ``2 r_max``; the whole image without one)."""
     rc = cfg.recognition
@@ -201,14 +220,22 @@ def _fine_candidates(stretched: np.ndarray, cfg: Config, region: np.ndarray | No
         crops = [
             (max(0, x - grow), max(0, y - grow), min(w, x + bw + grow), min(h, y + bh + grow))
             for x, y, bw, bh, _ in stats[1:n]
-        ]  # fmt: skip
+        ]
     out = []
     for x0, y0, x1, y1 in crops:
-        up = cv2.resize(channel[y0:y1, x0:x1], None, fx=_FINE_UPSAMPLE, fy=_FINE_UPSAMPLE, interpolation=cv2.INTER_LINEAR)
+        up = cv2.resize(
+            channel[y0:y1, x0:x1], None, fx=_FINE_UPSAMPLE, fy=_FINE_UPSAMPLE, interpolation=cv2.INTER_LINEAR
+        )
         found = cv2.HoughCircles(
-            up, cv2.HOUGH_GRADIENT_ALT, _DP, _FINE_UPSAMPLE * r_min, param1=rc.image_canny_high, param2=rc.image_fine_circularity,
-            minRadius=int(math.floor(_FINE_UPSAMPLE * r_min)), maxRadius=int(math.ceil(_FINE_UPSAMPLE * r_max)),
-        )  # fmt: skip
+            up,
+            cv2.HOUGH_GRADIENT_ALT,
+            _DP,
+            _FINE_UPSAMPLE * r_min,
+            param1=rc.image_canny_high,
+            param2=rc.image_fine_circularity,
+            minRadius=int(math.floor(_FINE_UPSAMPLE * r_min)),
+            maxRadius=int(math.ceil(_FINE_UPSAMPLE * r_max)),
+        )
         if found is not None:
             c = found[0, :, :3].astype(np.float64)
             # Upsampled pixel centres: x_work + 0.5 = (x_up + 0.5) / 2.
@@ -218,7 +245,9 @@ def _fine_candidates(stretched: np.ndarray, cfg: Config, region: np.ndarray | No
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
-def blob_candidates(channel: np.ndarray, region: np.ndarray | None, r_min: float, r_max: float, scales: int) -> np.ndarray:
+def blob_candidates(
+    channel: np.ndarray, region: np.ndarray | None, r_min: float, r_max: float, scales: int
+) -> np.ndarray:
     """Bright blobs of a channel, strongest first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px).
 
     A blob is a maximum of the scale-normalised Laplacian of Gaussian ``-sigma^2 LoG`` over space
@@ -239,7 +268,9 @@ def blob_candidates(channel: np.ndarray, region: np.ndarray | None, r_min: float
     q = max(1, int(sigmas[0] // _BLOB_MIN_SIGMA))
     h, w = channel.shape
     small = cv2.resize(channel, (max(1, w // q), max(1, h // q)), interpolation=cv2.INTER_AREA).astype(np.float32)
-    stack = np.stack([-((s / q) ** 2) * cv2.Laplacian(cv2.GaussianBlur(small, (0, 0), s / q), cv2.CV_32F) for s in sigmas])
+    stack = np.stack(
+        [-((s / q) ** 2) * cv2.Laplacian(cv2.GaussianBlur(small, (0, 0), s / q), cv2.CV_32F) for s in sigmas]
+    )
     found = []
     for k, r in enumerate(radii):
         side = 2 * int(_BLOB_PEAK_SIDE * r / q / 2) + 1
@@ -250,7 +281,9 @@ def blob_candidates(channel: np.ndarray, region: np.ndarray | None, r_min: float
         found.append(np.column_stack([x, y, np.full(len(xs), r), stack[k, ys, xs]]))
     blobs = np.concatenate(found)
     if region is not None:
-        inside = region[np.clip(np.rint(blobs[:, 1]).astype(int), 0, h - 1), np.clip(np.rint(blobs[:, 0]).astype(int), 0, w - 1)]
+        inside = region[
+            np.clip(np.rint(blobs[:, 1]).astype(int), 0, h - 1), np.clip(np.rint(blobs[:, 0]).astype(int), 0, w - 1)
+        ]
         blobs = blobs[inside.astype(bool)]
     return blobs[np.argsort(-blobs[:, 3], kind="stable"), :3]
 

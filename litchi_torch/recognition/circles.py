@@ -175,7 +175,10 @@ _T = np.linspace(0.0, 2 * np.pi, _SUPPORT_SAMPLES, endpoint=False)
 _RING = (np.cos(_T), np.sin(_T))
 # A uniform sampling of the unit disk (Vogel's sunflower spiral).
 _K = np.arange(_SUPPORT_SAMPLES) + 0.5
-_FILL = (np.sqrt(_K / _SUPPORT_SAMPLES) * np.cos(_K * 2.39996323), np.sqrt(_K / _SUPPORT_SAMPLES) * np.sin(_K * 2.39996323))
+_FILL = (
+    np.sqrt(_K / _SUPPORT_SAMPLES) * np.cos(_K * 2.39996323),
+    np.sqrt(_K / _SUPPORT_SAMPLES) * np.sin(_K * 2.39996323),
+)
 
 
 def circle_support(xyr: np.ndarray, sdist: np.ndarray) -> np.ndarray:
@@ -235,8 +238,14 @@ def _hough(m: np.ndarray, r_min: float, r_max: float, sensitivity: float, min_di
     p = hough_params(sensitivity, r_min)
     img = cv2.GaussianBlur(m * 255, (5, 5), 1.0)
     found = cv2.HoughCircles(
-        img, cv2.HOUGH_GRADIENT, p["dp"], max(1.0, min_dist), param1=p["param1"], param2=p["param2"],
-        minRadius=max(1, int(math.floor(r_min))), maxRadius=max(1, int(math.ceil(r_max))),
+        img,
+        cv2.HOUGH_GRADIENT,
+        p["dp"],
+        max(1.0, min_dist),
+        param1=p["param1"],
+        param2=p["param2"],
+        minRadius=max(1, int(math.floor(r_min))),
+        maxRadius=max(1, int(math.ceil(r_max))),
     )
     if found is None:
         return np.zeros((0, 3))
@@ -520,11 +529,19 @@ def find_circles(
     merge_px = cfg.px(rc.merge_distance_px)
     if method == "distance":
         found = detect_circles_distance(
-            mask, r_min + growth, r_max + growth, min_dist=merge_px, min_new_fraction=rc.min_new_fraction,
-            min_support=rc.min_support, min_fill=rc.min_fill, hough_candidates=rc.hough_candidates,
+            mask,
+            r_min + growth,
+            r_max + growth,
+            min_dist=merge_px,
+            min_new_fraction=rc.min_new_fraction,
+            min_support=rc.min_support,
+            min_fill=rc.min_fill,
+            hough_candidates=rc.hough_candidates,
         )
     elif method == "hough":
-        found = detect_circles_hough(mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge_px)
+        found = detect_circles_hough(
+            mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge_px
+        )
     elif method == "image":
         if candidates is None:
             raise InputError("circle method 'image' needs the image's candidate circles")
@@ -538,7 +555,10 @@ def find_circles(
     rows = rows.reshape(0, 4) if rows.size == 0 else rows
     # A CNN head's candidates come with their boxes' aspects (a fifth column).
     aspects = rows[:, 4] if rows.shape[1] > 4 else np.ones(len(rows))
-    circles = [Circle(float(x), float(y), float(r - growth), float(s), names, aspect=float(a)) for (x, y, r, s), a in zip(rows[:, :4], aspects)]
+    circles = [
+        Circle(float(x), float(y), float(r - growth), float(s), names, aspect=float(a))
+        for (x, y, r, s), a in zip(rows[:, :4], aspects)
+    ]
     if merge:
         circles = merge_circles(circles, merge_px)
     if (rc.label_source, rc.cluster_label_source) == ("circle", "circle") or not circles:

@@ -60,7 +60,12 @@ class Cluster:
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able form: ``{"category", "members", "box", "centre"}``."""
-        return {"category": self.category, "members": list(self.members), "box": list(self.box), "centre": list(self.centre)}
+        return {
+            "category": self.category,
+            "members": list(self.members),
+            "box": list(self.box),
+            "centre": list(self.centre),
+        }
 
 
 def category_of(size: int) -> str:
@@ -124,7 +129,9 @@ def cluster_fruit(
     if not circles:
         return []
     seen = fruit_labels(circles, image_size)
-    squares = None if labels == "mask" else fruit_labels([dataclasses.replace(c, extent=None) for c in circles], image_size)
+    squares = (
+        None if labels == "mask" else fruit_labels([dataclasses.replace(c, extent=None) for c in circles], image_size)
+    )
     groups = link_components(np.array([(c.x, c.y) for c in circles]), distance)
     out = []
     for k in range(int(groups.max()) + 1):
@@ -134,7 +141,9 @@ def cluster_fruit(
             box = seen_box
         else:
             box = _union(squares[idx] if labels == "circle" else np.concatenate([seen[idx], squares[idx]]))
-        out.append(Cluster(category_of(len(idx)), tuple(int(i) for i in idx), box, None if seen_box == box else seen_box))
+        out.append(
+            Cluster(category_of(len(idx)), tuple(int(i) for i in idx), box, None if seen_box == box else seen_box)
+        )
     return out
 
 

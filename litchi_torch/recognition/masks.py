@@ -119,7 +119,10 @@ def grid_origin(window: int, stride: int) -> float:
         raise InputError(f"window ({window}) must be a positive multiple of stride ({stride})")
     return cell_centre(0, window, stride)
 
-def _interp_weights(out_size: int, in_size: int, origin: float, stride: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+
+def _interp_weights(
+    out_size: int, in_size: int, origin: float, stride: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linear-interpolation taps: output pixel ``p`` reads cells ``i0, i1`` with weight ``w`` on ``i1``.
 
     Cell ``i`` sits at pixel ``origin + stride * i``; outside the first / last centre the edge value is
@@ -164,15 +167,20 @@ def upsample_to(prob: Any, size: tuple[int, int], *, window: int, stride: int) -
         rows = prob[..., y0, :] * (1 - wy)[:, None] + prob[..., y1, :] * wy[:, None]
         return rows[..., x0] * (1 - wx) + rows[..., x1] * wx
     if not isinstance(prob, np.ndarray) or prob.ndim != 2 or prob.dtype.kind != "f":
-        raise InputError(f"prob must be a float numpy (h, w) array or a torch (B, C, h, w) tensor, got {type(prob).__name__}")
+        raise InputError(
+            f"prob must be a float numpy (h, w) array or a torch (B, C, h, w) tensor, got {type(prob).__name__}"
+        )
     # The same bilinear map as the torch branch, as one affine warp: pixel p reads cell (p - origin) / stride,
     # with the edge cells repeated beyond the outermost centres. OpenCV's SIMD warp is ~40x faster
     # than the numpy gathers (0.06 vs 2.2 ms at 640x480) and agrees to 2e-7.
     inv = np.float32([[1.0 / stride, 0.0, -origin / stride], [0.0, 1.0 / stride, -origin / stride]])
     return cv2.warpAffine(
-        np.ascontiguousarray(prob, np.float32), inv, (width, height),
-        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE,
-    )  # fmt: skip
+        np.ascontiguousarray(prob, np.float32),
+        inv,
+        (width, height),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
 
 
 def binary_mask(prob: Any, threshold: float) -> Any:
@@ -283,9 +291,8 @@ def soft_dilate(prob: torch.Tensor, radius: float) -> torch.Tensor:
         ``(B, 1, H, W)`` in [0, 1].
     """
     _check_map(prob, "soft mask")
-    import torch.nn.functional as F  # noqa: PLC0415 - torch path only
-
     import torch  # noqa: PLC0415 - torch path only
+    import torch.nn.functional as F  # noqa: PLC0415 - torch path only
 
     k = _disk_tensor(radius, prob)
     # The clamp keeps log(1 - p) finite at p = 1; the result there is 1 to working precision.

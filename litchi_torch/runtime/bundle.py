@@ -28,7 +28,15 @@ from litchi_torch.config import Config, config_from_dict, config_to_dict
 from litchi_torch.errors import BundleError, ConfigError, DataError
 from litchi_torch.io import read_json, write_json
 
-__all__ = ["BUNDLE_FORMAT", "BUNDLE_VERSION", "CLASSIFIER_ORDER", "Manifest", "read_manifest", "write_manifest", "package_versions"]
+__all__ = [
+    "BUNDLE_FORMAT",
+    "BUNDLE_VERSION",
+    "CLASSIFIER_ORDER",
+    "Manifest",
+    "read_manifest",
+    "write_manifest",
+    "package_versions",
+]
 
 BUNDLE_FORMAT = "litchi_torch.runtime.bundle"
 BUNDLE_VERSION = 1
@@ -115,16 +123,22 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
     except DataError as exc:  # with file:line
         raise BundleError(str(exc)) from None
     if not isinstance(data, dict) or data.get("format") != BUNDLE_FORMAT:
-        raise BundleError(f"{path}: not a litchi_torch bundle manifest (format is {data.get('format') if isinstance(data, dict) else None!r})")
+        raise BundleError(
+            f"{path}: not a litchi_torch bundle manifest (format is {data.get('format') if isinstance(data, dict) else None!r})"
+        )
     if data.get("version") != BUNDLE_VERSION:
-        raise BundleError(f"{path}: bundle version {data.get('version')} but this litchi_torch reads version {BUNDLE_VERSION}; retrain it")
+        raise BundleError(
+            f"{path}: bundle version {data.get('version')} but this litchi_torch reads version {BUNDLE_VERSION}; retrain it"
+        )
     try:
         cfg = config_from_dict(data.get("config"), where=f"{path} (config)")
     except ConfigError as exc:
         raise BundleError(f"{exc}; the bundle was made by another litchi_torch version, retrain it") from None
     names = list(data.get("feature_names") or [])
     if feature_names is not None and names != list(feature_names):
-        raise BundleError(f"{path}: the bundle's features {names} differ from this code's {list(feature_names)}; retrain it")
+        raise BundleError(
+            f"{path}: the bundle's features {names} differ from this code's {list(feature_names)}; retrain it"
+        )
     if not (bundle / GRAPH).is_file():
         raise BundleError(f"{bundle}: {GRAPH} is missing; run `litchi export --model {bundle}`")
     return Manifest(

@@ -117,7 +117,11 @@ class StereoLocator:
         return out[0], out[1]
 
     def match(
-        self, left: np.ndarray, right: np.ndarray, boxes: list[Any], fruit: list[list[tuple[float, float, float]]],
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        boxes: list[Any],
+        fruit: list[list[tuple[float, float, float]]],
         labels: list[Any] | None = None,
     ) -> list[Any]:
         """Match and triangulate cluster boxes of the rectified working-size views (section 2.5).
@@ -134,8 +138,13 @@ class StereoLocator:
             One triangulated :class:`~litchi_torch.stereo.matching.MatchResult` per box.
         """
         from litchi_torch.stereo.matching import (
-            disparity_range_from_depth, disparity_range_from_size, match_by_fruit, match_clusters, matching_channel, relabel,
-        )  # fmt: skip
+            disparity_range_from_depth,
+            disparity_range_from_size,
+            match_by_fruit,
+            match_clusters,
+            matching_channel,
+            relabel,
+        )
         from litchi_torch.stereo.triangulate import triangulate_matches
 
         sc, work = self.cfg.stereo, self.working_calibration
@@ -150,10 +159,13 @@ class StereoLocator:
         matches = match_clusters(ml, mr, boxes, self.cfg, d_range, box_ranges=ranges)
         if sc.fruit_fallback:
             matches = [
-                m if m.matched or not f
-                else match_by_fruit(ml, mr, m, f, self.cfg, d_range, [prior([c[2]]) for c in f] if sc.size_prior else None)
+                m
+                if m.matched or not f
+                else match_by_fruit(
+                    ml, mr, m, f, self.cfg, d_range, [prior([c[2]]) for c in f] if sc.size_prior else None
+                )
                 for m, f in zip(matches, fruit)
-            ]  # fmt: skip
+            ]
         if labels is not None:
             matches = [relabel(m, b) for m, b in zip(matches, labels)]
         return triangulate_matches(matches, work.Q)
@@ -170,7 +182,9 @@ class StereoLocator:
         matches = self.match(rl, rr, [cl.seen for cl in rec.clusters], fruit, [cl.box for cl in rec.clusters])
         t3 = time.perf_counter()
         timing = {"rectify": (t1 - t0) * 1e3, **rec.timing_ms, "match": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
-        return StereoLocation(rec, matches, self.scale, self.working_calibration, timing, (rl, rr) if keep_images else None)
+        return StereoLocation(
+            rec, matches, self.scale, self.working_calibration, timing, (rl, rr) if keep_images else None
+        )
 
 
 def location_to_dict(left: str | Path, right: str | Path, loc: StereoLocation) -> dict[str, Any]:
@@ -195,4 +209,10 @@ def location_to_dict(left: str | Path, right: str | Path, loc: StereoLocation) -
                 "xyz_mm": None if d["xyz_mm"] is None else [round(v, 1) for v in d["xyz_mm"]],
             }
         )
-    return {"left_rectified": image, "right": str(right), "rectified_scale": round(s, 5), "matches": matches, "timing_ms": {k: round(v, 2) for k, v in loc.timing_ms.items()}}
+    return {
+        "left_rectified": image,
+        "right": str(right),
+        "rectified_scale": round(s, 5),
+        "matches": matches,
+        "timing_ms": {k: round(v, 2) for k, v in loc.timing_ms.items()},
+    }

@@ -24,18 +24,26 @@ from typing import Any
 import cv2
 import numpy as np
 
-from litchi_torch.runtime.bundle import GRAPH, Manifest, read_manifest
 from litchi_torch.config import Config, with_overrides
 from litchi_torch.errors import BundleError, ConfigError, InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import check_rgb_uint8
 from litchi_torch.recognition import (
-    Circle, Cluster, cluster_fruit, detect_circles_distance, estimate_fruit_aspect, find_circles, fuse_or, fuse_vote,
-    image_circle_candidates, upsample_to,
-)  # fmt: skip
-from litchi_torch.recognition.judge.cnn import CandidateHead, grid_candidates
+    Circle,
+    Cluster,
+    cluster_fruit,
+    detect_circles_distance,
+    estimate_fruit_aspect,
+    find_circles,
+    fuse_or,
+    fuse_vote,
+    image_circle_candidates,
+    upsample_to,
+)
 from litchi_torch.recognition.candidates import CandidateSet, candidate_set
+from litchi_torch.recognition.judge.cnn import CandidateHead, grid_candidates
 from litchi_torch.recognition.judge.logistic import CandidateScorer, candidate_features, read_scorer
+from litchi_torch.runtime.bundle import GRAPH, Manifest, read_manifest
 from litchi_torch.sessions import make_session
 
 __all__ = ["AUTO", "FUSIONS", "CandidateView", "Recognition", "Recognizer", "resolve_fusion", "working_scale"]
@@ -108,7 +116,9 @@ def _check_colour(image: np.ndarray) -> None:
     grey = lambda a: np.array_equal(a[..., 0], a[..., 1]) and np.array_equal(a[..., 1], a[..., 2])  # noqa: E731
     # A sparse look first: a colour photograph differs there at once, so the full check is rare.
     if grey(image[::7, ::7]) and grey(image):
-        raise InputError("the image is grey (its three channels are equal): the recogniser reads colour (R-B, Cb, b*); pass the camera's colour image")
+        raise InputError(
+            "the image is grey (its three channels are equal): the recogniser reads colour (R-B, Cb, b*); pass the camera's colour image"
+        )
 
 
 def _fit(width: int, height: int, cfg: Config) -> float:
@@ -195,7 +205,9 @@ def _check_run_time_overrides(overrides: dict[str, Any], bundle: Path) -> None:
     """
     for section, keys in overrides.items():
         for key in keys if isinstance(keys, dict) else ():
-            if section in ("features", "training") or (section == "classifiers" and key not in _RUN_TIME_CLASSIFIER_KEYS):
+            if section in ("features", "training") or (
+                section == "classifiers" and key not in _RUN_TIME_CLASSIFIER_KEYS
+            ):
                 raise ConfigError(
                     f"--set {section}.{key}: fixed when {bundle} was trained, so it cannot change at run time; "
                     f"train a bundle with it (`litchi train --config` a YAML that sets it)"
@@ -215,9 +227,12 @@ def _to_input(circle: Circle, sx: float, sy: float) -> Circle:
     """
     box = circle.box if circle.extent is not None or sx != sy or circle.aspect != 1.0 else None
     return dataclasses.replace(
-        circle, x=_px_to_input(circle.x, sx), y=_px_to_input(circle.y, sy), r=circle.r / sx,
+        circle,
+        x=_px_to_input(circle.x, sx),
+        y=_px_to_input(circle.y, sy),
+        r=circle.r / sx,
         extent=None if box is None else _box_px_to_input(box, sx, sy),
-    )  # fmt: skip
+    )
 
 
 def _box_px_to_input(box: tuple[float, float, float, float], sx: float, sy: float) -> tuple[float, float, float, float]:
@@ -259,14 +274,22 @@ def _candidate_search(
             raise InputError(f"the {what} region threshold must be in [0, 1), got {value}")
     if radius_min is None and judge is not None and "image_radius_min_px" not in overrides.get("recognition", {}):
         radius_min = judge.radius_min_px
-    if isinstance(judge, CandidateHead) and judge.small_fruit_pass and "small_fruit_pass" not in overrides.get("recognition", {}):
+    if (
+        isinstance(judge, CandidateHead)
+        and judge.small_fruit_pass
+        and "small_fruit_pass" not in overrides.get("recognition", {})
+    ):
         # A head fitted with the small-fruit pass judges it at inference too.
-        cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, small_fruit_pass=judge.small_fruit_pass))
+        cfg = dataclasses.replace(
+            cfg, recognition=dataclasses.replace(cfg.recognition, small_fruit_pass=judge.small_fruit_pass)
+        )
     if radius_min is not None:
         r_max = cfg.recognition.image_radius_max_px
         if not 1 <= radius_min <= r_max:
             raise InputError(f"the candidates' smallest radius must be 1..{r_max:g} px, got {radius_min}")
-        cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min)))
+        cfg = dataclasses.replace(
+            cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min))
+        )
     return float(region), float(grid), float(region if grid_region is None else grid_region), cfg
 
 
@@ -337,7 +360,9 @@ class Recognizer:
         if circle_method is not None:
             if circle_method not in ("distance", "hough", "image"):
                 raise InputError(f"circle method must be 'distance', 'hough' or 'image', got '{circle_method}'")
-            cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, circle_method=circle_method))
+            cfg = dataclasses.replace(
+                cfg, recognition=dataclasses.replace(cfg.recognition, circle_method=circle_method)
+            )
         fusion = fusion or AUTO
         if fusion not in (*FUSIONS, AUTO):
             raise InputError(f"fusion must be one of {', '.join((*FUSIONS, AUTO))}, got '{fusion}'")
@@ -350,22 +375,38 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads, inputs=("rgb",), outputs=("probs", "fused"))
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         rc = cfg.recognition
-        self.scorer = read_scorer(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None
+        self.scorer = (
+            read_scorer(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None
+        )
         self.candidate_region, self.candidate_grid, self.candidate_grid_region, cfg = _candidate_search(
-            cfg, self.scorer, candidate_region, candidate_radius_min, self.overrides, candidate_grid, candidate_grid_region
+            cfg,
+            self.scorer,
+            candidate_region,
+            candidate_radius_min,
+            self.overrides,
+            candidate_grid,
+            candidate_grid_region,
         )
         self.cfg = cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = cfg.with_fruit_diameter(float(cfg.features.window))
         self.fusion = resolve_fusion(fusion, self.scorer, cfg)
         if self.fusion == "learned" and not self.manifest.training.get("fusion_tiles", {}).get("fit"):
-            raise BundleError(f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote")
+            raise BundleError(
+                f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote"
+            )
         if self.fusion == "scored":
             if self.scorer is None:
-                raise BundleError(f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned")
+                raise BundleError(
+                    f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` or use --fusion or|vote|learned"
+                )
             if cfg.recognition.circle_method != "image":
-                raise InputError(f"--fusion scored judges the image's candidate circles; it needs --circle-method image, not {cfg.recognition.circle_method}")
-        if cfg.recognition.small_fruit_pass and not (isinstance(self.scorer, CandidateHead) and cfg.recognition.circle_method == "image"):
+                raise InputError(
+                    f"--fusion scored judges the image's candidate circles; it needs --circle-method image, not {cfg.recognition.circle_method}"
+                )
+        if cfg.recognition.small_fruit_pass and not (
+            isinstance(self.scorer, CandidateHead) and cfg.recognition.circle_method == "image"
+        ):
             raise InputError(
                 "recognition.small_fruit_pass needs a bundle with a CNN head in use (`litchi fit-scorer`) and --circle-method image; set it to 0"
             )
@@ -405,9 +446,11 @@ class Recognizer:
             name: upsample_to(probs[k], work_hw, window=fc.window, stride=fc.stride)
             for k, name in enumerate(self.manifest.classifiers)
             if name in self.classifiers
-        }  # fmt: skip
+        }
 
-    def image_candidates(self, image: np.ndarray, diameter_share: float = 1.0, image_cfg: Config | None = None) -> CandidateView:
+    def image_candidates(
+        self, image: np.ndarray, diameter_share: float = 1.0, image_cfg: Config | None = None
+    ) -> CandidateView:
         """Every candidate circle of an image, as a judge of candidates sees them (every blob, no
         rim test), with the working image and maps they were found on.
 
@@ -443,7 +486,9 @@ class Recognizer:
         if not self.candidate_grid:
             return np.zeros((0, 3))
         wc = self.work_cfg
-        return grid_candidates(union, wc.image.fruit_diameter_px / 2, wc.px(self.candidate_grid), self.candidate_grid_region)
+        return grid_candidates(
+            union, wc.image.fruit_diameter_px / 2, wc.px(self.candidate_grid), self.candidate_grid_region
+        )
 
     def _proposals(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
         """``(K, 3)`` the peaks of a CNN head's centre map at the working scale; none without one."""
@@ -454,9 +499,13 @@ class Recognizer:
     def candidate_features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
         """The logistic scorer's features of ``cands`` (:func:`~litchi_torch.recognition.judge.logistic.candidate_features`)."""
         cfg = self.work_cfg
-        return candidate_features(cands, list(maps.values()), cfg.classifiers.probability_threshold, cfg.image.fruit_diameter_px / 2)
+        return candidate_features(
+            cands, list(maps.values()), cfg.classifiers.probability_threshold, cfg.image.fruit_diameter_px / 2
+        )
 
-    def _ordered_candidates(self, work: np.ndarray, maps: dict[str, np.ndarray], union: np.ndarray | None = None) -> np.ndarray:
+    def _ordered_candidates(
+        self, work: np.ndarray, maps: dict[str, np.ndarray], union: np.ndarray | None = None
+    ) -> np.ndarray:
         """The circles in the order the masks take them: ``(N, 3)`` in the searches' own order, or,
         with a judge of candidates, ``(N, 4)`` with its probability, most likely first and none
         below its threshold (it judges every blob; a CNN head has also moved each circle onto
@@ -467,13 +516,21 @@ class Recognizer:
             return image_circle_candidates(work, self.work_cfg, self._fruit_region(maps, union))
         cands = self._judged_candidates(work, union)
         if isinstance(self.scorer, CandidateHead):
-            return self.scorer.select(work, union, _head_circles(cands, self._grid(union), self._proposals(work, union)))
+            return self.scorer.select(
+                work, union, _head_circles(cands, self._grid(union), self._proposals(work, union))
+            )
         features = self.candidate_features(cands, maps)
         keep = self.scorer.order(features)
         return np.column_stack([cands.xyr[keep], self.scorer.probability(features[keep])])
 
     def _image_candidates(
-        self, image: np.ndarray, image_cfg: Config, work: np.ndarray, maps: dict[str, np.ndarray], union: np.ndarray, scale: float
+        self,
+        image: np.ndarray,
+        image_cfg: Config,
+        work: np.ndarray,
+        maps: dict[str, np.ndarray],
+        union: np.ndarray,
+        scale: float,
     ) -> np.ndarray:
         """The circles the masks take, in the order they take them (:meth:`_ordered_candidates`),
         with the small-fruit pass's among them when it is on (:meth:`_small_fruit_candidates`).
@@ -505,7 +562,9 @@ class Recognizer:
         work, (small_scale, _) = self.working_image(image, small_cfg)
         found = self._ordered_candidates(work, self._maps(work))
         ratio = scale / small_scale  # the pass's px -> the first pass's (the same along y: the aspect is shared)
-        keep = (found[:, 2] * ratio < rc.small_fruit_keep * self.work_cfg.image.fruit_diameter_px / 2) & (found[:, 3] >= rc.small_fruit_min_score)
+        keep = (found[:, 2] * ratio < rc.small_fruit_keep * self.work_cfg.image.fruit_diameter_px / 2) & (
+            found[:, 3] >= rc.small_fruit_min_score
+        )
         return _rescale_circles(found[keep], ratio)
 
     def _fruit_region(self, maps: dict[str, np.ndarray], union: np.ndarray | None = None) -> np.ndarray:
@@ -553,9 +612,15 @@ class Recognizer:
         r0 = wc.image.fruit_diameter_px / 2
         lo, hi = ic.estimate_radius_range
         found = detect_circles_distance(
-            region.astype(np.uint8), lo * r0, hi * r0, min_dist=wc.px(rc.merge_distance_px),
-            min_new_fraction=rc.min_new_fraction, min_support=rc.min_support, min_fill=rc.min_fill, hough_candidates=False,
-        )  # fmt: skip
+            region.astype(np.uint8),
+            lo * r0,
+            hi * r0,
+            min_dist=wc.px(rc.merge_distance_px),
+            min_new_fraction=rc.min_new_fraction,
+            min_support=rc.min_support,
+            min_fill=rc.min_fill,
+            hough_candidates=False,
+        )
         if len(found) < ic.estimate_min_fruit:
             return None
         radii = found[:, 2]
@@ -643,13 +708,17 @@ class Recognizer:
             # on their fruit, so the same-circle merge would mostly join small touching fruit
             # (README, "The same fruit twice").
             scored_cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_min_fill=0.0))
-            fruit = find_circles(union, scored_cfg, source="scored", candidates=cands, merge=cfg.recognition.scored_merge)
+            fruit = find_circles(
+                union, scored_cfg, source="scored", candidates=cands, merge=cfg.recognition.scored_merge
+            )
         else:
             for name, prob in maps.items():
                 per[name] = find_circles(prob, cfg, source=name, candidates=cands)
             merge = cfg.px(cfg.recognition.merge_distance_px)
             fruit = fuse_or(per, merge) if self.fusion == "or" else fuse_vote(per, merge, cfg.classifiers.vote_min)
-        clusters_work = cluster_fruit(fruit, work_hw, cfg.px(cfg.recognition.link_distance_px), cfg.recognition.cluster_label_source)
+        clusters_work = cluster_fruit(
+            fruit, work_hw, cfg.px(cfg.recognition.link_distance_px), cfg.recognition.cluster_label_source
+        )
         if cfg.recognition.label_source == "circle":
             # The mask boxes were for the cluster boxes only; the fruit labels are the circles' squares.
             fruit = [dataclasses.replace(c, extent=None) for c in fruit]
@@ -659,11 +728,12 @@ class Recognizer:
         fruit_in = [_to_input(c, sx, sy) for c in fruit]
         clusters = [
             dataclasses.replace(
-                cl, box=_box_to_input(cl.box, sx, sy, w, h),
+                cl,
+                box=_box_to_input(cl.box, sx, sy, w, h),
                 seen_box=None if cl.seen_box is None else _box_to_input(cl.seen_box, sx, sy, w, h),
             )
             for cl in clusters_work
-        ]  # fmt: skip
+        ]
         return Recognition(
             fruit=fruit_in,
             clusters=clusters,
@@ -700,7 +770,9 @@ def _union_map(maps: dict[str, np.ndarray]) -> np.ndarray:
     return functools.reduce(np.maximum, maps.values())
 
 
-def _box_to_input(box: tuple[float, float, float, float], sx: float, sy: float, width: int, height: int) -> tuple[float, float, float, float]:
+def _box_to_input(
+    box: tuple[float, float, float, float], sx: float, sy: float, width: int, height: int
+) -> tuple[float, float, float, float]:
     """A working-px box in input px, clipped to the image."""
     x1, y1, x2, y2 = _box_px_to_input(box, sx, sy)
     return (max(0.0, x1), max(0.0, y1), min(width - 1.0, x2), min(height - 1.0, y2))

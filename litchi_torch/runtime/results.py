@@ -66,7 +66,13 @@ def recognition_to_dict(image: str | Path, rec: Recognition) -> dict[str, Any]:
             for i, (c, box) in enumerate(zip(rec.fruit, fruit_labels(rec.fruit, (h, w))))
         ],
         "clusters": [
-            {"id": k, "category": cl.category, "box": [_r(v) for v in cl.box], "centre": [_r(v) for v in cl.centre], "members": list(cl.members)}
+            {
+                "id": k,
+                "category": cl.category,
+                "box": [_r(v) for v in cl.box],
+                "centre": [_r(v) for v in cl.centre],
+                "members": list(cl.members),
+            }
             for k, cl in enumerate(rec.clusters)
         ],
         "per_classifier": {

@@ -64,10 +64,23 @@ def draw_recognition(image: np.ndarray, rec: Recognition) -> np.ndarray:
         colour = CATEGORY_COLOURS[cl.category]
         x1, y1, x2, y2 = cl.box
         cv2.rectangle(out, _pt(x1, y1), _pt(x2, y2), colour, thick)
-        cv2.putText(out, f"{cl.category}{k}", _pt(x1, max(12.0, y1 - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick / 2, colour, thick // 2 + 1, cv2.LINE_AA)
-    entries = [(f"{n} circles", CLASSIFIER_COLOURS[n]) for n in rec.per_classifier] or [(f"{rec.fusion} fusion circles", CLASSIFIER_COLOURS[rec.fusion])]
+        cv2.putText(
+            out,
+            f"{cl.category}{k}",
+            _pt(x1, max(12.0, y1 - 4)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.5 * thick / 2,
+            colour,
+            thick // 2 + 1,
+            cv2.LINE_AA,
+        )
+    entries = [(f"{n} circles", CLASSIFIER_COLOURS[n]) for n in rec.per_classifier] or [
+        (f"{rec.fusion} fusion circles", CLASSIFIER_COLOURS[rec.fusion])
+    ]
     entries += [("fruit label", LABEL_COLOUR)]
-    entries += [(f"cluster {k} ({d})", CATEGORY_COLOURS[k]) for k, d in (("A", "single"), ("B", "two"), ("C", "multiple"))]
+    entries += [
+        (f"cluster {k} ({d})", CATEGORY_COLOURS[k]) for k, d in (("A", "single"), ("B", "two"), ("C", "multiple"))
+    ]
     return draw_legend(out, entries)
 
 
@@ -90,7 +103,14 @@ def draw_location(loc) -> np.ndarray:
         if m.right_box is not None and m.xyz_mm is not None:
             a1, b1, a2, b2 = m.right_box
             cv2.rectangle(canvas, _pt(a1 + offset, b1), _pt(a2 + offset, b2), colour, 2)
-            cv2.line(canvas, _pt((x1 + x2) / 2, (y1 + y2) / 2), _pt((a1 + a2) / 2 + offset, (b1 + b2) / 2), colour, 1, cv2.LINE_AA)
+            cv2.line(
+                canvas,
+                _pt((x1 + x2) / 2, (y1 + y2) / 2),
+                _pt((a1 + a2) / 2 + offset, (b1 + b2) / 2),
+                colour,
+                1,
+                cv2.LINE_AA,
+            )
             text = f"{m.xyz_mm[2]:.0f} mm"
         else:
             text = m.status

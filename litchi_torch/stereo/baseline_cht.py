@@ -39,9 +39,11 @@ def match_circles(
     ratio = L[:, None, 2] / R[None, :, 2]
     ok = (
         (dy <= np.maximum(row_tolerance, _MAX_DY_FRACTION * L[:, None, 2]))
-        & (ratio <= _RADIUS_RATIO) & (ratio >= 1 / _RADIUS_RATIO)
-        & (d >= disparity_range[0]) & (d <= disparity_range[1])
-    )  # fmt: skip
+        & (ratio <= _RADIUS_RATIO)
+        & (ratio >= 1 / _RADIUS_RATIO)
+        & (d >= disparity_range[0])
+        & (d <= disparity_range[1])
+    )
     cost = np.where(ok, (dy + np.abs(L[:, None, 2] - R[None, :, 2])) / L[:, None, 2], np.inf)
     out: dict[int, float] = {}
     used: set[int] = set()

@@ -454,9 +454,19 @@ def _fit_rig(
     rms_l, k1, d1, _, _ = cv2.calibrateCamera(objs, pts_l, size, None, None, flags=flags)
     rms_r, k2, d2, _, _ = cv2.calibrateCamera(objs, pts_r, size, None, None, flags=flags)
     rms, k1, d1, k2, d2, r, t, e, f, _, _, per_view = cv2.stereoCalibrateExtended(
-        objs, pts_l, pts_r, k1, d1, k2, d2, size, None, None,
-        flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=_STEREO_CRITERIA,
-    )  # fmt: skip
+        objs,
+        pts_l,
+        pts_r,
+        k1,
+        d1,
+        k2,
+        d2,
+        size,
+        None,
+        None,
+        flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS,
+        criteria=_STEREO_CRITERIA,
+    )
     return rms_l, rms_r, rms, k1, d1, k2, d2, r, t, e, f, per_view.reshape(-1, 2)
 
 
@@ -529,7 +539,11 @@ def calibrate_stereo(
         raise CalibrationError(
             f"only {len(used)} of {len(left)} pairs show the {pattern[0]}x{pattern[1]} board in both views; "
             f"need at least {min_views} ("
-            + ("check --pattern: it counts inner corners" if len(used) < len(left) else "photograph more pairs of the board")
+            + (
+                "check --pattern: it counts inner corners"
+                if len(used) < len(left)
+                else "photograph more pairs of the board"
+            )
             + ")"
         )
     assert size is not None
@@ -559,12 +573,30 @@ def calibrate_stereo(
     )
     errors = [{"view": n, "left": float(a), "right": float(b)} for n, (a, b) in zip(used, per_view)]
     return StereoCalibration(
-        K1=k1, D1=d1.ravel()[:5], K2=k2, D2=d2.ravel()[:5], R=r, T=t, E=e, F=f,
-        R1=r1, R2=r2, P1=p1, P2=p2, Q=rectification_q(p1, p2), image_size=size,
-        rms_left=float(rms_l), rms_right=float(rms_r), rms_stereo=float(rms),
-        per_view_errors=errors, views_used=used, views_skipped=skipped,
-        pattern=pattern, square_mm=float(square_mm), alpha=float(alpha),
-    )  # fmt: skip
+        K1=k1,
+        D1=d1.ravel()[:5],
+        K2=k2,
+        D2=d2.ravel()[:5],
+        R=r,
+        T=t,
+        E=e,
+        F=f,
+        R1=r1,
+        R2=r2,
+        P1=p1,
+        P2=p2,
+        Q=rectification_q(p1, p2),
+        image_size=size,
+        rms_left=float(rms_l),
+        rms_right=float(rms_r),
+        rms_stereo=float(rms),
+        per_view_errors=errors,
+        views_used=used,
+        views_skipped=skipped,
+        pattern=pattern,
+        square_mm=float(square_mm),
+        alpha=float(alpha),
+    )
 
 
 def calibration_from_rig(
@@ -590,8 +622,23 @@ def calibration_from_rig(
     tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
     e = tx @ r
     f = np.linalg.inv(k2).T @ e @ np.linalg.inv(k1)
-    r1, r2, p1, p2, _, _, _ = cv2.stereoRectify(k1, d1, k2, d2, size, r, t.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha))
+    r1, r2, p1, p2, _, _, _ = cv2.stereoRectify(
+        k1, d1, k2, d2, size, r, t.reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha)
+    )
     return StereoCalibration(
-        K1=k1, D1=d1, K2=k2, D2=d2, R=r, T=t, E=e, F=f / f[2, 2] if abs(f[2, 2]) > 1e-12 else f,
-        R1=r1, R2=r2, P1=p1, P2=p2, Q=rectification_q(p1, p2), image_size=size, alpha=float(alpha),
-    )  # fmt: skip
+        K1=k1,
+        D1=d1,
+        K2=k2,
+        D2=d2,
+        R=r,
+        T=t,
+        E=e,
+        F=f / f[2, 2] if abs(f[2, 2]) > 1e-12 else f,
+        R1=r1,
+        R2=r2,
+        P1=p1,
+        P2=p2,
+        Q=rectification_q(p1, p2),
+        image_size=size,
+        alpha=float(alpha),
+    )

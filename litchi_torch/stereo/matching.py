@@ -174,7 +174,9 @@ def disparity_range_from_size(
         raise InputError(f"need at least one positive fruit radius, got {list(radii_px)}")
     d_small, d_large = (float(v) for v in diameter_range_mm)
     if not 0 < d_small <= d_large or not 0 <= tolerance < 1:
-        raise InputError(f"need 0 < smallest <= largest diameter and 0 <= tolerance < 1, got {diameter_range_mm}, {tolerance}")
+        raise InputError(
+            f"need 0 < smallest <= largest diameter and 0 <= tolerance < 1, got {diameter_range_mm}, {tolerance}"
+        )
     return (
         2.0 * min(radii_px) * (1.0 - tolerance) * baseline_mm / d_large,
         2.0 * max(radii_px) * (1.0 + tolerance) * baseline_mm / d_small,
@@ -376,17 +378,19 @@ def match_clusters(
             lo, hi = max(lo, math.floor(box_ranges[i][0])), min(hi, math.ceil(box_ranges[i][1]))
             if lo > hi:
                 results[i] = MatchResult(
-                    **base, status="rejected",
+                    **base,
+                    status="rejected",
                     reason=f"its fruit size allows disparities {box_ranges[i][0]:.0f}..{box_ranges[i][1]:.0f}, "
                     f"outside the searched [{d_lo}, {d_hi}]",
-                )  # fmt: skip
+                )
                 continue
         band = search_band(right_in, to_input(template), r0, c0, lo, hi, tol)
         if band is None:
             results[i] = MatchResult(
-                **base, status="undetermined",
+                **base,
+                status="undetermined",
                 reason=f"search window leaves the image (no disparity in [{lo}, {hi}] keeps it inside)",
-            )  # fmt: skip
+            )
             continue
         best, best_row = band.profile()
         k = int(best.argmax())
@@ -402,7 +406,9 @@ def match_clusters(
                 reason = f"best NCC {score:.2f} below threshold {threshold:g}"
                 results[i] = MatchResult(**base, status="rejected", reason=reason, ncc=score)
             continue
-        candidates.append(_Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean())))
+        candidates.append(
+            _Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean()))
+        )
 
     accepted: list[_Candidate] = []
     for cand in sorted(candidates, key=lambda c: -c.score):
@@ -413,10 +419,12 @@ def match_clusters(
         peaks = np.flatnonzero(allowed & _local_maxima(cand.best) & (cand.best >= threshold))
         if not len(peaks):
             results[cand.index] = MatchResult(
-                **base, status="rejected", ncc=cand.score,
+                **base,
+                status="rejected",
+                ncc=cand.score,
                 reason=f"violates ordering constraint (best NCC {cand.score:.2f} at disparity {cand.disparity} "
                 "puts it on the wrong side of a cluster matched with a higher score)",
-            )  # fmt: skip
+            )
             continue
         # NCC ignores the mean: a bright fruit's best NCC can lie on a dim patch of leaves of the same
         # shape. And a look-alike fruit on the same rows can outscore the true match. So the match is
@@ -432,10 +440,12 @@ def match_clusters(
         else:
             cand.k = int(peaks[np.argmax(cand.best[peaks])])
             results[cand.index] = MatchResult(
-                **base, status="rejected", ncc=cand.score,
+                **base,
+                status="rejected",
+                ncc=cand.score,
                 reason=f"best NCC {cand.score:.2f} at disparity {cand.disparity}, but {first_failure}, "
                 "and no other peak above the threshold passes both checks",
-            )  # fmt: skip
+            )
             continue
         if not allowed[top]:
             reason = "re-searched within the ordering constraint"
@@ -476,7 +486,9 @@ def _check(left_flipped: Any, right: np.ndarray, cand: _Candidate, stereo: Stere
     return None
 
 
-def back_disparity(left_flipped: Any, window: np.ndarray, top: int, col: int, d_lo: int, d_hi: int, row_tolerance: int = 0) -> int:
+def back_disparity(
+    left_flipped: Any, window: np.ndarray, top: int, col: int, d_lo: int, d_hi: int, row_tolerance: int = 0
+) -> int:
     """The disparity at which a right-view window best matches the left view (the left-right check).
 
     The left pixel of right column x at disparity d is x + d, so the search runs on the mirrored
@@ -502,7 +514,9 @@ def back_disparity(left_flipped: Any, window: np.ndarray, top: int, col: int, d_
     width = int(left_flipped.shape[-1])
     band = search_band(left_flipped, mirrored, top, width - col - w, d_lo, d_hi, row_tolerance)
     if band is None:
-        raise InputError(f"a {w}x{h} window at ({col}, {top}) has no disparity in [{d_lo}, {d_hi}] inside the left view")
+        raise InputError(
+            f"a {w}x{h} window at ({col}, {top}) has no disparity in [{d_lo}, {d_hi}] inside the left view"
+        )
     profile, _ = band.profile()
     return band.d_lo + int(profile.argmax())
 
@@ -543,16 +557,24 @@ def match_by_fruit(
     if not inside:
         return failed
     ranges = None if fruit_ranges is None else [fruit_ranges[k] for k in inside]
-    found = [m for m in match_clusters(left, right, [boxes[k] for k in inside], cfg, disparity_range, box_ranges=ranges) if m.matched]
+    found = [
+        m
+        for m in match_clusters(left, right, [boxes[k] for k in inside], cfg, disparity_range, box_ranges=ranges)
+        if m.matched
+    ]
     if 2 * len(found) < len(circles):
         return failed
     d = float(np.median([m.disparity for m in found]))
     dy = int(np.median([m.row_offset for m in found]))
     return dataclasses.replace(
-        failed, status="matched", right_box=_shifted(failed.left_box, d, dy), disparity=d,
-        ncc=float(np.mean([m.ncc for m in found])), row_offset=dy,
+        failed,
+        status="matched",
+        right_box=_shifted(failed.left_box, d, dy),
+        disparity=d,
+        ncc=float(np.mean([m.ncc for m in found])),
+        row_offset=dy,
         reason=f"matched by {len(found)} of its {len(circles)} fruit (the whole box: {failed.reason})",
-    )  # fmt: skip
+    )
 
 
 def _matched(cand: _Candidate, base: dict[str, Any], reason: str, subpixel: bool) -> MatchResult:
@@ -562,9 +584,14 @@ def _matched(cand: _Candidate, base: dict[str, Any], reason: str, subpixel: bool
     d = cand.band.d_lo + k
     dy = cand.band.row_lo + row
     return MatchResult(
-        **base, status="matched", reason=reason, right_box=_shifted(base["left_box"], d, dy),
-        disparity=float(d), ncc=cand.score, row_offset=dy,
-    )  # fmt: skip
+        **base,
+        status="matched",
+        reason=reason,
+        right_box=_shifted(base["left_box"], d, dy),
+        disparity=float(d),
+        ncc=cand.score,
+        row_offset=dy,
+    )
 
 
 def _shifted(box: Box, disparity: float, row_offset: int) -> Box:
@@ -582,7 +609,9 @@ def relabel(match: MatchResult, box: Box) -> MatchResult:
     label's centre as the point to triangulate (section 2.5).
     """
     right = None if not match.matched or match.disparity is None else _shifted(box, match.disparity, match.row_offset)
-    return dataclasses.replace(match, left_box=tuple(float(v) for v in box), right_box=right, centre_left=box_centre(box))
+    return dataclasses.replace(
+        match, left_box=tuple(float(v) for v in box), right_box=right, centre_left=box_centre(box)
+    )
 
 
 def load_middlebury(folder: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

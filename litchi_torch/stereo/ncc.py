@@ -184,8 +184,10 @@ def search_band(
     strip = right[..., r0 : r1 + h, left - hi : left - lo + w]
     if isinstance(strip, np.ndarray):
         scores = cv2.matchTemplate(
-            np.ascontiguousarray(strip, np.float32), np.ascontiguousarray(template, np.float32).reshape(h, w), cv2.TM_CCOEFF_NORMED
-        ).astype(np.float64)  # fmt: skip
+            np.ascontiguousarray(strip, np.float32),
+            np.ascontiguousarray(template, np.float32).reshape(h, w),
+            cv2.TM_CCOEFF_NORMED,
+        ).astype(np.float64)
     else:
         scores = ncc_map(strip, template)[0, 0].detach().cpu().double().numpy()
     # Column j of the map is the right window starting at left - hi + j, i.e. disparity hi - j.

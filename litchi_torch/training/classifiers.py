@@ -41,8 +41,8 @@ from litchi_torch.errors import DataError
 from litchi_torch.features.extractor import FeatureExtractor
 from litchi_torch.features.pooling import block_mean
 from litchi_torch.io import read_image
-from litchi_torch.training.model import LitchiNet
 from litchi_torch.recognition.masks import upsample_to
+from litchi_torch.training.model import LitchiNet
 
 __all__ = ["TrainResult", "train_model", "evaluate_patch_set", "binary_scores", "fruit_mask", "fruit_scale"]
 
@@ -77,7 +77,13 @@ def binary_scores(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     precision = tp / (tp + fp) if tp + fp else 0.0
     recall = tp / (tp + fn) if tp + fn else 0.0
     f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
-    return {"accuracy": float(np.mean(pred == truth)), "precision": precision, "recall": recall, "f1": f1, "n": int(truth.size)}
+    return {
+        "accuracy": float(np.mean(pred == truth)),
+        "precision": precision,
+        "recall": recall,
+        "f1": f1,
+        "n": int(truth.size),
+    }
 
 
 def _patch_features(extractor: FeatureExtractor, patches: PatchSet, raw: bool) -> torch.Tensor:
@@ -129,7 +135,12 @@ def _tiles(samples: Sequence[Sample], window: int, rng: np.random.Generator) -> 
             continue
         for _ in range(TILES_PER_IMAGE):
             y, x = int(rng.integers(0, h - TILE_PX + 1)), int(rng.integers(0, w - TILE_PX + 1))
-            rgb = torch.from_numpy(np.ascontiguousarray(image[y : y + TILE_PX, x : x + TILE_PX])).permute(2, 0, 1)[None].float() / 255
+            rgb = (
+                torch.from_numpy(np.ascontiguousarray(image[y : y + TILE_PX, x : x + TILE_PX]))
+                .permute(2, 0, 1)[None]
+                .float()
+                / 255
+            )
             m = torch.from_numpy(np.ascontiguousarray(mask[y : y + TILE_PX, x : x + TILE_PX])).float()[None, None]
             out.append((rgb, m))
     return out
@@ -142,7 +153,9 @@ def _evaluate_patches(net: LitchiNet, X: torch.Tensor, y: np.ndarray, threshold:
         centre = probs[:, :, 1, 1]
         scores = {name: binary_scores(centre[:, i].numpy() > threshold, y) for i, name in enumerate(net.bank.names)}
         scores["fusion_or"] = binary_scores(centre.amax(dim=1).numpy() > threshold, y)
-        scores["fusion_vote"] = binary_scores(vote_fusion(centre[:, :, None, None], vote_min).flatten().numpy() > threshold, y)
+        scores["fusion_vote"] = binary_scores(
+            vote_fusion(centre[:, :, None, None], vote_min).flatten().numpy() > threshold, y
+        )
         if net.fusion is not None:
             scores["fusion_learned"] = binary_scores(net.fusion(probs)[:, 0, 1, 1].numpy() > threshold, y)
     return scores
@@ -238,10 +251,16 @@ def train_model(
     torch.manual_seed(seed)
     t0 = time.perf_counter()
     if patches is None:
-        _log(progress, f"[1/5] building {tc.fruit_patches}+{tc.background_patches} patches from {len(samples)} images ...")
+        _log(
+            progress,
+            f"[1/5] building {tc.fruit_patches}+{tc.background_patches} patches from {len(samples)} images ...",
+        )
         patches = build_patches(list(samples), cfg, seed, lenient=lenient)
     train, held = patches.split(tc.heldout_fraction, seed)
-    _log(progress, f"      {patches.counts} patches; {len(train)} train, {len(held)} held out ({time.perf_counter() - t0:.1f} s)")
+    _log(
+        progress,
+        f"      {patches.counts} patches; {len(train)} train, {len(held)} held out ({time.perf_counter() - t0:.1f} s)",
+    )
 
     _log(progress, "[2/5] features and standardisation ...")
     extractor = FeatureExtractor(cfg.features)
@@ -299,7 +318,9 @@ def train_model(
         if held_tiles:
             report["heldout_tiles_finetuned"] = _evaluate_tiles(net, held_tiles, threshold)
         if X_held is not None:
-            report["heldout_patches_finetuned"] = _evaluate_patches(net, X_held, held.labels.astype(bool), threshold, vote_min)
+            report["heldout_patches_finetuned"] = _evaluate_patches(
+                net, X_held, held.labels.astype(bool), threshold, vote_min
+            )
     else:
         _log(progress, "[5/5] end-to-end fine-tuning off (training.finetune_epochs = 0)")
     report["total_seconds"] = round(time.perf_counter() - t0, 2)
@@ -313,4 +334,3 @@ def evaluate_patch_set(net: LitchiNet, patches: PatchSet) -> dict:
         X = _patch_features(net.extractor, patches, raw=False)
     c = net.cfg.classifiers
     return _evaluate_patches(net, X, patches.labels.astype(bool), c.probability_threshold, c.vote_min)
-

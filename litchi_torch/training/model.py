@@ -13,15 +13,15 @@ from typing import Any
 import torch
 from torch import nn
 
-from litchi_torch.runtime.bundle import GRAPH, MANIFEST, REPORT, STATE, Manifest, read_manifest, write_manifest
 from litchi_torch.classifiers import ClassifierBank
 from litchi_torch.classifiers.fusion import LearnedFusion
 from litchi_torch.config import Config, config_from_dict, config_to_dict
 from litchi_torch.errors import BundleError
-from litchi_torch.training.export import export_onnx
-from litchi_torch.features.extractor import FeatureExtractor
 from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.features.extractor import FeatureExtractor
 from litchi_torch.io import check_replaceable, replacing_folder, write_json
+from litchi_torch.runtime.bundle import GRAPH, MANIFEST, REPORT, STATE, Manifest, read_manifest, write_manifest
+from litchi_torch.training.export import export_onnx
 
 __all__ = ["LitchiNet", "check_bundle_out", "is_bundle", "load_model", "save_bundle"]
 
@@ -34,7 +34,9 @@ class LitchiNet(nn.Module):
     fusion has been fitted.
     """
 
-    def __init__(self, cfg: Config, extractor: FeatureExtractor, bank: ClassifierBank, fusion: LearnedFusion | None) -> None:
+    def __init__(
+        self, cfg: Config, extractor: FeatureExtractor, bank: ClassifierBank, fusion: LearnedFusion | None
+    ) -> None:
         super().__init__()
         self.cfg = cfg
         self.extractor = extractor
@@ -68,7 +70,9 @@ class LitchiNet(nn.Module):
             extractor = FeatureExtractor(cfg.features)
             extractor.load_state_dict(payload["extractor"])
             bank = ClassifierBank.from_payload(payload["bank"], f"{where}[bank]")
-            fusion = None if payload["fusion"] is None else LearnedFusion.from_payload(payload["fusion"], f"{where}[fusion]")
+            fusion = (
+                None if payload["fusion"] is None else LearnedFusion.from_payload(payload["fusion"], f"{where}[fusion]")
+            )
         except (KeyError, TypeError, RuntimeError) as exc:
             raise BundleError(f"{where}: damaged model state ({exc}); retrain the bundle") from None
         return cls(cfg, extractor, bank, fusion).eval()
@@ -85,7 +89,9 @@ def check_bundle_out(out: str | Path) -> Path:
     return check_replaceable(out, is_bundle, "a model bundle")
 
 
-def save_bundle(net: LitchiNet, out: str | Path, training: dict[str, Any], example_size: tuple[int, int] = (160, 120)) -> Path:
+def save_bundle(
+    net: LitchiNet, out: str | Path, training: dict[str, Any], example_size: tuple[int, int] = (160, 120)
+) -> Path:
     """Write a model bundle folder (see :mod:`litchi_torch.runtime.bundle`), replacing ``out`` atomically.
 
     The bundle is built in a temporary folder beside ``out`` and moved into place only when every

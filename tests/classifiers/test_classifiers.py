@@ -33,8 +33,8 @@ from litchi_torch.classifiers import (
 )
 from litchi_torch.config import ClassifierConfig, load_config
 from litchi_torch.errors import BundleError, ConfigError, DataError, InputError
-from litchi_torch.training.export import export_onnx
 from litchi_torch.sessions import make_session
+from litchi_torch.training.export import export_onnx
 
 NAMES = list(CLASSIFIERS)
 SEEDS = (0, 1, 2)

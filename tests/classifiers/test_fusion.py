@@ -15,8 +15,8 @@ from litchi_torch.classifiers import ClassifierBank, LearnedFusion, OrFusion, Vo
 from litchi_torch.classifiers.fusion import vote_fusion
 from litchi_torch.config import ClassifierConfig, load_config
 from litchi_torch.errors import BundleError, ConfigError, DataError, InputError
-from litchi_torch.training.export import export_onnx
 from litchi_torch.sessions import make_session
+from litchi_torch.training.export import export_onnx
 
 
 def _probs(seed: int, shape=(2, 4, 6, 7)) -> torch.Tensor:

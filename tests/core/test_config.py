@@ -52,7 +52,10 @@ def test_pixel_constants_scale_with_fruit_diameter() -> None:
         ("training:\n  near_miss_distance_px: [8.0, 2.0]\n", r"near_miss_distance_px must be \[nearest, farthest\]"),
         ("training:\n  near_miss_share: 1.5\n", r"'training.near_miss_share' = 1.5 is out of range"),
         ("training:\n  fruit_window: crop\n", "'training.fruit_window' must be one of"),
-        ("recognition:\n  cluster_distance_px: .nan\n", "'recognition.cluster_distance_px' must be a finite number, got nan"),
+        (
+            "recognition:\n  cluster_distance_px: .nan\n",
+            "'recognition.cluster_distance_px' must be a finite number, got nan",
+        ),
         ("image:\n  fruit_diameter_px: .inf\n", "'image.fruit_diameter_px' must be a finite number, got inf"),
     ],
 )

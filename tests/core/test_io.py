@@ -98,7 +98,10 @@ def test_a_place_that_cannot_be_written_is_an_output_error(tmp_path) -> None:
     """A file where a folder must be, or a folder where the file must be: one error that names the
     output asked for, and nothing left behind (the old file intact)."""
     (tmp_path / "taken").write_text("a file")
-    with pytest.raises(OutputError, match=r"cannot write .*taken/sub/r.json: a file stands in its path where a folder must be \(.*taken/sub\); choose another output path"):
+    with pytest.raises(
+        OutputError,
+        match=r"cannot write .*taken/sub/r.json: a file stands in its path where a folder must be \(.*taken/sub\); choose another output path",
+    ):
         write_json(tmp_path / "taken" / "sub" / "r.json", {"ok": 1})
     with pytest.raises(OutputError, match="taken/a.png"):
         write_image(tmp_path / "taken" / "a.png", np.zeros((4, 4, 3), np.uint8))
@@ -123,7 +126,9 @@ def test_outputs_are_checked_before_the_work(tmp_path) -> None:
         check_writable(tmp_path / "r.json", folder=True)
 
 
-@pytest.mark.parametrize("bad", [np.zeros((4, 4), np.uint8), np.zeros((4, 4, 4), np.uint8), np.zeros((4, 4, 3), np.float32), [1, 2]])
+@pytest.mark.parametrize(
+    "bad", [np.zeros((4, 4), np.uint8), np.zeros((4, 4, 4), np.uint8), np.zeros((4, 4, 3), np.float32), [1, 2]]
+)
 def test_check_rgb_uint8(bad) -> None:
     with pytest.raises(InputError):
         check_rgb_uint8(bad)

@@ -223,7 +223,13 @@ def _coco(tmp_path, **changes):
         ],
         "categories": [{"id": 3, "name": "litchi"}, {"id": 4, "name": "bunch"}, {"id": 5, "name": "leaf"}],
         "annotations": [
-            {"id": 10, "image_id": 1, "category_id": 3, "bbox": [10, 5, 20, 15], "segmentation": [[10, 5, 30, 5, 20, 20]]},
+            {
+                "id": 10,
+                "image_id": 1,
+                "category_id": 3,
+                "bbox": [10, 5, 20, 15],
+                "segmentation": [[10, 5, 30, 5, 20, 20]],
+            },
             {"id": 11, "image_id": 1, "category_id": 4, "bbox": [0, 0, 50, 40]},
             {"id": 12, "image_id": 1, "category_id": 5, "bbox": [60, 0, 10, 10]},
             {
@@ -384,7 +390,9 @@ def test_synthetic_scenes(tmp_path):
         mask = polygons_to_mask(s.fruit_polygons, 120, 160)
         truth = scene.instances > 0
         assert (mask & truth).sum() / (mask | truth).sum() > 0.8
-        np.testing.assert_array_equal(s.cluster_boxes, [c["box_left"] for c in scene.truth["clusters"] if c["box_left"]])
+        np.testing.assert_array_equal(
+            s.cluster_boxes, [c["box_left"] for c in scene.truth["clusters"] if c["box_left"]]
+        )
 
 
 def test_folds_split_a_dataset_for_cross_validation(tmp_path, capsys):
@@ -419,6 +427,8 @@ def test_boxes_of_fruit_are_the_annotated_boxes_else_the_outlines():
     outline = np.array([[10.0, 20.0], [30.0, 20.0], [30.0, 50.0], [10.0, 50.0]])
     both = Sample(image_path=Path("a.png"), fruit_boxes=np.array([[8.0, 18.0, 33.0, 52.0]]), fruit_polygons=(outline,))
     np.testing.assert_array_equal(both.boxes_of_fruit, [[8.0, 18.0, 33.0, 52.0]])
-    np.testing.assert_array_equal(Sample(image_path=Path("a.png"), fruit_polygons=(outline,)).boxes_of_fruit, [[10.0, 20.0, 30.0, 50.0]])
+    np.testing.assert_array_equal(
+        Sample(image_path=Path("a.png"), fruit_polygons=(outline,)).boxes_of_fruit, [[10.0, 20.0, 30.0, 50.0]]
+    )
     assert Sample(image_path=Path("a.png")).boxes_of_fruit is None
     assert Sample(image_path=Path("a.png"), fruit_polygons=()).boxes_of_fruit.shape == (0, 4)

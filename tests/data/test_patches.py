@@ -17,8 +17,8 @@ from litchi_torch.data.patches import (
     PatchSet,
     PatchWarning,
     build_patches,
-    hard_negative_patches,
     crop_patch,
+    hard_negative_patches,
     square_crop_box,
 )
 from litchi_torch.errors import DataError
@@ -56,8 +56,12 @@ def test_square_crop_box_and_resize():
     assert square_crop_box(np.array([-5, 0, 15, 10]), 100, 80) == (0, 0, 21)  # moved inside the image
     assert square_crop_box(np.array([10, 10, 200, 30]), 100, 80) == (20, 0, 80)  # at most the shorter side, inside
     img = np.random.default_rng(0).integers(0, 256, (90, 90, 3), dtype=np.uint8)
-    np.testing.assert_array_equal(crop_patch(img, 5, 7, 80, 40), cv2.resize(img[7:87, 5:85], (40, 40), interpolation=cv2.INTER_AREA))
-    np.testing.assert_array_equal(crop_patch(img, 5, 7, 20, 40), cv2.resize(img[7:27, 5:25], (40, 40), interpolation=cv2.INTER_LINEAR))
+    np.testing.assert_array_equal(
+        crop_patch(img, 5, 7, 80, 40), cv2.resize(img[7:87, 5:85], (40, 40), interpolation=cv2.INTER_AREA)
+    )
+    np.testing.assert_array_equal(
+        crop_patch(img, 5, 7, 20, 40), cv2.resize(img[7:27, 5:25], (40, 40), interpolation=cv2.INTER_LINEAR)
+    )
 
 
 def test_balanced_and_deterministic(tmp_path):
@@ -99,7 +103,9 @@ def test_fruit_centred_and_background_away_from_fruit(tmp_path):
 def test_polygons_are_the_exclusion_zone(tmp_path):
     path = tmp_path / "p.png"
     _scene(path, [(100, 80)])
-    poly = np.array([[100 + RADIUS * np.cos(t), 80 + RADIUS * np.sin(t)] for t in np.linspace(0, 2 * np.pi, 24, endpoint=False)])
+    poly = np.array(
+        [[100 + RADIUS * np.cos(t), 80 + RADIUS * np.sin(t)] for t in np.linspace(0, 2 * np.pi, 24, endpoint=False)]
+    )
     sample = Sample(path, fruit_boxes=np.array([[90, 70, 110, 90.0]]), fruit_polygons=(poly,), image_size=(200, 160))
     ps = build_patches([sample], _cfg(1, 40, background_max_overlap=0.0), seed=0)
     mask = polygons_to_mask([poly], 160, 200)
@@ -226,8 +232,10 @@ def test_context_crops_hold_the_patch_at_their_centre(tmp_path) -> None:
     rng = np.random.default_rng(0)
     image = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
     write_image(tmp_path / "im.png", image)
-    sources = (PatchSource(str(tmp_path / "im.png"), (40, 30, 79, 69), "background"),  # side 40: no resize
-               PatchSource(str(tmp_path / "im.png"), (0, 0, 39, 39), "background"))  # at the corner: edge repeated
+    sources = (
+        PatchSource(str(tmp_path / "im.png"), (40, 30, 79, 69), "background"),  # side 40: no resize
+        PatchSource(str(tmp_path / "im.png"), (0, 0, 39, 39), "background"),
+    )  # at the corner: edge repeated
     patches = PatchSet(np.stack([image[30:70, 40:80], image[0:40, 0:40]]), np.array([0, 0]), sources)
     crops = context_crops(patches, 8)
     assert crops.shape == (2, 56, 56, 3)
@@ -298,7 +306,9 @@ def test_near_miss_windows_sit_just_off_the_fruit(tmp_path):
     path = tmp_path / "n.png"
     _scene(path, [(100, 80), (121, 80)])  # two touching discs
     polys = tuple(
-        np.array([[cx + RADIUS * np.cos(t), 80 + RADIUS * np.sin(t)] for t in np.linspace(0, 2 * np.pi, 32, endpoint=False)])
+        np.array(
+            [[cx + RADIUS * np.cos(t), 80 + RADIUS * np.sin(t)] for t in np.linspace(0, 2 * np.pi, 32, endpoint=False)]
+        )
         for cx in (100, 121)
     )
     sample = Sample(path, fruit_boxes=polygons_to_boxes(polys), fruit_polygons=polys, image_size=(200, 160))

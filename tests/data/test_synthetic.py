@@ -38,7 +38,9 @@ def cfg():
 
 @pytest.fixture(scope="module")
 def cfg_distorted():
-    return load_config(overrides={"synthetic": {"camera_rotation_deg": 1.5, "distortion_k1": -0.08, "distortion_p1": 0.002}})
+    return load_config(
+        overrides={"synthetic": {"camera_rotation_deg": 1.5, "distortion_k1": -0.08, "distortion_p1": 0.002}}
+    )
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +128,10 @@ def test_disparity_is_fB_over_Z(scenes):
 def test_disparity_matches_projection_on_distorted_rig(cfg_distorted):
     s = render_scene(seed=4, condition="SFN", size=SMALL, cfg=cfg_distorted)
     for f in s.truth["fruit"]:
-        ref = s.rig.project(np.array([f["centre_mm"]]), "left")[0, 0] - s.rig.project(np.array([f["centre_mm"]]), "right")[0, 0]
+        ref = (
+            s.rig.project(np.array([f["centre_mm"]]), "left")[0, 0]
+            - s.rig.project(np.array([f["centre_mm"]]), "right")[0, 0]
+        )
         assert f["disparity_px"] == pytest.approx(ref, abs=1e-3)
 
 
@@ -260,8 +265,10 @@ def test_scene_statistics(cfg):
             depths.append(f["centre_mm"][2])
             diam.append(2 * f["circle_left"][2] * cfg.image.working_width / SMALL[0])
     depths, diam = np.array(depths), np.array(diam)
-    print(f"\nclusters {cats}; depth mm p10/50/90 {np.percentile(depths, [10, 50, 90]).round()}; "
-          f"fruit diameter px at 640x480 p10/50/90 {np.percentile(diam, [10, 50, 90]).round(1)}")
+    print(
+        f"\nclusters {cats}; depth mm p10/50/90 {np.percentile(depths, [10, 50, 90]).round()}; "
+        f"fruit diameter px at 640x480 p10/50/90 {np.percentile(diam, [10, 50, 90]).round(1)}"
+    )
     assert min(cats.values()) >= 2
     lo, hi = cfg.synthetic.depth_range_mm
     assert depths.min() >= lo - 100 and depths.max() <= hi + 100
@@ -310,9 +317,18 @@ def test_write_read_round_trip(tmp_path, cfg):
         (lambda t: [], "must be a mapping, got list"),
         (lambda t: {**t, "schema_version": 9}, "schema version 9 (expected 1)"),
         (lambda t: {k: v for k, v in t.items() if k != "fruit"}, "'fruit' must be a list, got None"),
-        (lambda t: {**t, "fruit": [{**t["fruit"][0], "box_left": [1, 2, 3]}]}, "fruit 0: 'box_left' must be a list of 4 numbers, got [1, 2, 3]"),
-        (lambda t: {**t, "fruit": [{**t["fruit"][0], "visible_fraction_left": "most"}]}, "fruit 0: 'visible_fraction_left' must be a float"),
-        (lambda t: {**t, "clusters": [{**t["clusters"][0], "fruit_ids": [999]}]}, "cluster 0: 'fruit_ids' [999] name fruit that are not in 'fruit'"),
+        (
+            lambda t: {**t, "fruit": [{**t["fruit"][0], "box_left": [1, 2, 3]}]},
+            "fruit 0: 'box_left' must be a list of 4 numbers, got [1, 2, 3]",
+        ),
+        (
+            lambda t: {**t, "fruit": [{**t["fruit"][0], "visible_fraction_left": "most"}]},
+            "fruit 0: 'visible_fraction_left' must be a float",
+        ),
+        (
+            lambda t: {**t, "clusters": [{**t["clusters"][0], "fruit_ids": [999]}]},
+            "cluster 0: 'fruit_ids' [999] name fruit that are not in 'fruit'",
+        ),
         (lambda t: {**t, "image_size": [640]}, "'image_size' must be [width, height] in px"),
     ],
 )

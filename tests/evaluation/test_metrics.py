@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import json
 
 import numpy as np
@@ -38,7 +37,8 @@ def test_counts_reproduce_the_papers_table1():
     assert (total["actual"], total["tp"], total["fp"], total["fn"]) == (432, 401, 49, 31)
     np.testing.assert_allclose(
         [100 * total[k] for k in ("tp_rate", "fp_rate", "fn_rate", "precision", "recall", "f1")],
-        [92.82, 10.89, 7.18, 89.11, 92.82, 90.93], atol=0.006,
+        [92.82, 10.89, 7.18, 89.11, 92.82, 90.93],
+        atol=0.006,
     )
     json.dumps(table)
     md = E.table1_markdown(rows)
@@ -52,7 +52,7 @@ def test_circle_intersection_against_raster():
     a = np.column_stack([rng.uniform(20, 40, 6), rng.uniform(20, 40, 6), rng.uniform(5, 15, 6)])
     b = np.column_stack([rng.uniform(20, 40, 5), rng.uniform(20, 40, 5), rng.uniform(5, 15, 5)])
     ours = E.circle_intersection_area(a, b)
-    g = (np.arange(0, 60, 0.05) + 0.025)
+    g = np.arange(0, 60, 0.05) + 0.025
     yy, xx = np.meshgrid(g, g, indexing="ij")
     for i, (x1, y1, r1) in enumerate(a):
         d1 = (xx - x1) ** 2 + (yy - y1) ** 2 <= r1 * r1
@@ -118,16 +118,26 @@ def test_table1_image_hand_layout():
     truth = np.array(
         [
             [50, 50, 20],  # 0: A, found
-            [200, 50, 20], [235, 50, 20],  # 1, 2: B, only one found -> missed
-            [50, 200, 20], [85, 200, 20], [67, 230, 20],  # 3-5: C, one missed -> not missed
-            [300, 200, 20], [335, 200, 20], [317, 230, 20],  # 6-8: C, two missed -> missed
+            [200, 50, 20],
+            [235, 50, 20],  # 1, 2: B, only one found -> missed
+            [50, 200, 20],
+            [85, 200, 20],
+            [67, 230, 20],  # 3-5: C, one missed -> not missed
+            [300, 200, 20],
+            [335, 200, 20],
+            [317, 230, 20],  # 6-8: C, two missed -> missed
             [400, 50, 20],  # 9: A, detection covers < 25% -> missed
         ],
         float,
     )
     det = [
-        Circle(51, 50, 19), Circle(200, 51, 20), Circle(50, 200, 20), Circle(85, 201, 20),
-        Circle(300, 200, 20), Circle(428, 50, 12), Circle(500, 300, 20),  # last: a false fruit
+        Circle(51, 50, 19),
+        Circle(200, 51, 20),
+        Circle(50, 200, 20),
+        Circle(85, 201, 20),
+        Circle(300, 200, 20),
+        Circle(428, 50, 12),
+        Circle(500, 300, 20),  # last: a false fruit
     ]
     assert E.recognised_fraction([[428, 50, 12]], [[400, 50, 20]])[0, 0] < 0.25
     clusters = cluster_fruit(det, (400, 600), 40)
@@ -211,7 +221,13 @@ def test_voc_ap_against_brute_force(seed):
 
 
 def test_cluster_metrics_confusion():
-    pred = [[Cluster("A", (0,), (0, 0, 10, 10)), Cluster("C", (1, 2, 3), (20, 0, 40, 20)), Cluster("B", (4, 5), (90, 90, 99, 99))]]
+    pred = [
+        [
+            Cluster("A", (0,), (0, 0, 10, 10)),
+            Cluster("C", (1, 2, 3), (20, 0, 40, 20)),
+            Cluster("B", (4, 5), (90, 90, 99, 99)),
+        ]
+    ]
     truth = [np.array([[0, 0, 10, 10], [20, 0, 40, 21], [50, 50, 60, 60]], float)]
     m = E.cluster_metrics(pred, truth, [["A", "B", "C"]])
     assert (m["tp"], m["fp"], m["fn"]) == (2, 1, 1)

@@ -52,7 +52,13 @@ class _Known:
                 members = tuple(sorted(index[i] for i in cl["fruit_ids"] if i in index))
                 if members:
                     b = np.array([fruit[m].box for m in members])
-                    clusters.append(Cluster(category_of(len(members)), members, (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())))
+                    clusters.append(
+                        Cluster(
+                            category_of(len(members)),
+                            members,
+                            (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()),
+                        )
+                    )
         if self._mode == "truth+false":
             fruit.append(_far_circle(truth, w, h))
             clusters.append(Cluster("A", (len(fruit) - 1,), fruit[-1].box))
@@ -67,7 +73,12 @@ def _far_circle(truth: dict, w: int, h: int, r: float = 15.0) -> Circle:
     boxes = np.array([f["box_left"] for f in truth["fruit"]]).reshape(-1, 4)
     for y in np.arange(r, h - r, 5.0):
         for x in np.arange(r, w - r, 5.0):
-            clear = (x + r < boxes[:, 0] - 1) | (x - r > boxes[:, 2] + 1) | (y + r < boxes[:, 1] - 1) | (y - r > boxes[:, 3] + 1)
+            clear = (
+                (x + r < boxes[:, 0] - 1)
+                | (x - r > boxes[:, 2] + 1)
+                | (y + r < boxes[:, 1] - 1)
+                | (y - r > boxes[:, 3] + 1)
+            )
             if clear.all():
                 return Circle(float(x), float(y), r)
     raise AssertionError("no free place for a false fruit")
@@ -141,10 +152,14 @@ def test_fruit_too_hidden_to_count_are_not_judged(scenes, tmp_path) -> None:
     for sample, t in zip(samples, truths, strict=True):
         visible = [np.array(f["box_left"]) for f in t["fruit"] if f["visible_fraction_left"] >= MIN_VISIBLE_FRACTION]
         judged += sum(
-            any(_iou(np.array(f["box_left"]), v) >= 0.1 for v in visible) for f in t["fruit"] if f["visible_fraction_left"] < MIN_VISIBLE_FRACTION
+            any(_iou(np.array(f["box_left"]), v) >= 0.1 for v in visible)
+            for f in t["fruit"]
+            if f["visible_fraction_left"] < MIN_VISIBLE_FRACTION
         )
         c = _far_circle(t, *t["image_size"])
-        t["fruit"].append({"id": 10_000, "visible_fraction_left": 0.1, "circle_left": [c.x, c.y, c.r], "box_left": list(c.box)})
+        t["fruit"].append(
+            {"id": 10_000, "visible_fraction_left": 0.1, "circle_left": [c.x, c.y, c.r], "box_left": list(c.box)}
+        )
         write_json(sample.image_path.parent / "truth.json", t)
     out = evaluate_recognition(_Known(truths, "hidden"), samples)
     assert out["fruit"]["tp"] + out["fruit"]["fp"] == judged

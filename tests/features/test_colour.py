@@ -55,8 +55,12 @@ def test_known_values() -> None:
     red = torch.tensor([1.0, 0.0, 0.0]).view(1, 3, 1, 1)
     green = torch.tensor([0.0, 1.0, 0.0]).view(1, 3, 1, 1)
     # b* of sRGB's primaries, the textbook values (D65): red (53.24, 80.09, 67.20), green (87.73, -86.18, 83.18).
-    np.testing.assert_allclose(colour_components(red).flatten().numpy(), [1.0, 1 / 3, 0.5 - 0.564 * 0.299, 67.20], atol=0.01)
-    np.testing.assert_allclose(colour_components(green).flatten().numpy(), [0.0, 1 / 3, 0.5 - 0.564 * 0.587, 83.18], atol=0.01)
+    np.testing.assert_allclose(
+        colour_components(red).flatten().numpy(), [1.0, 1 / 3, 0.5 - 0.564 * 0.299, 67.20], atol=0.01
+    )
+    np.testing.assert_allclose(
+        colour_components(green).flatten().numpy(), [0.0, 1 / 3, 0.5 - 0.564 * 0.587, 83.18], atol=0.01
+    )
     # Red fruit and green leaves are both yellow-ish in b* (positive): R-B tells them apart, so the classifiers need both.
 
 
@@ -74,7 +78,9 @@ def test_block_b_star_is_close_to_the_per_pixel_mean(shared_set) -> None:
     fast = colour_window_means(rgb, 40, 4)[:, 3]
     slow = window_mean(colour_components(rgb), 40, 4)[:, 3]
     err = (fast - slow).abs()
-    print(f"\nb* block approximation on {path.name}: mean |err| {err.mean():.3f}, max {err.max():.3f}, spread {slow.std():.2f}")
+    print(
+        f"\nb* block approximation on {path.name}: mean |err| {err.mean():.3f}, max {err.max():.3f}, spread {slow.std():.2f}"
+    )
     assert err.mean() < 0.02 * slow.std() and err.max() < 0.1 * slow.std()
 
 

@@ -10,13 +10,13 @@ import torch
 
 from litchi_torch.config import Config, FeatureConfig
 from litchi_torch.errors import ConfigError, InputError
-from litchi_torch.training.export import export_onnx
+from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.features.colour import colour_window_means
 from litchi_torch.features.extractor import FeatureExtractor
-from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.features.pooling import cell_centre, patch_cell_index
 from litchi_torch.features.texture import tamura_features
 from litchi_torch.sessions import make_session
+from litchi_torch.training.export import export_onnx
 
 
 def _image(h: int, w: int, seed: int = 0) -> torch.Tensor:

@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from litchi_torch.errors import InputError
-from litchi_torch.training.export import export_onnx
 from litchi_torch.features.normalise import IlluminationNorm, grey_world, local_contrast
 from litchi_torch.sessions import make_session
+from litchi_torch.training.export import export_onnx
 
 
 def _scene(h: int, w: int, seed: int = 0) -> torch.Tensor:
@@ -57,7 +57,9 @@ def test_local_contrast_is_division_by_the_box_mean() -> None:
 @pytest.mark.parametrize("mode", ["grey_world", "local_contrast"])
 def test_gradcheck(mode: str) -> None:
     # Dim values, so that no output reaches the clip at 1 (where the gradient is not defined).
-    rgb = (0.05 + 0.1 * torch.rand(1, 3, 12, 16, dtype=torch.float64, generator=torch.Generator().manual_seed(2))).requires_grad_()
+    rgb = (
+        0.05 + 0.1 * torch.rand(1, 3, 12, 16, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    ).requires_grad_()
     norm = IlluminationNorm(mode, window=8)
     assert float(norm(rgb).max()) < 1.0
     assert torch.autograd.gradcheck(norm, (rgb,), eps=1e-6, atol=1e-5)

@@ -28,7 +28,9 @@ def _loop_window_mean(img: np.ndarray, window: int, stride: int) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("h, w, window, stride", [(37, 50, 40, 4), (48, 64, 40, 4), (23, 31, 12, 4), (20, 26, 9, 3), (11, 13, 4, 4)])
+@pytest.mark.parametrize(
+    "h, w, window, stride", [(37, 50, 40, 4), (48, 64, 40, 4), (23, 31, 12, 4), (20, 26, 9, 3), (11, 13, 4, 4)]
+)
 def test_window_mean_equals_the_loop(h: int, w: int, window: int, stride: int) -> None:
     img = np.random.default_rng(h * w).random((h, w))
     got = window_mean(torch.from_numpy(img)[None, None], window, stride)[0, 0].numpy()

@@ -16,9 +16,8 @@ from scipy.stats import spearmanr
 
 from litchi_torch.config import FeatureConfig
 from litchi_torch.errors import ConfigError, InputError
-from litchi_torch.training.export import export_onnx
-from litchi_torch.features import tamura_reference as ref
 from litchi_torch.feature_maps import TEXTURE_CHANNELS
+from litchi_torch.features import tamura_reference as ref
 from litchi_torch.features.pooling import grid_size, patch_cell_index, window_mean
 from litchi_torch.features.texture import (
     TamuraTexture,
@@ -28,6 +27,7 @@ from litchi_torch.features.texture import (
 )
 from litchi_torch.io import read_image
 from litchi_torch.sessions import make_session
+from litchi_torch.training.export import export_onnx
 
 _HOPE = "litchi/hope_diamond/Calculate_picking_points/object_detect_data_voc"
 _YISAMA = "litchi/yisama_lychee/lychee_dataset/lychee3/train"
@@ -68,8 +68,14 @@ def _real_patches(root: Path, images_per_set: int = 30, size: int = 40, seed: in
     """40x40 grey patches (0..255): per image two inside fruit boxes and two of background."""
     rng = np.random.default_rng(seed)
     sets = [
-        [(p, root / _HOPE / "labels_yolo_from_xml/train" / f"{p.stem}.txt", False) for p in sorted((root / _HOPE / "train_140/train_img").glob("*.jpg"))],
-        [(p, root / _YISAMA / "labels" / f"{p.stem}.txt", True) for p in sorted((root / _YISAMA / "images").glob("*.jpg"))],
+        [
+            (p, root / _HOPE / "labels_yolo_from_xml/train" / f"{p.stem}.txt", False)
+            for p in sorted((root / _HOPE / "train_140/train_img").glob("*.jpg"))
+        ],
+        [
+            (p, root / _YISAMA / "labels" / f"{p.stem}.txt", True)
+            for p in sorted((root / _YISAMA / "images").glob("*.jpg"))
+        ],
     ]
     patches = []
     for items in sets:
@@ -246,9 +252,9 @@ def test_reference_on_known_textures() -> None:
     noise = np.random.default_rng(0).uniform(0, 255, (40, 40))
     assert ref.directionality(noise) < 0.3
     # A coarse checkerboard (16 px squares) is coarser than a fine one (2 px squares).
-    assert ref.coarseness(128 + 60 * np.sign(np.sin(np.pi * x / 16 + 0.1) * np.sin(np.pi * y / 16 + 0.1))) > ref.coarseness(
-        128 + 60 * np.sign(np.sin(np.pi * x / 2 + 0.1) * np.sin(np.pi * y / 2 + 0.1))
-    )
+    assert ref.coarseness(
+        128 + 60 * np.sign(np.sin(np.pi * x / 16 + 0.1) * np.sin(np.pi * y / 16 + 0.1))
+    ) > ref.coarseness(128 + 60 * np.sign(np.sin(np.pi * x / 2 + 0.1) * np.sin(np.pi * y / 2 + 0.1)))
 
 
 def test_grid_and_alignment_are_those_of_window_mean() -> None:

@@ -9,8 +9,8 @@ import pytest
 from litchi_torch.config import load_config
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.data.synthetic import write_dataset
-from litchi_torch.training.model import save_bundle
 from litchi_torch.training.classifiers import train_model
+from litchi_torch.training.model import save_bundle
 
 OVERRIDES = {
     "training": {"fruit_patches": 60, "background_patches": 60, "hard_negatives": 30},

@@ -35,7 +35,17 @@ def test_detect_writes_results_and_overlays(trained, synthetic_sets, tmp_path, c
     assert "fruit" in capsys.readouterr().out
     # Two images named left.png from different scenes get one overlay each.
     other = _scene(synthetic_sets, 1) / "left.png"
-    argv = ["detect", str(image), str(other), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path / "viz2")]
+    argv = [
+        "detect",
+        str(image),
+        str(other),
+        "--model",
+        str(bundle),
+        "--out",
+        str(out),
+        "--viz",
+        str(tmp_path / "viz2"),
+    ]
     assert main(argv) == 0
     assert sorted(p.name for p in (tmp_path / "viz2").iterdir()) == ["0000_left_detect.png", "0001_left_detect.png"]
 
@@ -52,7 +62,24 @@ def test_locate_gives_depths_near_the_truth(trained, synthetic_sets, tmp_path) -
     scene = _scene(synthetic_sets)
     out = tmp_path / "loc.json"
     calib = synthetic_sets["test"] / "calibration_true.yaml"
-    assert main(["locate", str(scene / "left.png"), str(scene / "right.png"), "--calib", str(calib), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "locate",
+                str(scene / "left.png"),
+                str(scene / "right.png"),
+                "--calib",
+                str(calib),
+                "--model",
+                str(bundle),
+                "--out",
+                str(out),
+                "--viz",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     pair = read_json(out)["pairs"][0]
     truth = read_json(scene / "truth.json")
     true_boxes = np.array([cl["box_left"] for cl in truth["clusters"]])
@@ -75,7 +102,22 @@ def test_locate_gives_depths_near_the_truth(trained, synthetic_sets, tmp_path) -
 def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys) -> None:
     _, bundle = trained
     out = tmp_path / "eval.json"
-    assert main(["eval", "--model", str(bundle), "--data", str(synthetic_sets["test"]), "--stereo", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--model",
+                str(bundle),
+                "--data",
+                str(synthetic_sets["test"]),
+                "--stereo",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "| Condition | Litchi clusters | TP |" in text and "Table 2" in text
     result = read_json(out)
@@ -83,14 +125,20 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
     countable = lambda f, side: f[f"visible_fraction_{side}"] >= MIN_VISIBLE_FRACTION  # noqa: E731
     # Table 1 counts every true cluster with a countable member; most are found on these scenes.
     total = result["recognition"]["table1"]["Total"]
-    actual = sum(any(countable(f, "left") for f in t["fruit"] if f["id"] in cl["fruit_ids"]) for t in truths for cl in t["clusters"])
+    actual = sum(
+        any(countable(f, "left") for f in t["fruit"] if f["id"] in cl["fruit_ids"])
+        for t in truths
+        for cl in t["clusters"]
+    )
     assert total["actual"] == total["tp"] + total["fn"] == actual > 0
     assert total["recall"] >= 0.5, total
     # Table 2 tests the clusters whose every member is countable in both views and that were found;
     # the NCC matcher places most of them, and nearly all from the true boxes.
     table2 = result["stereo"]["table2"]["Total"]
     both = sum(
-        all(countable(f, "left") and countable(f, "right") for f in t["fruit"] if f["id"] in cl["fruit_ids"]) for t in truths for cl in t["clusters"]
+        all(countable(f, "left") and countable(f, "right") for f in t["fruit"] if f["id"] in cl["fruit_ids"])
+        for t in truths
+        for cl in t["clusters"]
     )
     assert table2["true_clusters"] == table2["truth_boxes_tested"] == both > 0
     assert 0 < table2["tested"] <= both and 0 < table2["proposed"] <= table2["tested"]
@@ -103,40 +151,89 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
         (["detect", "nope.png", "--model", "BUNDLE", "--out", "x.json"], "image not found"),
         (["detect", "IMAGE", "--model", "/nonexistent", "--out", "x.json"], "model bundle not found"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-diameter", "0.5"], "fruit diameter"),
-        (["locate", "IMAGE", "IMAGE", "--calib", "missing.yaml", "--model", "BUNDLE", "--out", "x.json"], "missing.yaml"),
+        (
+            ["locate", "IMAGE", "IMAGE", "--calib", "missing.yaml", "--model", "BUNDLE", "--out", "x.json"],
+            "missing.yaml",
+        ),
         (["train", "--data", "/nonexistent/folder", "--out", "b"], "nonexistent"),
         (["synth", "--out", "s", "--scenes", "0"], "scenes"),
-        (["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "c.yaml", "--min-views", "2"], "--min-views must be at least 3"),
-        (["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "taken/c.yaml"], "cannot write taken/c.yaml: a file stands"),
+        (
+            ["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "c.yaml", "--min-views", "2"],
+            "--min-views must be at least 3",
+        ),
+        (
+            ["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "taken/c.yaml"],
+            "cannot write taken/c.yaml: a file stands",
+        ),
         (["detect", ".", "--model", "BUNDLE", "--out", "x.json"], "is a folder, not an image file"),
         (["detect", "IMAGE", "--model", "IMAGE", "--out", "x.json"], "is a file; a model bundle is the folder"),
         (["demo", "--out", "d", "--condition", "XX"], "unknown condition"),
         (["bench", "features", "--threads", "0"], "threads"),
         (["bench", "pipeline", "--model", "BUNDLE", "--config", "c.yaml"], "--set SECTION.KEY=VALUE, not --config"),
         (["bench", "pipeline", "--model", "BUNDLE", "--set", "recognition.head_flips=3"], "head_flips"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_scales=[0]"], "'recognition.head_scales[0]' = 0.0 is out of range"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_scales=1.1"], "'recognition.head_scales' must be a list"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_group=-0.1"], "'recognition.head_group' = -0.1 is out of range"),
+        (
+            ["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_scales=[0]"],
+            "'recognition.head_scales[0]' = 0.0 is out of range",
+        ),
+        (
+            ["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_scales=1.1"],
+            "'recognition.head_scales' must be a list",
+        ),
+        (
+            ["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.head_group=-0.1"],
+            "'recognition.head_group' = -0.1 is out of range",
+        ),
         (["bench", "features", "--set", "features.window=7"], "features.window"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.nope=1"], "unknown key 'recognition.nope'"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "features.stride=2"], "--set features.stride: fixed when"),
-        (["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "classifiers.knn_k=3"], "--set classifiers.knn_k: fixed when"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.cluster_distance_px=.nan"], "must be a finite number"),
+        (
+            ["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.nope=1"],
+            "unknown key 'recognition.nope'",
+        ),
+        (
+            ["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "features.stride=2"],
+            "--set features.stride: fixed when",
+        ),
+        (
+            ["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "classifiers.knn_k=3"],
+            "--set classifiers.knn_k: fixed when",
+        ),
+        (
+            [
+                "detect",
+                "IMAGE",
+                "--model",
+                "BUNDLE",
+                "--out",
+                "x.json",
+                "--set",
+                "recognition.cluster_distance_px=.nan",
+            ],
+            "must be a finite number",
+        ),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "image_nms=1"], "SECTION.KEY=VALUE"),
         (["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "recognition.image_nms=lots"], "image_nms"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-diameter", "big"], "'auto'"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-aspect", "9"], "fruit aspect"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "taken/r.json"], "cannot write taken/r.json: a file stands in its path where a folder must be (taken)"),
-        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--viz", "taken"], "cannot write taken: a file stands in its path where a folder must be;"),
+        (
+            ["detect", "IMAGE", "--model", "BUNDLE", "--out", "taken/r.json"],
+            "cannot write taken/r.json: a file stands in its path where a folder must be (taken)",
+        ),
+        (
+            ["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--viz", "taken"],
+            "cannot write taken: a file stands in its path where a folder must be;",
+        ),
         (["train", "--data", "SYNTH", "--out", "taken/b"], "cannot write taken: a file stands"),
     ],
 )
-def test_user_mistakes_are_one_line_exit_2(argv, message, trained, synthetic_sets, tmp_path, capsys, monkeypatch) -> None:
+def test_user_mistakes_are_one_line_exit_2(
+    argv, message, trained, synthetic_sets, tmp_path, capsys, monkeypatch
+) -> None:
     _, bundle = trained
     monkeypatch.chdir(tmp_path)
     image = str(_scene(synthetic_sets) / "left.png")
     (tmp_path / "taken").write_text("a file where a folder must be")
-    argv = [{"BUNDLE": str(bundle), "IMAGE": image, "SYNTH": f"synthetic:{synthetic_sets['test']}"}.get(a, a) for a in argv]
+    argv = [
+        {"BUNDLE": str(bundle), "IMAGE": image, "SYNTH": f"synthetic:{synthetic_sets['test']}"}.get(a, a) for a in argv
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
@@ -179,7 +276,17 @@ def test_a_bad_image_among_several_leaves_no_results(trained, synthetic_sets, tm
     grey = tmp_path / "grey.png"
     write_image(grey, np.repeat(read_image(good).mean(axis=2, keepdims=True).astype(np.uint8), 3, axis=2))
     viz = tmp_path / "viz"
-    argv = ["detect", str(good), str(grey), "--model", str(bundle), "--out", str(tmp_path / "r.json"), "--viz", str(viz)]
+    argv = [
+        "detect",
+        str(good),
+        str(grey),
+        "--model",
+        str(bundle),
+        "--out",
+        str(tmp_path / "r.json"),
+        "--viz",
+        str(viz),
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"{grey}: the image is grey" in err, err
@@ -190,7 +297,16 @@ def test_a_bad_image_among_several_leaves_no_results(trained, synthetic_sets, tm
 
 def test_warnings_about_the_data_are_one_line(synthetic_sets, tmp_path, capsys) -> None:
     """A warning about the user's data prints as one line, as the errors do (no source line)."""
-    argv = ["train", "--data", f"synthetic:{synthetic_sets['test']}", "--out", str(tmp_path / "b"), "--quiet", "--finetune-epochs", "0"]
+    argv = [
+        "train",
+        "--data",
+        f"synthetic:{synthetic_sets['test']}",
+        "--out",
+        str(tmp_path / "b"),
+        "--quiet",
+        "--finetune-epochs",
+        "0",
+    ]
     assert main(argv) == 0
     lines = capsys.readouterr().err.strip().splitlines()
     assert lines and all(line.startswith("litchi train: warning: ") for line in lines), lines
@@ -210,7 +326,11 @@ def test_export_rewrites_the_graph_only_when_it_agrees(trained, tmp_path, capsys
     assert main(["export", "--model", str(copy), "--check-size", "96x80"]) == 0
     assert "onnxruntime vs torch at 96x80" in capsys.readouterr().out
     rgb = np.random.default_rng(0).random((1, 3, 120, 160), dtype=np.float32)
-    for new, old in zip(Recognizer(copy).session.run(None, {"rgb": rgb}), Recognizer(bundle).session.run(None, {"rgb": rgb}), strict=True):
+    for new, old in zip(
+        Recognizer(copy).session.run(None, {"rgb": rgb}),
+        Recognizer(bundle).session.run(None, {"rgb": rgb}),
+        strict=True,
+    ):
         np.testing.assert_allclose(new, old, atol=1e-5)
 
 
@@ -222,7 +342,22 @@ def test_locate_refuses_a_calibration_for_another_size(trained, synthetic_sets, 
     small = tmp_path / "small.png"
     cv2.imwrite(str(small), cv2.resize(cv2.imread(str(scene / "left.png")), (320, 240)))
     calib = synthetic_sets["test"] / "calibration_true.yaml"
-    assert main(["locate", str(small), str(small), "--calib", str(calib), "--model", str(bundle), "--out", str(tmp_path / "x.json")]) == 2
+    assert (
+        main(
+            [
+                "locate",
+                str(small),
+                str(small),
+                "--calib",
+                str(calib),
+                "--model",
+                str(bundle),
+                "--out",
+                str(tmp_path / "x.json"),
+            ]
+        )
+        == 2
+    )
     assert "640x480" in capsys.readouterr().err
 
 
@@ -233,7 +368,12 @@ def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
     image = json.loads(out.read_text())["images"][0]
     assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0 and image["scored"] is False
     for f in image["fruit"]:  # the label: the circle's square, clipped to the image
-        want = [max(0.0, f["x"] - f["r"]), max(0.0, f["y"] - f["r"]), min(639.0, f["x"] + f["r"]), min(479.0, f["y"] + f["r"])]
+        want = [
+            max(0.0, f["x"] - f["r"]),
+            max(0.0, f["y"] - f["r"]),
+            min(639.0, f["x"] + f["r"]),
+            min(479.0, f["y"] + f["r"]),
+        ]
         assert f["box"] == pytest.approx(want, abs=0.02)
 
 
@@ -362,4 +502,8 @@ def test_an_image_too_small_for_its_fruit_is_refused(trained, tmp_path, capsys) 
     cv2.imwrite(str(path), noise)
     assert main(["detect", str(path), "--model", str(bundle), "--out", str(tmp_path / "r.json")]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and f"{path}: image of 8x12 px is too small" in err and not (tmp_path / "r.json").exists()
+    assert (
+        len(err.splitlines()) == 1
+        and f"{path}: image of 8x12 px is too small" in err
+        and not (tmp_path / "r.json").exists()
+    )

@@ -16,9 +16,15 @@ from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.evaluation.recognition_eval import fruit_truth_boxes
 from litchi_torch.io import read_image, read_json, write_json
-from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
 from litchi_torch.recognition.candidates import candidate_set
-from litchi_torch.recognition.judge.centres import FINE_SCALE, PEAK_THRESHOLD, PROPOSAL_MODEL_FILE, ProposalMap, map_peaks
+from litchi_torch.recognition.judge.centres import (
+    FINE_SCALE,
+    PEAK_THRESHOLD,
+    PROPOSAL_MODEL_FILE,
+    ProposalMap,
+    map_peaks,
+)
+from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
 from litchi_torch.recognition.judge.logistic import FEATURES, SCORER_FILE, CandidateScorer, read_scorer, write_scorer
 from litchi_torch.runtime.recognizer import Recognizer
 from litchi_torch.training.judge.fit import fit_bundle_scorer, scorer_samples
@@ -42,7 +48,11 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     out = capsys.readouterr().out
     assert "AUC" in out and SCORER_FILE in out
     scorer = read_scorer(bundle_copy)
-    assert scorer is not None and scorer.summary["images"] == 6 and 0 < scorer.summary["fruit"] < scorer.summary["candidates"]
+    assert (
+        scorer is not None
+        and scorer.summary["images"] == 6
+        and 0 < scorer.summary["fruit"] < scorer.summary["candidates"]
+    )
     assert scorer.summary["auc"] > 0.8  # on the scenes it was fitted on
     rec = Recognizer(bundle_copy)
     assert rec.scorer == scorer
@@ -59,27 +69,63 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     the enlarged views, which a test below fits; with photometric augmentation, the default); a
     logistic fit afterwards replaces it, refuses --augment, and a damaged head is a one-line error."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "3",
+                "--no-proposals",
+                "--enlarged-views",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "CNN head" in out and SCORER_FILE in out
     head = read_scorer(bundle_copy)
-    assert isinstance(head, CandidateHead) and head.threshold == 0.5 and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
-    assert head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
-    assert head.summary["images"] == 6 and head.summary["epochs"] == 3 and 0 < head.summary["fruit"] < head.summary["candidates"]
+    assert (
+        isinstance(head, CandidateHead)
+        and head.threshold == 0.5
+        and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
+    )
+    assert (
+        head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
+    )
+    assert (
+        head.summary["images"] == 6
+        and head.summary["epochs"] == 3
+        and 0 < head.summary["fruit"] < head.summary["candidates"]
+    )
     assert head.summary["augment"] is True and head.proposals is None  # photometric augmentation by default
     assert head.summary["enlarged_views"] == 0.0 and head.summary["soft_labels"] is False
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead) and rec.scorer.flips == 4 and rec.scorer.scales == (0.87, 1.15)
     plain = Recognizer(bundle_copy, overrides={"recognition": {"head_flips": 1, "head_scales": []}}).scorer
-    assert (plain.flips, plain.scales) == (1, ()) and rec.scorer.group == 0.1  # the fastest; shared second looks by default
+    assert (plain.flips, plain.scales) == (
+        1,
+        (),
+    ) and rec.scorer.group == 0.1  # the fastest; shared second looks by default
     assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).scorer.group == 0.0
     # The default fusion, auto, is the head judging alone; without the head, or without the image's
     # circles, it is the bundle's own; a fusion named is kept.
     assert rec.fusion == "scored" and Recognizer(bundle_copy, fusion="or").fusion == "or"
     assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).fusion == "or"
     assert Recognizer(bundle_copy, circle_method="distance").fusion == "or"
-    assert rec.work_cfg.recognition.image_radius_min_px == 6.0 and Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).work_cfg.recognition.image_radius_min_px == 9.0
+    assert (
+        rec.work_cfg.recognition.image_radius_min_px == 6.0
+        and Recognizer(
+            bundle_copy, overrides={"recognition": {"candidate_scorer": False}}
+        ).work_cfg.recognition.image_radius_min_px
+        == 9.0
+    )
     scene = next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir())))
     image = read_image(scene / "left.png")
     work, _ = rec.working_image(image)
@@ -95,18 +141,46 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
     assert [c.box for c in rec.recognise(image).fruit] == [c.box for c in found.fruit]
     table = bundle_copy / "table.json"
-    assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet", "--out", str(table)]) == 0
-    assert "judge of candidates: cnn (threshold 0.5, candidates from 6 px where the maps exceed 0.3, fitted on 6 images)" in capsys.readouterr().out
+    assert (
+        main(
+            [
+                "eval",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                f"synthetic:{synthetic_sets['test']}",
+                "--quiet",
+                "--out",
+                str(table),
+            ]
+        )
+        == 0
+    )
+    assert (
+        "judge of candidates: cnn (threshold 0.5, candidates from 6 px where the maps exceed 0.3, fitted on 6 images)"
+        in capsys.readouterr().out
+    )
     recorded = read_json(table)["judge"]
-    assert recorded["kind"] == "cnn" and recorded["region_threshold"] == 0.3 and recorded["radius_min_px"] == 6.0 and recorded["summary"]["epochs"] == 3
+    assert (
+        recorded["kind"] == "cnn"
+        and recorded["region_threshold"] == 0.3
+        and recorded["radius_min_px"] == 6.0
+        and recorded["summary"]["epochs"] == 3
+    )
     (bundle_copy / HEAD_MODEL_FILE).write_bytes(b"damaged")
-    assert main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")]) == 2
+    assert (
+        main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")])
+        == 2
+    )
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     assert isinstance(read_scorer(bundle_copy), CandidateScorer) and not (bundle_copy / HEAD_MODEL_FILE).exists()
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--augment", "--quiet"]) == 2
+    assert (
+        main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--augment", "--quiet"])
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--augment" in err and "use --kind cnn" in err
     assert Recognizer(bundle_copy).fusion == "or"  # auto judges alone only with a CNN head
@@ -116,7 +190,27 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     """``--grid-stride`` (here with ``--no-augment``) fits the head on the searches' circles and a grid of
     expected-size ones, and the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--grid-stride", "20", "--no-augment", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "1",
+                "--grid-stride",
+                "20",
+                "--no-augment",
+                "--no-proposals",
+                "--enlarged-views",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     head = read_scorer(bundle_copy)
     assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
@@ -130,7 +224,9 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     grid = grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, threshold=0.3)
     assert len(grid) > 0 and np.array_equal(view.grid, grid)
     wide = Recognizer(bundle_copy, candidate_grid_region=GRID_FIT_THRESHOLD).image_candidates(image).grid
-    np.testing.assert_array_equal(wide, grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, GRID_FIT_THRESHOLD))
+    np.testing.assert_array_equal(
+        wide, grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, GRID_FIT_THRESHOLD)
+    )
     assert len(wide) > len(grid)
     with pytest.raises(InputError, match="grid candidates' region threshold"):
         Recognizer(bundle_copy, candidate_grid_region=1.0)
@@ -141,7 +237,12 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
     for extra, message in ((["--kind", "logistic"], "use --kind cnn"), ([], "stride must be 0 (none) or 5..200")):
         stride = "20" if extra else "3"
-        assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--grid-stride", stride, "--quiet", *extra]) == 2
+        assert (
+            main(
+                ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--grid-stride", stride, "--quiet", *extra]
+            )
+            == 2
+        )
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and message in err, err
     assert read_scorer(bundle_copy).grid_stride_px == 20.0  # the refused fits wrote nothing
@@ -155,13 +256,28 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     image's first, then the fine pass's) after the searches' circles, and a refit with
     ``--no-proposals`` removes it."""
     data = f"synthetic:{synthetic_sets['train']}"
-    args = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--enlarged-views", "0", "--quiet"]
+    args = [
+        "fit-scorer",
+        "--model",
+        str(bundle_copy),
+        "--data",
+        data,
+        "--epochs",
+        "1",
+        "--enlarged-views",
+        "0",
+        "--quiet",
+    ]
     assert main([*args, "--fine-scale", "0"]) == 0
     assert read_scorer(bundle_copy).proposals.fine_scale == 0.0
     assert main(args) == 0
     assert capsys.readouterr().out.strip().endswith(f"{SCORER_FILE} and its centre map")
     head = read_scorer(bundle_copy)
-    assert isinstance(head, CandidateHead) and isinstance(head.proposals, ProposalMap) and head.summary["proposals"] is True
+    assert (
+        isinstance(head, CandidateHead)
+        and isinstance(head.proposals, ProposalMap)
+        and head.summary["proposals"] is True
+    )
     assert head.proposals.model == bundle_copy / PROPOSAL_MODEL_FILE and head.proposals.threshold == PEAK_THRESHOLD
     assert head.proposals.fine_scale == FINE_SCALE == head.summary["fine_scale"]
     rec = Recognizer(bundle_copy)
@@ -180,15 +296,40 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
-    assert f"a centre map's peaks from {PEAK_THRESHOLD:g} (and at {FINE_SCALE:g}x), fitted on 6 images" in capsys.readouterr().out
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--proposals", "--kind", "logistic", "--quiet"]) == 2
+    assert (
+        f"a centre map's peaks from {PEAK_THRESHOLD:g} (and at {FINE_SCALE:g}x), fitted on 6 images"
+        in capsys.readouterr().out
+    )
+    assert (
+        main(
+            ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--proposals", "--kind", "logistic", "--quiet"]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "use --kind cnn" in err
     for bad in ("1", "-2", "5"):
         assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--fine-scale", bad, "--quiet"]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--fine-scale must be 0" in err
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--enlarged-views", "0", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "1",
+                "--no-proposals",
+                "--enlarged-views",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert read_scorer(bundle_copy).proposals is None and not (bundle_copy / PROPOSAL_MODEL_FILE).exists()
 
 
@@ -217,7 +358,12 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     # A judge's smallest radius replaces the configuration's, unless --set gives one.
     write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), radius_min_px=6.0))
     assert Recognizer(bundle_copy).work_cfg.recognition.image_radius_min_px == 6.0
-    assert Recognizer(bundle_copy, overrides={"recognition": {"image_radius_min_px": 12.0}}).work_cfg.recognition.image_radius_min_px == 12.0
+    assert (
+        Recognizer(
+            bundle_copy, overrides={"recognition": {"image_radius_min_px": 12.0}}
+        ).work_cfg.recognition.image_radius_min_px
+        == 12.0
+    )
     write_scorer(bundle_copy, _constant(-10.0))
     assert Recognizer(bundle_copy).recognise(image).fruit == []
 
@@ -226,7 +372,9 @@ def _clipped_squares(xyr: np.ndarray, image_size: tuple[int, int]) -> np.ndarray
     """``(N, 4)`` each circle's square, clipped to the pixel centres of an ``(h, w)`` image."""
     x, y, r = xyr.T
     h, w = image_size
-    return np.column_stack([np.clip(x - r, 0, w - 1), np.clip(y - r, 0, h - 1), np.clip(x + r, 0, w - 1), np.clip(y + r, 0, h - 1)])
+    return np.column_stack(
+        [np.clip(x - r, 0, w - 1), np.clip(y - r, 0, h - 1), np.clip(x + r, 0, w - 1), np.clip(y + r, 0, h - 1)]
+    )
 
 
 def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
@@ -239,7 +387,9 @@ def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     features, labels = scorer_samples(rec, sample)
     image = read_image(sample.image_path)
     work, _ = rec.working_image(image)
-    cands = candidate_set(work, rec.work_cfg, np.maximum.reduce(list(rec._maps(work).values())) > 0.5, rim_test=False)  # no judge: the masks
+    cands = candidate_set(
+        work, rec.work_cfg, np.maximum.reduce(list(rec._maps(work).values())) > 0.5, rim_test=False
+    )  # no judge: the masks
     want = box_iou(_clipped_squares(cands.xyr, work.shape[:2]), fruit_truth_boxes(sample)).max(1) >= 0.5
     assert features.shape == (len(cands.xyr), len(FEATURES)) and labels.tolist() == want.astype(float).tolist()
     assert labels.sum() > 0
@@ -290,8 +440,9 @@ def test_soft_labels_ramp_with_the_overlap() -> None:
 def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
     """--soft-labels: the network learns each crop's ramped IoU with its best fruit, while the
     head's fruit count and AUC still read the 0 / 1 labels; a logistic scorer refuses it."""
-    import litchi_torch.training.judge.cnn_net as candidate_net
     from litchi_torch.training.classifiers.judge import fit as scorer_fit
+
+    import litchi_torch.training.judge.cnn_net as candidate_net
     from litchi_torch.training.judge.fit import soft_labels
 
     taught: list[np.ndarray] = []
@@ -309,7 +460,25 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
     monkeypatch.setattr(candidate_net, "fit_candidate_net", spy)
     monkeypatch.setattr(scorer_fit, "view_head_samples", kept)
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--enlarged-views", "0", "--soft-labels", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "1",
+                "--no-proposals",
+                "--enlarged-views",
+                "0",
+                "--soft-labels",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     overlaps = np.concatenate([g.overlaps for g in samples])
     labels = np.concatenate([g.labels for g in samples])
     np.testing.assert_array_equal(labels, (overlaps >= 0.5).astype(float))
@@ -319,7 +488,22 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in samples])
     assert head.summary["soft_labels"] is True and head.summary["fruit"] == int(labels[first].sum())
     capsys.readouterr()
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--soft-labels", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--kind",
+                "logistic",
+                "--soft-labels",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--kind cnn" in err
 
@@ -337,7 +521,9 @@ def test_head_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:
     assert box_iou(np.array([[-35.0, 100.0, 25.0, 160.0]]), truth)[0, 0] < 0.5
     got = view_head_samples(view, truth, np.random.default_rng(0), extra=circle)
     assert got.labels[got.candidates - 1] == 1.0 and got.has_target[got.candidates - 1]
-    np.testing.assert_allclose(got.targets[got.candidates - 1], [(15 + 5) / 30, 0.0, np.log(22.5 / 30), np.log(0.5)], atol=1e-12)
+    np.testing.assert_allclose(
+        got.targets[got.candidates - 1], [(15 + 5) / 30, 0.0, np.log(22.5 / 30), np.log(0.5)], atol=1e-12
+    )
 
 
 def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
@@ -357,7 +543,26 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
 
     monkeypatch.setattr(candidate_net, "fit_candidate_net", spy)
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "1", "--no-proposals", "--heads", "2", "--enlarged-views", "0", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "1",
+                "--no-proposals",
+                "--heads",
+                "2",
+                "--enlarged-views",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert "CNN head of 2 networks" in capsys.readouterr().out
     assert [seed for seed, _, _ in fitted] == [0, 1] and fitted[0][1] is fitted[1][1]
     head = read_scorer(bundle_copy)
@@ -371,14 +576,21 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "0", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--heads" in err
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "2", "--kind", "logistic", "--quiet"]) == 2
+    assert (
+        main(
+            ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "2", "--kind", "logistic", "--quiet"]
+        )
+        == 2
+    )
     assert "--kind cnn" in capsys.readouterr().err
 
 
 def _fit_candidates(bundle, scenes, shares) -> int:
     """How many candidates a head's fit sees on the scenes at each of ``shares`` of the fruit size,
     counted with a recogniser as the fit makes it (its defaults, without a judge)."""
-    fitting = Recognizer(bundle, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0)
+    fitting = Recognizer(
+        bundle, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0
+    )
     images = [read_image(sm.image_path) for sm in load_dataset(str(scenes))]
     return sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in shares)
 
@@ -402,8 +614,12 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     # It learned from both passes' candidates, as a fit's recogniser sees them.
     assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
-    assert Recognizer(bundle_copy).cfg.recognition.small_fruit_min_score == 0.9  # the pass's fruit join from 0.9 by default
-    rec = Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_min_score": 0.0}})  # all of them, to see the merge
+    assert (
+        Recognizer(bundle_copy).cfg.recognition.small_fruit_min_score == 0.9
+    )  # the pass's fruit join from 0.9 by default
+    rec = Recognizer(
+        bundle_copy, overrides={"recognition": {"small_fruit_min_score": 0.0}}
+    )  # all of them, to see the merge
     assert rec.cfg.recognition.small_fruit_pass == f and rec.cfg.recognition.small_fruit_keep == keep  # the head's pass
     off = {"recognition": {"small_fruit_pass": 0.0}}
     assert Recognizer(bundle_copy, overrides=off).cfg.recognition.small_fruit_pass == 0.0  # --set turns it off
@@ -431,19 +647,29 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     strict = Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_min_score": bar}})
     likely = np.vstack([first, mapped[small & (second[:, 3] >= bar)]])
     assert len(first) < len(likely) < len(both)
-    np.testing.assert_allclose(strict._image_candidates(image, strict.cfg, work, maps, union, sx), likely[np.argsort(-likely[:, 3], kind="stable")])
+    np.testing.assert_allclose(
+        strict._image_candidates(image, strict.cfg, work, maps, union, sx),
+        likely[np.argsort(-likely[:, 3], kind="stable")],
+    )
     # Judged alone (the default fusion with a head), the centre rule keeps what it keeps of them.
     kept = select_in_mask(expected, np.zeros(work.shape[:2], np.uint8), 0.0, rec.work_cfg.recognition.image_nms)
     found = rec.recognise(image).fruit
     np.testing.assert_allclose([(c.x, c.y, c.r, c.score, c.aspect) for c in found], kept)
-    assert any(np.isclose(expected[len(first):, :3], row[:3]).all(1).any() for row in kept)  # the pass's own among them
+    assert any(
+        np.isclose(expected[len(first) :, :3], row[:3]).all(1).any() for row in kept
+    )  # the pass's own among them
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
-    assert ", a small-fruit pass at 0.6 of the fruit size, fitted on 6 images and on them enlarged for fruit 0.6 of the size)" in capsys.readouterr().out
+    assert (
+        ", a small-fruit pass at 0.6 of the fruit size, fitted on 6 images and on them enlarged for fruit 0.6 of the size)"
+        in capsys.readouterr().out
+    )
     for bad, flag in (
-        (["--small-fruit-pass", "1.5"], "--small-fruit-pass"), (["--small-fruit-pass", "0.6", "--kind", "logistic"], "--small-fruit-pass"),
-        (["--small-fruit-pass", "0.6", "--enlarged-views", "0.5"], "--enlarged-views"), (["--enlarged-views", "1.5"], "--enlarged-views"),
+        (["--small-fruit-pass", "1.5"], "--small-fruit-pass"),
+        (["--small-fruit-pass", "0.6", "--kind", "logistic"], "--small-fruit-pass"),
+        (["--small-fruit-pass", "0.6", "--enlarged-views", "0.5"], "--enlarged-views"),
+        (["--enlarged-views", "1.5"], "--enlarged-views"),
         (["--enlarged-views", "0.6", "--kind", "logistic"], "--enlarged-views"),
-    ):  # fmt: skip
+    ):
         assert main([*argv, *bad]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and flag in err
@@ -458,12 +684,23 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
         read_scorer(bundle_copy)
 
 
-def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_first_pass(bundle_copy, synthetic_sets, capsys) -> None:
+def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_first_pass(
+    bundle_copy, synthetic_sets, capsys
+) -> None:
     """``fit-scorer``'s default enlarged views (``--enlarged-views 0.6``): the head learns from both
     views' candidates, as with the small-fruit pass, but records no pass: inference judges the
     first pass alone."""
     f = ENLARGED_VIEWS
-    argv = ["fit-scorer", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['train']}", "--epochs", "3", "--no-proposals"]
+    argv = [
+        "fit-scorer",
+        "--model",
+        str(bundle_copy),
+        "--data",
+        f"synthetic:{synthetic_sets['train']}",
+        "--epochs",
+        "3",
+        "--no-proposals",
+    ]
     assert f == 0.6 and main([*argv, "--quiet", "--threshold", "0.05"]) == 0
     head = read_scorer(bundle_copy)
     assert head.small_fruit_pass == 0.0 and head.summary["enlarged_views"] == f
@@ -481,10 +718,36 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     clusters_only = Sample(image_path=sample.image_path, cluster_boxes=np.array([[0.0, 0.0, 10.0, 10.0]]))
     with pytest.raises(DataError, match="per-fruit truth"):
         fit_bundle_scorer(Recognizer(bundle), [dataclasses.replace(clusters_only, condition=None)])
-    assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}", "--threshold", "1.5"]) == 2
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle),
+                "--data",
+                f"synthetic:{synthetic_sets['train']}",
+                "--threshold",
+                "1.5",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--threshold" in err
-    assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}", "--fusion", "scored"]) == 2
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle),
+                "--data",
+                f"synthetic:{synthetic_sets['train']}",
+                "--fusion",
+                "scored",
+            ]
+        )
+        == 2
+    )
     assert "--fusion scored" in capsys.readouterr().err
     assert read_scorer(bundle) is None  # nothing written
 
@@ -507,8 +770,7 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     rule and not merged (unless `scored_merge`), with no mask gating; it needs a bundle with a
     scorer and the image circles."""
     from litchi_torch.errors import BundleError, InputError
-    from litchi_torch.recognition.circles import Circle, merge_circles
-    from litchi_torch.recognition.circles import select_in_mask
+    from litchi_torch.recognition.circles import Circle, merge_circles, select_in_mask
 
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     write_scorer(bundle_copy, _constant(10.0))
@@ -523,15 +785,28 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     # Every suppression survivor is a fruit, as it is: a judge's circles are not merged.
     np.testing.assert_allclose([(c.x, c.y, c.r, c.score) for c in found.fruit], kept[:, :4])
     merging = Recognizer(bundle_copy, fusion="scored", overrides={"recognition": {"scored_merge": True}})
-    merged = merge_circles([Circle(*row) for row in kept[:, :4].tolist()], rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px))
+    merged = merge_circles(
+        [Circle(*row) for row in kept[:, :4].tolist()], rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px)
+    )
     assert len(merged) < len(kept)  # the merge joins some
-    np.testing.assert_allclose([(c.x, c.y, c.r) for c in merging.recognise(image).fruit], [(c.x, c.y, c.r) for c in merged])
+    np.testing.assert_allclose(
+        [(c.x, c.y, c.r) for c in merging.recognise(image).fruit], [(c.x, c.y, c.r) for c in merged]
+    )
     _, plain = trained
     with pytest.raises(BundleError, match="no candidate scorer"):
         Recognizer(plain, fusion="scored")
     with pytest.raises(InputError, match="circle-method image"):
         Recognizer(bundle_copy, fusion="scored", circle_method="distance")
-    argv = ["detect", str(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png"), "--model", str(plain), "--out", "x.json", "--fusion", "scored"]
+    argv = [
+        "detect",
+        str(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png"),
+        "--model",
+        str(plain),
+        "--out",
+        "x.json",
+        "--fusion",
+        "scored",
+    ]
     assert main(argv) == 2 and "fit-scorer" in capsys.readouterr().err
 
 

@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 import torch
 
-from litchi_torch.runtime.bundle import REPORT, read_manifest
 from litchi_torch.config import load_config
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import BundleError, DataError
-from litchi_torch.training.export import export_onnx
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import read_image, read_json, write_json
-from litchi_torch.training.model import load_model
+from litchi_torch.runtime.bundle import REPORT, read_manifest
 from litchi_torch.runtime.recognizer import Recognizer
 from litchi_torch.training.classifiers import train_model
+from litchi_torch.training.export import export_onnx
+from litchi_torch.training.model import load_model
 
 
 def test_training_report_and_determinism(trained, synthetic_sets, small_config) -> None:
@@ -29,7 +29,10 @@ def test_training_report_and_determinism(trained, synthetic_sets, small_config) 
     report = result.report
     # The bundle carries it, written before the bundle's move into place, as the manifest's training.
     written = read_json(bundle / REPORT)
-    assert written == read_json(bundle / "manifest.json")["training"] and written["heldout_patches"].keys() == report["heldout_patches"].keys()
+    assert (
+        written == read_json(bundle / "manifest.json")["training"]
+        and written["heldout_patches"].keys() == report["heldout_patches"].keys()
+    )
     assert set(report["heldout_patches"]) >= {"bayes", "knn", "bp", "svm", "fusion_or", "fusion_vote", "fusion_learned"}
     # Synthetic fruit are easy to tell from leaves: every classifier must do far better than chance.
     assert all(v["accuracy"] > 0.8 for v in report["heldout_patches"].values()), report["heldout_patches"]
@@ -73,7 +76,9 @@ def test_bundle_errors(trained, tmp_path) -> None:
     write_json(bad / "manifest.json", {**manifest, "feature_names": manifest["feature_names"][:9]})
     with pytest.raises(BundleError, match="differ from this code"):
         read_manifest(bad, FEATURE_NAMES)
-    write_json(bad / "manifest.json", {**manifest, "config": {**manifest["config"], "features": {"window": 36, "stride": 5}}})
+    write_json(
+        bad / "manifest.json", {**manifest, "config": {**manifest["config"], "features": {"window": 36, "stride": 5}}}
+    )
     with pytest.raises(BundleError, match="retrain"):
         read_manifest(bad, FEATURE_NAMES)
 
@@ -130,6 +135,9 @@ sys.exit(rc)
     assert proc.returncode == 0, proc.stderr
     assert "fruit" in proc.stdout and "clusters in" in proc.stdout
     doc = json.loads((out / "torchfree.json").read_text())
-    assert doc["schema"] == "litchi_torch.runtime.results" and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
+    assert (
+        doc["schema"] == "litchi_torch.runtime.results"
+        and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
+    )
     pair = json.loads((out / "torchfree_locate.json").read_text())["pairs"][0]
     assert any(m["xyz_mm"] is not None for m in pair["matches"])

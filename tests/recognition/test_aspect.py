@@ -51,10 +51,14 @@ def _stretched_fruit(aspect: float, seed: int = 0) -> tuple[np.ndarray, np.ndarr
         x, y, r = rng.uniform(40, w - 40), rng.uniform(40, h - 40), rng.uniform(16, 24)
         c = (int(x), int(y))
         cv2.circle(img, c, int(r), (120, 30, 40), -1, cv2.LINE_AA)
-        cv2.circle(img, c, int(r) - 3, tuple(int(v) for v in rng.integers((190, 40, 50), (240, 80, 90))), -1, cv2.LINE_AA)
+        cv2.circle(
+            img, c, int(r) - 3, tuple(int(v) for v in rng.integers((190, 40, 50), (240, 80, 90))), -1, cv2.LINE_AA
+        )
         cv2.circle(mask, c, int(r), 1, -1)
     size = (w, round(h * aspect))
-    return cv2.resize(img, size, interpolation=cv2.INTER_LINEAR), cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST) > 0
+    return cv2.resize(img, size, interpolation=cv2.INTER_LINEAR), cv2.resize(
+        mask, size, interpolation=cv2.INTER_NEAREST
+    ) > 0
 
 
 @pytest.mark.parametrize("aspect", [0.7, 1.0, 1.5, 2.0])
@@ -93,10 +97,18 @@ def test_estimate_on_real_stretched_photos(shared_set) -> None:
         truth = float(np.median(np.log((boxes[:, 3] - boxes[:, 1]) / (boxes[:, 2] - boxes[:, 0]))))
         image = read_image(sample.image_path)
         # Grown a little, as the classifiers' maps reach past the fruit: the outline is then inside.
-        region = cv2.dilate(polygons_to_mask(sample.fruit_polygons, *image.shape[:2]).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+        region = (
+            cv2.dilate(
+                polygons_to_mask(sample.fruit_polygons, *image.shape[:2]).astype(np.uint8), np.ones((7, 7), np.uint8)
+            )
+            > 0
+        )
         est = estimate_fruit_aspect(image, region, 1.5)
         assert est is not None
         errors.append(abs(math.log(est) - truth))
         round_errors.append(abs(truth))
     assert len(errors) >= 20
-    assert np.median(errors) < 0.1 and np.median(errors) < 0.5 * np.median(round_errors), (np.median(errors), np.median(round_errors))
+    assert np.median(errors) < 0.1 and np.median(errors) < 0.5 * np.median(round_errors), (
+        np.median(errors),
+        np.median(round_errors),
+    )

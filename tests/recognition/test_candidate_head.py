@@ -12,16 +12,35 @@ import numpy as np
 import pytest
 import torch
 
-from litchi_torch.training.judge.cnn_net import BLUR_SIGMA, COLOUR_JITTER, CandidateEnsemble, CandidateNet, _photometric, export_candidate_net, fit_candidate_net
 from litchi_torch.config import RecognitionConfig
 from litchi_torch.errors import BundleError, InputError
-from litchi_torch.recognition.judge.cnn import (
-    CHANNELS, CROP, FLIPS, HEAD_MODEL_FILE, INPUT, OUTPUT, CandidateHead, box_circles, candidate_crops, circle_targets, grid_candidates, look_groups,
-    refine_circles,
-)  # fmt: skip
 from litchi_torch.recognition.judge import cnn as candidate_head
+from litchi_torch.recognition.judge.cnn import (
+    CHANNELS,
+    CROP,
+    FLIPS,
+    HEAD_MODEL_FILE,
+    INPUT,
+    OUTPUT,
+    CandidateHead,
+    box_circles,
+    candidate_crops,
+    circle_targets,
+    grid_candidates,
+    look_groups,
+    refine_circles,
+)
 from litchi_torch.recognition.judge.logistic import SCORER_FILE, read_scorer, write_scorer
 from litchi_torch.sessions import make_session
+from litchi_torch.training.judge.cnn_net import (
+    BLUR_SIGMA,
+    COLOUR_JITTER,
+    CandidateEnsemble,
+    CandidateNet,
+    _photometric,
+    export_candidate_net,
+    fit_candidate_net,
+)
 
 
 def _bilinear(image: np.ndarray, x: float, y: float) -> np.ndarray:
@@ -41,7 +60,9 @@ def _bilinear(image: np.ndarray, x: float, y: float) -> np.ndarray:
 def test_crops_against_a_plain_bilinear_loop() -> None:
     h, w = 50, 70
     yy, xx = np.mgrid[0:h, 0:w]
-    rgb = np.clip(100 + 60 * np.sin(xx / 6.0)[..., None] + 40 * np.cos(yy / 5.0)[..., None] * [1, 0.5, -1], 0, 255).astype(np.uint8)
+    rgb = np.clip(
+        100 + 60 * np.sin(xx / 6.0)[..., None] + 40 * np.cos(yy / 5.0)[..., None] * [1, 0.5, -1], 0, 255
+    ).astype(np.uint8)
     fruit_map = (0.5 + 0.5 * np.sin(xx / 7.0 + yy / 9.0)).astype(np.float32)
     xyr = np.array([[20.3, 25.7, 8.0], [3.0, 4.0, 6.5], [66.0, 45.5, 10.0]])  # the last two reach outside
     got = candidate_crops(rgb, fruit_map, xyr, size=16, context=1.5)
@@ -60,7 +81,9 @@ def test_crops_against_a_plain_bilinear_loop() -> None:
     assert candidate_crops(rgb, fruit_map, np.zeros((0, 3))).shape == (0, CHANNELS, CROP, CROP)
     # Over a thousand candidates are cropped in parts (cv2.remap's map size limit), with the same result.
     many = np.tile(xyr, (400, 1)) + np.repeat(np.arange(400.0), 3)[:, None] * [0.01, 0.01, 0]
-    np.testing.assert_array_equal(candidate_crops(rgb, fruit_map, many)[-3:], candidate_crops(rgb, fruit_map, many[-3:]))
+    np.testing.assert_array_equal(
+        candidate_crops(rgb, fruit_map, many)[-3:], candidate_crops(rgb, fruit_map, many[-3:])
+    )
     with pytest.raises(InputError, match="uint8"):
         candidate_crops(rgb.astype(np.float32), fruit_map, xyr)
     with pytest.raises(InputError, match="channels, not 3"):
@@ -72,7 +95,9 @@ def test_grid_candidates_against_a_plain_loop() -> None:
     rng = np.random.default_rng(3)
     union = rng.random((47, 61)).astype(np.float32)
     got = grid_candidates(union, 9.0, 10.0, threshold=0.6)
-    want = [(x, y, 9.0) for y in np.arange(5.0, 47, 10.0) for x in np.arange(5.0, 61, 10.0) if union[int(y), int(x)] > 0.6]
+    want = [
+        (x, y, 9.0) for y in np.arange(5.0, 47, 10.0) for x in np.arange(5.0, 61, 10.0) if union[int(y), int(x)] > 0.6
+    ]
     np.testing.assert_array_equal(got, np.array(want))
     assert len(grid_candidates(np.full((47, 61), 0.3), 9.0, 10.0, threshold=0.3)) == 0  # strictly above
     assert len(grid_candidates(np.full((47, 61), 0.2), 9.0, 10.0, threshold=0.1)) == 5 * 6
@@ -87,9 +112,13 @@ def test_correction_and_its_inverse() -> None:
     boxes = np.column_stack([boxes, boxes + rng.uniform(10, 40, (20, 2))])
     targets = circle_targets(xyr, boxes)
     np.testing.assert_allclose(refine_circles(xyr, targets[:, :3]), box_circles(boxes), rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(np.exp(targets[:, 3]), (boxes[:, 2] - boxes[:, 0]) / (boxes[:, 3] - boxes[:, 1]), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.exp(targets[:, 3]), (boxes[:, 2] - boxes[:, 0]) / (boxes[:, 3] - boxes[:, 1]), rtol=1e-12
+    )
     # A thin sliver's aspect is held at 4:1.
-    np.testing.assert_allclose(circle_targets([[10, 10, 5]], [[0, 0, 100, 5], [0, 0, 5, 100]])[:, 3], [math.log(4), -math.log(4)])
+    np.testing.assert_allclose(
+        circle_targets([[10, 10, 5]], [[0, 0, 100, 5], [0, 0, 5, 100]])[:, 3], [math.log(4), -math.log(4)]
+    )
     np.testing.assert_allclose(box_circles([[10, 20, 30, 60]]), [[20, 40, 15]])  # radius (20 + 40) / 4
     np.testing.assert_allclose(refine_circles([[10, 10, 4]], [[0.5, -1, math.log(2)]]), [[12, 6, 8]])
 
@@ -111,7 +140,11 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     # Read without options, a head takes the recogniser's default second look.
     rc = RecognitionConfig()
     default = read_scorer(tmp_path)
-    assert (default.flips, default.scales, default.group) == (rc.head_flips, tuple(rc.head_scales), rc.head_group) == (4, (0.87, 1.15), 0.1)
+    assert (
+        (default.flips, default.scales, default.group)
+        == (rc.head_flips, tuple(rc.head_scales), rc.head_group)
+        == (4, (0.87, 1.15), 0.1)
+    )
     rng = np.random.default_rng(1)
     for n in (1, 5):
         crops = rng.uniform(0, 1, (n, CHANNELS, CROP, CROP)).astype(np.float32)
@@ -150,9 +183,21 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
     head = _head(tmp_path, net)
     head.flips, head.scales = flips, scales
     rng = np.random.default_rng(4)
-    work, fruit_map = rng.integers(0, 256, (80, 120, 3)).astype(np.uint8), rng.uniform(0, 1, (80, 120)).astype(np.float32)
+    work, fruit_map = (
+        rng.integers(0, 256, (80, 120, 3)).astype(np.uint8),
+        rng.uniform(0, 1, (80, 120)).astype(np.float32),
+    )
     work[:, :40] //= 5  # a darker part, other logits
-    xyr = np.array([[15.0, 20.0, 9.0], [20.0, 60.0, 12.0], [30.0, 40.0, 7.0], [70.0, 30.0, 10.0], [90.0, 55.0, 8.0], [105.0, 20.0, 11.0]])
+    xyr = np.array(
+        [
+            [15.0, 20.0, 9.0],
+            [20.0, 60.0, 12.0],
+            [30.0, 40.0, 7.0],
+            [70.0, 30.0, 10.0],
+            [90.0, 55.0, 8.0],
+            [105.0, 20.0, 11.0],
+        ]
+    )
 
     def run(circle: np.ndarray, up_down: bool = False, left_right: bool = False) -> np.ndarray:
         c = candidate_crops(work, fruit_map, circle[None])[0]
@@ -219,7 +264,10 @@ def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
     head = _head(tmp_path, net)
     head.flips, head.scales = 4, (0.87, 1.15)  # groups share the whole second look
     rng = np.random.default_rng(8)
-    work, fruit_map = rng.integers(0, 256, (80, 100, 3)).astype(np.uint8), rng.uniform(0, 1, (80, 100)).astype(np.float32)
+    work, fruit_map = (
+        rng.integers(0, 256, (80, 100, 3)).astype(np.uint8),
+        rng.uniform(0, 1, (80, 100)).astype(np.float32),
+    )
     base = np.column_stack([rng.uniform(15, 85, 12), rng.uniform(15, 65, 12), rng.uniform(6, 12, 12)])
     xyr = np.vstack([base, base[:6] + rng.normal(0, 0.05, (6, 3))])  # six candidates twice, nearly
     plain = head.judge(work, fruit_map, xyr)
@@ -320,13 +368,20 @@ def test_head_file_is_checked(tmp_path) -> None:
     got = CandidateHead.from_dict(record | {"region_threshold": 0.3, "radius_min_px": 6.0}, tmp_path)
     assert (got.region_threshold, got.radius_min_px) == (0.3, 6.0)
     assert CandidateHead.from_dict(record | {"grid_stride_px": 20.0}, tmp_path).grid_stride_px == 20.0
-    older = {k: v for k, v in record.items() if k not in ("region_threshold", "radius_min_px", "grid_stride_px")}  # written before judges recorded them
+    older = {
+        k: v for k, v in record.items() if k not in ("region_threshold", "radius_min_px", "grid_stride_px")
+    }  # written before judges recorded them
     got = CandidateHead.from_dict(older, tmp_path)
     assert (got.region_threshold, got.radius_min_px, got.grid_stride_px) == (0.5, 9.0, 0.0)
     for key, bad in (
-        ("region_threshold", 1.0), ("region_threshold", -0.1), ("region_threshold", "high"), ("radius_min_px", 0.5), ("radius_min_px", None),
-        ("grid_stride_px", -1.0), ("grid_stride_px", "dense"),
-    ):  # fmt: skip
+        ("region_threshold", 1.0),
+        ("region_threshold", -0.1),
+        ("region_threshold", "high"),
+        ("radius_min_px", 0.5),
+        ("radius_min_px", None),
+        ("grid_stride_px", -1.0),
+        ("grid_stride_px", "dense"),
+    ):
         with pytest.raises(BundleError, match=f"{key} must be a number"):
             CandidateHead.from_dict(record | {key: bad}, tmp_path)
     other_size = CandidateHead.from_dict(record | {"crop": 24}, tmp_path)  # the file is intact, the record not
@@ -354,7 +409,12 @@ def _disk_crops(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarra
     for k in range(n):
         crops[k, 1] = 0.5 + 0.1 * rng.standard_normal((CROP, CROP))
         if labels[k]:
-            dx, dy, ds, da = rng.uniform(-0.33, 0.33), rng.uniform(-0.33, 0.33), rng.uniform(-0.22, 0.22), rng.uniform(-0.4, 0.4)
+            dx, dy, ds, da = (
+                rng.uniform(-0.33, 0.33),
+                rng.uniform(-0.33, 0.33),
+                rng.uniform(-0.22, 0.22),
+                rng.uniform(-0.4, 0.4),
+            )
             a = math.exp(da)  # width / height, mean half-side exp(ds)
             half_w, half_h = math.exp(ds) * 2 * a / (1 + a), math.exp(ds) * 2 / (1 + a)
             disk = ((xx - dx) / half_w) ** 2 + ((yy - dy) / half_h) ** 2 <= 1
@@ -379,7 +439,10 @@ def test_fit_learns_a_known_answer_and_is_repeatable() -> None:
     for a, b in zip(net.state_dict().values(), again.state_dict().values()):
         assert torch.equal(a, b)
     # Varied colours and sharpness change the fit, still learn these disks, and repeat too.
-    varied = [fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, augment=True, **fit) for _ in range(2)]
+    varied = [
+        fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, augment=True, **fit)
+        for _ in range(2)
+    ]
     assert all(torch.equal(a, b) for a, b in zip(*(v.state_dict().values() for v in varied)))
     assert not torch.equal(varied[0].head[-1].weight, net.head[-1].weight)
     with torch.no_grad():

@@ -11,8 +11,11 @@ import pytest
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
 from litchi_torch.recognition.candidates import (
-    blob_candidates, edge_channel, image_circle_candidates, rim_support,
-)  # fmt: skip
+    blob_candidates,
+    edge_channel,
+    image_circle_candidates,
+    rim_support,
+)
 from litchi_torch.recognition.circles import select_in_mask
 
 CFG = load_config()
@@ -76,12 +79,14 @@ def test_region_search_finds_the_same_fruit() -> None:
 def test_select_in_mask_fill_and_suppression() -> None:
     mask = np.zeros((100, 200), np.uint8)
     mask[20:80, 20:80] = 1  # a 60 px square of fruit
-    cands = np.array([
-        [50.0, 50.0, 20.0],   # inside: fill 1
-        [55.0, 50.0, 18.0],   # centre 5 px from the first: the same fruit (0.7 * 20 = 14)
-        [80.0, 50.0, 20.0],   # half outside: fill ~0.5 < 0.6
-        [150.0, 50.0, 15.0],  # on background: fill 0
-    ])  # fmt: skip
+    cands = np.array(
+        [
+            [50.0, 50.0, 20.0],  # inside: fill 1
+            [55.0, 50.0, 18.0],  # centre 5 px from the first: the same fruit (0.7 * 20 = 14)
+            [80.0, 50.0, 20.0],  # half outside: fill ~0.5 < 0.6
+            [150.0, 50.0, 15.0],  # on background: fill 0
+        ]
+    )
     kept = select_in_mask(cands, mask, 0.6, 0.7)
     assert kept.tolist() == [[50.0, 50.0, 20.0, 1.0]]
     # Without suppression, the second is kept too; with a low fill bar, the half-outside one as well.
@@ -150,7 +155,9 @@ def test_fine_search_finds_small_fruit() -> None:
     region = np.zeros(img.shape[:2], bool)
     for x, y, r in fruit:
         cv2.circle(region.view(np.uint8), (x, y), r + 3, 1, -1)
-    coarse_cfg = dataclasses.replace(HOUGH_CFG, recognition=dataclasses.replace(HOUGH_CFG.recognition, image_fine_radius_max_px=0.0))
+    coarse_cfg = dataclasses.replace(
+        HOUGH_CFG, recognition=dataclasses.replace(HOUGH_CFG.recognition, image_fine_radius_max_px=0.0)
+    )
     coarse = image_circle_candidates(img, coarse_cfg, region)
     both = image_circle_candidates(img, HOUGH_CFG, region)
     assert not any(np.hypot(c[0] - 80, c[1] - 80) < 3 for c in coarse)  # the first search misses the touching pair

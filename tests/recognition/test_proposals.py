@@ -13,13 +13,21 @@ import pytest
 import torch
 
 from litchi_torch.errors import BundleError, InputError
-from litchi_torch.training.judge.centre_net import CROP_PX, CentreNet, centre_loss, export_centre_net, fit_centre_net
-from litchi_torch.recognition.judge.cnn import CandidateHead
 from litchi_torch.recognition.judge.centres import (
-    FINE_RADIUS, MIN_SIGMA_CELLS, PROPOSAL_MODEL_FILE, SIGMA_RADII, STRIDE, ProposalMap, centre_targets, map_input, map_peaks,
+    FINE_RADIUS,
+    MIN_SIGMA_CELLS,
+    PROPOSAL_MODEL_FILE,
+    SIGMA_RADII,
+    STRIDE,
+    ProposalMap,
+    centre_targets,
+    map_input,
+    map_peaks,
     proposal_circles,
-)  # fmt: skip
+)
+from litchi_torch.recognition.judge.cnn import CandidateHead
 from litchi_torch.recognition.judge.logistic import SCORER_FILE, read_scorer, write_scorer
+from litchi_torch.training.judge.centre_net import CROP_PX, CentreNet, centre_loss, export_centre_net, fit_centre_net
 
 
 def test_map_input_pads_to_a_multiple_of_eight() -> None:
@@ -75,7 +83,11 @@ def test_fine_pass_maps_the_enlarged_peaks_back() -> None:
             return np.concatenate([np.where(centre, 10.0, -10.0)[None], regress]).astype(np.float32)
 
         got = proposal_circles(run, work, union, d, fine_scale=scale)
-        cx, cy, r = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2, (boxes[:, 2:] - boxes[:, :2]).sum(1) / 4
+        cx, cy, r = (
+            (boxes[:, 0] + boxes[:, 2]) / 2,
+            (boxes[:, 1] + boxes[:, 3]) / 2,
+            (boxes[:, 2:] - boxes[:, :2]).sum(1) / 4,
+        )
         want = np.column_stack([cx, cy, r])[::-1]  # equally likely peaks come in row order: the small fruit first
         assert want[0, 2] < FINE_RADIUS * d <= want[1, 2] and len(seen) == 2
         np.testing.assert_allclose(got, np.vstack([want, want[:1]]), atol=1e-4)
@@ -126,7 +138,9 @@ def test_loss_against_the_formula_and_gradcheck() -> None:
     assert float(centre_loss(out, heat, regress, centre)) == pytest.approx(want, rel=1e-10)
     # Without fruit, the focal term alone over one.
     none = torch.zeros_like(centre)
-    assert float(centre_loss(out, heat * 0.5, regress, none)) == pytest.approx(-(((1 - h * 0.5) ** 4) * p**2 * np.log(1 - p)).sum(), rel=1e-10)
+    assert float(centre_loss(out, heat * 0.5, regress, none)) == pytest.approx(
+        -(((1 - h * 0.5) ** 4) * p**2 * np.log(1 - p)).sum(), rel=1e-10
+    )
     out.requires_grad_(True)
     assert torch.autograd.gradcheck(lambda o: centre_loss(o, heat, regress, centre), (out,))
 
@@ -161,7 +175,14 @@ def _disk_scene(rng: np.random.Generator, size: int = CROP_PX) -> tuple[np.ndarr
         if all(math.hypot(x - (b[0] + b[2]) / 2, y - (b[1] + b[3]) / 2) > r + (b[2] - b[0]) / 2 + 4 for b in boxes):
             cv2.circle(work, (round(x), round(y)), round(r), (200, 40, 50), -1)
             cv2.circle(union, (round(x), round(y)), round(r), 1.0, -1)
-            boxes.append((round(x) - round(r) - 0.5, round(y) - round(r) - 0.5, round(x) + round(r) + 0.5, round(y) + round(r) + 0.5))
+            boxes.append(
+                (
+                    round(x) - round(r) - 0.5,
+                    round(y) - round(r) - 0.5,
+                    round(x) + round(r) + 0.5,
+                    round(y) + round(r) + 0.5,
+                )
+            )
     return work, union, np.array(boxes)
 
 

@@ -116,7 +116,9 @@ def test_merge_circles_greedy_weighted():
     assert len(out) == 3
     first = out[0]
     assert first.sources == {"a", "b"} and first.score == 0.9
-    assert first.x == pytest.approx((10 * 0.9 + 20 * 0.3) / 1.2) and first.r == pytest.approx((20 * 0.9 + 22 * 0.3) / 1.2)
+    assert first.x == pytest.approx((10 * 0.9 + 20 * 0.3) / 1.2) and first.r == pytest.approx(
+        (20 * 0.9 + 22 * 0.3) / 1.2
+    )
     assert out[1].sources == {"c"} and out[2].sources == frozenset()
     assert C.merge_circles([], 15) == []
     assert first.box == (first.x - first.r, first.y - first.r, first.x + first.r, first.y + first.r)
@@ -174,7 +176,9 @@ def _extents_reference(xyr: np.ndarray, mask: np.ndarray, reach: float) -> np.nd
     out = []
     for i, (x, y, r) in enumerate(xyr):
         own = (owner == i) & (nd[i] <= reach)
-        out.append((xs[own].min(), ys[own].min(), xs[own].max(), ys[own].max()) if own.any() else (x - r, y - r, x + r, y + r))
+        out.append(
+            (xs[own].min(), ys[own].min(), xs[own].max(), ys[own].max()) if own.any() else (x - r, y - r, x + r, y + r)
+        )
     return np.array(out, np.float64)
 
 
@@ -198,7 +202,9 @@ def test_merge_averages_extents_and_find_circles_sets_them():
     a = Circle(10.0, 10.0, 5.0, 1.0, extent=(4.0, 6.0, 16.0, 14.0))
     b = Circle(12.0, 10.0, 5.0, 0.5)  # no extent: its label is the square (7, 5, 17, 15)
     (m,) = C.merge_circles([a, b], 15.0)
-    np.testing.assert_allclose(m.extent, ((4 + 0.5 * 7) / 1.5, (6 + 0.5 * 5) / 1.5, (16 + 0.5 * 17) / 1.5, (14 + 0.5 * 15) / 1.5))
+    np.testing.assert_allclose(
+        m.extent, ((4 + 0.5 * 7) / 1.5, (6 + 0.5 * 5) / 1.5, (16 + 0.5 * 17) / 1.5, (14 + 0.5 * 15) / 1.5)
+    )
     assert m.box == m.extent
     assert C.merge_circles([Circle(10.0, 10.0, 5.0), Circle(12.0, 10.0, 5.0)], 15.0)[0].extent is None
     cfg = load_config()

@@ -41,13 +41,22 @@ def test_components_match_bfs_on_random_points(seed):
 def test_hand_made_layout():
     cs = [
         Circle(50, 50, 20),  # A alone
-        Circle(200, 50, 20), Circle(235, 60, 18),  # B: 36.4 px apart
-        Circle(100, 200, 20), Circle(139, 200, 20), Circle(178, 200, 20), Circle(139, 235, 15),  # C: chain
-        Circle(400, 50, 20), Circle(440, 50, 20),  # exactly 40 px: not linked -> two A
+        Circle(200, 50, 20),
+        Circle(235, 60, 18),  # B: 36.4 px apart
+        Circle(100, 200, 20),
+        Circle(139, 200, 20),
+        Circle(178, 200, 20),
+        Circle(139, 235, 15),  # C: chain
+        Circle(400, 50, 20),
+        Circle(440, 50, 20),  # exactly 40 px: not linked -> two A
     ]
     clusters = cluster_fruit(cs, (300, 480), 40)
     assert [(c.category, c.members) for c in clusters] == [
-        ("A", (0,)), ("B", (1, 2)), ("C", (3, 4, 5, 6)), ("A", (7,)), ("A", (8,)),
+        ("A", (0,)),
+        ("B", (1, 2)),
+        ("C", (3, 4, 5, 6)),
+        ("A", (7,)),
+        ("A", (8,)),
     ]
     b = clusters[1]
     assert b.box == (180, 30, 253, 78)

@@ -190,7 +190,7 @@ def test_runtime_import_without_torch():
         "import numpy as np, litchi_torch.recognition as r\n"
         "from litchi_torch.config import load_config\n"
         "p = np.zeros((60, 80), np.float32); p[10:40, 20:50] = 0.9\n"
-        "print(len(r.find_circles(p, load_config(), method=\"distance\")))\n"
+        'print(len(r.find_circles(p, load_config(), method="distance")))\n'
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr

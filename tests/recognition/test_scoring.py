@@ -11,7 +11,14 @@ import pytest
 
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.candidates import CandidateSet, rim_support
-from litchi_torch.recognition.judge.logistic import FEATURES, CandidateScorer, candidate_features, fit_scorer, read_scorer, write_scorer
+from litchi_torch.recognition.judge.logistic import (
+    FEATURES,
+    CandidateScorer,
+    candidate_features,
+    fit_scorer,
+    read_scorer,
+    write_scorer,
+)
 
 
 def _set(rng: np.random.Generator, n: int = 12, shape: tuple[int, int] = (60, 80)) -> CandidateSet:
@@ -46,9 +53,14 @@ def test_features_against_plain_loops() -> None:
         probs = [np.mean([_at(m, x + dx * r, y + dy * r) for dx, dy in probe]) for m in maps]
         np.testing.assert_allclose(got[k, 5:7], [max(probs), np.mean(probs)], rtol=1e-6)
         rings = [
-            np.mean([_at(cands.channel.astype(float), x + s * r * math.cos(a), y + s * r * math.sin(a)) for a in np.arange(16) * math.pi / 8])
+            np.mean(
+                [
+                    _at(cands.channel.astype(float), x + s * r * math.cos(a), y + s * r * math.sin(a))
+                    for a in np.arange(16) * math.pi / 8
+                ]
+            )
             for s in (0.5, 1.3)
-        ]  # fmt: skip
+        ]
         assert got[k, 7] == pytest.approx((rings[0] - rings[1]) / 255)
         assert got[k, 8] == pytest.approx(math.log(r / 10.0)) and got[k, 9] == pytest.approx(math.log(r / 10.0) ** 2)
         assert got[k, 10:13].tolist() == [float(cands.source[k] == s) for s in range(3)] and got[k, 13] == cands.rank[k]

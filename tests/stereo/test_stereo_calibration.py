@@ -110,8 +110,10 @@ def test_real_sample_set_matches_reference(real_calib: StereoCalibration) -> Non
     assert c.T[0] < 0 and c.baseline_mm == pytest.approx(np.linalg.norm(c.T), rel=1e-6)
     assert np.abs(c.R - np.eye(3)).max() < 0.02
     assert len(c.per_view_errors) == 13 and all(e["left"] < 1 and e["right"] < 1 for e in c.per_view_errors)
-    print(f"\nreal set: RMS L/R/stereo {c.rms_left:.3f}/{c.rms_right:.3f}/{c.rms_stereo:.3f} px, "
-          f"fx {c.K1[0, 0]:.1f}/{c.K2[0, 0]:.1f}, |T| {np.linalg.norm(c.T):.4f}")  # fmt: skip
+    print(
+        f"\nreal set: RMS L/R/stereo {c.rms_left:.3f}/{c.rms_right:.3f}/{c.rms_stereo:.3f} px, "
+        f"fx {c.K1[0, 0]:.1f}/{c.K2[0, 0]:.1f}, |T| {np.linalg.norm(c.T):.4f}"
+    )
 
 
 @pytest.mark.realdata
@@ -135,8 +137,10 @@ def test_synthetic_focal_and_baseline_within_half_percent(synthetic_calib: Stere
     assert np.abs(c.R - np.eye(3)).max() < 2e-3
     assert np.abs(c.K1[:2, 2] - K_TRUE[:2, 2]).max() < 2.0
     assert c.rms_stereo < 0.2
-    print(f"\nsynthetic: f error {100 * (c.K1[0, 0] / F_TRUE - 1):+.3f}%, "
-          f"baseline error {100 * (c.baseline_mm / B_TRUE - 1):+.3f}%, RMS {c.rms_stereo:.3f} px")  # fmt: skip
+    print(
+        f"\nsynthetic: f error {100 * (c.K1[0, 0] / F_TRUE - 1):+.3f}%, "
+        f"baseline error {100 * (c.baseline_mm / B_TRUE - 1):+.3f}%, RMS {c.rms_stereo:.3f} px"
+    )
 
 
 def test_views_without_board_are_listed(boards) -> None:
@@ -259,8 +263,21 @@ def board_files(boards, tmp_path_factory):
 
 def test_cli_calibrate_writes_yaml(board_files, tmp_path, capsys) -> None:
     out = tmp_path / "calib.yaml"
-    rc = main(["calibrate", "--left", str(board_files / "left*.png"), "--right", str(board_files / "right*.png"),
-               "--pattern", "11x8", "--square-mm", "25", "--out", str(out)])  # fmt: skip
+    rc = main(
+        [
+            "calibrate",
+            "--left",
+            str(board_files / "left*.png"),
+            "--right",
+            str(board_files / "right*.png"),
+            "--pattern",
+            "11x8",
+            "--square-mm",
+            "25",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     c = StereoCalibration.load(out)
     assert len(c.views_used) == 6 and c.image_size == SIZE
@@ -278,8 +295,18 @@ def test_cli_calibrate_writes_yaml(board_files, tmp_path, capsys) -> None:
     ],
 )
 def test_cli_calibrate_errors(board_files, tmp_path, capsys, left, right, extra, message) -> None:
-    rc = main(["calibrate", "--left", str(board_files / left), "--right", str(board_files / right),
-               "--out", str(tmp_path / "c.yaml"), *extra])  # fmt: skip
+    rc = main(
+        [
+            "calibrate",
+            "--left",
+            str(board_files / left),
+            "--right",
+            str(board_files / right),
+            "--out",
+            str(tmp_path / "c.yaml"),
+            *extra,
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert len(err.splitlines()) == 1 and message in err and err.startswith("litchi calibrate: error:")
@@ -293,8 +320,9 @@ def test_project_board_renderer_focal_and_baseline_within_half_percent() -> None
 
     cfg = load_config()
     pairs, _, rig = render_boards(cfg, (640, 480), seed=0)
-    c = calibrate_stereo([p[0] for p in pairs], [p[1] for p in pairs], tuple(cfg.stereo.board_pattern),
-                         cfg.stereo.square_mm)  # fmt: skip
+    c = calibrate_stereo(
+        [p[0] for p in pairs], [p[1] for p in pairs], tuple(cfg.stereo.board_pattern), cfg.stereo.square_mm
+    )
     assert c.views_skipped == []
     for f in (c.K1[0, 0], c.K1[1, 1], c.K2[0, 0], c.K2[1, 1], c.focal_px):
         assert abs(f / rig.focal_px - 1) < 0.005

@@ -165,9 +165,11 @@ def test_middlebury_41px_templates(shared_set, scene) -> None:
     left, right, gt = load_middlebury(shared_set("stereo", f"middlebury2003_{scene}"))
     assert left.shape == (375, 450, 3) and gt.max() <= 55.0
     res = middlebury_template_check(left, right, gt)
-    print(f"\nmiddlebury {scene}: {res['within_1px']}/{res['points']} = {res['within_1px_share']:.1%} of 41x41 "
-          f"templates within 1 px of the GT (median |error| {res['median_abs_error_px']:.2f} px); "
-          f"{res['consistent']} pass the left-right check, {res['consistent_within_1px_share']:.1%} of them within 1 px")  # fmt: skip
+    print(
+        f"\nmiddlebury {scene}: {res['within_1px']}/{res['points']} = {res['within_1px_share']:.1%} of 41x41 "
+        f"templates within 1 px of the GT (median |error| {res['median_abs_error_px']:.2f} px); "
+        f"{res['consistent']} pass the left-right check, {res['consistent_within_1px_share']:.1%} of them within 1 px"
+    )
     # 41x41 windows straddle depth edges and slanted surfaces in these scenes; see the report.
     assert res["within_1px_share"] >= 0.5 and res["median_abs_error_px"] < 1.0
     # The left-right check drops few templates, and mostly wrong ones.
@@ -258,7 +260,9 @@ def test_match_by_fruit_when_the_box_fails() -> None:
     assert not whole.matched
     circles = [(x, y, r) for x, y, r, _ in fruit]
     m = match_by_fruit(left, right, whole, circles, CFG, (10, 100))
-    assert m.matched and m.disparity == pytest.approx(22.5, abs=0.3) and m.reason.startswith("matched by 2 of its 2 fruit")
+    assert (
+        m.matched and m.disparity == pytest.approx(22.5, abs=0.3) and m.reason.startswith("matched by 2 of its 2 fruit")
+    )
     assert m.right_box == pytest.approx((box[0] - m.disparity, box[1], box[2] - m.disparity, box[3]))
     assert m.left_box == whole.left_box and m.ncc > 0.9
     # When under half of the fruit match (here: per-fruit ranges exclude both), the failure stands.
@@ -320,16 +324,23 @@ def test_back_disparity_against_a_plain_loop() -> None:
     right[20:40, 50:80] = left[20:40, 90:120] * 0.9 + 0.05  # the window's true match: d = 40
     window = right[20:40, 50:80]
     # The left window of disparity d starts at column 50 + d; rows 20 +- 2.
-    scores = np.array([
-        [cv2.matchTemplate(left[20 + dy : 40 + dy, 50 + d : 80 + d], window, cv2.TM_CCOEFF_NORMED)[0, 0] for dy in range(-2, 3)]
-        for d in range(120)
-    ])  # fmt: skip
+    scores = np.array(
+        [
+            [
+                cv2.matchTemplate(left[20 + dy : 40 + dy, 50 + d : 80 + d], window, cv2.TM_CCOEFF_NORMED)[0, 0]
+                for dy in range(-2, 3)
+            ]
+            for d in range(120)
+        ]
+    )
     best = int(scores.max(axis=1).argmax())
     flipped = np.ascontiguousarray(left[:, ::-1])
     assert best == 40 and back_disparity(flipped, window, 20, 50, 0, 119, 2) == 40
     # Without a planted match the best is wherever the textures happen to agree most: the same place.
     other = right[5:25, 10:40]
-    loop = np.array([cv2.matchTemplate(left[5:25, 10 + d : 40 + d], other, cv2.TM_CCOEFF_NORMED)[0, 0] for d in range(150)])
+    loop = np.array(
+        [cv2.matchTemplate(left[5:25, 10 + d : 40 + d], other, cv2.TM_CCOEFF_NORMED)[0, 0] for d in range(150)]
+    )
     assert back_disparity(flipped, other, 5, 10, 0, 149) == int(loop.argmax())
     with pytest.raises(InputError, match="no disparity"):
         back_disparity(np.ascontiguousarray(left[:, ::-1]), window, 20, 50, 150, 160)

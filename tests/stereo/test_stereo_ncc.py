@@ -164,6 +164,8 @@ def test_subpixel_disparity_of_shifted_smooth_image() -> None:
             k = int(scores.argmax())
             errors_sub.append(abs(band.d_lo + refine_peak(scores, k) - shift))
             errors_int.append(abs(band.d_lo + k - shift))
-    print(f"\nsub-pixel: mean |error| {np.mean(errors_sub):.3f} px (integer peak {np.mean(errors_int):.3f}), "
-          f"max {np.max(errors_sub):.3f} px")  # fmt: skip
+    print(
+        f"\nsub-pixel: mean |error| {np.mean(errors_sub):.3f} px (integer peak {np.mean(errors_int):.3f}), "
+        f"max {np.max(errors_sub):.3f} px"
+    )
     assert np.max(errors_sub) < 0.15 and np.mean(errors_sub) < 0.5 * np.mean(errors_int)

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from litchi_torch.errors import CalibrationError, InputError
+from litchi_torch.nn.rectify import Rectifier, StereoRectifier, check_row_alignment, rectify_image, row_misalignment
 from litchi_torch.sessions import make_session
 from litchi_torch.stereo.calibration import StereoCalibration, calibrate_stereo, detect_chessboard
-from litchi_torch.nn.rectify import Rectifier, StereoRectifier, check_row_alignment, rectify_image, row_misalignment
 
 
 def _maps(w: int, h: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -109,9 +109,11 @@ def test_real_corners_share_rows_after_rectification(real_set) -> None:
             worst_img.append(float(np.abs(dl[:, 1] - dr[:, 1]).mean()))
     dy = np.concatenate(dys)
     p99 = float(np.percentile(dy, 99))
-    print(f"\nrows: undistortPoints |dy| mean {dy.mean():.3f}, 99th pct {p99:.3f}, max {dy.max():.3f} px; "
-          f"re-detected mean |dy| per view max {max(worst_img):.3f} px over {len(worst_img)} views; "
-          f"remap parity {remap_err:.2e}")  # fmt: skip
+    print(
+        f"\nrows: undistortPoints |dy| mean {dy.mean():.3f}, 99th pct {p99:.3f}, max {dy.max():.3f} px; "
+        f"re-detected mean |dy| per view max {max(worst_img):.3f} px over {len(worst_img)} views; "
+        f"remap parity {remap_err:.2e}"
+    )
     # Corner noise is ~0.1 px; one corner of 702 reaches 0.64 px, so the bound is on the 99th percentile.
     assert dy.mean() < 0.2 and p99 < 0.5
     assert len(worst_img) >= 6 and max(worst_img) < 0.5
@@ -144,7 +146,9 @@ def test_row_misalignment_on_a_rendered_pair() -> None:
     assert check_row_alignment(scene.left, scene.right, max_error_px=1.0) < 0.25
     with pytest.raises(CalibrationError, match="rows of the two views differ"):
         check_row_alignment(scene.left, np.roll(scene.right, 5, axis=0), max_error_px=1.0)
-    assert row_misalignment(np.full((120, 160), 128, np.uint8), np.full((120, 160), 128, np.uint8)) is None  # no texture
+    assert (
+        row_misalignment(np.full((120, 160), 128, np.uint8), np.full((120, 160), 128, np.uint8)) is None
+    )  # no texture
 
 
 @pytest.mark.realdata

@@ -29,8 +29,9 @@ def rig() -> StereoCalibration:
     tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
     e = tx @ r
     f = np.linalg.inv(k2).T @ e @ np.linalg.inv(k1)
-    return StereoCalibration(K1=k1, D1=d1, K2=k2, D2=d2, R=r, T=t, E=e, F=f, R1=r1, R2=r2, P1=p1, P2=p2, Q=q,
-                             image_size=SIZE)  # fmt: skip
+    return StereoCalibration(
+        K1=k1, D1=d1, K2=k2, D2=d2, R=r, T=t, E=e, F=f, R1=r1, R2=r2, P1=p1, P2=p2, Q=q, image_size=SIZE
+    )
 
 
 def test_q_is_opencvs(rig: StereoCalibration) -> None:
@@ -77,8 +78,9 @@ def test_torch_version_and_gradients(rig: StereoCalibration) -> None:
 
 
 def test_triangulate_matches_fills_matched_only(rig: StereoCalibration) -> None:
-    ok = MatchResult((100.0, 100.0, 140.0, 130.0), "matched", "ok", (20.0, 100.0, 60.0, 130.0), 80.0, 0.9, 0,
-                     (120.0, 115.0))  # fmt: skip
+    ok = MatchResult(
+        (100.0, 100.0, 140.0, 130.0), "matched", "ok", (20.0, 100.0, 60.0, 130.0), 80.0, 0.9, 0, (120.0, 115.0)
+    )
     bad = MatchResult((200.0, 100.0, 240.0, 130.0), "rejected", "best NCC 0.40 below threshold 0.6")
     a, b = triangulate_matches([ok, bad], rig.Q)
     np.testing.assert_allclose(a.xyz_mm, disparity_to_xyz(np.array(120.0), np.array(115.0), np.array(80.0), rig.Q))

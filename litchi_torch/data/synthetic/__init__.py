@@ -36,7 +36,15 @@ from __future__ import annotations
 
 from litchi_torch.data.synthetic.boards import board_object_points, render_boards, write_boards
 from litchi_torch.data.synthetic.colour_stats import colour_stats, format_stats_table, voc_colour_stats
-from litchi_torch.data.synthetic.dataset import FORMAT, SCHEMA_VERSION, SyntheticScene, read_dataset, read_scene, render_scene, write_dataset
+from litchi_torch.data.synthetic.dataset import (
+    FORMAT,
+    SCHEMA_VERSION,
+    SyntheticScene,
+    read_dataset,
+    read_scene,
+    render_scene,
+    write_dataset,
+)
 from litchi_torch.data.synthetic.rig import StereoRig, make_rig
 from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, cluster_fruit, sample_scene
 

@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 
 from litchi_torch.config import Config
-from litchi_torch.io import write_image, write_yaml
 from litchi_torch.data.synthetic.render import finish
 from litchi_torch.data.synthetic.rig import StereoRig, make_rig
+from litchi_torch.io import write_image, write_yaml
 
 __all__ = ["board_object_points", "sample_board_poses", "render_board", "render_boards", "write_boards"]
 
@@ -56,8 +56,13 @@ def sample_board_poses(cfg: Config, rig: StereoRig, rng: np.random.Generator) ->
         rot, _ = cv2.Rodrigues(angles)
         z = rng.uniform(z_near, z_near * 1.4)
         mid = rig.baseline_mm / 2
-        target = np.array([mid + rng.uniform(-0.12, 0.12) * z * w / rig.focal_px * 0.25,
-                           rng.uniform(-0.1, 0.1) * z * h / rig.focal_px, z])
+        target = np.array(
+            [
+                mid + rng.uniform(-0.12, 0.12) * z * w / rig.focal_px * 0.25,
+                rng.uniform(-0.1, 0.1) * z * h / rig.focal_px,
+                z,
+            ]
+        )
         t = target - rot @ centre
         pts = outline @ rot.T + t
         ok = True
@@ -97,7 +102,8 @@ def render_board(cfg: Config, rig: StereoRig, view: str, rot: np.ndarray, t: np.
     inside_y = np.clip((np.minimum(by + 1, rows - by) / np.maximum(wy, 1e-6)) + 0.5, 0, 1)
     pattern = inside_x * inside_y
     board = np.clip((np.minimum(bx + 2, cols + 1 - bx) / np.maximum(wx, 1e-6)) + 0.5, 0, 1) * np.clip(
-        (np.minimum(by + 2, rows + 1 - by) / np.maximum(wy, 1e-6)) + 0.5, 0, 1)
+        (np.minimum(by + 2, rows + 1 - by) / np.maximum(wy, 1e-6)) + 0.5, 0, 1
+    )
     board *= dist > 0
     # the first square (around corner (-1, -1)) is black: checker is 1 there
     value = 0.85 - 0.78 * checker * pattern
@@ -118,8 +124,10 @@ def render_boards(cfg: Config, size: tuple[int, int] = (640, 480), seed: int = 0
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xB0A4D]))
     poses = sample_board_poses(cfg, rig, rng)
     blur = cfg.synthetic.blur_sigma_px * size[0] / 640.0
-    pairs = [tuple(finish(render_board(cfg, rig, v, r, t), blur, cfg.synthetic.noise_std, rng) for v in ("left", "right"))
-             for r, t in poses]
+    pairs = [
+        tuple(finish(render_board(cfg, rig, v, r, t), blur, cfg.synthetic.noise_std, rng) for v in ("left", "right"))
+        for r, t in poses
+    ]
     return pairs, poses, rig
 
 
@@ -132,10 +140,13 @@ def write_boards(out_dir: str | Path, cfg: Config, size: tuple[int, int] = (640,
         write_image(out / f"left_{k:02d}.png", left)
         write_image(out / f"right_{k:02d}.png", right)
     write_yaml(out / "calibration_true.yaml", rig.to_dict())
-    write_yaml(out / "boards.yaml", {
-        "pattern": list(cfg.stereo.board_pattern),
-        "square_mm": cfg.stereo.square_mm,
-        "object_points": "inner corner (i, j) at (i * square_mm, j * square_mm, 0); X_left = R @ X_board + t",
-        "poses": [{"R": r.tolist(), "t": t.tolist()} for r, t in poses],
-    })
+    write_yaml(
+        out / "boards.yaml",
+        {
+            "pattern": list(cfg.stereo.board_pattern),
+            "square_mm": cfg.stereo.square_mm,
+            "object_points": "inner corner (i, j) at (i * square_mm, j * square_mm, 0); X_left = R @ X_board + t",
+            "poses": [{"R": r.tolist(), "t": t.tolist()} for r, t in poses],
+        },
+    )
     return out

@@ -66,7 +66,9 @@ def colour_stats(images: Iterable[np.ndarray], masks: Iterable[np.ndarray]) -> d
             raise InputError(f"no {side} pixels in the masks given to colour_stats")
         mean = s / n
         std = np.sqrt(np.maximum(ss / n - mean * mean, 0.0))
-        out[side] = {c: {"mean": float(mean[i]), "std": float(std[i]), "n": int(n[i])} for i, c in enumerate(STAT_CHANNELS)}
+        out[side] = {
+            c: {"mean": float(mean[i]), "std": float(std[i]), "n": int(n[i])} for i, c in enumerate(STAT_CHANNELS)
+        }
     return out
 
 
@@ -112,7 +114,11 @@ def voc_colour_stats(image_dir: str | Path, xml_dir: str | Path, limit: int | No
     import cv2
 
     xml_dir = Path(xml_dir)
-    pairs = [(p, xml_dir / f"{p.stem}.xml") for p in sorted(Path(image_dir).iterdir()) if p.suffix.lower() in (".jpg", ".jpeg", ".png")]
+    pairs = [
+        (p, xml_dir / f"{p.stem}.xml")
+        for p in sorted(Path(image_dir).iterdir())
+        if p.suffix.lower() in (".jpg", ".jpeg", ".png")
+    ]
     pairs = [(p, x) for p, x in pairs if x.is_file()][:limit]
     if not pairs:
         raise DataError(f"no annotated images in {image_dir} (VOC XML expected in {xml_dir})")

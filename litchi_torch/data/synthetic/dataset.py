@@ -43,11 +43,20 @@ import cv2
 import numpy as np
 
 from litchi_torch.config import Config, load_config
-from litchi_torch.errors import DataError, InputError
-from litchi_torch.io import atomic_write, read_image, read_json, read_yaml, replacing_folder, write_image, write_json, write_yaml
-from litchi_torch.data.synthetic.rig import StereoRig, make_rig
 from litchi_torch.data.synthetic.render import Backdrop, finish, render_view, shadow_map
+from litchi_torch.data.synthetic.rig import StereoRig, make_rig
 from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, check_condition, cluster_fruit, sample_scene
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.io import (
+    atomic_write,
+    read_image,
+    read_json,
+    read_yaml,
+    replacing_folder,
+    write_image,
+    write_json,
+    write_yaml,
+)
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -124,8 +133,11 @@ def scene_truth(cfg: Config, rig: StereoRig, scene: Scene, views: dict) -> dict[
         for v, vr in views.items():
             visible = int((vr.prim == i).sum())
             area = int(vr.fruit_area[i])
-            rec[f"circle_{v}"] = [round(float(uv[v][i, 0]), 3), round(float(uv[v][i, 1]), 3),
-                                  round(float(rig.focal_px * r_mm[i] / dist[v][i]), 3)]
+            rec[f"circle_{v}"] = [
+                round(float(uv[v][i, 0]), 3),
+                round(float(uv[v][i, 1]), 3),
+                round(float(rig.focal_px * r_mm[i] / dist[v][i]), 3),
+            ]
             rec[f"box_{v}"] = vr.fruit_box[i].tolist()
             rec[f"area_{v}"] = area
             rec[f"visible_{v}"] = visible
@@ -136,19 +148,31 @@ def scene_truth(cfg: Config, rig: StereoRig, scene: Scene, views: dict) -> dict[
     for k, cat in enumerate(cats):
         members = np.nonzero(labels == k)[0]
         centre = c[members].mean(0)
-        rec = {"id": k, "category": str(cat), "fruit_ids": (members + 1).tolist(), "centre_mm": centre.round(3).tolist()}
+        rec = {
+            "id": k,
+            "category": str(cat),
+            "fruit_ids": (members + 1).tolist(),
+            "centre_mm": centre.round(3).tolist(),
+        }
         for v, vr in views.items():
             b = vr.fruit_box[members]
             b = b[b[:, 0] >= 0]
-            rec[f"box_{v}"] = [int(b[:, 0].min()), int(b[:, 1].min()), int(b[:, 2].max()), int(b[:, 3].max())] if len(b) else None
+            rec[f"box_{v}"] = (
+                [int(b[:, 0].min()), int(b[:, 1].min()), int(b[:, 2].max()), int(b[:, 3].max())] if len(b) else None
+            )
         rec["disparity_px"] = round(float(rig.disparity(centre[None])[0]), 4)
         clusters.append(rec)
     return {
         "schema_version": SCHEMA_VERSION,
         "condition": scene.condition,
         "image_size": [w, h],
-        "camera": {"K_left": rig.K["left"].tolist(), "K_right": rig.K["right"].tolist(),
-                   "baseline_mm": rig.baseline_mm, "focal_px": rig.focal_px, "ideal": rig.ideal},
+        "camera": {
+            "K_left": rig.K["left"].tolist(),
+            "K_right": rig.K["right"].tolist(),
+            "baseline_mm": rig.baseline_mm,
+            "focal_px": rig.focal_px,
+            "ideal": rig.ideal,
+        },
         "rule": {"working_size": [cfg.image.working_width, cfg.image.working_height], "threshold_px": thr},
         "fruit": fruit,
         "clusters": clusters,
@@ -206,11 +230,22 @@ def render_scene(
     sy = cfg.synthetic
     blur = sy.blur_sigma_px * rig.size[0] / 640.0
     images = {v: finish(views[v].image, blur, sy.noise_std, rng) for v in views}
-    inst = {v: np.where((vr.prim >= 0) & (vr.prim < scene.n_fruit), vr.prim + 1, 0).astype(np.uint16) for v, vr in views.items()}
+    inst = {
+        v: np.where((vr.prim >= 0) & (vr.prim < scene.n_fruit), vr.prim + 1, 0).astype(np.uint16)
+        for v, vr in views.items()
+    }
     truth = scene_truth(cfg, rig, scene, views)
     truth["seed"], truth["index"] = int(seed), int(index)
-    return SyntheticScene(images["left"], images["right"], inst["left"], inst["right"],
-                          _disparity_map(rig, views["left"].points), truth, rig, scene)
+    return SyntheticScene(
+        images["left"],
+        images["right"],
+        inst["left"],
+        inst["right"],
+        _disparity_map(rig, views["left"].points),
+        truth,
+        rig,
+        scene,
+    )
 
 
 def write_scene(folder: str | Path, s: SyntheticScene) -> Path:
@@ -237,10 +272,22 @@ def _read_u16(path: Path) -> np.ndarray:
 #: What the readers of ``truth.json`` rely on: per fruit and per cluster, each key's length (a list
 #: of numbers) or type. A cluster box is ``None`` where no member is in that view.
 _FRUIT_KEYS: dict[str, int | type] = {
-    "id": int, "centre_mm": 3, "circle_left": 3, "circle_right": 3, "box_left": 4, "box_right": 4,
-    "visible_fraction_left": float, "visible_fraction_right": float,
-}  # fmt: skip
-_CLUSTER_KEYS: dict[str, int | type] = {"category": str, "fruit_ids": list, "centre_mm": 3, "box_left": 4, "box_right": 4}
+    "id": int,
+    "centre_mm": 3,
+    "circle_left": 3,
+    "circle_right": 3,
+    "box_left": 4,
+    "box_right": 4,
+    "visible_fraction_left": float,
+    "visible_fraction_right": float,
+}
+_CLUSTER_KEYS: dict[str, int | type] = {
+    "category": str,
+    "fruit_ids": list,
+    "centre_mm": 3,
+    "box_left": 4,
+    "box_right": 4,
+}
 
 
 def _is_number(v: Any) -> bool:
@@ -260,7 +307,7 @@ def _check_entry(entry: Any, keys: dict[str, int | type], where: str) -> None:
             or (want is float and _is_number(value))
             or (want is int and isinstance(value, int) and not isinstance(value, bool))
             or (want in (str, list) and isinstance(value, want))
-        )  # fmt: skip
+        )
         if not ok:
             shape = f"a list of {want} numbers" if isinstance(want, int) else f"a {want.__name__}"
             raise DataError(f"{where}: '{key}' must be {shape}, got {value!r}")
@@ -314,15 +361,26 @@ def read_scene(path: str | Path) -> SyntheticScene:
     else:
         cam = truth["camera"]
         k = np.array(cam["K_left"], float)
-        rig = StereoRig(tuple(truth["image_size"]), {"left": k, "right": np.array(cam["K_right"], float)},
-                        {"left": np.zeros(5), "right": np.zeros(5)}, np.eye(3), np.array([-cam["baseline_mm"], 0.0, 0.0]))
+        rig = StereoRig(
+            tuple(truth["image_size"]),
+            {"left": k, "right": np.array(cam["K_right"], float)},
+            {"left": np.zeros(5), "right": np.zeros(5)},
+            np.eye(3),
+            np.array([-cam["baseline_mm"], 0.0, 0.0]),
+        )
     try:
         disparity = np.load(path / "disparity.npy")
     except (OSError, ValueError) as exc:
         raise DataError(f"cannot read {path / 'disparity.npy'}: {exc}") from None
-    return SyntheticScene(read_image(path / "left.png"), read_image(path / "right.png"),
-                          _read_u16(path / "instances.png"), _read_u16(path / "instances_right.png"),
-                          disparity, truth, rig)
+    return SyntheticScene(
+        read_image(path / "left.png"),
+        read_image(path / "right.png"),
+        _read_u16(path / "instances.png"),
+        _read_u16(path / "instances_right.png"),
+        disparity,
+        truth,
+        rig,
+    )
 
 
 def read_dataset(root: str | Path) -> list[Path]:
@@ -388,8 +446,15 @@ def write_dataset(
             from litchi_torch.data.synthetic.boards import write_boards
 
             write_boards(tmp / "boards", cfg, size, seed)
-    return {"out_dir": str(out), "scenes": [str(out / "scenes" / f"{i:04d}") for i in range(n_scenes)], "conditions": conds,
-            "fruit": n_fruit, "clusters": cats, "boards": str(out / "boards") if boards else None, "format": FORMAT}
+    return {
+        "out_dir": str(out),
+        "scenes": [str(out / "scenes" / f"{i:04d}") for i in range(n_scenes)],
+        "conditions": conds,
+        "fruit": n_fruit,
+        "clusters": cats,
+        "boards": str(out / "boards") if boards else None,
+        "format": FORMAT,
+    }
 
 
 def is_dataset(folder: Path) -> bool:

@@ -109,8 +109,17 @@ def _intersect(scene: Scene, k: int, o, d) -> np.ndarray:
         return hit_ellipsoid(o, d, scene.fruit_centre[k], scene.fruit_rot[k], scene.fruit_axes[k])
     if k < f + nl:
         j = k - f
-        return hit_leaf(o, d, scene.leaf_centre[j], scene.leaf_u[j], scene.leaf_v[j], scene.leaf_n[j],
-                        scene.leaf_size[j], scene.leaf_curve[j], scene.leaf_taper[j])
+        return hit_leaf(
+            o,
+            d,
+            scene.leaf_centre[j],
+            scene.leaf_u[j],
+            scene.leaf_v[j],
+            scene.leaf_n[j],
+            scene.leaf_size[j],
+            scene.leaf_curve[j],
+            scene.leaf_taper[j],
+        )
     j = k - f - nl
     return hit_cylinder(o, d, scene.cyl_p0[j], scene.cyl_axis[j], scene.cyl_len[j], scene.cyl_radius[j])
 
@@ -294,7 +303,7 @@ def _sky(scene: Scene, d: np.ndarray) -> np.ndarray:
     sky = lt.sky_horizon * (1 - elev) + lt.sky_zenith * elev
     if lt.sun_dir is not None:
         cos = np.clip(d @ lt.sun_dir, 0, 1)
-        sky = sky + (cos ** 12 * 1.5 + cos ** 200 * 8)[:, None] * np.array([1.0, 0.95, 0.85])
+        sky = sky + (cos**12 * 1.5 + cos**200 * 8)[:, None] * np.array([1.0, 0.95, 0.85])
     return sky
 
 
@@ -378,7 +387,7 @@ def _shade(scene: Scene, albedo, normal, spec, expo, p, d, lit, leaf_under=None,
             through = np.clip(-ndl, 0, None) * back
             rad = rad + (through * 0.8)[:, None] * sun * np.array([0.22, 0.45, 0.06])
         if fruit:  # rim halo where the skin turns away from the camera
-            rim = np.clip(1 - np.abs((normal * d).sum(-1)), 0, 1) ** 3 * back ** 2
+            rim = np.clip(1 - np.abs((normal * d).sum(-1)), 0, 1) ** 3 * back**2
             rad = rad + (rim * 0.8)[:, None] * sun * np.array([1.0, 0.55, 0.35])
     else:  # overcast: a little of the sky's light as a broad sheen
         rad = rad + (np.atleast_1d(spec) * 0.3 * np.clip((normal * -d).sum(-1), 0, 1) ** 8)[:, None] * lt.sky

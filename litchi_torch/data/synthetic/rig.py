@@ -245,6 +245,11 @@ def make_rig(cfg: Config, size: tuple[int, int]) -> StereoRig:
     st, sy = cfg.stereo, cfg.synthetic
     f_sensor = st.focal_length_mm / (st.pixel_size_um * 1e-3)
     return _cached_rig(
-        check_size(cfg, size), f_sensor, st.sensor_width, st.baseline_mm,
-        sy.distortion_k1, sy.distortion_p1, sy.camera_rotation_deg,
+        check_size(cfg, size),
+        f_sensor,
+        st.sensor_width,
+        st.baseline_mm,
+        sy.distortion_k1,
+        sy.distortion_p1,
+        sy.camera_rotation_deg,
     )

@@ -27,8 +27,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from litchi_torch.config import Config
-from litchi_torch.errors import ConfigError, InputError
 from litchi_torch.data.synthetic.rig import StereoRig
+from litchi_torch.errors import ConfigError, InputError
 
 __all__ = ["CONDITIONS", "Light", "Scene", "check_condition", "cluster_fruit", "sample_scene"]
 
@@ -114,9 +114,12 @@ class Scene:
         fruit = self.fruit_centre[:, None] + sign[None] * fr[:, None, None]
         hl, hw = self.leaf_size[:, 0], self.leaf_size[:, 1]
         sag = np.abs(self.leaf_curve[:, 0]) * hl**2 + np.abs(self.leaf_curve[:, 1]) * hw**2 + 0.5
-        leaf = (self.leaf_centre[:, None] + sign[None, :, :1] * (hl[:, None] * self.leaf_u)[:, None]
-                + sign[None, :, 1:2] * (hw[:, None] * self.leaf_v)[:, None]
-                + sign[None, :, 2:] * (sag[:, None] * self.leaf_n)[:, None])
+        leaf = (
+            self.leaf_centre[:, None]
+            + sign[None, :, :1] * (hl[:, None] * self.leaf_u)[:, None]
+            + sign[None, :, 1:2] * (hw[:, None] * self.leaf_v)[:, None]
+            + sign[None, :, 2:] * (sag[:, None] * self.leaf_n)[:, None]
+        )
         a = self.cyl_axis
         e1 = np.cross(a, np.where(np.abs(a[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
         e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
@@ -179,14 +182,35 @@ def _light(condition: str, rng: np.random.Generator) -> Light:
     side = rng.choice([-1.0, 1.0])
     if condition.startswith("SF"):  # sun behind the cameras, above: bright, hard shadows
         sun_dir = _unit(np.array([side * rng.uniform(0.1, 0.5), -rng.uniform(0.5, 0.9), -rng.uniform(0.6, 1.0)]))
-        return Light(sun_dir, np.array([3.2, 3.0, 2.6]), np.array([0.55, 0.65, 0.85]), np.array([0.18, 0.2, 0.12]),
-                     np.array([0.35, 0.55, 1.0]), np.array([0.75, 0.85, 1.0]), exposure=rng.uniform(0.8, 1.0))
+        return Light(
+            sun_dir,
+            np.array([3.2, 3.0, 2.6]),
+            np.array([0.55, 0.65, 0.85]),
+            np.array([0.18, 0.2, 0.12]),
+            np.array([0.35, 0.55, 1.0]),
+            np.array([0.75, 0.85, 1.0]),
+            exposure=rng.uniform(0.8, 1.0),
+        )
     if condition.startswith("SB"):  # sun behind the canopy: dark fruit, bright sky, rims and glowing leaves
         sun_dir = _unit(np.array([side * rng.uniform(0.1, 0.4), -rng.uniform(0.4, 0.8), rng.uniform(0.6, 1.0)]))
-        return Light(sun_dir, np.array([3.4, 3.1, 2.6]), np.array([0.45, 0.5, 0.6]), np.array([0.12, 0.13, 0.08]),
-                     np.array([1.1, 1.2, 1.35]), np.array([1.5, 1.5, 1.45]), exposure=rng.uniform(1.2, 1.5))
-    return Light(None, np.zeros(3), np.array([1.05, 1.08, 1.1]), np.array([0.3, 0.32, 0.25]),
-                 np.array([0.82, 0.84, 0.88]), np.array([0.92, 0.93, 0.95]), exposure=rng.uniform(0.9, 1.1))
+        return Light(
+            sun_dir,
+            np.array([3.4, 3.1, 2.6]),
+            np.array([0.45, 0.5, 0.6]),
+            np.array([0.12, 0.13, 0.08]),
+            np.array([1.1, 1.2, 1.35]),
+            np.array([1.5, 1.5, 1.45]),
+            exposure=rng.uniform(1.2, 1.5),
+        )
+    return Light(
+        None,
+        np.zeros(3),
+        np.array([1.05, 1.08, 1.1]),
+        np.array([0.3, 0.32, 0.25]),
+        np.array([0.82, 0.84, 0.88]),
+        np.array([0.92, 0.93, 0.95]),
+        exposure=rng.uniform(0.9, 1.1),
+    )
 
 
 def _sample_depth(cfg: Config, rng: np.random.Generator) -> float:
@@ -219,7 +243,9 @@ class _Builder:
     def leaf(self, centre, along, normal, half_len, half_wid, curve, taper, albedo) -> None:
         u = _unit(np.asarray(along, float))
         n = _unit(np.asarray(normal, float) - np.dot(normal, u) * u)
-        self.leaves.append((np.asarray(centre, float), u, np.cross(n, u), n, (half_len, half_wid), curve, taper, albedo))
+        self.leaves.append(
+            (np.asarray(centre, float), u, np.cross(n, u), n, (half_len, half_wid), curve, taper, albedo)
+        )
 
 
 def _leaf_albedo(rng: np.random.Generator) -> np.ndarray:
@@ -281,7 +307,9 @@ def _occludes(rig: StereoRig, centres: np.ndarray, radii: np.ndarray, fc: np.nda
     for view in ("left", "right"):
         b = rig.sphere_boxes(centres, radii, view)[:, None]
         fb = rig.sphere_boxes(fc, fr, view)[None]
-        overlap = (fb[..., 0] < b[..., 2]) & (b[..., 0] < fb[..., 2]) & (fb[..., 1] < b[..., 3]) & (b[..., 1] < fb[..., 3])
+        overlap = (
+            (fb[..., 0] < b[..., 2]) & (b[..., 0] < fb[..., 2]) & (fb[..., 1] < b[..., 3]) & (b[..., 1] < fb[..., 3])
+        )
         nearer = (rig.to_camera(centres, view)[:, 2] - radii)[:, None] < (rig.to_camera(fc, view)[:, 2] + fr)[None]
         out |= overlap & nearer
     return out
@@ -338,7 +366,9 @@ def sample_scene(cfg: Config, rig: StereoRig, rng: np.random.Generator, conditio
         uv = rig.project(cand, "left") * work
         if centres:
             other = rig.project(np.array(centres), "left") * work
-            if np.linalg.norm(uv[:, None] - other[None], axis=-1).min() < 1.35 * cfg.px(cfg.recognition.cluster_distance_px):
+            if np.linalg.norm(uv[:, None] - other[None], axis=-1).min() < 1.35 * cfg.px(
+                cfg.recognition.cluster_distance_px
+            ):
                 continue
         labels, _ = cluster_fruit(uv, cfg.px(cfg.recognition.cluster_distance_px))
         if labels.max() != 0:
@@ -374,8 +404,12 @@ def sample_scene(cfg: Config, rig: StereoRig, rng: np.random.Generator, conditio
         up = node + np.array([rng.normal(0, 15), -rng.uniform(30, 80), rng.normal(0, 10)])
         b.cylinder(node, up, rng.uniform(1.5, 2.5), stalk * 0.9, max_len=40.0)
         direction = _unit(np.array([rng.choice([-1.0, 1.0]), rng.uniform(-0.5, 0.3), rng.uniform(-0.3, 0.3)]))
-        b.cylinder(up - direction * rng.uniform(80, 500), up + direction * rng.uniform(60, 300),
-                   rng.uniform(3.0, 5.5), bark * rng.uniform(0.8, 1.2, 3))
+        b.cylinder(
+            up - direction * rng.uniform(80, 500),
+            up + direction * rng.uniform(60, 300),
+            rng.uniform(3.0, 5.5),
+            bark * rng.uniform(0.8, 1.2, 3),
+        )
         branch_pts.append((up, direction))
 
     fr = fa.max(1) * 1.01
@@ -442,8 +476,16 @@ def sample_scene(cfg: Config, rig: StereoRig, rng: np.random.Generator, conditio
                 hl = rng.uniform(40, 65)
                 hw = hl * rng.uniform(0.28, 0.4)
                 centre = (fc[i] + lateral * (r + hw / scale) * rng.uniform(0.55, 1.0)) * scale
-                b.leaf(centre, along, rng.normal(0, 0.4, 3) + np.array([0.0, -0.3, -1.5]), hl, hw,
-                       (0.0, rng.uniform(0.004, 0.012)), rng.uniform(0.0, 0.3), _leaf_albedo(rng))
+                b.leaf(
+                    centre,
+                    along,
+                    rng.normal(0, 0.4, 3) + np.array([0.0, -0.3, -1.5]),
+                    hl,
+                    hw,
+                    (0.0, rng.uniform(0.004, 0.012)),
+                    rng.uniform(0.0, 0.3),
+                    _leaf_albedo(rng),
+                )
             else:
                 centre = (fc[i] + lateral * r * rng.uniform(0.3, 0.9)) * scale
                 b.cylinder(centre - along * 250, centre + along * 250, rng.uniform(1.5, 3.0), bark, max_len=60.0)

@@ -106,7 +106,9 @@ def map_input(work: np.ndarray, union: np.ndarray) -> np.ndarray:
         union: ``(H, W)`` union of the classifiers' maps in [0, 1].
     """
     if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or union.shape != work.shape[:2]:
-        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {union.shape}")
+        raise InputError(
+            f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {union.shape}"
+        )
     h, w = union.shape
     x = np.zeros((1, 4, -(-h // PAD) * PAD, -(-w // PAD) * PAD), np.float32)
     x[0, :3, :h, :w] = work.transpose(2, 0, 1) * np.float32(1 / 255)
@@ -114,7 +116,9 @@ def map_input(work: np.ndarray, union: np.ndarray) -> np.ndarray:
     return x
 
 
-def map_peaks(out: np.ndarray, diameter_px: float, threshold: float = PEAK_THRESHOLD, limit: int = MAX_PEAKS) -> np.ndarray:
+def map_peaks(
+    out: np.ndarray, diameter_px: float, threshold: float = PEAK_THRESHOLD, limit: int = MAX_PEAKS
+) -> np.ndarray:
     """The circles of a map's peaks, ``(K, 4)`` ``(x, y, r, p)`` in working px, most likely first.
 
     Args:
@@ -127,14 +131,18 @@ def map_peaks(out: np.ndarray, diameter_px: float, threshold: float = PEAK_THRES
     p = sigmoid(logit)
     # A peak is its 3x3 neighbourhood's maximum (cv2.dilate is that maximum; outside counts as 0,
     # which no probability is under).
-    is_peak = (p >= cv2.dilate(p, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0.0)) & (p >= threshold)
+    is_peak = (p >= cv2.dilate(p, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0.0)) & (
+        p >= threshold
+    )
     i, j = np.nonzero(is_peak)
     order = np.argsort(-p[i, j], kind="stable")[:limit]
     i, j = i[order], j[order]
     ox, oy, sw, sh = (np.asarray(out[k], np.float64)[i, j] for k in range(1, 5))
     x = (j + 0.5 + ox) * STRIDE - 0.5
     y = (i + 0.5 + oy) * STRIDE - 0.5
-    half_sides = diameter_px * (np.exp(np.clip(sw, -SIZE_LIMIT, SIZE_LIMIT)) + np.exp(np.clip(sh, -SIZE_LIMIT, SIZE_LIMIT))) / 2
+    half_sides = (
+        diameter_px * (np.exp(np.clip(sw, -SIZE_LIMIT, SIZE_LIMIT)) + np.exp(np.clip(sh, -SIZE_LIMIT, SIZE_LIMIT))) / 2
+    )
     return np.column_stack([x, y, half_sides / 2, p[i, j]]).reshape(-1, 4)
 
 
@@ -162,7 +170,10 @@ def proposal_circles(
         return xyr
     h, w = union.shape
     size = (round(w * fine_scale), round(h * fine_scale))
-    big = cv2.resize(work, size, interpolation=cv2.INTER_LINEAR), cv2.resize(union.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
+    big = (
+        cv2.resize(work, size, interpolation=cv2.INTER_LINEAR),
+        cv2.resize(union.astype(np.float32), size, interpolation=cv2.INTER_LINEAR),
+    )
     # The network's sizes are against the same working diameter in the enlarged image.
     x, y, r, _ = map_peaks(run(map_input(*big)), diameter_px, threshold, limit).T
     sx, sy = size[0] / w, size[1] / h
@@ -170,7 +181,9 @@ def proposal_circles(
     return np.vstack([xyr, fine[fine[:, 2] < FINE_RADIUS * diameter_px]])
 
 
-def centre_targets(boxes: np.ndarray, shape: tuple[int, int], diameter_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def centre_targets(
+    boxes: np.ndarray, shape: tuple[int, int], diameter_px: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What the map learns on an image of ``shape`` ``(H, W)`` working px with true fruit ``boxes``
     ``(N, 4)`` ``(x1, y1, x2, y2)`` (working px): for the cells of a :data:`PAD`-padded input,
 
@@ -250,9 +263,13 @@ class ProposalMap:
     def to_dict(self) -> dict[str, Any]:
         """Its record inside the head's ``scorer.json``."""
         return {
-            "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold, "limit": self.limit,
-            "fine_scale": self.fine_scale, "summary": self.summary,
-        }  # fmt: skip
+            "model": self.model.name,
+            "sha256": self.sha256,
+            "threshold": self.threshold,
+            "limit": self.limit,
+            "fine_scale": self.fine_scale,
+            "summary": self.summary,
+        }
 
     @classmethod
     def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> ProposalMap:
@@ -263,14 +280,20 @@ class ProposalMap:
             fine = float(data.get("fine_scale", 0.0))  # maps written before the fine pass have none
             summary = dict(data.get("summary", {}))
         except (KeyError, TypeError, ValueError) as err:
-            raise BundleError(f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-scorer --proposals`") from None
+            raise BundleError(
+                f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-scorer --proposals`"
+            ) from None
         if not 0 <= threshold < 1 or limit < 1 or not fine_scale_ok(fine):
             raise BundleError(
                 f"{source}: the proposals' threshold must be in [0, 1), their limit >= 1 and their fine_scale 0 or in "
                 f"(1, {MAX_FINE_SCALE:g}]; refit it with `litchi fit-scorer --proposals`"
             )
         if not model.is_file():
-            raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer --proposals`")
+            raise BundleError(
+                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer --proposals`"
+            )
         if file_sha256(model) != sha:
-            raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer --proposals`")
+            raise BundleError(
+                f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer --proposals`"
+            )
         return cls(model, sha, threshold, limit, fine, summary)

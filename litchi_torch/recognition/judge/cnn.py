@@ -140,9 +140,13 @@ def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, flo
     region = _number(data, "region_threshold", REGION_THRESHOLD_BEFORE)
     radius = _number(data, "radius_min_px", RADIUS_MIN_BEFORE)
     if not 0 <= region < 1:
-        raise BundleError(f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-scorer`")
+        raise BundleError(
+            f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-scorer`"
+        )
     if not radius >= 1:
-        raise BundleError(f"{source}: radius_min_px must be a number >= 1, got {data.get('radius_min_px')!r}; refit it with `litchi fit-scorer`")
+        raise BundleError(
+            f"{source}: radius_min_px must be a number >= 1, got {data.get('radius_min_px')!r}; refit it with `litchi fit-scorer`"
+        )
     return region, radius
 
 
@@ -174,7 +178,12 @@ def grid_candidates(union: np.ndarray, radius_px: float, stride_px: float, thres
 
 
 def candidate_crops(
-    work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray, size: int = CROP, context: float = CONTEXT, channels: int = CHANNELS
+    work: np.ndarray,
+    fruit_map: np.ndarray,
+    xyr: np.ndarray,
+    size: int = CROP,
+    context: float = CONTEXT,
+    channels: int = CHANNELS,
 ) -> np.ndarray:
     """The head's input: a crop around every candidate, ``float32 (N, channels, size, size)``.
 
@@ -194,7 +203,9 @@ def candidate_crops(
         channels: 5 (:data:`CHANNELS`), or 4 for a head written before the extent.
     """
     if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
-        raise InputError(f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}")
+        raise InputError(
+            f"need a uint8 (H, W, 3) image and an (H, W) map, got {work.shape} {work.dtype} and {fruit_map.shape}"
+        )
     if channels not in KNOWN_CHANNELS:
         raise InputError(f"crops have one of {KNOWN_CHANNELS} channels, not {channels}")
     fruit_map = np.ascontiguousarray(fruit_map, np.float32)
@@ -236,7 +247,9 @@ def box_circles(boxes: np.ndarray) -> np.ndarray:
     """The circle of each box ``(x1, y1, x2, y2)``: centred in it, radius ``(w + h) / 4`` (at least
     0.5 px); ``(N, 3)``."""
     b = np.asarray(boxes, np.float64).reshape(-1, 4)
-    return np.column_stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.maximum((b[:, 2] - b[:, 0] + b[:, 3] - b[:, 1]) / 4, 0.5)])
+    return np.column_stack(
+        [(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, np.maximum((b[:, 2] - b[:, 0] + b[:, 3] - b[:, 1]) / 4, 0.5)]
+    )
 
 
 def circle_targets(xyr: np.ndarray, boxes: np.ndarray) -> np.ndarray:
@@ -262,7 +275,9 @@ def look_groups(xyr: np.ndarray, tolerance: float) -> np.ndarray:
     for i in range(len(xyr)):
         if lead[i] >= 0:
             continue
-        near = (np.hypot(xyr[i:, 0] - xyr[i, 0], xyr[i:, 1] - xyr[i, 1]) < tolerance * xyr[i, 2]) & (np.abs(log_r[i:] - log_r[i]) < tolerance)
+        near = (np.hypot(xyr[i:, 0] - xyr[i, 0], xyr[i:, 1] - xyr[i, 1]) < tolerance * xyr[i, 2]) & (
+            np.abs(log_r[i:] - log_r[i]) < tolerance
+        )
         lead[i:][near & (lead[i:] < 0)] = i
     return lead
 
@@ -378,7 +393,9 @@ class CandidateHead:
         out[again] = (out[again] + looks.sum(0)) / (len(looks) + 1)
         return out
 
-    def judge(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def judge(
+        self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every candidate corrected once, judged at its corrected place, and corrected again.
 
         Args:
@@ -403,7 +420,9 @@ class CandidateHead:
             return moved[member], p[member], aspect[member]
         return self._look_again(work, fruit_map, moved)
 
-    def _look_again(self, work: np.ndarray, fruit_map: np.ndarray, moved: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _look_again(
+        self, work: np.ndarray, fruit_map: np.ndarray, moved: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`judge` from the first correction on: ``moved`` ``(N, 3)`` judged and corrected again."""
         # Every candidate gets its second look: the first judges a circle where it was found, and
         # many a loose one that it calls plainly no fruit is one once moved. The second look's
@@ -414,7 +433,9 @@ class CandidateHead:
         # mostly through precision, and two more sizes of the crop, with a head fitted with
         # enlarged views, 0.852 to 0.859 on the quarter (README).
         second = self._second_look(work, fruit_map, moved)
-        aspect = np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(moved))
+        aspect = (
+            np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(moved))
+        )
         return refine_circles(moved, second[:, 1:4]), sigmoid(second[:, 0]), aspect
 
     def select(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
@@ -428,12 +449,19 @@ class CandidateHead:
     def to_dict(self) -> dict[str, Any]:
         """The ``scorer.json`` record (the network itself is the ONNX file beside it)."""
         return {
-            "kind": HEAD_KIND, "model": self.model.name, "sha256": self.sha256, "threshold": self.threshold,
-            "crop": self.size, "context": self.context, "region_threshold": self.region_threshold,
-            "radius_min_px": self.radius_min_px, "grid_stride_px": self.grid_stride_px, "summary": self.summary,
+            "kind": HEAD_KIND,
+            "model": self.model.name,
+            "sha256": self.sha256,
+            "threshold": self.threshold,
+            "crop": self.size,
+            "context": self.context,
+            "region_threshold": self.region_threshold,
+            "radius_min_px": self.radius_min_px,
+            "grid_stride_px": self.grid_stride_px,
+            "summary": self.summary,
             **({} if self.proposals is None else {"proposals": self.proposals.to_dict()}),
             **({"small_fruit_pass": self.small_fruit_pass} if self.small_fruit_pass else {}),
-        }  # fmt: skip
+        }
 
     @classmethod
     def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> CandidateHead:
@@ -446,17 +474,27 @@ class CandidateHead:
         except (KeyError, TypeError, ValueError) as err:
             raise BundleError(f"{source} is not a candidate head ({err}); refit it with `litchi fit-scorer`") from None
         if not 0 <= threshold < 1 or size < 8 or context <= 0:
-            raise BundleError(f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; refit it with `litchi fit-scorer`")
+            raise BundleError(
+                f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; refit it with `litchi fit-scorer`"
+            )
         if not model.is_file():
-            raise BundleError(f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`")
+            raise BundleError(
+                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`"
+            )
         if file_sha256(model) != sha:
-            raise BundleError(f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`")
+            raise BundleError(
+                f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`"
+            )
         grid = _number(data, "grid_stride_px", 0.0)  # heads written before the grid have none
         if not grid >= 0:
-            raise BundleError(f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-scorer`")
+            raise BundleError(
+                f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-scorer`"
+            )
         small = _number(data, "small_fruit_pass", 0.0)  # heads written before the small-fruit pass have none
         if not 0 <= small <= MAX_SMALL_FRUIT_PASS:
-            raise BundleError(f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-scorer`")
+            raise BundleError(
+                f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-scorer`"
+            )
         region, radius = read_candidate_search(data, source)
         proposals = ProposalMap.from_dict(data["proposals"], folder, source) if "proposals" in data else None
         return cls(model, threshold, sha, size, context, region, radius, grid, summary, proposals, small)

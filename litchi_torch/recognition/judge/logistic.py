@@ -37,22 +37,50 @@ import numpy as np
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.io import atomic_write, read_json, write_json
 from litchi_torch.numeric import sigmoid
-from litchi_torch.recognition.judge.cnn import (
-    HEAD_KIND, HEAD_MODEL_FILE, LOOK_FLIPS, LOOK_GROUP, LOOK_SCALES, RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, CandidateHead, read_candidate_search,
-)  # fmt: skip
-from litchi_torch.recognition.circles import circle_fill
 from litchi_torch.recognition.candidates import SOURCES, CandidateSet, rim_supports
+from litchi_torch.recognition.circles import circle_fill
 from litchi_torch.recognition.judge.centres import PROPOSAL_MODEL_FILE, ProposalMap
+from litchi_torch.recognition.judge.cnn import (
+    HEAD_KIND,
+    HEAD_MODEL_FILE,
+    LOOK_FLIPS,
+    LOOK_GROUP,
+    LOOK_SCALES,
+    RADIUS_MIN_BEFORE,
+    REGION_THRESHOLD_BEFORE,
+    CandidateHead,
+    read_candidate_search,
+)
 
-__all__ = ["FEATURES", "SCORER_FILE", "CandidateScorer", "candidate_features", "fit_scorer", "read_scorer", "write_scorer"]
+__all__ = [
+    "FEATURES",
+    "SCORER_FILE",
+    "CandidateScorer",
+    "candidate_features",
+    "fit_scorer",
+    "read_scorer",
+    "write_scorer",
+]
 
 #: The scorer's file in a bundle folder.
 SCORER_FILE = "scorer.json"
 #: The candidate's numbers, in column order (see :func:`candidate_features`).
 FEATURES = (
-    "rim_4", "rim_8", "rim_16", "fill_max", "fill_mean", "prob_max", "prob_mean", "contrast",
-    "log_size", "log_size_sq", "coarse", "fine", "blob", "rank",
-)  # fmt: skip
+    "rim_4",
+    "rim_8",
+    "rim_16",
+    "fill_max",
+    "fill_mean",
+    "prob_max",
+    "prob_mean",
+    "contrast",
+    "log_size",
+    "log_size_sq",
+    "coarse",
+    "fine",
+    "blob",
+    "rank",
+)
 #: Outward falls (0..255 levels per px) at which the rim share is read.
 _RIM_DROPS = (4.0, 8.0, 16.0)
 #: Points where the maps are read, in radii from the centre: the centre and four at half a radius.
@@ -68,7 +96,9 @@ def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return image[np.clip(np.rint(y).astype(np.int64), 0, h - 1), np.clip(np.rint(x).astype(np.int64), 0, w - 1)]
 
 
-def candidate_features(cands: CandidateSet, maps: Sequence[np.ndarray], threshold: float, radius_px: float) -> np.ndarray:
+def candidate_features(
+    cands: CandidateSet, maps: Sequence[np.ndarray], threshold: float, radius_px: float
+) -> np.ndarray:
     """``float64 (N, 14)``: the numbers the scorer reads, columns as in :data:`FEATURES`.
 
     - ``rim_4``, ``rim_8``, ``rim_16``: :func:`~.image_circles.rim_support` at falls of 4, 8 and
@@ -89,7 +119,9 @@ def candidate_features(cands: CandidateSet, maps: Sequence[np.ndarray], threshol
         radius_px: the expected fruit radius at these pixels (px), > 0.
     """
     if not len(maps) or radius_px <= 0:
-        raise InputError(f"candidate features need at least one map and a positive radius, got {len(maps)} maps, {radius_px} px")
+        raise InputError(
+            f"candidate features need at least one map and a positive radius, got {len(maps)} maps, {radius_px} px"
+        )
     xyr = cands.xyr.reshape(-1, 3)
     x, y, r = xyr[:, 0], xyr[:, 1], xyr[:, 2]
     cols = list(rim_supports(cands.channel, xyr, _RIM_DROPS).T)
@@ -97,10 +129,23 @@ def candidate_features(cands: CandidateSet, maps: Sequence[np.ndarray], threshol
     probs = np.stack([np.mean([_sample(m, x + dx * r, y + dy * r) for dx, dy in _PROBE], axis=0) for m in maps])
     a = np.linspace(0.0, 2.0 * math.pi, _RING_SAMPLES, endpoint=False)
     channel = cands.channel.astype(np.float64)
-    ring = [_sample(channel, x[:, None] + s * r[:, None] * np.cos(a), y[:, None] + s * r[:, None] * np.sin(a)).mean(1) for s in _RINGS]
+    ring = [
+        _sample(channel, x[:, None] + s * r[:, None] * np.cos(a), y[:, None] + s * r[:, None] * np.sin(a)).mean(1)
+        for s in _RINGS
+    ]
     log_size = np.log(r / radius_px)
     onehot = [cands.source == k for k in range(len(SOURCES))]
-    cols += [fills.max(0), fills.mean(0), probs.max(0), probs.mean(0), (ring[0] - ring[1]) / 255.0, log_size, log_size**2, *onehot, cands.rank]
+    cols += [
+        fills.max(0),
+        fills.mean(0),
+        probs.max(0),
+        probs.mean(0),
+        (ring[0] - ring[1]) / 255.0,
+        log_size,
+        log_size**2,
+        *onehot,
+        cands.rank,
+    ]
     return np.column_stack(cols).astype(np.float64).reshape(-1, len(FEATURES))
 
 
@@ -140,10 +185,16 @@ class CandidateScorer:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "features": list(FEATURES), "mean": list(self.mean), "scale": list(self.scale),
-            "weights": list(self.weights), "bias": self.bias, "threshold": self.threshold,
-            "region_threshold": self.region_threshold, "radius_min_px": self.radius_min_px, "summary": self.summary,
-        }  # fmt: skip
+            "features": list(FEATURES),
+            "mean": list(self.mean),
+            "scale": list(self.scale),
+            "weights": list(self.weights),
+            "bias": self.bias,
+            "threshold": self.threshold,
+            "region_threshold": self.region_threshold,
+            "radius_min_px": self.radius_min_px,
+            "summary": self.summary,
+        }
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "scorer") -> CandidateScorer:
@@ -160,10 +211,14 @@ class CandidateScorer:
                 raise BundleError(f"{source} threshold must be in [0, 1), got {threshold}")
             return cls(mean, scale, weights, float(data["bias"]), threshold, *search, dict(data.get("summary", {})))
         except (KeyError, TypeError, ValueError) as err:
-            raise BundleError(f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-scorer`") from None
+            raise BundleError(
+                f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-scorer`"
+            ) from None
 
 
-def fit_scorer(features: np.ndarray, labels: np.ndarray, l2: float = 1.0, threshold: float = 0.2, iterations: int = 50) -> CandidateScorer:
+def fit_scorer(
+    features: np.ndarray, labels: np.ndarray, l2: float = 1.0, threshold: float = 0.2, iterations: int = 50
+) -> CandidateScorer:
     """Fit the scorer: L2-penalised logistic regression on standardised features, Newton's method.
 
     Minimises ``sum(log loss) + l2 / 2 * |w|^2`` (the bias is not penalised), which is
@@ -203,7 +258,11 @@ def fit_scorer(features: np.ndarray, labels: np.ndarray, l2: float = 1.0, thresh
 
 
 def read_scorer(
-    bundle: str | Path, threads: int = 1, flips: int = LOOK_FLIPS, scales: Sequence[float] = LOOK_SCALES, group: float = LOOK_GROUP
+    bundle: str | Path,
+    threads: int = 1,
+    flips: int = LOOK_FLIPS,
+    scales: Sequence[float] = LOOK_SCALES,
+    group: float = LOOK_GROUP,
 ) -> CandidateScorer | CandidateHead | None:
     """The bundle's judge of candidates: a logistic scorer, a CNN head (``"kind": "cnn"``, run with
     ``threads`` onnxruntime threads, its second look averaging ``flips`` mirror images and crops of
@@ -214,7 +273,13 @@ def read_scorer(
         return None
     data = read_json(path)
     if isinstance(data, dict) and data.get("kind") == HEAD_KIND:
-        return replace(CandidateHead.from_dict(data, path.parent, str(path)), threads=threads, flips=flips, scales=tuple(scales), group=group)
+        return replace(
+            CandidateHead.from_dict(data, path.parent, str(path)),
+            threads=threads,
+            flips=flips,
+            scales=tuple(scales),
+            group=group,
+        )
     return CandidateScorer.from_dict(data, str(path))
 
 
@@ -244,11 +309,18 @@ def write_scorer(
                 with atomic_write(file, "wb") as fh:
                     fh.write(data)
         head = CandidateHead(
-            model, float(threshold), hashlib.sha256(scorer).hexdigest(), region_threshold=float(region_threshold),
-            radius_min_px=float(radius_min_px), grid_stride_px=float(grid_stride_px), summary=dict(summary or {}),
-            proposals=None if proposals is None else ProposalMap(centres, hashlib.sha256(proposals).hexdigest(), fine_scale=float(fine_scale)),
+            model,
+            float(threshold),
+            hashlib.sha256(scorer).hexdigest(),
+            region_threshold=float(region_threshold),
+            radius_min_px=float(radius_min_px),
+            grid_stride_px=float(grid_stride_px),
+            summary=dict(summary or {}),
+            proposals=None
+            if proposals is None
+            else ProposalMap(centres, hashlib.sha256(proposals).hexdigest(), fine_scale=float(fine_scale)),
             small_fruit_pass=float(small_fruit_pass),
-        )  # fmt: skip
+        )
         write_json(path, head.to_dict())
     else:
         write_json(path, scorer.to_dict())

@@ -24,8 +24,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from litchi_torch.errors import InputError
-from litchi_torch.training.export import export_onnx
 from litchi_torch.recognition.judge.centres import INPUT, OUTPUT, PAD, STRIDE, centre_targets, map_input
+from litchi_torch.training.export import export_onnx
 
 __all__ = ["CROP_PX", "CentreNet", "centre_loss", "export_centre_net", "fit_centre_net"]
 
@@ -57,10 +57,13 @@ class CentreNet(nn.Module):
         w = width
         self.down4 = nn.Sequential(nn.Conv2d(4, w, 3, 2, 1), nn.ReLU(), nn.Conv2d(w, 2 * w, 3, 2, 1), nn.ReLU())
         self.down8 = nn.Sequential(
-            nn.Conv2d(2 * w, 3 * w, 3, 2, 1), nn.ReLU(),
-            nn.Conv2d(3 * w, 3 * w, 3, 1, 2, dilation=2), nn.ReLU(),
-            nn.Conv2d(3 * w, 3 * w, 3, 1, 1), nn.ReLU(),
-        )  # fmt: skip
+            nn.Conv2d(2 * w, 3 * w, 3, 2, 1),
+            nn.ReLU(),
+            nn.Conv2d(3 * w, 3 * w, 3, 1, 2, dilation=2),
+            nn.ReLU(),
+            nn.Conv2d(3 * w, 3 * w, 3, 1, 1),
+            nn.ReLU(),
+        )
         self.skip = nn.Conv2d(2 * w, 3 * w, 1)
         self.out = nn.Conv2d(3 * w, 5, 1)
         # A prior of few centres, as in CenterNet: the heat map starts near 0.01 everywhere.
@@ -92,7 +95,9 @@ def centre_loss(out: torch.Tensor, heat: torch.Tensor, regress: torch.Tensor, ce
     return loss
 
 
-def _targets(boxes: np.ndarray, shape: tuple[int, int], diameter_px: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _targets(
+    boxes: np.ndarray, shape: tuple[int, int], diameter_px: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     heat, regress, centre = centre_targets(boxes, shape, diameter_px)
     return torch.from_numpy(heat), torch.from_numpy(regress), torch.from_numpy(centre)
 
@@ -146,7 +151,9 @@ def fit_centre_net(
         raise InputError(f"need at least one epoch and one crop per image, got {epochs}, {crops_per_image}")
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    inputs = [(map_input(work, union)[0], np.asarray(boxes, np.float64).reshape(-1, 4)) for work, union, boxes in images]
+    inputs = [
+        (map_input(work, union)[0], np.asarray(boxes, np.float64).reshape(-1, 4)) for work, union, boxes in images
+    ]
     net = CentreNet(width)
     n = len(inputs) * crops_per_image
     steps = -(-n // batch)
@@ -176,4 +183,6 @@ def fit_centre_net(
 
 def export_centre_net(net: CentreNet) -> bytes:
     """The network as ONNX bytes, image size dynamic (input ``image``, output ``centres``)."""
-    return export_onnx(net, torch.zeros(1, 4, 8 * PAD, 8 * PAD), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=True, min_size=PAD)
+    return export_onnx(
+        net, torch.zeros(1, 4, 8 * PAD, 8 * PAD), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=True, min_size=PAD
+    )

@@ -33,10 +33,18 @@ from kornia.filters import gaussian_blur2d
 from torch import nn
 
 from litchi_torch.errors import InputError
-from litchi_torch.training.export import export_onnx
 from litchi_torch.recognition.judge.cnn import CHANNELS, CROP, INPUT, KNOWN_CHANNELS, OUTPUT
+from litchi_torch.training.export import export_onnx
 
-__all__ = ["ASPECT_WEIGHT", "BLUR_SIGMA", "COLOUR_JITTER", "CandidateEnsemble", "CandidateNet", "export_candidate_net", "fit_candidate_net"]
+__all__ = [
+    "ASPECT_WEIGHT",
+    "BLUR_SIGMA",
+    "COLOUR_JITTER",
+    "CandidateEnsemble",
+    "CandidateNet",
+    "export_candidate_net",
+    "fit_candidate_net",
+]
 
 #: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so the
 #: circle's own terms keep their weight: averaged in with them, it cost synthetic val2 fruit F1
@@ -66,10 +74,16 @@ class CandidateNet(nn.Module):
             raise InputError(f"the crop side must be a multiple of 8 and the width positive, got {size}, {width}")
         w = width
         self.features = nn.Sequential(
-            nn.Conv2d(channels, w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
-            nn.Conv2d(w, 2 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
-            nn.Conv2d(2 * w, 4 * w, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2),
-        )  # fmt: skip
+            nn.Conv2d(channels, w, 3, padding=1),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+            nn.Conv2d(w, 2 * w, 3, padding=1),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+            nn.Conv2d(2 * w, 4 * w, 3, padding=1),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+        )
         self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 5))
 
     @property
@@ -94,7 +108,9 @@ class CandidateEnsemble(nn.Module):
     def __init__(self, members: Sequence[CandidateNet]) -> None:
         super().__init__()
         if not members or len({m.channels for m in members}) != 1:
-            raise InputError(f"an ensemble needs at least one network, all taking the same crops, got channels {[m.channels for m in members]}")
+            raise InputError(
+                f"an ensemble needs at least one network, all taking the same crops, got channels {[m.channels for m in members]}"
+            )
         self.members = nn.ModuleList(members)
 
     @property
@@ -160,8 +176,15 @@ def fit_candidate_net(
         augment: vary each batch's colours and sharpness (:func:`_photometric`) beside the flips.
     """
     n = len(crops)
-    if crops.ndim != 4 or crops.shape[1] not in KNOWN_CHANNELS or crops.shape[2:] != (CROP, CROP) or not len(labels) == len(targets) == len(has_target) == n:
-        raise InputError(f"need crops (N, {CHANNELS} or 4, {CROP}, {CROP}) with N labels, targets and flags, got {crops.shape}")
+    if (
+        crops.ndim != 4
+        or crops.shape[1] not in KNOWN_CHANNELS
+        or crops.shape[2:] != (CROP, CROP)
+        or not len(labels) == len(targets) == len(has_target) == n
+    ):
+        raise InputError(
+            f"need crops (N, {CHANNELS} or 4, {CROP}, {CROP}) with N labels, targets and flags, got {crops.shape}"
+        )
     if np.shape(targets)[1:] != (4,):
         raise InputError(f"need (N, 4) targets (dx, dy, ds, da), got {np.shape(targets)}")
     y = np.asarray(labels, np.float32)
@@ -206,4 +229,11 @@ def fit_candidate_net(
 
 def export_candidate_net(net: CandidateNet | CandidateEnsemble) -> bytes:
     """The network (or ensemble) as ONNX bytes, batch dynamic (input ``crops``, output ``out``)."""
-    return export_onnx(net, torch.zeros(2, net.channels, CROP, CROP), input_name=INPUT, output_names=[OUTPUT], dynamic_hw=False, dynamic_batch=True)
+    return export_onnx(
+        net,
+        torch.zeros(2, net.channels, CROP, CROP),
+        input_name=INPUT,
+        output_names=[OUTPUT],
+        dynamic_hw=False,
+        dynamic_batch=True,
+    )

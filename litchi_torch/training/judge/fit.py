@@ -26,7 +26,17 @@ from litchi_torch.runtime.recognizer import CandidateView, Recognizer
 
 T = TypeVar("T")
 
-__all__ = ["MATCH_IOU", "FittedHead", "HeadSamples", "fit_bundle_head", "fit_bundle_scorer", "head_samples", "scorer_samples", "soft_labels", "view_head_samples"]
+__all__ = [
+    "MATCH_IOU",
+    "FittedHead",
+    "HeadSamples",
+    "fit_bundle_head",
+    "fit_bundle_scorer",
+    "head_samples",
+    "scorer_samples",
+    "soft_labels",
+    "view_head_samples",
+]
 
 #: A candidate is a fruit at this IoU with a true fruit box.
 MATCH_IOU = 0.5
@@ -39,7 +49,9 @@ def _view_and_truth(recognizer: Recognizer, sample: Sample) -> tuple[CandidateVi
     return None if got is None else got[0]
 
 
-def _views_and_truth(recognizer: Recognizer, sample: Sample, shares: Sequence[float] = (1.0,)) -> list[tuple[CandidateView, np.ndarray]] | None:
+def _views_and_truth(
+    recognizer: Recognizer, sample: Sample, shares: Sequence[float] = (1.0,)
+) -> list[tuple[CandidateView, np.ndarray]] | None:
     """:func:`_view_and_truth` at each of ``shares`` of the fruit size (the small-fruit pass's
     enlarged images: :meth:`~litchi_torch.runtime.recognizer.Recognizer.image_candidates`), the
     image read and its size estimated once; ``None`` when the sample has no per-fruit truth."""
@@ -78,7 +90,13 @@ def _best_truth(xyr: np.ndarray, truth: np.ndarray, image_size: tuple[int, int])
     return iou.max(1), iou.argmax(1)
 
 
-def _collect(samples: Sequence[Sample], make: Callable[[Sample], T | None], what: str, progress: Callable[[str], None] | None, line: Callable[[T], str]) -> list[T]:
+def _collect(
+    samples: Sequence[Sample],
+    make: Callable[[Sample], T | None],
+    what: str,
+    progress: Callable[[str], None] | None,
+    line: Callable[[T], str],
+) -> list[T]:
     """``make(sample)`` for every sample that has per-fruit truth (``make`` returns ``None`` for the
     others), with a progress line each; ``what`` names the judge in the error.
 
@@ -94,7 +112,9 @@ def _collect(samples: Sequence[Sample], make: Callable[[Sample], T | None], what
         if progress:
             progress(f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {line(one)}")
     if not got:
-        raise DataError(f"no image has per-fruit truth (fruit boxes, outlines or synthetic scenes); the {what} needs it")
+        raise DataError(
+            f"no image has per-fruit truth (fruit boxes, outlines or synthetic scenes); the {what} needs it"
+        )
     return got
 
 
@@ -176,7 +196,9 @@ def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generato
     return None if got is None else view_head_samples(*got, rng)
 
 
-def view_head_samples(view: CandidateView, truth: np.ndarray, rng: np.random.Generator, extra: np.ndarray | None = None) -> HeadSamples:
+def view_head_samples(
+    view: CandidateView, truth: np.ndarray, rng: np.random.Generator, extra: np.ndarray | None = None
+) -> HeadSamples:
     """The crops the head learns from on one image's view, with true fruit boxes ``truth`` ``(F, 4)``
     in working px, and ``extra`` ``(K, 3)`` candidates beside the view's (its centre map's peaks).
 
@@ -215,19 +237,29 @@ def fit_bundle_scorer(
         DataError: no sample has per-fruit truth, or no candidate is (or every one is) a fruit.
     """
     got = _collect(
-        samples, lambda sample: scorer_samples(recognizer, sample), "scorer", progress,
+        samples,
+        lambda sample: scorer_samples(recognizer, sample),
+        "scorer",
+        progress,
         lambda one: f"{len(one[1])} candidates, {int(one[1].sum())} fruit",
-    )  # fmt: skip
+    )
     used = len(got)
     X, y = np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
     if not 0 < y.sum() < len(y):
-        raise DataError(f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the scorer needs both kinds")
+        raise DataError(
+            f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the scorer needs both kinds"
+        )
     scorer = fit_scorer(X, y, l2=l2, threshold=threshold)
     p = scorer.probability(X)
     summary = {
-        "images": used, "candidates": int(len(y)), "fruit": int(y.sum()), "l2": l2,
-        "auc": _auc(p, y), "kept_share": float(np.mean(p >= threshold)), **_options(recognizer),
-    }  # fmt: skip
+        "images": used,
+        "candidates": int(len(y)),
+        "fruit": int(y.sum()),
+        "l2": l2,
+        "auc": _auc(p, y),
+        "kept_share": float(np.mean(p >= threshold)),
+        **_options(recognizer),
+    }
     return dataclasses.replace(scorer, **recognizer.candidate_search, summary=summary)
 
 
@@ -308,9 +340,12 @@ def fit_bundle_head(
     centres = None
     shares = (1.0, enlarged_views) if enlarged_views else (1.0,)
     per_image = _collect(
-        samples, lambda sample: _light(_views_and_truth(recognizer, sample, shares)), "head", progress,
+        samples,
+        lambda sample: _light(_views_and_truth(recognizer, sample, shares)),
+        "head",
+        progress,
         lambda views: f"{sum(len(v.head_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
-    )  # fmt: skip
+    )
     # Every image's first pass, then (with enlarged views) every image's enlarged one.
     views = [[one[k] for one in per_image] for k in range(len(shares))]
     extras: list[np.ndarray | None] = [None] * len(per_image) * len(shares)
@@ -321,24 +356,43 @@ def fit_bundle_head(
     labels = np.concatenate([g.labels for g in got])
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
     if not 0 < labels.sum() < len(labels):
-        raise DataError(f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: the head needs both kinds")
+        raise DataError(
+            f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: the head needs both kinds"
+        )
     targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
     taught = soft_labels(np.concatenate([g.overlaps for g in got])) if soft else labels
     nets = []
     for k in range(heads):
-        said = progress if progress is None or heads == 1 else (lambda m, k=k: progress(f"network {k + 1}/{heads}: {m}"))
+        said = (
+            progress if progress is None or heads == 1 else (lambda m, k=k: progress(f"network {k + 1}/{heads}: {m}"))
+        )
         try:
-            nets.append(fit_candidate_net(crops, taught, targets, has_target, epochs=epochs, seed=seed + k, augment=augment, progress=said))
+            nets.append(
+                fit_candidate_net(
+                    crops, taught, targets, has_target, epochs=epochs, seed=seed + k, augment=augment, progress=said
+                )
+            )
         except InputError as err:
             raise DataError(str(err)) from None
     head = nets[0] if heads == 1 else CandidateEnsemble(nets).eval()
     logit = _logits(head, crops, np.flatnonzero(first))
     summary = {
-        "kind": "cnn", "images": len(per_image), "candidates": int(first.sum()), "fruit": int(labels[first].sum()),
-        "crops": int(len(labels)), "epochs": epochs, "seed": seed, "heads": heads, "augment": augment, "auc": _auc(logit, labels[first]),
-        "proposals": proposals, "fine_scale": fine_scale if proposals else 0.0, "enlarged_views": enlarged_views,
-        "soft_labels": soft, **_options(recognizer),
-    }  # fmt: skip
+        "kind": "cnn",
+        "images": len(per_image),
+        "candidates": int(first.sum()),
+        "fruit": int(labels[first].sum()),
+        "crops": int(len(labels)),
+        "epochs": epochs,
+        "seed": seed,
+        "heads": heads,
+        "augment": augment,
+        "auc": _auc(logit, labels[first]),
+        "proposals": proposals,
+        "fine_scale": fine_scale if proposals else 0.0,
+        "enlarged_views": enlarged_views,
+        "soft_labels": soft,
+        **_options(recognizer),
+    }
     return FittedHead(export_candidate_net(head), summary, centres)
 
 
@@ -365,20 +419,27 @@ def _light(got: list[tuple[CandidateView, np.ndarray]] | None) -> list[tuple[Can
 
 
 def _fit_centres(
-    views: list[list[tuple[CandidateView, np.ndarray]]], diameter_px: float, seed: int, fine_scale: float, progress: Callable[[str], None] | None
+    views: list[list[tuple[CandidateView, np.ndarray]]],
+    diameter_px: float,
+    seed: int,
+    fine_scale: float,
+    progress: Callable[[str], None] | None,
 ) -> tuple[list[np.ndarray], bytes]:
     """Fit a centre map on the first list of views' working images and fruit; returns its peaks
     ``(K, 3)`` on each view of every list, in order, with its fine pass's
     (:func:`~litchi_torch.recognition.judge.centres.proposal_circles`), and its ONNX bytes."""
     import torch
 
-    from litchi_torch.training.judge.centre_net import export_centre_net, fit_centre_net
     from litchi_torch.recognition.judge.centres import proposal_circles
+    from litchi_torch.training.judge.centre_net import export_centre_net, fit_centre_net
 
     try:
-        net = fit_centre_net([(v.work, v.union, truth) for v, truth in views[0]], diameter_px, seed=seed, progress=progress)
+        net = fit_centre_net(
+            [(v.work, v.union, truth) for v, truth in views[0]], diameter_px, seed=seed, progress=progress
+        )
     except InputError as err:
         raise DataError(str(err)) from None
+
     def run(x: np.ndarray) -> np.ndarray:
         return net(torch.from_numpy(x))[0].numpy()
 
