@@ -38,7 +38,7 @@ __all__ = [
     "package_versions",
 ]
 
-BUNDLE_FORMAT = "litchi_torch.runtime.bundle"
+BUNDLE_FORMAT = "litchi_torch.bundle"
 BUNDLE_VERSION = 1
 #: Channel order of the graph's "probs" output.
 CLASSIFIER_ORDER = ("bayes", "knn", "bp", "svm")

@@ -2,7 +2,7 @@
 
 A results document::
 
-    {"schema": "litchi_torch.runtime.results", "version": 1, "command": "detect" | "locate",
+    {"schema": "litchi_torch.results", "version": 1, "command": "detect" | "locate",
      "images": [IMAGE, ...]                       # detect
      "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
 
@@ -33,7 +33,7 @@ from litchi_torch.runtime.recognizer import Recognition
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
 
-SCHEMA = "litchi_torch.runtime.results"
+SCHEMA = "litchi_torch.results"
 SCHEMA_VERSION = 1
 
 

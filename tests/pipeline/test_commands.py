@@ -25,7 +25,7 @@ def test_detect_writes_results_and_overlays(trained, synthetic_sets, tmp_path, c
     out = tmp_path / "r.json"
     assert main(["detect", str(image), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path / "viz")]) == 0
     doc = read_json(out)
-    assert doc["schema"] == "litchi_torch.runtime.results" and doc["version"] == 1 and doc["command"] == "detect"
+    assert doc["schema"] == "litchi_torch.results" and doc["version"] == 1 and doc["command"] == "detect"
     rec = doc["images"][0]
     assert {"fruit", "clusters", "per_classifier"} <= set(rec)
     for cl in rec["clusters"]:

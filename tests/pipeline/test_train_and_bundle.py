@@ -136,7 +136,7 @@ sys.exit(rc)
     assert "fruit" in proc.stdout and "clusters in" in proc.stdout
     doc = json.loads((out / "torchfree.json").read_text())
     assert (
-        doc["schema"] == "litchi_torch.runtime.results"
+        doc["schema"] == "litchi_torch.results"
         and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
     )
     pair = json.loads((out / "torchfree_locate.json").read_text())["pairs"][0]
