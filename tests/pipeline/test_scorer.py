@@ -440,7 +440,7 @@ def test_soft_labels_ramp_with_the_overlap() -> None:
 def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
     """--soft-labels: the network learns each crop's ramped IoU with its best fruit, while the
     head's fruit count and AUC still read the 0 / 1 labels; a logistic scorer refuses it."""
-    from litchi_torch.training.classifiers.judge import fit as scorer_fit
+    from litchi_torch.training.judge import fit as scorer_fit
 
     import litchi_torch.training.judge.cnn_net as candidate_net
     from litchi_torch.training.judge.fit import soft_labels
