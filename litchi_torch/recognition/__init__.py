@@ -1,10 +1,10 @@
 """Recognition: probability map -> fruit mask -> circles -> labels -> clusters (paper 2.4.3-2.4.4).
 
-The circles are the image's own (:mod:`.image_circles`, one search per image), kept where each
+The circles are the image's own (:mod:`.candidates`, one search per image), kept where each
 classifier's mask says fruit; :mod:`.circles` also holds the mask-only detectors.
 
-numpy / OpenCV only at import time (the deployment runtime imports this package without torch); the
-torch / kornia variants in :mod:`.masks` import torch when they are called.
+numpy / OpenCV only (the deployment runtime imports this package without torch); the torch versions
+of the mask ops are in :mod:`litchi_torch.nn.masks`.
 """
 
 from __future__ import annotations

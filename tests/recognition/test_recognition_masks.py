@@ -1,4 +1,4 @@
-"""Masks: threshold, disk morphology (vs OpenCV, exact), Canny (vs cv2.Canny), upsampling, gradients."""
+"""Masks (numpy and torch): threshold, disk morphology and Canny against OpenCV, upsampling, gradients."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import torch
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
 from litchi_torch.features.pooling import cell_centre
+from litchi_torch.nn import masks as T
 from litchi_torch.recognition import masks as M
 
 
@@ -61,7 +62,7 @@ def test_dilate_numpy_matches_shift_reference(radius):
 def test_dilate_torch_equals_cv2_exactly(engine, radius):
     m = _random_mask(2)
     ref = cv2.dilate(m, M.disk_kernel(radius)).astype(bool)
-    out = M.dilate(torch.from_numpy(m).float()[None, None], radius, engine=engine)
+    out = T.dilate(torch.from_numpy(m).float()[None, None], radius, engine=engine)
     assert out.shape == (1, 1, *m.shape)
     np.testing.assert_array_equal(out[0, 0].numpy() > 0.5, ref)
 
@@ -71,7 +72,7 @@ def test_close_torch_equals_cv2_and_keeps_size(radius):
     m = _random_mask(3)
     ref = cv2.morphologyEx(m, cv2.MORPH_CLOSE, M.disk_kernel(radius)).astype(bool)
     np.testing.assert_array_equal(M.close(m, radius), ref)
-    np.testing.assert_array_equal(M.close(torch.from_numpy(m).float()[None, None], radius)[0, 0].numpy() > 0.5, ref)
+    np.testing.assert_array_equal(T.close(torch.from_numpy(m).float()[None, None], radius)[0, 0].numpy() > 0.5, ref)
     # A disk with a small hole: the hole fills, the outline stays where it was.
     disk = np.zeros((80, 80), np.uint8)
     cv2.circle(disk, (40, 40), 20, 1, -1)
@@ -82,21 +83,22 @@ def test_close_torch_equals_cv2_and_keeps_size(radius):
 
 def test_soft_dilate_equals_binary_dilate_and_gradcheck():
     m = torch.from_numpy(_random_mask(4, 32, 40)).double()[None, None]
-    np.testing.assert_array_equal(M.soft_dilate(m, 3).numpy() > 0.5, M.dilate(m, 3).numpy() > 0.5)
-    assert torch.allclose(M.soft_dilate(m, 3), M.dilate(m, 3))
+    np.testing.assert_array_equal(T.soft_dilate(m, 3).numpy() > 0.5, T.dilate(m, 3).numpy() > 0.5)
+    np.testing.assert_array_equal(T.dilate(m, 3)[0, 0].numpy() > 0.5, M.dilate(m[0, 0].numpy(), 3))
+    assert torch.allclose(T.soft_dilate(m, 3), T.dilate(m, 3))
     p = torch.rand(1, 1, 7, 8, dtype=torch.float64).mul(0.8).add(0.1).requires_grad_()
-    assert torch.autograd.gradcheck(lambda x: M.soft_dilate(x, 1.5), (p,))
-    assert torch.autograd.gradcheck(lambda x: M.soft_mask(x, 0.5, 0.1), (p,))
+    assert torch.autograd.gradcheck(lambda x: T.soft_dilate(x, 1.5), (p,))
+    assert torch.autograd.gradcheck(lambda x: T.soft_mask(x, 0.5, 0.1), (p,))
     # kornia's max dilation of a soft mask: gradient of a max with distinct values.
-    assert torch.autograd.gradcheck(lambda x: M.dilate(x, 1), (p,))
+    assert torch.autograd.gradcheck(lambda x: T.dilate(x, 1), (p,))
 
 
 def test_binary_and_soft_mask_values():
     p = np.array([[0.2, 0.5, 0.51], [0.0, 1.0, 0.49]], np.float32)
     np.testing.assert_array_equal(M.binary_mask(p, 0.5), [[False, False, True], [False, True, False]])
     t = torch.from_numpy(p)[None, None]
-    np.testing.assert_array_equal(M.binary_mask(t, 0.5)[0, 0].numpy(), M.binary_mask(p, 0.5))
-    s = M.soft_mask(t.double(), 0.5, 0.01)[0, 0].numpy()
+    np.testing.assert_array_equal(T.binary_mask(t, 0.5)[0, 0].numpy(), M.binary_mask(p, 0.5))
+    s = T.soft_mask(t.double(), 0.5, 0.01)[0, 0].numpy()
     np.testing.assert_allclose(s, 1 / (1 + np.exp(-(p.astype(np.float64) - 0.5) / 0.01)), rtol=1e-6)
 
 
@@ -105,7 +107,7 @@ def test_canny_kornia_agrees_with_cv2_on_masks():
         m = _random_mask(10 + seed)
         ref = cv2.Canny(m * 255, 100, 200, L2gradient=True) > 0
         np.testing.assert_array_equal(M.mask_edges(m), ref)
-        ours = M.mask_edges(torch.from_numpy(m).float()[None, None])[0, 0].numpy() > 0
+        ours = T.mask_edges(torch.from_numpy(m).float()[None, None])[0, 0].numpy() > 0
         # On a 0/1 mask every step is far above both thresholds and the 3x3 Sobel + NMS tie rules
         # are the same, so the two agree pixel for pixel; allow 1% for OpenCV version drift.
         assert ref.sum() > 100
@@ -131,10 +133,10 @@ def test_upsample_to_is_bilinear_between_cell_centres():
     rows = np.stack([np.interp(np.arange(size[0]), r, grid[:, j]) for j in range(9)], 1)
     ref = np.stack([np.interp(np.arange(size[1]), c, rows[i]) for i in range(size[0])])
     np.testing.assert_allclose(out, ref, atol=1e-6)
-    t = M.upsample_to(torch.from_numpy(grid)[None, None].double(), size, window=window, stride=stride)
+    t = T.upsample_to(torch.from_numpy(grid)[None, None].double(), size, window=window, stride=stride)
     np.testing.assert_allclose(t[0, 0].numpy(), ref, atol=1e-9)
     g = torch.rand(1, 1, 3, 4, dtype=torch.float64, requires_grad=True)
-    assert torch.autograd.gradcheck(lambda x: M.upsample_to(x, (9, 11), window=8, stride=4), (g,))
+    assert torch.autograd.gradcheck(lambda x: T.upsample_to(x, (9, 11), window=8, stride=4), (g,))
     with pytest.raises(InputError):
         M.upsample_to(grid, (0, 5), window=window, stride=stride)
 
@@ -182,6 +184,17 @@ def test_fruit_mask_growth_and_options():
 def test_bad_maps_raise(bad):
     with pytest.raises(InputError):
         M.binary_mask(bad, 0.5)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [torch.zeros(4, 4), torch.full((1, 1, 4, 4), torch.nan), torch.full((1, 1, 4, 4), 1.5), torch.zeros(1, 2, 4, 4)],
+)
+def test_bad_tensor_maps_raise(bad):
+    with pytest.raises(InputError):
+        T.binary_mask(bad, 0.5)
+    with pytest.raises(InputError):
+        T.binary_mask(bad.numpy(), 0.5)
 
 
 def test_runtime_import_without_torch():
