@@ -9,7 +9,7 @@
 
 Everything here runs without torch: recognition is the exported graph in onnxruntime; matching
 scores with ``cv2.matchTemplate`` (``TM_CCOEFF_NORMED``), which the NCC convolution of
-:mod:`litchi_torch.stereo.ncc` equals to 1e-6; rectification is OpenCV's ``remap`` with the
+:mod:`litchi_torch.nn.ncc` equals to 1e-6; rectification is OpenCV's ``remap`` with the
 calibration's maps, which the kornia :class:`~litchi_torch.nn.rectify.Rectifier` equals to 2e-5.
 
 Depth of a cluster: the NCC of a cluster box aligns the fruit's outlines against the background

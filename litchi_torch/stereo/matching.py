@@ -6,16 +6,15 @@ image, with ``row_tolerance_px`` rows of slack for imperfect rectification (the 
 constraint), over the disparities that a depth range allows. The best score must reach the
 threshold (0.6 in the paper), and the matches must keep the clusters' left-to-right order (the
 ordering constraint). The feature point of a cluster is its box centre, the intersection of the
-box's diagonals (section 2.5.1); disparity is that point's column difference.
+box's diagonals (section 2.5.1); disparity is that point's column difference. The scoring function
+is a parameter: ``cv2.matchTemplate`` (:func:`~litchi_torch.stereo.ncc.match_template`) in the
+runtime, or the torch convolution of :mod:`litchi_torch.nn.ncc`, which gives the same scores.
 
 Beyond the paper, a peak is only a match when it passes two checks (else the next lower peak above
 the threshold is tried): its right window agrees with the box in mean (``max_mean_difference``;
 NCC ignores the mean), and the window, searched back along the same rows of the left view, peaks
 within ``consistency_px`` of the box (the left-right check: a window on a look-alike fruit finds
-that fruit's own left view). On the synthetic training and validation scenes (seeds 7, 11 and
-3000; 574 tested clusters) the two checks at 0.06 and 5 px matched 554 clusters right and 10
-wrong, and 95.4% of all matched positions were right, against 549, 14 and 94.3% with the mean
-check alone at 0.05 (README).
+that fruit's own left view).
 
 Outcomes (:class:`MatchResult.status`):
 
@@ -29,14 +28,13 @@ Outcomes (:class:`MatchResult.status`):
   fruit size allows no searched disparity, or no match satisfies the ordering constraint.
 
 Ordering constraint (``stereo.ordering_constraint``, off by default), as resolved here: it only
-binds clusters that share image rows (it is a statement about points on one epipolar line). Clusters are accepted in order of decreasing NCC; a
-cluster whose best disparity would put it on the wrong side of an accepted cluster is re-searched
-among the local maxima of its NCC profile within the disparities that keep the order (a shoulder of
-the forbidden peak is no match), and is rejected when none reaches the threshold. It is off by
-default because, under the paper's 200 mm baseline at 0.4-1.5 m, the disparities of two clusters
-can differ by more than their distance apart (up to ~300 px), and then their order really does
-flip between the views (a disparity gradient above 2): on the synthetic training scenes it
-rejected correct matches and lowered matching success from 88% to 84%.
+binds clusters that share image rows (it is a statement about points on one epipolar line).
+Clusters are accepted in order of decreasing NCC; a cluster whose best disparity would put it on the
+wrong side of an accepted cluster is re-searched among the local maxima of its NCC profile within
+the disparities that keep the order (a shoulder of the forbidden peak is no match), and is rejected
+when none reaches the threshold. It is off by default because, under the paper's 200 mm baseline at
+0.4-1.5 m, the disparities of two clusters can differ by more than their distance apart, and then
+their order really does flip between the views (a disparity gradient above 2).
 
 :func:`middlebury_template_check` is the real-image check of the same matcher on Middlebury pairs
 with ground-truth disparity.
@@ -57,7 +55,7 @@ import numpy as np
 from litchi_torch.config import Config, StereoConfig
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import read_image
-from litchi_torch.stereo.ncc import BandScores, refine_peak, search_band
+from litchi_torch.stereo.ncc import BandScores, NccFunction, match_template, refine_peak, search_band
 
 __all__ = [
     "MatchResult",
@@ -183,20 +181,13 @@ def disparity_range_from_size(
     )
 
 
-def to_grey(image: Any, name: str = "image") -> np.ndarray:
+def to_grey(image: np.ndarray, name: str = "image") -> np.ndarray:
     """A grey float32 (H, W) array in [0, 1] from the forms the matcher accepts.
 
-    Accepted: numpy uint8 (H, W, 3) RGB (grey = mean of R, G, B) or (H, W); numpy float (H, W) grey
-    in [0, 1]; a torch float (H, W) or (1, 1, H, W) tensor (converted; torch is not imported here).
+    Accepted: uint8 (H, W, 3) RGB (grey = mean of R, G, B) or (H, W); float (H, W) grey in [0, 1].
     """
-    if type(image).__module__.startswith("torch"):
-        if not image.is_floating_point():
-            raise InputError(f"{name} tensor must be floating grey in [0, 1], got {image.dtype}")
-        image = image.detach().cpu().numpy()
-        if image.ndim == 4 and image.shape[:2] == (1, 1):
-            image = image[0, 0]
     if not isinstance(image, np.ndarray):
-        raise InputError(f"{name} must be a numpy array or a torch tensor, got {type(image).__name__}")
+        raise InputError(f"{name} must be a numpy array, got {type(image).__name__}")
     arr = image
     if arr.dtype == np.uint8:
         arr = arr.astype(np.float32) / 255.0
@@ -205,7 +196,7 @@ def to_grey(image: Any, name: str = "image") -> np.ndarray:
     if arr.ndim == 3 and arr.shape[2] == 3:
         arr = arr.mean(axis=2)
     if arr.ndim != 2:
-        raise InputError(f"{name} must be grey (H, W), RGB (H, W, 3) or (1, 1, H, W), got shape {tuple(image.shape)}")
+        raise InputError(f"{name} must be grey (H, W) or RGB (H, W, 3), got shape {tuple(image.shape)}")
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
@@ -220,8 +211,7 @@ def matching_channel(rgb: np.ndarray, channel: str, blur_sigma_px: float = 0.0) 
     ``blur_sigma_px`` > 0 smooths the result with a Gaussian of that standard deviation (px). Views
     200 mm apart see a fruit's skin texture and the leaf edges around it differently, and the
     fruit of one cluster lie at different depths; the blurred outlines still align, so the true
-    disparity keeps a high score (on the synthetic training scenes sigma = fruit diameter / 10
-    lifted matching on the true boxes from 89% to 97%).
+    disparity keeps a high score.
     """
     if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise InputError("matching_channel takes a uint8 (H, W, 3) RGB image")
@@ -298,24 +288,24 @@ def _local_maxima(profile: np.ndarray) -> np.ndarray:
 
 
 def match_clusters(
-    left_grey: Any,
-    right_grey: Any,
+    left_grey: np.ndarray,
+    right_grey: np.ndarray,
     boxes_left: Sequence[Sequence[float]],
     cfg: StereoConfig | Config,
     disparity_range: tuple[float, float],
-    backend: Literal["opencv", "torch"] = "opencv",
+    ncc: NccFunction = match_template,
     box_ranges: Sequence[tuple[float, float]] | None = None,
 ) -> list[MatchResult]:
     """Match left cluster boxes in the right view by NCC (sections 2.5.1-2.5.2).
 
     Args:
         left_grey, right_grey: the rectified views, same size: uint8 RGB / grey arrays or float grey
-            (H, W) / (1, 1, H, W) in [0, 1] (see :func:`to_grey`).
+            (H, W) in [0, 1] (see :func:`to_grey`).
         boxes_left: N boxes (x1, y1, x2, y2) in the rectified left image (px, inclusive pixel centres).
         cfg: the stereo configuration (``ncc_threshold``, ``row_tolerance_px``, ``subpixel``).
         disparity_range: (d_min, d_max) searched (px); see :func:`disparity_range_from_depth`.
-        backend: ``"opencv"`` scores with ``cv2.matchTemplate`` (torch-free, the runtime's);
-            ``"torch"`` with the NCC convolution of :func:`~litchi_torch.stereo.ncc.ncc_map`.
+        ncc: the NCC scoring function: ``cv2.matchTemplate`` (:func:`~litchi_torch.stereo.ncc.match_template`,
+            the runtime's) or the torch convolution of :func:`litchi_torch.nn.ncc.match_template`.
         box_ranges: optional (d_min, d_max) per box, e.g. from :func:`disparity_range_from_size`;
             each box is searched only where its range meets ``disparity_range``.
 
@@ -333,21 +323,10 @@ def match_clusters(
             f"left and right images differ in size: {left.shape[-1]}x{left.shape[-2]} vs "
             f"{right.shape[-1]}x{right.shape[-2]} px (rectify both with one calibration)"
         )
-    if backend not in ("opencv", "torch"):
-        raise InputError(f"NCC backend must be 'opencv' or 'torch', got {backend!r}")
-    if backend == "torch":
-        import torch
-
-        def to_input(a: np.ndarray) -> Any:
-            return torch.from_numpy(np.ascontiguousarray(a))[None, None]
-    else:
-
-        def to_input(a: np.ndarray) -> Any:
-            return a
-
-    right_in = to_input(right)
+    if not callable(ncc):
+        raise InputError(f"ncc must be a scoring function (image, template) -> scores, got {ncc!r}")
     # The left-right check searches the mirrored left view (see _check).
-    left_back = to_input(np.ascontiguousarray(left[:, ::-1])) if stereo.consistency_px else None
+    left_back = np.ascontiguousarray(left[:, ::-1]) if stereo.consistency_px else None
     d_min, d_max = float(disparity_range[0]), float(disparity_range[1])
     if not (math.isfinite(d_min) and math.isfinite(d_max)) or d_min > d_max or d_max < 0:
         raise InputError(
@@ -384,7 +363,7 @@ def match_clusters(
                     f"outside the searched [{d_lo}, {d_hi}]",
                 )
                 continue
-        band = search_band(right_in, to_input(template), r0, c0, lo, hi, tol)
+        band = search_band(right, template, r0, c0, lo, hi, tol, ncc)
         if band is None:
             results[i] = MatchResult(
                 **base,
@@ -433,7 +412,7 @@ def match_clusters(
         first_failure = None
         for k in peaks[np.argsort(-cand.best[peaks], kind="stable")]:
             cand.k = int(k)
-            failure = _check(left_back, right, cand, stereo)
+            failure = _check(left_back, right, cand, stereo, ncc)
             first_failure = failure if first_failure is None else first_failure
             if failure is None:
                 break
@@ -450,7 +429,10 @@ def match_clusters(
         if not allowed[top]:
             reason = "re-searched within the ordering constraint"
         elif cand.k != top:
-            reason = f"NCC peak that passes the checks (the best, {float(cand.best[top]):.2f} at disparity {cand.band.d_lo + top}, does not)"
+            reason = (
+                f"NCC peak that passes the checks (the best, {float(cand.best[top]):.2f} "
+                f"at disparity {cand.band.d_lo + top}, does not)"
+            )
         else:
             reason = "best NCC above threshold"
         accepted.append(cand)
@@ -465,7 +447,9 @@ def _window(right: np.ndarray, cand: _Candidate) -> tuple[np.ndarray, int, int]:
     return right[r0 + dy : r1 + dy + 1, c0 - d : c1 - d + 1], r0 + dy, c0 - d
 
 
-def _check(left_flipped: Any, right: np.ndarray, cand: _Candidate, stereo: StereoConfig) -> str | None:
+def _check(
+    left_flipped: np.ndarray | None, right: np.ndarray, cand: _Candidate, stereo: StereoConfig, ncc: NccFunction
+) -> str | None:
     """Why the candidate's chosen peak is no match, or ``None`` when it passes both checks.
 
     Mean: the two cameras are alike, so a true match has nearly the template's mean (NCC ignores it).
@@ -480,14 +464,23 @@ def _check(left_flipped: Any, right: np.ndarray, cand: _Candidate, stereo: Stere
         return f"the mean there differs from the box's by {difference:.3f} (more than {stereo.max_mean_difference:g})"
     if not stereo.consistency_px:
         return None
-    back = back_disparity(left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(stereo.row_tolerance_px))
+    back = back_disparity(
+        left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(stereo.row_tolerance_px), ncc
+    )
     if abs(back - cand.disparity) > stereo.consistency_px:
         return f"matched back into the left view it finds disparity {back} (more than {stereo.consistency_px} px off)"
     return None
 
 
 def back_disparity(
-    left_flipped: Any, window: np.ndarray, top: int, col: int, d_lo: int, d_hi: int, row_tolerance: int = 0
+    left_flipped: np.ndarray,
+    window: np.ndarray,
+    top: int,
+    col: int,
+    d_lo: int,
+    d_hi: int,
+    row_tolerance: int = 0,
+    ncc: NccFunction = match_template,
 ) -> int:
     """The disparity at which a right-view window best matches the left view (the left-right check).
 
@@ -495,10 +488,10 @@ def back_disparity(
     left view, where it is an ordinary :func:`~litchi_torch.stereo.ncc.search_band`.
 
     Args:
-        left_flipped: the left view mirrored left-right (``left[:, ::-1]``): a float32 (H, W) array,
-            or a (1, 1, H, W) tensor for the torch NCC.
+        left_flipped: the left view mirrored left-right (``left[:, ::-1]``), float32 (H, W).
         window: (h, w) float32 right-view window, its top-left pixel at row ``top``, column ``col``.
         d_lo, d_hi: disparities searched (px, integers); row_tolerance: rows above and below.
+        ncc: the scoring function, as for :func:`~litchi_torch.stereo.ncc.search_band`.
 
     Returns:
         The integer disparity whose left window has the best NCC over the rows (the range
@@ -509,10 +502,8 @@ def back_disparity(
     """
     h, w = window.shape
     mirrored = np.ascontiguousarray(window[:, ::-1])
-    if not isinstance(left_flipped, np.ndarray):
-        mirrored = left_flipped.new_tensor(mirrored)
     width = int(left_flipped.shape[-1])
-    band = search_band(left_flipped, mirrored, top, width - col - w, d_lo, d_hi, row_tolerance)
+    band = search_band(left_flipped, mirrored, top, width - col - w, d_lo, d_hi, row_tolerance, ncc)
     if band is None:
         raise InputError(
             f"a {w}x{h} window at ({col}, {top}) has no disparity in [{d_lo}, {d_hi}] inside the left view"
@@ -522,8 +513,8 @@ def back_disparity(
 
 
 def match_by_fruit(
-    left: Any,
-    right: Any,
+    left: np.ndarray,
+    right: np.ndarray,
     failed: MatchResult,
     circles: Sequence[Sequence[float]],
     cfg: StereoConfig | Config,
@@ -538,8 +529,7 @@ def match_by_fruit(
     half of them match, the cluster's disparity is the median of theirs, and its right box is its
     left box shifted by it. A single fruit gets the second chance too: its cluster's box also holds
     the mask pixels the fruit owns, and the leaves or sky there lie at other depths, so its
-    circle's square is the tighter template (on the synthetic validation scenes val2 success rose
-    from 95.63% to 97.27%; README).
+    circle's square is the tighter template.
 
     Args:
         left, right: the views, as for :func:`match_clusters`.

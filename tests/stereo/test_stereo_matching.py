@@ -10,6 +10,7 @@ import pytest
 
 from litchi_torch.config import StereoConfig, load_config
 from litchi_torch.errors import InputError
+from litchi_torch.nn import ncc as torch_ncc
 from litchi_torch.stereo.matching import (
     back_disparity,
     box_centre,
@@ -226,20 +227,20 @@ def test_size_prior_disparity_range_and_per_box_search() -> None:
         match_clusters(left, right, box, CFG, (10, 150), box_ranges=[])
 
 
-def test_torch_and_opencv_backends_agree() -> None:
-    """The runtime's cv2.matchTemplate path and the torch NCC convolution give the same matches."""
+def test_torch_and_opencv_scoring_agree() -> None:
+    """The runtime's cv2.matchTemplate scoring and the torch NCC convolution give the same matches."""
     patches = [(120, 20, 40, 30, 37, 1), (200, 90, 50, 40, 64, 2), (260, 30, 30, 30, 20, 3), (110, 110, 20, 20, 70, 4)]
     left, right = _scene(patches)
     right = np.clip(right + np.random.default_rng(9).normal(0, 0.02, right.shape).astype(np.float32), 0, 1)
     boxes = [(x, y, x + pw - 1, y + ph - 1) for x, y, pw, ph, _, _ in patches]
-    a = match_clusters(left, right, boxes, CFG, (10, 100), backend="opencv")
-    b = match_clusters(left, right, boxes, CFG, (10, 100), backend="torch")
+    a = match_clusters(left, right, boxes, CFG, (10, 100))
+    b = match_clusters(left, right, boxes, CFG, (10, 100), ncc=torch_ncc.match_template)
     for ra, rb in zip(a, b):
         assert ra.status == rb.status and ra.reason == rb.reason
         if ra.matched:
             assert ra.disparity == pytest.approx(rb.disparity, abs=1e-3) and ra.ncc == pytest.approx(rb.ncc, abs=1e-4)
-    with pytest.raises(InputError, match="backend"):
-        match_clusters(left, right, boxes, CFG, (10, 100), backend="cuda")
+    with pytest.raises(InputError, match="scoring function"):
+        match_clusters(left, right, boxes, CFG, (10, 100), ncc="cuda")
 
 
 def test_match_by_fruit_when_the_box_fails() -> None:

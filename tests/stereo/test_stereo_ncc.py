@@ -1,4 +1,4 @@
-"""NCC as a convolution: parity with cv2.matchTemplate(TM_CCOEFF_NORMED), degenerate cases, band search, sub-pixel."""
+"""NCC: the torch convolution against cv2.matchTemplate(TM_CCOEFF_NORMED), degenerate cases, band search, sub-pixel."""
 
 from __future__ import annotations
 
@@ -8,7 +8,12 @@ import pytest
 import torch
 
 from litchi_torch.errors import InputError
-from litchi_torch.stereo.ncc import ncc_map, parabola_peak, refine_peak, search_band
+from litchi_torch.nn import ncc as torch_ncc
+from litchi_torch.nn.ncc import ncc_map
+from litchi_torch.stereo.ncc import match_template, parabola_peak, refine_peak, search_band
+
+#: The two scoring functions of the band search: OpenCV's (the runtime's) and the torch convolution.
+SCORERS = pytest.mark.parametrize("ncc", [match_template, torch_ncc.match_template], ids=["opencv", "torch"])
 
 
 def _t(a: np.ndarray, dtype=torch.float32) -> torch.Tensor:
@@ -119,13 +124,14 @@ def test_bad_input() -> None:
         ncc_map(torch.zeros(1, 1, 5, 5, dtype=torch.uint8), torch.rand(2, 2))
 
 
-def test_search_band_is_the_strip_of_the_full_map() -> None:
+@SCORERS
+def test_search_band_is_the_strip_of_the_full_map(ncc) -> None:
     rng = np.random.default_rng(5)
     right = rng.random((60, 120)).astype(np.float32)
     left = np.roll(right, 17, axis=1)  # x_right = x_left - 17
     top, lft, h, w = 20, 50, 11, 15
     tpl = left[top : top + h, lft : lft + w]
-    band = search_band(_t(right)[None, None], _t(tpl), top, lft, 3, 40, row_tolerance=2)
+    band = search_band(right, tpl, top, lft, 3, 40, row_tolerance=2, ncc=ncc)
     full = cv2.matchTemplate(right, tpl, cv2.TM_CCOEFF_NORMED)
     assert band is not None and not band.clipped and band.row_lo == -2 and band.scores.shape == (5, 38)
     for r in range(5):
@@ -134,9 +140,9 @@ def test_search_band_is_the_strip_of_the_full_map() -> None:
     best, row = band.profile()
     assert band.d_lo + int(best.argmax()) == 17 and int(row[best.argmax()]) == 2
     # The image edge clips the range: only d <= lft keeps the window inside.
-    clipped = search_band(_t(right)[None, None], _t(tpl), top, lft, 3, 80, row_tolerance=2)
+    clipped = search_band(right, tpl, top, lft, 3, 80, row_tolerance=2, ncc=ncc)
     assert clipped.clipped and clipped.d_hi == lft and clipped.d_lo == 3
-    assert search_band(_t(right)[None, None], _t(tpl), top, 5, 10, 20) is None  # entirely beyond the edge
+    assert search_band(right, tpl, top, 5, 10, 20, ncc=ncc) is None  # entirely beyond the edge
 
 
 def test_parabola_peak_values() -> None:
@@ -146,10 +152,11 @@ def test_parabola_peak_values() -> None:
     assert parabola_peak(1.0, 1.0, 1.0) == 0.0  # no curvature: no refinement
     assert parabola_peak(0.0, 1.0, 1.5) == 0.5  # clamped to half a pixel
     assert parabola_peak(0.0, 1.0, 5.0) == 0.0  # convex: not a peak
-    assert refine_peak(torch.tensor([0.9, 0.5, 0.1]), 0) == 0.0
+    assert refine_peak(np.array([0.9, 0.5, 0.1]), 0) == 0.0
 
 
-def test_subpixel_disparity_of_shifted_smooth_image() -> None:
+@SCORERS
+def test_subpixel_disparity_of_shifted_smooth_image(ncc) -> None:
     rng = np.random.default_rng(7)
     base = cv2.GaussianBlur(rng.random((80, 200)).astype(np.float32), (0, 0), 2.0)
     base = (base - base.min()) / (base.max() - base.min())
@@ -159,7 +166,7 @@ def test_subpixel_disparity_of_shifted_smooth_image() -> None:
         right = cv2.warpAffine(base, m, (200, 80), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
         for top, lft in ((20, 90), (30, 120), (10, 150)):
             tpl = base[top : top + 31, lft : lft + 31]
-            band = search_band(_t(right)[None, None], _t(tpl), top, lft, 0, 40)
+            band = search_band(right, tpl, top, lft, 0, 40, ncc=ncc)
             scores = band.scores[0]
             k = int(scores.argmax())
             errors_sub.append(abs(band.d_lo + refine_peak(scores, k) - shift))
