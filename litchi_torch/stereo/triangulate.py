@@ -4,29 +4,21 @@ For a pixel (u, v) of the rectified left view with disparity d, ``[X Y Z W]^T = 
 the point is ``(X, Y, Z) / W`` in the rectified left camera frame, in the unit of the calibration's
 baseline (mm). For OpenCV's Q with equal principal points (``CALIB_ZERO_DISPARITY``) this is
 ``Z = f B / d``, ``X = (u - cx) Z / f``, ``Y = (v - cy) Z / f``: the same numbers as
-``cv2.reprojectImageTo3D`` and as ``cv2.triangulatePoints`` on P1, P2.
+``cv2.reprojectImageTo3D`` and as ``cv2.triangulatePoints`` on P1, P2. The differentiable torch
+version is :func:`litchi_torch.nn.triangulate.disparity_to_xyz`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from litchi_torch.errors import InputError
 from litchi_torch.stereo.matching import MatchResult
 
-if TYPE_CHECKING:
-    import torch
-
-__all__ = ["disparity_to_xyz", "disparity_to_xyz_torch", "triangulate_matches"]
-
-
-def _check_q(Q: np.ndarray | torch.Tensor) -> None:
-    if tuple(Q.shape) != (4, 4):
-        raise InputError(f"Q must be a (4, 4) matrix, got shape {tuple(Q.shape)}")
+__all__ = ["disparity_to_xyz", "triangulate_matches"]
 
 
 def disparity_to_xyz(u: np.ndarray, v: np.ndarray, d: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -46,30 +38,12 @@ def disparity_to_xyz(u: np.ndarray, v: np.ndarray, d: np.ndarray, Q: np.ndarray)
         [125.0, 0.0, 1000.0]
     """
     Q = np.asarray(Q, dtype=np.float64)
-    _check_q(Q)
+    if Q.shape != (4, 4):
+        raise InputError(f"Q must be a (4, 4) matrix, got shape {Q.shape}")
     u, v, d = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (u, v, d)))
     homog = np.stack([u, v, d, np.ones_like(u)], axis=-1) @ Q.T
     with np.errstate(divide="ignore", invalid="ignore"):
         return homog[..., :3] / homog[..., 3:]
-
-
-def disparity_to_xyz_torch(uvd: torch.Tensor, Q: torch.Tensor) -> torch.Tensor:
-    """Torch version of :func:`disparity_to_xyz`, differentiable in the disparities.
-
-    Args:
-        uvd: (..., 3) pixel column, row and disparity (px).
-        Q: (4, 4) disparity-to-depth matrix.
-
-    Returns:
-        (..., 3) X, Y, Z (mm) in the dtype of ``uvd``.
-    """
-    _check_q(Q)
-    if uvd.shape[-1] != 3:
-        raise InputError(f"uvd must have shape (..., 3) (u, v, disparity), got {tuple(uvd.shape)}")
-    import torch
-
-    homog = torch.cat([uvd, torch.ones_like(uvd[..., :1])], dim=-1) @ Q.to(uvd).T
-    return homog[..., :3] / homog[..., 3:]
 
 
 def triangulate_matches(matches: Sequence[MatchResult], Q: np.ndarray) -> list[MatchResult]:

@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from litchi_torch.errors import InputError
+from litchi_torch.nn import triangulate as torch_triangulate
 from litchi_torch.stereo.calibration import StereoCalibration, rectification_q
 from litchi_torch.stereo.matching import MatchResult
-from litchi_torch.stereo.triangulate import disparity_to_xyz, disparity_to_xyz_torch, triangulate_matches
+from litchi_torch.stereo.triangulate import disparity_to_xyz, triangulate_matches
 
 SIZE = (640, 480)
 
@@ -67,12 +68,12 @@ def test_against_triangulate_points_and_truth(rig: StereoCalibration) -> None:
 def test_torch_version_and_gradients(rig: StereoCalibration) -> None:
     uvd = torch.tensor([[300.0, 200.0, 120.0], [410.5, 50.25, 333.0]], dtype=torch.float64, requires_grad=True)
     q = torch.from_numpy(rig.Q)
-    out = disparity_to_xyz_torch(uvd, q)
+    out = torch_triangulate.disparity_to_xyz(uvd, q)
     ref = disparity_to_xyz(uvd[:, 0].detach().numpy(), uvd[:, 1].detach().numpy(), uvd[:, 2].detach().numpy(), rig.Q)
     np.testing.assert_allclose(out.detach().numpy(), ref, rtol=1e-12)
-    assert torch.autograd.gradcheck(lambda x: disparity_to_xyz_torch(x, q), (uvd,))
+    assert torch.autograd.gradcheck(lambda x: torch_triangulate.disparity_to_xyz(x, q), (uvd,))
     with pytest.raises(InputError):
-        disparity_to_xyz_torch(uvd[:, :2], q)
+        torch_triangulate.disparity_to_xyz(uvd[:, :2], q)
     with pytest.raises(InputError):
         disparity_to_xyz(np.zeros(2), np.zeros(2), np.ones(2), np.eye(3))
 
