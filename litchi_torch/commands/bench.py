@@ -1,7 +1,7 @@
 """``litchi bench``: time the pipeline's stages in torch and onnxruntime, 1 and 2 threads.
 
 Medians after warm-up; thread counts are set explicitly (``torch.set_num_threads``, onnxruntime
-``intra_op_num_threads``). One thread is the embedded figure.
+``intra_op_num_threads``). One thread stands for the embedded target.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="SECTION.KEY=VALUE",
-        help="replace a configuration value (repeatable): of the YAML for features, of the bundle's for the pipeline, e.g. recognition.head_flips=1",
+        help="replace a configuration value (repeatable): of the YAML for features, of the bundle's for the "
+        "pipeline, e.g. recognition.head_flips=1",
     )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 
@@ -125,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
 
         if args.config is not None:
             raise InputError(
-                "bench pipeline runs the bundle's own configuration: change its values with --set SECTION.KEY=VALUE, not --config"
+                "bench pipeline runs the bundle's own configuration: change its values with "
+                "--set SECTION.KEY=VALUE, not --config"
             )
         result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides)
     print(json.dumps(result, indent=2) if args.json else _table(result))

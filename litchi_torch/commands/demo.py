@@ -97,12 +97,14 @@ def run(args: argparse.Namespace) -> int:
         nearest = centres[np.argmin(np.linalg.norm(centres - np.array(m.xyz_mm), axis=1))]
         err = np.array(m.xyz_mm) - nearest
         print(
-            f"  cluster {k} ({cl.category}, {len(cl.members)} fruit): X {m.xyz_mm[0]:7.1f}  Y {m.xyz_mm[1]:7.1f}  Z {m.xyz_mm[2]:7.1f} mm"
+            f"  cluster {k} ({cl.category}, {len(cl.members)} fruit): "
+            f"X {m.xyz_mm[0]:7.1f}  Y {m.xyz_mm[1]:7.1f}  Z {m.xyz_mm[2]:7.1f} mm"
             f"   truth Z {nearest[2]:7.1f} mm, |error| {np.linalg.norm(err):5.1f} mm"
         )
     t = loc.timing_ms
     print(
-        f"\n[demo] stereo pair in {t['total']:.1f} ms (rectify {t['rectify']:.1f}, graph {t['graph']:.1f}, post-processing {t['postprocess']:.1f}, matching {t['match']:.1f})"
+        f"\n[demo] stereo pair in {t['total']:.1f} ms (rectify {t['rectify']:.1f}, graph {t['graph']:.1f}, "
+        f"post-processing {t['postprocess']:.1f}, matching {t['match']:.1f})"
     )
     print(f"[demo] wrote {out / 'result.json'}, {out / 'locate.png'}, {out / 'features.png'} and the bundle {bundle}")
     return 0

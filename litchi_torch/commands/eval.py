@@ -28,7 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _fmt(m: dict) -> str:
-    return f"P {m['precision']:.3f}  R {m['recall']:.3f}  F1 {m['f1']:.3f}  AP50 {m['ap']:.3f}  (TP {m['tp']}, FP {m['fp']}, FN {m['fn']})"
+    return (
+        f"P {m['precision']:.3f}  R {m['recall']:.3f}  F1 {m['f1']:.3f}  AP50 {m['ap']:.3f}  "
+        f"(TP {m['tp']}, FP {m['fp']}, FN {m['fn']})"
+    )
 
 
 def _judge(recognizer: Any) -> dict[str, Any] | None:
@@ -79,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         heads = judge["summary"].get("heads", 1)  # heads written before --heads have one network
         print(
-            f"judge of candidates: {judge['kind']}{f' of {heads} networks' if heads > 1 else ''} (threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
+            f"judge of candidates: {judge['kind']}{f' of {heads} networks' if heads > 1 else ''} "
+            f"(threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
             f"where the maps exceed {judge['region_threshold']:g}"
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
             + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")

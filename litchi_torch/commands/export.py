@@ -41,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     err = max(float(np.abs(a - b).max()) for a, b in zip(got, want))
     if err > 1e-3:  # the bundle keeps its graph
         raise BundleError(
-            f"onnxruntime disagrees with torch by {err:.2e}; {args.model / GRAPH} is left as it was; please report this bundle"
+            f"onnxruntime disagrees with torch by {err:.2e}; {args.model / GRAPH} is left as it was; "
+            "please report this bundle"
         )
     with atomic_write(args.model / GRAPH, "wb") as fh:
         fh.write(data)

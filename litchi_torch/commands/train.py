@@ -14,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         required=True,
         metavar="DATASET",
-        help="datasets: registered names (hope_diamond, yisama_lychee, gr1nc_canopy, ...), NAME:SPLIT, "
+        help="datasets: registered names of the shared sets (an unknown name lists them), NAME:SPLIT, "
         "synthetic:DIR, or paths (a synthetic folder, a COCO file, a YOLO or VOC folder); a suffix @K/N keeps "
         "every N-th sample from the K-th, @~K/N the others (cross-validation folds)",
     )
