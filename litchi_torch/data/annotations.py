@@ -368,8 +368,8 @@ def read_yolo(
     Args:
         label_path: the ``.txt`` file.
         image_path: its image (its size converts the normalised coordinates to pixels).
-        classes: class id -> role, e.g. ``{0: "ignore", 1: "cluster"}`` for hope_diamond
-            (0 = stem, 1 = litchi, one box per cluster).
+        classes: class id -> role, e.g. ``{0: "ignore", 1: "cluster"}`` for a set whose class 0
+            is the stem and class 1 a box around a whole cluster.
         lenient: warn and skip a malformed line instead of raising.
         source: a label for messages (default: the label path).
 
@@ -474,7 +474,8 @@ def read_voc(
 
     Args:
         xml_path: the ``.xml`` file.
-        classes: class name -> role, e.g. gr1nc's ``{"果实成熟期": "fruit", "开花盛期": "ignore", ...}``.
+        classes: class name -> role, e.g. ``{"果实成熟期": "fruit", "开花盛期": "ignore", ...}`` for
+            phenology-stage class names.
         image_path: its image; default: ``<filename>`` of the XML beside the XML file.
         lenient: warn and skip a malformed object (or, for a file-level problem, the whole file:
             the function then returns ``None``).

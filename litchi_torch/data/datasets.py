@@ -16,8 +16,8 @@ and are read in place, never copied. Their layouts and quirks are described in t
     first 32 bits (8 hex digits) of the SHA-1 of its source-image id (the file-name part before
     ``_jpg.rf.``) are 0 modulo 4 (about a quarter), else to ``train``. ``all`` is every on-tree
     image; ``off_tree`` every other one (206: stock shots of single fruit and piles, mostly on
-    white; never in ``test``, so it can be added to ``train`` without touching the held-out split); ``shipped_train`` / ``shipped_test`` /
-    ``shipped_all`` are the folders as shipped, with no filtering.
+    white; never in ``test``, so it can be added to ``train`` without touching the held-out split);
+    ``shipped_train`` / ``shipped_test`` / ``shipped_all`` are the folders as shipped, with no filtering.
 ``gr1nc_canopy``
     Pascal VOC with Chinese phenology-stage class names; the three fruit stages are ``fruit``,
     the flowering and new-shoot stages ``ignore``. Split ``all``: the 8 fruit-stage images (697
@@ -139,10 +139,9 @@ def is_on_tree(path: str | Path) -> bool:
     """Whether a photograph shows fruit on the tree rather than a stock shot on white.
 
     Deterministic rule: at least :data:`ON_TREE_MIN_GREEN` (5 %) of the pixels are foliage green
-    and less than :data:`ON_TREE_MAX_WHITE` (30 %) are near white. Chosen by eye on
-    yisama_lychee; it keeps 223 of its 429 images. It drops most fruit piles and cut fruit
-    (little green), white-background shots with a leaf (much white), and a few on-tree photos
-    inside a thick white frame. It is a data filter, not a classifier, and errs on dropping.
+    and less than :data:`ON_TREE_MAX_WHITE` (30 %) are near white. It drops fruit piles and cut
+    fruit (little green), white-background shots with a leaf (much white), and also on-tree photos
+    inside a thick white frame: it is a data filter, not a classifier, and errs on dropping.
     """
     green, white = on_tree_scores(Path(path))
     return green >= ON_TREE_MIN_GREEN and white < ON_TREE_MAX_WHITE
@@ -380,8 +379,8 @@ def select_fold(samples: list[Sample], fold: str) -> list[Sample]:
     """One fold of a dataset, for cross-validation: ``"K/N"`` keeps samples ``K, K + N, K + 2N, ...``
     (in the dataset's fixed order), ``"~K/N"`` keeps every other one.
 
-    So ``yisama_lychee:train@~0/4`` trains on three quarters of yisama train and
-    ``yisama_lychee:train@0/4`` evaluates on the fourth (:func:`~litchi_torch.commands.train.load_samples`).
+    So ``NAME:train@~0/4`` trains on three quarters of a train split and ``NAME:train@0/4``
+    evaluates on the fourth (:func:`~litchi_torch.commands.train.load_samples`).
 
     Raises:
         DataError: ``fold`` is not ``K/N`` or ``~K/N`` with ``0 <= K < N``, or selects no sample.

@@ -9,13 +9,13 @@ The paper trained its classifiers on 150 mature-fruit samples and background sam
   to the patch size, so every fruit fills its patch. With ``median`` or ``expected``, it is the
   image's fruit-scale window (below) centred on the box centre (edge pixels repeated beyond the
   border), so a fruit smaller than that looks small in its patch, as it does to the fixed 40 px
-  window at inference. Sets with **cluster boxes only**
-  (hope_diamond) have no per-fruit box: inside a cluster box, the fruit is taken to be the
-  square window of side ``CLUSTER_FRUIT_FRACTION * min(w, h)`` with the largest share of red
-  pixels (``R - B >= RED_MIN_R_MINUS_B`` and ``R >= G``), kept only when that share is at least
-  ``CLUSTER_MIN_RED_SHARE``: at most one patch per cluster. This selects fruit by colour, so such
-  patches are biased towards red, well-lit fruit. **Fruit-only** images (studio close-ups with one
-  fruit) give the bounding box of the largest region that differs from the border's median colour.
+  window at inference. Sets with **cluster boxes only** have no per-fruit box: inside a cluster
+  box, the fruit is taken to be the square window of side ``CLUSTER_FRUIT_FRACTION * min(w, h)``
+  with the largest share of red pixels (``R - B >= RED_MIN_R_MINUS_B`` and ``R >= G``), kept only
+  when that share is at least ``CLUSTER_MIN_RED_SHARE``: at most one patch per cluster. This selects
+  fruit by colour, so such patches are biased towards red, well-lit fruit. **Fruit-only** images
+  (studio close-ups with one fruit) give the bounding box of the largest region that differs from
+  the border's median colour.
 - The **fruit-scale window** of an image: the median side of its fruit squares (``box`` and
   ``median``), or the configured fruit diameter scaled to the image width (``expected``, and any
   image without fruit) -- for images at the working size, exactly the window inference uses.
@@ -152,7 +152,8 @@ class PatchSet:
 
     @property
     def kinds(self) -> dict[str, int]:
-        """Patches per source kind (``PatchSource.kind``), e.g. ``{"polygon": 150, "background": 105, "near_miss": 45}``."""
+        """Patches per source kind (``PatchSource.kind``), e.g.
+        ``{"polygon": 150, "background": 105, "near_miss": 45}``."""
         out: dict[str, int] = {}
         for src in self.sources:
             out[src.kind] = out.get(src.kind, 0) + 1
@@ -634,9 +635,8 @@ def hard_negative_patches(
     """
     tc = cfg.training
     rng = np.random.default_rng(tc.seed if seed is None else seed)
-    # Only images whose every fruit is annotated: a cluster-box set (hope_diamond) leaves the fruit
-    # outside its boxes unlabelled, and those would be mined as "non-fruit" (on gr1nc, fruit F1
-    # fell from 0.31 to 0.23 when they were).
+    # Only images whose every fruit is annotated: a cluster-box set leaves the fruit outside its
+    # boxes unlabelled, and those would be mined as "non-fruit".
     usable = [s for s in samples if s.has_fruit_annotation and not s.fruit_only]
     chosen = [usable[i] for i in rng.permutation(len(usable))[:max_images]]
     per_image = max(1, math.ceil(2 * want / max(1, len(chosen))))

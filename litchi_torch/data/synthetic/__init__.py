@@ -1,4 +1,4 @@
-"""Synthetic stereo litchi scenes and calibration boards with exact ground truth (issue 3).
+"""Synthetic stereo litchi scenes and calibration boards with exact ground truth.
 
 There is no public stereo litchi dataset, so this package renders one: the paper's rig (section 2.1:
 two parallel 1280x960 cameras, 3.75 um pixels, 6 mm lenses, 200 mm apart), litchi bunches of one,
@@ -28,8 +28,8 @@ Folder format (``SCHEMA_VERSION`` 1)::
 
 The full description of every field is :data:`FORMAT` (in :mod:`.dataset`).
 
-``example_pair.png`` (for the README) is ``render_scene(seed=21, condition="SFP")`` at 640x480, left and
-right side by side, area-downsized to 576x216.
+``example_pair.png`` is ``render_scene(seed=21, condition="SFP")`` at 640x480, left and right side by
+side, area-downsized to 576x216: a picture of what the renderer makes.
 """
 
 from __future__ import annotations

@@ -163,12 +163,13 @@ class ShadowMap:
     """Depth towards the sun of the first surface along each sun ray, on an orthographic grid.
 
     Attributes:
-        e1, e2: ``(3,)`` grid axes perpendicular to the sun direction ``l``.
+        sun_dir: ``(3,)`` unit vector towards the sun.
+        e1, e2: ``(3,)`` grid axes perpendicular to ``sun_dir``.
         origin: ``(2,)`` grid coordinates (mm) of texel (0, 0); ``texel``: its size (mm).
-        height: ``(H, W)`` ``p . l`` of the first surface seen from the sun (-inf where none).
+        height: ``(H, W)`` ``p . sun_dir`` of the first surface seen from the sun (-inf where none).
     """
 
-    l: np.ndarray
+    sun_dir: np.ndarray
     e1: np.ndarray
     e2: np.ndarray
     origin: np.ndarray
@@ -180,7 +181,7 @@ class ShadowMap:
         g = (np.stack([p @ self.e1, p @ self.e2], -1) - self.origin) / self.texel - 0.5
         i0 = np.floor(g).astype(np.int64)
         frac = g - i0
-        hgt = p @ self.l
+        hgt = p @ self.sun_dir
         hh, ww = self.height.shape
         out = np.zeros(len(p))
         for dx in (0, 1):
@@ -199,12 +200,12 @@ def shadow_map(scene: Scene, texel: float, near_mm: float = 500.0) -> ShadowMap 
     The map covers the primitives within ``near_mm`` behind the farthest fruit (the shadows a viewer
     can notice); farther points are treated as lit.
     """
-    l = scene.light.sun_dir
-    if l is None:
+    sun_dir = scene.light.sun_dir
+    if sun_dir is None:
         return None
-    e1 = np.cross(l, [0.0, 1.0, 0.0])
+    e1 = np.cross(sun_dir, [0.0, 1.0, 0.0])
     e1 = e1 / np.linalg.norm(e1) if np.linalg.norm(e1) > 1e-6 else np.array([1.0, 0.0, 0.0])
-    e2 = np.cross(l, e1)
+    e2 = np.cross(sun_dir, e1)
     hulls = scene.hulls()
     g = np.stack([hulls @ e1, hulls @ e2], -1)  # (P, 8, 2)
     glo, ghi = g.min(1), g.max(1)
@@ -213,20 +214,20 @@ def shadow_map(scene: Scene, texel: float, near_mm: float = 500.0) -> ShadowMap 
     lo, hi = glo[near].min(0), ghi[near].max(0)
     size = np.minimum(np.ceil((hi - lo) / texel).astype(int) + 1, 2048)
     texel = float(max(texel, ((hi - lo) / (size - 1)).max()))
-    top = float((hulls @ l).max()) + 10.0
+    top = float((hulls @ sun_dir).max()) + 10.0
     boxes = np.concatenate([np.floor((glo - lo) / texel), np.ceil((ghi - lo) / texel) + 1], 1)
     boxes = np.clip(boxes, 0, [size[0], size[1], size[0], size[1]]).astype(np.int64)
-    d_one = -l
+    d_one = -sun_dir
 
     def rays(y0, y1, x0, x1):
         xs, ys = np.meshgrid(np.arange(x0, x1), np.arange(y0, y1))
         gx = lo[0] + (xs.ravel() + 0.5) * texel
         gy = lo[1] + (ys.ravel() + 0.5) * texel
-        o = gx[:, None] * e1 + gy[:, None] * e2 + top * l
+        o = gx[:, None] * e1 + gy[:, None] * e2 + top * sun_dir
         return o, np.broadcast_to(d_one, o.shape)
 
     t, _, _, _ = _raycast(scene, boxes, rays, (int(size[1]), int(size[0])))
-    return ShadowMap(l, e1, e2, lo, texel, np.where(np.isfinite(t), top - t, -np.inf))
+    return ShadowMap(sun_dir, e1, e2, lo, texel, np.where(np.isfinite(t), top - t, -np.inf))
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -300,7 +300,8 @@ def _inside_both(rig: StereoRig, centres: np.ndarray, radius_mm: np.ndarray, mar
 
 
 def _occludes(rig: StereoRig, centres: np.ndarray, radii: np.ndarray, fc: np.ndarray, fr: np.ndarray) -> np.ndarray:
-    """Which fruit (spheres ``fc (F,3)``, ``fr (F,)``) spheres ``(S,3)``, ``(S,)`` may hide in either view: ``(S, F)``."""
+    """Which fruit (spheres ``fc (F,3)``, ``fr (F,)``) spheres ``(S,3)``, ``(S,)`` may hide in either view:
+    ``(S, F)``."""
     centres = np.asarray(centres, float).reshape(-1, 3)
     radii = np.broadcast_to(np.asarray(radii, float), (len(centres),))
     out = np.zeros((len(centres), len(fc)), bool)
