@@ -2,8 +2,8 @@
 fusion and (for a bundle that has one) the candidate scorer alone, on one dataset and one bundle
 (section 2.4.3's question: does combining classifiers help?).
 
-The illumination-normalisation ablation (``features.illumination_norm``) needs bundles trained with
-each setting; run this once per bundle (see the README).
+The illumination-normalisation ablation (``features.illumination_norm``) is a setting of training, not
+of recognition: it needs one bundle trained with each setting, and this run once per bundle.
 """
 
 from __future__ import annotations

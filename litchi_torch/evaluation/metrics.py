@@ -336,7 +336,8 @@ def table1(rows: Mapping[str, Counts]) -> dict[str, dict[str, float | int]]:
 def table1_markdown(rows: Mapping[str, Counts]) -> str:
     """Table 1 as Markdown, in the paper's columns, rates in percent with two decimals, plus Total."""
     head = (
-        "| Condition | Litchi clusters | TP | TP rate % | FP | FP rate % | FN | FN rate % | Precision % | Recall % | F1 % |\n"
+        "| Condition | Litchi clusters | TP | TP rate % | FP | FP rate % | FN | FN rate % "
+        "| Precision % | Recall % | F1 % |\n"
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     )
     lines = [head]

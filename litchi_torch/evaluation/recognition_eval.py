@@ -8,9 +8,9 @@ What is counted depends on what a dataset annotates:
   :data:`MIN_VISIBLE_FRACTION` visible in the left view cannot be recognised by any image method
   and is left out of the truth (its cluster keeps its other members); detections on it are not
   counted as false positives.
-- **per-fruit boxes or outlines** (yisama_lychee, gr1nc_canopy): fruit precision / recall / F1 /
-  AP50 at IoU 0.5 of the fruit labels against the annotated boxes (outlines: their bounding boxes).
-- **cluster boxes** (hope_diamond): cluster precision / recall / F1 / AP50 at IoU 0.5.
+- **per-fruit boxes or outlines**: fruit precision / recall / F1 / AP50 at IoU 0.5 of the fruit
+  labels against the annotated boxes (outlines: their bounding boxes).
+- **cluster boxes**: cluster precision / recall / F1 / AP50 at IoU 0.5.
 """
 
 from __future__ import annotations
@@ -145,7 +145,8 @@ def evaluate_recognition(
                 cl_pred.append(rec.clusters), cl_truth.append(sample.cluster_boxes)
         if progress:
             progress(
-                f"[{k + 1}/{len(samples)}] {sample.image_path.name}: {len(rec.fruit)} fruit, {len(rec.clusters)} clusters"
+                f"[{k + 1}/{len(samples)}] {sample.image_path.name}: "
+                f"{len(rec.fruit)} fruit, {len(rec.clusters)} clusters"
             )
     ic = cfg.image
     out: dict[str, Any] = {

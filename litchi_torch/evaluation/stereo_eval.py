@@ -96,7 +96,8 @@ def stereo_scenes(samples: Sequence[Sample]) -> list[Sample]:
     scenes = [s for s in samples if s.condition is not None and (s.image_path.parent / "right.png").is_file()]
     if not scenes:
         raise InputError(
-            "--stereo needs synthetic stereo scenes with exact truth (a folder made by `litchi synth`); none of the data has any"
+            "--stereo needs synthetic stereo scenes with exact truth (a folder made by `litchi synth`); "
+            "none of the data has any"
         )
     for root in {s.image_path.parent.parent.parent for s in scenes}:
         if not (root / "calibration_true.yaml").is_file():
@@ -168,7 +169,8 @@ def evaluate_stereo(
             row["truth_boxes"] += int(m.matched and _success(m.right_box, np.array(truth_cl["box_right"]) * s))
         if progress:
             progress(
-                f"{folder.name} {sample.condition}: {len(pairs)}/{len(tested)} clusters tested, {loc.timing_ms['total']:.0f} ms"
+                f"{folder.name} {sample.condition}: {len(pairs)}/{len(tested)} clusters tested, "
+                f"{loc.timing_ms['total']:.0f} ms"
             )
     table = {}
     for cond, r in sorted(rows.items()):
@@ -223,14 +225,16 @@ def _depth_bands(depth: list[tuple[float, float]]) -> dict[str, dict[str, float 
 def table2_markdown(result: dict[str, Any]) -> str:
     """Table 2 (matching success per condition) and the depth errors, as Markdown."""
     lines = [
-        "| Condition | true clusters | tested | proposed (NCC of cluster boxes) % | proposed, matched but IoU < 0.5 % "
-        "| proposed, right disparity % | matched positions that are right % | CHT single-fruit baseline % | NCC on true boxes % |",
+        "| Condition | true clusters | tested | proposed (NCC of cluster boxes) % "
+        "| proposed, matched but IoU < 0.5 % | proposed, right disparity % "
+        "| matched positions that are right % | CHT single-fruit baseline % | NCC on true boxes % |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for cond, r in result["table2"].items():
         lines.append(
             f"| {cond} | {r['true_clusters']} | {r['tested']} | {100 * r['proposed_rate']:.2f} | "
-            f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['proposed_disparity_rate']:.2f} | {100 * r['matched_right_rate']:.2f} | "
+            f"{100 * r['proposed_wrong_rate']:.2f} | {100 * r['proposed_disparity_rate']:.2f} | "
+            f"{100 * r['matched_right_rate']:.2f} | "
             f"{100 * r['cht_baseline_rate']:.2f} | {100 * r['truth_boxes_rate']:.2f} |"
         )
     lines += [
