@@ -18,10 +18,10 @@ kornia's ``rgb_to_lab`` (OpenCV float Lab scale).
 Three of the four are affine in RGB, so their window means are the components of the window's mean
 colour: :func:`colour_window_means` evaluates them on ``stride x stride`` block means instead of on
 every pixel, exactly. b* is not affine; it is evaluated on the same block means too (b* of each 4x4
-block's mean colour, then averaged over the window). Colour varies little inside a 4x4 block: on real
-photographs this differs from the mean of per-pixel b* by 0.03-0.09 units on average (0.7 at most)
-against a spread of 4-16 units across an image (see the tests), and it cuts the cost of the Lab
-conversion 16-fold (at 640x480 the per-pixel conversion alone took 18 ms of the extractor's 8 ms budget).
+block's mean colour, then averaged over the window). Colour varies little inside a 4x4 block, so this
+stays far below the spread of b* across an image (the tests bound it on real photographs), and it
+converts a sixteenth of the pixels to Lab: the per-pixel conversion alone would cost more than the
+whole extractor.
 """
 
 from __future__ import annotations

@@ -107,7 +107,8 @@ class FeatureExtractor(torch.nn.Module):
         check_image_tensor(patches, 3, min_size=self.window, name="patches")
         if patches.shape[-1] != side or patches.shape[-2] != side:
             raise InputError(
-                f"patches must be {side}x{side} px ({self.window} + 2 x {context} context), got {tuple(patches.shape[-2:])}"
+                f"patches must be {side}x{side} px ({self.window} + 2 x {context} context), "
+                f"got {tuple(patches.shape[-2:])}"
             )
         maps = self.raw(patches) if raw else self(patches)
         c = patch_cell_index(self.window, self.stride) + context // self.stride

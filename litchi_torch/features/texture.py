@@ -7,9 +7,9 @@ approximates the exact 1978 feature of that patch as pinned in
 sub-windows, same units). Every op is a pad, slice, pool or elementwise op: differentiable, and
 exportable to ONNX with a dynamic image size (no atan, unfold, grid_sample or data-dependent control).
 
-How each is approximated, and at which resolution (``s`` = stride; at 640x480 and s = 4 the
-whole op runs in about 6 ms on one onnxruntime thread, against about 250 ms for a naive
-full-resolution version):
+How each is approximated, and at which resolution (``s`` = stride; only the contrast's powers are
+computed at every pixel, the rest on block means and subsampled pixels, which is what keeps the op
+cheap enough for the runtime):
 
 * **Contrast** - exact: window means of ``d, d^2, d^3, d^4`` (``d`` = grey minus a constant, its
   mean, which keeps the float32 cancellation in the central moments small) give sigma and mu4,
