@@ -1,8 +1,8 @@
 """How much an image stretches its fruit: the fruit aspect, height / width (ours, beyond the paper).
 
 A litchi is close to round, but many photographs are not stored at their true shape: web sets are
-resized to a square (yisama_lychee is 512x512 from sources of every shape), so a fruit there can be
-an ellipse 1.5-2x as tall as wide. Circles fit such fruit badly, and a circle's square label cannot
+often resized to a square from sources of every shape, so a fruit there can be an ellipse 1.5-2x as
+tall as wide. Circles fit such fruit badly, and a circle's square label cannot
 reach IoU 0.5 with the box of a 2:1 fruit. When the aspect is known, the recogniser resizes the
 image anisotropically so that the fruit are round again, and maps its labels back (as rectangles).
 

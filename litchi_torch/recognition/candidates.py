@@ -16,20 +16,19 @@ and the seams between touching fruit are shaded. This detector takes the circles
    A second search (``recognition.image_fine_radius_max_px`` > 0) looks for the small fruit,
    radii ``image_radius_min_px .. image_fine_radius_max_px``, on the channel upsampled 2x and less
    blurred: at the working scale the outline of a fruit half the expected size is too short for
-   the ALT variant's edge following (on yisama train, 685 missed fruit had no candidate; their
-   median radius was 13 px against 20). It runs on crops around the region's parts only, and its
-   circles come after the first search's, so the first search's win where both find one;
+   the ALT variant's edge following, so small fruit would get no candidate at all. It runs on crops
+   around the region's parts only, and its circles come after the first search's, so the first
+   search's win where both find one;
    :func:`blob_candidates` adds a third source (``recognition.image_blob_scales`` > 0): bright blobs
    of the channel, maxima of the scale-normalised Laplacian of Gaussian over space and scale (a
    disk of radius r peaks at sigma = r / sqrt 2). A blob needs no outline that HoughCircles can
    follow, only a rim that falls outward on most of its length (:func:`rim_support`): in a pile of
-   fruit the seams break most outlines into arcs. On yisama train the candidates of both Hough
-   searches reach 1,350 of 3,163 fruit (IoU 0.5, in a mask), the blobs 1,212, both 1,752. They
-   come last, so a Hough circle wins where both find a fruit;
-3. :func:`~litchi_torch.recognition.circles.select_in_mask`: per classifier, a candidate is a fruit when ``image_min_fill`` of its
-   disk lies in that classifier's mask, and not already explained: a candidate whose centre lies
-   within ``image_nms`` times the larger radius of an accepted one is dropped (HoughCircles
-   returns them best first).
+   fruit the seams break most outlines into arcs, so the blobs find fruit that neither Hough search
+   does. They come last, so a Hough circle wins where both find a fruit;
+3. :func:`~litchi_torch.recognition.circles.select_in_mask`: per classifier, a candidate is a fruit
+   when ``image_min_fill`` of its disk lies in that classifier's mask, and not already explained: a
+   candidate whose centre lies within ``image_nms`` times the larger radius of an accepted one is
+   dropped (HoughCircles returns them best first).
 
 The classifiers still decide what is fruit, and their labels are OR-ed as in the paper; only the
 circle search moves from the mask's outline to the image's. numpy / OpenCV only (no torch).
@@ -140,9 +139,9 @@ def candidate_set(
         cfg: ``recognition.image_*`` parameters and the fruit diameter.
         region: optional ``(H, W)`` mask of where fruit may be (the union of the classifiers'
             masks). The channel is made flat beyond it (grown by the largest radius), so the leaves
-            there cast no votes: HoughCircles then takes ~8 ms instead of ~40 ms on a 640x480
-            synthetic scene, and finds the same circles inside the region (searching crops instead
-            would not: the accumulator's grid and ranking change with the crop).
+            there cast no votes: HoughCircles then has far fewer edges to follow, and finds the same
+            circles inside the region (searching crops instead would not: the accumulator's grid and
+            ranking change with the crop).
         rim_test: keep only the blobs whose rim passes; ``False`` keeps every blob, for a
             learned scorer (:mod:`~litchi_torch.recognition.judge.logistic`) to judge.
     """
@@ -184,8 +183,8 @@ def _coarse_candidates(
     if region is not None:
         if rc.image_mask_weight > 0:
             channel = _weight_by_region(channel, region, rc.image_mask_weight, cfg.px(rc.image_blur_sigma_px))
-        # Pixels farther than the largest radius from the region (a distance transform, ~1 ms, where
-        # a dilation by a disk of that radius takes ~8 ms).
+        # Pixels farther than the largest radius from the region (a distance transform: cheaper than a
+        # dilation by a disk of that radius).
         outside = cv2.distanceTransform((region == 0).astype(np.uint8), cv2.DIST_L2, 3) > r_max
         if outside.any():
             channel[outside] = np.median(channel[outside])

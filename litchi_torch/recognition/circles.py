@@ -7,7 +7,7 @@ Three detectors, chosen by ``cfg.recognition.circle_method``:
 - ``distance`` (ours): verified selection of candidate circles. Candidates are (1) the local
   maxima of the mask's Euclidean distance transform: inside a union of disks the distance to the
   background peaks at each disk centre with the disk's radius as value, also where two fruit touch
-  or overlap and form one blob, the case the paper's recipe handles badly (issue 5, item 7); and
+  or overlap and form one blob, the case the paper's recipe handles badly; and
   (2) with ``hough_candidates`` (default on), ``cv2.HoughCircles`` circles, because in a tight group
   of three fruit the distance rises toward the middle of the group and the fruit centres are no
   peaks, while their outer arcs still vote for them. Candidates are accepted greedily, best
@@ -23,11 +23,11 @@ Three detectors, chosen by ``cfg.recognition.circle_method``:
   passes through the centre, ~``2 pi r / dp`` for a complete circle. So sensitivity 0.97 maps to
   ``param2 = (1 - 0.97) * 2 pi r_min / dp`` votes (a complete circle of the smallest radius would
   have to be 3% present), see :func:`hough_params`. Like imfindcircles at 0.97 this finds nearly
-  every fruit and many weak false circles; 0.85 is a much better operating point for OpenCV.
+  every fruit and many weak false circles; a lower sensitivity trades a few fruit for far fewer of them.
 
 Radii are searched over ``[cfg.px(hough_radius_min_px) / radius_widen, cfg.px(hough_radius_max_px) *
 radius_widen]``: the paper's 15-25 px range (at a 40 px fruit), widened because real fruit sizes vary
-about 2x within one image (issue 5, item 7); ``radius_widen = 1`` is the paper's range.
+about 2x within one image; ``radius_widen = 1`` is the paper's range.
 
 Every circle gets the same score, its **support**: the share of its outline (64 samples inside the
 image) that lies within ``max(1.5, 0.1 r)`` px of the mask boundary. A fruit alone scores ~1, one
@@ -146,7 +146,7 @@ def _check_mask(mask: object) -> np.ndarray:
 
 def _distances(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(inside, outside)`` distance maps of a 0/1 mask: each pixel's distance to the nearest pixel
-    of the other kind (OpenCV's 5x5 chamfer L2, within ~2% of Euclidean and 5x faster than exact)."""
+    of the other kind (OpenCV's 5x5 chamfer L2: close to Euclidean, and faster than the exact one)."""
     inside = cv2.distanceTransform(m, cv2.DIST_L2, 5)
     outside = cv2.distanceTransform(1 - m, cv2.DIST_L2, 5)
     return inside, outside

@@ -2,8 +2,9 @@
 
 Fruit whose circle centres are closer than the cluster distance (40 px, the mean fruit diameter) are
 linked (recognised fruit at ``recognition.link_distance_px``, 44 px: their centres scatter by a
-few px, so two touching fruit 38 px apart can read 42); each connected group of linked fruit is one cluster: one fruit is category ``A`` (single),
-two are ``B`` (two clustered), three or more are ``C`` (multiple clustered). A cluster's label is the
+few px, so two touching fruit 38 px apart can read 42); each connected group of linked fruit is one
+cluster: one fruit is category ``A`` (single), two are ``B`` (two clustered), three or more are ``C``
+(multiple clustered). A cluster's label is the
 union box of its members' labels, and its centre is the intersection of that box's diagonals (the
 point the stereo stage matches and triangulates, section 2.5).
 
