@@ -124,11 +124,13 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
         raise BundleError(str(exc)) from None
     if not isinstance(data, dict) or data.get("format") != BUNDLE_FORMAT:
         raise BundleError(
-            f"{path}: not a litchi_torch bundle manifest (format is {data.get('format') if isinstance(data, dict) else None!r})"
+            f"{path}: not a litchi_torch bundle manifest "
+            f"(format is {data.get('format') if isinstance(data, dict) else None!r})"
         )
     if data.get("version") != BUNDLE_VERSION:
         raise BundleError(
-            f"{path}: bundle version {data.get('version')} but this litchi_torch reads version {BUNDLE_VERSION}; retrain it"
+            f"{path}: bundle version {data.get('version')} but this litchi_torch reads version {BUNDLE_VERSION}; "
+            "retrain it"
         )
     try:
         cfg = config_from_dict(data.get("config"), where=f"{path} (config)")

@@ -13,10 +13,9 @@ scores with ``cv2.matchTemplate`` (``TM_CCOEFF_NORMED``), which the NCC convolut
 calibration's maps, which the kornia :class:`~litchi_torch.nn.rectify.Rectifier` equals to 2e-5.
 
 Depth of a cluster: the NCC of a cluster box aligns the fruit's outlines against the background
-(the limb of a sphere lies at the depth of its centre) more than their front surfaces: on the
-synthetic training scenes, matching the true boxes, the matched disparity is within 0.6 px (median;
-signed median +0.3 px) of the disparity of the mean of the fruit centres, so ``xyz_mm`` is taken
-as the cluster's centre without a correction.
+more than their front surfaces, and the limb of a sphere lies at the depth of its centre, so the
+matched disparity is that of the fruit centres and ``xyz_mm`` is taken as the cluster's centre
+without a correction.
 """
 
 from __future__ import annotations
@@ -105,7 +104,8 @@ class StereoLocator:
         check_rgb_uint8(left, "left image"), check_rgb_uint8(right, "right image")
         if left.shape != right.shape:
             raise InputError(
-                f"left and right images differ in size: {left.shape[1]}x{left.shape[0]} vs {right.shape[1]}x{right.shape[0]} px"
+                f"left and right images differ in size: "
+                f"{left.shape[1]}x{left.shape[0]} vs {right.shape[1]}x{right.shape[0]} px"
             )
         self.calibration.check_image_size(left.shape[1], left.shape[0])
         out = []

@@ -8,9 +8,11 @@ A results document::
 
     IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "scored",
              "scale": working px per input px along x (along y: scale / fruit_aspect),
-             "fruit_diameter_px": the expected fruit diameter used (px at the working size; per image with --fruit-diameter auto),
+             "fruit_diameter_px": the expected fruit diameter used (px at the working size;
+                 per image with --fruit-diameter auto),
              "fruit_aspect": the fruit height / width used (per image with --fruit-aspect auto),
-             "scored": whether the bundle's candidate scorer chose the circles (fruit scores are then its probabilities),
+             "scored": whether the bundle's candidate scorer chose the circles (fruit scores are
+                 then its probabilities),
              "fruit": [{"id", "x", "y", "r" (half-width), "box": [x1, y1, x2, y2], "score", "classifiers": [names]}],
              "clusters": [{"id", "category": "A" | "B" | "C", "box", "centre": [x, y], "members": [fruit ids]}],
              "per_classifier": {name: [{"x", "y", "r", "score"}]}, "timing_ms": {...}}
