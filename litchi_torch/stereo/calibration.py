@@ -12,15 +12,13 @@ tools and records everything the later stages need:
 2. ``cv2.calibrateCamera`` per camera (5 distortion coefficients; ``k3`` fixed, see below).
 3. ``cv2.stereoCalibrate`` *refining* both cameras' intrinsics from the per-camera estimates
    (``CALIB_USE_INTRINSIC_GUESS``) rather than fixing them: it is the joint least-squares fit of
-   all the corners. On OpenCV's real sample set it gives a slightly lower stereo RMS (0.199 vs
-   0.200 px); on rendered boards (4 sets, 640x480 and 1280x960) both choices give f within 0.03%
-   and the baseline within 0.06% of the truth. Views whose stereo error marks them as outliers are
-   dropped and the fit repeated once.
+   all the corners, which fixing the per-camera estimates can only approach. Views whose stereo
+   error marks them as outliers are dropped and the fit repeated once.
 4. ``cv2.stereoRectify`` with ``CALIB_ZERO_DISPARITY`` (equal principal points, so disparity is a
    plain column difference) and ``alpha`` (0: crop to valid pixels, 1: keep every source pixel).
 
 ``k3`` is fixed at 0 because with the 13-15 views of a calibration session it only trades off
-against ``k1``/``k2`` (the RMS barely moves) and makes the model unstable outside the board's area.
+against ``k1``/``k2`` (it hardly lowers the RMS) and makes the model unstable outside the board's area.
 
 Units: T, the baseline and Q's output are in the unit of ``square_mm`` (millimetres in this project).
 Pixels follow the project's convention (origin at the centre of the top-left pixel), which is
@@ -372,9 +370,8 @@ def detect_chessboard(grey: np.ndarray, pattern: tuple[int, int]) -> np.ndarray 
 
     The sector-based detector (``findChessboardCornersSB``) finds boards most reliably; the classic
     detector is the fallback. Either way the corners are then refined by ``cv2.cornerSubPix`` with a
-    window of 0.3 times the corner spacing (at most 23x23 px): on rendered boards this removes a
-    +0.4% focal-length bias of the SB corners (corner RMS 0.064 -> 0.046 px), and on OpenCV's
-    sample set it lowers the stereo RMS from 0.27 to 0.20 px.
+    window of 0.3 times the corner spacing (at most 23x23 px): the SB detector's corners alone bias
+    the focal length slightly, and the refinement removes that bias and lowers the reprojection error.
 
     Args:
         grey: uint8 (H, W) image.
