@@ -18,7 +18,7 @@ def make_session(
     inputs: Sequence[str] | None = None,
     outputs: Sequence[str] | None = None,
 ) -> ort.InferenceSession:
-    """A CPU session with ``threads`` intra-op threads (1 is the embedded figure).
+    """A CPU session with ``threads`` intra-op threads (1 stands for the embedded target).
 
     Spinning is turned off: on a small shared CPU a spinning pool steals time from the other stage.
 
