@@ -40,8 +40,8 @@ def shared_data() -> Path:
 
 @pytest.fixture(scope="session")
 def shared_set(shared_data: Path) -> Callable[..., Path]:
-    """``shared_set("litchi", "hope_diamond")``: that folder of the real data; skips the test when
-    it is not there (a partial copy of ../shared/data)."""
+    """``shared_set("litchi", NAME)``: that folder of the real data; skips the test when it is not
+    there (a partial copy of ../shared/data)."""
 
     def need(*parts: str) -> Path:
         folder = shared_data.joinpath(*parts)

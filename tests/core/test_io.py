@@ -100,7 +100,8 @@ def test_a_place_that_cannot_be_written_is_an_output_error(tmp_path) -> None:
     (tmp_path / "taken").write_text("a file")
     with pytest.raises(
         OutputError,
-        match=r"cannot write .*taken/sub/r.json: a file stands in its path where a folder must be \(.*taken/sub\); choose another output path",
+        match=r"cannot write .*taken/sub/r.json: a file stands in its path where a folder must be "
+        r"\(.*taken/sub\); choose another output path",
     ):
         write_json(tmp_path / "taken" / "sub" / "r.json", {"ok": 1})
     with pytest.raises(OutputError, match="taken/a.png"):

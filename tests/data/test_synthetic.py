@@ -1,4 +1,4 @@
-"""Synthetic stereo scenes and boards (issue 3): the truth is checked against independent references."""
+"""Synthetic stereo scenes and boards: the truth is checked against independent references."""
 
 from __future__ import annotations
 

@@ -61,7 +61,8 @@ def test_known_values() -> None:
     np.testing.assert_allclose(
         colour_components(green).flatten().numpy(), [0.0, 1 / 3, 0.5 - 0.564 * 0.587, 83.18], atol=0.01
     )
-    # Red fruit and green leaves are both yellow-ish in b* (positive): R-B tells them apart, so the classifiers need both.
+    # Red fruit and green leaves are both yellow-ish in b* (positive): R-B tells them apart, so the
+    # classifiers need both.
 
 
 def test_window_means_of_affine_components_are_exact() -> None:
@@ -79,7 +80,8 @@ def test_block_b_star_is_close_to_the_per_pixel_mean(shared_set) -> None:
     slow = window_mean(colour_components(rgb), 40, 4)[:, 3]
     err = (fast - slow).abs()
     print(
-        f"\nb* block approximation on {path.name}: mean |err| {err.mean():.3f}, max {err.max():.3f}, spread {slow.std():.2f}"
+        f"\nb* block approximation on {path.name}: mean |err| {err.mean():.3f}, max {err.max():.3f}, "
+        f"spread {slow.std():.2f}"
     )
     assert err.mean() < 0.02 * slow.std() and err.max() < 0.1 * slow.std()
 

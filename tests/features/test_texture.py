@@ -31,7 +31,7 @@ from litchi_torch.training.export import export_onnx
 
 _HOPE = "litchi/hope_diamond/Calculate_picking_points/object_detect_data_voc"
 _YISAMA = "litchi/yisama_lychee/lychee_dataset/lychee3/train"
-#: Spearman floors of issue 2: coarseness, contrast, directionality >= 0.9, the other three >= 0.7.
+#: Spearman floors the approximations must reach: coarseness, contrast, directionality 0.9, the others 0.7.
 _FLOORS = dict(zip(TEXTURE_CHANNELS, (0.9, 0.9, 0.9, 0.7, 0.7, 0.7)))
 #: Largest median |approximation - exact| per feature at a patch's centre cell (``_assert_values_close``).
 _VALUE_TOLERANCE = dict(zip(TEXTURE_CHANNELS, (1.0, 1e-3, 0.07, 0.09, 0.04, 1.0)))
@@ -49,7 +49,8 @@ def _smooth_image(h: int, w: int, seed: int = 0) -> torch.Tensor:
 
 
 def _yolo_boxes(label: Path, w: int, h: int, polygons: bool) -> list[tuple[float, float, float, float]]:
-    """Fruit boxes (px) from a YOLO file: class 1 boxes (hope_diamond) or any polygon (yisama)."""
+    """Fruit boxes (px) from a YOLO file: its class 1 boxes, or with ``polygons`` the bounding boxes of its
+    polygons."""
     boxes = []
     if not label.exists():
         return boxes
@@ -154,10 +155,8 @@ def _assert_floors(figures: dict[str, float]) -> None:
 
 def _assert_values_close(approx: np.ndarray, exact: np.ndarray) -> None:
     """The approximations also keep the reference's scale, which a rank correlation cannot see:
-    the median absolute difference per feature stays under :data:`_VALUE_TOLERANCE` (about 1.7
-    times the largest seen on the synthetic and real patches: coarseness 0.33 / 0.60, in 2^k px,
-    and roughness with it; directionality 0.04 / 0.03; line-likeness 0.05 / 0.05; regularity
-    0.02 / 0.02; contrast exact)."""
+    the median absolute difference per feature stays under :data:`_VALUE_TOLERANCE` (a margin over
+    what the approximations give on synthetic and real patches; the contrast is exact)."""
     errors = {name: float(np.median(np.abs(approx[:, i] - exact[:, i]))) for i, name in enumerate(TEXTURE_CHANNELS)}
     high = {k: round(v, 4) for k, v in errors.items() if not v <= _VALUE_TOLERANCE[k]}
     assert not high, f"median |approximation - exact| above {_VALUE_TOLERANCE}: {high}"

@@ -93,8 +93,8 @@ def test_locate_gives_depths_near_the_truth(trained, synthetic_sets, tmp_path) -
         iou = box_iou(np.array([m["box_left_rectified"]]), true_boxes)[0]
         if iou.max() >= 0.5:  # a located true cluster
             errors.append(abs(m["xyz_mm"][2] - z_true[iou.argmax()]) / z_true[iou.argmax()])
-    # Matching succeeds for ~86% of clusters on synthetic scenes (README, Table 2): most located
-    # true clusters must be within 3% of their true depth.
+    # At least half of the located true clusters must be within 3% of their true depth: the matcher
+    # may place a few of them on the wrong fruit.
     assert errors and np.mean(np.array(errors) < 0.03) >= 0.5, errors
     assert (tmp_path / "left_locate.png").is_file()
 
@@ -395,7 +395,7 @@ def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
 
 
 def test_demo_runs_end_to_end(tmp_path, capsys) -> None:
-    """The README's main command, on its smallest setting."""
+    """``litchi demo``, the one command that needs no data, on its smallest setting."""
     assert main(["demo", "--out", str(tmp_path / "demo"), "--train-scenes", "3"]) == 0
     out = capsys.readouterr().out
     assert "[demo] stereo pair in" in out and "true clusters" in out
@@ -407,7 +407,7 @@ def test_demo_runs_end_to_end(tmp_path, capsys) -> None:
 def test_fruit_diameter_estimate_is_near_the_true_size(trained, synthetic_sets) -> None:
     """``--fruit-diameter auto``: each scene's estimate is near its true median fruit diameter, and
     recognition then runs at it. (The estimate rests on the classifiers' maps at the configured
-    size, so it refines that size rather than finding one far from it; see the README.)"""
+    size, so it refines that size rather than finding one far from it.)"""
     from litchi_torch.runtime.recognizer import Recognizer
 
     _, bundle = trained

@@ -70,8 +70,8 @@ def test_estimate_recovers_the_stretch(aspect: float) -> None:
         est = estimate_fruit_aspect(img, region, 1.5)
         assert est is not None
         errors.append(abs(math.log(est / aspect)))
-    # Within 12%, and exact for round fruit. The estimate leans towards round (by ~8% at a 2x
-    # stretch here): the rim and the seams between touching fruit blur into each other.
+    # Within 12%, and exact for round fruit: the estimate leans towards round, as the rim and the
+    # seams between touching fruit blur into each other.
     assert max(errors) < (math.log(1.02) if aspect == 1.0 else math.log(1.12)), errors
 
 
@@ -81,9 +81,9 @@ def test_estimate_needs_a_region() -> None:
 
 
 def test_estimate_on_real_stretched_photos(shared_set) -> None:
-    """yisama_lychee photos were squashed to 512x512 from every shape: with their annotated fruit
-    outlines as the region, the estimate follows each image's median box aspect (the truth here:
-    a litchi's own shape is close to round), far better than assuming round."""
+    """Web photos squashed to 512x512 from every shape: with their annotated fruit outlines as the
+    region, the estimate follows each image's median box aspect (the truth here: a litchi's own
+    shape is close to round), far better than assuming round."""
     from litchi_torch.data.annotations import polygons_to_boxes, polygons_to_mask
     from litchi_torch.data.datasets import load_dataset
     from litchi_torch.io import read_image

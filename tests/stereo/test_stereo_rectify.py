@@ -114,7 +114,7 @@ def test_real_corners_share_rows_after_rectification(real_set) -> None:
         f"re-detected mean |dy| per view max {max(worst_img):.3f} px over {len(worst_img)} views; "
         f"remap parity {remap_err:.2e}"
     )
-    # Corner noise is ~0.1 px; one corner of 702 reaches 0.64 px, so the bound is on the 99th percentile.
+    # A few corners are much noisier than the rest, so the bound is on the 99th percentile.
     assert dy.mean() < 0.2 and p99 < 0.5
     assert len(worst_img) >= 6 and max(worst_img) < 0.5
     assert remap_err < 1e-3
