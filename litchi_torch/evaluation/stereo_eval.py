@@ -113,7 +113,7 @@ def evaluate_stereo(
     """Table 2 per condition and depth errors by band on the synthetic stereo scenes among
     ``samples`` (:func:`stereo_scenes`, whose errors it raises)."""
     from litchi_torch.stereo.baseline_cht import cluster_disparities, match_circles
-    from litchi_torch.stereo.matching import disparity_range_from_depth
+    from litchi_torch.stereo.disparity_range import disparity_range_from_depth
 
     locators: dict[Path, StereoLocator] = {}
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))

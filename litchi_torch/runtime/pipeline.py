@@ -137,14 +137,9 @@ class StereoLocator:
         Returns:
             One triangulated :class:`~litchi_torch.stereo.matching.MatchResult` per box.
         """
-        from litchi_torch.stereo.matching import (
-            disparity_range_from_depth,
-            disparity_range_from_size,
-            match_by_fruit,
-            match_clusters,
-            matching_channel,
-            relabel,
-        )
+        from litchi_torch.stereo.channels import matching_channel
+        from litchi_torch.stereo.disparity_range import disparity_range_from_depth, disparity_range_from_size
+        from litchi_torch.stereo.matching import match_by_fruit, match_clusters, relabel
         from litchi_torch.stereo.triangulate import triangulate_matches
 
         sc, work = self.cfg.stereo, self.working_calibration

@@ -36,8 +36,9 @@ when none reaches the threshold. It is off by default because, under the paper's
 0.4-1.5 m, the disparities of two clusters can differ by more than their distance apart, and then
 their order really does flip between the views (a disparity gradient above 2).
 
-:func:`middlebury_template_check` is the real-image check of the same matcher on Middlebury pairs
-with ground-truth disparity.
+The disparities searched come from :mod:`~litchi_torch.stereo.disparity_range`, the compared images
+from :mod:`~litchi_torch.stereo.channels`; :mod:`~litchi_torch.stereo.middlebury` checks the matcher on
+real pairs with ground-truth disparity.
 """
 
 from __future__ import annotations
@@ -46,15 +47,13 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 
 from litchi_torch.config import Config, StereoConfig
-from litchi_torch.errors import DataError, InputError
-from litchi_torch.io import read_image
+from litchi_torch.errors import InputError
+from litchi_torch.stereo.channels import to_grey
 from litchi_torch.stereo.ncc import BandScores, NccFunction, match_template, refine_peak, search_band
 
 __all__ = [
@@ -62,15 +61,10 @@ __all__ = [
     "match_clusters",
     "match_by_fruit",
     "relabel",
-    "disparity_range_from_depth",
-    "disparity_range_from_size",
     "back_disparity",
     "box_centre",
-    "to_grey",
-    "matching_channel",
-    "load_middlebury",
-    "middlebury_template_check",
 ]
+
 
 Box = tuple[float, float, float, float]
 #: Templates whose grey standard deviation is below this (on 0..255) have nothing to correlate.
@@ -117,116 +111,6 @@ def box_centre(box: Sequence[float]) -> tuple[float, float]:
     """The intersection of a box's diagonals (section 2.5.1): ((x1 + x2) / 2, (y1 + y2) / 2)."""
     x1, y1, x2, y2 = (float(v) for v in box)
     return 0.5 * (x1 + x2), 0.5 * (y1 + y2)
-
-
-def disparity_range_from_depth(
-    focal_px: float, baseline_mm: float, min_depth_mm: float, max_depth_mm: float
-) -> tuple[int, int]:
-    """Integer disparities covering depths ``[min_depth_mm, max_depth_mm]``: d = f B / Z.
-
-    Args:
-        focal_px: rectified focal length (px) at the matching resolution.
-        baseline_mm: camera baseline (mm).
-        min_depth_mm, max_depth_mm: nearest and farthest depth searched (mm), 0 < min < max.
-
-    Returns:
-        ``(d_min, d_max)``: floor of the far disparity, ceiling of the near one (px).
-
-    Example:
-        >>> disparity_range_from_depth(800.0, 200.0, 300.0, 2000.0)  # the paper's rig at 640x480
-        (80, 534)
-    """
-    if not (focal_px > 0 and baseline_mm > 0):
-        raise InputError(f"focal length and baseline must be positive, got {focal_px} px, {baseline_mm} mm")
-    if not 0 < min_depth_mm < max_depth_mm:
-        raise InputError(f"need 0 < min depth < max depth, got {min_depth_mm}, {max_depth_mm} mm")
-    fb = focal_px * baseline_mm
-    return int(math.floor(fb / max_depth_mm)), int(math.ceil(fb / min_depth_mm))
-
-
-def disparity_range_from_size(
-    radii_px: Sequence[float], baseline_mm: float, diameter_range_mm: Sequence[float], tolerance: float
-) -> tuple[float, float]:
-    """Disparities a cluster can have, given the pixel radii of its fruit (beyond the paper).
-
-    A fruit of diameter D (mm) seen with radius r (px) lies at Z = f D / 2r, so its disparity
-    d = f B / Z = 2 r B / D does not depend on the focal length. With D in ``diameter_range_mm``
-    and each radius known to within ``tolerance`` (relative), the cluster's disparity lies in
-    ``[2 r_min (1 - tol) B / D_max, 2 r_max (1 + tol) B / D_min]``. Searching only there keeps a
-    cluster from matching a look-alike fruit at another depth on the same rows.
-
-    Args:
-        radii_px: the radii of the cluster's fruit at the matching resolution (px), at least one.
-        baseline_mm: camera baseline (mm).
-        diameter_range_mm: (smallest, largest) real fruit diameter (mm).
-        tolerance: relative error of a radius, in [0, 1).
-
-    Returns:
-        ``(d_min, d_max)`` (px, floats).
-
-    Example:
-        >>> disparity_range_from_size([20.0], 200.0, (25.0, 40.0), 0.25)
-        (150.0, 400.0)
-    """
-    if not len(radii_px) or min(radii_px) <= 0:
-        raise InputError(f"need at least one positive fruit radius, got {list(radii_px)}")
-    d_small, d_large = (float(v) for v in diameter_range_mm)
-    if not 0 < d_small <= d_large or not 0 <= tolerance < 1:
-        raise InputError(
-            f"need 0 < smallest <= largest diameter and 0 <= tolerance < 1, got {diameter_range_mm}, {tolerance}"
-        )
-    return (
-        2.0 * min(radii_px) * (1.0 - tolerance) * baseline_mm / d_large,
-        2.0 * max(radii_px) * (1.0 + tolerance) * baseline_mm / d_small,
-    )
-
-
-def to_grey(image: np.ndarray, name: str = "image") -> np.ndarray:
-    """A grey float32 (H, W) array in [0, 1] from the forms the matcher accepts.
-
-    Accepted: uint8 (H, W, 3) RGB (grey = mean of R, G, B) or (H, W); float (H, W) grey in [0, 1].
-    """
-    if not isinstance(image, np.ndarray):
-        raise InputError(f"{name} must be a numpy array, got {type(image).__name__}")
-    arr = image
-    if arr.dtype == np.uint8:
-        arr = arr.astype(np.float32) / 255.0
-    elif not np.issubdtype(arr.dtype, np.floating):
-        raise InputError(f"{name} must be uint8 or float, got dtype {arr.dtype}")
-    if arr.ndim == 3 and arr.shape[2] == 3:
-        arr = arr.mean(axis=2)
-    if arr.ndim != 2:
-        raise InputError(f"{name} must be grey (H, W) or RGB (H, W, 3), got shape {tuple(image.shape)}")
-    return np.ascontiguousarray(arr, dtype=np.float32)
-
-
-def matching_channel(rgb: np.ndarray, channel: str, blur_sigma_px: float = 0.0) -> np.ndarray:
-    """The single-channel image that NCC compares, float32 (H, W) in [0, 1], from uint8 RGB.
-
-    ``grey`` is the paper's (mean of R, G, B, section 2.5.1). ``r_minus_g`` and ``r_minus_b`` are
-    ours: a red fruit on green leaves is a strong pattern in them while the leaves behind it, whose
-    disparity differs from the fruit's under a 200 mm baseline, are nearly flat, so the cluster box
-    matches on its fruit. NCC is invariant to the affine scaling used to map them into [0, 1].
-
-    ``blur_sigma_px`` > 0 smooths the result with a Gaussian of that standard deviation (px). Views
-    200 mm apart see a fruit's skin texture and the leaf edges around it differently, and the
-    fruit of one cluster lie at different depths; the blurred outlines still align, so the true
-    disparity keeps a high score.
-    """
-    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise InputError("matching_channel takes a uint8 (H, W, 3) RGB image")
-    f = rgb.astype(np.float32) * np.float32(1 / 255)
-    if channel == "grey":
-        out = f.mean(axis=2)
-    elif channel == "r_minus_g":
-        out = (f[..., 0] - f[..., 1] + 1.0) * 0.5
-    elif channel == "r_minus_b":
-        out = (f[..., 0] - f[..., 2] + 1.0) * 0.5
-    else:
-        raise InputError(f"match channel must be grey, r_minus_g or r_minus_b, got {channel!r}")
-    if blur_sigma_px > 0:
-        out = cv2.GaussianBlur(out, (0, 0), blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    return out
 
 
 def _template_bounds(box: Sequence[float], width: int, height: int, index: int) -> tuple[int, int, int, int]:
@@ -602,100 +486,3 @@ def relabel(match: MatchResult, box: Box) -> MatchResult:
     return dataclasses.replace(
         match, left_box=tuple(float(v) for v in box), right_box=right, centre_left=box_centre(box)
     )
-
-
-def load_middlebury(folder: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a Middlebury 2003 quarter-size scene: ``im2`` (left), ``im6`` (right), ``disp2 / 4``.
-
-    Returns:
-        ``(left, right, gt)``: uint8 (H, W, 3) RGB views and float32 (H, W) disparity (px, 0 = unknown).
-    """
-    folder = Path(folder)
-    gt_path = folder / "disp2.pgm"
-    gt = cv2.imread(str(gt_path), cv2.IMREAD_UNCHANGED)
-    if gt is None:
-        raise DataError(f"no Middlebury ground truth at {gt_path}")
-    return read_image(folder / "im2.png"), read_image(folder / "im6.png"), gt.astype(np.float32) / 4.0
-
-
-def middlebury_template_check(
-    left: np.ndarray,
-    right: np.ndarray,
-    gt: np.ndarray,
-    template: int = 41,
-    n_points: int = 200,
-    max_disparity: int = 64,
-    min_std: float = 12.0,
-    seed: int = 0,
-    subpixel: bool = True,
-    consistency_px: int = 1,
-) -> dict[str, Any]:
-    """Real-image check of the NCC matcher: templates at textured points against ground truth.
-
-    ``n_points`` template centres are drawn (deterministically from ``seed``) among the pixels whose
-    template lies inside the left image, whose whole disparity range ``[0, max_disparity]`` lies
-    inside the right image, whose ground truth is known, and whose template's grey standard
-    deviation is at least ``min_std`` (0..255). Each template is matched along its row (no row
-    slack: the pairs are rectified) with :func:`~litchi_torch.stereo.ncc.search_band` and the
-    parabola refinement, and compared with the ground truth at its centre. Each match also gets the
-    matcher's left-right check (:func:`back_disparity`): its right window, searched back along
-    the row, must peak within ``consistency_px`` of it; the share of consistent matches within 1 px
-    says what the check keeps on real images.
-
-    Args:
-        left, right: uint8 (H, W, 3) RGB rectified views. gt: (H, W) left disparity (px), 0 = unknown.
-        template: template side (px, odd). n_points: templates drawn. max_disparity: search range.
-        min_std: texture threshold (grey levels). seed: sampling seed. subpixel: refine the peak.
-        consistency_px: tolerance of the left-right check (px).
-
-    Returns:
-        ``{"points", "within_1px", "within_1px_share", "median_abs_error_px", "consistent",
-        "consistent_within_1px", "consistent_within_1px_share", "template", "max_disparity",
-        "min_std"}``.
-    """
-    if template % 2 != 1 or template < 3:
-        raise InputError(f"template side must be odd and >= 3, got {template}")
-    grey_l, grey_r = to_grey(left, "left image"), to_grey(right, "right image")
-    if grey_l.shape != grey_r.shape or tuple(gt.shape) != tuple(grey_l.shape[-2:]):
-        raise InputError("left, right and ground truth must have the same size")
-    half = template // 2
-    H, W = gt.shape
-    mean = cv2.boxFilter(left.mean(axis=2), cv2.CV_64F, (template, template), normalize=True)
-    sq = cv2.boxFilter(left.mean(axis=2) ** 2, cv2.CV_64F, (template, template), normalize=True)
-    std = np.sqrt(np.maximum(sq - mean**2, 0.0))
-    ys, xs = np.mgrid[0:H, 0:W]
-    ok = (ys >= half) & (ys < H - half) & (xs >= half + max_disparity) & (xs < W - half) & (gt > 0) & (std >= min_std)
-    cand = np.flatnonzero(ok)
-    if cand.size < n_points:
-        raise InputError(f"only {cand.size} textured points with ground truth; lower min_std or n_points")
-    picks = np.sort(np.random.default_rng(seed).choice(cand, size=n_points, replace=False))
-    left_flipped = np.ascontiguousarray(grey_l[:, ::-1])
-    errors, consistent = [], []
-    for p in picks:
-        y, x = divmod(int(p), W)
-        tpl = grey_l[y - half : y + half + 1, x - half : x + half + 1]
-        band = search_band(grey_r, tpl, y - half, x - half, 0, max_disparity, 0)
-        assert band is not None and not band.clipped  # guaranteed by the candidate mask
-        scores = band.scores[0]
-        k = int(scores.argmax())
-        d = band.d_lo + (refine_peak(scores, k) if subpixel else k)
-        errors.append(abs(d - float(gt[y, x])))
-        d_int = band.d_lo + k
-        window = grey_r[y - half : y + half + 1, x - half - d_int : x + half + 1 - d_int]
-        back = back_disparity(left_flipped, window, y - half, x - half - d_int, 0, max_disparity)
-        consistent.append(abs(back - d_int) <= consistency_px)
-    err, ok = np.asarray(errors), np.asarray(consistent)
-    within = int((err <= 1.0).sum())
-    kept_within = int((err[ok] <= 1.0).sum())
-    return {
-        "points": int(n_points),
-        "within_1px": within,
-        "within_1px_share": within / n_points,
-        "median_abs_error_px": float(np.median(err)),
-        "consistent": int(ok.sum()),
-        "consistent_within_1px": kept_within,
-        "consistent_within_1px_share": kept_within / max(int(ok.sum()), 1),
-        "template": template,
-        "max_disparity": max_disparity,
-        "min_std": min_std,
-    }

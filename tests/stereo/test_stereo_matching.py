@@ -1,4 +1,4 @@
-"""Cluster matching (section 2.5): disparities, threshold, window leaving the image, ordering, Middlebury."""
+"""Cluster matching (section 2.5): disparities, threshold, window leaving the image, ordering."""
 
 from __future__ import annotations
 
@@ -11,16 +11,8 @@ import pytest
 from litchi_torch.config import StereoConfig, load_config
 from litchi_torch.errors import InputError
 from litchi_torch.nn import ncc as torch_ncc
-from litchi_torch.stereo.matching import (
-    back_disparity,
-    box_centre,
-    disparity_range_from_depth,
-    disparity_range_from_size,
-    load_middlebury,
-    match_clusters,
-    middlebury_template_check,
-    relabel,
-)
+from litchi_torch.stereo.disparity_range import disparity_range_from_size
+from litchi_torch.stereo.matching import back_disparity, box_centre, match_clusters, relabel
 
 CFG = StereoConfig()  # threshold 0.6, row tolerance 2, sub-pixel on
 
@@ -149,57 +141,6 @@ def test_bad_input() -> None:
     with pytest.raises(InputError, match="grey"):
         match_clusters(np.zeros((4, 5, 6)), right, [], CFG, (0, 80))
     assert match_clusters(left, right, [], load_config(), (0, 80)) == []
-
-
-def test_disparity_range_from_depth() -> None:
-    # The paper's rig at 640x480: f = 6 mm / 3.75 um / 2 = 800 px, B = 200 mm.
-    assert disparity_range_from_depth(800.0, 200.0, 300.0, 2000.0) == (80, 534)
-    lo, hi = disparity_range_from_depth(1234.5, 120.0, 450.0, 1700.0)
-    assert lo == int(np.floor(1234.5 * 120 / 1700)) and hi == int(np.ceil(1234.5 * 120 / 450))
-    with pytest.raises(InputError):
-        disparity_range_from_depth(800.0, 200.0, 2000.0, 300.0)
-
-
-@pytest.mark.realdata
-@pytest.mark.parametrize("scene", ["cones", "teddy"])
-def test_middlebury_41px_templates(shared_set, scene) -> None:
-    left, right, gt = load_middlebury(shared_set("stereo", f"middlebury2003_{scene}"))
-    assert left.shape == (375, 450, 3) and gt.max() <= 55.0
-    res = middlebury_template_check(left, right, gt)
-    print(
-        f"\nmiddlebury {scene}: {res['within_1px']}/{res['points']} = {res['within_1px_share']:.1%} of 41x41 "
-        f"templates within 1 px of the GT (median |error| {res['median_abs_error_px']:.2f} px); "
-        f"{res['consistent']} pass the left-right check, {res['consistent_within_1px_share']:.1%} of them within 1 px"
-    )
-    # 41x41 windows straddle depth edges and slanted surfaces in these scenes; see the report.
-    assert res["within_1px_share"] >= 0.5 and res["median_abs_error_px"] < 1.0
-    # The left-right check drops few templates, and mostly wrong ones.
-    assert res["consistent"] >= 0.85 * res["points"]
-    assert res["consistent_within_1px_share"] > res["within_1px_share"]
-    assert res["within_1px"] - res["consistent_within_1px"] < 0.5 * (res["points"] - res["consistent"])
-    assert middlebury_template_check(left, right, gt) == res  # deterministic
-
-
-def test_matching_channel_values_and_errors() -> None:
-    from litchi_torch.stereo.matching import matching_channel
-
-    rgb = np.array([[[255, 0, 0], [0, 255, 0], [30, 60, 90]]], np.uint8)
-    np.testing.assert_allclose(matching_channel(rgb, "grey")[0], [1 / 3, 1 / 3, 60 / 255], atol=1e-6)
-    np.testing.assert_allclose(matching_channel(rgb, "r_minus_g")[0], [1.0, 0.0, 0.5 - 15 / 255], atol=1e-6)
-    np.testing.assert_allclose(matching_channel(rgb, "r_minus_b")[0], [1.0, 0.5, 0.5 - 30 / 255], atol=1e-6)
-    with pytest.raises(InputError, match="match channel"):
-        matching_channel(rgb, "blue")
-    with pytest.raises(InputError, match="uint8"):
-        matching_channel(rgb.astype(np.float32), "grey")
-    # The blur is a Gaussian of the given sigma with replicated borders (a numpy reference).
-    img = np.random.default_rng(3).integers(0, 256, (24, 30, 3), dtype=np.uint8)
-    sigma, radius = 2.0, 8  # cv2 takes 2 * ceil(4 sigma) + 1 taps for float images
-    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
-    k /= k.sum()
-    ref = np.pad(matching_channel(img, "r_minus_g").astype(np.float64), radius, mode="edge")
-    ref = np.apply_along_axis(lambda v: np.convolve(v, k, mode="valid"), 0, ref)
-    ref = np.apply_along_axis(lambda v: np.convolve(v, k, mode="valid"), 1, ref)
-    np.testing.assert_allclose(matching_channel(img, "r_minus_g", sigma), ref, atol=1e-5)
 
 
 def test_size_prior_disparity_range_and_per_box_search() -> None:
