@@ -48,7 +48,7 @@ def _expand(pattern: str, side: str) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     from litchi_torch.io import check_writable
-    from litchi_torch.stereo.calibration import calibrate_stereo
+    from litchi_torch.stereo.calibration_fit import calibrate_stereo
 
     check_writable(args.out)  # before the boards are searched, not after
     if args.min_views is not None and args.min_views < 3:

@@ -11,7 +11,8 @@ import yaml
 
 from litchi_torch.cli import main
 from litchi_torch.errors import CalibrationError, InputError
-from litchi_torch.stereo.calibration import StereoCalibration, calibrate_stereo, rectification_q
+from litchi_torch.stereo.calibration import StereoCalibration, rectification_q
+from litchi_torch.stereo.calibration_fit import calibrate_stereo
 
 # ---------------------------------------------------------------------------------- rendered boards
 F_TRUE, B_TRUE, SIZE = 800.0, 200.0, (640, 480)

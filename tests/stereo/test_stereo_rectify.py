@@ -12,7 +12,9 @@ import torch
 from litchi_torch.errors import CalibrationError, InputError
 from litchi_torch.nn.rectify import Rectifier, StereoRectifier, check_row_alignment, rectify_image, row_misalignment
 from litchi_torch.sessions import make_session
-from litchi_torch.stereo.calibration import StereoCalibration, calibrate_stereo, detect_chessboard
+from litchi_torch.stereo.calibration import StereoCalibration
+from litchi_torch.stereo.calibration_fit import calibrate_stereo
+from litchi_torch.stereo.chessboard import detect_chessboard
 
 
 def _maps(w: int, h: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
