@@ -11,7 +11,9 @@ import pytest
 
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
+from litchi_torch.recognition import circle_measures as CM
 from litchi_torch.recognition import circles as C
+from litchi_torch.recognition import mask_detectors as MD
 from litchi_torch.recognition.circles import Circle
 
 
@@ -42,10 +44,10 @@ def test_isolated_disks_recovered(method):
     lo, hi = C.radius_range(load_config())
     assert (lo, hi) == (12.0, 31.25)
     if method == "distance":
-        found = C.detect_circles_distance(m, lo, hi, min_dist=15)
+        found = MD.detect_circles_distance(m, lo, hi, min_dist=15)
         assert len(found) == len(SINGLES)
     else:
-        found = C.detect_circles_hough(m, lo, hi, sensitivity=0.97, min_dist=15)
+        found = MD.detect_circles_hough(m, lo, hi, sensitivity=0.97, min_dist=15)
         # The paper's 0.97 finds every fruit but also many weak false circles (section 2.4.3).
         assert len(found) >= len(SINGLES)
     for err, rel in _matched(found, SINGLES):
@@ -64,7 +66,7 @@ def test_touching_pairs_are_split(r1, r2, overlap):
     m = _draw(truth)
     assert cv2.connectedComponents(m)[0] == 2  # one blob
     for hough_candidates in (False, True):
-        found = C.detect_circles_distance(m, 12, 31.25, min_dist=15, hough_candidates=hough_candidates)
+        found = MD.detect_circles_distance(m, 12, 31.25, min_dist=15, hough_candidates=hough_candidates)
         assert len(found) == 2
         for err, rel in _matched(found, truth):
             assert err < 2.0 and rel < 0.15
@@ -75,8 +77,8 @@ def test_tight_triple_needs_hough_candidates():
     d = (1 - o) * 2 * r
     truth = [(100, 100, r), (100 + d, 100, r), (100 + d / 2, 100 + d * math.sqrt(3) / 2, r)]
     m = _draw(truth)
-    only_peaks = C.detect_circles_distance(m, 12, 31.25, min_dist=15, hough_candidates=False)
-    both = C.detect_circles_distance(m, 12, 31.25, min_dist=15, hough_candidates=True)
+    only_peaks = MD.detect_circles_distance(m, 12, 31.25, min_dist=15, hough_candidates=False)
+    both = MD.detect_circles_distance(m, 12, 31.25, min_dist=15, hough_candidates=True)
     # The three centres are no distance peaks (the distance rises toward the middle of the group) ...
     assert len(only_peaks) < 3
     # ... but their outer arcs vote for them in the Hough accumulator.
@@ -87,22 +89,22 @@ def test_tight_triple_needs_hough_candidates():
 
 def test_support_and_fill_values():
     m = _draw([(100, 100, 20)])
-    sd = C.signed_distance(m)
-    s = C.circle_support(np.array([[100, 100, 20], [100, 100, 10], [200, 40, 15], [0, 0, 20]], float), sd)
+    sd = CM.signed_distance(m)
+    s = CM.circle_support(np.array([[100, 100, 20], [100, 100, 10], [200, 40, 15], [0, 0, 20]], float), sd)
     assert s[0] == 1.0 and s[1] == 0.0 and s[2] == 0.0
-    f = C.circle_fill(np.array([[100, 100, 20], [120, 100, 20], [200, 40, 10]], float), m)
+    f = CM.circle_fill(np.array([[100, 100, 20], [120, 100, 20], [200, 40, 10]], float), m)
     assert f[0] > 0.95 and 0.2 < f[1] < 0.6 and f[2] == 0.0
     # Outside-the-image samples do not count: a disk cut by the border is fully supported.
     edge = _draw([(0, 100, 20)])
-    assert C.circle_support(np.array([[0.0, 100, 20]]), C.signed_distance(edge))[0] == 1.0
+    assert CM.circle_support(np.array([[0.0, 100, 20]]), CM.signed_distance(edge))[0] == 1.0
 
 
 def test_hough_params_mapping():
-    p = C.hough_params(0.97, 12)
+    p = MD.hough_params(0.97, 12)
     assert p["param2"] == pytest.approx(0.03 * 2 * math.pi * 12)
-    assert C.hough_params(1.0, 12)["param2"] == 1.0
+    assert MD.hough_params(1.0, 12)["param2"] == 1.0
     with pytest.raises(InputError):
-        C.hough_params(1.5, 12)
+        MD.hough_params(1.5, 12)
 
 
 def test_merge_circles_greedy_weighted():
@@ -153,19 +155,19 @@ def test_scale_with_fruit_diameter():
 def test_bad_input():
     m = _draw(SINGLES)
     with pytest.raises(InputError):
-        C.detect_circles_distance(m, 30, 20, min_dist=15)
+        MD.detect_circles_distance(m, 30, 20, min_dist=15)
     with pytest.raises(InputError):
-        C.detect_circles_hough(m, 0.1, 0.5, sensitivity=0.97, min_dist=15)
+        MD.detect_circles_hough(m, 0.1, 0.5, sensitivity=0.97, min_dist=15)
     with pytest.raises(InputError):
-        C.detect_circles_distance(np.zeros((2, 3, 4)), 12, 30, min_dist=15)
+        MD.detect_circles_distance(np.zeros((2, 3, 4)), 12, 30, min_dist=15)
     with pytest.raises(InputError):
-        C.detect_circles_distance(np.full((10, 10), np.nan), 12, 30, min_dist=15)
+        MD.detect_circles_distance(np.full((10, 10), np.nan), 12, 30, min_dist=15)
     with pytest.raises(InputError):
         C.find_circles(np.full((20, 20), np.nan, np.float32), load_config(), method="distance")
     with pytest.raises(InputError):
         C.find_circles(m.astype(np.float32), load_config(), method="ransac")
-    assert C.detect_circles_distance(np.zeros((30, 30), np.uint8), 12, 30, min_dist=15).shape == (0, 4)
-    assert C.detect_circles_hough(np.zeros((30, 30), np.uint8), 12, 30, sensitivity=0.97, min_dist=15).shape == (0, 4)
+    assert MD.detect_circles_distance(np.zeros((30, 30), np.uint8), 12, 30, min_dist=15).shape == (0, 4)
+    assert MD.detect_circles_hough(np.zeros((30, 30), np.uint8), 12, 30, sensitivity=0.97, min_dist=15).shape == (0, 4)
 
 
 def _extents_reference(xyr: np.ndarray, mask: np.ndarray, reach: float) -> np.ndarray:
