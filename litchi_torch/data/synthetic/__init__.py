@@ -46,7 +46,8 @@ from litchi_torch.data.synthetic.dataset import (
     write_dataset,
 )
 from litchi_torch.data.synthetic.rig import StereoRig, make_rig
-from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, cluster_fruit, sample_scene
+from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, cluster_fruit
+from litchi_torch.data.synthetic.scene_sampling import sample_scene
 
 __all__ = [
     "CONDITIONS",

@@ -45,7 +45,8 @@ import numpy as np
 from litchi_torch.config import Config, load_config
 from litchi_torch.data.synthetic.render import Backdrop, finish, render_view, shadow_map
 from litchi_torch.data.synthetic.rig import StereoRig, make_rig
-from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, check_condition, cluster_fruit, sample_scene
+from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, check_condition, cluster_fruit
+from litchi_torch.data.synthetic.scene_sampling import sample_scene
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import (
     atomic_write,
