@@ -10,11 +10,11 @@ and SVM) and ``LearnedFusion.finetune_parameters()``; Bayes and kNN hold buffers
 
 from __future__ import annotations
 
+from litchi_torch.classifiers.bank import ClassifierBank
 from litchi_torch.classifiers.base import (
     CLASSIFIERS,
     NUM_FEATURES,
     Classifier,
-    ClassifierBank,
     check_training_data,
     create_classifier,
     load_classifier,
