@@ -46,24 +46,34 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
         action="append",
         default=[],
         metavar="SECTION.KEY=VALUE",
-        help="replace a value of the bundle's configuration (repeatable), e.g. recognition.link_distance_px=60",
+        help="replace a value of the bundle's configuration (repeatable), "
+        "e.g. recognition.clusters.link_distance_px=60",
     )
 
 
-def config_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
+def config_overrides(items: list[str]) -> dict[str, Any]:
     """``--set`` values as nested overrides; each value is read as YAML (``60``, ``true``, ``[25, 40]``).
+    A key is a dotted path of at least two names, ``SECTION.KEY`` or ``SECTION.SUB.KEY``
+    (``recognition.judge.enabled=false`` gives ``{"recognition": {"judge": {"enabled": False}}}``).
 
     Raises:
-        InputError: an item is not ``SECTION.KEY=VALUE``.
+        InputError: an item is not ``SECTION.KEY=VALUE``, or sets a key and a value inside it.
     """
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
-        section, dot, name = key.strip().partition(".")
-        if not (sep and dot and section and name and "." not in name):
-            raise InputError(f"--set needs SECTION.KEY=VALUE (e.g. recognition.link_distance_px=60), got {item!r}")
+        *parents, name = key.strip().split(".")
+        if not (sep and parents and all(parents) and name):
+            raise InputError(
+                f"--set needs SECTION.KEY=VALUE (e.g. recognition.clusters.link_distance_px=60), got {item!r}"
+            )
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise InputError(f"--set {key}: {part} is set to a value by another --set, not to keys")
         try:
-            out.setdefault(section, {})[name] = yaml.safe_load(value)
+            node[name] = yaml.safe_load(value)
         except yaml.YAMLError:
             raise InputError(f"--set {key}: {value!r} is not a value") from None
     return out

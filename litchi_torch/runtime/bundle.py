@@ -24,7 +24,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from litchi_torch.config import Config, config_from_dict, config_to_dict
+from litchi_torch.config import Config, config_from_dict, config_to_dict, upgrade_config_dict
 from litchi_torch.errors import BundleError, ConfigError, DataError
 from litchi_torch.io import read_json, write_json
 
@@ -133,7 +133,8 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
             "retrain it"
         )
     try:
-        cfg = config_from_dict(data.get("config"), where=f"{path} (config)")
+        # Bundles written before the configuration's sub-sections store the older layout.
+        cfg = config_from_dict(upgrade_config_dict(data.get("config")), where=f"{path} (config)")
     except ConfigError as exc:
         raise BundleError(f"{exc}; the bundle was made by another litchi_torch version, retrain it") from None
     names = list(data.get("feature_names") or [])

@@ -15,7 +15,7 @@ from torch import nn
 
 from litchi_torch.classifiers import ClassifierBank
 from litchi_torch.classifiers.fusion import LearnedFusion
-from litchi_torch.config import Config, config_from_dict, config_to_dict
+from litchi_torch.config import Config, config_from_dict, config_to_dict, upgrade_config_dict
 from litchi_torch.errors import BundleError
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.features.extractor import FeatureExtractor
@@ -66,7 +66,7 @@ class LitchiNet(nn.Module):
     @classmethod
     def from_payload(cls, payload: dict[str, Any], where: str) -> LitchiNet:
         try:
-            cfg = config_from_dict(payload["config"], where)
+            cfg = config_from_dict(upgrade_config_dict(payload["config"]), where)
             extractor = FeatureExtractor(cfg.features)
             extractor.load_state_dict(payload["extractor"])
             bank = ClassifierBank.from_payload(payload["bank"], f"{where}[bank]")
