@@ -129,7 +129,7 @@ def _old_bundle(folder: Path, config: dict) -> Path:
     """A bundle folder whose manifest stores ``config`` as the code before the sub-sections wrote it."""
     folder.mkdir()
     manifest = {
-        "format": "litchi_torch.runtime.bundle",
+        "format": "litchi_torch.bundle",
         "version": 1,
         "feature_names": [],
         "classifiers": ["bayes", "knn", "bp", "svm"],
