@@ -1,146 +1,31 @@
-"""Typed configuration: every constant of the paper and every choice of ours, in one validated tree.
+"""The configuration's schema: one frozen dataclass per section, its defaults read from the packaged YAML.
 
-A configuration is a tree of frozen dataclasses whose defaults are the packaged YAML
-``litchi_torch/defaults.yaml`` (read with :mod:`importlib.resources`, so an installed wheel has
-them too; ``configs/paper.yaml`` is the same file). The dataclasses hold each key's type, range and
-meaning, the YAML its value and where it comes from: a key lacking in either fails at import.
-:func:`load_config` reads a YAML file over the defaults and rejects unknown keys, wrong types and
-out-of-range values with a :class:`~litchi_torch.errors.ConfigError` that names the key and the
-file; a key of the layout before the sub-sections (:data:`RENAMED_KEYS`) is named with its new path.
-
-Sections follow their readers: ``recognition`` (with ``masks``, ``circles``, ``candidates``,
-``judge`` and ``clusters``), ``stereo`` (``calibration``, ``matching``), ``metrics`` (evaluation
-only) and ``synthetic`` (the renderer only, its rig included).
-
-Pixel constants of the paper are given at the paper's working size, where a fruit is about 40 px
-across (section 2.3). :meth:`Config.px` scales them to another expected fruit diameter, so one
-configuration serves images of any resolution.
-
-Example:
-    >>> cfg = load_config()
-    >>> cfg.recognition.clusters.link_distance_px
-    44.0
-    >>> cfg.with_fruit_diameter(80).px(cfg.recognition.clusters.link_distance_px)
-    88.0
+Each leaf is declared with :func:`_f` (its type by annotation, its inclusive range and meaning);
+:func:`_section` gives it the value of ``litchi_torch/defaults.yaml`` at the section's path and
+fails at import when the YAML and the class disagree on a key. A sub-section is a field whose type
+is another section's dataclass. Loading files over these defaults is in
+:mod:`litchi_torch.config.loading`.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
-from pathlib import Path
 from typing import Any, Literal
 
 import yaml
 
 from litchi_torch.errors import ConfigError
 
-__all__ = [
-    "Config",
-    "ImageConfig",
-    "FeatureConfig",
-    "ClassifierConfig",
-    "MaskConfig",
-    "CircleConfig",
-    "CandidateConfig",
-    "JudgeConfig",
-    "ClusterConfig",
-    "RecognitionConfig",
-    "StereoCalibrationConfig",
-    "StereoMatchingConfig",
-    "StereoConfig",
-    "MetricsConfig",
-    "TrainingConfig",
-    "SyntheticConfig",
-    "DEFAULTS_RESOURCE",
-    "RENAMED_KEYS",
-    "load_config",
-    "with_overrides",
-    "config_from_dict",
-    "config_to_dict",
-    "upgrade_config_dict",
-]
-
 #: The packaged defaults, a resource of :mod:`litchi_torch`.
+_PACKAGE = "litchi_torch"
 DEFAULTS_RESOURCE = "defaults.yaml"
 #: The fruit diameter (px) at which the paper's pixel constants hold (section 2.3).
 REFERENCE_FRUIT_DIAMETER_PX = 40.0
-
-#: Key paths of the layout before the sub-sections -> their paths now (None: removed, read nowhere).
-#: Bundles store their configuration, so :func:`upgrade_config_dict` maps theirs; a user's YAML
-#: with an old key gets a :class:`ConfigError` naming the new one.
-RENAMED_KEYS: dict[str, str | None] = {
-    "recognition.dilation_radius_px": "recognition.masks.dilation_radius_px",
-    "recognition.mask_morphology": "recognition.masks.morphology",
-    "recognition.closing_radius_px": "recognition.masks.closing_radius_px",
-    "recognition.min_blob_fraction": "recognition.masks.min_blob_fraction",
-    "recognition.fill_holes": "recognition.masks.fill_holes",
-    "recognition.hough_radius_min_px": "recognition.circles.radius_min_px",
-    "recognition.hough_radius_max_px": "recognition.circles.radius_max_px",
-    "recognition.radius_widen": "recognition.circles.radius_widen",
-    "recognition.hough_sensitivity": "recognition.circles.hough_sensitivity",
-    "recognition.min_new_fraction": "recognition.circles.min_new_fraction",
-    "recognition.min_support": "recognition.circles.min_support",
-    "recognition.min_fill": "recognition.circles.min_fill",
-    "recognition.hough_candidates": "recognition.circles.hough_candidates",
-    "recognition.image_radius_min_px": "recognition.candidates.radius_min_px",
-    "recognition.image_radius_max_px": "recognition.candidates.radius_max_px",
-    "recognition.image_blur_sigma_px": "recognition.candidates.blur_sigma_px",
-    "recognition.image_canny_high": "recognition.candidates.canny_high",
-    "recognition.image_circularity": "recognition.candidates.circularity",
-    "recognition.image_min_fill": "recognition.candidates.min_fill",
-    "recognition.image_nms": "recognition.candidates.nms",
-    "recognition.image_mask_weight": "recognition.candidates.mask_weight",
-    "recognition.image_fine_radius_max_px": "recognition.candidates.fine_radius_max_px",
-    "recognition.image_fine_circularity": "recognition.candidates.fine_circularity",
-    "recognition.image_fine_blur_sigma_px": "recognition.candidates.fine_blur_sigma_px",
-    "recognition.image_blob_scales": "recognition.candidates.blob_scales",
-    "recognition.image_blob_rim_share": "recognition.candidates.blob_rim_share",
-    "recognition.image_blob_rim_drop": "recognition.candidates.blob_rim_drop",
-    "recognition.candidate_scorer": "recognition.judge.enabled",
-    "recognition.scored_merge": "recognition.judge.merge",
-    "recognition.head_flips": "recognition.judge.flips",
-    "recognition.head_scales": "recognition.judge.scales",
-    "recognition.head_group": "recognition.judge.group",
-    "recognition.small_fruit_pass": "recognition.judge.small_fruit_pass",
-    "recognition.small_fruit_keep": "recognition.judge.small_fruit_keep",
-    "recognition.small_fruit_min_score": "recognition.judge.small_fruit_min_score",
-    "recognition.link_distance_px": "recognition.clusters.link_distance_px",
-    "recognition.cluster_label_source": "recognition.clusters.label_source",
-    "recognition.cluster_distance_px": "synthetic.cluster_distance_px",
-    "recognition.missed_fraction": "metrics.missed_fraction",
-    "recognition.iou_threshold": "metrics.iou_threshold",
-    "stereo.baseline_mm": "synthetic.baseline_mm",
-    "stereo.focal_length_mm": "synthetic.focal_length_mm",
-    "stereo.pixel_size_um": "synthetic.pixel_size_um",
-    "stereo.sensor_width": "synthetic.sensor_width",
-    "stereo.sensor_height": "synthetic.sensor_height",
-    "stereo.board_views": "synthetic.board_views",
-    "stereo.board_pattern": "stereo.calibration.board_pattern",
-    "stereo.square_mm": "stereo.calibration.square_mm",
-    "stereo.min_calibration_views": "stereo.calibration.min_views",
-    "stereo.rectify_alpha": "stereo.calibration.rectify_alpha",
-    "stereo.ncc_threshold": "stereo.matching.ncc_threshold",
-    "stereo.min_depth_mm": "stereo.matching.min_depth_mm",
-    "stereo.max_depth_mm": "stereo.matching.max_depth_mm",
-    "stereo.row_tolerance_px": "stereo.matching.row_tolerance_px",
-    "stereo.subpixel": "stereo.matching.subpixel",
-    "stereo.match_channel": "stereo.matching.channel",
-    "stereo.match_blur_sigma_px": "stereo.matching.blur_sigma_px",
-    "stereo.ordering_constraint": "stereo.matching.ordering_constraint",
-    "stereo.size_prior": "stereo.matching.size_prior",
-    "stereo.fruit_fallback": "stereo.matching.fruit_fallback",
-    "stereo.max_mean_difference": "stereo.matching.max_mean_difference",
-    "stereo.consistency_px": "stereo.matching.consistency_px",
-    "stereo.fruit_diameter_range_mm": "stereo.matching.fruit_diameter_range_mm",
-    "stereo.radius_tolerance": "stereo.matching.radius_tolerance",
-    "features.directionality_bins": None,
-}
 
 
 def _check_value(value: Any, tp: Any, key: str, lo: float | None, hi: float | None, where: str) -> Any:
@@ -180,8 +65,8 @@ def _check_value(value: Any, tp: Any, key: str, lo: float | None, hi: float | No
 
 def _packaged_defaults() -> tuple[dict[str, Any], str]:
     """The packaged defaults as nested dicts, and where they were read (for messages)."""
-    resource = resources.files(__package__).joinpath(DEFAULTS_RESOURCE)
-    return yaml.safe_load(resource.read_text(encoding="utf-8")), f"{__package__}/{DEFAULTS_RESOURCE}"
+    resource = resources.files(_PACKAGE).joinpath(DEFAULTS_RESOURCE)
+    return yaml.safe_load(resource.read_text(encoding="utf-8")), f"{_PACKAGE}/{DEFAULTS_RESOURCE}"
 
 
 _DEFAULTS, _DEFAULTS_WHERE = _packaged_defaults()
@@ -583,118 +468,3 @@ class Config:
         if not 0.25 <= aspect <= 4:
             raise ConfigError(f"fruit aspect must be within [0.25, 4], got {aspect}")
         return dataclasses.replace(self, image=dataclasses.replace(self.image, fruit_aspect=float(aspect)))
-
-
-def _unknown_key(key: str, known: list[str], where: str) -> ConfigError:
-    """The error for an unknown key: its new path if it was renamed, else the known keys there."""
-    if key in RENAMED_KEYS:
-        new = RENAMED_KEYS[key]
-        now = f"it is now '{new}'" if new else "it was removed (nothing read it); delete it"
-        return ConfigError(f"{where}: '{key}' is a key of an older layout: {now}")
-    return ConfigError(f"{where}: unknown key '{key}'; known keys here: {', '.join(known)}")
-
-
-def _build(cls: type, data: Any, prefix: str, where: str) -> Any:
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: '{prefix or 'top level'}' must be a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise _unknown_key(_join(prefix, unknown[0]), sorted(fields), where)
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        key = _join(prefix, name)
-        tp = hints[name]
-        if dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key, where)
-        else:
-            meta = fields[name].metadata
-            kwargs[name] = _check_value(value, tp, key, meta.get("lo"), meta.get("hi"), where)
-    try:
-        return cls(**kwargs)
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
-
-
-def config_from_dict(data: dict[str, Any] | None, where: str = "<dict>") -> Config:
-    """Build a validated :class:`Config` from a nested mapping (missing keys take the defaults)."""
-    return _build(Config, data or {}, "", where)
-
-
-def config_to_dict(cfg: Config) -> dict[str, Any]:
-    """The configuration as plain nested dicts (for manifests and YAML)."""
-    return dataclasses.asdict(cfg)
-
-
-def upgrade_config_dict(data: dict[str, Any] | None) -> dict[str, Any]:
-    """A stored configuration (nested dicts, e.g. a bundle manifest's) in the current layout.
-
-    Keys of the layout before the sub-sections move to their paths in :data:`RENAMED_KEYS`, removed
-    ones are dropped, every other key stays as it is (so a current configuration passes unchanged).
-    The result is validated by :func:`config_from_dict` as any other.
-
-    Raises:
-        ConfigError: a key is set at both its old and its new path.
-    """
-    out = copy.deepcopy(data) if isinstance(data, dict) else {}
-    for old, new in RENAMED_KEYS.items():
-        section, key = old.split(".")
-        values = out.get(section)
-        if not isinstance(values, dict) or key not in values:
-            continue
-        value = values.pop(key)
-        if new is None:
-            continue
-        *parents, leaf = new.split(".")
-        node = out
-        for part in parents:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                break
-        else:
-            if leaf in node:
-                raise ConfigError(f"'{old}' and '{new}' are both set; '{old}' is the older name of '{new}'")
-            node[leaf] = value
-    return out
-
-
-def with_overrides(cfg: Config, overrides: dict[str, Any], where: str = "overrides") -> Config:
-    """``cfg`` with some values replaced, given as nested ``{section: {key: value}}`` (sub-sections
-    nest further, ``{"recognition": {"judge": {"enabled": False}}}``) and validated as a file's
-    values are (a bundle's configuration with command-line ``--set`` values)."""
-    return config_from_dict(_merge(config_to_dict(cfg), overrides), where)
-
-
-def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
-    """Load and validate a YAML configuration.
-
-    Args:
-        path: a YAML file over the packaged defaults; ``None``: the packaged defaults alone.
-        overrides: nested mapping merged over the file's values (for command-line options).
-
-    Raises:
-        ConfigError: the file is missing or not YAML, or a key is unknown, renamed, mistyped or out
-            of range.
-    """
-    where = str(path) if path is not None else _DEFAULTS_WHERE
-    data: Any = {}
-    if path is not None:
-        try:
-            data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-        except FileNotFoundError:
-            raise ConfigError(f"config file not found: {where}") from None
-        except OSError as exc:  # a folder, no permission
-            raise ConfigError(f"cannot read the config file {where}: {exc.strerror or exc}; pass a YAML file") from None
-        except (yaml.YAMLError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{where}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if overrides:
-        data = _merge(data, overrides)
-    return config_from_dict(data, where)
-
-
-def _merge(base: Any, over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base) if isinstance(base, dict) else {}
-    for key, value in over.items():
-        out[key] = _merge(out.get(key), value) if isinstance(value, dict) else value
-    return out
