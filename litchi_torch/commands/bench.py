@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="SECTION.KEY=VALUE",
         help="replace a configuration value (repeatable): of the YAML for features, of the bundle's for the "
-        "pipeline, e.g. recognition.head_flips=1",
+        "pipeline, e.g. recognition.judge.flips=1",
     )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 

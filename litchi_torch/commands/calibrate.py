@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"--min-views must be at least 3 (a stereo fit needs three views of the board), got {args.min_views}"
         )
-    cfg = load_config(args.config).stereo
+    cfg = load_config(args.config).stereo.calibration
     left, right = _expand(args.left, "left"), _expand(args.right, "right")
     if len(left) != len(right):
         raise InputError(
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         pattern=args.pattern or tuple(cfg.board_pattern),
         square_mm=args.square_mm if args.square_mm is not None else cfg.square_mm,
         alpha=args.alpha if args.alpha is not None else cfg.rectify_alpha,
-        min_views=args.min_views if args.min_views is not None else cfg.min_calibration_views,
+        min_views=args.min_views if args.min_views is not None else cfg.min_views,
     )
     calib.save(args.out)
     w, h = calib.image_size

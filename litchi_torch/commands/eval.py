@@ -51,7 +51,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         "grid_stride_px": recognizer.candidate_grid,
         "summary": judge.summary,
         **({"proposals": judge.proposals.to_dict()} if getattr(judge, "proposals", None) else {}),
-        "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the head's, or as --set
+        "small_fruit_pass": recognizer.cfg.recognition.judge.small_fruit_pass,  # the head's, or as --set
     }
 
 

@@ -90,7 +90,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         metavar="SHARE",
         help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
-        "window across, and judge that pass at inference too (recognition.small_fruit_pass; 0 = none, the default; "
+        "window across, and judge that pass at inference too (recognition.judge.small_fruit_pass; 0 = none, the default; "
         "the head's enlarged views are then at SHARE; README)",
     )
     parser.add_argument(
@@ -201,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
             "--kind cnn fits a network with torch, which is not installed: install the [train] extra, or use --kind logistic"
         )
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
-    args.set = [*args.set, "recognition.candidate_scorer=false"]
+    args.set = [*args.set, "recognition.judge.enabled=false"]
     recognizer = recognizer_from_args(
         args,
         candidate_region=args.region_threshold,

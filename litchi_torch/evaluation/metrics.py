@@ -281,7 +281,7 @@ def table1_image(
         truth_clusters: member indices of each true cluster; default: linked by ``cluster_distance``
             on the true centres (circle centres, box centres, mask centroids).
         cluster_distance: px, needed when ``truth_clusters`` is None.
-        missed_fraction: ``cfg.recognition.missed_fraction``.
+        missed_fraction: ``cfg.metrics.missed_fraction``.
 
     Returns:
         :class:`Counts`.

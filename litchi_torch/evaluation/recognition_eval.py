@@ -131,7 +131,7 @@ def evaluate_recognition(
                 t["circles"],
                 truth_kind="circles",
                 truth_clusters=t["clusters"],
-                missed_fraction=scale_cfg.recognition.missed_fraction,
+                missed_fraction=scale_cfg.metrics.missed_fraction,
             )
             boxes, scores = fruit_boxes(fruit, hw)
             fruit_pred.append(boxes), fruit_scores.append(scores), fruit_truth.append(t["boxes"])
@@ -155,7 +155,7 @@ def evaluate_recognition(
         "fruit_diameter_px": "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px,
         "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
     }
-    iou = cfg.recognition.iou_threshold
+    iou = cfg.metrics.iou_threshold
     if counts:
         out["table1"] = table1(dict(counts))
         out["table1_markdown"] = table1_markdown(dict(counts))

@@ -145,7 +145,7 @@ def evaluate_stereo(
         rl, rr = loc.rectified
         right_rec = loc_er.recognizer.recognise(rr)
         work = loc.working_calibration
-        sc = loc_er.cfg.stereo
+        sc = loc_er.cfg.stereo.matching
         d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
         fruit_d = match_circles(loc.recognition.fruit, right_rec.fruit, d_range, sc.row_tolerance_px)
         cht_d = cluster_disparities(loc.recognition.clusters, fruit_d)

@@ -96,7 +96,7 @@ def estimate_fruit_aspect(rgb: np.ndarray, region: np.ndarray, blur_sigma_px: fl
     Args:
         rgb: ``uint8 (H, W, 3)`` RGB, resized so that a fruit is about the window across.
         region: ``(H, W)`` bool, where any classifier says fruit.
-        blur_sigma_px: Gaussian sigma (px) that hides the skin texture (``recognition.image_blur_sigma_px``).
+        blur_sigma_px: Gaussian sigma (px) that hides the skin texture (``recognition.candidates.blur_sigma_px``).
 
     Returns:
         The estimate from the chroma or the grey outlines, whichever stretches less; 1.0 when they

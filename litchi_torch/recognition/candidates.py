@@ -7,27 +7,27 @@ and the seams between touching fruit are shaded. This detector takes the circles
 
 1. :func:`edge_channel`: ``R - B/2`` (red skin is bright, green leaves and shaded seams dark),
    stretched to 0..255 and lightly blurred so that the bumpy skin texture gives no edges;
-   optionally (``recognition.image_mask_weight`` > 0) multiplied by the blurred fruit region, so
+   optionally (``recognition.candidates.mask_weight`` > 0) multiplied by the blurred fruit region, so
    that the region's outline also casts votes;
 2. :func:`image_circle_candidates`: ``cv2.HoughCircles(HOUGH_GRADIENT_ALT)`` on it, once per image,
-   over ``recognition.image_radius_min_px .. image_radius_max_px`` (at a 40 px fruit). The ALT
+   over ``recognition.candidates.radius_min_px .. recognition.candidates.radius_max_px`` (at a 40 px fruit). The ALT
    variant scores a circle by how complete and consistent its edge is (``param2`` in (0, 1]),
    not by raw votes, so small and large fruit compete fairly;
-   A second search (``recognition.image_fine_radius_max_px`` > 0) looks for the small fruit,
-   radii ``image_radius_min_px .. image_fine_radius_max_px``, on the channel upsampled 2x and less
+   A second search (``recognition.candidates.fine_radius_max_px`` > 0) looks for the small fruit,
+   radii ``recognition.candidates.radius_min_px .. recognition.candidates.fine_radius_max_px``, on the channel upsampled 2x and less
    blurred: at the working scale the outline of a fruit half the expected size is too short for
    the ALT variant's edge following, so small fruit would get no candidate at all. It runs on crops
    around the region's parts only, and its circles come after the first search's, so the first
    search's win where both find one;
-   :func:`blob_candidates` adds a third source (``recognition.image_blob_scales`` > 0): bright blobs
+   :func:`blob_candidates` adds a third source (``recognition.candidates.blob_scales`` > 0): bright blobs
    of the channel, maxima of the scale-normalised Laplacian of Gaussian over space and scale (a
    disk of radius r peaks at sigma = r / sqrt 2). A blob needs no outline that HoughCircles can
    follow, only a rim that falls outward on most of its length (:func:`rim_support`): in a pile of
    fruit the seams break most outlines into arcs, so the blobs find fruit that neither Hough search
    does. They come last, so a Hough circle wins where both find a fruit;
 3. :func:`~litchi_torch.recognition.circles.select_in_mask`: per classifier, a candidate is a fruit
-   when ``image_min_fill`` of its disk lies in that classifier's mask, and not already explained: a
-   candidate whose centre lies within ``image_nms`` times the larger radius of an accepted one is
+   when ``recognition.candidates.min_fill`` of its disk lies in that classifier's mask, and not already explained: a
+   candidate whose centre lies within ``recognition.candidates.nms`` times the larger radius of an accepted one is
    dropped (HoughCircles returns them best first).
 
 The classifiers still decide what is fruit, and their labels are OR-ed as in the paper; only the
@@ -145,25 +145,23 @@ def candidate_set(
         rim_test: keep only the blobs whose rim passes; ``False`` keeps every blob, for a
             learned scorer (:mod:`~litchi_torch.recognition.judge.logistic`) to judge.
     """
-    rc = cfg.recognition
-    r_min, r_max = cfg.px(rc.image_radius_min_px), cfg.px(rc.image_radius_max_px)
+    rc = cfg.recognition.candidates
+    r_min, r_max = cfg.px(rc.radius_min_px), cfg.px(rc.radius_max_px)
     if not 1 <= r_min <= r_max:
         raise InputError(f"image circle radius range [{r_min}, {r_max}] px is empty; need 1 <= min <= max")
     if region is not None and (not isinstance(region, np.ndarray) or region.shape != rgb.shape[:2]):
         raise InputError(f"region must be a numpy array of shape {rgb.shape[:2]}, got {getattr(region, 'shape', None)}")
     stretched = _stretched(rgb)  # shared by all searches
-    blurred = _blurred(stretched, cfg.px(rc.image_blur_sigma_px))
+    blurred = _blurred(stretched, cfg.px(rc.blur_sigma_px))
     found = [_coarse_candidates(blurred, cfg, region, r_min, r_max)]
-    fine_max = cfg.px(rc.image_fine_radius_max_px)
+    fine_max = cfg.px(rc.fine_radius_max_px)
     if fine_max >= r_min:
         found.append(_fine_candidates(stretched, cfg, region, r_min, fine_max))
     else:
         found.append(np.zeros((0, 3)))
-    if rc.image_blob_scales > 0:
-        blobs = blob_candidates(stretched, region, r_min, r_max, rc.image_blob_scales)
-        found.append(
-            blobs[rim_support(blurred, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share] if rim_test else blobs
-        )
+    if rc.blob_scales > 0:
+        blobs = blob_candidates(stretched, region, r_min, r_max, rc.blob_scales)
+        found.append(blobs[rim_support(blurred, blobs, rc.blob_rim_drop) >= rc.blob_rim_share] if rim_test else blobs)
     counts = [len(f) for f in found]
     return CandidateSet(
         xyr=np.concatenate(found),
@@ -178,11 +176,11 @@ def _coarse_candidates(
 ) -> np.ndarray:
     """The first search, at the working scale (see :func:`image_circle_candidates`), on the
     blurred edge channel (left unchanged)."""
-    rc = cfg.recognition
+    rc = cfg.recognition.candidates
     channel = blurred.copy()
     if region is not None:
-        if rc.image_mask_weight > 0:
-            channel = _weight_by_region(channel, region, rc.image_mask_weight, cfg.px(rc.image_blur_sigma_px))
+        if rc.mask_weight > 0:
+            channel = _weight_by_region(channel, region, rc.mask_weight, cfg.px(rc.blur_sigma_px))
         # Pixels farther than the largest radius from the region (a distance transform: cheaper than a
         # dilation by a disk of that radius).
         outside = cv2.distanceTransform((region == 0).astype(np.uint8), cv2.DIST_L2, 3) > r_max
@@ -193,8 +191,8 @@ def _coarse_candidates(
         cv2.HOUGH_GRADIENT_ALT,
         _DP,
         r_min,
-        param1=rc.image_canny_high,
-        param2=rc.image_circularity,
+        param1=rc.canny_high,
+        param2=rc.circularity,
         minRadius=int(math.floor(r_min)),
         maxRadius=int(math.ceil(r_max)),
     )
@@ -208,8 +206,8 @@ def _fine_candidates(
 ) -> np.ndarray:
     """The second search, for small fruit: ``(N, 3)`` circles in working px, searched at 2x on
     crops around each part of ``region`` (grown by ``2 r_max``; the whole image without one)."""
-    rc = cfg.recognition
-    channel = _blurred(stretched, cfg.px(rc.image_fine_blur_sigma_px))
+    rc = cfg.recognition.candidates
+    channel = _blurred(stretched, cfg.px(rc.fine_blur_sigma_px))
     h, w = channel.shape
     if region is None:
         crops = [(0, 0, w, h)]
@@ -230,8 +228,8 @@ def _fine_candidates(
             cv2.HOUGH_GRADIENT_ALT,
             _DP,
             _FINE_UPSAMPLE * r_min,
-            param1=rc.image_canny_high,
-            param2=rc.image_fine_circularity,
+            param1=rc.canny_high,
+            param2=rc.fine_circularity,
             minRadius=int(math.floor(_FINE_UPSAMPLE * r_min)),
             maxRadius=int(math.ceil(_FINE_UPSAMPLE * r_max)),
         )

@@ -25,7 +25,7 @@ Three detectors, chosen by ``cfg.recognition.circle_method``:
   have to be 3% present), see :func:`hough_params`. Like imfindcircles at 0.97 this finds nearly
   every fruit and many weak false circles; a lower sensitivity trades a few fruit for far fewer of them.
 
-Radii are searched over ``[cfg.px(hough_radius_min_px) / radius_widen, cfg.px(hough_radius_max_px) *
+Radii are searched over ``[cfg.px(recognition.circles.radius_min_px) / radius_widen, cfg.px(recognition.circles.radius_max_px) *
 radius_widen]``: the paper's 15-25 px range (at a 40 px fruit), widened because real fruit sizes vary
 about 2x within one image; ``radius_widen = 1`` is the paper's range.
 
@@ -123,9 +123,9 @@ def radius_range(cfg: Config) -> tuple[float, float]:
     Raises:
         InputError: the range is empty (``r_min > r_max``) or below 1 px.
     """
-    rc = cfg.recognition
-    lo = cfg.px(rc.hough_radius_min_px) / rc.radius_widen
-    hi = cfg.px(rc.hough_radius_max_px) * rc.radius_widen
+    rc = cfg.recognition.circles
+    lo = cfg.px(rc.radius_min_px) / rc.radius_widen
+    hi = cfg.px(rc.radius_max_px) * rc.radius_widen
     _check_range(lo, hi)
     return lo, hi
 
@@ -515,7 +515,7 @@ def find_circles(
             score and the aspect of each one's box (a CNN head's); the mask selects
             among them (:func:`select_in_mask`).
         merge: apply the same-circle merge (:func:`merge_circles`); ``False`` leaves the centre
-            rule of the ``image`` method (``image_nms``) alone to tell the same fruit.
+            rule of the ``image`` method (``recognition.candidates.nms``) alone to tell the same fruit.
 
     Returns:
         merged circles, best first, radii of the fruit (the dilation growth, if any, taken off); when
@@ -533,21 +533,21 @@ def find_circles(
             r_min + growth,
             r_max + growth,
             min_dist=merge_px,
-            min_new_fraction=rc.min_new_fraction,
-            min_support=rc.min_support,
-            min_fill=rc.min_fill,
-            hough_candidates=rc.hough_candidates,
+            min_new_fraction=rc.circles.min_new_fraction,
+            min_support=rc.circles.min_support,
+            min_fill=rc.circles.min_fill,
+            hough_candidates=rc.circles.hough_candidates,
         )
     elif method == "hough":
         found = detect_circles_hough(
-            mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge_px
+            mask, r_min + growth, r_max + growth, sensitivity=rc.circles.hough_sensitivity, min_dist=merge_px
         )
     elif method == "image":
         if candidates is None:
             raise InputError("circle method 'image' needs the image's candidate circles")
         # The image's circles have the fruit's own radii: no dilation growth to take off.
         growth = 0.0
-        found = select_in_mask(candidates, mask, rc.image_min_fill, rc.image_nms)
+        found = select_in_mask(candidates, mask, rc.candidates.min_fill, rc.candidates.nms)
     else:
         raise InputError(f"circle method must be 'distance', 'hough' or 'image', got {method!r}")
     names = frozenset([source]) if source else frozenset()
@@ -561,7 +561,7 @@ def find_circles(
     ]
     if merge:
         circles = merge_circles(circles, merge_px)
-    if (rc.label_source, rc.cluster_label_source) == ("circle", "circle") or not circles:
+    if (rc.label_source, rc.clusters.label_source) == ("circle", "circle") or not circles:
         return circles
     extents = mask_extents(circles_to_array(circles), mask, rc.label_reach, growth)
     return [dataclasses.replace(c, extent=tuple(float(v) for v in e)) for c, e in zip(circles, extents)]

@@ -1,14 +1,14 @@
 """Clustered-fruit categories (paper sections 2.3 and 2.4.4).
 
 Fruit whose circle centres are closer than the cluster distance (40 px, the mean fruit diameter) are
-linked (recognised fruit at ``recognition.link_distance_px``, 44 px: their centres scatter by a
+linked (recognised fruit at ``recognition.clusters.link_distance_px``, 44 px: their centres scatter by a
 few px, so two touching fruit 38 px apart can read 42); each connected group of linked fruit is one
 cluster: one fruit is category ``A`` (single), two are ``B`` (two clustered), three or more are ``C``
 (multiple clustered). A cluster's label is the
 union box of its members' labels, and its centre is the intersection of that box's diagonals (the
 point the stereo stage matches and triangulates, section 2.5).
 
-Which labels (``recognition.cluster_label_source``): the paper's are the members' circle squares
+Which labels (``recognition.clusters.label_source``): the paper's are the members' circle squares
 (``circle``; with a CNN head's aspect, its box of that shape around the circle); ``mask`` takes
 the boxes of the mask pixels each member owns, which find a member's pixels beyond its circle;
 ``union`` (ours, the default) takes both, as the circle also covers the part of a fruit that a
@@ -116,9 +116,9 @@ def cluster_fruit(
     Args:
         circles: the (fused) fruit circles.
         image_size: ``(H, W)`` (labels are clipped to it).
-        distance: link distance (px): ``cfg.px(cfg.recognition.cluster_distance_px)``, the paper's
-            rule, for truth; ``cfg.px(cfg.recognition.link_distance_px)`` for recognised fruit.
-        labels: the members' labels the box is the union of (``recognition.cluster_label_source``):
+        distance: link distance (px): ``cfg.px(cfg.synthetic.cluster_distance_px)``, the paper's
+            rule, for truth; ``cfg.px(cfg.recognition.clusters.link_distance_px)`` for recognised fruit.
+        labels: the members' labels the box is the union of (``recognition.clusters.label_source``):
             ``mask`` (each circle's ``box``: its mask extent where set, else its square),
             ``circle`` (the squares, or the boxes of a CNN head's aspect) or ``union`` (both).
 

@@ -134,7 +134,7 @@ def dilate(mask: np.ndarray, radius: float) -> np.ndarray:
 
     Args:
         mask: ``bool/uint8 (H, W)``.
-        radius: disk radius (px), e.g. ``cfg.px(cfg.recognition.dilation_radius_px)``.
+        radius: disk radius (px), e.g. ``cfg.px(cfg.recognition.masks.dilation_radius_px)``.
 
     Returns:
         ``bool (H, W)``.
@@ -227,13 +227,13 @@ def fruit_mask(prob: np.ndarray, cfg: Config) -> tuple[np.ndarray, float]:
 
     Returns:
         ``(mask, growth)``: ``bool (H, W)`` and how many px the morphology grew each blob outline
-        (``dilation_radius_px`` for ``mask_morphology: dilate``, 0 for ``close``).
+        (``dilation_radius_px`` for ``recognition.masks.morphology: dilate``, 0 for ``close``).
     """
-    rc = cfg.recognition
+    rc = cfg.recognition.masks
     mask = binary_mask(prob, cfg.classifiers.probability_threshold)
     fruit_area = math.pi * (cfg.image.fruit_diameter_px / 2.0) ** 2
     mask = remove_small_blobs(mask, rc.min_blob_fraction * fruit_area)
-    if rc.mask_morphology == "dilate":
+    if rc.morphology == "dilate":
         radius = cfg.px(rc.dilation_radius_px)
         mask, growth = dilate(mask, radius), radius
     else:

@@ -130,7 +130,7 @@ class StereoLocator:
             left, right: rectified uint8 RGB views at the working size (:meth:`rectify`).
             boxes: the clusters' boxes (x1, y1, x2, y2) in ``left`` (px) that are matched.
             fruit: each cluster's fruit circles (x, y, r) in ``left`` (px), for the size prior
-                (``stereo.size_prior``) and the fruit-by-fruit second chance (``stereo.fruit_fallback``).
+                (``stereo.matching.size_prior``) and the fruit-by-fruit second chance (``stereo.matching.fruit_fallback``).
             labels: the boxes each match is reported and triangulated for (default ``boxes``;
                 :func:`~litchi_torch.stereo.matching.relabel`).
 
@@ -147,10 +147,10 @@ class StereoLocator:
         )
         from litchi_torch.stereo.triangulate import triangulate_matches
 
-        sc, work = self.cfg.stereo, self.working_calibration
+        sc, work = self.cfg.stereo.matching, self.working_calibration
         d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
-        blur = self.cfg.px(sc.match_blur_sigma_px)
-        ml, mr = (matching_channel(v, sc.match_channel, blur) for v in (left, right))
+        blur = self.cfg.px(sc.blur_sigma_px)
+        ml, mr = (matching_channel(v, sc.channel, blur) for v in (left, right))
 
         def prior(radii: list[float]) -> tuple[float, float]:
             return disparity_range_from_size(radii, work.baseline_mm, sc.fruit_diameter_range_mm, sc.radius_tolerance)

@@ -256,7 +256,7 @@ def _candidate_search(
     --region-threshold --radius-min --grid-stride``); ``region``, ``radius_min`` and ``grid`` set
     them for fitting one (a grid only for a CNN head; 0 without one). The grid stands where the
     candidates are searched unless ``grid_region`` says otherwise (for fitting). A
-    ``--set recognition.image_radius_min_px`` (or ``small_fruit_pass``) in ``overrides`` keeps its value. Without a judge
+    ``--set recognition.candidates.radius_min_px`` (or ``small_fruit_pass``) in ``overrides`` keeps its value. Without a judge
     the region is the masks' and the radius the configuration's.
 
     Raises:
@@ -281,14 +281,22 @@ def _candidate_search(
     ):
         # A head fitted with the small-fruit pass judges it at inference too.
         cfg = dataclasses.replace(
-            cfg, recognition=dataclasses.replace(cfg.recognition, small_fruit_pass=judge.small_fruit_pass)
+            cfg,
+            recognition=dataclasses.replace(
+                cfg.recognition,
+                judge=dataclasses.replace(cfg.recognition.judge, small_fruit_pass=judge.small_fruit_pass),
+            ),
         )
     if radius_min is not None:
-        r_max = cfg.recognition.image_radius_max_px
+        r_max = cfg.recognition.candidates.radius_max_px
         if not 1 <= radius_min <= r_max:
             raise InputError(f"the candidates' smallest radius must be 1..{r_max:g} px, got {radius_min}")
         cfg = dataclasses.replace(
-            cfg, recognition=dataclasses.replace(cfg.recognition, image_radius_min_px=float(radius_min))
+            cfg,
+            recognition=dataclasses.replace(
+                cfg.recognition,
+                candidates=dataclasses.replace(cfg.recognition.candidates, radius_min_px=float(radius_min)),
+            ),
         )
     return float(region), float(grid), float(region if grid_region is None else grid_region), cfg
 
@@ -316,7 +324,7 @@ class Recognizer:
         candidate_region: a judge's candidates are searched where the union of the maps exceeds
             this, in [0, 1); default the judge's own ``region_threshold`` (the masks' threshold
             without a judge). For fitting a judge (:mod:`~litchi_torch.training.judge.fit`).
-        candidate_radius_min: the image circles' smallest radius (``recognition.image_radius_min_px``,
+        candidate_radius_min: the image circles' smallest radius (``recognition.candidates.radius_min_px``,
             px at a 40 px fruit); default the judge's own ``radius_min_px`` unless ``overrides``
             sets it (the configuration's without a judge). For fitting a judge.
         candidate_grid: the stride of a CNN head's grid candidates (px at a 40 px fruit, 0 = none);
@@ -374,10 +382,8 @@ class Recognizer:
         self.threads = threads
         self.session = make_session(Path(bundle) / GRAPH, threads, inputs=("rgb",), outputs=("probs", "fused"))
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
-        rc = cfg.recognition
-        self.scorer = (
-            read_scorer(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None
-        )
+        rc = cfg.recognition.judge
+        self.scorer = read_scorer(bundle, threads, rc.flips, rc.scales, rc.group) if rc.enabled else None
         self.candidate_region, self.candidate_grid, self.candidate_grid_region, cfg = _candidate_search(
             cfg,
             self.scorer,
@@ -404,11 +410,11 @@ class Recognizer:
                 raise InputError(
                     f"--fusion scored judges the image's candidate circles; it needs --circle-method image, not {cfg.recognition.circle_method}"
                 )
-        if cfg.recognition.small_fruit_pass and not (
+        if cfg.recognition.judge.small_fruit_pass and not (
             isinstance(self.scorer, CandidateHead) and cfg.recognition.circle_method == "image"
         ):
             raise InputError(
-                "recognition.small_fruit_pass needs a bundle with a CNN head in use (`litchi fit-scorer`) and --circle-method image; set it to 0"
+                "recognition.judge.small_fruit_pass needs a bundle with a CNN head in use (`litchi fit-scorer`) and --circle-method image; set it to 0"
             )
 
     def working_image(self, image: np.ndarray, cfg: Config | None = None) -> tuple[np.ndarray, tuple[float, float]]:
@@ -457,7 +463,7 @@ class Recognizer:
         Args:
             image: ``uint8 (H, W, 3)`` RGB, at this recogniser's (or its estimated) size and aspect.
             diameter_share: the working image is made for fruit this share of that size (the
-                small-fruit pass's enlarged image, ``recognition.small_fruit_pass``; 1 = the first pass).
+                small-fruit pass's enlarged image, ``recognition.judge.small_fruit_pass``; 1 = the first pass).
             image_cfg: the image's configuration, if already known (:meth:`image_config`: the
                 size estimate is the costly part).
         """
@@ -471,7 +477,10 @@ class Recognizer:
     def candidate_search(self) -> dict[str, float]:
         """Where this recogniser searches a judge's candidates, as a judge records it:
         ``{"region_threshold", "radius_min_px"}`` (:func:`~litchi_torch.recognition.judge.logistic.write_scorer`)."""
-        return {"region_threshold": self.candidate_region, "radius_min_px": self.cfg.recognition.image_radius_min_px}
+        return {
+            "region_threshold": self.candidate_region,
+            "radius_min_px": self.cfg.recognition.candidates.radius_min_px,
+        }
 
     def _judged_candidates(self, work: np.ndarray, union: np.ndarray) -> CandidateSet:
         """Every candidate a judge sees: searched where the union of the maps exceeds
@@ -541,13 +550,13 @@ class Recognizer:
                 ``scale`` along x), the maps in use there and their union.
         """
         cands = self._ordered_candidates(work, maps, union)
-        if not self.cfg.recognition.small_fruit_pass:
+        if not self.cfg.recognition.judge.small_fruit_pass:
             return cands
         return _most_likely_first(cands, self._small_fruit_candidates(image, image_cfg, scale))
 
     def _small_fruit_candidates(self, image: np.ndarray, image_cfg: Config, scale: float) -> np.ndarray:
         """``(K, 5)`` the CNN head's fruit ``(x, y, r, p, aspect)`` in ``image`` enlarged for small
-        fruit (``recognition.small_fruit_pass``), those under ``small_fruit_keep`` of the expected
+        fruit (``recognition.judge.small_fruit_pass``), those under ``small_fruit_keep`` of the expected
         diameter and at least ``small_fruit_min_score`` likely, in the working px of the first pass
         (input px -> working px ``scale`` along x).
 
@@ -557,7 +566,7 @@ class Recognizer:
         such a fruit is the window across, they look like the fruit the head knows; the larger
         ones stay the first pass's, since at the enlarged size the head sees parts of them.
         """
-        rc = self.cfg.recognition
+        rc = self.cfg.recognition.judge
         small_cfg = image_cfg.with_fruit_diameter(image_cfg.image.fruit_diameter_px * rc.small_fruit_pass)
         work, (small_scale, _) = self.working_image(image, small_cfg)
         found = self._ordered_candidates(work, self._maps(work))
@@ -616,9 +625,9 @@ class Recognizer:
             lo * r0,
             hi * r0,
             min_dist=wc.px(rc.merge_distance_px),
-            min_new_fraction=rc.min_new_fraction,
-            min_support=rc.min_support,
-            min_fill=rc.min_fill,
+            min_new_fraction=rc.circles.min_new_fraction,
+            min_support=rc.circles.min_support,
+            min_fill=rc.circles.min_fill,
             hough_candidates=False,
         )
         if len(found) < ic.estimate_min_fruit:
@@ -645,7 +654,9 @@ class Recognizer:
         """
         cfg = cfg or self.cfg
         work, region = self._region_at(image, cfg)
-        residual = estimate_fruit_aspect(work, region, self.work_cfg.px(self.work_cfg.recognition.image_blur_sigma_px))
+        residual = estimate_fruit_aspect(
+            work, region, self.work_cfg.px(self.work_cfg.recognition.candidates.blur_sigma_px)
+        )
         if residual is None:
             return None
         lo, hi = _aspect_limits(image.shape[1], image.shape[0], cfg)
@@ -707,9 +718,14 @@ class Recognizer:
             # the disk; the union of the maps gives the fruit's mask boxes. A judge's circles sit
             # on their fruit, so the same-circle merge would mostly join small touching fruit
             # (README, "The same fruit twice").
-            scored_cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_min_fill=0.0))
+            scored_cfg = dataclasses.replace(
+                cfg,
+                recognition=dataclasses.replace(
+                    cfg.recognition, candidates=dataclasses.replace(cfg.recognition.candidates, min_fill=0.0)
+                ),
+            )
             fruit = find_circles(
-                union, scored_cfg, source="scored", candidates=cands, merge=cfg.recognition.scored_merge
+                union, scored_cfg, source="scored", candidates=cands, merge=cfg.recognition.judge.merge
             )
         else:
             for name, prob in maps.items():
@@ -717,7 +733,7 @@ class Recognizer:
             merge = cfg.px(cfg.recognition.merge_distance_px)
             fruit = fuse_or(per, merge) if self.fusion == "or" else fuse_vote(per, merge, cfg.classifiers.vote_min)
         clusters_work = cluster_fruit(
-            fruit, work_hw, cfg.px(cfg.recognition.link_distance_px), cfg.recognition.cluster_label_source
+            fruit, work_hw, cfg.px(cfg.recognition.clusters.link_distance_px), cfg.recognition.clusters.label_source
         )
         if cfg.recognition.label_source == "circle":
             # The mask boxes were for the cluster boxes only; the fruit labels are the circles' squares.

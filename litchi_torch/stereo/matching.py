@@ -27,7 +27,7 @@ Outcomes (:class:`MatchResult.status`):
   above it passes the mean and left-right checks, the box is too small or has no texture, its
   fruit size allows no searched disparity, or no match satisfies the ordering constraint.
 
-Ordering constraint (``stereo.ordering_constraint``, off by default), as resolved here: it only
+Ordering constraint (``stereo.matching.ordering_constraint``, off by default), as resolved here: it only
 binds clusters that share image rows (it is a statement about points on one epipolar line).
 Clusters are accepted in order of decreasing NCC; a cluster whose best disparity would put it on the
 wrong side of an accepted cluster is re-searched among the local maxima of its NCC profile within
@@ -326,7 +326,7 @@ def match_clusters(
     if not callable(ncc):
         raise InputError(f"ncc must be a scoring function (image, template) -> scores, got {ncc!r}")
     # The left-right check searches the mirrored left view (see _check).
-    left_back = np.ascontiguousarray(left[:, ::-1]) if stereo.consistency_px else None
+    left_back = np.ascontiguousarray(left[:, ::-1]) if stereo.matching.consistency_px else None
     d_min, d_max = float(disparity_range[0]), float(disparity_range[1])
     if not (math.isfinite(d_min) and math.isfinite(d_max)) or d_min > d_max or d_max < 0:
         raise InputError(
@@ -336,7 +336,7 @@ def match_clusters(
     if box_ranges is not None and len(box_ranges) != len(boxes_left):
         raise InputError(f"got {len(box_ranges)} disparity ranges for {len(boxes_left)} boxes")
     H, W = int(left.shape[-2]), int(left.shape[-1])
-    threshold, tol = float(stereo.ncc_threshold), int(stereo.row_tolerance_px)
+    threshold, tol = float(stereo.matching.ncc_threshold), int(stereo.matching.row_tolerance_px)
 
     results: dict[int, MatchResult] = {}
     candidates: list[_Candidate] = []
@@ -393,7 +393,9 @@ def match_clusters(
     for cand in sorted(candidates, key=lambda c: -c.score):
         base = {"left_box": cand.box, "centre_left": box_centre(cand.box)}
         top = cand.k
-        allowed = _allowed(cand, accepted) if stereo.ordering_constraint else np.ones(cand.best.shape, dtype=bool)
+        allowed = (
+            _allowed(cand, accepted) if stereo.matching.ordering_constraint else np.ones(cand.best.shape, dtype=bool)
+        )
         # Only true peaks: the shoulder of a peak, a pixel away, is no other match.
         peaks = np.flatnonzero(allowed & _local_maxima(cand.best) & (cand.best >= threshold))
         if not len(peaks):
@@ -436,7 +438,7 @@ def match_clusters(
         else:
             reason = "best NCC above threshold"
         accepted.append(cand)
-        results[cand.index] = _matched(cand, base, reason, bool(stereo.subpixel))
+        results[cand.index] = _matched(cand, base, reason, bool(stereo.matching.subpixel))
     return [results[i] for i in range(len(boxes_left))]
 
 
@@ -454,21 +456,21 @@ def _check(
 
     Mean: the two cameras are alike, so a true match has nearly the template's mean (NCC ignores it).
     Left-right: the right window, searched back along the same rows of the left view over the same
-    disparities, must peak within ``stereo.consistency_px`` of the template. A window on a look-alike
+    disparities, must peak within ``stereo.matching.consistency_px`` of the template. A window on a look-alike
     fruit finds that fruit's own left view instead (:func:`back_disparity`, on the mirrored left
     view ``left_flipped``).
     """
     window, top, col = _window(right, cand)
     difference = abs(float(window.mean()) - cand.mean)
-    if difference > stereo.max_mean_difference:
-        return f"the mean there differs from the box's by {difference:.3f} (more than {stereo.max_mean_difference:g})"
-    if not stereo.consistency_px:
+    if difference > stereo.matching.max_mean_difference:
+        return f"the mean there differs from the box's by {difference:.3f} (more than {stereo.matching.max_mean_difference:g})"
+    if not stereo.matching.consistency_px:
         return None
     back = back_disparity(
-        left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(stereo.row_tolerance_px), ncc
+        left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(stereo.matching.row_tolerance_px), ncc
     )
-    if abs(back - cand.disparity) > stereo.consistency_px:
-        return f"matched back into the left view it finds disparity {back} (more than {stereo.consistency_px} px off)"
+    if abs(back - cand.disparity) > stereo.matching.consistency_px:
+        return f"matched back into the left view it finds disparity {back} (more than {stereo.matching.consistency_px} px off)"
     return None
 
 

@@ -1,5 +1,7 @@
 """The typed configuration: defaults equal the paper's constants; every mistake names key and file."""
 
+# config-rename: skip-file (the old layout's keys are tested here on purpose)
+
 from __future__ import annotations
 
 import json

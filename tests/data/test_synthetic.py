@@ -243,7 +243,7 @@ def test_truth_categories_follow_the_40px_rule_at_working_size(cfg, scenes):
     work = cfg.image.working_width / SMALL[0]
     for s in scenes.values():
         pts = np.array([f["circle_left"][:2] for f in s.truth["fruit"]]) * work
-        ref = _union_find_clusters(pts, cfg.px(cfg.recognition.cluster_distance_px))
+        ref = _union_find_clusters(pts, cfg.px(cfg.synthetic.cluster_distance_px))
         for a, b in itertools.combinations(s.truth["fruit"], 2):
             assert (a["cluster_id"] == b["cluster_id"]) == (ref[a["id"] - 1] == ref[b["id"] - 1])
         for c in s.truth["clusters"]:
@@ -385,9 +385,9 @@ def test_cli_writes_dataset(tmp_path, capsys):
 
 def test_boards_found_in_every_pose_of_both_cameras(cfg):
     pairs, poses, rig = render_boards(cfg, (640, 480), seed=0)
-    assert len(pairs) == cfg.stereo.board_views == 15
+    assert len(pairs) == cfg.synthetic.board_views == 15
     obj = board_object_points(cfg)
-    pattern = tuple(cfg.stereo.board_pattern)
+    pattern = tuple(cfg.stereo.calibration.board_pattern)
     for (left, right), (rot, t) in zip(pairs, poses):
         for view, img in (("left", left), ("right", right)):
             ok, corners = cv2.findChessboardCornersSB(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), pattern)

@@ -60,7 +60,7 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     found = rec.recognise(image)
     assert found.fruit and found.scored  # it still finds fruit, scored by their probabilities
     assert all(0 < c.score < 1 for c in found.fruit)
-    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).scorer is None
+    assert Recognizer(bundle_copy, overrides={"recognition": {"judge": {"enabled": False}}}).scorer is None
 
 
 def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
@@ -108,22 +108,22 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.scorer, CandidateHead) and rec.scorer.flips == 4 and rec.scorer.scales == (0.87, 1.15)
-    plain = Recognizer(bundle_copy, overrides={"recognition": {"head_flips": 1, "head_scales": []}}).scorer
+    plain = Recognizer(bundle_copy, overrides={"recognition": {"judge": {"flips": 1, "scales": []}}}).scorer
     assert (plain.flips, plain.scales) == (
         1,
         (),
     ) and rec.scorer.group == 0.1  # the fastest; shared second looks by default
-    assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).scorer.group == 0.0
+    assert Recognizer(bundle_copy, overrides={"recognition": {"judge": {"group": 0}}}).scorer.group == 0.0
     # The default fusion, auto, is the head judging alone; without the head, or without the image's
     # circles, it is the bundle's own; a fusion named is kept.
     assert rec.fusion == "scored" and Recognizer(bundle_copy, fusion="or").fusion == "or"
-    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).fusion == "or"
+    assert Recognizer(bundle_copy, overrides={"recognition": {"judge": {"enabled": False}}}).fusion == "or"
     assert Recognizer(bundle_copy, circle_method="distance").fusion == "or"
     assert (
-        rec.work_cfg.recognition.image_radius_min_px == 6.0
+        rec.work_cfg.recognition.candidates.radius_min_px == 6.0
         and Recognizer(
-            bundle_copy, overrides={"recognition": {"candidate_scorer": False}}
-        ).work_cfg.recognition.image_radius_min_px
+            bundle_copy, overrides={"recognition": {"judge": {"enabled": False}}}
+        ).work_cfg.recognition.candidates.radius_min_px
         == 9.0
     )
     scene = next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir())))
@@ -357,11 +357,11 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
         Recognizer(bundle_copy, candidate_radius_min=0.5)
     # A judge's smallest radius replaces the configuration's, unless --set gives one.
     write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), radius_min_px=6.0))
-    assert Recognizer(bundle_copy).work_cfg.recognition.image_radius_min_px == 6.0
+    assert Recognizer(bundle_copy).work_cfg.recognition.candidates.radius_min_px == 6.0
     assert (
         Recognizer(
-            bundle_copy, overrides={"recognition": {"image_radius_min_px": 12.0}}
-        ).work_cfg.recognition.image_radius_min_px
+            bundle_copy, overrides={"recognition": {"candidates": {"radius_min_px": 12.0}}}
+        ).work_cfg.recognition.candidates.radius_min_px
         == 12.0
     )
     write_scorer(bundle_copy, _constant(-10.0))
@@ -440,9 +440,8 @@ def test_soft_labels_ramp_with_the_overlap() -> None:
 def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
     """--soft-labels: the network learns each crop's ramped IoU with its best fruit, while the
     head's fruit count and AUC still read the 0 / 1 labels; a logistic scorer refuses it."""
-    from litchi_torch.training.judge import fit as scorer_fit
-
     import litchi_torch.training.judge.cnn_net as candidate_net
+    from litchi_torch.training.judge import fit as scorer_fit
     from litchi_torch.training.judge.fit import soft_labels
 
     taught: list[np.ndarray] = []
@@ -589,7 +588,7 @@ def _fit_candidates(bundle, scenes, shares) -> int:
     """How many candidates a head's fit sees on the scenes at each of ``shares`` of the fruit size,
     counted with a recogniser as the fit makes it (its defaults, without a judge)."""
     fitting = Recognizer(
-        bundle, overrides={"recognition": {"candidate_scorer": False}}, candidate_region=0.3, candidate_radius_min=6.0
+        bundle, overrides={"recognition": {"judge": {"enabled": False}}}, candidate_region=0.3, candidate_radius_min=6.0
     )
     images = [read_image(sm.image_path) for sm in load_dataset(str(scenes))]
     return sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in shares)
@@ -598,7 +597,7 @@ def _fit_candidates(bundle, scenes, shares) -> int:
 def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, synthetic_sets, trained, capsys) -> None:
     """``fit-scorer --small-fruit-pass 0.6``: the head is also fitted on every image enlarged so that
     a fruit 0.6 of the expected size is the window across, and records the pass, which inference
-    then runs (``recognition.small_fruit_pass``): of the enlarged image's fruit, those under
+    then runs (``recognition.judge.small_fruit_pass``): of the enlarged image's fruit, those under
     ``small_fruit_keep`` of the expected diameter join the first pass's candidates in its px, most
     likely first, and the masks take them from there. Bad values and a bundle without a CNN head
     are one-line errors."""
@@ -615,14 +614,16 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     assert (
-        Recognizer(bundle_copy).cfg.recognition.small_fruit_min_score == 0.9
+        Recognizer(bundle_copy).cfg.recognition.judge.small_fruit_min_score == 0.9
     )  # the pass's fruit join from 0.9 by default
     rec = Recognizer(
-        bundle_copy, overrides={"recognition": {"small_fruit_min_score": 0.0}}
+        bundle_copy, overrides={"recognition": {"judge": {"small_fruit_min_score": 0.0}}}
     )  # all of them, to see the merge
-    assert rec.cfg.recognition.small_fruit_pass == f and rec.cfg.recognition.small_fruit_keep == keep  # the head's pass
-    off = {"recognition": {"small_fruit_pass": 0.0}}
-    assert Recognizer(bundle_copy, overrides=off).cfg.recognition.small_fruit_pass == 0.0  # --set turns it off
+    assert (
+        rec.cfg.recognition.judge.small_fruit_pass == f and rec.cfg.recognition.judge.small_fruit_keep == keep
+    )  # the head's pass
+    off = {"recognition": {"judge": {"small_fruit_pass": 0.0}}}
+    assert Recognizer(bundle_copy, overrides=off).cfg.recognition.judge.small_fruit_pass == 0.0  # --set turns it off
     work, (sx, _) = rec.working_image(image)
     maps = rec._maps(work)
     union = np.maximum.reduce(list(maps.values()))
@@ -644,7 +645,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     np.testing.assert_allclose(merged, expected)
     # With small_fruit_min_score, only the pass's fruit at least that likely join; the first pass's stay.
     bar = float(np.median(second[small, 3]))
-    strict = Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_min_score": bar}})
+    strict = Recognizer(bundle_copy, overrides={"recognition": {"judge": {"small_fruit_min_score": bar}}})
     likely = np.vstack([first, mapped[small & (second[:, 3] >= bar)]])
     assert len(first) < len(likely) < len(both)
     np.testing.assert_allclose(
@@ -652,7 +653,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
         likely[np.argsort(-likely[:, 3], kind="stable")],
     )
     # Judged alone (the default fusion with a head), the centre rule keeps what it keeps of them.
-    kept = select_in_mask(expected, np.zeros(work.shape[:2], np.uint8), 0.0, rec.work_cfg.recognition.image_nms)
+    kept = select_in_mask(expected, np.zeros(work.shape[:2], np.uint8), 0.0, rec.work_cfg.recognition.candidates.nms)
     found = rec.recognise(image).fruit
     np.testing.assert_allclose([(c.x, c.y, c.r, c.score, c.aspect) for c in found], kept)
     assert any(
@@ -675,9 +676,9 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
         assert len(err.splitlines()) == 1 and flag in err
     _, plain = trained
     with pytest.raises(InputError, match="small_fruit_pass needs a bundle with a CNN head"):
-        Recognizer(plain, overrides={"recognition": {"small_fruit_pass": f}})
+        Recognizer(plain, overrides={"recognition": {"judge": {"small_fruit_pass": f}}})
     with pytest.raises(ConfigError, match="small_fruit_pass"):
-        Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_pass": 1.0}})
+        Recognizer(bundle_copy, overrides={"recognition": {"judge": {"small_fruit_pass": 1.0}}})
     record = read_json(bundle_copy / SCORER_FILE)
     write_json(bundle_copy / SCORER_FILE, {**record, "small_fruit_pass": 2.0})
     with pytest.raises(BundleError, match="small_fruit_pass must be in"):
@@ -705,7 +706,7 @@ def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_
     head = read_scorer(bundle_copy)
     assert head.small_fruit_pass == 0.0 and head.summary["enlarged_views"] == f
     assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
-    assert Recognizer(bundle_copy).cfg.recognition.small_fruit_pass == 0.0
+    assert Recognizer(bundle_copy).cfg.recognition.judge.small_fruit_pass == 0.0
     capsys.readouterr()
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
     out = capsys.readouterr().out
@@ -767,7 +768,7 @@ def test_fit_scorer_cnn_without_torch_is_a_one_line_error(trained, synthetic_set
 
 def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:
     """`--fusion scored`: one label set, every candidate the scorer keeps, suppressed by the centre
-    rule and not merged (unless `scored_merge`), with no mask gating; it needs a bundle with a
+    rule and not merged (unless `recognition.judge.merge`), with no mask gating; it needs a bundle with a
     scorer and the image circles."""
     from litchi_torch.errors import BundleError, InputError
     from litchi_torch.recognition.circles import Circle, merge_circles, select_in_mask
@@ -780,11 +781,11 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     work, (sx, _) = rec.working_image(image)
     assert sx == 1.0  # a 640x480 scene at 40 px fruit: working px are input px
     ordered = rec._ordered_candidates(work, rec._maps(work))
-    nms = rec.work_cfg.recognition.image_nms
+    nms = rec.work_cfg.recognition.candidates.nms
     kept = select_in_mask(ordered, np.zeros(work.shape[:2], np.uint8), 0.0, nms)  # no mask holds anything
     # Every suppression survivor is a fruit, as it is: a judge's circles are not merged.
     np.testing.assert_allclose([(c.x, c.y, c.r, c.score) for c in found.fruit], kept[:, :4])
-    merging = Recognizer(bundle_copy, fusion="scored", overrides={"recognition": {"scored_merge": True}})
+    merging = Recognizer(bundle_copy, fusion="scored", overrides={"recognition": {"judge": {"merge": True}}})
     merged = merge_circles(
         [Circle(*row) for row in kept[:, :4].tolist()], rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px)
     )

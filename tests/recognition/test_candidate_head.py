@@ -138,11 +138,11 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     head = _head(tmp_path, net)
     assert head.threshold == 0.5 and head.summary == {"images": 1} and head.model == tmp_path / HEAD_MODEL_FILE
     # Read without options, a head takes the recogniser's default second look.
-    rc = RecognitionConfig()
+    rc = RecognitionConfig().judge
     default = read_scorer(tmp_path)
     assert (
         (default.flips, default.scales, default.group)
-        == (rc.head_flips, tuple(rc.head_scales), rc.head_group)
+        == (rc.flips, tuple(rc.scales), rc.group)
         == (4, (0.87, 1.15), 0.1)
     )
     rng = np.random.default_rng(1)
@@ -257,7 +257,7 @@ def test_look_groups_against_a_plain_loop() -> None:
 
 
 def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
-    """``recognition.head_group``: corrected circles near an earlier one take its second look and
+    """``recognition.judge.group``: corrected circles near an earlier one take its second look and
     its final circle; each group's first is judged as without groups."""
     torch.manual_seed(0)
     net = CandidateNet().eval()

@@ -20,7 +20,12 @@ from litchi_torch.recognition.circles import select_in_mask
 
 CFG = load_config()
 #: Hough searches only (no blob candidates appended).
-HOUGH_CFG = dataclasses.replace(CFG, recognition=dataclasses.replace(CFG.recognition, image_blob_scales=0))
+HOUGH_CFG = dataclasses.replace(
+    CFG,
+    recognition=dataclasses.replace(
+        CFG.recognition, candidates=dataclasses.replace(CFG.recognition.candidates, blob_scales=0)
+    ),
+)
 
 
 def _drawn(fruit: list[tuple[int, int, int]], size: tuple[int, int] = (240, 320)) -> np.ndarray:
@@ -53,11 +58,11 @@ def test_touching_fruit_are_separate_circles() -> None:
     mask = np.zeros(img.shape[:2], np.uint8)
     for x, y, r in fruit:
         cv2.circle(mask, (x, y), r, 1, -1)
-    kept = select_in_mask(found, mask, CFG.recognition.image_min_fill, CFG.recognition.image_nms)
+    kept = select_in_mask(found, mask, CFG.recognition.candidates.min_fill, CFG.recognition.candidates.nms)
     assert kept.shape == (3, 4)
     for x, y, r in fruit:
         bx, by, br, fill = min(kept, key=lambda c: np.hypot(c[0] - x, c[1] - y))
-        assert np.hypot(bx - x, by - y) < 2.0 and abs(br - r) < 0.15 * r and fill >= CFG.recognition.image_min_fill
+        assert np.hypot(bx - x, by - y) < 2.0 and abs(br - r) < 0.15 * r and fill >= CFG.recognition.candidates.min_fill
 
 
 def test_region_search_finds_the_same_fruit() -> None:
@@ -125,7 +130,12 @@ def test_region_weight_lets_the_region_outline_cast_votes() -> None:
     cv2.circle(region, (100, 120), 20, 1, -1)  # the hidden fruit: in the region, not in the image
     plain = image_circle_candidates(img, CFG, region.astype(bool))
     assert not any(np.hypot(x - 100, y - 120) < 5 for x, y, _ in plain)
-    on = dataclasses.replace(CFG, recognition=dataclasses.replace(CFG.recognition, image_mask_weight=1.0))
+    on = dataclasses.replace(
+        CFG,
+        recognition=dataclasses.replace(
+            CFG.recognition, candidates=dataclasses.replace(CFG.recognition.candidates, mask_weight=1.0)
+        ),
+    )
     weighted = image_circle_candidates(img, on, region.astype(bool))
     (x, y, r), *_ = sorted(weighted, key=lambda c: np.hypot(c[0] - 100, c[1] - 120))
     assert np.hypot(x - 100, y - 120) < 2.0 and abs(r - 20) < 3.0
@@ -156,14 +166,18 @@ def test_fine_search_finds_small_fruit() -> None:
     for x, y, r in fruit:
         cv2.circle(region.view(np.uint8), (x, y), r + 3, 1, -1)
     coarse_cfg = dataclasses.replace(
-        HOUGH_CFG, recognition=dataclasses.replace(HOUGH_CFG.recognition, image_fine_radius_max_px=0.0)
+        HOUGH_CFG,
+        recognition=dataclasses.replace(
+            HOUGH_CFG.recognition,
+            candidates=dataclasses.replace(HOUGH_CFG.recognition.candidates, fine_radius_max_px=0.0),
+        ),
     )
     coarse = image_circle_candidates(img, coarse_cfg, region)
     both = image_circle_candidates(img, HOUGH_CFG, region)
     assert not any(np.hypot(c[0] - 80, c[1] - 80) < 3 for c in coarse)  # the first search misses the touching pair
     np.testing.assert_array_equal(both[: len(coarse)], coarse)  # the first search's come first, unchanged
     fine = both[len(coarse) :]
-    assert len(fine) and fine[:, 2].max() <= CFG.recognition.image_fine_radius_max_px + 0.5
+    assert len(fine) and fine[:, 2].max() <= CFG.recognition.candidates.fine_radius_max_px + 0.5
     for x, y, r in fruit[:3]:
         bx, by, br = min(fine, key=lambda c: np.hypot(c[0] - x, c[1] - y))
         assert np.hypot(bx - x, by - y) < 1.0 and abs(br - r) < 1.5
@@ -245,9 +259,9 @@ def test_blob_candidates_come_after_the_hough_ones() -> None:
     np.testing.assert_array_equal(all_[: len(hough)], hough)
     blobs = all_[len(hough) :]
     assert len(blobs)
-    rc = CFG.recognition
-    channel = edge_channel(img, rc.image_blur_sigma_px)
-    assert (rim_support(channel, blobs, rc.image_blob_rim_drop) >= rc.image_blob_rim_share).all()
+    rc = CFG.recognition.candidates
+    channel = edge_channel(img, rc.blur_sigma_px)
+    assert (rim_support(channel, blobs, rc.blob_rim_drop) >= rc.blob_rim_share).all()
     for x, y, r in fruit:  # every drawn fruit is among the blobs
         assert np.hypot(blobs[:, 0] - x, blobs[:, 1] - y).min() < 3.0
 

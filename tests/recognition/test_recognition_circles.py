@@ -137,7 +137,7 @@ def test_find_circles_from_probability_map(method):
         assert len(found) == 3
     assert sum(e < 2.0 and r < 0.15 for e, r in errs) >= (3 if method == "distance" else 2)
     # Paper mode: dilation grows the blobs by 10 px; the radius comes back to the fruit's.
-    dil = load_config(overrides={"recognition": {"mask_morphology": "dilate"}})
+    dil = load_config(overrides={"recognition": {"masks": {"morphology": "dilate"}}})
     found = C.find_circles(prob[:, :120], dil, method="distance")
     assert len(found) == 1 and abs(found[0].r - 20) < 3 and math.hypot(found[0].x - 60, found[0].y - 60) < 2
 
@@ -211,9 +211,11 @@ def test_merge_averages_extents_and_find_circles_sets_them():
     prob = np.zeros((120, 160), np.float32)
     cv2.ellipse(prob, (80, 60), (18, 22), 0, 0, 360, 1.0, -1)
     found = C.find_circles(prob, cfg, method="distance")
-    assert cfg.recognition.cluster_label_source == "union"  # needs the mask boxes too
+    assert cfg.recognition.clusters.label_source == "union"  # needs the mask boxes too
     assert len(found) == 1 and found[0].extent == (62.0, 38.0, 98.0, 82.0)  # the ellipse, not the circle
-    rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle")
+    rc = dataclasses.replace(
+        cfg.recognition, clusters=dataclasses.replace(cfg.recognition.clusters, label_source="circle")
+    )
     assert C.find_circles(prob, dataclasses.replace(cfg, recognition=rc), method="distance")[0].extent is None
 
 
@@ -227,7 +229,9 @@ def test_aspect_box_merge_and_find_circles_carry_a_heads_aspect():
     (m,) = C.merge_circles([Circle(10.0, 10.0, 5.0, 0.75, aspect=2.0), Circle(12.0, 10.0, 5.0, 0.25, aspect=0.5)], 15.0)
     assert m.aspect == pytest.approx(math.exp(0.75 * math.log(2.0) + 0.25 * math.log(0.5)))  # weighted geometric mean
     cfg = load_config()
-    rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle")
+    rc = dataclasses.replace(
+        cfg.recognition, clusters=dataclasses.replace(cfg.recognition.clusters, label_source="circle")
+    )
     prob = np.zeros((120, 160), np.float32)
     cv2.circle(prob, (80, 60), 20, 1.0, -1)
     cands = np.array([[80.0, 60.0, 20.0, 0.9, 1.8]])
@@ -241,7 +245,11 @@ def test_find_circles_without_the_merge_keeps_small_touching_fruit_apart():
     """``merge=False`` (a judge's circles): two 14 px fruit touching stay two and unaveraged; the
     centre rule still takes a circle found twice for one."""
     cfg = load_config()
-    rc = dataclasses.replace(cfg.recognition, cluster_label_source="circle", image_min_fill=0.0)
+    rc = dataclasses.replace(
+        cfg.recognition,
+        clusters=dataclasses.replace(cfg.recognition.clusters, label_source="circle"),
+        candidates=dataclasses.replace(cfg.recognition.candidates, min_fill=0.0),
+    )
     cfg = dataclasses.replace(cfg, recognition=rc)
     prob = np.ones((120, 160), np.float32)
     cands = np.array([[50.0, 60.0, 7.0, 0.9], [63.0, 60.0, 7.0, 0.8], [51.0, 61.0, 7.5, 0.7]])

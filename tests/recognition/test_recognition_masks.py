@@ -170,7 +170,7 @@ def test_fruit_mask_growth_and_options():
     mask, growth = M.fruit_mask(prob, cfg)
     assert growth == 0 and not mask[5:8, 5:8].any()
     assert abs(int(mask.sum()) - int((prob > 0.5).sum()) + 9) <= 4  # closing keeps the size
-    dil_cfg = load_config(overrides={"recognition": {"mask_morphology": "dilate"}})
+    dil_cfg = load_config(overrides={"recognition": {"masks": {"morphology": "dilate"}}})
     dmask, growth = M.fruit_mask(prob, dil_cfg)
     assert growth == 10.0 and dmask.sum() > np.pi * 29**2
     big = load_config().with_fruit_diameter(80)

@@ -321,7 +321,10 @@ def test_project_board_renderer_focal_and_baseline_within_half_percent() -> None
     cfg = load_config()
     pairs, _, rig = render_boards(cfg, (640, 480), seed=0)
     c = calibrate_stereo(
-        [p[0] for p in pairs], [p[1] for p in pairs], tuple(cfg.stereo.board_pattern), cfg.stereo.square_mm
+        [p[0] for p in pairs],
+        [p[1] for p in pairs],
+        tuple(cfg.stereo.calibration.board_pattern),
+        cfg.stereo.calibration.square_mm,
     )
     assert c.views_skipped == []
     for f in (c.K1[0, 0], c.K1[1, 1], c.K2[0, 0], c.K2[1, 1], c.focal_px):

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from litchi_torch.config import StereoConfig, load_config
+from litchi_torch.config import StereoConfig, StereoMatchingConfig, load_config
 from litchi_torch.errors import InputError
 from litchi_torch.nn import ncc as torch_ncc
 from litchi_torch.stereo.matching import (
@@ -65,7 +65,9 @@ def test_row_tolerance_finds_a_slightly_misaligned_match() -> None:
     right = np.roll(right, 1, axis=0)  # rectification one row off
     (r,) = match_clusters(left, right, [(150, 50, 189, 89)], CFG, (0, 80))
     assert r.matched and r.row_offset == 1 and r.disparity == pytest.approx(30, abs=0.05)
-    (r,) = match_clusters(left, right, [(150, 50, 189, 89)], StereoConfig(row_tolerance_px=0), (0, 80))
+    (r,) = match_clusters(
+        left, right, [(150, 50, 189, 89)], StereoConfig(matching=StereoMatchingConfig(row_tolerance_px=0)), (0, 80)
+    )
     assert r.matched and r.ncc < 0.99  # found on the wrong row only
 
 
@@ -104,11 +106,11 @@ def test_ordering_constraint_re_search_and_rejection() -> None:
     right[40:70, 160:190] = noisy
     boxes = [(150, 40, 179, 69), (220, 40, 249, 69)]
     # A and B look alike, so the left-right check would reject both; it is off here to test the order.
-    unordered = StereoConfig(consistency_px=0)
+    unordered = StereoConfig(matching=StereoMatchingConfig(consistency_px=0))
     # Off (the default), B takes its best score, A's position.
     a, b = match_clusters(left, right, boxes, unordered, (20, 140))
     assert a.matched and b.matched and b.disparity == pytest.approx(130, abs=0.3)
-    ordered = StereoConfig(ordering_constraint=True, consistency_px=0)
+    ordered = StereoConfig(matching=StereoMatchingConfig(ordering_constraint=True, consistency_px=0))
     a, b = match_clusters(left, right, boxes, ordered, (20, 140))
     assert a.matched and a.disparity == pytest.approx(60, abs=0.05)
     assert b.matched and b.reason == "re-searched within the ordering constraint"
@@ -282,7 +284,7 @@ def test_match_by_fruit_when_the_box_fails() -> None:
 
 def test_a_match_must_agree_in_mean() -> None:
     """NCC ignores the mean: a dim copy of the box's pattern scores 1, and is rejected unless the
-    means agree within ``stereo.max_mean_difference``."""
+    means agree within ``stereo.matching.max_mean_difference``."""
     tex = _texture((30, 30), 3) * 0.6 + 0.4  # mean ~0.7
     bg = _texture((100, 320), 4, sigma=3.0) * 0.2
     left, right = bg.copy(), bg.copy()
@@ -291,7 +293,9 @@ def test_a_match_must_agree_in_mean() -> None:
     box = [(200, 30, 229, 59)]
     (dim,) = match_clusters(left, right, box, CFG, (10, 150))
     assert dim.status == "rejected" and "mean there differs" in dim.reason and dim.ncc > 0.99
-    (off,) = match_clusters(left, right, box, StereoConfig(max_mean_difference=1.0), (10, 150))
+    (off,) = match_clusters(
+        left, right, box, StereoConfig(matching=StereoMatchingConfig(max_mean_difference=1.0)), (10, 150)
+    )
     assert off.matched and off.disparity == pytest.approx(50, abs=0.3)
     right[30:60, 150:180] = tex + 0.02  # the same pattern, 0.02 brighter: within 0.05
     (bright,) = match_clusters(left, right, box, CFG, (10, 150))
@@ -360,7 +364,7 @@ def test_the_left_right_check_skips_a_look_alike() -> None:
     right[30:60, 110:140] = tex_x  # d = 140 for A's box: the look-alike
     right[30:60, 150:180] = np.clip(tex_a + np.random.default_rng(1).normal(0, 0.06, tex_a.shape), 0, 1)
     box = [(250, 30, 279, 59)]
-    (off,) = match_clusters(left, right, box, StereoConfig(consistency_px=0), (10, 150))
+    (off,) = match_clusters(left, right, box, StereoConfig(matching=StereoMatchingConfig(consistency_px=0)), (10, 150))
     assert off.matched and off.disparity == pytest.approx(140, abs=0.3)
     (m,) = match_clusters(left, right, box, CFG, (10, 150))
     assert m.matched and m.disparity == pytest.approx(100, abs=0.3) and m.ncc < off.ncc

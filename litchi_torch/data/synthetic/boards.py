@@ -27,31 +27,31 @@ __all__ = ["board_object_points", "sample_board_poses", "render_board", "render_
 
 def board_object_points(cfg: Config) -> np.ndarray:
     """Inner corners in the board frame, row by row as OpenCV orders them: ``(cols * rows, 3)`` mm."""
-    cols, rows = cfg.stereo.board_pattern
-    sq = cfg.stereo.square_mm
+    cols, rows = cfg.stereo.calibration.board_pattern
+    sq = cfg.stereo.calibration.square_mm
     j, i = np.mgrid[0:rows, 0:cols]
     return np.stack([i.ravel() * sq, j.ravel() * sq, np.zeros(i.size)], -1).astype(np.float64)
 
 
 def _board_outline(cfg: Config) -> np.ndarray:
     """Corners of the whole board (the checker plus a one-square white border): ``(4, 3)`` mm."""
-    cols, rows = cfg.stereo.board_pattern
-    sq = cfg.stereo.square_mm
+    cols, rows = cfg.stereo.calibration.board_pattern
+    sq = cfg.stereo.calibration.square_mm
     x0, y0, x1, y1 = -2 * sq, -2 * sq, (cols + 1) * sq, (rows + 1) * sq
     return np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float)
 
 
 def sample_board_poses(cfg: Config, rig: StereoRig, rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``stereo.board_views`` poses ``(R (3,3), t (3,))`` with the whole board inside both images."""
-    cols, rows = cfg.stereo.board_pattern
-    sq = cfg.stereo.square_mm
+    """``synthetic.board_views`` poses ``(R (3,3), t (3,))`` with the whole board inside both images."""
+    cols, rows = cfg.stereo.calibration.board_pattern
+    sq = cfg.stereo.calibration.square_mm
     centre = np.array([(cols - 1) * sq / 2, (rows - 1) * sq / 2, 0.0])
     outline = _board_outline(cfg)
     w, h = rig.size
     # nearest distance at which the board (plus a margin for tilt) fits into the views' overlap
     z_near = 1.15 * rig.focal_px * ((cols + 3) * sq + rig.baseline_mm) / (w - 16)
     poses = []
-    while len(poses) < cfg.stereo.board_views:
+    while len(poses) < cfg.synthetic.board_views:
         angles = np.radians([rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(-12, 12)])
         rot, _ = cv2.Rodrigues(angles)
         z = rng.uniform(z_near, z_near * 1.4)
@@ -86,8 +86,8 @@ def _filtered_square_wave(x: np.ndarray, width: np.ndarray) -> np.ndarray:
 
 def render_board(cfg: Config, rig: StereoRig, view: str, rot: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Float display RGB ``(H, W, 3)`` in [0, 1] of the board in pose ``(rot, t)`` seen by ``view``."""
-    sq = cfg.stereo.square_mm
-    cols, rows = cfg.stereo.board_pattern
+    sq = cfg.stereo.calibration.square_mm
+    cols, rows = cfg.stereo.calibration.board_pattern
     o, d = rig.rays(view)
     n = rot[:, 2]
     denom = d @ n
@@ -143,8 +143,8 @@ def write_boards(out_dir: str | Path, cfg: Config, size: tuple[int, int] = (640,
     write_yaml(
         out / "boards.yaml",
         {
-            "pattern": list(cfg.stereo.board_pattern),
-            "square_mm": cfg.stereo.square_mm,
+            "pattern": list(cfg.stereo.calibration.board_pattern),
+            "square_mm": cfg.stereo.calibration.square_mm,
             "object_points": "inner corner (i, j) at (i * square_mm, j * square_mm, 0); X_left = R @ X_board + t",
             "poses": [{"R": r.tolist(), "t": t.tolist()} for r, t in poses],
         },

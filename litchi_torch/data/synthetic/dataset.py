@@ -114,7 +114,7 @@ def scene_truth(cfg: Config, rig: StereoRig, scene: Scene, views: dict) -> dict[
     """The ``truth.json`` dictionary of a rendered scene (``views``: ``{"left": ViewRender, "right": ...}``)."""
     w, h = rig.size
     work = cfg.image.working_width / w
-    thr = cfg.px(cfg.recognition.cluster_distance_px)
+    thr = cfg.px(cfg.synthetic.cluster_distance_px)
     c = scene.fruit_centre
     uv = {v: rig.project(c, v) for v in views}
     dist = {v: np.linalg.norm(c - rig.centre(v), axis=1) for v in views}

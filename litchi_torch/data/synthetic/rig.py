@@ -38,7 +38,7 @@ def check_size(cfg: Config, size: tuple[int, int]) -> tuple[int, int]:
     Raises:
         InputError: the size is not two positive integers with the sensor's aspect ratio.
     """
-    st = cfg.stereo
+    st = cfg.synthetic
     try:
         w, h = (int(v) for v in size)
     except (TypeError, ValueError):
@@ -242,7 +242,7 @@ def make_rig(cfg: Config, size: tuple[int, int]) -> StereoRig:
     Raises:
         InputError: the size does not have the sensor's aspect ratio (see :func:`check_size`).
     """
-    st, sy = cfg.stereo, cfg.synthetic
+    st, sy = cfg.synthetic, cfg.synthetic
     f_sensor = st.focal_length_mm / (st.pixel_size_um * 1e-3)
     return _cached_rig(
         check_size(cfg, size),

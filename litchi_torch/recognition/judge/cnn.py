@@ -29,8 +29,8 @@ At inference each candidate is corrected once, then the corrected circle is crop
 again: its probability and aspect are the second look's, at the place the fruit is believed to be,
 and its correction is applied too (it comes with the second look's output, so it costs nothing; the
 network was trained on such near-fruit crops). The second look is averaged over mirror images of
-the crop (:data:`FLIPS`, ``recognition.head_flips``) and over crops a little larger and smaller
-around the same centre (``recognition.head_scales``) unless the crop is plainly no fruit. The
+the crop (:data:`FLIPS`, ``recognition.judge.flips``) and over crops a little larger and smaller
+around the same centre (``recognition.judge.scales``) unless the crop is plainly no fruit. The
 candidates at or above the threshold go on, most likely first, as the logistic scorer's do.
 
 On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
@@ -49,7 +49,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from litchi_torch.config import RecognitionConfig
+from litchi_torch.config import JudgeConfig, RecognitionConfig
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.numeric import file_sha256, sigmoid
 from litchi_torch.recognition.judge.centres import ProposalMap
@@ -122,13 +122,13 @@ REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
 #: validation scenes and the yisama validation quarter this fitted the best heads, and laying the
 #: grid as wide at inference found no more fruit with two to three times the circles (README).
 GRID_FIT_THRESHOLD = 0.1
-#: The largest share of the fruit size a small-fruit pass is made for (``recognition.small_fruit_pass``'s range).
-MAX_SMALL_FRUIT_PASS: float = RecognitionConfig.__dataclass_fields__["small_fruit_pass"].metadata["hi"]
+#: The largest share of the fruit size a small-fruit pass is made for (``recognition.judge.small_fruit_pass``'s range).
+MAX_SMALL_FRUIT_PASS: float = JudgeConfig.__dataclass_fields__["small_fruit_pass"].metadata["hi"]
 #: The second look a head takes unless told otherwise: the configuration's defaults
-#: (``recognition.head_flips``, ``head_scales``, ``head_group``), so that a head read by the library
+#: (``recognition.judge.flips``, ``recognition.judge.scales``, ``recognition.judge.group``), so that a head read by the library
 #: judges as the recogniser's does.
-_LOOK = RecognitionConfig()
-LOOK_FLIPS, LOOK_SCALES, LOOK_GROUP = _LOOK.head_flips, tuple(_LOOK.head_scales), _LOOK.head_group
+_LOOK = RecognitionConfig().judge
+LOOK_FLIPS, LOOK_SCALES, LOOK_GROUP = _LOOK.flips, tuple(_LOOK.scales), _LOOK.group
 
 
 def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, float]:
@@ -299,17 +299,17 @@ class CandidateHead:
         proposals: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.judge.centres`;
             ``None``: none, as for every head written before it, ``litchi fit-scorer --proposals``).
         small_fruit_pass: the share of the fruit size at which it was also fitted on each image
-            enlarged, and judges it enlarged at inference (``recognition.small_fruit_pass``,
+            enlarged, and judges it enlarged at inference (``recognition.judge.small_fruit_pass``,
             ``litchi fit-scorer --small-fruit-pass``; 0 = none, as for every head written before it).
         threads: onnxruntime intra-op threads of its sessions (opened at first use).
         flips: mirror images its second look averages (:data:`FLIPS`; a runtime choice, not
             recorded: every head was fitted on crops flipped at random). It, :attr:`scales` and
             :attr:`group` default to the configuration's (:data:`LOOK_FLIPS` and the others).
         scales: the crop sizes, in the circle's radii, of its second look's further looks, one at
-            each, averaged in with the mirrors (``recognition.head_scales``; a runtime choice, not
+            each, averaged in with the mirrors (``recognition.judge.scales``; a runtime choice, not
             recorded: every head was fitted on crops of loose candidates, too large and too small).
         group: corrected circles within this many radii of an earlier one (centres) and this
-            log-radius of it share its second look and its final circle (``recognition.head_group``,
+            log-radius of it share its second look and its final circle (``recognition.judge.group``,
             :func:`look_groups`; 0: each its own). Many candidates of one fruit land on it after the
             first correction; their second looks would be the same.
     """

@@ -321,7 +321,7 @@ def fit_bundle_head(
 
     With ``enlarged_views`` (a share of the fruit size, 0 = none) the head also learns from every
     image enlarged so that such a fruit is the window across, as the small-fruit pass
-    (``recognition.small_fruit_pass``) shows it at inference: its candidates and the centre map's
+    (``recognition.judge.small_fruit_pass``) shows it at inference: its candidates and the centre map's
     peaks there (the map itself is fitted on the first pass alone). Without the pass at
     inference it is a scale augmentation (``fit-scorer``'s default, ``--enlarged-views``): on yisama it raised
     F1 with the first pass alone (README, "Enlarged views").

@@ -1,4 +1,5 @@
 # The values of configs/paper.yaml as written before the configuration had sub-sections (the old layout).
+# config-rename: skip-file
 image:
   working_width: 640
   working_height: 480
