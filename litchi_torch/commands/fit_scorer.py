@@ -90,8 +90,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         metavar="SHARE",
         help="cnn: also fit the head on each image enlarged so that a fruit SHARE of the expected diameter is the "
-        "window across, and judge that pass at inference too (recognition.judge.small_fruit_pass; 0 = none, the default; "
-        "the head's enlarged views are then at SHARE; README)",
+        "window across, and judge that pass at inference too (recognition.judge.small_fruit_pass; 0 = none, the "
+        "default; the head's enlarged views are then at SHARE; README)",
     )
     parser.add_argument(
         "--enlarged-views",

@@ -29,7 +29,7 @@ cheap enough for the runtime):
   and its peaks: the doubled- and quadrupled-angle resultants ``R2 = |sum w e^{2i theta}| / sum w``
   and ``R4`` (cos / sin 2theta from dH, dV without atan), ``F_dir ~ max(R2, R4)``: 1 for one
   direction, 0 for none; R4 keeps two perpendicular peaks (a grid) directional, as the multi-peak
-  formula does. (``directionality_bins`` is used by the reference only.)
+  formula does. (The 16-bin histogram is the reference's alone.)
 * **Line-likeness** - cos((i - j) 2 pi / n) = cos 2theta_i cos 2theta_j + sin 2theta_i sin 2theta_j,
   so the co-occurrence sum is a sum of products of the doubled-angle vectors of edge pixel pairs,
   with no n x n matrix. On the 4 px grid (one pixel per cell, (4i+1, 4j+1)), each pixel pairs with

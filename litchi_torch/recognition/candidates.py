@@ -14,8 +14,8 @@ and the seams between touching fruit are shaded. This detector takes the circles
    variant scores a circle by how complete and consistent its edge is (``param2`` in (0, 1]),
    not by raw votes, so small and large fruit compete fairly;
    A second search (``recognition.candidates.fine_radius_max_px`` > 0) looks for the small fruit,
-   radii ``recognition.candidates.radius_min_px .. recognition.candidates.fine_radius_max_px``, on the channel upsampled 2x and less
-   blurred: at the working scale the outline of a fruit half the expected size is too short for
+   radii ``radius_min_px .. fine_radius_max_px`` (of ``recognition.candidates``), on the channel
+   upsampled 2x and less blurred: at the working scale the outline of a fruit half the expected size is too short for
    the ALT variant's edge following, so small fruit would get no candidate at all. It runs on crops
    around the region's parts only, and its circles come after the first search's, so the first
    search's win where both find one;

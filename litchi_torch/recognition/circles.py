@@ -25,8 +25,8 @@ Three detectors, chosen by ``cfg.recognition.circle_method``:
   have to be 3% present), see :func:`hough_params`. Like imfindcircles at 0.97 this finds nearly
   every fruit and many weak false circles; a lower sensitivity trades a few fruit for far fewer of them.
 
-Radii are searched over ``[cfg.px(recognition.circles.radius_min_px) / radius_widen, cfg.px(recognition.circles.radius_max_px) *
-radius_widen]``: the paper's 15-25 px range (at a 40 px fruit), widened because real fruit sizes vary
+Radii are searched over ``[cfg.px(radius_min_px) / radius_widen, cfg.px(radius_max_px) * radius_widen]``
+(of ``recognition.circles``): the paper's 15-25 px range (at a 40 px fruit), widened because real fruit sizes vary
 about 2x within one image; ``radius_widen = 1`` is the paper's range.
 
 Every circle gets the same score, its **support**: the share of its outline (64 samples inside the

@@ -130,7 +130,8 @@ class StereoLocator:
             left, right: rectified uint8 RGB views at the working size (:meth:`rectify`).
             boxes: the clusters' boxes (x1, y1, x2, y2) in ``left`` (px) that are matched.
             fruit: each cluster's fruit circles (x, y, r) in ``left`` (px), for the size prior
-                (``stereo.matching.size_prior``) and the fruit-by-fruit second chance (``stereo.matching.fruit_fallback``).
+                (``stereo.matching.size_prior``) and the fruit-by-fruit second chance
+                (``stereo.matching.fruit_fallback``).
             labels: the boxes each match is reported and triangulated for (default ``boxes``;
                 :func:`~litchi_torch.stereo.matching.relabel`).
 

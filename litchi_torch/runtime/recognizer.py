@@ -240,6 +240,16 @@ def _box_px_to_input(box: tuple[float, float, float, float], sx: float, sy: floa
     return (_px_to_input(x1, sx), _px_to_input(y1, sy), _px_to_input(x2, sx), _px_to_input(y2, sy))
 
 
+def _is_set(overrides: dict[str, Any], path: str) -> bool:
+    """Whether the nested ``overrides`` (``--set`` values) set the dotted key ``path``."""
+    node: Any = overrides
+    for part in path.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return False
+        node = node[part]
+    return True
+
+
 def _candidate_search(
     cfg: Config,
     judge: CandidateScorer | CandidateHead | None,
@@ -256,8 +266,9 @@ def _candidate_search(
     --region-threshold --radius-min --grid-stride``); ``region``, ``radius_min`` and ``grid`` set
     them for fitting one (a grid only for a CNN head; 0 without one). The grid stands where the
     candidates are searched unless ``grid_region`` says otherwise (for fitting). A
-    ``--set recognition.candidates.radius_min_px`` (or ``small_fruit_pass``) in ``overrides`` keeps its value. Without a judge
-    the region is the masks' and the radius the configuration's.
+    ``--set recognition.candidates.radius_min_px`` (or ``recognition.judge.small_fruit_pass``) in
+    ``overrides`` keeps its value. Without a judge the region is the masks' and the radius the
+    configuration's.
 
     Raises:
         InputError: a region threshold is outside [0, 1), the radius outside 1 px..the largest
@@ -272,12 +283,12 @@ def _candidate_search(
     for what, value in (("candidates'", region), ("grid candidates'", grid_region)):
         if value is not None and not 0 <= value < 1:
             raise InputError(f"the {what} region threshold must be in [0, 1), got {value}")
-    if radius_min is None and judge is not None and "image_radius_min_px" not in overrides.get("recognition", {}):
+    if radius_min is None and judge is not None and not _is_set(overrides, "recognition.candidates.radius_min_px"):
         radius_min = judge.radius_min_px
     if (
         isinstance(judge, CandidateHead)
         and judge.small_fruit_pass
-        and "small_fruit_pass" not in overrides.get("recognition", {})
+        and not _is_set(overrides, "recognition.judge.small_fruit_pass")
     ):
         # A head fitted with the small-fruit pass judges it at inference too.
         cfg = dataclasses.replace(

@@ -302,7 +302,7 @@ def match_clusters(
         left_grey, right_grey: the rectified views, same size: uint8 RGB / grey arrays or float grey
             (H, W) in [0, 1] (see :func:`to_grey`).
         boxes_left: N boxes (x1, y1, x2, y2) in the rectified left image (px, inclusive pixel centres).
-        cfg: the stereo configuration (``ncc_threshold``, ``row_tolerance_px``, ``subpixel``).
+        cfg: the stereo configuration (its ``matching``: ``ncc_threshold``, ``row_tolerance_px``, ``subpixel``).
         disparity_range: (d_min, d_max) searched (px); see :func:`disparity_range_from_depth`.
         ncc: the NCC scoring function: ``cv2.matchTemplate`` (:func:`~litchi_torch.stereo.ncc.match_template`,
             the runtime's) or the torch convolution of :func:`litchi_torch.nn.ncc.match_template`.
@@ -456,21 +456,20 @@ def _check(
 
     Mean: the two cameras are alike, so a true match has nearly the template's mean (NCC ignores it).
     Left-right: the right window, searched back along the same rows of the left view over the same
-    disparities, must peak within ``stereo.matching.consistency_px`` of the template. A window on a look-alike
-    fruit finds that fruit's own left view instead (:func:`back_disparity`, on the mirrored left
-    view ``left_flipped``).
+    disparities, must peak within ``stereo.matching.consistency_px`` of the template. A window on a
+    look-alike fruit finds that fruit's own left view instead (:func:`back_disparity`, on the
+    mirrored left view ``left_flipped``).
     """
+    m = stereo.matching
     window, top, col = _window(right, cand)
     difference = abs(float(window.mean()) - cand.mean)
-    if difference > stereo.matching.max_mean_difference:
-        return f"the mean there differs from the box's by {difference:.3f} (more than {stereo.matching.max_mean_difference:g})"
-    if not stereo.matching.consistency_px:
+    if difference > m.max_mean_difference:
+        return f"the mean there differs from the box's by {difference:.3f} (more than {m.max_mean_difference:g})"
+    if not m.consistency_px:
         return None
-    back = back_disparity(
-        left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(stereo.matching.row_tolerance_px), ncc
-    )
-    if abs(back - cand.disparity) > stereo.matching.consistency_px:
-        return f"matched back into the left view it finds disparity {back} (more than {stereo.matching.consistency_px} px off)"
+    back = back_disparity(left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(m.row_tolerance_px), ncc)
+    if abs(back - cand.disparity) > m.consistency_px:
+        return f"matched back into the left view it finds disparity {back} (more than {m.consistency_px} px off)"
     return None
 
 

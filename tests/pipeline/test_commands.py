@@ -145,6 +145,10 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
     assert table2["proposed_rate"] >= 0.5 and table2["truth_boxes_rate"] >= 0.8, table2
 
 
+#: A --set of a key in the layout before the configuration's sub-sections: refused with its new path.
+OLD_KEY_SET = "recognition.head_flips=1"  # config-rename: keep
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -170,7 +174,11 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
         (["demo", "--out", "d", "--condition", "XX"], "unknown condition"),
         (["bench", "features", "--threads", "0"], "threads"),
         (["bench", "pipeline", "--model", "BUNDLE", "--config", "c.yaml"], "--set SECTION.KEY=VALUE, not --config"),
-        (["bench", "pipeline", "--model", "BUNDLE", "--set", "recognition.judge.flips=3"], "head_flips"),
+        (["bench", "pipeline", "--model", "BUNDLE", "--set", "recognition.judge.flips=3"], "recognition.judge.flips"),
+        (
+            ["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", OLD_KEY_SET],
+            "is a key of an older layout: it is now 'recognition.judge.flips'",
+        ),
         (
             ["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "recognition.judge.scales=[0]"],
             "'recognition.judge.scales[0]' = 0.0 is out of range",
@@ -210,7 +218,10 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
             "must be a finite number",
         ),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--set", "image_nms=1"], "SECTION.KEY=VALUE"),
-        (["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "recognition.candidates.nms=lots"], "image_nms"),
+        (
+            ["eval", "--model", "BUNDLE", "--data", "IMAGE", "--set", "recognition.candidates.nms=lots"],
+            "recognition.candidates.nms",
+        ),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-diameter", "big"], "'auto'"),
         (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fruit-aspect", "9"], "fruit aspect"),
         (

@@ -1,9 +1,9 @@
 """The paper's stereo rig as an exact camera model (section 2.1), at any image size with the sensor's aspect.
 
 Two parallel colour CCD cameras, 1280x960 pixels of 3.75 um behind 6 mm lenses, 200 mm apart: the
-focal length is 6 mm / 3.75 um = 1600 px at 1280x960 (800 px at 640x480). All constants come from
-:class:`~litchi_torch.config.StereoConfig`; the optional rotation of the right camera and the lens
-distortion (the same for both cameras) come from :class:`~litchi_torch.config.SyntheticConfig`.
+focal length is 6 mm / 3.75 um = 1600 px at 1280x960 (800 px at 640x480). All constants, the
+optional rotation of the right camera and the lens distortion (the same for both cameras) come from
+:class:`~litchi_torch.config.SyntheticConfig`: only the renderer reads the rig's constants.
 
 Conventions (OpenCV, as ``cv2.stereoCalibrate`` returns them): the world is the left camera frame
 (x right, y down, z forward, mm); a point ``X`` is ``R @ X + T`` in the right camera frame, so the right
@@ -242,13 +242,13 @@ def make_rig(cfg: Config, size: tuple[int, int]) -> StereoRig:
     Raises:
         InputError: the size does not have the sensor's aspect ratio (see :func:`check_size`).
     """
-    st, sy = cfg.synthetic, cfg.synthetic
-    f_sensor = st.focal_length_mm / (st.pixel_size_um * 1e-3)
+    sy = cfg.synthetic
+    f_sensor = sy.focal_length_mm / (sy.pixel_size_um * 1e-3)
     return _cached_rig(
         check_size(cfg, size),
         f_sensor,
-        st.sensor_width,
-        st.baseline_mm,
+        sy.sensor_width,
+        sy.baseline_mm,
         sy.distortion_k1,
         sy.distortion_p1,
         sy.camera_rotation_deg,

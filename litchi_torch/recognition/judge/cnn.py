@@ -49,7 +49,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from litchi_torch.config import JudgeConfig, RecognitionConfig
+from litchi_torch.config import JudgeConfig
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.numeric import file_sha256, sigmoid
 from litchi_torch.recognition.judge.centres import ProposalMap
@@ -122,12 +122,13 @@ REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
 #: validation scenes and the yisama validation quarter this fitted the best heads, and laying the
 #: grid as wide at inference found no more fruit with two to three times the circles (README).
 GRID_FIT_THRESHOLD = 0.1
-#: The largest share of the fruit size a small-fruit pass is made for (``recognition.judge.small_fruit_pass``'s range).
+#: The largest share of the fruit size a small-fruit pass is made for (the range of
+#: ``recognition.judge.small_fruit_pass``).
 MAX_SMALL_FRUIT_PASS: float = JudgeConfig.__dataclass_fields__["small_fruit_pass"].metadata["hi"]
 #: The second look a head takes unless told otherwise: the configuration's defaults
-#: (``recognition.judge.flips``, ``recognition.judge.scales``, ``recognition.judge.group``), so that a head read by the library
-#: judges as the recogniser's does.
-_LOOK = RecognitionConfig().judge
+#: (``recognition.judge.flips``, ``scales``, ``group``), so that a head read by the library judges
+#: as the recogniser's does.
+_LOOK = JudgeConfig()
 LOOK_FLIPS, LOOK_SCALES, LOOK_GROUP = _LOOK.flips, tuple(_LOOK.scales), _LOOK.group
 
 
