@@ -122,8 +122,7 @@ REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
 #: validation scenes and the yisama validation quarter this fitted the best heads, and laying the
 #: grid as wide at inference found no more fruit with two to three times the circles (README).
 GRID_FIT_THRESHOLD = 0.1
-#: The largest share of the fruit size a small-fruit pass is made for (the range of
-#: ``recognition.judge.small_fruit_pass``).
+#: The largest share of the fruit size a small-fruit pass is made for (``recognition.judge.small_fruit_pass``'s range).
 MAX_SMALL_FRUIT_PASS: float = JudgeConfig.__dataclass_fields__["small_fruit_pass"].metadata["hi"]
 #: The second look a head takes unless told otherwise: the configuration's defaults
 #: (``recognition.judge.flips``, ``scales``, ``group``), so that a head read by the library judges
