@@ -7,8 +7,8 @@ Three detectors, chosen by ``cfg.recognition.circle_method``:
 - ``distance`` (ours) and ``hough`` (the paper) look at the mask alone; see
   :mod:`litchi_torch.recognition.mask_detectors`.
 
-Radii are searched over ``[cfg.px(hough_radius_min_px) / radius_widen, cfg.px(hough_radius_max_px) *
-radius_widen]``: the paper's 15-25 px range (at a 40 px fruit), widened because real fruit sizes vary
+Radii are searched over ``[cfg.px(radius_min_px) / radius_widen, cfg.px(radius_max_px) * radius_widen]``
+(of ``recognition.circles``): the paper's 15-25 px range (at a 40 px fruit), widened because real fruit sizes vary
 about 2x within one image; ``radius_widen = 1`` is the paper's range.
 
 Every circle gets the same score, its support (:mod:`litchi_torch.recognition.circle_measures`).
@@ -96,9 +96,9 @@ def radius_range(cfg: Config) -> tuple[float, float]:
     Raises:
         InputError: the range is empty (``r_min > r_max``) or below 1 px.
     """
-    rc = cfg.recognition
-    lo = cfg.px(rc.hough_radius_min_px) / rc.radius_widen
-    hi = cfg.px(rc.hough_radius_max_px) * rc.radius_widen
+    rc = cfg.recognition.circles
+    lo = cfg.px(rc.radius_min_px) / rc.radius_widen
+    hi = cfg.px(rc.radius_max_px) * rc.radius_widen
     _check_range(lo, hi)
     return lo, hi
 
@@ -247,7 +247,7 @@ def find_circles(
             score and the aspect of each one's box (a CNN head's); the mask selects
             among them (:func:`select_in_mask`).
         merge: apply the same-circle merge (:func:`merge_circles`); ``False`` leaves the centre
-            rule of the ``image`` method (``image_nms``) alone to tell the same fruit.
+            rule of the ``image`` method (``recognition.candidates.nms``) alone to tell the same fruit.
 
     Returns:
         merged circles, best first, radii of the fruit (the dilation growth, if any, taken off); when
@@ -265,21 +265,21 @@ def find_circles(
             r_min + growth,
             r_max + growth,
             min_dist=merge_px,
-            min_new_fraction=rc.min_new_fraction,
-            min_support=rc.min_support,
-            min_fill=rc.min_fill,
-            hough_candidates=rc.hough_candidates,
+            min_new_fraction=rc.circles.min_new_fraction,
+            min_support=rc.circles.min_support,
+            min_fill=rc.circles.min_fill,
+            hough_candidates=rc.circles.hough_candidates,
         )
     elif method == "hough":
         found = detect_circles_hough(
-            mask, r_min + growth, r_max + growth, sensitivity=rc.hough_sensitivity, min_dist=merge_px
+            mask, r_min + growth, r_max + growth, sensitivity=rc.circles.hough_sensitivity, min_dist=merge_px
         )
     elif method == "image":
         if candidates is None:
             raise InputError("circle method 'image' needs the image's candidate circles")
         # The image's circles have the fruit's own radii: no dilation growth to take off.
         growth = 0.0
-        found = select_in_mask(candidates, mask, rc.image_min_fill, rc.image_nms)
+        found = select_in_mask(candidates, mask, rc.candidates.min_fill, rc.candidates.nms)
     else:
         raise InputError(f"circle method must be 'distance', 'hough' or 'image', got {method!r}")
     names = frozenset([source]) if source else frozenset()
@@ -293,7 +293,7 @@ def find_circles(
     ]
     if merge:
         circles = merge_circles(circles, merge_px)
-    if (rc.label_source, rc.cluster_label_source) == ("circle", "circle") or not circles:
+    if (rc.label_source, rc.clusters.label_source) == ("circle", "circle") or not circles:
         return circles
     extents = mask_extents(circles_to_array(circles), mask, rc.label_reach, growth)
     return [dataclasses.replace(c, extent=tuple(float(v) for v in e)) for c, e in zip(circles, extents)]
