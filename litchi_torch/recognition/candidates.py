@@ -125,7 +125,7 @@ def _blurred(channel: np.ndarray, sigma_px: float) -> np.ndarray:
 def image_circle_candidates(rgb: np.ndarray, cfg: Config, region: np.ndarray | None = None) -> np.ndarray:
     """Circles of the image's edges, best first: ``float64 (N, 3)`` rows ``(x, y, r)`` (px); the
     second search's (small fruit) after the first's, then the blobs whose rim passes
-    (``recognition.image_blob_rim_*``). The rows of :func:`candidate_set`; see there."""
+    (``recognition.candidates.blob_rim_*``). The rows of :func:`candidate_set`; see there."""
     return candidate_set(rgb, cfg, region).xyr
 
 
@@ -136,7 +136,7 @@ def candidate_set(
 
     Args:
         rgb: ``uint8 (H, W, 3)`` RGB at the working scale (a fruit ~``cfg.image.fruit_diameter_px``).
-        cfg: ``recognition.image_*`` parameters and the fruit diameter.
+        cfg: ``recognition.candidates`` parameters and the fruit diameter.
         region: optional ``(H, W)`` mask of where fruit may be (the union of the classifiers'
             masks). The channel is made flat beyond it (grown by the largest radius), so the leaves
             there cast no votes: HoughCircles then has far fewer edges to follow, and finds the same

@@ -187,7 +187,7 @@ def sample_scene(cfg: Config, rig: StereoRig, rng: np.random.Generator, conditio
     sy = cfg.synthetic
     w, h = rig.size
     work = cfg.image.working_width / w
-    thr_px = cfg.px(cfg.recognition.cluster_distance_px) / work  # rule distance at this image size
+    thr_px = cfg.px(cfg.synthetic.cluster_distance_px) / work  # rule distance at this image size
     thr_mm_per_z = thr_px / rig.focal_px  # rule distance in mm at unit depth
     light = _light(condition, rng)
     b = _Builder()
@@ -222,10 +222,10 @@ def sample_scene(cfg: Config, rig: StereoRig, rng: np.random.Generator, conditio
         if centres:
             other = rig.project(np.array(centres), "left") * work
             if np.linalg.norm(uv[:, None] - other[None], axis=-1).min() < 1.35 * cfg.px(
-                cfg.recognition.cluster_distance_px
+                cfg.synthetic.cluster_distance_px
             ):
                 continue
-        labels, _ = cluster_fruit(uv, cfg.px(cfg.recognition.cluster_distance_px))
+        labels, _ = cluster_fruit(uv, cfg.px(cfg.synthetic.cluster_distance_px))
         if labels.max() != 0:
             continue  # the bunch would not read as one cluster
         bid = len(tops)
