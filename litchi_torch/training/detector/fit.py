@@ -1,0 +1,127 @@
+"""Fitting the detector's pyramid and head on a frozen pretrained backbone.
+
+The backbone's maps of every training image are computed once and kept in half precision (about
+0.7 MB per 512x512 image), so the fit's epochs cost only the small pyramid and head; that is what
+keeps a fit on a few thousand images within minutes on two cores. Images are fitted into a square
+of ``size`` px (scaled, padded at the bottom and right), the boxes with them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from litchi_torch.training.detector.net import STRIDE, FruitDetector
+from litchi_torch.training.detector.targets import centre_targets, detector_loss
+
+
+def fit_square(image: np.ndarray, boxes: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """``image`` (``(H, W, 3)`` uint8) scaled so that its longer side is ``size`` and padded to
+    ``size`` x ``size`` (black, bottom and right), its ``(N, 4)`` px boxes with it, and the scale."""
+    h, w = image.shape[:2]
+    scale = size / max(h, w)
+    nw, nh = min(size, round(w * scale)), min(size, round(h * scale))
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    out = np.zeros((size, size, 3), np.uint8)
+    out[:nh, :nw] = cv2.resize(image, (nw, nh), interpolation=interp)
+    return out, np.asarray(boxes, np.float64).reshape(-1, 4) * scale, scale
+
+
+def _tensor(images: Sequence[np.ndarray]) -> torch.Tensor:
+    return torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).float() / 255.0
+
+
+@torch.no_grad()
+def cache_taps(net: FruitDetector, images: Sequence[np.ndarray], batch: int = 8, progress: bool = True) -> list:
+    """The backbone's maps of each image (``(S, S, 3)`` uint8, one size), as float16 tensors:
+    one list per pyramid level, each ``(N, C, S / stride, S / stride)``."""
+    net.backbone.eval()
+    levels: list[list[torch.Tensor]] = []
+    bar = tqdm(total=len(images), desc="backbone maps", unit="img", disable=not progress)
+    for start in range(0, len(images), batch):
+        taps = net.taps(_tensor(images[start : start + batch]))
+        if not levels:
+            levels = [[] for _ in taps]
+        for store, tap in zip(levels, taps, strict=True):
+            store.append(tap.half())
+        bar.update(len(images[start : start + batch]))
+    bar.close()
+    return [torch.cat(store) for store in levels]
+
+
+def _targets(boxes: Sequence[np.ndarray], cells: tuple[int, int]) -> dict[str, torch.Tensor]:
+    per = [centre_targets(b, cells) for b in boxes]
+    return {k: torch.from_numpy(np.stack([p[k] for p in per])) for k in per[0]}
+
+
+def fit_head(
+    net: FruitDetector,
+    taps: list[torch.Tensor],
+    boxes: Sequence[np.ndarray],
+    epochs: int = 30,
+    batch: int = 16,
+    lr: float = 3e-3,
+    seed: int = 0,
+    progress: bool = True,
+) -> list[dict[str, float]]:
+    """Fit the pyramid and head on cached backbone maps (:func:`cache_taps`); the backbone is untouched.
+
+    Args:
+        net: the detector (its pyramid and head are fitted in place).
+        taps: the cached maps, one ``(N, C, h, w)`` tensor per level.
+        boxes: per image ``(M, 4)`` fruit boxes in the cached images' px.
+        epochs, batch, lr: AdamW with a one-cycle learning rate.
+        seed: the order of the batches and the head's initial weights.
+        progress: show a progress bar with the time left.
+
+    Returns:
+        The mean losses of each epoch.
+    """
+    n = len(boxes)
+    cells = (taps[0].shape[-2], taps[0].shape[-1])
+    targets = _targets(boxes, cells)
+    params = [p for name, p in net.named_parameters() if not name.startswith("backbone.")]
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
+    steps = epochs * max(1, -(-n // batch))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.15)
+    gen = torch.Generator().manual_seed(seed)
+    net.train()
+    net.backbone.eval()
+    history = []
+    bar = tqdm(total=steps, desc="detector head", unit="step", disable=not progress)
+    for _ in range(epochs):
+        order = torch.randperm(n, generator=gen)
+        sums: dict[str, float] = {}
+        for start in range(0, n, batch):
+            idx = order[start : start + batch]
+            raw = net.head([t[idx].float() for t in taps])
+            losses = detector_loss(raw, {k: v[idx] for k, v in targets.items()})
+            opt.zero_grad()
+            losses["total"].backward()
+            opt.step()
+            sched.step()
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v) * len(idx) / n
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(losses['total']):.3f}")
+        history.append(sums)
+    bar.close()
+    net.eval()
+    return history
+
+
+def predict(net: FruitDetector, images: Sequence[np.ndarray], batch: int = 4) -> np.ndarray:
+    """``(N, 5, S / 8, S / 8)`` decoded outputs of same-size images (torch; the runtime uses ONNX)."""
+    net.eval()
+    outs = []
+    with torch.no_grad():
+        for start in range(0, len(images), batch):
+            outs.append(net(_tensor(images[start : start + batch])).numpy())
+    return np.concatenate(outs)
+
+
+__all__ = ["STRIDE", "cache_taps", "fit_head", "fit_square", "predict"]
