@@ -21,6 +21,7 @@ from litchi_torch.errors import LitchiError, LitchiWarning
 COMMANDS: dict[str, str] = {
     "demo": "render a synthetic stereo scene, train, detect, match and report (no data needed)",
     "synth": "render synthetic stereo orchard scenes and calibration boards with exact truth",
+    "composite": "paste cut-out fruit onto on-tree photographs: new annotated training images",
     "train": "build patches, fit the four classifiers and the fusion, write a model bundle",
     "fit-scorer": "fit the bundle's learned judge of candidate circles on images with per-fruit truth",
     "export": "export a model bundle's graph to ONNX for the torch-free runtime",
