@@ -105,7 +105,7 @@ def fit_head(
             opt.step()
             sched.step()
             for k, v in losses.items():
-                sums[k] = sums.get(k, 0.0) + float(v) * len(idx) / n
+                sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx) / n
             bar.update(1)
             bar.set_postfix(loss=f"{float(losses['total']):.3f}")
         history.append(sums)

@@ -1,0 +1,127 @@
+"""The fruit detector: targets and loss against numpy loops, decoding against a plain peak search,
+gradcheck of the loss, the fit lowering its loss, and onnxruntime parity of the exported graph."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from litchi_torch.nn.lite0 import Lite0
+from litchi_torch.recognition.detections import decode_detections
+from litchi_torch.sessions import make_session
+from litchi_torch.training.detector.fit import cache_taps, fit_head, fit_square, predict
+from litchi_torch.training.detector.net import STRIDE, FruitDetector, decode_outputs
+from litchi_torch.training.detector.targets import ALPHA, BETA, centre_targets, detector_loss, focal_loss
+from litchi_torch.training.export import export_onnx
+
+BOXES = np.array([[10.0, 12.0, 42.0, 40.0], [60.0, 8.0, 76.0, 26.0], [61.0, 9.0, 75.0, 25.0]])
+
+
+def test_centre_targets_match_a_loop() -> None:
+    t = centre_targets(BOXES, (8, 12))
+    # fruit 0: centre (26, 26) px -> cell (3, 3), offset (0.25, 0.25), 4 x 3.5 cells
+    assert t["mask"].sum() == 2 and t["mask"][3, 3] and t["mask"][2, 8]
+    np.testing.assert_allclose(t["offset"][:, 3, 3], [0.25, 0.25], atol=1e-6)
+    np.testing.assert_allclose(t["size"][:, 3, 3], np.log([4.0, 3.5]), atol=1e-6)
+    # fruits 1 and 2 share cell (2, 8): the larger (1) keeps it
+    np.testing.assert_allclose(t["size"][:, 2, 8], np.log([2.0, 2.25]), atol=1e-6)
+    want = np.zeros((8, 12))
+    for x0, y0, x1, y1 in BOXES:
+        bw, bh = (x1 - x0) / STRIDE, (y1 - y0) / STRIDE
+        j, i = int((x0 + x1) / 2 / STRIDE), int((y0 + y1) / 2 / STRIDE)
+        sigma = max(0.5, (bw + bh) / 12)
+        for r in range(8):
+            for c in range(12):
+                want[r, c] = max(want[r, c], math.exp(-((c - j) ** 2 + (r - i) ** 2) / (2 * sigma**2)))
+    np.testing.assert_allclose(t["heat"], want, atol=1e-6)
+
+
+def test_focal_loss_matches_a_loop_and_gradcheck() -> None:
+    gen = torch.Generator().manual_seed(0)
+    logits = torch.randn(2, 1, 5, 6, generator=gen, dtype=torch.float64)
+    heat = torch.rand(2, 1, 5, 6, generator=gen, dtype=torch.float64) * 0.9
+    heat[0, 0, 1, 2] = heat[1, 0, 4, 5] = heat[1, 0, 0, 0] = 1.0
+    total, n = 0.0, 0
+    for z, y in zip(logits.flatten().tolist(), heat.flatten().tolist()):
+        p = 1 / (1 + math.exp(-z))
+        if y >= 1:
+            total += (1 - p) ** ALPHA * math.log(p)
+            n += 1
+        else:
+            total += (1 - y) ** BETA * p**ALPHA * math.log(1 - p)
+    assert float(focal_loss(logits, heat)) == pytest.approx(-total / n, rel=1e-10)
+    assert torch.autograd.gradcheck(lambda z: focal_loss(z, heat), (logits.clone().requires_grad_(),))
+
+
+def test_detector_loss_is_zero_on_a_perfect_output() -> None:
+    t = {k: torch.from_numpy(v)[None] for k, v in centre_targets(BOXES, (8, 12)).items()}
+    raw = torch.zeros(1, 5, 8, 12, dtype=torch.float64)
+    raw[:, 0] = torch.where(t["heat"] >= 1, 30.0, -30.0)
+    raw[:, 1:3] = t["size"]
+    raw[:, 3:5] = torch.logit(t["offset"].double().clamp(1e-9, 1 - 1e-9))
+    losses = detector_loss(raw, t)
+    assert float(losses["size"]) < 1e-6 and float(losses["offset"]) < 1e-6 and float(losses["centre"]) < 1e-6
+
+
+def test_decode_outputs_and_detections() -> None:
+    raw = torch.full((1, 5, 6, 8), -8.0)
+    raw[0, :, 2, 3] = torch.tensor([3.0, math.log(4.0), math.log(2.0), 0.0, 0.0])  # 32 x 16 px at (28, 20)
+    raw[0, 0, 2, 4] = 1.0  # a weaker neighbour: not a peak
+    raw[0, :, 5, 7] = torch.tensor([0.5, 0.0, 0.0, 0.0, 0.0])
+    out = decode_outputs(raw)[0].numpy()
+    assert out[0, 2, 3] == pytest.approx(1 / (1 + math.exp(-3)))
+    np.testing.assert_allclose(out[1:, 2, 3], [32.0, 16.0, 28.0, 20.0], rtol=1e-6)
+    boxes, scores = decode_detections(out, threshold=0.5)
+    np.testing.assert_allclose(boxes, [[12.0, 12.0, 44.0, 28.0], [56.0, 40.0, 64.0, 48.0]], atol=1e-4)
+    assert scores[0] > scores[1] and len(decode_detections(out, threshold=0.7)[0]) == 1
+    twin = out.copy()
+    twin[:, 2, 5] = out[:, 2, 3]
+    twin[3, 2, 5] += 4.0  # a second peak 4 px to the right: the same fruit, suppressed
+    twin[0, 2, 5] -= 0.01
+    assert len(decode_detections(twin, threshold=0.5)[0]) == 2
+
+
+def test_fit_square_keeps_boxes_on_their_pixels() -> None:
+    image = np.zeros((60, 100, 3), np.uint8)
+    image[10:20, 30:50] = 255
+    out, boxes, scale = fit_square(image, np.array([[30.0, 10.0, 50.0, 20.0]]), 64)
+    assert out.shape == (64, 64, 3) and scale == pytest.approx(0.64)
+    x0, y0, x1, y1 = np.round(boxes[0]).astype(int)
+    assert out[y0 + 1 : y1 - 1, x0 + 1 : x1 - 1].min() > 200 and out[40:].max() == 0
+
+
+@pytest.fixture(scope="module")
+def detector() -> FruitDetector:
+    torch.manual_seed(0)
+    return FruitDetector(Lite0().eval().requires_grad_(False), width=16)
+
+
+def test_fit_lowers_the_loss_on_cached_maps(detector: FruitDetector) -> None:
+    rng = np.random.default_rng(0)
+    images, boxes = [], []
+    for _ in range(4):
+        image = np.full((64, 64, 3), (40, 110, 40), np.uint8)
+        x, y = rng.integers(8, 40, 2)
+        image[y : y + 16, x : x + 16] = (200, 30, 40)
+        images.append(image)
+        boxes.append(np.array([[x, y, x + 16, y + 16]], float))
+    taps = cache_taps(detector, images, progress=False)
+    assert [t.dtype for t in taps] == [torch.float16] * 3 and taps[0].shape == (4, 40, 8, 8)
+    history = fit_head(detector, taps, boxes, epochs=40, batch=2, lr=1e-2, seed=0, progress=False)
+    assert history[-1]["total"] < 0.5 * history[0]["total"]
+    assert predict(detector, images).shape == (4, 5, 8, 8)
+
+
+def test_onnxruntime_parity_of_the_detector(detector: FruitDetector, tmp_path: Path) -> None:
+    path = export_onnx(detector, torch.rand(1, 3, 64, 96), tmp_path / "detector.onnx", output_names=["fruit"])
+    session = make_session(path)
+    for hw in [(64, 96), (96, 64)]:
+        x = torch.rand(1, 3, *hw)
+        with torch.no_grad():
+            want = detector(x).numpy()
+        (got,) = session.run(None, {"rgb": x.numpy()})
+        np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)
