@@ -92,16 +92,8 @@ def _aspect(text: str) -> float | str:
     return value
 
 
-def recognizer_from_args(
-    args: argparse.Namespace,
-    candidate_region: float | None = None,
-    candidate_radius_min: float | None = None,
-    candidate_grid: float | None = None,
-    candidate_grid_region: float | None = None,
-) -> Recognizer:
-    """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe
-    (``candidate_region``, ``candidate_radius_min``, ``candidate_grid``, ``candidate_grid_region``:
-    see there).
+def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
+    """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe.
 
     Raises:
         InputError: ``--threads`` below 1 or a malformed ``--set``; ``ConfigError`` for a ``--set``
@@ -119,8 +111,4 @@ def recognizer_from_args(
         getattr(args, "circle_method", None),
         overrides=config_overrides(args.set),
         fruit_aspect=args.fruit_aspect,
-        candidate_region=candidate_region,
-        candidate_radius_min=candidate_radius_min,
-        candidate_grid=candidate_grid,
-        candidate_grid_region=candidate_grid_region,
     )

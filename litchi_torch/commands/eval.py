@@ -48,7 +48,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         "threshold": judge.threshold,
         "region_threshold": judge.region_threshold,
         "radius_min_px": judge.radius_min_px,
-        "grid_stride_px": recognizer.candidate_grid,
+        "grid_stride_px": recognizer.search.grid_stride_px,
         "summary": judge.summary,
         **({"proposals": judge.proposals.to_dict()} if getattr(judge, "proposals", None) else {}),
         "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the head's, or as --set

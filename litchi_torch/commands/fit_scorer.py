@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     from litchi_torch.errors import InputError
     from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, MAX_SMALL_FRUIT_PASS
     from litchi_torch.recognition.judge.logistic import write_scorer
+    from litchi_torch.runtime.candidates import CandidateSearch
     from litchi_torch.training.judge.fit import fit_bundle_head, fit_bundle_scorer
 
     threshold = THRESHOLDS[args.kind] if args.threshold is None else args.threshold
@@ -202,12 +203,8 @@ def run(args: argparse.Namespace) -> int:
         )
     # Fit on the candidates as the searches give them, not as an earlier judge would order them.
     args.set = [*args.set, "recognition.candidate_scorer=false"]
-    recognizer = recognizer_from_args(
-        args,
-        candidate_region=args.region_threshold,
-        candidate_radius_min=args.radius_min,
-        candidate_grid=args.grid_stride,
-        candidate_grid_region=GRID_FIT_THRESHOLD,
+    recognizer = recognizer_from_args(args).with_search(
+        CandidateSearch(args.region_threshold, args.radius_min, args.grid_stride, GRID_FIT_THRESHOLD)
     )
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
@@ -231,8 +228,8 @@ def run(args: argparse.Namespace) -> int:
             fitted.model,
             threshold,
             summary,
-            **recognizer.candidate_search,
-            grid_stride_px=recognizer.candidate_grid,
+            **recognizer.search.judge_record(),
+            grid_stride_px=recognizer.search.grid_stride_px,
             proposals=fitted.proposals,
             fine_scale=fine_scale,
             small_fruit_pass=args.small_fruit_pass,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -37,3 +38,10 @@ def trained(synthetic_sets, small_config, tmp_path_factory):
     result = train_model(load_dataset(str(synthetic_sets["train"])), small_config)
     bundle = save_bundle(result.net, tmp_path_factory.mktemp("bundle") / "bundle", result.report)
     return result, bundle
+
+
+@pytest.fixture()
+def bundle_copy(trained, tmp_path):
+    """A copy of the trained bundle, for a test that fits a judge into it."""
+    _, bundle = trained
+    return shutil.copytree(bundle, tmp_path / "bundle")

@@ -150,7 +150,7 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
         crops = rng.uniform(0, 1, (n, CHANNELS, CROP, CROP)).astype(np.float32)
         with torch.no_grad():
             want = net(torch.from_numpy(crops)).numpy()
-        np.testing.assert_allclose(head._run(crops), want, atol=1e-5)
+        np.testing.assert_allclose(head.run(crops), want, atol=1e-5)
     work = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8)
     fruit_map = rng.uniform(0, 1, (60, 80)).astype(np.float32)
     xyr = np.array([[30.0, 30.0, 10.0], [50.0, 20.0, 8.0], [10.0, 50.0, 12.0]])
@@ -226,7 +226,7 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
             outs.append(np.array([o[0], (cx - x) / r, (cy - y) / r, math.log(cr / r), o[4]]))
         want[n] = np.mean(outs, 0)
     assert 0 < np.sum(own[:, 0] > limit) < len(xyr)
-    np.testing.assert_allclose(head._second_look(work, fruit_map, xyr), want, atol=1e-5)
+    np.testing.assert_allclose(head.second_look(work, fruit_map, xyr), want, atol=1e-5)
     assert sorted(FLIPS) == [1, 2, 4] and read_scorer(tmp_path, flips=2, scales=(0.9,)).scales == (0.9,)
     with pytest.raises(InputError, match="mirror images"):
         CandidateHead(head.model, 0.5, head.sha256, flips=3)
@@ -271,13 +271,13 @@ def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
     base = np.column_stack([rng.uniform(15, 85, 12), rng.uniform(15, 65, 12), rng.uniform(6, 12, 12)])
     xyr = np.vstack([base, base[:6] + rng.normal(0, 0.05, (6, 3))])  # six candidates twice, nearly
     plain = head.judge(work, fruit_map, xyr)
-    moved = refine_circles(xyr, head._run(head._crops(work, fruit_map, xyr))[:, 1:4])
+    moved = refine_circles(xyr, head.run(head.crops(work, fruit_map, xyr))[:, 1:4])
     lead = look_groups(moved, 0.1)
     assert len(set(lead.tolist())) < len(xyr)
     grouped = dataclasses.replace(head, group=0.1)
     got = grouped.judge(work, fruit_map, xyr)
     firsts = np.unique(lead)
-    second = head._second_look(work, fruit_map, moved[firsts])
+    second = head.second_look(work, fruit_map, moved[firsts])
     position = np.searchsorted(firsts, lead)
     np.testing.assert_allclose(got[0], refine_circles(moved[firsts], second[:, 1:4])[position], rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(got[1], 1 / (1 + np.exp(-second[position, 0])), atol=1e-5)
@@ -334,7 +334,7 @@ def test_an_ensemble_judges_by_the_mean_of_its_networks(tmp_path) -> None:
     with torch.no_grad():
         each = [m(torch.from_numpy(crops)).numpy().astype(np.float64) for m in members]
     want = sum(each) / len(each)
-    np.testing.assert_allclose(head._run(crops), want, atol=1e-5)
+    np.testing.assert_allclose(head.run(crops), want, atol=1e-5)
     assert np.abs(each[0] - want).max() > 1e-3  # the members differ, so the mean is not any one of them
     with pytest.raises(InputError, match="same crops"):
         CandidateEnsemble([CandidateNet(), CandidateNet(channels=4)])

@@ -361,28 +361,32 @@ class CandidateHead:
             self._session = session
         return self._session
 
-    def _crops(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
+    def crops(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
+        """``float32 (N, channels, size, size)``: its network's input for ``(N, 3)`` circles on the
+        working image and map (:func:`candidate_crops` at its crop size, context and channels)."""
         return candidate_crops(work, fruit_map, xyr, self.size, self.context, self.channels)
 
-    def _run(self, crops: np.ndarray) -> np.ndarray:
+    def run(self, crops: np.ndarray) -> np.ndarray:
+        """``(N, 5)`` its network's raw outputs for ``crops`` (:meth:`crops`): the fruit logit, the
+        correction ``(dx, dy, ds)`` and the log aspect (``(N, 4)`` from a head without the aspect)."""
         return self._open().run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
 
-    def _second_look(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
+    def second_look(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
         """``(N, 5)`` outputs for the crops of ``(N, 3)`` circles; those whose own logit exceeds
         :data:`MIRROR_LOGIT` averaged over :attr:`flips` mirror images of the crop and one crop of
         each of :attr:`scales` times the radius (one batch). A mirror's ``dx`` or ``dy`` is negated
         back and its logit and aspect kept (a mirror keeps a box's aspect); a crop of ``k`` radii
         says ``(dx, dy)`` in ``k`` radii and the size ``k exp(ds)``, so those are read back in radii
         of the circle: ``k dx``, ``k dy``, ``ds + log k``."""
-        crops = self._crops(work, fruit_map, xyr)
-        out = self._run(crops)
+        crops = self.crops(work, fruit_map, xyr)
+        out = self.run(crops)
         axes = FLIPS[self.flips]
         again = out[:, 0] > MIRROR_LOGIT
         if not (axes or self.scales) or not again.any():
             return out
         picked = crops[again]
-        resized = [self._crops(work, fruit_map, xyr[again] * (1.0, 1.0, k)) for k in self.scales]
-        looks = self._run(np.ascontiguousarray(np.concatenate([np.flip(picked, a) for a in axes] + resized)))
+        resized = [self.crops(work, fruit_map, xyr[again] * (1.0, 1.0, k)) for k in self.scales]
+        looks = self.run(np.ascontiguousarray(np.concatenate([np.flip(picked, a) for a in axes] + resized)))
         looks = looks.reshape(len(axes) + len(self.scales), len(picked), -1)
         for k, a in enumerate(axes):
             for axis in a:
@@ -410,11 +414,10 @@ class CandidateHead:
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
         if not len(xyr):
             return xyr, np.zeros(0), np.ones(0)
-        first = self._run(self._crops(work, fruit_map, xyr))
+        first = self.run(self.crops(work, fruit_map, xyr))
         moved = refine_circles(xyr, first[:, 1:4])
         if self.group:
-            # Each group's first circle looks for all of it (on yisama a tenth less post-processing
-            # at 0.1 and the same F1; README).
+            # Each group's first circle looks for all of it: their second looks would be the same.
             firsts, member = np.unique(look_groups(moved, self.group), return_inverse=True)
             moved, p, aspect = self._look_again(work, fruit_map, moved[firsts])
             return moved[member], p[member], aspect[member]
@@ -426,13 +429,9 @@ class CandidateHead:
         """:meth:`judge` from the first correction on: ``moved`` ``(N, 3)`` judged and corrected again."""
         # Every candidate gets its second look: the first judges a circle where it was found, and
         # many a loose one that it calls plainly no fruit is one once moved. The second look's
-        # correction, a smaller one, comes free with it: on the validation quarter of yisama
-        # train it raised fruit F1 from 0.746 to 0.758 (README). The second look decides, so it is
-        # averaged over mirror images of the crops (test-time augmentation): four raised fruit F1
-        # on that quarter from 0.819 to 0.842 and on the yisama test split from 0.819 to 0.830,
-        # mostly through precision, and two more sizes of the crop, with a head fitted with
-        # enlarged views, 0.852 to 0.859 on the quarter (README).
-        second = self._second_look(work, fruit_map, moved)
+        # correction, a smaller one, comes free with it. The second look decides, so it is
+        # averaged over mirror images and sizes of the crops (test-time augmentation).
+        second = self.second_look(work, fruit_map, moved)
         aspect = (
             np.exp(np.clip(second[:, 4], -ASPECT_LIMIT, ASPECT_LIMIT)) if second.shape[1] > 4 else np.ones(len(moved))
         )

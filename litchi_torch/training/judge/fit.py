@@ -22,7 +22,8 @@ from litchi_torch.data.annotations import Sample
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import read_image
 from litchi_torch.recognition.judge.logistic import CandidateScorer, fit_scorer
-from litchi_torch.runtime.recognizer import CandidateView, Recognizer
+from litchi_torch.runtime.candidates import CandidateView
+from litchi_torch.runtime.recognizer import Recognizer
 
 T = TypeVar("T")
 
@@ -125,9 +126,7 @@ def _options(recognizer: Recognizer) -> dict[str, object]:
         "fruit_diameter": "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px,
         "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
         "fusion": recognizer.fusion,
-        **recognizer.candidate_search,
-        "grid_stride_px": recognizer.candidate_grid,
-        "grid_region_threshold": recognizer.candidate_grid_region,
+        **dataclasses.asdict(recognizer.search),
     }
 
 
@@ -139,7 +138,7 @@ def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, 
         return None
     view, truth = got
     best, _ = _best_truth(view.cands.xyr, truth, view.work.shape[:2])
-    return recognizer.candidate_features(view.cands, view.maps), (best >= MATCH_IOU).astype(np.float64)
+    return recognizer.finder.features(view.cands, view.maps), (best >= MATCH_IOU).astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -260,7 +259,7 @@ def fit_bundle_scorer(
         "kept_share": float(np.mean(p >= threshold)),
         **_options(recognizer),
     }
-    return dataclasses.replace(scorer, **recognizer.candidate_search, summary=summary)
+    return dataclasses.replace(scorer, **recognizer.search.judge_record(), summary=summary)
 
 
 def _auc(score: np.ndarray, label: np.ndarray) -> float:

@@ -1,0 +1,318 @@
+"""`litchi fit-scorer` end to end on synthetic scenes: the judge it writes (a logistic scorer, a
+CNN head with a grid or a centre map) and how the recogniser then uses it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from litchi_torch.cli import main
+from litchi_torch.errors import InputError
+from litchi_torch.io import read_image, read_json
+from litchi_torch.recognition.candidates import candidate_set
+from litchi_torch.recognition.judge.centres import (
+    FINE_SCALE,
+    PEAK_THRESHOLD,
+    PROPOSAL_MODEL_FILE,
+    ProposalMap,
+    map_peaks,
+)
+from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
+from litchi_torch.recognition.judge.logistic import SCORER_FILE, CandidateScorer, read_scorer
+from litchi_torch.runtime.recognizer import Recognizer
+
+
+def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "AUC" in out and SCORER_FILE in out
+    scorer = read_scorer(bundle_copy)
+    assert (
+        scorer is not None
+        and scorer.summary["images"] == 6
+        and 0 < scorer.summary["fruit"] < scorer.summary["candidates"]
+    )
+    assert scorer.summary["auc"] > 0.8  # on the scenes it was fitted on
+    rec = Recognizer(bundle_copy)
+    assert rec.scorer == scorer
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    found = rec.recognise(image)
+    assert found.fruit and found.scored  # it still finds fruit, scored by their probabilities
+    assert all(0 < c.score < 1 for c in found.fruit)
+    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).scorer is None
+
+
+def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
+    """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
+    candidates (without its centre map exactly the searches' circles, no grid; fitted here without
+    the enlarged views, which a test below fits; with photometric augmentation, the default); a
+    logistic fit afterwards replaces it, refuses --augment, and a damaged head is a one-line error."""
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "3",
+                "--no-proposals",
+                "--enlarged-views",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "CNN head" in out and SCORER_FILE in out
+    head = read_scorer(bundle_copy)
+    assert (
+        isinstance(head, CandidateHead)
+        and head.threshold == 0.5
+        and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
+    )
+    assert (
+        head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
+    )
+    assert (
+        head.summary["images"] == 6
+        and head.summary["epochs"] == 3
+        and 0 < head.summary["fruit"] < head.summary["candidates"]
+    )
+    assert head.summary["augment"] is True and head.proposals is None  # photometric augmentation by default
+    assert head.summary["enlarged_views"] == 0.0 and head.summary["soft_labels"] is False
+    assert head.summary["crops"] > head.summary["candidates"]  # the second looks
+    rec = Recognizer(bundle_copy)
+    assert isinstance(rec.scorer, CandidateHead) and rec.scorer.flips == 4 and rec.scorer.scales == (0.87, 1.15)
+    plain = Recognizer(bundle_copy, overrides={"recognition": {"head_flips": 1, "head_scales": []}}).scorer
+    assert (plain.flips, plain.scales) == (
+        1,
+        (),
+    ) and rec.scorer.group == 0.1  # the fastest; shared second looks by default
+    assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).scorer.group == 0.0
+    # The default fusion, auto, is the head judging alone; without the head, or without the image's
+    # circles, it is the bundle's own; a fusion named is kept.
+    assert rec.fusion == "scored" and Recognizer(bundle_copy, fusion="or").fusion == "or"
+    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).fusion == "or"
+    assert Recognizer(bundle_copy, circle_method="distance").fusion == "or"
+    assert (
+        rec.work_cfg.recognition.image_radius_min_px == 6.0
+        and Recognizer(
+            bundle_copy, overrides={"recognition": {"candidate_scorer": False}}
+        ).work_cfg.recognition.image_radius_min_px
+        == 9.0
+    )
+    scene = next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir())))
+    image = read_image(scene / "left.png")
+    work, _ = rec.working_image(image)
+    maps = rec.maps(work)
+    ordered = rec.finder.ordered(work, maps)
+    union = np.maximum.reduce(list(maps.values()))
+    every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr  # the head's region
+    moved, p, aspect = rec.scorer.judge(work, union, every)
+    keep = np.argsort(-p, kind="stable")[: len(ordered)]
+    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))  # moved, judged, ordered
+    assert (ordered[:, 3] >= 0.5).all()
+    found = Recognizer(bundle_copy, fusion="scored").recognise(image)
+    assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
+    assert [c.box for c in rec.recognise(image).fruit] == [c.box for c in found.fruit]
+    table = bundle_copy / "table.json"
+    assert (
+        main(
+            [
+                "eval",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                f"synthetic:{synthetic_sets['test']}",
+                "--quiet",
+                "--out",
+                str(table),
+            ]
+        )
+        == 0
+    )
+    assert (
+        "judge of candidates: cnn (threshold 0.5, candidates from 6 px where the maps exceed 0.3, fitted on 6 images)"
+        in capsys.readouterr().out
+    )
+    recorded = read_json(table)["judge"]
+    assert (
+        recorded["kind"] == "cnn"
+        and recorded["region_threshold"] == 0.3
+        and recorded["radius_min_px"] == 6.0
+        and recorded["summary"]["epochs"] == 3
+    )
+    (bundle_copy / HEAD_MODEL_FILE).write_bytes(b"damaged")
+    assert (
+        main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")])
+        == 2
+    )
+    assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
+    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
+    assert isinstance(read_scorer(bundle_copy), CandidateScorer) and not (bundle_copy / HEAD_MODEL_FILE).exists()
+    assert (
+        main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--augment", "--quiet"])
+        == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--augment" in err and "use --kind cnn" in err
+    assert Recognizer(bundle_copy).fusion == "or"  # auto judges alone only with a CNN head
+
+
+def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
+    """``--grid-stride`` (here with ``--no-augment``) fits the head on the searches' circles and a grid of
+    expected-size ones, and the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
+    data = f"synthetic:{synthetic_sets['train']}"
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "1",
+                "--grid-stride",
+                "20",
+                "--no-augment",
+                "--no-proposals",
+                "--enlarged-views",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    head = read_scorer(bundle_copy)
+    assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
+    assert head.summary["augment"] is False
+    assert head.summary["grid_region_threshold"] == GRID_FIT_THRESHOLD  # fitted on a wider grid
+    rec = Recognizer(bundle_copy)
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    view = rec.image_candidates(image)
+    assert rec.search.grid_stride_px == 20.0
+    gridless = rec.with_search(dataclasses.replace(rec.search, grid_stride_px=0))
+    assert gridless.search.grid_stride_px == 0.0 and gridless.image_candidates(image).grid.shape == (0, 3)
+    # At inference the grid stands where the searches look (the head's region threshold, 0.3).
+    grid = grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, threshold=0.3)
+    assert len(grid) > 0 and np.array_equal(view.grid, grid)
+    wide = rec.with_search(dataclasses.replace(rec.search, grid_region_threshold=GRID_FIT_THRESHOLD))
+    wide = wide.image_candidates(image).grid
+    np.testing.assert_array_equal(
+        wide, grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, GRID_FIT_THRESHOLD)
+    )
+    assert len(wide) > len(grid)
+    with pytest.raises(InputError, match="grid candidates' region threshold"):
+        dataclasses.replace(rec.search, grid_region_threshold=1.0)
+    assert np.array_equal(view.head_xyr, np.vstack([view.cands.xyr, grid]))
+    ordered = rec.finder.ordered(view.work, view.maps, view.union)
+    moved, p, aspect = rec.scorer.judge(view.work, view.union, view.head_xyr)
+    keep = np.argsort(-p, kind="stable")[: len(ordered)]
+    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
+    for extra, message in ((["--kind", "logistic"], "use --kind cnn"), ([], "stride must be 0 (none) or 5..200")):
+        stride = "20" if extra else "3"
+        assert (
+            main(
+                ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--grid-stride", stride, "--quiet", *extra]
+            )
+            == 2
+        )
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
+    assert read_scorer(bundle_copy).grid_stride_px == 20.0  # the refused fits wrote nothing
+    assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
+    assert "where the maps exceed 0.3, a grid every 20 px, fitted on 6 images" in capsys.readouterr().out
+
+
+def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_sets, capsys) -> None:
+    """By default a centre map is fitted beside the head (proposals.onnx, recorded in scorer.json)
+    with its fine pass (``--fine-scale 0``: without); the head judges the map's peaks (the working
+    image's first, then the fine pass's) after the searches' circles, and a refit with
+    ``--no-proposals`` removes it."""
+    data = f"synthetic:{synthetic_sets['train']}"
+    args = [
+        "fit-scorer",
+        "--model",
+        str(bundle_copy),
+        "--data",
+        data,
+        "--epochs",
+        "1",
+        "--enlarged-views",
+        "0",
+        "--quiet",
+    ]
+    assert main([*args, "--fine-scale", "0"]) == 0
+    assert read_scorer(bundle_copy).proposals.fine_scale == 0.0
+    assert main(args) == 0
+    assert capsys.readouterr().out.strip().endswith(f"{SCORER_FILE} and its centre map")
+    head = read_scorer(bundle_copy)
+    assert (
+        isinstance(head, CandidateHead)
+        and isinstance(head.proposals, ProposalMap)
+        and head.summary["proposals"] is True
+    )
+    assert head.proposals.model == bundle_copy / PROPOSAL_MODEL_FILE and head.proposals.threshold == PEAK_THRESHOLD
+    assert head.proposals.fine_scale == FINE_SCALE == head.summary["fine_scale"]
+    rec = Recognizer(bundle_copy)
+    # Fitted on six scenes, the map's best cells lie near the default threshold (0.2-0.25), and on
+    # some machines and thread counts below it: a lower one shows peaks everywhere.
+    rec.scorer.proposals.threshold = 0.05
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    view = rec.image_candidates(image)
+    diameter = rec.work_cfg.image.fruit_diameter_px
+    peaks = rec.scorer.proposals.propose(view.work, view.union, diameter)
+    coarse = map_peaks(rec.scorer.proposals.run(view.work, view.union), diameter, 0.05)[:, :3]
+    assert len(coarse) > 0  # the scenes' fruit are big and plain: even a short fit finds some
+    np.testing.assert_array_equal(peaks[: len(coarse)], coarse)  # the working image's peaks first, then the fine pass's
+    ordered = rec.finder.ordered(view.work, view.maps, view.union)
+    moved, p, aspect = rec.scorer.judge(view.work, view.union, np.vstack([view.head_xyr, peaks]))
+    keep = np.argsort(-p, kind="stable")[: len(ordered)]
+    np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
+    assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
+    assert (
+        f"a centre map's peaks from {PEAK_THRESHOLD:g} (and at {FINE_SCALE:g}x), fitted on 6 images"
+        in capsys.readouterr().out
+    )
+    assert (
+        main(
+            ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--proposals", "--kind", "logistic", "--quiet"]
+        )
+        == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "use --kind cnn" in err
+    for bad in ("1", "-2", "5"):
+        assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--fine-scale", bad, "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--fine-scale must be 0" in err
+    assert (
+        main(
+            [
+                "fit-scorer",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--epochs",
+                "1",
+                "--no-proposals",
+                "--enlarged-views",
+                "0",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert read_scorer(bundle_copy).proposals is None and not (bundle_copy / PROPOSAL_MODEL_FILE).exists()

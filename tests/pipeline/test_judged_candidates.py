@@ -1,0 +1,131 @@
+"""How the recogniser uses a bundle's judge of candidates: the candidates it orders and keeps,
+the scored fusion, and the ablation and benchmark variants that a judge adds."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from litchi_torch.cli import main
+from litchi_torch.data.datasets import load_dataset
+from litchi_torch.errors import InputError
+from litchi_torch.io import read_image
+from litchi_torch.recognition.candidates import candidate_set
+from litchi_torch.recognition.judge.logistic import FEATURES, CandidateScorer, write_scorer
+from litchi_torch.runtime.recognizer import Recognizer
+
+
+def _constant(p_logit: float) -> CandidateScorer:
+    """A scorer that gives every candidate the same probability, sigmoid(p_logit)."""
+    n = len(FEATURES)
+    return CandidateScorer((0.0,) * n, (1.0,) * n, (0.0,) * n, p_logit, 0.2)
+
+
+def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:
+    """A scorer that keeps everything passes every candidate, unfiltered blobs included, in the
+    searches' order, searched where the maps' union exceeds the scorer's region threshold; one
+    that keeps nothing leaves no fruit."""
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), region_threshold=0.3))
+    rec = Recognizer(bundle_copy)
+    work, _ = rec.working_image(image)
+    maps = rec.maps(work)
+    union = np.maximum.reduce(list(maps.values()))
+    every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr
+    ordered = rec.finder.ordered(work, maps)
+    np.testing.assert_array_equal(ordered[:, :3], every)
+    np.testing.assert_allclose(ordered[:, 3], 1 / (1 + np.exp(-10.0)))  # the probability, the fruit's score
+    in_masks = candidate_set(work, rec.work_cfg, union > 0.5, rim_test=False).xyr
+    assert len(in_masks) < len(every)  # the fainter region shows the judge more
+    write_scorer(bundle_copy, _constant(10.0))  # a scorer written without a region: inside the masks
+    np.testing.assert_array_equal(Recognizer(bundle_copy).finder.ordered(work, maps)[:, :3], in_masks)
+    with pytest.raises(InputError, match="region threshold"):
+        dataclasses.replace(rec.search, region_threshold=1.0)
+    with pytest.raises(InputError, match="smallest radius"):
+        rec.with_search(dataclasses.replace(rec.search, radius_min_px=0.5))
+    # A judge's smallest radius replaces the configuration's, unless --set gives one.
+    write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), radius_min_px=6.0))
+    assert Recognizer(bundle_copy).work_cfg.recognition.image_radius_min_px == 6.0
+    assert (
+        Recognizer(
+            bundle_copy, overrides={"recognition": {"image_radius_min_px": 12.0}}
+        ).work_cfg.recognition.image_radius_min_px
+        == 12.0
+    )
+    write_scorer(bundle_copy, _constant(-10.0))
+    assert Recognizer(bundle_copy).recognise(image).fruit == []
+
+
+def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:
+    """`--fusion scored`: one label set, every candidate the scorer keeps, suppressed by the centre
+    rule and not merged (unless `scored_merge`), with no mask gating; it needs a bundle with a
+    scorer and the image circles."""
+    from litchi_torch.errors import BundleError, InputError
+    from litchi_torch.recognition.circles import Circle, merge_circles, select_in_mask
+
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    write_scorer(bundle_copy, _constant(10.0))
+    rec = Recognizer(bundle_copy, fusion="scored")
+    found = rec.recognise(image)
+    assert found.per_classifier == {} and found.fruit and all(c.sources == frozenset({"scored"}) for c in found.fruit)
+    work, (sx, _) = rec.working_image(image)
+    assert sx == 1.0  # a 640x480 scene at 40 px fruit: working px are input px
+    ordered = rec.finder.ordered(work, rec.maps(work))
+    nms = rec.work_cfg.recognition.image_nms
+    kept = select_in_mask(ordered, np.zeros(work.shape[:2], np.uint8), 0.0, nms)  # no mask holds anything
+    # Every suppression survivor is a fruit, as it is: a judge's circles are not merged.
+    np.testing.assert_allclose([(c.x, c.y, c.r, c.score) for c in found.fruit], kept[:, :4])
+    merging = Recognizer(bundle_copy, fusion="scored", overrides={"recognition": {"scored_merge": True}})
+    merged = merge_circles(
+        [Circle(*row) for row in kept[:, :4].tolist()], rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px)
+    )
+    assert len(merged) < len(kept)  # the merge joins some
+    np.testing.assert_allclose(
+        [(c.x, c.y, c.r) for c in merging.recognise(image).fruit], [(c.x, c.y, c.r) for c in merged]
+    )
+    _, plain = trained
+    with pytest.raises(BundleError, match="no candidate scorer"):
+        Recognizer(plain, fusion="scored")
+    with pytest.raises(InputError, match="circle-method image"):
+        Recognizer(bundle_copy, fusion="scored", circle_method="distance")
+    argv = [
+        "detect",
+        str(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png"),
+        "--model",
+        str(plain),
+        "--out",
+        "x.json",
+        "--fusion",
+        "scored",
+    ]
+    assert main(argv) == 2 and "fit-scorer" in capsys.readouterr().err
+
+
+def test_ablation_has_the_scorer_variant_only_with_a_scorer(bundle_copy, synthetic_sets, trained) -> None:
+    from litchi_torch.evaluation.ablation import run_ablation
+
+    samples = load_dataset(str(synthetic_sets["test"]))[:1]
+    write_scorer(bundle_copy, _constant(10.0))
+    with_scorer = [r["variant"] for r in run_ablation(Recognizer(bundle_copy), samples)]
+    assert with_scorer[-1] == "candidate scorer alone"
+    assert "candidate scorer alone" not in [r["variant"] for r in run_ablation(Recognizer(trained[1]), samples)]
+
+
+def test_pipeline_bench_times_the_scored_fusion_too(bundle_copy) -> None:
+    """`litchi bench pipeline` times every stage per fusion; a bundle with a scorer adds `scored`."""
+    import torch
+
+    from litchi_torch.evaluation.pipeline_bench import bench_pipeline
+
+    stages = ("rectify", "graph", "postprocess", "match", "total")
+    threads = torch.get_num_threads()
+    plain = bench_pipeline((640, 480), [threads + 1], 1, bundle_copy)
+    assert torch.get_num_threads() == threads  # restored: the count is process-wide
+    assert [r["fusion"] for r in plain["rows"]] == ["or", "learned"]
+    write_scorer(bundle_copy, _constant(0.0))
+    rows = bench_pipeline((640, 480), [threads + 1], 1, bundle_copy)["rows"]
+    assert [r["fusion"] for r in rows] == ["or", "learned", "scored"]
+    for r in rows:
+        assert all(r[k] > 0 for k in stages) and r["total"] >= r["graph"] + r["postprocess"]
