@@ -38,19 +38,19 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
     """The bundle's judge of candidates in use, for the record: kind, threshold, where its
     candidates are searched (with a CNN head's centre map, if any, and its small-fruit pass), what
     it was fitted on."""
-    from litchi_torch.recognition.judge.cnn import CandidateHead
+    from litchi_torch.recognition.judge.cnn import CnnJudge
 
-    judge = recognizer.scorer
+    judge = recognizer.judge
     if judge is None:
         return None
     return {
-        "kind": "cnn" if isinstance(judge, CandidateHead) else "logistic",
+        "kind": "cnn" if isinstance(judge, CnnJudge) else "logistic",
         "threshold": judge.threshold,
         "region_threshold": judge.region_threshold,
         "radius_min_px": judge.radius_min_px,
         "grid_stride_px": recognizer.search.grid_stride_px,
         "summary": judge.summary,
-        **({"proposals": judge.proposals.to_dict()} if getattr(judge, "proposals", None) else {}),
+        **({"proposals": judge.centre_map.to_dict()} if getattr(judge, "centre_map", None) else {}),
         "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the head's, or as --set
     }
 
@@ -80,9 +80,9 @@ def run(args: argparse.Namespace) -> int:
     if judge is None:
         print("judge of candidates: none\n")
     else:
-        heads = judge["summary"].get("heads", 1)  # heads written before --heads have one network
+        networks = judge["summary"].get("networks", 1)
         print(
-            f"judge of candidates: {judge['kind']}{f' of {heads} networks' if heads > 1 else ''} "
+            f"judge of candidates: {judge['kind']}{f' of {networks} networks' if networks > 1 else ''} "
             f"(threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
             f"where the maps exceed {judge['region_threshold']:g}"
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")

@@ -134,9 +134,9 @@ def run(args: argparse.Namespace) -> int:
     from litchi_torch.commands.train import load_samples
     from litchi_torch.errors import InputError
     from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, MAX_SMALL_FRUIT_PASS
-    from litchi_torch.recognition.judge.logistic import write_scorer
+    from litchi_torch.recognition.judge.files import write_judge
     from litchi_torch.runtime.candidates import CandidateSearch
-    from litchi_torch.training.judge.fit import fit_bundle_head, fit_bundle_scorer
+    from litchi_torch.training.judge.fit import fit_bundle_cnn_judge, fit_bundle_logistic_judge
 
     threshold = THRESHOLDS[args.kind] if args.threshold is None else args.threshold
     if (
@@ -209,39 +209,39 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.kind == "cnn":
-        fitted = fit_bundle_head(
+        fitted = fit_bundle_cnn_judge(
             recognizer,
             samples,
             args.epochs,
             args.seed,
             progress,
             augment=augment,
-            proposals=proposals,
+            centre_map=proposals,
             fine_scale=fine_scale,
-            heads=args.heads,
+            networks=args.heads,
             enlarged_views=enlarged,
             soft=soft,
         )
         summary = fitted.summary
-        path = write_scorer(
+        path = write_judge(
             args.model,
             fitted.model,
             threshold,
             summary,
             **recognizer.search.judge_record(),
             grid_stride_px=recognizer.search.grid_stride_px,
-            proposals=fitted.proposals,
+            centre_map=fitted.centre_map,
             fine_scale=fine_scale,
             small_fruit_pass=args.small_fruit_pass,
         )
         print(
             f"CNN head{f' of {args.heads} networks' if args.heads > 1 else ''} fitted on {summary['crops']} crops ({summary['candidates']} candidates of {summary['images']} images, "
             f"{summary['fruit']} fruit): AUC {summary['auc']:.3f} on its candidates, threshold {threshold:g}; wrote {path}"
-            + (" and its centre map" if fitted.proposals is not None else "")
+            + (" and its centre map" if fitted.centre_map is not None else "")
         )
         return 0
-    scorer = fit_bundle_scorer(recognizer, samples, threshold, args.l2, progress)
-    path = write_scorer(args.model, scorer)
+    scorer = fit_bundle_logistic_judge(recognizer, samples, threshold, args.l2, progress)
+    path = write_judge(args.model, scorer)
     s = scorer.summary
     print(
         f"scorer fitted on {s['candidates']} candidates of {s['images']} images ({s['fruit']} fruit): "

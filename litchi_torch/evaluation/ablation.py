@@ -38,7 +38,7 @@ def run_ablation(base: Recognizer, samples: Sequence[Sample]) -> list[dict[str, 
     diameter = "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px
     aspect = "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect
     for label, fusion, classifiers in VARIANTS:
-        if fusion == "scored" and base.scorer is None:
+        if fusion == "scored" and base.judge is None:
             continue  # a bundle without a scorer has no such variant
         rec = Recognizer(
             base.bundle,

@@ -21,7 +21,7 @@ def bench_pipeline(
     from litchi_torch.data.synthetic import write_dataset
     from litchi_torch.evaluation.bench import torch_threads
     from litchi_torch.io import read_image
-    from litchi_torch.recognition.judge.logistic import read_scorer
+    from litchi_torch.recognition.judge.files import read_judge
     from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
 
     if model is None:
@@ -30,7 +30,7 @@ def bench_pipeline(
         )
     if size not in ((640, 480), (1280, 960)):
         raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")
-    fusions = ("or", "learned", "scored") if read_scorer(model) is not None else ("or", "learned")
+    fusions = ("or", "learned", "scored") if read_judge(model) is not None else ("or", "learned")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)

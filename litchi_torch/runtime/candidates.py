@@ -25,8 +25,9 @@ from litchi_torch.config import Config
 from litchi_torch.errors import InputError
 from litchi_torch.recognition import image_circle_candidates
 from litchi_torch.recognition.candidates import CandidateSet, candidate_set
-from litchi_torch.recognition.judge.cnn import CandidateHead, grid_candidates
-from litchi_torch.recognition.judge.logistic import CandidateScorer, candidate_features
+from litchi_torch.recognition.judge.cnn import CnnJudge, grid_candidates
+from litchi_torch.recognition.judge.files import Judge
+from litchi_torch.recognition.judge.logistic import candidate_features
 from litchi_torch.runtime.coordinates import rescale_circles, working_image
 from litchi_torch.runtime.fusion import fruit_region, union_map
 
@@ -35,12 +36,10 @@ __all__ = [
     "CandidateSearch",
     "CandidateView",
     "default_search",
-    "head_circles",
+    "cnn_circles",
     "judge_config",
     "with_radius_min",
 ]
-
-Judge = CandidateScorer | CandidateHead
 
 
 @dataclass(frozen=True)
@@ -76,7 +75,7 @@ class CandidateSearch:
 
     def judge_record(self) -> dict[str, float]:
         """``{"region_threshold", "radius_min_px"}``: the search as a judge records it
-        (:func:`~litchi_torch.recognition.judge.logistic.write_scorer`)."""
+        (:func:`~litchi_torch.recognition.judge.logistic.write_judge`)."""
         return {"region_threshold": self.region_threshold, "radius_min_px": self.radius_min_px}
 
 
@@ -86,7 +85,7 @@ def default_search(judge: Judge | None, cfg: Config) -> CandidateSearch:
     masks (``classifiers.probability_threshold``); the smallest radius is ``cfg``'s, which
     :func:`judge_config` gave the judge's."""
     region = judge.region_threshold if judge is not None else cfg.classifiers.probability_threshold
-    grid = judge.grid_stride_px if isinstance(judge, CandidateHead) else 0.0
+    grid = judge.grid_stride_px if isinstance(judge, CnnJudge) else 0.0
     return CandidateSearch(region, cfg.recognition.image_radius_min_px, grid, region)
 
 
@@ -113,7 +112,7 @@ def judge_config(cfg: Config, judge: Judge | None, overrides: dict) -> Config:
         InputError: the judge's radius is outside 1 px..the largest radius.
     """
     given = overrides.get("recognition", {})
-    if isinstance(judge, CandidateHead) and judge.small_fruit_pass and "small_fruit_pass" not in given:
+    if isinstance(judge, CnnJudge) and judge.small_fruit_pass and "small_fruit_pass" not in given:
         cfg = dataclasses.replace(
             cfg, recognition=dataclasses.replace(cfg.recognition, small_fruit_pass=judge.small_fruit_pass)
         )
@@ -122,7 +121,7 @@ def judge_config(cfg: Config, judge: Judge | None, overrides: dict) -> Config:
     return cfg
 
 
-def head_circles(cands: CandidateSet, grid: np.ndarray, proposals: np.ndarray | None = None) -> np.ndarray:
+def cnn_circles(cands: CandidateSet, grid: np.ndarray, proposals: np.ndarray | None = None) -> np.ndarray:
     """``(N + M + K, 3)``: the circles a CNN head judges, the searches' ``cands``, the ``(M, 3)``
     grid's, then the ``(K, 3)`` peaks of its centre map (:mod:`~litchi_torch.recognition.judge.centres`)."""
     return np.vstack([cands.xyr.reshape(-1, 3), grid, np.zeros((0, 3)) if proposals is None else proposals])
@@ -149,9 +148,9 @@ class CandidateView:
     grid: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
-    def head_xyr(self) -> np.ndarray:
-        """``(N + M, 3)``: the circles a CNN head judges (:func:`head_circles`)."""
-        return head_circles(self.cands, self.grid)
+    def cnn_xyr(self) -> np.ndarray:
+        """``(N + M, 3)``: the circles a CNN head judges (:func:`cnn_circles`)."""
+        return cnn_circles(self.cands, self.grid)
 
 
 def _most_likely_first(first: np.ndarray, second: np.ndarray) -> np.ndarray:
@@ -198,11 +197,11 @@ class CandidateFinder:
             union, wc.image.fruit_diameter_px / 2, wc.px(self.search.grid_stride_px), self.search.grid_region_threshold
         )
 
-    def proposals(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
+    def centre_peaks(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
         """``(K, 3)`` the peaks of a CNN head's centre map on ``work``; none without one."""
-        if not isinstance(self.judge, CandidateHead) or self.judge.proposals is None:
+        if not isinstance(self.judge, CnnJudge) or self.judge.centre_map is None:
             return np.zeros((0, 3))
-        return self.judge.proposals.propose(work, union, self.work_cfg.image.fruit_diameter_px)
+        return self.judge.centre_map.circles(work, union, self.work_cfg.image.fruit_diameter_px)
 
     def features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
         """``(N, 14)`` the logistic scorer's features of ``cands`` on ``maps``
@@ -228,8 +227,8 @@ class CandidateFinder:
         if self.judge is None:
             return image_circle_candidates(work, self.work_cfg, fruit_region(union, self.work_cfg))
         cands = self.candidate_set(work, union)
-        if isinstance(self.judge, CandidateHead):
-            return self.judge.select(work, union, head_circles(cands, self.grid(union), self.proposals(work, union)))
+        if isinstance(self.judge, CnnJudge):
+            return self.judge.select(work, union, cnn_circles(cands, self.grid(union), self.centre_peaks(work, union)))
         features = self.features(cands, maps)
         keep = self.judge.order(features)
         return np.column_stack([cands.xyr[keep], self.judge.probability(features[keep])])

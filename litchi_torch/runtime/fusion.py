@@ -15,8 +15,8 @@ import numpy as np
 
 from litchi_torch.config import Config
 from litchi_torch.recognition import Circle, find_circles, fuse_or, fuse_vote
-from litchi_torch.recognition.judge.cnn import CandidateHead
-from litchi_torch.recognition.judge.logistic import CandidateScorer
+from litchi_torch.recognition.judge.cnn import CnnJudge
+from litchi_torch.recognition.judge.files import Judge
 
 __all__ = ["AUTO", "FUSIONS", "fruit_region", "fuse_labels", "resolve_fusion", "union_map"]
 
@@ -25,7 +25,7 @@ FUSIONS = ("or", "vote", "learned", "scored")
 AUTO = "auto"
 
 
-def resolve_fusion(fusion: str, judge: CandidateScorer | CandidateHead | None, cfg: Config) -> str:
+def resolve_fusion(fusion: str, judge: Judge | None, cfg: Config) -> str:
     """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``scored`` when ``judge`` is a CNN
     head and ``cfg``'s circles are the image's, else ``cfg``'s own (``classifiers.fusion``).
 
@@ -35,7 +35,7 @@ def resolve_fusion(fusion: str, judge: CandidateScorer | CandidateHead | None, c
     """
     if fusion != AUTO:
         return fusion
-    if isinstance(judge, CandidateHead) and cfg.recognition.circle_method == "image":
+    if isinstance(judge, CnnJudge) and cfg.recognition.circle_method == "image":
         return "scored"
     return cfg.classifiers.fusion
 

@@ -23,8 +23,8 @@ from litchi_torch.config import Config, with_overrides
 from litchi_torch.errors import BundleError, ConfigError, InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.recognition import Circle, Cluster, cluster_fruit, upsample_to
-from litchi_torch.recognition.judge.cnn import CandidateHead
-from litchi_torch.recognition.judge.logistic import read_scorer
+from litchi_torch.recognition.judge.cnn import CnnJudge
+from litchi_torch.recognition.judge.files import read_judge
 from litchi_torch.runtime import coordinates, estimates
 from litchi_torch.runtime.bundle import GRAPH, Manifest, read_manifest
 from litchi_torch.runtime.candidates import (
@@ -184,19 +184,19 @@ class Recognizer:
         self.session = make_session(Path(bundle) / GRAPH, threads, inputs=("rgb",), outputs=("probs", "fused"))
         # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
         rc = cfg.recognition
-        self.scorer = (
-            read_scorer(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None
+        self.judge = (
+            read_judge(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None
         )
-        cfg = judge_config(cfg, self.scorer, self.overrides)
-        self._use_search(default_search(self.scorer, cfg), cfg)
-        self.fusion = resolve_fusion(fusion, self.scorer, cfg)
+        cfg = judge_config(cfg, self.judge, self.overrides)
+        self._use_search(default_search(self.judge, cfg), cfg)
+        self.fusion = resolve_fusion(fusion, self.judge, cfg)
         self._check_fusion()
 
     def _use_search(self, search: CandidateSearch, cfg: Config) -> None:
         self.search, self.cfg = search, cfg
         # Post-processing runs on the rescaled image, where a fruit is `window` px across.
         self.work_cfg = working_config(cfg)
-        self.finder = CandidateFinder(self.scorer, search, self.work_cfg, self.maps)
+        self.finder = CandidateFinder(self.judge, search, self.work_cfg, self.maps)
 
     def _check_fusion(self) -> None:
         """Refuse a fusion or small-fruit pass that this bundle and configuration cannot run.
@@ -212,7 +212,7 @@ class Recognizer:
                 f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote"
             )
         if self.fusion == "scored":
-            if self.scorer is None:
+            if self.judge is None:
                 raise BundleError(
                     f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` "
                     "or use --fusion or|vote|learned"
@@ -222,7 +222,7 @@ class Recognizer:
                     "--fusion scored judges the image's candidate circles; it needs --circle-method image, "
                     f"not {rc.circle_method}"
                 )
-        if rc.small_fruit_pass and not (isinstance(self.scorer, CandidateHead) and rc.circle_method == "image"):
+        if rc.small_fruit_pass and not (isinstance(self.judge, CnnJudge) and rc.circle_method == "image"):
             raise InputError(
                 "recognition.small_fruit_pass needs a bundle with a CNN head in use (`litchi fit-scorer`) "
                 "and --circle-method image; set it to 0"
@@ -355,6 +355,6 @@ class Recognizer:
             fusion=self.fusion,
             fruit_diameter_px=image_cfg.image.fruit_diameter_px,
             fruit_aspect=image_cfg.image.fruit_aspect,
-            scored=self.scorer is not None and cfg.recognition.circle_method == "image",
+            scored=self.judge is not None and cfg.recognition.circle_method == "image",
             timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (t2 - t1) * 1e3},
         )

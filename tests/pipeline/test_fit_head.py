@@ -14,22 +14,22 @@ from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import read_image, read_json, write_json
-from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, CandidateHead
-from litchi_torch.recognition.judge.logistic import SCORER_FILE, read_scorer
+from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, CnnJudge
+from litchi_torch.recognition.judge.files import JUDGE_FILE, read_judge
 from litchi_torch.runtime.candidates import CandidateSearch
 from litchi_torch.runtime.recognizer import Recognizer
-from litchi_torch.training.judge.fit import fit_bundle_scorer
+from litchi_torch.training.judge.fit import fit_bundle_logistic_judge
 
 
 def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
     """--soft-labels: the network learns each crop's ramped IoU with its best fruit, while the
     head's fruit count and AUC still read the 0 / 1 labels; a logistic scorer refuses it."""
-    import litchi_torch.training.judge.cnn_net as candidate_net
-    from litchi_torch.training.judge import fit as scorer_fit
+    import litchi_torch.training.judge.cnn_net as cnn_net
+    from litchi_torch.training.judge import fit as judge_fit
     from litchi_torch.training.judge.fit import soft_labels
 
     taught: list[np.ndarray] = []
-    real_fit, real_samples = candidate_net.fit_candidate_net, scorer_fit.view_head_samples
+    real_fit, real_samples = cnn_net.fit_cnn_judge_net, judge_fit.view_cnn_samples
     samples: list = []
 
     def spy(crops, labels, *args, **kwargs):
@@ -40,8 +40,8 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
         samples.append(real_samples(*args, **kwargs))
         return samples[-1]
 
-    monkeypatch.setattr(candidate_net, "fit_candidate_net", spy)
-    monkeypatch.setattr(scorer_fit, "view_head_samples", kept)
+    monkeypatch.setattr(cnn_net, "fit_cnn_judge_net", spy)
+    monkeypatch.setattr(judge_fit, "view_cnn_samples", kept)
     data = f"synthetic:{synthetic_sets['train']}"
     assert (
         main(
@@ -67,7 +67,7 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
     np.testing.assert_array_equal(labels, (overlaps >= 0.5).astype(float))
     np.testing.assert_allclose(taught[0], soft_labels(overlaps))
     assert 0 < np.mean((taught[0] > 0) & (taught[0] < 1)) < 0.5  # some crops sit between
-    head = read_scorer(bundle_copy)
+    head = read_judge(bundle_copy)
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in samples])
     assert head.summary["soft_labels"] is True and head.summary["fruit"] == int(labels[first].sum())
     capsys.readouterr()
@@ -96,17 +96,17 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     head's fit), written as one graph whose output is their mean; eval names them; 0 is refused."""
     import torch
 
-    import litchi_torch.training.judge.cnn_net as candidate_net
+    import litchi_torch.training.judge.cnn_net as cnn_net
 
     fitted: list[tuple[int, np.ndarray, torch.nn.Module]] = []
-    real_fit = candidate_net.fit_candidate_net
+    real_fit = cnn_net.fit_cnn_judge_net
 
     def spy(crops, *args, seed, **kwargs):
         net = real_fit(crops, *args, seed=seed, **kwargs)
         fitted.append((seed, crops, net))
         return net
 
-    monkeypatch.setattr(candidate_net, "fit_candidate_net", spy)
+    monkeypatch.setattr(cnn_net, "fit_cnn_judge_net", spy)
     data = f"synthetic:{synthetic_sets['train']}"
     assert (
         main(
@@ -130,8 +130,8 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     )
     assert "CNN head of 2 networks" in capsys.readouterr().out
     assert [seed for seed, _, _ in fitted] == [0, 1] and fitted[0][1] is fitted[1][1]
-    head = read_scorer(bundle_copy)
-    assert isinstance(head, CandidateHead) and head.summary["heads"] == 2 and head.summary["seed"] == 0
+    head = read_judge(bundle_copy)
+    assert isinstance(head, CnnJudge) and head.summary["networks"] == 2 and head.summary["seed"] == 0
     crops = fitted[0][1][:16]
     with torch.no_grad():
         want = np.mean([net(torch.from_numpy(crops)).numpy() for _, _, net in fitted], 0)
@@ -156,7 +156,7 @@ def _fit_candidates(bundle, scenes, shares) -> int:
     search = CandidateSearch(REGION_THRESHOLD, RADIUS_MIN, 0.0, GRID_FIT_THRESHOLD)
     fitting = Recognizer(bundle, overrides={"recognition": {"candidate_scorer": False}}).with_search(search)
     images = [read_image(sm.image_path) for sm in load_dataset(str(scenes))]
-    return sum(len(fitting.image_candidates(im, share).head_xyr) for im in images for share in shares)
+    return sum(len(fitting.image_candidates(im, share).cnn_xyr) for im in images for share in shares)
 
 
 def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, synthetic_sets, trained, capsys) -> None:
@@ -173,7 +173,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     f, keep = 0.6, 0.75
     argv = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--quiet"]
     assert main([*argv, "--threshold", "0.05", "--small-fruit-pass", str(f)]) == 0
-    head = read_scorer(bundle_copy)
+    head = read_judge(bundle_copy)
     assert head.small_fruit_pass == f and head.summary["enlarged_views"] == f and head.summary["images"] == 6
     # It learned from both passes' candidates, as a fit's recogniser sees them.
     assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
@@ -242,10 +242,10 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
         Recognizer(plain, overrides={"recognition": {"small_fruit_pass": f}})
     with pytest.raises(ConfigError, match="small_fruit_pass"):
         Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_pass": 1.0}})
-    record = read_json(bundle_copy / SCORER_FILE)
-    write_json(bundle_copy / SCORER_FILE, {**record, "small_fruit_pass": 2.0})
+    record = read_json(bundle_copy / JUDGE_FILE)
+    write_json(bundle_copy / JUDGE_FILE, {**record, "small_fruit_pass": 2.0})
     with pytest.raises(BundleError, match="small_fruit_pass must be in"):
-        read_scorer(bundle_copy)
+        read_judge(bundle_copy)
 
 
 def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_first_pass(
@@ -266,7 +266,7 @@ def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_
         "--no-proposals",
     ]
     assert f == 0.6 and main([*argv, "--quiet", "--threshold", "0.05"]) == 0
-    head = read_scorer(bundle_copy)
+    head = read_judge(bundle_copy)
     assert head.small_fruit_pass == 0.0 and head.summary["enlarged_views"] == f
     assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
     assert Recognizer(bundle_copy).cfg.recognition.small_fruit_pass == 0.0
@@ -281,7 +281,7 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     sample = load_dataset(str(synthetic_sets["train"]))[0]
     clusters_only = Sample(image_path=sample.image_path, cluster_boxes=np.array([[0.0, 0.0, 10.0, 10.0]]))
     with pytest.raises(DataError, match="per-fruit truth"):
-        fit_bundle_scorer(Recognizer(bundle), [dataclasses.replace(clusters_only, condition=None)])
+        fit_bundle_logistic_judge(Recognizer(bundle), [dataclasses.replace(clusters_only, condition=None)])
     assert (
         main(
             [
@@ -313,7 +313,7 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
         == 2
     )
     assert "--fusion scored" in capsys.readouterr().err
-    assert read_scorer(bundle) is None  # nothing written
+    assert read_judge(bundle) is None  # nothing written
 
 
 def test_fit_scorer_cnn_without_torch_is_a_one_line_error(trained, synthetic_sets, capsys, monkeypatch) -> None:
@@ -326,4 +326,4 @@ def test_fit_scorer_cnn_without_torch_is_a_one_line_error(trained, synthetic_set
     assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "torch" in err and "--kind logistic" in err
-    assert read_scorer(bundle) is None
+    assert read_judge(bundle) is None

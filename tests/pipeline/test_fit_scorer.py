@@ -12,15 +12,10 @@ from litchi_torch.cli import main
 from litchi_torch.errors import InputError
 from litchi_torch.io import read_image, read_json
 from litchi_torch.recognition.candidates import candidate_set
-from litchi_torch.recognition.judge.centres import (
-    FINE_SCALE,
-    PEAK_THRESHOLD,
-    PROPOSAL_MODEL_FILE,
-    ProposalMap,
-    map_peaks,
-)
-from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, HEAD_MODEL_FILE, CandidateHead, grid_candidates
-from litchi_torch.recognition.judge.logistic import SCORER_FILE, CandidateScorer, read_scorer
+from litchi_torch.recognition.judge.centres import FINE_SCALE, PEAK_THRESHOLD, CentreMap, map_peaks
+from litchi_torch.recognition.judge.cnn import GRID_FIT_THRESHOLD, CnnJudge, grid_candidates
+from litchi_torch.recognition.judge.files import CENTRE_MODEL_FILE, JUDGE_FILE, JUDGE_MODEL_FILE, read_judge
+from litchi_torch.recognition.judge.logistic import LogisticJudge
 from litchi_torch.runtime.recognizer import Recognizer
 
 
@@ -28,8 +23,8 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     data = f"synthetic:{synthetic_sets['train']}"
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "AUC" in out and SCORER_FILE in out
-    scorer = read_scorer(bundle_copy)
+    assert "AUC" in out and JUDGE_FILE in out
+    scorer = read_judge(bundle_copy)
     assert (
         scorer is not None
         and scorer.summary["images"] == 6
@@ -37,12 +32,12 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     )
     assert scorer.summary["auc"] > 0.8  # on the scenes it was fitted on
     rec = Recognizer(bundle_copy)
-    assert rec.scorer == scorer
+    assert rec.judge == scorer
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     found = rec.recognise(image)
     assert found.fruit and found.scored  # it still finds fruit, scored by their probabilities
     assert all(0 < c.score < 1 for c in found.fruit)
-    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).scorer is None
+    assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).judge is None
 
 
 def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
@@ -70,10 +65,10 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
         == 0
     )
     out = capsys.readouterr().out
-    assert "CNN head" in out and SCORER_FILE in out
-    head = read_scorer(bundle_copy)
+    assert "CNN head" in out and JUDGE_FILE in out
+    head = read_judge(bundle_copy)
     assert (
-        isinstance(head, CandidateHead)
+        isinstance(head, CnnJudge)
         and head.threshold == 0.5
         and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
     )
@@ -85,17 +80,17 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
         and head.summary["epochs"] == 3
         and 0 < head.summary["fruit"] < head.summary["candidates"]
     )
-    assert head.summary["augment"] is True and head.proposals is None  # photometric augmentation by default
+    assert head.summary["augment"] is True and head.centre_map is None  # photometric augmentation by default
     assert head.summary["enlarged_views"] == 0.0 and head.summary["soft_labels"] is False
     assert head.summary["crops"] > head.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
-    assert isinstance(rec.scorer, CandidateHead) and rec.scorer.flips == 4 and rec.scorer.scales == (0.87, 1.15)
-    plain = Recognizer(bundle_copy, overrides={"recognition": {"head_flips": 1, "head_scales": []}}).scorer
+    assert isinstance(rec.judge, CnnJudge) and rec.judge.flips == 4 and rec.judge.scales == (0.87, 1.15)
+    plain = Recognizer(bundle_copy, overrides={"recognition": {"head_flips": 1, "head_scales": []}}).judge
     assert (plain.flips, plain.scales) == (
         1,
         (),
-    ) and rec.scorer.group == 0.1  # the fastest; shared second looks by default
-    assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).scorer.group == 0.0
+    ) and rec.judge.group == 0.1  # the fastest; shared second looks by default
+    assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).judge.group == 0.0
     # The default fusion, auto, is the head judging alone; without the head, or without the image's
     # circles, it is the bundle's own; a fusion named is kept.
     assert rec.fusion == "scored" and Recognizer(bundle_copy, fusion="or").fusion == "or"
@@ -115,7 +110,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     ordered = rec.finder.ordered(work, maps)
     union = np.maximum.reduce(list(maps.values()))
     every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr  # the head's region
-    moved, p, aspect = rec.scorer.judge(work, union, every)
+    moved, p, aspect = rec.judge.judge(work, union, every)
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))  # moved, judged, ordered
     assert (ordered[:, 3] >= 0.5).all()
@@ -149,7 +144,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
         and recorded["radius_min_px"] == 6.0
         and recorded["summary"]["epochs"] == 3
     )
-    (bundle_copy / HEAD_MODEL_FILE).write_bytes(b"damaged")
+    (bundle_copy / JUDGE_MODEL_FILE).write_bytes(b"damaged")
     assert (
         main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")])
         == 2
@@ -158,7 +153,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
     assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
-    assert isinstance(read_scorer(bundle_copy), CandidateScorer) and not (bundle_copy / HEAD_MODEL_FILE).exists()
+    assert isinstance(read_judge(bundle_copy), LogisticJudge) and not (bundle_copy / JUDGE_MODEL_FILE).exists()
     assert (
         main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--augment", "--quiet"])
         == 2
@@ -194,8 +189,8 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
         == 0
     )
     capsys.readouterr()
-    head = read_scorer(bundle_copy)
-    assert isinstance(head, CandidateHead) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
+    head = read_judge(bundle_copy)
+    assert isinstance(head, CnnJudge) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
     assert head.summary["augment"] is False
     assert head.summary["grid_region_threshold"] == GRID_FIT_THRESHOLD  # fitted on a wider grid
     rec = Recognizer(bundle_copy)
@@ -215,9 +210,9 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     assert len(wide) > len(grid)
     with pytest.raises(InputError, match="grid candidates' region threshold"):
         dataclasses.replace(rec.search, grid_region_threshold=1.0)
-    assert np.array_equal(view.head_xyr, np.vstack([view.cands.xyr, grid]))
+    assert np.array_equal(view.cnn_xyr, np.vstack([view.cands.xyr, grid]))
     ordered = rec.finder.ordered(view.work, view.maps, view.union)
-    moved, p, aspect = rec.scorer.judge(view.work, view.union, view.head_xyr)
+    moved, p, aspect = rec.judge.judge(view.work, view.union, view.cnn_xyr)
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
     for extra, message in ((["--kind", "logistic"], "use --kind cnn"), ([], "stride must be 0 (none) or 5..200")):
@@ -230,7 +225,7 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
         )
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and message in err, err
-    assert read_scorer(bundle_copy).grid_stride_px == 20.0  # the refused fits wrote nothing
+    assert read_judge(bundle_copy).grid_stride_px == 20.0  # the refused fits wrote nothing
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
     assert "where the maps exceed 0.3, a grid every 20 px, fitted on 6 images" in capsys.readouterr().out
 
@@ -254,30 +249,26 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
         "--quiet",
     ]
     assert main([*args, "--fine-scale", "0"]) == 0
-    assert read_scorer(bundle_copy).proposals.fine_scale == 0.0
+    assert read_judge(bundle_copy).centre_map.fine_scale == 0.0
     assert main(args) == 0
-    assert capsys.readouterr().out.strip().endswith(f"{SCORER_FILE} and its centre map")
-    head = read_scorer(bundle_copy)
-    assert (
-        isinstance(head, CandidateHead)
-        and isinstance(head.proposals, ProposalMap)
-        and head.summary["proposals"] is True
-    )
-    assert head.proposals.model == bundle_copy / PROPOSAL_MODEL_FILE and head.proposals.threshold == PEAK_THRESHOLD
-    assert head.proposals.fine_scale == FINE_SCALE == head.summary["fine_scale"]
+    assert capsys.readouterr().out.strip().endswith(f"{JUDGE_FILE} and its centre map")
+    head = read_judge(bundle_copy)
+    assert isinstance(head, CnnJudge) and isinstance(head.centre_map, CentreMap) and head.summary["centre_map"] is True
+    assert head.centre_map.model == bundle_copy / CENTRE_MODEL_FILE and head.centre_map.threshold == PEAK_THRESHOLD
+    assert head.centre_map.fine_scale == FINE_SCALE == head.summary["fine_scale"]
     rec = Recognizer(bundle_copy)
     # Fitted on six scenes, the map's best cells lie near the default threshold (0.2-0.25), and on
     # some machines and thread counts below it: a lower one shows peaks everywhere.
-    rec.scorer.proposals.threshold = 0.05
+    rec.judge.centre_map.threshold = 0.05
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     view = rec.image_candidates(image)
     diameter = rec.work_cfg.image.fruit_diameter_px
-    peaks = rec.scorer.proposals.propose(view.work, view.union, diameter)
-    coarse = map_peaks(rec.scorer.proposals.run(view.work, view.union), diameter, 0.05)[:, :3]
+    peaks = rec.judge.centre_map.circles(view.work, view.union, diameter)
+    coarse = map_peaks(rec.judge.centre_map.run(view.work, view.union), diameter, 0.05)[:, :3]
     assert len(coarse) > 0  # the scenes' fruit are big and plain: even a short fit finds some
     np.testing.assert_array_equal(peaks[: len(coarse)], coarse)  # the working image's peaks first, then the fine pass's
     ordered = rec.finder.ordered(view.work, view.maps, view.union)
-    moved, p, aspect = rec.scorer.judge(view.work, view.union, np.vstack([view.head_xyr, peaks]))
+    moved, p, aspect = rec.judge.judge(view.work, view.union, np.vstack([view.cnn_xyr, peaks]))
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 0
@@ -315,4 +306,4 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
         )
         == 0
     )
-    assert read_scorer(bundle_copy).proposals is None and not (bundle_copy / PROPOSAL_MODEL_FILE).exists()
+    assert read_judge(bundle_copy).centre_map is None and not (bundle_copy / CENTRE_MODEL_FILE).exists()

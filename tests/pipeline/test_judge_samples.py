@@ -12,7 +12,7 @@ from litchi_torch.io import read_image
 from litchi_torch.recognition.candidates import candidate_set
 from litchi_torch.recognition.judge.logistic import FEATURES
 from litchi_torch.runtime.recognizer import Recognizer
-from litchi_torch.training.judge.fit import scorer_samples
+from litchi_torch.training.judge.fit import logistic_samples
 
 
 def _clipped_squares(xyr: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -31,7 +31,7 @@ def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     _, bundle = trained
     rec = Recognizer(bundle)
     sample = load_dataset(str(synthetic_sets["train"]))[0]
-    features, labels = scorer_samples(rec, sample)
+    features, labels = logistic_samples(rec, sample)
     image = read_image(sample.image_path)
     work, _ = rec.working_image(image)
     cands = candidate_set(
@@ -47,12 +47,12 @@ def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
     labelled by the IoU rule, with the correction that moves it onto its best fruit."""
     from litchi_torch.evaluation.metrics import box_iou
     from litchi_torch.recognition.judge.cnn import box_circles, refine_circles
-    from litchi_torch.training.judge.fit import TARGET_IOU, head_samples
+    from litchi_torch.training.judge.fit import TARGET_IOU, cnn_samples
 
     _, bundle = trained
     rec = Recognizer(bundle)
     sample = load_dataset(str(synthetic_sets["train"]))[0]
-    got = head_samples(rec, sample, np.random.default_rng(0))
+    got = cnn_samples(rec, sample, np.random.default_rng(0))
     view = rec.image_candidates(read_image(sample.image_path))
     truth = fruit_truth_boxes(sample)  # a 640x480 scene at 40 px fruit: working px are input px
     iou = box_iou(_clipped_squares(view.cands.xyr, view.work.shape[:2]), truth)
@@ -88,14 +88,14 @@ def test_head_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:
     """A circle on a fruit cut by the image's left edge reaches past it: clipped, as its label will
     be, it covers the fruit's box at IoU 25/30 and is a fruit; unclipped it would not be (IoU 0.38)."""
     from litchi_torch.evaluation.metrics import box_iou
-    from litchi_torch.training.judge.fit import view_head_samples
+    from litchi_torch.training.judge.fit import view_cnn_samples
 
     _, bundle = trained
     view = Recognizer(bundle).image_candidates(read_image(load_dataset(str(synthetic_sets["train"]))[0].image_path))
     truth = np.array([[0.0, 100.0, 30.0, 160.0]])  # the right half of a 60 px fruit centred on x = 0
     circle = np.array([[-5.0, 130.0, 30.0]])
     assert box_iou(np.array([[-35.0, 100.0, 25.0, 160.0]]), truth)[0, 0] < 0.5
-    got = view_head_samples(view, truth, np.random.default_rng(0), extra=circle)
+    got = view_cnn_samples(view, truth, np.random.default_rng(0), extra=circle)
     assert got.labels[got.candidates - 1] == 1.0 and got.has_target[got.candidates - 1]
     np.testing.assert_allclose(
         got.targets[got.candidates - 1], [(15 + 5) / 30, 0.0, np.log(22.5 / 30), np.log(0.5)], atol=1e-12

@@ -13,14 +13,15 @@ from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import InputError
 from litchi_torch.io import read_image
 from litchi_torch.recognition.candidates import candidate_set
-from litchi_torch.recognition.judge.logistic import FEATURES, CandidateScorer, write_scorer
+from litchi_torch.recognition.judge.files import write_judge
+from litchi_torch.recognition.judge.logistic import FEATURES, LogisticJudge
 from litchi_torch.runtime.recognizer import Recognizer
 
 
-def _constant(p_logit: float) -> CandidateScorer:
+def _constant(p_logit: float) -> LogisticJudge:
     """A scorer that gives every candidate the same probability, sigmoid(p_logit)."""
     n = len(FEATURES)
-    return CandidateScorer((0.0,) * n, (1.0,) * n, (0.0,) * n, p_logit, 0.2)
+    return LogisticJudge((0.0,) * n, (1.0,) * n, (0.0,) * n, p_logit, 0.2)
 
 
 def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:
@@ -28,7 +29,7 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     searches' order, searched where the maps' union exceeds the scorer's region threshold; one
     that keeps nothing leaves no fruit."""
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
-    write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), region_threshold=0.3))
+    write_judge(bundle_copy, dataclasses.replace(_constant(10.0), region_threshold=0.3))
     rec = Recognizer(bundle_copy)
     work, _ = rec.working_image(image)
     maps = rec.maps(work)
@@ -39,14 +40,14 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     np.testing.assert_allclose(ordered[:, 3], 1 / (1 + np.exp(-10.0)))  # the probability, the fruit's score
     in_masks = candidate_set(work, rec.work_cfg, union > 0.5, rim_test=False).xyr
     assert len(in_masks) < len(every)  # the fainter region shows the judge more
-    write_scorer(bundle_copy, _constant(10.0))  # a scorer written without a region: inside the masks
+    write_judge(bundle_copy, _constant(10.0))  # a scorer written without a region: inside the masks
     np.testing.assert_array_equal(Recognizer(bundle_copy).finder.ordered(work, maps)[:, :3], in_masks)
     with pytest.raises(InputError, match="region threshold"):
         dataclasses.replace(rec.search, region_threshold=1.0)
     with pytest.raises(InputError, match="smallest radius"):
         rec.with_search(dataclasses.replace(rec.search, radius_min_px=0.5))
     # A judge's smallest radius replaces the configuration's, unless --set gives one.
-    write_scorer(bundle_copy, dataclasses.replace(_constant(10.0), radius_min_px=6.0))
+    write_judge(bundle_copy, dataclasses.replace(_constant(10.0), radius_min_px=6.0))
     assert Recognizer(bundle_copy).work_cfg.recognition.image_radius_min_px == 6.0
     assert (
         Recognizer(
@@ -54,7 +55,7 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
         ).work_cfg.recognition.image_radius_min_px
         == 12.0
     )
-    write_scorer(bundle_copy, _constant(-10.0))
+    write_judge(bundle_copy, _constant(-10.0))
     assert Recognizer(bundle_copy).recognise(image).fruit == []
 
 
@@ -66,7 +67,7 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     from litchi_torch.recognition.circles import Circle, merge_circles, select_in_mask
 
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
-    write_scorer(bundle_copy, _constant(10.0))
+    write_judge(bundle_copy, _constant(10.0))
     rec = Recognizer(bundle_copy, fusion="scored")
     found = rec.recognise(image)
     assert found.per_classifier == {} and found.fruit and all(c.sources == frozenset({"scored"}) for c in found.fruit)
@@ -107,7 +108,7 @@ def test_ablation_has_the_scorer_variant_only_with_a_scorer(bundle_copy, synthet
     from litchi_torch.evaluation.ablation import run_ablation
 
     samples = load_dataset(str(synthetic_sets["test"]))[:1]
-    write_scorer(bundle_copy, _constant(10.0))
+    write_judge(bundle_copy, _constant(10.0))
     with_scorer = [r["variant"] for r in run_ablation(Recognizer(bundle_copy), samples)]
     assert with_scorer[-1] == "candidate scorer alone"
     assert "candidate scorer alone" not in [r["variant"] for r in run_ablation(Recognizer(trained[1]), samples)]
@@ -124,7 +125,7 @@ def test_pipeline_bench_times_the_scored_fusion_too(bundle_copy) -> None:
     plain = bench_pipeline((640, 480), [threads + 1], 1, bundle_copy)
     assert torch.get_num_threads() == threads  # restored: the count is process-wide
     assert [r["fusion"] for r in plain["rows"]] == ["or", "learned"]
-    write_scorer(bundle_copy, _constant(0.0))
+    write_judge(bundle_copy, _constant(0.0))
     rows = bench_pipeline((640, 480), [threads + 1], 1, bundle_copy)["rows"]
     assert [r["fusion"] for r in rows] == ["or", "learned", "scored"]
     for r in rows:

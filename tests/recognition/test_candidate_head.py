@@ -14,15 +14,14 @@ import torch
 
 from litchi_torch.config import RecognitionConfig
 from litchi_torch.errors import BundleError, InputError
-from litchi_torch.recognition.judge import cnn as candidate_head
+from litchi_torch.recognition.judge import cnn as cnn_judge
 from litchi_torch.recognition.judge.cnn import (
     CHANNELS,
     CROP,
     FLIPS,
-    HEAD_MODEL_FILE,
     INPUT,
     OUTPUT,
-    CandidateHead,
+    CnnJudge,
     box_circles,
     candidate_crops,
     circle_targets,
@@ -30,16 +29,16 @@ from litchi_torch.recognition.judge.cnn import (
     look_groups,
     refine_circles,
 )
-from litchi_torch.recognition.judge.logistic import SCORER_FILE, read_scorer, write_scorer
+from litchi_torch.recognition.judge.files import JUDGE_FILE, JUDGE_MODEL_FILE, read_judge, write_judge
 from litchi_torch.sessions import make_session
 from litchi_torch.training.judge.cnn_net import (
     BLUR_SIGMA,
     COLOUR_JITTER,
-    CandidateEnsemble,
-    CandidateNet,
+    CnnJudgeEnsemble,
+    CnnJudgeNet,
     _photometric,
-    export_candidate_net,
-    fit_candidate_net,
+    export_cnn_judge_net,
+    fit_cnn_judge_net,
 )
 
 
@@ -123,23 +122,23 @@ def test_correction_and_its_inverse() -> None:
     np.testing.assert_allclose(refine_circles([[10, 10, 4]], [[0.5, -1, math.log(2)]]), [[12, 6, 8]])
 
 
-def _head(tmp_path, net: CandidateNet, threshold: float = 0.5) -> CandidateHead:
+def _head(tmp_path, net: CnnJudgeNet, threshold: float = 0.5) -> CnnJudge:
     """``net``'s head written into ``tmp_path`` and read back with the plain second look (no
     mirrors, sizes or groups), whose outputs are the torch network's."""
-    write_scorer(tmp_path, export_candidate_net(net), threshold, {"images": 1})
-    head = read_scorer(tmp_path, flips=1, scales=(), group=0.0)
-    assert isinstance(head, CandidateHead)
+    write_judge(tmp_path, export_cnn_judge_net(net), threshold, {"images": 1})
+    head = read_judge(tmp_path, flips=1, scales=(), group=0.0)
+    assert isinstance(head, CnnJudge)
     return head
 
 
 def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     torch.manual_seed(0)
-    net = CandidateNet().eval()
+    net = CnnJudgeNet().eval()
     head = _head(tmp_path, net)
-    assert head.threshold == 0.5 and head.summary == {"images": 1} and head.model == tmp_path / HEAD_MODEL_FILE
+    assert head.threshold == 0.5 and head.summary == {"images": 1} and head.model == tmp_path / JUDGE_MODEL_FILE
     # Read without options, a head takes the recogniser's default second look.
     rc = RecognitionConfig()
-    default = read_scorer(tmp_path)
+    default = read_judge(tmp_path)
     assert (
         (default.flips, default.scales, default.group)
         == (rc.head_flips, tuple(rc.head_scales), rc.head_group)
@@ -179,7 +178,7 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
     crops of ``k`` times the radius (their circles, moved as they say, read back in the circle's
     radii); the others their own crop's outputs."""
     torch.manual_seed(0)
-    net = CandidateNet().eval()
+    net = CnnJudgeNet().eval()
     head = _head(tmp_path, net)
     head.flips, head.scales = flips, scales
     rng = np.random.default_rng(4)
@@ -208,7 +207,7 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
 
     own = np.stack([run(c) for c in xyr])
     limit = float(np.median(own[:, 0]))
-    monkeypatch.setattr(candidate_head, "MIRROR_LOGIT", limit)
+    monkeypatch.setattr(cnn_judge, "MIRROR_LOGIT", limit)
     want = own.copy()
     mirrors = {1: [], 2: [(False, True)], 4: [(False, True), (True, False), (True, True)]}[flips]
     for n, (x, y, r) in enumerate(xyr):
@@ -227,11 +226,11 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
         want[n] = np.mean(outs, 0)
     assert 0 < np.sum(own[:, 0] > limit) < len(xyr)
     np.testing.assert_allclose(head.second_look(work, fruit_map, xyr), want, atol=1e-5)
-    assert sorted(FLIPS) == [1, 2, 4] and read_scorer(tmp_path, flips=2, scales=(0.9,)).scales == (0.9,)
+    assert sorted(FLIPS) == [1, 2, 4] and read_judge(tmp_path, flips=2, scales=(0.9,)).scales == (0.9,)
     with pytest.raises(InputError, match="mirror images"):
-        CandidateHead(head.model, 0.5, head.sha256, flips=3)
+        CnnJudge(head.model, 0.5, head.sha256, flips=3)
     with pytest.raises(InputError, match="positive sizes"):
-        CandidateHead(head.model, 0.5, head.sha256, scales=(1.1, 0.0))
+        CnnJudge(head.model, 0.5, head.sha256, scales=(1.1, 0.0))
 
 
 def test_look_groups_against_a_plain_loop() -> None:
@@ -260,7 +259,7 @@ def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
     """``recognition.head_group``: corrected circles near an earlier one take its second look and
     its final circle; each group's first is judged as without groups."""
     torch.manual_seed(0)
-    net = CandidateNet().eval()
+    net = CnnJudgeNet().eval()
     head = _head(tmp_path, net)
     head.flips, head.scales = 4, (0.87, 1.15)  # groups share the whole second look
     rng = np.random.default_rng(8)
@@ -286,16 +285,16 @@ def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
     untouched = dataclasses.replace(head, group=1e-9).judge(work, fruit_map, xyr)
     for a, b in zip(untouched, plain):
         np.testing.assert_allclose(a, b, atol=1e-6)
-    assert read_scorer(tmp_path, group=0.1).group == 0.1
+    assert read_judge(tmp_path, group=0.1).group == 0.1
     with pytest.raises(InputError, match="0 radii or more"):
-        CandidateHead(head.model, 0.5, head.sha256, group=-0.1)
+        CnnJudge(head.model, 0.5, head.sha256, group=-0.1)
 
 
 def test_a_head_without_the_aspect_gives_squares(tmp_path) -> None:
     """Heads written before the aspect have four outputs: their boxes stay square."""
     torch.manual_seed(0)
-    net = CandidateNet().eval()
-    net.head[-1] = torch.nn.Linear(64, 4)
+    net = CnnJudgeNet().eval()
+    net.dense[-1] = torch.nn.Linear(64, 4)
     head = _head(tmp_path, net)
     rng = np.random.default_rng(2)
     work, fruit_map = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), rng.uniform(0, 1, (60, 80)).astype(np.float32)
@@ -307,7 +306,7 @@ def test_a_head_without_the_extent_judges_four_channels(tmp_path) -> None:
     """Heads written before the image's extent take R, G, B and the map: their ONNX input says so,
     and the head crops accordingly."""
     torch.manual_seed(0)
-    net = CandidateNet(channels=4).eval()
+    net = CnnJudgeNet(channels=4).eval()
     head = _head(tmp_path, net)
     assert head.channels == 4
     rng = np.random.default_rng(5)
@@ -320,15 +319,15 @@ def test_a_head_without_the_extent_judges_four_channels(tmp_path) -> None:
         second = net(torch.from_numpy(candidate_crops(work, fruit_map, want_moved, channels=4))).numpy()
     np.testing.assert_allclose(moved, refine_circles(want_moved, second[:, 1:4]), rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
-    assert _head(tmp_path, CandidateNet().eval()).channels == CHANNELS
+    assert _head(tmp_path, CnnJudgeNet().eval()).channels == CHANNELS
 
 
 def test_an_ensemble_judges_by_the_mean_of_its_networks(tmp_path) -> None:
     """Several networks exported as one graph: its ONNX output is the plain mean of each member's
     torch output (logits, corrections and aspects alike), and the head reads it like any other."""
     torch.manual_seed(0)
-    members = [CandidateNet().eval() for _ in range(3)]
-    head = _head(tmp_path, CandidateEnsemble(members))
+    members = [CnnJudgeNet().eval() for _ in range(3)]
+    head = _head(tmp_path, CnnJudgeEnsemble(members))
     assert head.channels == CHANNELS
     crops = np.random.default_rng(2).uniform(0, 1, (7, CHANNELS, CROP, CROP)).astype(np.float32)
     with torch.no_grad():
@@ -337,9 +336,9 @@ def test_an_ensemble_judges_by_the_mean_of_its_networks(tmp_path) -> None:
     np.testing.assert_allclose(head.run(crops), want, atol=1e-5)
     assert np.abs(each[0] - want).max() > 1e-3  # the members differ, so the mean is not any one of them
     with pytest.raises(InputError, match="same crops"):
-        CandidateEnsemble([CandidateNet(), CandidateNet(channels=4)])
+        CnnJudgeEnsemble([CnnJudgeNet(), CnnJudgeNet(channels=4)])
     with pytest.raises(InputError, match="at least one"):
-        CandidateEnsemble([])
+        CnnJudgeEnsemble([])
 
 
 def test_exported_bytes_name_no_file_of_the_checkout() -> None:
@@ -348,10 +347,10 @@ def test_exported_bytes_name_no_file_of_the_checkout() -> None:
     import litchi_torch
 
     torch.manual_seed(0)
-    net = CandidateNet().eval()
-    data = export_candidate_net(net)
+    net = CnnJudgeNet().eval()
+    data = export_cnn_judge_net(net)
     assert str(Path(litchi_torch.__file__).parent).encode() not in data and b"stack_trace" not in data
-    assert export_candidate_net(net) == data
+    assert export_cnn_judge_net(net) == data
     crops = np.random.default_rng(0).uniform(0, 1, (3, CHANNELS, CROP, CROP)).astype(np.float32)
     with torch.no_grad():
         want = net(torch.from_numpy(crops)).numpy()
@@ -359,19 +358,19 @@ def test_exported_bytes_name_no_file_of_the_checkout() -> None:
 
 
 def test_head_file_is_checked(tmp_path) -> None:
-    head = _head(tmp_path, CandidateNet().eval())
+    head = _head(tmp_path, CnnJudgeNet().eval())
     record = head.to_dict()
     with pytest.raises(BundleError, match="threshold"):
-        CandidateHead.from_dict(record | {"threshold": 1.0}, tmp_path)
+        CnnJudge.from_dict(record | {"threshold": 1.0}, tmp_path)
     with pytest.raises(BundleError, match="not a candidate head"):
-        CandidateHead.from_dict({"kind": "cnn"}, tmp_path)
-    got = CandidateHead.from_dict(record | {"region_threshold": 0.3, "radius_min_px": 6.0}, tmp_path)
+        CnnJudge.from_dict({"kind": "cnn"}, tmp_path)
+    got = CnnJudge.from_dict(record | {"region_threshold": 0.3, "radius_min_px": 6.0}, tmp_path)
     assert (got.region_threshold, got.radius_min_px) == (0.3, 6.0)
-    assert CandidateHead.from_dict(record | {"grid_stride_px": 20.0}, tmp_path).grid_stride_px == 20.0
+    assert CnnJudge.from_dict(record | {"grid_stride_px": 20.0}, tmp_path).grid_stride_px == 20.0
     older = {
         k: v for k, v in record.items() if k not in ("region_threshold", "radius_min_px", "grid_stride_px")
     }  # written before judges recorded them
-    got = CandidateHead.from_dict(older, tmp_path)
+    got = CnnJudge.from_dict(older, tmp_path)
     assert (got.region_threshold, got.radius_min_px, got.grid_stride_px) == (0.5, 9.0, 0.0)
     for key, bad in (
         ("region_threshold", 1.0),
@@ -383,18 +382,18 @@ def test_head_file_is_checked(tmp_path) -> None:
         ("grid_stride_px", "dense"),
     ):
         with pytest.raises(BundleError, match=f"{key} must be a number"):
-            CandidateHead.from_dict(record | {key: bad}, tmp_path)
-    other_size = CandidateHead.from_dict(record | {"crop": 24}, tmp_path)  # the file is intact, the record not
+            CnnJudge.from_dict(record | {key: bad}, tmp_path)
+    other_size = CnnJudge.from_dict(record | {"crop": 24}, tmp_path)  # the file is intact, the record not
     with pytest.raises(BundleError, match="takes crops of shape"):
         other_size.judge(np.zeros((40, 40, 3), np.uint8), np.zeros((40, 40), np.float32), [[20.0, 20.0, 8.0]])
-    (tmp_path / HEAD_MODEL_FILE).write_bytes(b"not a network")
+    (tmp_path / JUDGE_MODEL_FILE).write_bytes(b"not a network")
     with pytest.raises(BundleError, match="not the network") as err:
-        read_scorer(tmp_path)
+        read_judge(tmp_path)
     assert "\n" not in str(err.value)
-    (tmp_path / HEAD_MODEL_FILE).unlink()
+    (tmp_path / JUDGE_MODEL_FILE).unlink()
     with pytest.raises(BundleError, match="not in"):
-        read_scorer(tmp_path)
-    assert (tmp_path / SCORER_FILE).is_file()
+        read_judge(tmp_path)
+    assert (tmp_path / JUDGE_FILE).is_file()
 
 
 def _disk_crops(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -428,34 +427,34 @@ def test_fit_learns_a_known_answer_and_is_repeatable() -> None:
     crops, labels, targets = _disk_crops(rng, 480)
     train, test = slice(0, 400), slice(400, 480)
     fit = dict(epochs=12, seed=3, batch=64)
-    net = fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
+    net = fit_cnn_judge_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
     with torch.no_grad():
         out = net(torch.from_numpy(crops[test])).numpy()
     y = labels[test] > 0
     assert (out[y, 0] > 0).mean() > 0.95 and (out[~y, 0] < 0).mean() > 0.95
     error = np.abs(out[y, 1:] - targets[test][y]).mean(0)
     assert (error < 0.5 * np.abs(targets[test][y]).mean(0)).all()  # it corrects and shapes, not just classifies
-    again = fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
+    again = fit_cnn_judge_net(crops[train], labels[train], targets[train], labels[train] > 0, **fit)
     for a, b in zip(net.state_dict().values(), again.state_dict().values()):
         assert torch.equal(a, b)
     # Varied colours and sharpness change the fit, still learn these disks, and repeat too.
     varied = [
-        fit_candidate_net(crops[train], labels[train], targets[train], labels[train] > 0, augment=True, **fit)
+        fit_cnn_judge_net(crops[train], labels[train], targets[train], labels[train] > 0, augment=True, **fit)
         for _ in range(2)
     ]
     assert all(torch.equal(a, b) for a, b in zip(*(v.state_dict().values() for v in varied)))
-    assert not torch.equal(varied[0].head[-1].weight, net.head[-1].weight)
+    assert not torch.equal(varied[0].dense[-1].weight, net.dense[-1].weight)
     with torch.no_grad():
         out = varied[0](torch.from_numpy(crops[test])).numpy()
     assert (out[y, 0] > 0).mean() > 0.95 and (out[~y, 0] < 0).mean() > 0.95
     with pytest.raises(InputError, match="fruit and crops that are not"):
-        fit_candidate_net(crops[:10], np.ones(10), targets[:10], np.ones(10, bool), epochs=1)
+        fit_cnn_judge_net(crops[:10], np.ones(10), targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match=r"in \[0, 1\]"):
-        fit_candidate_net(crops[:10], labels[:10] * 2, targets[:10], np.ones(10, bool), epochs=1)
+        fit_cnn_judge_net(crops[:10], labels[:10] * 2, targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match="crops"):
-        fit_candidate_net(crops[:10, :3], labels[:10], targets[:10], np.ones(10, bool), epochs=1)
+        fit_cnn_judge_net(crops[:10, :3], labels[:10], targets[:10], np.ones(10, bool), epochs=1)
     with pytest.raises(InputError, match=r"\(N, 4\) targets"):
-        fit_candidate_net(crops[:10], labels[:10], targets[:10, :3], np.ones(10, bool), epochs=1)
+        fit_cnn_judge_net(crops[:10], labels[:10], targets[:10, :3], np.ones(10, bool), epochs=1)
 
 
 def test_photometric_augmentation_varies_colour_and_sharpness_only() -> None:
@@ -487,7 +486,7 @@ def test_fitted_head_logits_in_batches_match_one_batch() -> None:
     from litchi_torch.training.judge.fit import _logits
 
     torch.manual_seed(0)
-    net = CandidateNet().eval()
+    net = CnnJudgeNet().eval()
     crops = np.random.default_rng(0).random((11, CHANNELS, CROP, CROP), dtype=np.float32)
     index = np.array([9, 0, 3, 4, 10, 7, 1])
     with torch.no_grad():

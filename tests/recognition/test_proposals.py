@@ -16,17 +16,16 @@ from litchi_torch.errors import BundleError, InputError
 from litchi_torch.recognition.judge.centres import (
     FINE_RADIUS,
     MIN_SIGMA_CELLS,
-    PROPOSAL_MODEL_FILE,
     SIGMA_RADII,
     STRIDE,
-    ProposalMap,
+    CentreMap,
+    centre_circles,
     centre_targets,
     map_input,
     map_peaks,
-    proposal_circles,
 )
-from litchi_torch.recognition.judge.cnn import CandidateHead
-from litchi_torch.recognition.judge.logistic import SCORER_FILE, read_scorer, write_scorer
+from litchi_torch.recognition.judge.cnn import CnnJudge
+from litchi_torch.recognition.judge.files import CENTRE_MODEL_FILE, JUDGE_FILE, read_judge, write_judge
 from litchi_torch.training.judge.centre_net import CROP_PX, CentreNet, centre_loss, export_centre_net, fit_centre_net
 
 
@@ -82,7 +81,7 @@ def test_fine_pass_maps_the_enlarged_peaks_back() -> None:
             heat, regress, centre = centre_targets((boxes + 0.5) * s - 0.5, (round(h * s), round(w * s)), d)
             return np.concatenate([np.where(centre, 10.0, -10.0)[None], regress]).astype(np.float32)
 
-        got = proposal_circles(run, work, union, d, fine_scale=scale)
+        got = centre_circles(run, work, union, d, fine_scale=scale)
         cx, cy, r = (
             (boxes[:, 0] + boxes[:, 2]) / 2,
             (boxes[:, 1] + boxes[:, 3]) / 2,
@@ -92,7 +91,7 @@ def test_fine_pass_maps_the_enlarged_peaks_back() -> None:
         assert want[0, 2] < FINE_RADIUS * d <= want[1, 2] and len(seen) == 2
         np.testing.assert_allclose(got, np.vstack([want, want[:1]]), atol=1e-4)
         seen.clear()
-        np.testing.assert_allclose(proposal_circles(run, work, union, d), want, atol=1e-4)
+        np.testing.assert_allclose(centre_circles(run, work, union, d), want, atol=1e-4)
         assert len(seen) == 1  # no fine pass: one look
 
 
@@ -212,36 +211,36 @@ def test_fit_finds_known_fruit_and_is_repeatable() -> None:
 
 
 def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
-    from litchi_torch.training.judge.cnn_net import CandidateNet, export_candidate_net
+    from litchi_torch.training.judge.cnn_net import CnnJudgeNet, export_cnn_judge_net
 
-    head, centres = export_candidate_net(CandidateNet().eval()), export_centre_net(CentreNet().eval())
-    write_scorer(tmp_path, head, 0.5, {"n": 1}, proposals=centres)
-    judge = read_scorer(tmp_path, threads=2)
-    assert isinstance(judge, CandidateHead) and isinstance(judge.proposals, ProposalMap)
-    assert judge.proposals.threads == 2 and judge.proposals.model == tmp_path / PROPOSAL_MODEL_FILE
+    head, centres = export_cnn_judge_net(CnnJudgeNet().eval()), export_centre_net(CentreNet().eval())
+    write_judge(tmp_path, head, 0.5, {"n": 1}, centre_map=centres)
+    judge = read_judge(tmp_path, threads=2)
+    assert isinstance(judge, CnnJudge) and isinstance(judge.centre_map, CentreMap)
+    assert judge.centre_map.threads == 2 and judge.centre_map.model == tmp_path / CENTRE_MODEL_FILE
     rng = np.random.default_rng(0)
     work, union = rng.integers(0, 256, (40, 56, 3), dtype=np.uint8), rng.random((40, 56)).astype(np.float32)
-    assert judge.proposals.run(work, union).shape == (5, 10, 14)
-    data = json.loads((tmp_path / SCORER_FILE).read_text())
+    assert judge.centre_map.run(work, union).shape == (5, 10, 14)
+    data = json.loads((tmp_path / JUDGE_FILE).read_text())
     data["proposals"]["limit"] = 0
-    (tmp_path / SCORER_FILE).write_text(json.dumps(data))
+    (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
     with pytest.raises(BundleError, match="limit"):
-        read_scorer(tmp_path)
-    write_scorer(tmp_path, head, 0.5, proposals=centres, fine_scale=2.0)
-    assert read_scorer(tmp_path).proposals.fine_scale == 2.0
-    data = json.loads((tmp_path / SCORER_FILE).read_text())
+        read_judge(tmp_path)
+    write_judge(tmp_path, head, 0.5, centre_map=centres, fine_scale=2.0)
+    assert read_judge(tmp_path).centre_map.fine_scale == 2.0
+    data = json.loads((tmp_path / JUDGE_FILE).read_text())
     for bad in (1.0, 9.0, -1.0):
         data["proposals"]["fine_scale"] = bad
-        (tmp_path / SCORER_FILE).write_text(json.dumps(data))
+        (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
         with pytest.raises(BundleError, match="fine_scale"):
-            read_scorer(tmp_path)
+            read_judge(tmp_path)
     del data["proposals"]["fine_scale"]  # a map written before the fine pass has none
-    (tmp_path / SCORER_FILE).write_text(json.dumps(data))
-    assert read_scorer(tmp_path).proposals.fine_scale == 0.0
-    write_scorer(tmp_path, head, 0.5, proposals=centres)
-    (tmp_path / PROPOSAL_MODEL_FILE).write_bytes(centres[:-1])
+    (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
+    assert read_judge(tmp_path).centre_map.fine_scale == 0.0
+    write_judge(tmp_path, head, 0.5, centre_map=centres)
+    (tmp_path / CENTRE_MODEL_FILE).write_bytes(centres[:-1])
     with pytest.raises(BundleError, match="not the network"):
-        read_scorer(tmp_path)
+        read_judge(tmp_path)
     # A head written without a map has none, and leaves no stale file behind.
-    write_scorer(tmp_path, head, 0.5)
-    assert read_scorer(tmp_path).proposals is None and not (tmp_path / PROPOSAL_MODEL_FILE).exists()
+    write_judge(tmp_path, head, 0.5)
+    assert read_judge(tmp_path).centre_map is None and not (tmp_path / CENTRE_MODEL_FILE).exists()

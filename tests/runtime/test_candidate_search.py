@@ -10,13 +10,13 @@ import pytest
 
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
-from litchi_torch.recognition.judge.cnn import CandidateHead
+from litchi_torch.recognition.judge.cnn import CnnJudge
 from litchi_torch.runtime.candidates import CandidateSearch, default_search, judge_config, with_radius_min
 
 
-def _head(**fields) -> CandidateHead:
+def _head(**fields) -> CnnJudge:
     """A head record (its network is never opened here)."""
-    return CandidateHead(Path("scorer.onnx"), 0.5, "0" * 64, **fields)
+    return CnnJudge(Path("scorer.onnx"), 0.5, "0" * 64, **fields)
 
 
 def test_without_a_judge_the_search_is_the_masks() -> None:

@@ -29,7 +29,7 @@ The fine pass. Fruit within one photograph differ about 2x in size, and the map 
 below the working size poorly (their cells are few, and it learned mostly fruit near it). A
 second look at the working image enlarged :data:`FINE_SCALE` times shows them near the working
 size; its peaks of fruit smaller than :data:`FINE_RADIUS` of the working diameter join the
-candidates (:func:`proposal_circles`). It costs the square of the scale in the map's time.
+candidates (:func:`centre_circles`). It costs the square of the scale in the map's time.
 """
 
 from __future__ import annotations
@@ -53,22 +53,19 @@ __all__ = [
     "MAX_PEAKS",
     "PAD",
     "PEAK_THRESHOLD",
-    "PROPOSAL_MODEL_FILE",
     "STRIDE",
-    "ProposalMap",
+    "CentreMap",
     "centre_targets",
     "fine_scale_ok",
     "map_input",
     "map_peaks",
-    "proposal_circles",
+    "centre_circles",
 ]
 
 #: Working px per cell of the map.
 STRIDE = 4
 #: The network's input sides are padded to a multiple of this (its deepest layers run at 1/8).
 PAD = 8
-#: The ONNX file of a head's centre map, beside its ``scorer.onnx``.
-PROPOSAL_MODEL_FILE = "proposals.onnx"
 #: The map's ONNX input and output names.
 INPUT, OUTPUT = "image", "centres"
 #: Peaks at or above this probability become candidates (the head then judges each one); low, so
@@ -146,7 +143,7 @@ def map_peaks(
     return np.column_stack([x, y, half_sides / 2, p[i, j]]).reshape(-1, 4)
 
 
-def proposal_circles(
+def centre_circles(
     run: Callable[[np.ndarray], np.ndarray],
     work: np.ndarray,
     union: np.ndarray,
@@ -220,15 +217,15 @@ def centre_targets(
 
 
 @dataclass
-class ProposalMap:
+class CentreMap:
     """A head's fitted centre map: its ONNX network and how its peaks are taken.
 
     Attributes:
-        model: path of the ONNX file (:data:`PROPOSAL_MODEL_FILE`).
+        model: path of the ONNX file (:data:`CENTRE_MODEL_FILE`).
         sha256: the file's digest, as written: a map whose file changed is refused.
         threshold: smallest peak probability, in [0, 1).
         limit: most peaks per image (and pass).
-        fine_scale: enlargement of its fine pass (:func:`proposal_circles`; 0: none, as for every
+        fine_scale: enlargement of its fine pass (:func:`centre_circles`; 0: none, as for every
             map written before it).
         summary: what it was fitted on, for the record.
         threads: onnxruntime intra-op threads of its session (opened at first use).
@@ -255,10 +252,10 @@ class ProposalMap:
         """The network's output on a working image, ``(5, h, w)`` (:func:`map_input`)."""
         return self._infer(map_input(work, union))
 
-    def propose(self, work: np.ndarray, union: np.ndarray, diameter_px: float) -> np.ndarray:
+    def circles(self, work: np.ndarray, union: np.ndarray, diameter_px: float) -> np.ndarray:
         """``(K, 3)`` candidate circles ``(x, y, r)`` (working px) at the map's peaks, with its fine
-        pass's (:func:`proposal_circles`)."""
-        return proposal_circles(self._infer, work, union, diameter_px, self.threshold, self.limit, self.fine_scale)
+        pass's (:func:`centre_circles`)."""
+        return centre_circles(self._infer, work, union, diameter_px, self.threshold, self.limit, self.fine_scale)
 
     def to_dict(self) -> dict[str, Any]:
         """Its record inside the head's ``scorer.json``."""
@@ -272,7 +269,7 @@ class ProposalMap:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> ProposalMap:
+    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> CentreMap:
         """Raises ``BundleError`` when ``data`` is not a centre map or its ONNX file is missing or changed."""
         try:
             model = folder / str(data["model"])

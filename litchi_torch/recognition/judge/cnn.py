@@ -35,7 +35,7 @@ candidates at or above the threshold go on, most likely first, as the logistic s
 
 On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
 raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.743
-(README). The network is :class:`~litchi_torch.training.judge.cnn_net.CandidateNet`; here it runs as ONNX
+(README). The network is :class:`~litchi_torch.training.judge.cnn_net.CnnJudgeNet`; here it runs as ONNX
 under onnxruntime, torch-free.
 """
 
@@ -52,7 +52,7 @@ import numpy as np
 from litchi_torch.config import RecognitionConfig
 from litchi_torch.errors import BundleError, InputError
 from litchi_torch.numeric import file_sha256, sigmoid
-from litchi_torch.recognition.judge.centres import ProposalMap
+from litchi_torch.recognition.judge.centres import CentreMap
 
 __all__ = [
     "ASPECT_LIMIT",
@@ -61,8 +61,7 @@ __all__ = [
     "CROP",
     "FLIPS",
     "GRID_FIT_THRESHOLD",
-    "HEAD_KIND",
-    "HEAD_MODEL_FILE",
+    "CNN_KIND",
     "KNOWN_CHANNELS",
     "LOOK_FLIPS",
     "LOOK_GROUP",
@@ -71,7 +70,7 @@ __all__ = [
     "MIRROR_LOGIT",
     "RADIUS_MIN_BEFORE",
     "REGION_THRESHOLD_BEFORE",
-    "CandidateHead",
+    "CnnJudge",
     "box_circles",
     "candidate_crops",
     "circle_targets",
@@ -90,10 +89,8 @@ CONTEXT = 1.5
 CHANNELS = 5
 #: Every channel count a head may take.
 KNOWN_CHANNELS = (4, CHANNELS)
-#: The ONNX file of a bundle's head, beside its ``scorer.json``.
-HEAD_MODEL_FILE = "scorer.onnx"
 #: The ``kind`` of a head in ``scorer.json``.
-HEAD_KIND = "cnn"
+CNN_KIND = "cnn"
 #: The head's ONNX input and output names.
 INPUT, OUTPUT = "crops", "out"
 #: Largest learned aspect, as ``|log(width / height)|`` (4:1): a sliver of a fruit beside a leaf
@@ -283,7 +280,7 @@ def look_groups(xyr: np.ndarray, tolerance: float) -> np.ndarray:
 
 
 @dataclass
-class CandidateHead:
+class CnnJudge:
     """A bundle's fitted head: its ONNX network and how to use it.
 
     Attributes:
@@ -296,7 +293,7 @@ class CandidateHead:
         grid_stride_px: the stride of its grid candidates (px at a 40 px fruit; 0 = none,
             :func:`grid_candidates`).
         summary: what it was fitted on (counts, options), for the record.
-        proposals: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.judge.centres`;
+        centre_map: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.judge.centres`;
             ``None``: none, as for every head written before it, ``litchi fit-scorer --proposals``).
         small_fruit_pass: the share of the fruit size at which it was also fitted on each image
             enlarged, and judges it enlarged at inference (``recognition.small_fruit_pass``,
@@ -323,7 +320,7 @@ class CandidateHead:
     radius_min_px: float = RADIUS_MIN_BEFORE
     grid_stride_px: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
-    proposals: ProposalMap | None = None
+    centre_map: CentreMap | None = None
     small_fruit_pass: float = 0.0
     threads: int = 1
     flips: int = LOOK_FLIPS
@@ -339,8 +336,8 @@ class CandidateHead:
         if not self.group >= 0:
             raise InputError(f"a head's second looks are shared within a distance of 0 radii or more, not {self.group}")
         self.scales = tuple(float(s) for s in self.scales)
-        if self.proposals is not None:
-            self.proposals.threads = self.threads
+        if self.centre_map is not None:
+            self.centre_map.threads = self.threads
 
     @property
     def channels(self) -> int:
@@ -448,7 +445,7 @@ class CandidateHead:
     def to_dict(self) -> dict[str, Any]:
         """The ``scorer.json`` record (the network itself is the ONNX file beside it)."""
         return {
-            "kind": HEAD_KIND,
+            "kind": CNN_KIND,
             "model": self.model.name,
             "sha256": self.sha256,
             "threshold": self.threshold,
@@ -458,12 +455,12 @@ class CandidateHead:
             "radius_min_px": self.radius_min_px,
             "grid_stride_px": self.grid_stride_px,
             "summary": self.summary,
-            **({} if self.proposals is None else {"proposals": self.proposals.to_dict()}),
+            **({} if self.centre_map is None else {"proposals": self.centre_map.to_dict()}),
             **({"small_fruit_pass": self.small_fruit_pass} if self.small_fruit_pass else {}),
         }
 
     @classmethod
-    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> CandidateHead:
+    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> CnnJudge:
         """Raises ``BundleError`` when ``data`` is not a head or its ONNX file is missing or changed."""
         try:
             model = folder / str(data["model"])
@@ -495,5 +492,5 @@ class CandidateHead:
                 f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-scorer`"
             )
         region, radius = read_candidate_search(data, source)
-        proposals = ProposalMap.from_dict(data["proposals"], folder, source) if "proposals" in data else None
-        return cls(model, threshold, sha, size, context, region, radius, grid, summary, proposals, small)
+        centre_map = CentreMap.from_dict(data["proposals"], folder, source) if "proposals" in data else None
+        return cls(model, threshold, sha, size, context, region, radius, grid, summary, centre_map, small)

@@ -17,7 +17,7 @@ bundle gets its own (``litchi fit-scorer``), and a bundle without one keeps the 
 This is one of two kinds of judge a bundle's ``scorer.json`` can hold (``litchi fit-scorer
 --kind logistic``). The other, the default, is the CNN head of
 :mod:`~litchi_torch.recognition.judge.cnn`, which also moves each candidate onto its fruit
-(``"kind": "cnn"``, its network in ``scorer.onnx``); :func:`read_scorer` returns either.
+(``"kind": "cnn"``, its network in ``scorer.onnx``); :func:`read_judge` returns either.
 
 numpy only; the fit is Newton's method on the L2-penalised log-likelihood (scikit-learn's
 ``LogisticRegression(C=1 / l2)`` optimum, which the tests compare against).
@@ -25,45 +25,25 @@ numpy only; the fit is Newton's method on the L2-penalised log-likelihood (sciki
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from litchi_torch.errors import BundleError, InputError
-from litchi_torch.io import atomic_write, read_json, write_json
 from litchi_torch.numeric import sigmoid
 from litchi_torch.recognition.candidates import SOURCES, CandidateSet, rim_supports
 from litchi_torch.recognition.circles import circle_fill
-from litchi_torch.recognition.judge.centres import PROPOSAL_MODEL_FILE, ProposalMap
-from litchi_torch.recognition.judge.cnn import (
-    HEAD_KIND,
-    HEAD_MODEL_FILE,
-    LOOK_FLIPS,
-    LOOK_GROUP,
-    LOOK_SCALES,
-    RADIUS_MIN_BEFORE,
-    REGION_THRESHOLD_BEFORE,
-    CandidateHead,
-    read_candidate_search,
-)
+from litchi_torch.recognition.judge.cnn import RADIUS_MIN_BEFORE, REGION_THRESHOLD_BEFORE, read_candidate_search
 
 __all__ = [
     "FEATURES",
-    "SCORER_FILE",
-    "CandidateScorer",
+    "LogisticJudge",
     "candidate_features",
-    "fit_scorer",
-    "read_scorer",
-    "write_scorer",
 ]
 
-#: The scorer's file in a bundle folder.
-SCORER_FILE = "scorer.json"
 #: The candidate's numbers, in column order (see :func:`candidate_features`).
 FEATURES = (
     "rim_4",
@@ -150,7 +130,7 @@ def candidate_features(
 
 
 @dataclass(frozen=True)
-class CandidateScorer:
+class LogisticJudge:
     """A fitted logistic regression over :data:`FEATURES`, standardised.
 
     Attributes:
@@ -159,7 +139,7 @@ class CandidateScorer:
         threshold: candidates below this probability are no fruit, in [0, 1).
         region_threshold, radius_min_px: its candidates are searched where the union of the maps
             exceeds this, from this radius (px at a 40 px fruit), as when it was fitted
-            (:data:`~.candidate_head.REGION_THRESHOLD_BEFORE` when not recorded).
+            (:data:`~.cnn_judge.REGION_THRESHOLD_BEFORE` when not recorded).
         summary: what it was fitted on (counts, options), for the record.
     """
 
@@ -197,7 +177,7 @@ class CandidateScorer:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "scorer") -> CandidateScorer:
+    def from_dict(cls, data: Any, source: str = "scorer") -> LogisticJudge:
         """Raises ``BundleError`` when ``data`` is not a scorer of this version's features."""
         try:
             if list(data["features"]) != list(FEATURES):
@@ -214,117 +194,3 @@ class CandidateScorer:
             raise BundleError(
                 f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-scorer`"
             ) from None
-
-
-def fit_scorer(
-    features: np.ndarray, labels: np.ndarray, l2: float = 1.0, threshold: float = 0.2, iterations: int = 50
-) -> CandidateScorer:
-    """Fit the scorer: L2-penalised logistic regression on standardised features, Newton's method.
-
-    Minimises ``sum(log loss) + l2 / 2 * |w|^2`` (the bias is not penalised), which is
-    scikit-learn's ``LogisticRegression(C=1 / l2)``.
-
-    Args:
-        features: ``(N, 14)`` (:func:`candidate_features`), N >= 2.
-        labels: ``(N,)`` 1 for a fruit, 0 for none; both must occur.
-        l2: penalty, > 0.
-        threshold: the probability below which a candidate is dropped, in [0, 1).
-        iterations: Newton steps at most (it stops when a step changes nothing).
-    """
-    X = np.asarray(features, np.float64)
-    y = np.asarray(labels, np.float64).reshape(-1)
-    if X.ndim != 2 or X.shape[1] != len(FEATURES) or len(y) != len(X):
-        raise InputError(f"need features (N, {len(FEATURES)}) and N labels, got {X.shape} and {y.shape}")
-    if not (y.min() == 0 and y.max() == 1 and set(np.unique(y)) <= {0.0, 1.0}):
-        raise InputError("the scorer needs candidates that are fruit and candidates that are not (labels 0 and 1)")
-    if not (l2 > 0 and 0 <= threshold < 1):
-        raise InputError(f"need l2 > 0 and a threshold in [0, 1), got {l2}, {threshold}")
-    mean = X.mean(0)
-    scale = X.std(0)
-    scale[scale < 1e-9] = 1.0  # a constant feature (one source only) stays 0 after standardising
-    Z = np.column_stack([(X - mean) / scale, np.ones(len(X))])
-    theta = np.zeros(Z.shape[1])
-    penalty = np.full(Z.shape[1], l2)
-    penalty[-1] = 0.0
-    for _ in range(iterations):
-        p = sigmoid(Z @ theta)
-        grad = Z.T @ (p - y) + penalty * theta
-        hess = (Z * (p * (1.0 - p))[:, None]).T @ Z + np.diag(penalty) + 1e-9 * np.eye(len(theta))
-        step = np.linalg.solve(hess, grad)
-        theta -= step
-        if np.max(np.abs(step)) < 1e-10:
-            break
-    return CandidateScorer(tuple(mean), tuple(scale), tuple(theta[:-1]), float(theta[-1]), float(threshold))
-
-
-def read_scorer(
-    bundle: str | Path,
-    threads: int = 1,
-    flips: int = LOOK_FLIPS,
-    scales: Sequence[float] = LOOK_SCALES,
-    group: float = LOOK_GROUP,
-) -> CandidateScorer | CandidateHead | None:
-    """The bundle's judge of candidates: a logistic scorer, a CNN head (``"kind": "cnn"``, run with
-    ``threads`` onnxruntime threads, its second look averaging ``flips`` mirror images and crops of
-    ``scales`` times the radius, shared by corrected circles within ``group`` of each other), or
-    ``None`` when it has none."""
-    path = Path(bundle) / SCORER_FILE
-    if not path.is_file():
-        return None
-    data = read_json(path)
-    if isinstance(data, dict) and data.get("kind") == HEAD_KIND:
-        return replace(
-            CandidateHead.from_dict(data, path.parent, str(path)),
-            threads=threads,
-            flips=flips,
-            scales=tuple(scales),
-            group=group,
-        )
-    return CandidateScorer.from_dict(data, str(path))
-
-
-def write_scorer(
-    bundle: str | Path,
-    scorer: CandidateScorer | bytes,
-    threshold: float = 0.5,
-    summary: dict[str, Any] | None = None,
-    region_threshold: float = REGION_THRESHOLD_BEFORE,
-    radius_min_px: float = RADIUS_MIN_BEFORE,
-    grid_stride_px: float = 0.0,
-    proposals: bytes | None = None,
-    fine_scale: float = 0.0,
-    small_fruit_pass: float = 0.0,
-) -> Path:
-    """Write a judge of candidates into the bundle folder (atomically); returns the path of its
-    ``scorer.json``. ``scorer`` is a logistic scorer, or a head's ONNX bytes (then ``threshold``,
-    ``summary``, where its candidates were searched, ``region_threshold``, ``radius_min_px`` and
-    ``grid_stride_px``, and the ONNX bytes of its centre map, ``proposals``, with its fine pass's
-    enlargement ``fine_scale``, and the share of the fruit size of its small-fruit pass,
-    ``small_fruit_pass``, go with it); either replaces the bundle's previous judge."""
-    folder = Path(bundle)
-    path, model, centres = folder / SCORER_FILE, folder / HEAD_MODEL_FILE, folder / PROPOSAL_MODEL_FILE
-    if isinstance(scorer, bytes):
-        for file, data in ((model, scorer), (centres, proposals)):
-            if data is not None:
-                with atomic_write(file, "wb") as fh:
-                    fh.write(data)
-        head = CandidateHead(
-            model,
-            float(threshold),
-            hashlib.sha256(scorer).hexdigest(),
-            region_threshold=float(region_threshold),
-            radius_min_px=float(radius_min_px),
-            grid_stride_px=float(grid_stride_px),
-            summary=dict(summary or {}),
-            proposals=None
-            if proposals is None
-            else ProposalMap(centres, hashlib.sha256(proposals).hexdigest(), fine_scale=float(fine_scale)),
-            small_fruit_pass=float(small_fruit_pass),
-        )
-        write_json(path, head.to_dict())
-    else:
-        write_json(path, scorer.to_dict())
-        model.unlink(missing_ok=True)
-    if proposals is None or not isinstance(scorer, bytes):
-        centres.unlink(missing_ok=True)
-    return path

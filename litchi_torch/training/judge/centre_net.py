@@ -29,7 +29,7 @@ from litchi_torch.training.export import export_onnx
 
 __all__ = ["CROP_PX", "CentreNet", "centre_loss", "export_centre_net", "fit_centre_net"]
 
-#: Side of the training crops (working px), a multiple of :data:`~.recognition.proposals.PAD`.
+#: Side of the training crops (working px), a multiple of :data:`~litchi_torch.recognition.judge.centres.PAD`.
 CROP_PX = 192
 #: Weight of the offsets' and sizes' L1 loss beside the heat map's.
 REGRESS_WEIGHT = 1.0
@@ -77,7 +77,7 @@ class CentreNet(nn.Module):
 
 def centre_loss(out: torch.Tensor, heat: torch.Tensor, regress: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
     """The fit's loss for a batch: ``out (B, 5, h, w)``, targets ``heat (B, h, w)``, ``regress (B, 4,
-    h, w)`` and ``centre (B, h, w)`` bool (:func:`~.recognition.proposals.centre_targets`).
+    h, w)`` and ``centre (B, h, w)`` bool (:func:`~litchi_torch.recognition.judge.centres.centre_targets`).
 
     Focal: ``-(1 - p)^2 log p`` on centre cells, ``-(1 - heat)^4 p^2 log(1 - p)`` elsewhere, summed
     and divided by the number of centres (at least 1); plus :data:`REGRESS_WEIGHT` times the mean

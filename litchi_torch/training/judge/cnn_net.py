@@ -16,7 +16,7 @@ sharpness are varied too (:func:`_photometric`). AdamW with a one-cycle learning
 same samples give the same network.
 
 Several networks fitted on the same crops from different seeds judge together as one
-(:class:`CandidateEnsemble`, ``litchi fit-scorer --heads``): one ONNX graph whose output is the
+(:class:`CnnJudgeEnsemble`, ``litchi fit-scorer --heads``): one ONNX graph whose output is the
 mean of theirs. A single fit's draw of weights moves fruit F1 on the yisama validation quarter by
 about 0.01 from seed to seed; two networks raised it there from 0.839 to 0.845, and AP50 on 10 of
 the 12 test rows, at twice the head's time, so one is the default (README, "Two networks").
@@ -40,10 +40,10 @@ __all__ = [
     "ASPECT_WEIGHT",
     "BLUR_SIGMA",
     "COLOUR_JITTER",
-    "CandidateEnsemble",
-    "CandidateNet",
-    "export_candidate_net",
-    "fit_candidate_net",
+    "CnnJudgeEnsemble",
+    "CnnJudgeNet",
+    "export_cnn_judge_net",
+    "fit_cnn_judge_net",
 ]
 
 #: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so the
@@ -59,13 +59,13 @@ COLOUR_JITTER = 0.15
 BLUR_SIGMA = 1.2
 
 
-class CandidateNet(nn.Module):
+class CnnJudgeNet(nn.Module):
     """``(B, channels, CROP, CROP)`` crops -> ``(B, 5)``: fruit logit, dx, dy, ds, da.
 
     Args:
         width: channels of the first convolution (the others double it, then double again).
         size: the crop side (px), divisible by 8.
-        channels: the crops' (:data:`~.recognition.candidate_head.CHANNELS`; 4 as before the image's extent).
+        channels: the crops' (:data:`~.recognition.cnn_judge.CHANNELS`; 4 as before the image's extent).
     """
 
     def __init__(self, width: int = 24, size: int = CROP, channels: int = CHANNELS) -> None:
@@ -84,7 +84,7 @@ class CandidateNet(nn.Module):
             nn.ReLU(),
             nn.MaxPool2d(2),
         )
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 5))
+        self.dense = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 5))
 
     @property
     def channels(self) -> int:
@@ -92,10 +92,10 @@ class CandidateNet(nn.Module):
         return self.features[0].in_channels
 
     def forward(self, crops: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(crops))
+        return self.dense(self.features(crops))
 
 
-class CandidateEnsemble(nn.Module):
+class CnnJudgeEnsemble(nn.Module):
     """Networks that take the same crops, judging as one: ``(B, C, CROP, CROP)`` -> ``(B, 5)``, the
     mean of their outputs. The logit's mean is that of the log-odds (a geometric mean of the odds),
     so one network sure of a crop outweighs another's doubt less than a mean of probabilities would
@@ -105,7 +105,7 @@ class CandidateEnsemble(nn.Module):
         InputError: no member, or members that take crops of different channels.
     """
 
-    def __init__(self, members: Sequence[CandidateNet]) -> None:
+    def __init__(self, members: Sequence[CnnJudgeNet]) -> None:
         super().__init__()
         if not members or len({m.channels for m in members}) != 1:
             raise InputError(
@@ -151,7 +151,7 @@ def _photometric(crops: torch.Tensor, generator: torch.Generator) -> torch.Tenso
     return torch.cat([rgb.clamp(0, 1), crops[:, 3:]], 1)
 
 
-def fit_candidate_net(
+def fit_cnn_judge_net(
     crops: np.ndarray,
     labels: np.ndarray,
     targets: np.ndarray,
@@ -162,14 +162,14 @@ def fit_candidate_net(
     lr: float = 3e-3,
     augment: bool = False,
     progress: Callable[[str], None] | None = None,
-) -> CandidateNet:
-    """Fit a :class:`CandidateNet` on crops (:func:`~.recognition.candidate_head.candidate_crops`).
+) -> CnnJudgeNet:
+    """Fit a :class:`CnnJudgeNet` on crops (:func:`~.recognition.cnn_judge.candidate_crops`).
 
     Args:
         crops: ``(N, C, CROP, CROP)`` float32, C = 5 (or 4, for a network as before the image's extent).
         labels: ``(N,)`` 1 for a fruit, 0 for none, or a target between (IoU-aware labels,
-            :func:`~.runtime.scorer_fit.soft_labels`); crops above 0 and below 1 must both occur.
-        targets: ``(N, 4)`` corrections and aspects (:func:`~.recognition.candidate_head.circle_targets`).
+            :func:`~.runtime.judge_fit.soft_labels`); crops above 0 and below 1 must both occur.
+        targets: ``(N, 4)`` corrections and aspects (:func:`~.recognition.cnn_judge.circle_targets`).
         has_target: ``(N,)`` bool, the crops whose correction is learned.
         epochs, seed, batch, lr: passes over the data, seed of the weights and the batches, batch
             size, peak learning rate.
@@ -196,7 +196,7 @@ def fit_candidate_net(
         raise InputError(f"need at least one epoch, got {epochs}")
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
-    net = CandidateNet(channels=crops.shape[1])
+    net = CnnJudgeNet(channels=crops.shape[1])
     X, Y = torch.from_numpy(np.ascontiguousarray(crops, np.float32)), torch.from_numpy(y)
     T, M = torch.from_numpy(np.asarray(targets, np.float32)), torch.from_numpy(np.asarray(has_target, bool))
     steps = (n + batch - 1) // batch
@@ -227,7 +227,7 @@ def fit_candidate_net(
     return net.eval()
 
 
-def export_candidate_net(net: CandidateNet | CandidateEnsemble) -> bytes:
+def export_cnn_judge_net(net: CnnJudgeNet | CnnJudgeEnsemble) -> bytes:
     """The network (or ensemble) as ONNX bytes, batch dynamic (input ``crops``, output ``out``)."""
     return export_onnx(
         net,

@@ -1,7 +1,7 @@
 """Fitting a bundle's judge of candidates on images with per-fruit truth (synthetic scenes, or
 real sets with fruit boxes or outlines): the logistic scorer (:mod:`~litchi_torch.recognition.judge.logistic`,
-:func:`fit_bundle_scorer`) or the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`,
-:func:`fit_bundle_head`, which needs torch).
+:func:`fit_bundle_logistic_judge`) or the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`,
+:func:`fit_bundle_cnn_judge`, which needs torch).
 
 Every image is recognised as at inference, with the recogniser's options (fruit size and aspect,
 estimated or given): the judge learns the candidates that inference will see. A candidate is a
@@ -21,22 +21,23 @@ import numpy as np
 from litchi_torch.data.annotations import Sample
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import read_image
-from litchi_torch.recognition.judge.logistic import CandidateScorer, fit_scorer
+from litchi_torch.recognition.judge.logistic import LogisticJudge
 from litchi_torch.runtime.candidates import CandidateView
 from litchi_torch.runtime.recognizer import Recognizer
+from litchi_torch.training.judge.logistic import fit_logistic_judge
 
 T = TypeVar("T")
 
 __all__ = [
     "MATCH_IOU",
-    "FittedHead",
-    "HeadSamples",
-    "fit_bundle_head",
-    "fit_bundle_scorer",
-    "head_samples",
-    "scorer_samples",
+    "FittedCnnJudge",
+    "CnnSamples",
+    "fit_bundle_cnn_judge",
+    "fit_bundle_logistic_judge",
+    "cnn_samples",
+    "logistic_samples",
     "soft_labels",
-    "view_head_samples",
+    "view_cnn_samples",
 ]
 
 #: A candidate is a fruit at this IoU with a true fruit box.
@@ -130,7 +131,7 @@ def _options(recognizer: Recognizer) -> dict[str, object]:
     }
 
 
-def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, np.ndarray] | None:
+def logistic_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, np.ndarray] | None:
     """One image's candidate features ``(N, 14)`` and labels ``(N,)`` (1 = a fruit), or ``None``
     when the sample has no per-fruit truth."""
     got = _view_and_truth(recognizer, sample)
@@ -142,7 +143,7 @@ def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, 
 
 
 @dataclass(frozen=True)
-class HeadSamples:
+class CnnSamples:
     """One image's training crops for the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`).
 
     Attributes:
@@ -188,16 +189,16 @@ def soft_labels(overlaps: np.ndarray) -> np.ndarray:
     return np.clip((np.asarray(overlaps, np.float64) - lo) / (hi - lo), 0.0, 1.0)
 
 
-def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> HeadSamples | None:
+def cnn_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> CnnSamples | None:
     """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth
-    (:func:`view_head_samples` of its candidates as ``recognizer`` sees them)."""
+    (:func:`view_cnn_samples` of its candidates as ``recognizer`` sees them)."""
     got = _view_and_truth(recognizer, sample)
-    return None if got is None else view_head_samples(*got, rng)
+    return None if got is None else view_cnn_samples(*got, rng)
 
 
-def view_head_samples(
+def view_cnn_samples(
     view: CandidateView, truth: np.ndarray, rng: np.random.Generator, extra: np.ndarray | None = None
-) -> HeadSamples:
+) -> CnnSamples:
     """The crops the head learns from on one image's view, with true fruit boxes ``truth`` ``(F, 4)``
     in working px, and ``extra`` ``(K, 3)`` candidates beside the view's (its centre map's peaks).
 
@@ -207,7 +208,7 @@ def view_head_samples(
     """
     from litchi_torch.recognition.judge.cnn import box_circles, candidate_crops, circle_targets
 
-    first = view.head_xyr.astype(np.float64)
+    first = view.cnn_xyr.astype(np.float64)
     if extra is not None:
         first = np.vstack([first, extra])
     size = view.work.shape[:2]
@@ -220,16 +221,16 @@ def view_head_samples(
     best2, which2 = _best_truth(second, truth, size)
     best, which = np.concatenate([best, best2]), np.concatenate([which, which2])
     targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 4))
-    return HeadSamples(candidate_crops(view.work, view.union, xyr), best, targets, len(first))
+    return CnnSamples(candidate_crops(view.work, view.union, xyr), best, targets, len(first))
 
 
-def fit_bundle_scorer(
+def fit_bundle_logistic_judge(
     recognizer: Recognizer,
     samples: Sequence[Sample],
     threshold: float = 0.2,
     l2: float = 1.0,
     progress: Callable[[str], None] | None = None,
-) -> CandidateScorer:
+) -> LogisticJudge:
     """Fit a scorer on the candidates of ``samples`` as ``recognizer`` sees them.
 
     Raises:
@@ -237,7 +238,7 @@ def fit_bundle_scorer(
     """
     got = _collect(
         samples,
-        lambda sample: scorer_samples(recognizer, sample),
+        lambda sample: logistic_samples(recognizer, sample),
         "scorer",
         progress,
         lambda one: f"{len(one[1])} candidates, {int(one[1].sum())} fruit",
@@ -248,7 +249,7 @@ def fit_bundle_scorer(
         raise DataError(
             f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the scorer needs both kinds"
         )
-    scorer = fit_scorer(X, y, l2=l2, threshold=threshold)
+    scorer = fit_logistic_judge(X, y, l2=l2, threshold=threshold)
     p = scorer.probability(X)
     summary = {
         "images": used,
@@ -277,46 +278,46 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float:
 
 
 @dataclass(frozen=True)
-class FittedHead:
-    """A fitted CNN head (:func:`fit_bundle_head`).
+class FittedCnnJudge:
+    """A fitted CNN head (:func:`fit_bundle_cnn_judge`).
 
     Attributes:
-        model: its ONNX bytes (:func:`~litchi_torch.training.judge.cnn_net.export_candidate_net`).
+        model: its ONNX bytes (:func:`~litchi_torch.training.judge.cnn_net.export_cnn_judge_net`).
         summary: what it was fitted on (images, crops, fruit, AUC of the first look on its own
             candidates, options).
-        proposals: its centre map's ONNX bytes (:func:`~litchi_torch.training.judge.centre_net.export_centre_net`),
+        centre_map: its centre map's ONNX bytes (:func:`~litchi_torch.training.judge.centre_net.export_centre_net`),
             or ``None`` when fitted without one.
     """
 
     model: bytes
     summary: dict[str, object]
-    proposals: bytes | None = None
+    centre_map: bytes | None = None
 
 
-def fit_bundle_head(
+def fit_bundle_cnn_judge(
     recognizer: Recognizer,
     samples: Sequence[Sample],
     epochs: int = 40,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
     augment: bool = False,
-    proposals: bool = False,
+    centre_map: bool = False,
     fine_scale: float = 0.0,
-    heads: int = 1,
+    networks: int = 1,
     enlarged_views: float = 0.0,
     soft: bool = False,
-) -> FittedHead:
+) -> FittedCnnJudge:
     """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
-    ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.training.judge.cnn_net.fit_candidate_net`).
+    ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.training.judge.cnn_net.fit_cnn_judge_net`).
 
-    With ``heads`` > 1 that many networks are fitted on the same crops, from seeds ``seed``,
-    ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.training.judge.cnn_net.CandidateEnsemble`);
+    With ``networks`` > 1 that many networks are fitted on the same crops, from seeds ``seed``,
+    ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.training.judge.cnn_net.CnnJudgeEnsemble`);
     the first is the network a single head's fit gives.
 
-    With ``proposals`` a centre map (:mod:`~litchi_torch.recognition.judge.centres`) is fitted first
+    With ``centre_map`` a centre map (:mod:`~litchi_torch.recognition.judge.centres`) is fitted first
     on the same working images and their fruit, and the head then learns from its peaks too, as
     it will judge them at inference; ``fine_scale`` is its fine pass's enlargement (0: none,
-    :func:`~litchi_torch.recognition.judge.centres.proposal_circles`).
+    :func:`~litchi_torch.recognition.judge.centres.centre_circles`).
 
     With ``enlarged_views`` (a share of the fruit size, 0 = none) the head also learns from every
     image enlarged so that such a fruit is the window across, as the small-fruit pass
@@ -331,10 +332,10 @@ def fit_bundle_head(
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
     """
-    from litchi_torch.training.judge.cnn_net import CandidateEnsemble, export_candidate_net, fit_candidate_net
+    from litchi_torch.training.judge.cnn_net import CnnJudgeEnsemble, export_cnn_judge_net, fit_cnn_judge_net
 
-    if heads < 1:
-        raise InputError(f"a head needs at least one network, got {heads}")
+    if networks < 1:
+        raise InputError(f"a CNN judge needs at least one network, got {networks}")
     rng = np.random.default_rng(seed)
     centres = None
     shares = (1.0, enlarged_views) if enlarged_views else (1.0,)
@@ -343,14 +344,14 @@ def fit_bundle_head(
         lambda sample: _light(_views_and_truth(recognizer, sample, shares)),
         "head",
         progress,
-        lambda views: f"{sum(len(v.head_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
+        lambda views: f"{sum(len(v.cnn_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
     )
     # Every image's first pass, then (with enlarged views) every image's enlarged one.
     views = [[one[k] for one in per_image] for k in range(len(shares))]
     extras: list[np.ndarray | None] = [None] * len(per_image) * len(shares)
-    if proposals:
+    if centre_map:
         extras, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, fine_scale, progress)
-    got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(sum(views, []), extras)]
+    got = [view_cnn_samples(view, truth, rng, extra) for (view, truth), extra in zip(sum(views, []), extras)]
     crops = np.concatenate([g.crops for g in got])
     labels = np.concatenate([g.labels for g in got])
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
@@ -361,20 +362,22 @@ def fit_bundle_head(
     targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
     taught = soft_labels(np.concatenate([g.overlaps for g in got])) if soft else labels
     nets = []
-    for k in range(heads):
+    for k in range(networks):
         said = (
-            progress if progress is None or heads == 1 else (lambda m, k=k: progress(f"network {k + 1}/{heads}: {m}"))
+            progress
+            if progress is None or networks == 1
+            else (lambda m, k=k: progress(f"network {k + 1}/{networks}: {m}"))
         )
         try:
             nets.append(
-                fit_candidate_net(
+                fit_cnn_judge_net(
                     crops, taught, targets, has_target, epochs=epochs, seed=seed + k, augment=augment, progress=said
                 )
             )
         except InputError as err:
             raise DataError(str(err)) from None
-    head = nets[0] if heads == 1 else CandidateEnsemble(nets).eval()
-    logit = _logits(head, crops, np.flatnonzero(first))
+    net = nets[0] if networks == 1 else CnnJudgeEnsemble(nets).eval()
+    logit = _logits(net, crops, np.flatnonzero(first))
     summary = {
         "kind": "cnn",
         "images": len(per_image),
@@ -383,16 +386,16 @@ def fit_bundle_head(
         "crops": int(len(labels)),
         "epochs": epochs,
         "seed": seed,
-        "heads": heads,
+        "networks": networks,
         "augment": augment,
         "auc": _auc(logit, labels[first]),
-        "proposals": proposals,
-        "fine_scale": fine_scale if proposals else 0.0,
+        "centre_map": centre_map,
+        "fine_scale": fine_scale if centre_map else 0.0,
         "enlarged_views": enlarged_views,
         "soft_labels": soft,
         **_options(recognizer),
     }
-    return FittedHead(export_candidate_net(head), summary, centres)
+    return FittedCnnJudge(export_cnn_judge_net(net), summary, centres)
 
 
 #: Crops per batch when a fitted head judges the crops it was fitted on (for its AUC).
@@ -426,10 +429,10 @@ def _fit_centres(
 ) -> tuple[list[np.ndarray], bytes]:
     """Fit a centre map on the first list of views' working images and fruit; returns its peaks
     ``(K, 3)`` on each view of every list, in order, with its fine pass's
-    (:func:`~litchi_torch.recognition.judge.centres.proposal_circles`), and its ONNX bytes."""
+    (:func:`~litchi_torch.recognition.judge.centres.centre_circles`), and its ONNX bytes."""
     import torch
 
-    from litchi_torch.recognition.judge.centres import proposal_circles
+    from litchi_torch.recognition.judge.centres import centre_circles
     from litchi_torch.training.judge.centre_net import export_centre_net, fit_centre_net
 
     try:
@@ -443,7 +446,7 @@ def _fit_centres(
         return net(torch.from_numpy(x))[0].numpy()
 
     with torch.no_grad():
-        peaks = [proposal_circles(run, v.work, v.union, diameter_px, fine_scale=fine_scale) for v, _ in sum(views, [])]
+        peaks = [centre_circles(run, v.work, v.union, diameter_px, fine_scale=fine_scale) for v, _ in sum(views, [])]
     if progress:
         progress(f"centre map: {sum(map(len, peaks))} peaks on {len(peaks)} images")
     return peaks, export_centre_net(net)
