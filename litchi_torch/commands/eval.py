@@ -50,7 +50,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         "radius_min_px": judge.radius_min_px,
         "grid_stride_px": recognizer.search.grid_stride_px,
         "summary": judge.summary,
-        **({"proposals": judge.centre_map.to_dict()} if getattr(judge, "centre_map", None) else {}),
+        **({"centre_map": judge.centre_map.to_dict()} if getattr(judge, "centre_map", None) else {}),
         "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the head's, or as --set
     }
 
@@ -86,10 +86,10 @@ def run(args: argparse.Namespace) -> int:
             f"(threshold {judge['threshold']:g}, candidates from {judge['radius_min_px']:g} px "
             f"where the maps exceed {judge['region_threshold']:g}"
             + (f", a grid every {judge['grid_stride_px']:g} px" if judge.get("grid_stride_px") else "")
-            + (f", a centre map's peaks from {judge['proposals']['threshold']:g}" if judge.get("proposals") else "")
+            + (f", a centre map's peaks from {judge['centre_map']['threshold']:g}" if judge.get("centre_map") else "")
             + (
-                f" (and at {judge['proposals']['fine_scale']:g}x)"
-                if judge.get("proposals", {}).get("fine_scale")
+                f" (and at {judge['centre_map']['fine_scale']:g}x)"
+                if judge.get("centre_map", {}).get("fine_scale")
                 else ""
             )
             + (

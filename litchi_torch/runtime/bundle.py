@@ -10,8 +10,8 @@ Layout::
       state.pt        the torch state (extractor buffers, classifiers, fusion) for research and
                       fine-tuning; the runtime never reads it
       training_report.json  the training report (the manifest's ``training``) as a file of its own
-      scorer.json     optional: the learned judge of candidate circles (`litchi fit-scorer`,
-                      :mod:`~litchi_torch.recognition.judge.logistic`)
+      judge.json      optional: the learned judge of candidate circles (`litchi fit-judge`), with
+                      judge.onnx and centres.onnx for a CNN judge (:mod:`~litchi_torch.recognition.judge.files`)
 
 The runtime refuses a bundle whose manifest does not fit this version of the code.
 """

@@ -11,7 +11,7 @@ import pytest
 from litchi_torch.cli import main
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import InputError
-from litchi_torch.io import read_image
+from litchi_torch.io import read_image, write_json
 from litchi_torch.recognition.candidates import candidate_set
 from litchi_torch.recognition.judge.files import write_judge
 from litchi_torch.recognition.judge.logistic import FEATURES, LogisticJudge
@@ -57,6 +57,17 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     )
     write_judge(bundle_copy, _constant(-10.0))
     assert Recognizer(bundle_copy).recognise(image).fruit == []
+
+
+def test_a_bundle_with_a_judge_under_its_old_name_uses_it(bundle_copy, synthetic_sets) -> None:
+    """A bundle written before the judge's files were renamed (``scorer.json``) is judged by it."""
+    image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
+    old = dataclasses.replace(_constant(10.0), region_threshold=0.3)
+    write_json(bundle_copy / "scorer.json", old.to_dict())
+    rec = Recognizer(bundle_copy)
+    assert rec.judge == old and rec.search.region_threshold == 0.3
+    found = rec.recognise(image)
+    assert found.fruit and found.scored
 
 
 def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:

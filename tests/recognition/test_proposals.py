@@ -222,7 +222,7 @@ def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
     work, union = rng.integers(0, 256, (40, 56, 3), dtype=np.uint8), rng.random((40, 56)).astype(np.float32)
     assert judge.centre_map.run(work, union).shape == (5, 10, 14)
     data = json.loads((tmp_path / JUDGE_FILE).read_text())
-    data["proposals"]["limit"] = 0
+    data["centre_map"]["limit"] = 0
     (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
     with pytest.raises(BundleError, match="limit"):
         read_judge(tmp_path)
@@ -230,11 +230,11 @@ def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
     assert read_judge(tmp_path).centre_map.fine_scale == 2.0
     data = json.loads((tmp_path / JUDGE_FILE).read_text())
     for bad in (1.0, 9.0, -1.0):
-        data["proposals"]["fine_scale"] = bad
+        data["centre_map"]["fine_scale"] = bad
         (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
         with pytest.raises(BundleError, match="fine_scale"):
             read_judge(tmp_path)
-    del data["proposals"]["fine_scale"]  # a map written before the fine pass has none
+    del data["centre_map"]["fine_scale"]  # a map written before the fine pass has none
     (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
     assert read_judge(tmp_path).centre_map.fine_scale == 0.0
     write_judge(tmp_path, head, 0.5, centre_map=centres)

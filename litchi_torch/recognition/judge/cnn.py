@@ -455,7 +455,7 @@ class CnnJudge:
             "radius_min_px": self.radius_min_px,
             "grid_stride_px": self.grid_stride_px,
             "summary": self.summary,
-            **({} if self.centre_map is None else {"proposals": self.centre_map.to_dict()}),
+            **({} if self.centre_map is None else {"centre_map": self.centre_map.to_dict()}),
             **({"small_fruit_pass": self.small_fruit_pass} if self.small_fruit_pass else {}),
         }
 
@@ -492,5 +492,5 @@ class CnnJudge:
                 f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-scorer`"
             )
         region, radius = read_candidate_search(data, source)
-        centre_map = CentreMap.from_dict(data["proposals"], folder, source) if "proposals" in data else None
+        centre_map = CentreMap.from_dict(data["centre_map"], folder, source) if "centre_map" in data else None
         return cls(model, threshold, sha, size, context, region, radius, grid, summary, centre_map, small)
