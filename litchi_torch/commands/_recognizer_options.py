@@ -19,10 +19,11 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
     parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
     parser.add_argument(
         "--fusion",
-        choices=["auto", "or", "vote", "learned", "scored"],
+        type=_fusion,
+        choices=["auto", "or", "vote", "learned", "judge"],
         default="auto",
-        help="label fusion; scored: the bundle's candidate scorer alone (litchi fit-scorer); auto (default): "
-        "scored when the bundle has a CNN head in use, else the bundle's own (or)",
+        help="label fusion; judge: the bundle's judge of candidates alone (litchi fit-scorer); auto (default): "
+        "judge when the bundle has a CNN judge in use, else the bundle's own (or)",
     )
     parser.add_argument(
         "--fruit-diameter",
@@ -34,7 +35,8 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
         "--fruit-aspect",
         type=_aspect,
         metavar="A|auto",
-        help="fruit height / width in the images (1 = round; photos resized to a square are not), or 'auto' to estimate it per image",
+        help="fruit height / width in the images (1 = round; photos resized to a square are not), "
+        "or 'auto' to estimate it per image",
     )
     if circle_method:
         parser.add_argument(
@@ -67,6 +69,15 @@ def config_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
         except yaml.YAMLError:
             raise InputError(f"--set {key}: {value!r} is not a value") from None
     return out
+
+
+def _fusion(text: str) -> str:
+    """``--fusion``: a fusion's name; an earlier version's name is refused with the current one."""
+    from litchi_torch.runtime.fusion import OLD_FUSIONS
+
+    if text in OLD_FUSIONS:
+        raise argparse.ArgumentTypeError(f"'{text}' is now called '{OLD_FUSIONS[text]}' (--fusion {OLD_FUSIONS[text]})")
+    return text
 
 
 def _diameter(text: str) -> float | str:

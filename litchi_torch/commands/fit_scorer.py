@@ -190,8 +190,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             "--grid-stride gives a CNN head more candidates; the logistic scorer has no features for them, use --kind cnn"
         )
-    if args.fusion == "scored":
-        raise InputError("--fusion scored uses the judge this command fits; fit it with --fusion or, vote or learned")
+    if args.fusion == "judge":
+        raise InputError("--fusion judge uses the judge this command fits; fit it with --fusion or, vote or learned")
     if args.soft_labels and args.kind != "cnn":
         raise InputError(
             "--soft-labels teaches a CNN head; the logistic scorer is fitted on 0 / 1 labels, use --kind cnn"

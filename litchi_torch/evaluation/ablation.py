@@ -1,5 +1,5 @@
 """Ablation: each classifier alone against the paper's OR of the four, majority vote, the learned
-fusion and (for a bundle that has one) the candidate scorer alone, on one dataset and one bundle
+fusion and (for a bundle that has one) the judge of candidates alone, on one dataset and one bundle
 (section 2.4.3's question: does combining classifiers help?).
 
 The illumination-normalisation ablation (``features.illumination_norm``) is a setting of training, not
@@ -26,7 +26,7 @@ VARIANTS: tuple[tuple[str, str, tuple[str, ...] | None], ...] = (
     ("OR of four (paper)", "or", None),
     ("vote (2 of 4)", "vote", None),
     ("learned fusion", "learned", None),
-    ("candidate scorer alone", "scored", None),
+    ("judge alone", "judge", None),
 )
 
 
@@ -38,8 +38,8 @@ def run_ablation(base: Recognizer, samples: Sequence[Sample]) -> list[dict[str, 
     diameter = "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px
     aspect = "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect
     for label, fusion, classifiers in VARIANTS:
-        if fusion == "scored" and base.judge is None:
-            continue  # a bundle without a scorer has no such variant
+        if fusion == "judge" and base.judge is None:
+            continue  # a bundle without a judge has no such variant
         rec = Recognizer(
             base.bundle,
             base.threads,

@@ -1,6 +1,6 @@
 """``litchi bench pipeline``: one whole stereo pair (rectify, graph, post-processing, NCC matching)
 on a synthetic 640x480 scene, per fusion and thread count (medians after warm-up): ``or`` and
-``learned``, and ``scored`` when the bundle has a candidate scorer."""
+``learned``, and ``judge`` when the bundle has a judge of candidates."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def bench_pipeline(
         )
     if size not in ((640, 480), (1280, 960)):
         raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")
-    fusions = ("or", "learned", "scored") if read_judge(model) is not None else ("or", "learned")
+    fusions = ("or", "learned", "judge") if read_judge(model) is not None else ("or", "learned")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)

@@ -3,7 +3,7 @@
 The graph gives one fruit probability map per classifier and the learned fusion's map. Candidate
 searches read the maps' union (their element-wise maximum); the labels come from each map's own
 circles fused at label level (``or``, the paper's, or ``vote``), from the learned map alone
-(``learned``), or from the judge of candidates alone on the union (``scored``).
+(``learned``), or from the judge of candidates alone on the union (``judge``).
 """
 
 from __future__ import annotations
@@ -18,15 +18,31 @@ from litchi_torch.recognition import Circle, find_circles, fuse_or, fuse_vote
 from litchi_torch.recognition.judge.cnn import CnnJudge
 from litchi_torch.recognition.judge.files import Judge
 
-__all__ = ["AUTO", "FUSIONS", "fruit_region", "fuse_labels", "resolve_fusion", "union_map"]
+__all__ = [
+    "AUTO",
+    "FUSIONS",
+    "OLD_FUSIONS",
+    "fruit_region",
+    "fuse_labels",
+    "fusion_name",
+    "resolve_fusion",
+    "union_map",
+]
 
-FUSIONS = ("or", "vote", "learned", "scored")
+FUSIONS = ("or", "vote", "learned", "judge")
 #: The default fusion's name: see :func:`resolve_fusion`.
 AUTO = "auto"
+#: Fusions under the names of earlier versions (old: new).
+OLD_FUSIONS = {"scored": "judge"}
+
+
+def fusion_name(fusion: str) -> str:
+    """``fusion`` under its current name: an earlier version's (:data:`OLD_FUSIONS`) mapped, any other kept."""
+    return OLD_FUSIONS.get(fusion, fusion)
 
 
 def resolve_fusion(fusion: str, judge: Judge | None, cfg: Config) -> str:
-    """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``scored`` when ``judge`` is a CNN
+    """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``judge`` when ``judge`` is a CNN
     head and ``cfg``'s circles are the image's, else ``cfg``'s own (``classifiers.fusion``).
 
     Why: judging alone, a CNN head finds fruit and places them better than the classifiers' labels
@@ -36,7 +52,7 @@ def resolve_fusion(fusion: str, judge: Judge | None, cfg: Config) -> str:
     if fusion != AUTO:
         return fusion
     if isinstance(judge, CnnJudge) and cfg.recognition.circle_method == "image":
-        return "scored"
+        return "judge"
     return cfg.classifiers.fusion
 
 
@@ -75,14 +91,14 @@ def fuse_labels(
     per: dict[str, list[Circle]] = {}
     if fusion == "learned":
         return find_circles(maps["learned"], cfg, source="learned", candidates=candidates), per
-    if fusion == "scored":
-        # One label set, the judge's: the logistic scorer's features read every map, so no mask
+    if fusion == "judge":
+        # One label set, the judge's: the logistic judge's features read every map, so no mask
         # must also hold the disk; the union of the maps gives the fruit's mask boxes. A judge's
         # circles sit on their fruit, so the same-circle merge would mostly join small touching
-        # fruit: it is off unless ``recognition.scored_merge``.
-        scored_cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_min_fill=0.0))
+        # fruit: it is off unless the configuration asks for it.
+        judge_cfg = dataclasses.replace(cfg, recognition=dataclasses.replace(cfg.recognition, image_min_fill=0.0))
         fruit = find_circles(
-            union, scored_cfg, source="scored", candidates=candidates, merge=cfg.recognition.scored_merge
+            union, judge_cfg, source="judge", candidates=candidates, merge=cfg.recognition.scored_merge
         )
         return fruit, per
     for name, prob in maps.items():

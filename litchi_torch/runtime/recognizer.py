@@ -36,7 +36,15 @@ from litchi_torch.runtime.candidates import (
     with_radius_min,
 )
 from litchi_torch.runtime.coordinates import circle_to_input, cluster_to_input, working_config, working_scale
-from litchi_torch.runtime.fusion import AUTO, FUSIONS, fruit_region, fuse_labels, resolve_fusion, union_map
+from litchi_torch.runtime.fusion import (
+    AUTO,
+    FUSIONS,
+    fruit_region,
+    fuse_labels,
+    fusion_name,
+    resolve_fusion,
+    union_map,
+)
 from litchi_torch.sessions import make_session
 
 __all__ = ["AUTO", "FUSIONS", "Recognition", "Recognizer", "resolve_fusion", "working_scale"]
@@ -57,8 +65,8 @@ class Recognition:
             configured one, or this image's estimate (``image.estimate_fruit_diameter``).
         fruit_aspect: the fruit height / width in the input image used: the configured one, or
             this image's estimate (``image.estimate_fruit_aspect``).
-        scored: whether the bundle's judge of candidates (logistic scorer or CNN head) chose the
-            circles (then a fruit's score is its probability; else its share of the disk in the mask).
+        judged: whether the bundle's judge of candidates chose the circles (then a fruit's score is
+            its probability; else its share of the disk in the mask).
         timing_ms: time per stage.
     """
 
@@ -70,7 +78,7 @@ class Recognition:
     fusion: str
     fruit_diameter_px: float = 40.0
     fruit_aspect: float = 1.0
-    scored: bool = False
+    judged: bool = False
     timing_ms: dict[str, float] = field(default_factory=dict)
 
 
@@ -128,10 +136,11 @@ class Recognizer:
         bundle: the model bundle folder.
         threads: onnxruntime intra-op threads (1 is the embedded figure).
         fusion: ``or`` (the paper's, at label level), ``vote``, ``learned`` (the graph's fused map),
-            ``scored`` (the bundle's candidate scorer alone judges the image's circles, reading
+            ``judge`` (the bundle's judge of candidates alone judges the image's circles, reading
             every classifier's map; no mask must also hold the disk) or ``auto`` (the default):
-            ``scored`` when a CNN head is in use and the circles are the image's, else the bundle's
-            own fusion (:func:`~litchi_torch.runtime.fusion.resolve_fusion`).
+            ``judge`` when a CNN judge is in use and the circles are the image's, else the bundle's
+            own fusion (:func:`~litchi_torch.runtime.fusion.resolve_fusion`). An earlier version's
+            name (``scored``) is read as the current one.
         fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
             estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.
         circle_method: override ``recognition.circle_method`` (``image``, ``distance`` or ``hough``).
@@ -172,7 +181,7 @@ class Recognizer:
         _check_run_time_overrides(self.overrides, self.bundle)
         cfg = with_overrides(self.manifest.config, self.overrides, "--set") if overrides else self.manifest.config
         cfg = _with_options(cfg, fruit_diameter_px, fruit_aspect, circle_method)
-        fusion = fusion or AUTO
+        fusion = fusion_name(fusion or AUTO)
         if fusion not in (*FUSIONS, AUTO):
             raise InputError(f"fusion must be one of {', '.join((*FUSIONS, AUTO))}, got '{fusion}'")
         names = list(self.manifest.classifiers)
@@ -182,7 +191,7 @@ class Recognizer:
             raise InputError(f"classifiers must be some of {names}, got {self.classifiers}")
         self.threads = threads
         self.session = make_session(Path(bundle) / GRAPH, threads, inputs=("rgb",), outputs=("probs", "fused"))
-        # The bundle's learned candidate scorer (`litchi fit-scorer`), if it has one and it is in use.
+        # The bundle's judge of candidates, if it has one and it is in use.
         rc = cfg.recognition
         self.judge = (
             read_judge(bundle, threads, rc.head_flips, rc.head_scales, rc.head_group) if rc.candidate_scorer else None
@@ -202,8 +211,8 @@ class Recognizer:
         """Refuse a fusion or small-fruit pass that this bundle and configuration cannot run.
 
         Raises:
-            BundleError: ``learned`` without a learned fusion, ``scored`` without a judge.
-            InputError: ``scored`` or the small-fruit pass without the image's circles (the pass
+            BundleError: ``learned`` without a learned fusion, ``judge`` without a judge.
+            InputError: ``judge`` or the small-fruit pass without the image's circles (the pass
                 also needs a CNN head).
         """
         bundle, rc = self.bundle, self.cfg.recognition
@@ -211,15 +220,15 @@ class Recognizer:
             raise BundleError(
                 f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote"
             )
-        if self.fusion == "scored":
+        if self.fusion == "judge":
             if self.judge is None:
                 raise BundleError(
-                    f"{bundle} has no candidate scorer in use; fit one with `litchi fit-scorer` "
+                    f"{bundle} has no judge of candidates in use; fit one with `litchi fit-scorer` "
                     "or use --fusion or|vote|learned"
                 )
             if rc.circle_method != "image":
                 raise InputError(
-                    "--fusion scored judges the image's candidate circles; it needs --circle-method image, "
+                    "--fusion judge judges the image's candidate circles; it needs --circle-method image, "
                     f"not {rc.circle_method}"
                 )
         if rc.small_fruit_pass and not (isinstance(self.judge, CnnJudge) and rc.circle_method == "image"):
@@ -355,6 +364,6 @@ class Recognizer:
             fusion=self.fusion,
             fruit_diameter_px=image_cfg.image.fruit_diameter_px,
             fruit_aspect=image_cfg.image.fruit_aspect,
-            scored=self.judge is not None and cfg.recognition.circle_method == "image",
+            judged=self.judge is not None and cfg.recognition.circle_method == "image",
             timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (t2 - t1) * 1e3},
         )

@@ -2,17 +2,17 @@
 
 A results document::
 
-    {"schema": "litchi_torch.results", "version": 1, "command": "detect" | "locate",
+    {"schema": "litchi_torch.results", "version": 2, "command": "detect" | "locate",
      "images": [IMAGE, ...]                       # detect
      "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
 
-    IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "scored",
+    IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "judge",
              "scale": working px per input px along x (along y: scale / fruit_aspect),
              "fruit_diameter_px": the expected fruit diameter used (px at the working size;
                  per image with --fruit-diameter auto),
              "fruit_aspect": the fruit height / width used (per image with --fruit-aspect auto),
-             "scored": whether the bundle's candidate scorer chose the circles (fruit scores are
-                 then its probabilities),
+             "judged": whether the bundle's judge of candidates chose the circles (fruit scores
+                 are then its probabilities),
              "fruit": [{"id", "x", "y", "r" (half-width), "box": [x1, y1, x2, y2], "score", "classifiers": [names]}],
              "clusters": [{"id", "category": "A" | "B" | "C", "box", "centre": [x, y], "members": [fruit ids]}],
              "per_classifier": {name: [{"x", "y", "r", "score"}]}, "timing_ms": {...}}
@@ -36,7 +36,8 @@ from litchi_torch.runtime.recognizer import Recognition
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
 
 SCHEMA = "litchi_torch.results"
-SCHEMA_VERSION = 1
+#: 2: ``scored`` became ``judged``, and the fusion and the source ``scored`` became ``judge``.
+SCHEMA_VERSION = 2
 
 
 def _r(v: float, nd: int = 2) -> float:
@@ -54,7 +55,7 @@ def recognition_to_dict(image: str | Path, rec: Recognition) -> dict[str, Any]:
         "scale": _r(rec.scale, 5),
         "fruit_diameter_px": _r(rec.fruit_diameter_px),
         "fruit_aspect": _r(rec.fruit_aspect, 3),
-        "scored": rec.scored,
+        "judged": rec.judged,
         "fruit": [
             {
                 "id": i,

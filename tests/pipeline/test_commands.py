@@ -25,7 +25,7 @@ def test_detect_writes_results_and_overlays(trained, synthetic_sets, tmp_path, c
     out = tmp_path / "r.json"
     assert main(["detect", str(image), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path / "viz")]) == 0
     doc = read_json(out)
-    assert doc["schema"] == "litchi_torch.results" and doc["version"] == 1 and doc["command"] == "detect"
+    assert doc["schema"] == "litchi_torch.results" and doc["version"] == 2 and doc["command"] == "detect"
     rec = doc["images"][0]
     assert {"fruit", "clusters", "per_classifier"} <= set(rec)
     for cl in rec["clusters"]:
@@ -366,7 +366,7 @@ def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
     out = tmp_path / "r.json"
     main(["detect", str(_scene(synthetic_sets) / "left.png"), "--model", str(bundle), "--out", str(out)])
     image = json.loads(out.read_text())["images"][0]
-    assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0 and image["scored"] is False
+    assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0 and image["judged"] is False
     for f in image["fruit"]:  # the label: the circle's square, clipped to the image
         want = [
             max(0.0, f["x"] - f["r"]),
@@ -390,7 +390,7 @@ def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
     with pytest.raises(InputError, match="classifiers must be some of"):
         Recognizer(bundle, classifiers=["forest"])
     rows = run_ablation(Recognizer(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
-    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS if v[1] != "scored"]  # the bundle has no scorer
+    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS if v[1] != "judge"]  # the bundle has no judge
     assert all(0.0 <= r["clusters_f1"] <= 1.0 and r["ms_per_image"] > 0 for r in rows)
 
 

@@ -307,12 +307,12 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
                 "--data",
                 f"synthetic:{synthetic_sets['train']}",
                 "--fusion",
-                "scored",
+                "judge",
             ]
         )
         == 2
     )
-    assert "--fusion scored" in capsys.readouterr().err
+    assert "--fusion judge" in capsys.readouterr().err
     assert read_judge(bundle) is None  # nothing written
 
 

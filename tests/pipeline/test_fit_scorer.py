@@ -35,7 +35,7 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     assert rec.judge == scorer
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     found = rec.recognise(image)
-    assert found.fruit and found.scored  # it still finds fruit, scored by their probabilities
+    assert found.fruit and found.judged  # it still finds fruit, scored by their probabilities
     assert all(0 < c.score < 1 for c in found.fruit)
     assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).judge is None
 
@@ -93,7 +93,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).judge.group == 0.0
     # The default fusion, auto, is the head judging alone; without the head, or without the image's
     # circles, it is the bundle's own; a fusion named is kept.
-    assert rec.fusion == "scored" and Recognizer(bundle_copy, fusion="or").fusion == "or"
+    assert rec.fusion == "judge" and Recognizer(bundle_copy, fusion="or").fusion == "or"
     assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).fusion == "or"
     assert Recognizer(bundle_copy, circle_method="distance").fusion == "or"
     assert (
@@ -114,8 +114,8 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))  # moved, judged, ordered
     assert (ordered[:, 3] >= 0.5).all()
-    found = Recognizer(bundle_copy, fusion="scored").recognise(image)
-    assert found.scored and all(0.5 <= c.score < 1 for c in found.fruit)
+    found = Recognizer(bundle_copy, fusion="judge").recognise(image)
+    assert found.judged and all(0.5 <= c.score < 1 for c in found.fruit)
     assert [c.box for c in rec.recognise(image).fruit] == [c.box for c in found.fruit]
     table = bundle_copy / "table.json"
     assert (

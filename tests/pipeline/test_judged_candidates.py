@@ -1,5 +1,5 @@
 """How the recogniser uses a bundle's judge of candidates: the candidates it orders and keeps,
-the scored fusion, and the ablation and benchmark variants that a judge adds."""
+the judge fusion, and the ablation and benchmark variants that a judge adds."""
 
 from __future__ import annotations
 
@@ -67,21 +67,23 @@ def test_a_bundle_with_a_judge_under_its_old_name_uses_it(bundle_copy, synthetic
     rec = Recognizer(bundle_copy)
     assert rec.judge == old and rec.search.region_threshold == 0.3
     found = rec.recognise(image)
-    assert found.fruit and found.scored
+    assert found.fruit and found.judged
 
 
-def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:
-    """`--fusion scored`: one label set, every candidate the scorer keeps, suppressed by the centre
-    rule and not merged (unless `scored_merge`), with no mask gating; it needs a bundle with a
-    scorer and the image circles."""
+def test_judge_fusion_lets_the_judge_alone_judge(bundle_copy, synthetic_sets, trained, capsys) -> None:
+    """`--fusion judge`: one label set, every candidate the judge keeps, suppressed by the centre
+    rule and not merged (unless the configuration asks), with no mask gating; it needs a bundle
+    with a judge and the image circles. The old name `scored` is read as `judge` by the API and
+    refused in one line naming `judge` on the command line."""
     from litchi_torch.errors import BundleError, InputError
     from litchi_torch.recognition.circles import Circle, merge_circles, select_in_mask
 
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     write_judge(bundle_copy, _constant(10.0))
-    rec = Recognizer(bundle_copy, fusion="scored")
+    rec = Recognizer(bundle_copy, fusion="judge")
     found = rec.recognise(image)
-    assert found.per_classifier == {} and found.fruit and all(c.sources == frozenset({"scored"}) for c in found.fruit)
+    assert found.per_classifier == {} and found.fruit and all(c.sources == frozenset({"judge"}) for c in found.fruit)
+    assert rec.fusion == "judge" and Recognizer(bundle_copy, fusion="scored").fusion == "judge"
     work, (sx, _) = rec.working_image(image)
     assert sx == 1.0  # a 640x480 scene at 40 px fruit: working px are input px
     ordered = rec.finder.ordered(work, rec.maps(work))
@@ -89,7 +91,7 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
     kept = select_in_mask(ordered, np.zeros(work.shape[:2], np.uint8), 0.0, nms)  # no mask holds anything
     # Every suppression survivor is a fruit, as it is: a judge's circles are not merged.
     np.testing.assert_allclose([(c.x, c.y, c.r, c.score) for c in found.fruit], kept[:, :4])
-    merging = Recognizer(bundle_copy, fusion="scored", overrides={"recognition": {"scored_merge": True}})
+    merging = Recognizer(bundle_copy, fusion="judge", overrides={"recognition": {"scored_merge": True}})
     merged = merge_circles(
         [Circle(*row) for row in kept[:, :4].tolist()], rec.work_cfg.px(rec.work_cfg.recognition.merge_distance_px)
     )
@@ -98,10 +100,10 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
         [(c.x, c.y, c.r) for c in merging.recognise(image).fruit], [(c.x, c.y, c.r) for c in merged]
     )
     _, plain = trained
-    with pytest.raises(BundleError, match="no candidate scorer"):
-        Recognizer(plain, fusion="scored")
+    with pytest.raises(BundleError, match="no judge of candidates"):
+        Recognizer(plain, fusion="judge")
     with pytest.raises(InputError, match="circle-method image"):
-        Recognizer(bundle_copy, fusion="scored", circle_method="distance")
+        Recognizer(bundle_copy, fusion="judge", circle_method="distance")
     argv = [
         "detect",
         str(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png"),
@@ -110,23 +112,26 @@ def test_scored_fusion_lets_the_scorer_alone_judge(bundle_copy, synthetic_sets, 
         "--out",
         "x.json",
         "--fusion",
-        "scored",
+        "judge",
     ]
     assert main(argv) == 2 and "fit-scorer" in capsys.readouterr().err
+    assert main([*argv[:-1], "scored"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'scored' is now called 'judge'" in err, err
 
 
-def test_ablation_has_the_scorer_variant_only_with_a_scorer(bundle_copy, synthetic_sets, trained) -> None:
+def test_ablation_has_the_judge_variant_only_with_a_judge(bundle_copy, synthetic_sets, trained) -> None:
     from litchi_torch.evaluation.ablation import run_ablation
 
     samples = load_dataset(str(synthetic_sets["test"]))[:1]
     write_judge(bundle_copy, _constant(10.0))
-    with_scorer = [r["variant"] for r in run_ablation(Recognizer(bundle_copy), samples)]
-    assert with_scorer[-1] == "candidate scorer alone"
-    assert "candidate scorer alone" not in [r["variant"] for r in run_ablation(Recognizer(trained[1]), samples)]
+    with_judge = [r["variant"] for r in run_ablation(Recognizer(bundle_copy), samples)]
+    assert with_judge[-1] == "judge alone"
+    assert "judge alone" not in [r["variant"] for r in run_ablation(Recognizer(trained[1]), samples)]
 
 
-def test_pipeline_bench_times_the_scored_fusion_too(bundle_copy) -> None:
-    """`litchi bench pipeline` times every stage per fusion; a bundle with a scorer adds `scored`."""
+def test_pipeline_bench_times_the_judge_fusion_too(bundle_copy) -> None:
+    """`litchi bench pipeline` times every stage per fusion; a bundle with a judge adds `judge`."""
     import torch
 
     from litchi_torch.evaluation.pipeline_bench import bench_pipeline
@@ -138,6 +143,6 @@ def test_pipeline_bench_times_the_scored_fusion_too(bundle_copy) -> None:
     assert [r["fusion"] for r in plain["rows"]] == ["or", "learned"]
     write_judge(bundle_copy, _constant(0.0))
     rows = bench_pipeline((640, 480), [threads + 1], 1, bundle_copy)["rows"]
-    assert [r["fusion"] for r in rows] == ["or", "learned", "scored"]
+    assert [r["fusion"] for r in rows] == ["or", "learned", "judge"]
     for r in rows:
         assert all(r[k] > 0 for k in stages) and r["total"] >= r["graph"] + r["postprocess"]
