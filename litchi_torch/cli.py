@@ -22,7 +22,7 @@ COMMANDS: dict[str, str] = {
     "demo": "render a synthetic stereo scene, train, detect, match and report (no data needed)",
     "synth": "render synthetic stereo orchard scenes and calibration boards with exact truth",
     "train": "build patches, fit the four classifiers and the fusion, write a model bundle",
-    "fit-scorer": "fit the bundle's learned judge of candidate circles on images with per-fruit truth",
+    "fit-judge": "fit the bundle's learned judge of candidate circles on images with per-fruit truth",
     "export": "export a model bundle's graph to ONNX for the torch-free runtime",
     "detect": "recognise fruit and clusters in images",
     "calibrate": "calibrate a stereo rig from chessboard pairs",
@@ -30,6 +30,8 @@ COMMANDS: dict[str, str] = {
     "eval": "the paper's Table 1 (recognition) and Table 2 (matching) on a dataset",
     "bench": "time the pipeline's stages in torch and onnxruntime",
 }
+#: Commands under the names of earlier versions (old: new), refused with the current name.
+RENAMED_COMMANDS = {"fit-scorer": "fit-judge"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -57,6 +59,10 @@ def main(argv: list[str] | None = None) -> int:
         top.print_help()
         return 0 if argv else 2
     name = argv[0]
+    if name in RENAMED_COMMANDS:
+        new = RENAMED_COMMANDS[name]
+        print(f"litchi: error: '{name}' is now called '{new}' (see litchi {new} --help)", file=sys.stderr)
+        return 2
     if name not in COMMANDS:
         top.error(f"unknown command '{name}' (choose from {', '.join(COMMANDS)})")
     module = importlib.import_module(f"litchi_torch.commands.{name.replace('-', '_')}")

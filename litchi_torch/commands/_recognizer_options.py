@@ -14,15 +14,19 @@ if TYPE_CHECKING:  # pragma: no cover
     from litchi_torch.runtime.recognizer import Recognizer
 
 
-def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool = True) -> None:
-    """``--model --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``."""
-    parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
+def add_recognizer_options(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, circle_method: bool = True, model: bool = True
+) -> None:
+    """``[--model] --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``, on a
+    parser or one of its argument groups."""
+    if model:
+        parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
     parser.add_argument(
         "--fusion",
         type=_fusion,
         choices=["auto", "or", "vote", "learned", "judge"],
         default="auto",
-        help="label fusion; judge: the bundle's judge of candidates alone (litchi fit-scorer); auto (default): "
+        help="label fusion; judge: the bundle's judge of candidates alone (litchi fit-judge); auto (default): "
         "judge when the bundle has a CNN judge in use, else the bundle's own (or)",
     )
     parser.add_argument(

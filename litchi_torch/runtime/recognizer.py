@@ -154,7 +154,7 @@ class Recognizer:
     Attributes:
         cfg: the configuration images are recognised with, before their estimates.
         work_cfg: ``cfg`` at the working size, where a fruit is ``features.window`` px across.
-        scorer: the bundle's judge of candidates in use (``litchi fit-scorer``), or ``None``.
+        scorer: the bundle's judge of candidates in use (``litchi fit-judge``), or ``None``.
         search: where its candidates are searched (:class:`~litchi_torch.runtime.candidates.CandidateSearch`:
             as it was fitted; :meth:`with_search` for another).
         finder: the candidate stage (:class:`~litchi_torch.runtime.candidates.CandidateFinder`).
@@ -223,7 +223,7 @@ class Recognizer:
         if self.fusion == "judge":
             if self.judge is None:
                 raise BundleError(
-                    f"{bundle} has no judge of candidates in use; fit one with `litchi fit-scorer` "
+                    f"{bundle} has no judge of candidates in use; fit one with `litchi fit-judge` "
                     "or use --fusion or|vote|learned"
                 )
             if rc.circle_method != "image":
@@ -233,14 +233,14 @@ class Recognizer:
                 )
         if rc.small_fruit_pass and not (isinstance(self.judge, CnnJudge) and rc.circle_method == "image"):
             raise InputError(
-                "recognition.small_fruit_pass needs a bundle with a CNN head in use (`litchi fit-scorer`) "
+                "recognition.small_fruit_pass needs a bundle with a CNN judge in use (`litchi fit-judge`) "
                 "and --circle-method image; set it to 0"
             )
 
     def with_search(self, search: CandidateSearch) -> Recognizer:
         """This recogniser searching a judge's candidates as ``search`` says, its session and judge
         shared: a judge is fitted on the candidates it will see at inference
-        (:mod:`~litchi_torch.training.judge.fit`, ``litchi fit-scorer --region-threshold
+        (:mod:`~litchi_torch.training.judge.fit`, ``litchi fit-judge --region-threshold
         --radius-min --grid-stride``). ``search.radius_min_px`` replaces the configuration's
         smallest radius, a ``--set`` one included.
 

@@ -222,6 +222,8 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
             "cannot write taken: a file stands in its path where a folder must be;",
         ),
         (["train", "--data", "SYNTH", "--out", "taken/b"], "cannot write taken: a file stands"),
+        (["fit-scorer", "--model", "BUNDLE", "--data", "SYNTH"], "'fit-scorer' is now called 'fit-judge'"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fusion", "scored"], "now called 'judge'"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(

@@ -1,4 +1,4 @@
-"""Fitting a CNN head with `litchi fit-scorer`'s further options (soft labels, several networks,
+"""Fitting a CNN head with `litchi fit-judge`'s further options (soft labels, several networks,
 the small-fruit pass and enlarged views), and the fit's one-line errors."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from litchi_torch.cli import main
-from litchi_torch.commands.fit_scorer import ENLARGED_VIEWS, RADIUS_MIN, REGION_THRESHOLD
+from litchi_torch.commands.fit_judge import ENLARGED_VIEWS, RADIUS_MIN, REGION_THRESHOLD
 from litchi_torch.data.annotations import Sample
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import DataError, InputError
@@ -46,14 +46,14 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle_copy),
                 "--data",
                 data,
                 "--epochs",
                 "1",
-                "--no-proposals",
+                "--no-centre-map",
                 "--enlarged-views",
                 "0",
                 "--soft-labels",
@@ -74,7 +74,7 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle_copy),
                 "--data",
@@ -111,15 +111,15 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle_copy),
                 "--data",
                 data,
                 "--epochs",
                 "1",
-                "--no-proposals",
-                "--heads",
+                "--no-centre-map",
+                "--networks",
                 "2",
                 "--enlarged-views",
                 "0",
@@ -128,7 +128,7 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
         )
         == 0
     )
-    assert "CNN head of 2 networks" in capsys.readouterr().out
+    assert "CNN judge of 2 networks" in capsys.readouterr().out
     assert [seed for seed, _, _ in fitted] == [0, 1] and fitted[0][1] is fitted[1][1]
     head = read_judge(bundle_copy)
     assert isinstance(head, CnnJudge) and head.summary["networks"] == 2 and head.summary["seed"] == 0
@@ -138,12 +138,23 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     np.testing.assert_allclose(head.run(crops), want, atol=1e-5)
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
     assert "judge of candidates: cnn of 2 networks (threshold" in capsys.readouterr().out
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "0", "--quiet"]) == 2
+    assert main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--networks", "0", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "--heads" in err
+    assert len(err.splitlines()) == 1 and "--networks" in err
     assert (
         main(
-            ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--heads", "2", "--kind", "logistic", "--quiet"]
+            [
+                "fit-judge",
+                "--model",
+                str(bundle_copy),
+                "--data",
+                data,
+                "--networks",
+                "2",
+                "--kind",
+                "logistic",
+                "--quiet",
+            ]
         )
         == 2
     )
@@ -160,7 +171,7 @@ def _fit_candidates(bundle, scenes, shares) -> int:
 
 
 def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, synthetic_sets, trained, capsys) -> None:
-    """``fit-scorer --small-fruit-pass 0.6``: the head is also fitted on every image enlarged so that
+    """``fit-judge --small-fruit-pass 0.6``: the head is also fitted on every image enlarged so that
     a fruit 0.6 of the expected size is the window across, and records the pass, which inference
     then runs (``recognition.small_fruit_pass``): of the enlarged image's fruit, those under
     ``small_fruit_keep`` of the expected diameter join the first pass's candidates in its px, most
@@ -171,7 +182,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
 
     data = f"synthetic:{synthetic_sets['train']}"
     f, keep = 0.6, 0.75
-    argv = ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-proposals", "--quiet"]
+    argv = ["fit-judge", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-centre-map", "--quiet"]
     assert main([*argv, "--threshold", "0.05", "--small-fruit-pass", str(f)]) == 0
     head = read_judge(bundle_copy)
     assert head.small_fruit_pass == f and head.summary["enlarged_views"] == f and head.summary["images"] == 6
@@ -238,7 +249,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and flag in err
     _, plain = trained
-    with pytest.raises(InputError, match="small_fruit_pass needs a bundle with a CNN head"):
+    with pytest.raises(InputError, match="small_fruit_pass needs a bundle with a CNN judge"):
         Recognizer(plain, overrides={"recognition": {"small_fruit_pass": f}})
     with pytest.raises(ConfigError, match="small_fruit_pass"):
         Recognizer(bundle_copy, overrides={"recognition": {"small_fruit_pass": 1.0}})
@@ -251,19 +262,19 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
 def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_first_pass(
     bundle_copy, synthetic_sets, capsys
 ) -> None:
-    """``fit-scorer``'s default enlarged views (``--enlarged-views 0.6``): the head learns from both
+    """``fit-judge``'s default enlarged views (``--enlarged-views 0.6``): the head learns from both
     views' candidates, as with the small-fruit pass, but records no pass: inference judges the
     first pass alone."""
     f = ENLARGED_VIEWS
     argv = [
-        "fit-scorer",
+        "fit-judge",
         "--model",
         str(bundle_copy),
         "--data",
         f"synthetic:{synthetic_sets['train']}",
         "--epochs",
         "3",
-        "--no-proposals",
+        "--no-centre-map",
     ]
     assert f == 0.6 and main([*argv, "--quiet", "--threshold", "0.05"]) == 0
     head = read_judge(bundle_copy)
@@ -285,7 +296,7 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle),
                 "--data",
@@ -301,7 +312,7 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle),
                 "--data",
@@ -323,7 +334,7 @@ def test_fit_scorer_cnn_without_torch_is_a_one_line_error(trained, synthetic_set
     _, bundle = trained
     find_spec = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "torch" else find_spec(name, *a))
-    assert main(["fit-scorer", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}"]) == 2
+    assert main(["fit-judge", "--model", str(bundle), "--data", f"synthetic:{synthetic_sets['train']}"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "torch" in err and "--kind logistic" in err
     assert read_judge(bundle) is None

@@ -1,4 +1,4 @@
-"""`litchi fit-scorer` end to end on synthetic scenes: the judge it writes (a logistic scorer, a
+"""`litchi fit-judge` end to end on synthetic scenes: the judge it writes (a logistic scorer, a
 CNN head with a grid or a centre map) and how the recogniser then uses it."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from litchi_torch.runtime.recognizer import Recognizer
 
 def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
     data = f"synthetic:{synthetic_sets['train']}"
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
+    assert main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "AUC" in out and JUDGE_FILE in out
     scorer = read_judge(bundle_copy)
@@ -49,14 +49,14 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle_copy),
                 "--data",
                 data,
                 "--epochs",
                 "3",
-                "--no-proposals",
+                "--no-centre-map",
                 "--enlarged-views",
                 "0",
                 "--quiet",
@@ -65,7 +65,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
         == 0
     )
     out = capsys.readouterr().out
-    assert "CNN head" in out and JUDGE_FILE in out
+    assert "CNN judge" in out and JUDGE_FILE in out
     head = read_judge(bundle_copy)
     assert (
         isinstance(head, CnnJudge)
@@ -152,10 +152,10 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
-    assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
+    assert main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     assert isinstance(read_judge(bundle_copy), LogisticJudge) and not (bundle_copy / JUDGE_MODEL_FILE).exists()
     assert (
-        main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--augment", "--quiet"])
+        main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--augment", "--quiet"])
         == 2
     )
     err = capsys.readouterr().err.strip()
@@ -170,7 +170,7 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle_copy),
                 "--data",
@@ -180,7 +180,7 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
                 "--grid-stride",
                 "20",
                 "--no-augment",
-                "--no-proposals",
+                "--no-centre-map",
                 "--enlarged-views",
                 "0",
                 "--quiet",
@@ -218,9 +218,7 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     for extra, message in ((["--kind", "logistic"], "use --kind cnn"), ([], "stride must be 0 (none) or 5..200")):
         stride = "20" if extra else "3"
         assert (
-            main(
-                ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--grid-stride", stride, "--quiet", *extra]
-            )
+            main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--grid-stride", stride, "--quiet", *extra])
             == 2
         )
         err = capsys.readouterr().err.strip()
@@ -237,7 +235,7 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     ``--no-proposals`` removes it."""
     data = f"synthetic:{synthetic_sets['train']}"
     args = [
-        "fit-scorer",
+        "fit-judge",
         "--model",
         str(bundle_copy),
         "--data",
@@ -278,27 +276,27 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     )
     assert (
         main(
-            ["fit-scorer", "--model", str(bundle_copy), "--data", data, "--proposals", "--kind", "logistic", "--quiet"]
+            ["fit-judge", "--model", str(bundle_copy), "--data", data, "--centre-map", "--kind", "logistic", "--quiet"]
         )
         == 2
     )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "use --kind cnn" in err
     for bad in ("1", "-2", "5"):
-        assert main(["fit-scorer", "--model", str(bundle_copy), "--data", data, "--fine-scale", bad, "--quiet"]) == 2
+        assert main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--fine-scale", bad, "--quiet"]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--fine-scale must be 0" in err
     assert (
         main(
             [
-                "fit-scorer",
+                "fit-judge",
                 "--model",
                 str(bundle_copy),
                 "--data",
                 data,
                 "--epochs",
                 "1",
-                "--no-proposals",
+                "--no-centre-map",
                 "--enlarged-views",
                 "0",
                 "--quiet",
@@ -307,3 +305,16 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
         == 0
     )
     assert read_judge(bundle_copy).centre_map is None and not (bundle_copy / CENTRE_MODEL_FILE).exists()
+
+
+def test_fit_judge_help_groups_its_options(capsys) -> None:
+    """`litchi fit-judge --help`: the options in four groups, each help saying what the option does."""
+    assert main(["fit-judge", "--help"]) == 0
+    out = capsys.readouterr().out
+    groups = ["what is fitted:", "the candidates it sees:", "the logistic judge:", "the CNN judge:"]
+    at = [out.find(g) for g in groups]
+    assert min(at) > 0 and at == sorted(at), out
+    cnn = out[at[3] :]
+    assert all(option in cnn for option in ("--centre-map", "--networks", "--grid-stride", "--augment"))
+    assert "--l2" in out[at[2] : at[3]] and "--region-threshold" in out[at[1] : at[2]]
+    assert "cnn:" not in out and "F1" not in out and "README" not in out  # the group says which; no figures

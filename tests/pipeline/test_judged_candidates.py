@@ -114,7 +114,7 @@ def test_judge_fusion_lets_the_judge_alone_judge(bundle_copy, synthetic_sets, tr
         "--fusion",
         "judge",
     ]
-    assert main(argv) == 2 and "fit-scorer" in capsys.readouterr().err
+    assert main(argv) == 2 and "fit-judge" in capsys.readouterr().err
     assert main([*argv[:-1], "scored"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "'scored' is now called 'judge'" in err, err

@@ -78,7 +78,7 @@ MAX_PEAKS = 200
 SIGMA_RADII, MIN_SIGMA_CELLS = 1 / 3, 0.6
 #: Largest ``|sw|``, ``|sh|``: boxes from a sixteenth to sixteen times the working diameter.
 SIZE_LIMIT = math.log(16.0)
-#: The fine pass (``litchi fit-scorer --fine-scale``, this by default): the map also looks at the
+#: The fine pass (``litchi fit-judge --fine-scale``, this by default): the map also looks at the
 #: working image enlarged this much, and keeps the peaks of fruit whose radius is under
 #: :data:`FINE_RADIUS` of the working diameter. The map sees fruit well near the working size
 #: only: on the yisama validation quarter, of the fruit under 0.6 of the estimated diameter, 0.52
@@ -278,19 +278,19 @@ class CentreMap:
             summary = dict(data.get("summary", {}))
         except (KeyError, TypeError, ValueError) as err:
             raise BundleError(
-                f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-scorer --proposals`"
+                f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-judge`"
             ) from None
         if not 0 <= threshold < 1 or limit < 1 or not fine_scale_ok(fine):
             raise BundleError(
                 f"{source}: the proposals' threshold must be in [0, 1), their limit >= 1 and their fine_scale 0 or in "
-                f"(1, {MAX_FINE_SCALE:g}]; refit it with `litchi fit-scorer --proposals`"
+                f"(1, {MAX_FINE_SCALE:g}]; refit it with `litchi fit-judge`"
             )
         if not model.is_file():
             raise BundleError(
-                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer --proposals`"
+                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-judge`"
             )
         if file_sha256(model) != sha:
             raise BundleError(
-                f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer --proposals`"
+                f"{model} is not the network {source} was written with; refit it with `litchi fit-judge`"
             )
         return cls(model, sha, threshold, limit, fine, summary)

@@ -23,7 +23,7 @@ candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around
 
 Its candidates are the image searches' circles, a grid of expected-size circles if it was fitted
 with one (:func:`grid_candidates`) and the peaks of its centre map if it has one
-(:mod:`~litchi_torch.recognition.judge.centres`, ``litchi fit-scorer``'s default).
+(:mod:`~litchi_torch.recognition.judge.centres`, ``litchi fit-judge``'s default).
 
 At inference each candidate is corrected once, then the corrected circle is cropped and judged
 again: its probability and aspect are the second look's, at the place the fruit is believed to be,
@@ -109,11 +109,11 @@ _NEGATED = {3: 1, 2: 2}
 #: all, at about 60% of the cost.
 MIRROR_LOGIT = -3.0
 #: A judge sees the candidates it was fitted on: searched where the union of the maps exceeds its
-#: ``region_threshold``, from its ``radius_min_px`` (at a 40 px fruit) up (``litchi fit-scorer
+#: ``region_threshold``, from its ``radius_min_px`` (at a 40 px fruit) up (``litchi fit-judge
 #: --region-threshold --radius-min``). A judge written without them was fitted inside the masks
 #: (the classifiers' threshold, 0.5) from 9 px.
 REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
-#: A head's grid candidates (``litchi fit-scorer --grid-stride``) stand, while it is fitted, where
+#: A head's grid candidates (``litchi fit-judge --grid-stride``) stand, while it is fitted, where
 #: the union of the maps exceeds this: wider than where they stand at inference (its
 #: ``region_threshold``, where the searches look), so that it learns from more background. On the
 #: validation scenes and the yisama validation quarter this fitted the best heads, and laying the
@@ -138,11 +138,11 @@ def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, flo
     radius = _number(data, "radius_min_px", RADIUS_MIN_BEFORE)
     if not 0 <= region < 1:
         raise BundleError(
-            f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-scorer`"
+            f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-judge`"
         )
     if not radius >= 1:
         raise BundleError(
-            f"{source}: radius_min_px must be a number >= 1, got {data.get('radius_min_px')!r}; refit it with `litchi fit-scorer`"
+            f"{source}: radius_min_px must be a number >= 1, got {data.get('radius_min_px')!r}; refit it with `litchi fit-judge`"
         )
     return region, radius
 
@@ -294,10 +294,10 @@ class CnnJudge:
             :func:`grid_candidates`).
         summary: what it was fitted on (counts, options), for the record.
         centre_map: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.judge.centres`;
-            ``None``: none, as for every head written before it, ``litchi fit-scorer --proposals``).
+            ``None``: none, as for every head written before it, ``litchi fit-judge``).
         small_fruit_pass: the share of the fruit size at which it was also fitted on each image
             enlarged, and judges it enlarged at inference (``recognition.small_fruit_pass``,
-            ``litchi fit-scorer --small-fruit-pass``; 0 = none, as for every head written before it).
+            ``litchi fit-judge --small-fruit-pass``; 0 = none, as for every head written before it).
         threads: onnxruntime intra-op threads of its sessions (opened at first use).
         flips: mirror images its second look averages (:data:`FLIPS`; a runtime choice, not
             recorded: every head was fitted on crops flipped at random). It, :attr:`scales` and
@@ -353,7 +353,7 @@ class CnnJudge:
             shape = tuple(session.get_inputs()[0].shape[1:])
             if shape[1:] != (self.size, self.size) or shape[0] not in KNOWN_CHANNELS:
                 raise BundleError(
-                    f"{self.model} takes crops of shape {shape}, not (4 or 5, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-scorer`"
+                    f"{self.model} takes crops of shape {shape}, not (4 or 5, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-judge`"
                 )
             self._session = session
         return self._session
@@ -468,28 +468,28 @@ class CnnJudge:
             sha = str(data["sha256"])
             summary = dict(data.get("summary", {}))
         except (KeyError, TypeError, ValueError) as err:
-            raise BundleError(f"{source} is not a candidate head ({err}); refit it with `litchi fit-scorer`") from None
+            raise BundleError(f"{source} is not a candidate head ({err}); refit it with `litchi fit-judge`") from None
         if not 0 <= threshold < 1 or size < 8 or context <= 0:
             raise BundleError(
-                f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; refit it with `litchi fit-scorer`"
+                f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; refit it with `litchi fit-judge`"
             )
         if not model.is_file():
             raise BundleError(
-                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-scorer`"
+                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-judge`"
             )
         if file_sha256(model) != sha:
             raise BundleError(
-                f"{model} is not the network {source} was written with; refit it with `litchi fit-scorer`"
+                f"{model} is not the network {source} was written with; refit it with `litchi fit-judge`"
             )
         grid = _number(data, "grid_stride_px", 0.0)  # heads written before the grid have none
         if not grid >= 0:
             raise BundleError(
-                f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-scorer`"
+                f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-judge`"
             )
         small = _number(data, "small_fruit_pass", 0.0)  # heads written before the small-fruit pass have none
         if not 0 <= small <= MAX_SMALL_FRUIT_PASS:
             raise BundleError(
-                f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-scorer`"
+                f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-judge`"
             )
         region, radius = read_candidate_search(data, source)
         centre_map = CentreMap.from_dict(data["centre_map"], folder, source) if "centre_map" in data else None

@@ -12,9 +12,9 @@ unchanged, and a fruit's score is its candidate's probability.
 On a bundle trained without a quarter of yisama train, a scorer fitted on the other three
 quarters raised fruit F1 on that quarter from 0.513 to 0.543 (README). A scorer suits the images
 it was fitted on: fitted on yisama and used on synthetic scenes it cost 0.07 of fruit F1, so each
-bundle gets its own (``litchi fit-scorer``), and a bundle without one keeps the searches' order.
+bundle gets its own (``litchi fit-judge``), and a bundle without one keeps the searches' order.
 
-This is one of two kinds of judge a bundle's ``scorer.json`` can hold (``litchi fit-scorer
+This is one of two kinds of judge a bundle's ``scorer.json`` can hold (``litchi fit-judge
 --kind logistic``). The other, the default, is the CNN head of
 :mod:`~litchi_torch.recognition.judge.cnn`, which also moves each candidate onto its fruit
 (``"kind": "cnn"``, its network in ``scorer.onnx``); :func:`read_judge` returns either.
@@ -181,7 +181,7 @@ class LogisticJudge:
         """Raises ``BundleError`` when ``data`` is not a scorer of this version's features."""
         try:
             if list(data["features"]) != list(FEATURES):
-                raise BundleError(f"{source} was fitted on other candidate features; refit it with `litchi fit-scorer`")
+                raise BundleError(f"{source} was fitted on other candidate features; refit it with `litchi fit-judge`")
             n = len(FEATURES)
             mean, scale, weights = (tuple(float(v) for v in data[k]) for k in ("mean", "scale", "weights"))
             if not len(mean) == len(scale) == len(weights) == n or min(scale) <= 0:
@@ -192,5 +192,5 @@ class LogisticJudge:
             return cls(mean, scale, weights, float(data["bias"]), threshold, *search, dict(data.get("summary", {})))
         except (KeyError, TypeError, ValueError) as err:
             raise BundleError(
-                f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-scorer`"
+                f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-judge`"
             ) from None

@@ -16,7 +16,7 @@ sharpness are varied too (:func:`_photometric`). AdamW with a one-cycle learning
 same samples give the same network.
 
 Several networks fitted on the same crops from different seeds judge together as one
-(:class:`CnnJudgeEnsemble`, ``litchi fit-scorer --heads``): one ONNX graph whose output is the
+(:class:`CnnJudgeEnsemble`, ``litchi fit-judge --networks``): one ONNX graph whose output is the
 mean of theirs. A single fit's draw of weights moves fruit F1 on the yisama validation quarter by
 about 0.01 from seed to seed; two networks raised it there from 0.839 to 0.845, and AP50 on 10 of
 the 12 test rows, at twice the head's time, so one is the default (README, "Two networks").

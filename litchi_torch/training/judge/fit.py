@@ -176,7 +176,7 @@ TARGET_IOU = 0.25
 #: Second looks: each candidate near a fruit gives one circle on that fruit, moved by this much
 #: (standard deviation of the centre in radii, and of the log radius).
 SECOND_LOOK_JITTER = 0.12
-#: IoU-aware labels (``fit-scorer --soft-labels``): a crop's fruit target rises linearly from 0 at
+#: IoU-aware labels (``fit-judge --soft-labels``): a crop's fruit target rises linearly from 0 at
 #: the first IoU with its best fruit to 1 at the second, and is 0.5 at :data:`MATCH_IOU`.
 SOFT_LABEL_RAMP = (0.35, 0.65)
 
@@ -323,7 +323,7 @@ def fit_bundle_cnn_judge(
     image enlarged so that such a fruit is the window across, as the small-fruit pass
     (``recognition.small_fruit_pass``) shows it at inference: its candidates and the centre map's
     peaks there (the map itself is fitted on the first pass alone). Without the pass at
-    inference it is a scale augmentation (``fit-scorer``'s default, ``--enlarged-views``): on yisama it raised
+    inference it is a scale augmentation (``fit-judge``'s default, ``--enlarged-views``): on yisama it raised
     F1 with the first pass alone (README, "Enlarged views").
 
     With ``soft`` the head learns IoU-aware targets (:func:`soft_labels`) in place of the 0 / 1
