@@ -11,7 +11,7 @@ __all__ = ["file_sha256", "sigmoid"]
 
 
 def sigmoid(z: np.ndarray | float) -> np.ndarray:
-    """``1 / (1 + exp(-z))``, the logit clipped to +-60 first: a saturated network's or scorer's
+    """``1 / (1 + exp(-z))``, the logit clipped to +-60 first: a saturated network's or judge's
     logit (say -1000) gives 0 or 1 without an overflow in ``exp``."""
     return 1.0 / (1.0 + np.exp(-np.clip(z, -60, 60)))
 

@@ -36,7 +36,7 @@ def _fmt(m: dict) -> str:
 
 def _judge(recognizer: Any) -> dict[str, Any] | None:
     """The bundle's judge of candidates in use, for the record: kind, threshold, where its
-    candidates are searched (with a CNN head's centre map, if any, and its small-fruit pass), what
+    candidates are searched (with a CNN judge's centre map, if any, and its small-fruit pass), what
     it was fitted on."""
     from litchi_torch.recognition.judge.cnn import CnnJudge
 
@@ -51,7 +51,7 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
         "grid_stride_px": recognizer.search.grid_stride_px,
         "summary": judge.summary,
         **({"centre_map": judge.centre_map.to_dict()} if getattr(judge, "centre_map", None) else {}),
-        "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the head's, or as --set
+        "small_fruit_pass": recognizer.cfg.recognition.small_fruit_pass,  # the judge's, or as --set
     }
 
 

@@ -143,7 +143,7 @@ def candidate_set(
             circles inside the region (searching crops instead would not: the accumulator's grid and
             ranking change with the crop).
         rim_test: keep only the blobs whose rim passes; ``False`` keeps every blob, for a
-            learned scorer (:mod:`~litchi_torch.recognition.judge.logistic`) to judge.
+            logistic judge (:mod:`~litchi_torch.recognition.judge.logistic`) to judge.
     """
     rc = cfg.recognition
     r_min, r_max = cfg.px(rc.image_radius_min_px), cfg.px(rc.image_radius_max_px)

@@ -83,7 +83,7 @@ class Circle:
         sources: names of the classifiers that found it (empty for an unnamed map).
         extent: ``(x1, y1, x2, y2)`` box of the mask pixels the circle owns (``label_source: mask``,
             see :func:`mask_extents`), or None: the label is then the circle's box (below).
-        aspect: width / height of the circle's box, > 0: a CNN head's estimate of the fruit's
+        aspect: width / height of the circle's box, > 0: a CNN judge's estimate of the fruit's
             outline as seen (:mod:`~litchi_torch.recognition.judge.cnn`); 1 is the square.
     """
 
@@ -462,8 +462,8 @@ def select_in_mask(candidates: np.ndarray, mask: np.ndarray, min_fill: float, nm
     Args:
         candidates: ``(N, 3)`` circles ``(x, y, r)``, best first
             (:func:`~litchi_torch.recognition.candidates.image_circle_candidates`),
-            or ``(N, 4)`` with a score each (a candidate scorer's probability) as the fourth column,
-            or ``(N, 5)`` with the aspect of each one's box as the fifth (a CNN head's).
+            or ``(N, 4)`` with a score each (a judge's probability) as the fourth column,
+            or ``(N, 5)`` with the aspect of each one's box as the fifth (a CNN judge's).
         mask: ``(H, W)`` 0/1 fruit mask of one classifier, same pixels as the candidates.
         min_fill: share of a disk that must lie in the mask, in [0, 1].
         nms: a candidate whose centre is closer than ``nms * max(r, r_accepted)`` to an accepted
@@ -512,7 +512,7 @@ def find_circles(
         candidates: for ``"image"``, the image's circles ``(N, 3)`` best first
             (:func:`~litchi_torch.recognition.candidates.image_circle_candidates`, one search per
             image shared by the classifiers), or ``(N, 4)`` with a score each, or ``(N, 5)`` with a
-            score and the aspect of each one's box (a CNN head's); the mask selects
+            score and the aspect of each one's box (a CNN judge's); the mask selects
             among them (:func:`select_in_mask`).
         merge: apply the same-circle merge (:func:`merge_circles`); ``False`` leaves the centre
             rule of the ``image`` method (``image_nms``) alone to tell the same fruit.
@@ -553,7 +553,7 @@ def find_circles(
     names = frozenset([source]) if source else frozenset()
     rows = np.asarray(found, np.float64)
     rows = rows.reshape(0, 4) if rows.size == 0 else rows
-    # A CNN head's candidates come with their boxes' aspects (a fifth column).
+    # A CNN judge's candidates come with their boxes' aspects (a fifth column).
     aspects = rows[:, 4] if rows.shape[1] > 4 else np.ones(len(rows))
     circles = [
         Circle(float(x), float(y), float(r - growth), float(s), names, aspect=float(a))

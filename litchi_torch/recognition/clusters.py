@@ -9,7 +9,7 @@ union box of its members' labels, and its centre is the intersection of that box
 point the stereo stage matches and triangulates, section 2.5).
 
 Which labels (``recognition.cluster_label_source``): the paper's are the members' circle squares
-(``circle``; with a CNN head's aspect, its box of that shape around the circle); ``mask`` takes
+(``circle``; with a CNN judge's aspect, its box of that shape around the circle); ``mask`` takes
 the boxes of the mask pixels each member owns, which find a member's pixels beyond its circle;
 ``union`` (ours, the default) takes both, as the circle also covers the part of a fruit that a
 leaf hides. The box of what is seen (the mask boxes) is kept beside it as ``seen_box``: the stereo
@@ -120,7 +120,7 @@ def cluster_fruit(
             rule, for truth; ``cfg.px(cfg.recognition.link_distance_px)`` for recognised fruit.
         labels: the members' labels the box is the union of (``recognition.cluster_label_source``):
             ``mask`` (each circle's ``box``: its mask extent where set, else its square),
-            ``circle`` (the squares, or the boxes of a CNN head's aspect) or ``union`` (both).
+            ``circle`` (the squares, or the boxes of a CNN judge's aspect) or ``union`` (both).
 
     Returns:
         clusters ordered by their first member.

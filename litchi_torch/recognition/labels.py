@@ -2,7 +2,7 @@
 
 A fruit **label** is its circle's :attr:`~litchi_torch.recognition.circles.Circle.box`, clipped to
 the image: the paper's minimum bounding box of the circle, ``(x - r, y - r, x + r, y + r)``, unless
-the circle carries the extent of its mask pixels (``label_source: mask``) or a CNN head's aspect
+the circle carries the extent of its mask pixels (``label_source: mask``) or a CNN judge's aspect
 (the box of that aspect around the centre). The paper fuses the four classifiers by the **OR** of
 their label sets: every fruit found by any classifier is kept, and circles of different classifiers
 whose centres are closer than the same-circle distance (15 px) are one fruit. :func:`fuse_or` does exactly that with

@@ -3,14 +3,14 @@
 Without a judge of candidates, they are the image searches' circles where any map says fruit
 (:func:`~litchi_torch.recognition.candidates.image_circle_candidates`). With one, every blob the
 searches find where the union of the maps exceeds the judge's region threshold (no rim test) is
-judged: the logistic scorer orders and drops them; a CNN head also judges a grid of expected-size
+judged: the logistic judge orders and drops them; a CNN judge also judges a grid of expected-size
 circles and its centre map's peaks, moves every circle onto its fruit and, with the small-fruit
 pass, adds the small fruit it finds on the image enlarged.
 
 :class:`CandidateSearch` says where a judge's candidates are searched: as the judge was fitted,
 or as a fit asks (:meth:`~litchi_torch.runtime.recognizer.Recognizer.with_search`).
 :class:`CandidateFinder` finds them. Circles are ``(x, y, r)`` rows in working px, with the
-judge's probability (and a head's box aspect, width / height) as further columns.
+judge's probability (and a CNN judge's box aspect, width / height) as further columns.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class CandidateSearch:
         region_threshold: the searches look where the union of the maps exceeds this, in [0, 1).
         radius_min_px: the image circles' smallest radius (``recognition.image_radius_min_px``,
             px at a 40 px fruit).
-        grid_stride_px: the stride of a CNN head's grid candidates (px at a 40 px fruit; 0 = none,
+        grid_stride_px: the stride of a CNN judge's grid candidates (px at a 40 px fruit; 0 = none,
             :func:`~litchi_torch.recognition.judge.cnn.grid_candidates`).
         grid_region_threshold: the grid candidates stand where the union exceeds this, in [0, 1).
 
@@ -80,7 +80,7 @@ class CandidateSearch:
 
 
 def default_search(judge: Judge | None, cfg: Config) -> CandidateSearch:
-    """The search a recogniser makes: the judge's own (``region_threshold``, a head's
+    """The search a recogniser makes: the judge's own (``region_threshold``, a CNN judge's
     ``grid_stride_px``; the grid stands where the searches look), or without a judge inside the
     masks (``classifiers.probability_threshold``); the smallest radius is ``cfg``'s, which
     :func:`judge_config` gave the judge's."""
@@ -104,7 +104,7 @@ def with_radius_min(cfg: Config, radius_min_px: float) -> Config:
 
 
 def judge_config(cfg: Config, judge: Judge | None, overrides: dict) -> Config:
-    """``cfg`` as ``judge`` sees its candidates: from its ``radius_min_px`` and, for a head fitted
+    """``cfg`` as ``judge`` sees its candidates: from its ``radius_min_px`` and, for a CNN judge fitted
     with the small-fruit pass, with that pass, unless ``overrides`` (``--set``) give
     ``recognition.image_radius_min_px`` or ``small_fruit_pass``.
 
@@ -121,10 +121,10 @@ def judge_config(cfg: Config, judge: Judge | None, overrides: dict) -> Config:
     return cfg
 
 
-def cnn_circles(cands: CandidateSet, grid: np.ndarray, proposals: np.ndarray | None = None) -> np.ndarray:
-    """``(N + M + K, 3)``: the circles a CNN head judges, the searches' ``cands``, the ``(M, 3)``
+def cnn_circles(cands: CandidateSet, grid: np.ndarray, peaks: np.ndarray | None = None) -> np.ndarray:
+    """``(N + M + K, 3)``: the circles a CNN judge judges, the searches' ``cands``, the ``(M, 3)``
     grid's, then the ``(K, 3)`` peaks of its centre map (:mod:`~litchi_torch.recognition.judge.centres`)."""
-    return np.vstack([cands.xyr.reshape(-1, 3), grid, np.zeros((0, 3)) if proposals is None else proposals])
+    return np.vstack([cands.xyr.reshape(-1, 3), grid, np.zeros((0, 3)) if peaks is None else peaks])
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ class CandidateView:
         union: their element-wise maximum ``(h, w)``.
         cands: every candidate of the image searches, in working px.
         scales: input px -> working px ``(x, y)``.
-        grid: ``(M, 3)`` a CNN head's grid candidates (none when off).
+        grid: ``(M, 3)`` a CNN judge's grid candidates (none when off).
     """
 
     work: np.ndarray
@@ -149,7 +149,7 @@ class CandidateView:
 
     @property
     def cnn_xyr(self) -> np.ndarray:
-        """``(N + M, 3)``: the circles a CNN head judges (:func:`cnn_circles`)."""
+        """``(N + M, 3)``: the circles a CNN judge judges (:func:`cnn_circles`)."""
         return cnn_circles(self.cands, self.grid)
 
 
@@ -188,7 +188,7 @@ class CandidateFinder:
         return candidate_set(work, self.work_cfg, union > self.search.region_threshold, rim_test=False)
 
     def grid(self, union: np.ndarray) -> np.ndarray:
-        """``(M, 3)`` grid candidates for a CNN head, where ``union`` exceeds the search's grid
+        """``(M, 3)`` grid candidates for a CNN judge, where ``union`` exceeds the search's grid
         region threshold; none when the stride is 0."""
         if not self.search.grid_stride_px:
             return np.zeros((0, 3))
@@ -198,13 +198,13 @@ class CandidateFinder:
         )
 
     def centre_peaks(self, work: np.ndarray, union: np.ndarray) -> np.ndarray:
-        """``(K, 3)`` the peaks of a CNN head's centre map on ``work``; none without one."""
+        """``(K, 3)`` the peaks of a CNN judge's centre map on ``work``; none without one."""
         if not isinstance(self.judge, CnnJudge) or self.judge.centre_map is None:
             return np.zeros((0, 3))
         return self.judge.centre_map.circles(work, union, self.work_cfg.image.fruit_diameter_px)
 
     def features(self, cands: CandidateSet, maps: dict[str, np.ndarray]) -> np.ndarray:
-        """``(N, 14)`` the logistic scorer's features of ``cands`` on ``maps``
+        """``(N, 14)`` the logistic judge's features of ``cands`` on ``maps``
         (:func:`~litchi_torch.recognition.judge.logistic.candidate_features`)."""
         cfg = self.work_cfg
         return candidate_features(
@@ -220,7 +220,7 @@ class CandidateFinder:
     def ordered(self, work: np.ndarray, maps: dict[str, np.ndarray], union: np.ndarray | None = None) -> np.ndarray:
         """The circles of ``work`` in the order the masks take them: ``(N, 3)`` in the searches' own
         order, or, with a judge, ``(N, 4)`` with its probability, most likely first and none below
-        its threshold (a CNN head has also moved each circle onto its fruit, and adds its box's
+        its threshold (a CNN judge has also moved each circle onto its fruit, and adds its box's
         aspect: ``(N, 5)``); the probability becomes the fruit's score. ``union``:
         :func:`~litchi_torch.runtime.fusion.union_map` of ``maps``, if already computed."""
         union = union_map(maps) if union is None else union
@@ -257,14 +257,14 @@ class CandidateFinder:
         return _most_likely_first(cands, self.small_fruit(image, image_cfg, scale))
 
     def small_fruit(self, image: np.ndarray, image_cfg: Config, scale: float) -> np.ndarray:
-        """``(K, 5)`` the CNN head's fruit ``(x, y, r, p, aspect)`` in ``image`` enlarged for small
+        """``(K, 5)`` the CNN judge's fruit ``(x, y, r, p, aspect)`` in ``image`` enlarged for small
         fruit (``recognition.small_fruit_pass``), those under ``small_fruit_keep`` of the expected
         diameter and at least ``small_fruit_min_score`` likely, in the working px of the first pass
         (input px -> working px ``scale`` along x).
 
-        Why: the head and the maps know fruit near the working size, and find fewer of the small
+        Why: the judge and the maps know fruit near the working size, and find fewer of the small
         ones. Enlarged so that such a fruit is the window across, they look like the fruit the
-        head knows; the larger ones stay the first pass's, since at the enlarged size the head
+        judge knows; the larger ones stay the first pass's, since at the enlarged size the judge
         sees parts of them.
         """
         rc = self.work_cfg.recognition

@@ -43,10 +43,10 @@ def fusion_name(fusion: str) -> str:
 
 def resolve_fusion(fusion: str, judge: Judge | None, cfg: Config) -> str:
     """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``judge`` when ``judge`` is a CNN
-    head and ``cfg``'s circles are the image's, else ``cfg``'s own (``classifiers.fusion``).
+    judge and ``cfg``'s circles are the image's, else ``cfg``'s own (``classifiers.fusion``).
 
-    Why: judging alone, a CNN head finds fruit and places them better than the classifiers' labels
-    do, so a bundle that has one uses it. The logistic scorer stays behind the label fusion; the
+    Why: judging alone, a CNN judge finds fruit and places them better than the classifiers' labels
+    do, so a bundle that has one uses it. The logistic judge stays behind the label fusion; the
     mask-only circle methods give a judge nothing to judge.
     """
     if fusion != AUTO:

@@ -154,7 +154,7 @@ class Recognizer:
     Attributes:
         cfg: the configuration images are recognised with, before their estimates.
         work_cfg: ``cfg`` at the working size, where a fruit is ``features.window`` px across.
-        scorer: the bundle's judge of candidates in use (``litchi fit-judge``), or ``None``.
+        judge: the bundle's judge of candidates in use (``litchi fit-judge``), or ``None``.
         search: where its candidates are searched (:class:`~litchi_torch.runtime.candidates.CandidateSearch`:
             as it was fitted; :meth:`with_search` for another).
         finder: the candidate stage (:class:`~litchi_torch.runtime.candidates.CandidateFinder`).
@@ -213,7 +213,7 @@ class Recognizer:
         Raises:
             BundleError: ``learned`` without a learned fusion, ``judge`` without a judge.
             InputError: ``judge`` or the small-fruit pass without the image's circles (the pass
-                also needs a CNN head).
+                also needs a CNN judge).
         """
         bundle, rc = self.bundle, self.cfg.recognition
         if self.fusion == "learned" and not self.manifest.training.get("fusion_tiles", {}).get("fit"):

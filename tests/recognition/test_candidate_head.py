@@ -362,7 +362,7 @@ def test_head_file_is_checked(tmp_path) -> None:
     record = head.to_dict()
     with pytest.raises(BundleError, match="threshold"):
         CnnJudge.from_dict(record | {"threshold": 1.0}, tmp_path)
-    with pytest.raises(BundleError, match="not a candidate head"):
+    with pytest.raises(BundleError, match="not a CNN judge"):
         CnnJudge.from_dict({"kind": "cnn"}, tmp_path)
     got = CnnJudge.from_dict(record | {"region_threshold": 0.3, "radius_min_px": 6.0}, tmp_path)
     assert (got.region_threshold, got.radius_min_px) == (0.3, 6.0)

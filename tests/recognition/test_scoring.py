@@ -110,7 +110,7 @@ def test_order_threshold_and_file(tmp_path) -> None:
     older = {k: v for k, v in scorer.to_dict().items() if k not in ("region_threshold", "radius_min_px")}
     got = LogisticJudge.from_dict(older)
     assert (got.region_threshold, got.radius_min_px) == (0.5, 9.0)  # fitted inside the masks, from 9 px
-    with pytest.raises(BundleError, match="not a candidate scorer"):
+    with pytest.raises(BundleError, match="not a logistic judge"):
         LogisticJudge.from_dict({"features": list(FEATURES)})
 
 

@@ -1,18 +1,14 @@
-"""A dense map of fruit centres (ours, beyond the paper): a third source of candidates for the CNN
-head, beside the image searches' circles and the grid.
+"""A dense map of fruit centres: a third source of candidates for the CNN judge, beside the image
+searches' circles and the grid.
 
-The head can only judge and move the candidates it is shown, and the searches find no circle near
-a fruit that is small, elongated or faint: on the yisama validation quarter, 80 of 826 fruit had no
-candidate within IoU 0.3 (README, "The same fruit twice"). A small fully convolutional network
-looks at the whole working image once and says, for every cell of :data:`STRIDE` px, how likely a
-fruit's centre lies there and how wide and high that fruit is (a CenterNet-style map). Its peaks
-become circles the head judges like the others. On that quarter (bundle, map and head fitted on
-the other three, ``auto`` size and aspect) the share of fruit with a candidate within IoU 0.3 rose
-from 0.831 to 0.891 at a peak threshold of 0.2 (22.6 peaks per image), and fruit F1 (``--fusion
-scored``) from 0.797 to 0.819; at 40 px from 0.732 to 0.765 (README, "The centre map").
+The CNN judge can only judge and move the candidates it is shown, and the searches find no circle
+near a fruit that is small, elongated or faint. A small fully convolutional network looks at the
+whole working image once and says, for every cell of :data:`STRIDE` px, how likely a fruit's centre
+lies there and how wide and high that fruit is (a CenterNet-style map). Its peaks become circles
+the judge judges like the others.
 
 - **input**: ``(1, 4, H, W)`` float32, the working image's R, G, B in [0, 1] and the union of the
-  classifiers' maps (the head's channels), zero-padded at the bottom and right to a multiple of
+  classifiers' maps (the judge's channels), zero-padded at the bottom and right to a multiple of
   :data:`PAD`;
 - **output**: ``(1, 5, H / 4, W / 4)``: per cell the centre logit, the centre's offset inside the
   cell ``(ox, oy)`` in cells, and the fruit's log width and height ``(sw, sh)`` against the working
@@ -23,13 +19,14 @@ scored``) from 0.797 to 0.819; at 40 px from 0.732 to 0.765 (README, "The centre
 A peak is a cell whose probability is the largest in its 3x3 neighbourhood and at least the map's
 threshold; the :data:`MAX_PEAKS` most likely are kept. Its circle is centred on the box, of radius
 ``(w + h) / 4`` (:func:`~litchi_torch.recognition.judge.cnn.box_circles`). The network and its
-fit are :mod:`~litchi_torch.training.judge.centre_net` (torch); here it runs as ONNX under onnxruntime.
+fit are :mod:`~litchi_torch.training.judge.centre_net` (torch); here it runs as ONNX under
+onnxruntime.
 
-The fine pass. Fruit within one photograph differ about 2x in size, and the map finds those well
-below the working size poorly (their cells are few, and it learned mostly fruit near it). A
-second look at the working image enlarged :data:`FINE_SCALE` times shows them near the working
-size; its peaks of fruit smaller than :data:`FINE_RADIUS` of the working diameter join the
-candidates (:func:`centre_circles`). It costs the square of the scale in the map's time.
+The fine pass. Fruit within one photograph differ in size, and the map finds those well below the
+working size poorly (their cells are few, and it learned mostly fruit near it). A second look at
+the working image enlarged :data:`FINE_SCALE` times shows them near the working size; its peaks
+of fruit smaller than :data:`FINE_RADIUS` of the working diameter join the candidates
+(:func:`centre_circles`). It costs the square of the scale in the map's time.
 """
 
 from __future__ import annotations
@@ -68,10 +65,12 @@ STRIDE = 4
 PAD = 8
 #: The map's ONNX input and output names.
 INPUT, OUTPUT = "image", "centres"
-#: Peaks at or above this probability become candidates (the head then judges each one); low, so
-#: that a faint fruit is still shown to the head.
+#: How every refused record ends: what to do about it.
+_REFIT = "refit it with `litchi fit-judge`"
+#: Peaks at or above this probability become candidates (the judge then judges each one); low, so
+#: that a faint fruit is still shown to the judge.
 PEAK_THRESHOLD = 0.2
-#: At most this many peaks per image, the most likely first: each costs the head two looks.
+#: At most this many peaks per image, the most likely first: each costs the judge two looks.
 MAX_PEAKS = 200
 #: Heat-map targets: a fruit's Gaussian has this standard deviation, in its radii (at least
 #: :data:`MIN_SIGMA_CELLS`), so that a small fruit's peak is as sharp as the cells allow.
@@ -80,10 +79,8 @@ SIGMA_RADII, MIN_SIGMA_CELLS = 1 / 3, 0.6
 SIZE_LIMIT = math.log(16.0)
 #: The fine pass (``litchi fit-judge --fine-scale``, this by default): the map also looks at the
 #: working image enlarged this much, and keeps the peaks of fruit whose radius is under
-#: :data:`FINE_RADIUS` of the working diameter. The map sees fruit well near the working size
-#: only: on the yisama validation quarter, of the fruit under 0.6 of the estimated diameter, 0.52
-#: had a peak within IoU 0.3 at the working size and 0.79 in the image enlarged twice (README,
-#: "the centre map's fine pass").
+#: :data:`FINE_RADIUS` of the working diameter, since the map sees fruit well near the working size
+#: only.
 FINE_SCALE, FINE_RADIUS = 2.0, 0.4
 #: The largest fine scale accepted: the enlarged image costs the square of it.
 MAX_FINE_SCALE = 4.0
@@ -218,10 +215,10 @@ def centre_targets(
 
 @dataclass
 class CentreMap:
-    """A head's fitted centre map: its ONNX network and how its peaks are taken.
+    """A CNN judge's fitted centre map: its ONNX network and how its peaks are taken.
 
     Attributes:
-        model: path of the ONNX file (:data:`CENTRE_MODEL_FILE`).
+        model: path of the ONNX file (:data:`~litchi_torch.recognition.judge.files.CENTRE_MODEL_FILE`).
         sha256: the file's digest, as written: a map whose file changed is refused.
         threshold: smallest peak probability, in [0, 1).
         limit: most peaks per image (and pass).
@@ -258,7 +255,7 @@ class CentreMap:
         return centre_circles(self._infer, work, union, diameter_px, self.threshold, self.limit, self.fine_scale)
 
     def to_dict(self) -> dict[str, Any]:
-        """Its record inside the head's ``scorer.json``."""
+        """Its record inside the CNN judge's."""
         return {
             "model": self.model.name,
             "sha256": self.sha256,
@@ -269,7 +266,7 @@ class CentreMap:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> CentreMap:
+    def from_dict(cls, data: Any, folder: Path, source: str = "judge") -> CentreMap:
         """Raises ``BundleError`` when ``data`` is not a centre map or its ONNX file is missing or changed."""
         try:
             model = folder / str(data["model"])
@@ -277,20 +274,14 @@ class CentreMap:
             fine = float(data.get("fine_scale", 0.0))  # maps written before the fine pass have none
             summary = dict(data.get("summary", {}))
         except (KeyError, TypeError, ValueError) as err:
-            raise BundleError(
-                f"{source}: its proposals are not a centre map ({err}); refit it with `litchi fit-judge`"
-            ) from None
+            raise BundleError(f"{source}: its centre map is not one ({err}); {_REFIT}") from None
         if not 0 <= threshold < 1 or limit < 1 or not fine_scale_ok(fine):
             raise BundleError(
-                f"{source}: the proposals' threshold must be in [0, 1), their limit >= 1 and their fine_scale 0 or in "
-                f"(1, {MAX_FINE_SCALE:g}]; refit it with `litchi fit-judge`"
+                f"{source}: its centre map's threshold must be in [0, 1), its limit >= 1 and its fine_scale 0 or "
+                f"in (1, {MAX_FINE_SCALE:g}]; {_REFIT}"
             )
         if not model.is_file():
-            raise BundleError(
-                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-judge`"
-            )
+            raise BundleError(f"{source} names {model.name}, which is not in {folder}; {_REFIT}")
         if file_sha256(model) != sha:
-            raise BundleError(
-                f"{model} is not the network {source} was written with; refit it with `litchi fit-judge`"
-            )
+            raise BundleError(f"{model} is not the network {source} was written with; {_REFIT}")
         return cls(model, sha, threshold, limit, fine, summary)

@@ -1,41 +1,36 @@
-"""A learned second stage for candidate circles (ours, beyond the paper): a small CNN that looks at
-each candidate, says whether it is a fruit and moves it onto the fruit.
+"""The CNN judge of candidate circles: a small network that looks at a crop around each candidate,
+says whether it is a fruit and moves it onto the fruit.
 
-The logistic scorer (:mod:`~litchi_torch.recognition.judge.logistic`) reads 14 numbers per candidate and
-can only keep or drop it. On photographs of piled fruit many candidates sit near a fruit but off
-its centre or at the wrong size (on yisama train, 755 of 3,163 fruit had only such loose
-candidates), so no ordering of them reaches IoU 0.5. The head sees a crop around each candidate:
+The logistic judge (:mod:`~litchi_torch.recognition.judge.logistic`) can only keep or drop a
+candidate, and many candidates sit near a fruit but off its centre or at the wrong size, so that
+no choice among them meets the fruit's box. The CNN judge sees:
 
-- **input**: ``CROP x CROP`` pixels (32) of a square ``2 * CONTEXT * r`` wide (``CONTEXT`` = 1.5, so
-  the fruit and a half-radius ring of its surroundings) centred on the candidate, five channels
-  (:data:`CHANNELS`): the working image's R, G, B in [0, 1], the union of the classifiers' maps in
-  use, and how much of each crop pixel lies inside the image. Outside the image the other four are
-  0, which a black shadow can be too; a fruit cut by the image's edge is labelled by its part inside
-  (:func:`~litchi_torch.recognition.labels.clip_boxes`), and the head has to see where that part
-  ends. A head written before it takes the first four channels;
+- **input**: ``CROP x CROP`` pixels of a square ``2 * CONTEXT * r`` wide centred on the candidate
+  (the fruit and a ring of its surroundings), five channels (:data:`CHANNELS`): the working image's
+  R, G, B in [0, 1], the union of the classifiers' maps in use, and how much of each crop pixel
+  lies inside the image. Outside the image the other four are 0, as a black shadow can be; a fruit
+  cut by the image's edge is labelled by its part inside
+  (:func:`~litchi_torch.recognition.labels.clip_boxes`), so the judge has to see where the image
+  ends. A judge written before that channel takes the first four;
 - **output**: a fruit logit, the circle's correction ``(dx, dy, ds)``: the fruit's centre is
   ``(x + dx r, y + dy r)`` and its radius ``r exp(ds)`` (:func:`refine_circles`), and the log aspect
   ``da`` of the fruit's box around that circle: width / height ``exp(da)``, the radius being the mean
-  half-side (:attr:`~litchi_torch.recognition.circles.Circle.box`). A square cannot meet an
-  annotated box of a fruit half hidden behind a leaf, 2.5 times as wide as high, at IoU 0.5; on the
-  yisama validation quarter a fifth of the fruit the head missed were that elongated. A head written
-  before the aspect (four outputs) gives squares.
+  half-side (:attr:`~litchi_torch.recognition.circles.Circle.box`), since a square cannot meet the
+  box of a fruit half hidden behind a leaf. A judge written before the aspect (four outputs) gives
+  squares.
 
 Its candidates are the image searches' circles, a grid of expected-size circles if it was fitted
 with one (:func:`grid_candidates`) and the peaks of its centre map if it has one
-(:mod:`~litchi_torch.recognition.judge.centres`, ``litchi fit-judge``'s default).
+(:mod:`~litchi_torch.recognition.judge.centres`).
 
-At inference each candidate is corrected once, then the corrected circle is cropped and judged
-again: its probability and aspect are the second look's, at the place the fruit is believed to be,
-and its correction is applied too (it comes with the second look's output, so it costs nothing; the
-network was trained on such near-fruit crops). The second look is averaged over mirror images of
-the crop (:data:`FLIPS`, ``recognition.head_flips``) and over crops a little larger and smaller
-around the same centre (``recognition.head_scales``) unless the crop is plainly no fruit. The
-candidates at or above the threshold go on, most likely first, as the logistic scorer's do.
+Each candidate is corrected once, then the corrected circle is cropped and judged again: its
+probability and aspect are the second look's, at the place the fruit is believed to be, and its
+correction is applied too (it comes with the second look's output; the network was fitted on such
+near-fruit crops). The second look is averaged over mirror images of the crop (:data:`FLIPS`) and
+over crops a little larger and smaller around the same centre unless the crop is plainly no fruit.
+The candidates at or above the threshold go on, most likely first, as the logistic judge's do.
 
-On a bundle trained without a quarter of yisama train, a head fitted on the other three quarters
-raised fruit F1 on that quarter from 0.574 (the logistic scorer, ``--fusion scored``) to 0.743
-(README). The network is :class:`~litchi_torch.training.judge.cnn_net.CnnJudgeNet`; here it runs as ONNX
+The network is :class:`~litchi_torch.training.judge.cnn_net.CnnJudgeNet`; here it runs as ONNX
 under onnxruntime, torch-free.
 """
 
@@ -80,50 +75,49 @@ __all__ = [
     "refine_circles",
 ]
 
-#: Crop side (px) the head sees.
+#: Crop side (px) the judge sees.
 CROP = 32
 #: Half the crop's side, in candidate radii.
 CONTEXT = 1.5
-#: The crops' channels: R, G, B, the map and the image's extent (:func:`candidate_crops`). Heads
-#: written before the extent take the first four; a head's ONNX input says which it takes.
+#: The crops' channels: R, G, B, the map and the image's extent (:func:`candidate_crops`). Judges
+#: written before the extent take the first four; a judge's ONNX input says which it takes.
 CHANNELS = 5
-#: Every channel count a head may take.
+#: Every channel count a judge may take.
 KNOWN_CHANNELS = (4, CHANNELS)
-#: The ``kind`` of a head in ``scorer.json``.
+#: The ``kind`` of a CNN judge's record.
 CNN_KIND = "cnn"
-#: The head's ONNX input and output names.
+#: The network's ONNX input and output names.
 INPUT, OUTPUT = "crops", "out"
+#: How every refused record ends: what to do about it.
+_REFIT = "refit it with `litchi fit-judge`"
 #: Largest learned aspect, as ``|log(width / height)|`` (4:1): a sliver of a fruit beside a leaf
 #: is annotated as thin as it is seen, but no fruit label should be thinner.
 ASPECT_LIMIT = math.log(4.0)
-#: The mirror images a head's second look may average, by their number: the crop's own and its
-#: flips over these axes of ``(N, C, S, S)`` (3: left-right, 2: up-down). Only flips: the head was
-#: fitted on flipped crops, not on transposed ones (all eight of the square's symmetries gained
-#: nothing over four on the yisama validation quarter).
+#: The mirror images a judge's second look may average, by their number: the crop's own and its
+#: flips over these axes of ``(N, C, S, S)`` (3: left-right, 2: up-down). Only flips: the judge is
+#: fitted on flipped crops, not on transposed ones.
 FLIPS: dict[int, tuple[tuple[int, ...], ...]] = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
 #: The output column a flip over a crop axis negates: x (axis 3) is dx's, y (axis 2) dy's.
 _NEGATED = {3: 1, 2: 2}
 #: ... and the logit above which a crop's mirrors are looked at: below it (p < 0.05) the network
-#: calls the crop plainly no fruit, and half the crops of a yisama image are such. Mirroring only
-#: the others gave the same fruit F1 on the yisama validation quarter and test split as mirroring
-#: all, at about 60% of the cost.
+#: calls the crop plainly no fruit, as it does many of an image's crops, and their mirrors would
+#: change nothing but the cost.
 MIRROR_LOGIT = -3.0
 #: A judge sees the candidates it was fitted on: searched where the union of the maps exceeds its
 #: ``region_threshold``, from its ``radius_min_px`` (at a 40 px fruit) up (``litchi fit-judge
 #: --region-threshold --radius-min``). A judge written without them was fitted inside the masks
 #: (the classifiers' threshold, 0.5) from 9 px.
 REGION_THRESHOLD_BEFORE, RADIUS_MIN_BEFORE = 0.5, 9.0
-#: A head's grid candidates (``litchi fit-judge --grid-stride``) stand, while it is fitted, where
+#: A judge's grid candidates (``litchi fit-judge --grid-stride``) stand, while it is fitted, where
 #: the union of the maps exceeds this: wider than where they stand at inference (its
-#: ``region_threshold``, where the searches look), so that it learns from more background. On the
-#: validation scenes and the yisama validation quarter this fitted the best heads, and laying the
-#: grid as wide at inference found no more fruit with two to three times the circles (README).
+#: ``region_threshold``, where the searches look), so that it learns from more background; at
+#: inference a grid as wide would only add circles where no fruit is.
 GRID_FIT_THRESHOLD = 0.1
 #: The largest share of the fruit size a small-fruit pass is made for (``recognition.small_fruit_pass``'s range).
 MAX_SMALL_FRUIT_PASS: float = RecognitionConfig.__dataclass_fields__["small_fruit_pass"].metadata["hi"]
-#: The second look a head takes unless told otherwise: the configuration's defaults
-#: (``recognition.head_flips``, ``head_scales``, ``head_group``), so that a head read by the library
-#: judges as the recogniser's does.
+#: The second look a judge takes unless told otherwise: the configuration's defaults
+#: (``recognition.head_flips``, ``head_scales``, ``head_group``), so that a judge read by the
+#: library judges as the recogniser's does.
 _LOOK = RecognitionConfig()
 LOOK_FLIPS, LOOK_SCALES, LOOK_GROUP = _LOOK.head_flips, tuple(_LOOK.head_scales), _LOOK.head_group
 
@@ -138,12 +132,10 @@ def read_candidate_search(data: dict[str, Any], source: str) -> tuple[float, flo
     radius = _number(data, "radius_min_px", RADIUS_MIN_BEFORE)
     if not 0 <= region < 1:
         raise BundleError(
-            f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; refit it with `litchi fit-judge`"
+            f"{source}: region_threshold must be a number in [0, 1), got {data.get('region_threshold')!r}; {_REFIT}"
         )
     if not radius >= 1:
-        raise BundleError(
-            f"{source}: radius_min_px must be a number >= 1, got {data.get('radius_min_px')!r}; refit it with `litchi fit-judge`"
-        )
+        raise BundleError(f"{source}: radius_min_px must be a number >= 1, got {data.get('radius_min_px')!r}; {_REFIT}")
     return region, radius
 
 
@@ -159,11 +151,10 @@ def grid_candidates(union: np.ndarray, radius_px: float, stride_px: float, thres
     """``(N, 3)`` circles of radius ``radius_px`` on a square grid of ``stride_px`` (px), the first at
     half a stride from the top-left corner, wherever ``union`` (``(h, w)``) exceeds ``threshold``.
 
-    Beside the image searches' circles, they give the head a look at every part of the image where
+    Beside the image searches' circles, they give the judge a look at every part of the image where
     a fruit may be, at the expected size: it moves and sizes each one itself. The searches find no
-    circle near a fruit that is small, elongated or faint, and the head cannot judge what it is not
-    shown (README: the yisama validation quarter). See :data:`GRID_FIT_THRESHOLD` for where the
-    recogniser lays them.
+    circle near a fruit that is small, elongated or faint, and the judge cannot judge what it is not
+    shown. See :data:`GRID_FIT_THRESHOLD` for where the recogniser lays them.
     """
     if not (radius_px > 0 and stride_px > 0):
         raise InputError(f"grid candidates need a positive radius and stride, got {radius_px}, {stride_px} px")
@@ -182,7 +173,7 @@ def candidate_crops(
     context: float = CONTEXT,
     channels: int = CHANNELS,
 ) -> np.ndarray:
-    """The head's input: a crop around every candidate, ``float32 (N, channels, size, size)``.
+    """The CNN judge's input: a crop around every candidate, ``float32 (N, channels, size, size)``.
 
     Crop pixel ``(i, j)`` (row, column) of candidate ``(x, y, r)`` samples the image bilinearly at
     ``(x + (j + 0.5 - size / 2) s, y + (i + 0.5 - size / 2) s)`` with ``s = 2 context r / size``
@@ -197,7 +188,7 @@ def candidate_crops(
         fruit_map: ``(H, W)`` fruit probability in [0, 1] at the same pixels.
         xyr: ``(N, 3)`` candidate circles (px).
         size, context: crop side (px) and half-side in radii.
-        channels: 5 (:data:`CHANNELS`), or 4 for a head written before the extent.
+        channels: 5 (:data:`CHANNELS`), or 4 for a judge written before the extent.
     """
     if work.ndim != 3 or work.shape[2] != 3 or work.dtype != np.uint8 or fruit_map.shape != work.shape[:2]:
         raise InputError(
@@ -234,7 +225,7 @@ def candidate_crops(
 
 
 def refine_circles(xyr: np.ndarray, correction: np.ndarray) -> np.ndarray:
-    """Circles moved by the head's correction: ``(x + dx r, y + dy r, r exp(ds))``, ``(N, 3)``."""
+    """Circles moved by the judge's correction: ``(x + dx r, y + dy r, r exp(ds))``, ``(N, 3)``."""
     x, y, r = np.asarray(xyr, np.float64).reshape(-1, 3).T
     dx, dy, ds = np.asarray(correction, np.float64).reshape(-1, 3).T
     return np.column_stack([x + dx * r, y + dy * r, r * np.exp(ds)])
@@ -250,7 +241,7 @@ def box_circles(boxes: np.ndarray) -> np.ndarray:
 
 
 def circle_targets(xyr: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """What the head learns for each circle and its box: ``(N, 4)`` ``(dx, dy, ds, da)`` for circles
+    """What the judge learns for each circle and its box: ``(N, 4)`` ``(dx, dy, ds, da)`` for circles
     ``(N, 3)`` and boxes ``(N, 4)``. ``(dx, dy, ds)`` moves the circle onto its box's circle
     (:func:`box_circles`), the inverse of :func:`refine_circles`; ``da`` is the box's log aspect
     ``log(width / height)``, within :data:`ASPECT_LIMIT`."""
@@ -281,30 +272,29 @@ def look_groups(xyr: np.ndarray, tolerance: float) -> np.ndarray:
 
 @dataclass
 class CnnJudge:
-    """A bundle's fitted head: its ONNX network and how to use it.
+    """A bundle's fitted CNN judge: its ONNX network and how to use it.
 
     Attributes:
-        model: path of the ONNX file (``scorer.onnx``).
+        model: path of the ONNX file (:data:`~litchi_torch.recognition.judge.files.JUDGE_MODEL_FILE`).
         threshold: candidates below this probability (after the second look) are no fruit, in [0, 1).
-        sha256: the ONNX file's digest, as written: a head whose file changed is refused.
+        sha256: the ONNX file's digest, as written: a judge whose file changed is refused.
         size, context: the crops it was fitted on (:func:`candidate_crops`).
         region_threshold, radius_min_px: where its candidates are searched and from which radius
             (:data:`REGION_THRESHOLD_BEFORE`).
         grid_stride_px: the stride of its grid candidates (px at a 40 px fruit; 0 = none,
             :func:`grid_candidates`).
         summary: what it was fitted on (counts, options), for the record.
-        centre_map: its centre map, whose peaks it also judges (:mod:`~litchi_torch.recognition.judge.centres`;
-            ``None``: none, as for every head written before it, ``litchi fit-judge``).
+        centre_map: its centre map, whose peaks it also judges
+            (:mod:`~litchi_torch.recognition.judge.centres`; ``None``: none).
         small_fruit_pass: the share of the fruit size at which it was also fitted on each image
-            enlarged, and judges it enlarged at inference (``recognition.small_fruit_pass``,
-            ``litchi fit-judge --small-fruit-pass``; 0 = none, as for every head written before it).
+            enlarged, and judges it enlarged at inference (``recognition.small_fruit_pass``; 0 = none).
         threads: onnxruntime intra-op threads of its sessions (opened at first use).
         flips: mirror images its second look averages (:data:`FLIPS`; a runtime choice, not
-            recorded: every head was fitted on crops flipped at random). It, :attr:`scales` and
+            recorded: every judge is fitted on crops flipped at random). It, :attr:`scales` and
             :attr:`group` default to the configuration's (:data:`LOOK_FLIPS` and the others).
         scales: the crop sizes, in the circle's radii, of its second look's further looks, one at
             each, averaged in with the mirrors (``recognition.head_scales``; a runtime choice, not
-            recorded: every head was fitted on crops of loose candidates, too large and too small).
+            recorded: every judge is fitted on crops of loose candidates, too large and too small).
         group: corrected circles within this many radii of an earlier one (centres) and this
             log-radius of it share its second look and its final circle (``recognition.head_group``,
             :func:`look_groups`; 0: each its own). Many candidates of one fruit land on it after the
@@ -330,18 +320,18 @@ class CnnJudge:
 
     def __post_init__(self) -> None:
         if self.flips not in FLIPS:
-            raise InputError(f"a head's second look averages one of {sorted(FLIPS)} mirror images, not {self.flips}")
+            raise InputError(f"a judge's second look averages one of {sorted(FLIPS)} mirror images, not {self.flips}")
         if not all(s > 0 for s in self.scales):
-            raise InputError(f"a head's second look takes crops of positive sizes, not {list(self.scales)}")
+            raise InputError(f"a judge's second look takes crops of positive sizes, not {list(self.scales)}")
         if not self.group >= 0:
-            raise InputError(f"a head's second looks are shared within a distance of 0 radii or more, not {self.group}")
+            raise InputError(f"a judge's second looks are shared within 0 radii or more, not {self.group}")
         self.scales = tuple(float(s) for s in self.scales)
         if self.centre_map is not None:
             self.centre_map.threads = self.threads
 
     @property
     def channels(self) -> int:
-        """The channels of the crops its network takes (:data:`CHANNELS`; 4 for a head written before
+        """The channels of the crops its network takes (:data:`CHANNELS`; 4 for a judge written before
         the image's extent), as its ONNX input says (the session opens on first use)."""
         return self._open().get_inputs()[0].shape[1]
 
@@ -353,7 +343,8 @@ class CnnJudge:
             shape = tuple(session.get_inputs()[0].shape[1:])
             if shape[1:] != (self.size, self.size) or shape[0] not in KNOWN_CHANNELS:
                 raise BundleError(
-                    f"{self.model} takes crops of shape {shape}, not (4 or 5, {self.size}, {self.size}) as its scorer.json says; refit it with `litchi fit-judge`"
+                    f"{self.model} takes crops of shape {shape}, not (4 or 5, {self.size}, {self.size}) as its "
+                    f"record says; {_REFIT}"
                 )
             self._session = session
         return self._session
@@ -365,7 +356,7 @@ class CnnJudge:
 
     def run(self, crops: np.ndarray) -> np.ndarray:
         """``(N, 5)`` its network's raw outputs for ``crops`` (:meth:`crops`): the fruit logit, the
-        correction ``(dx, dy, ds)`` and the log aspect (``(N, 4)`` from a head without the aspect)."""
+        correction ``(dx, dy, ds)`` and the log aspect (``(N, 4)`` from a judge without the aspect)."""
         return self._open().run([OUTPUT], {INPUT: crops})[0].astype(np.float64)
 
     def second_look(self, work: np.ndarray, fruit_map: np.ndarray, xyr: np.ndarray) -> np.ndarray:
@@ -405,7 +396,7 @@ class CnnJudge:
 
         Returns:
             ``(N, 3)`` corrected circles, ``(N,)`` their fruit probabilities and ``(N,)`` their
-            boxes' aspects, width / height (the second look's; 1 from a head without the aspect);
+            boxes' aspects, width / height (the second look's; 1 from a judge without the aspect);
             with :attr:`group`, a group's members have its first circle's.
         """
         xyr = np.asarray(xyr, np.float64).reshape(-1, 3)
@@ -443,7 +434,7 @@ class CnnJudge:
         return np.column_stack([moved[idx], p[idx], aspect[idx]]).reshape(-1, 5)
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``scorer.json`` record (the network itself is the ONNX file beside it)."""
+        """Its record in the bundle (the network itself is the ONNX file beside it)."""
         return {
             "kind": CNN_KIND,
             "model": self.model.name,
@@ -460,36 +451,31 @@ class CnnJudge:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, folder: Path, source: str = "scorer") -> CnnJudge:
-        """Raises ``BundleError`` when ``data`` is not a head or its ONNX file is missing or changed."""
+    def from_dict(cls, data: Any, folder: Path, source: str = "judge") -> CnnJudge:
+        """Raises ``BundleError`` when ``data`` is not a CNN judge or its ONNX file is missing or changed."""
         try:
             model = folder / str(data["model"])
             threshold, size, context = float(data["threshold"]), int(data["crop"]), float(data["context"])
             sha = str(data["sha256"])
             summary = dict(data.get("summary", {}))
         except (KeyError, TypeError, ValueError) as err:
-            raise BundleError(f"{source} is not a candidate head ({err}); refit it with `litchi fit-judge`") from None
+            raise BundleError(f"{source} is not a CNN judge ({err}); {_REFIT}") from None
         if not 0 <= threshold < 1 or size < 8 or context <= 0:
-            raise BundleError(
-                f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; refit it with `litchi fit-judge`"
-            )
+            raise BundleError(f"{source}: threshold must be in [0, 1), crop >= 8 px and context > 0; {_REFIT}")
         if not model.is_file():
-            raise BundleError(
-                f"{source} names {model.name}, which is not in {folder}; refit it with `litchi fit-judge`"
-            )
+            raise BundleError(f"{source} names {model.name}, which is not in {folder}; {_REFIT}")
         if file_sha256(model) != sha:
-            raise BundleError(
-                f"{model} is not the network {source} was written with; refit it with `litchi fit-judge`"
-            )
-        grid = _number(data, "grid_stride_px", 0.0)  # heads written before the grid have none
+            raise BundleError(f"{model} is not the network {source} was written with; {_REFIT}")
+        grid = _number(data, "grid_stride_px", 0.0)  # judges written before the grid have none
         if not grid >= 0:
             raise BundleError(
-                f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; refit it with `litchi fit-judge`"
+                f"{source}: grid_stride_px must be a number >= 0, got {data.get('grid_stride_px')!r}; {_REFIT}"
             )
-        small = _number(data, "small_fruit_pass", 0.0)  # heads written before the small-fruit pass have none
+        small = _number(data, "small_fruit_pass", 0.0)  # judges written before the small-fruit pass have none
         if not 0 <= small <= MAX_SMALL_FRUIT_PASS:
             raise BundleError(
-                f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], got {data.get('small_fruit_pass')!r}; refit it with `litchi fit-judge`"
+                f"{source}: small_fruit_pass must be in [0, {MAX_SMALL_FRUIT_PASS:g}], "
+                f"got {data.get('small_fruit_pass')!r}; {_REFIT}"
             )
         region, radius = read_candidate_search(data, source)
         centre_map = CentreMap.from_dict(data["centre_map"], folder, source) if "centre_map" in data else None

@@ -1,26 +1,12 @@
-"""A learned judge of candidate circles (ours, beyond the paper): which of the image's circles are fruit.
+"""The logistic judge of candidate circles: a logistic regression over 14 numbers per candidate.
 
-The three searches of :mod:`~litchi_torch.recognition.candidates` give many more circles than
-fruit, and the masks keep them greedily in the searches' own order. That order knows the edges
-only, and the hand-set rim test of the blobs knows the rim only. A logistic regression over a
-few numbers per candidate, fitted on images with per-fruit truth, weighs the edges, the rim, the
-classifiers' maps inside the disk and the candidate's size and source together. The masks then
-take the candidates in the order of its probability, from the most likely, and only those above
-its threshold; the rest of the chain (mask fill, suppression, the OR of the classifiers) is
-unchanged, and a fruit's score is its candidate's probability.
-
-On a bundle trained without a quarter of yisama train, a scorer fitted on the other three
-quarters raised fruit F1 on that quarter from 0.513 to 0.543 (README). A scorer suits the images
-it was fitted on: fitted on yisama and used on synthetic scenes it cost 0.07 of fruit F1, so each
-bundle gets its own (``litchi fit-judge``), and a bundle without one keeps the searches' order.
-
-This is one of two kinds of judge a bundle's ``scorer.json`` can hold (``litchi fit-judge
---kind logistic``). The other, the default, is the CNN head of
-:mod:`~litchi_torch.recognition.judge.cnn`, which also moves each candidate onto its fruit
-(``"kind": "cnn"``, its network in ``scorer.onnx``); :func:`read_judge` returns either.
-
-numpy only; the fit is Newton's method on the L2-penalised log-likelihood (scikit-learn's
-``LogisticRegression(C=1 / l2)`` optimum, which the tests compare against).
+The searches order their circles by the edges alone, and the blobs' rim test knows the rim alone.
+The logistic judge weighs the rim, the classifiers' maps inside the disk, the edge contrast, the
+size and the search that found a circle together (:func:`candidate_features`). The masks take the
+candidates most likely first, and only those at or above its threshold; the rest of the chain is
+unchanged, and a fruit's score is its candidate's probability. It can keep or drop a candidate but
+not move it (the CNN judge, :mod:`~litchi_torch.recognition.judge.cnn`, does both). numpy only; the
+fit is :mod:`litchi_torch.training.judge.logistic`.
 """
 
 from __future__ import annotations
@@ -79,21 +65,22 @@ def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def candidate_features(
     cands: CandidateSet, maps: Sequence[np.ndarray], threshold: float, radius_px: float
 ) -> np.ndarray:
-    """``float64 (N, 14)``: the numbers the scorer reads, columns as in :data:`FEATURES`.
+    """``float64 (N, 14)``: the numbers the logistic judge reads, columns as in :data:`FEATURES`.
 
-    - ``rim_4``, ``rim_8``, ``rim_16``: :func:`~.image_circles.rim_support` at falls of 4, 8 and
-      16 levels per px of the blurred edge channel;
+    - ``rim_4``, ``rim_8``, ``rim_16``: :func:`~litchi_torch.recognition.candidates.rim_support` at
+      falls of 4, 8 and 16 levels per px of the blurred edge channel;
     - ``fill_max``, ``fill_mean``: the share of the disk where a map exceeds ``threshold``, best and
       mean over the maps;
     - ``prob_max``, ``prob_mean``: a map's mean at the centre and four points half a radius out,
       best and mean over the maps;
     - ``contrast``: the edge channel's mean on a ring at 0.5 r minus that at 1.3 r, over 255;
     - ``log_size``, ``log_size_sq``: ``log(r / radius_px)`` and its square;
-    - ``coarse``, ``fine``, ``blob``: which search found it (one-hot, :data:`~.image_circles.SOURCES`);
+    - ``coarse``, ``fine``, ``blob``: which search found it (one-hot,
+      :data:`~litchi_torch.recognition.candidates.SOURCES`);
     - ``rank``: its place in that search's list, 0 to just under 1.
 
     Args:
-        cands: the candidates (:func:`~.image_circles.candidate_set`).
+        cands: the candidates (:func:`~litchi_torch.recognition.candidates.candidate_set`).
         maps: the fruit probability maps in use, each ``(H, W)`` in [0, 1] at the candidates' pixels.
         threshold: a map's fruit threshold (``classifiers.probability_threshold``).
         radius_px: the expected fruit radius at these pixels (px), > 0.
@@ -139,7 +126,7 @@ class LogisticJudge:
         threshold: candidates below this probability are no fruit, in [0, 1).
         region_threshold, radius_min_px: its candidates are searched where the union of the maps
             exceeds this, from this radius (px at a 40 px fruit), as when it was fitted
-            (:data:`~.cnn_judge.REGION_THRESHOLD_BEFORE` when not recorded).
+            (:data:`~litchi_torch.recognition.judge.cnn.REGION_THRESHOLD_BEFORE` when not recorded).
         summary: what it was fitted on (counts, options), for the record.
     """
 
@@ -177,8 +164,8 @@ class LogisticJudge:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "scorer") -> LogisticJudge:
-        """Raises ``BundleError`` when ``data`` is not a scorer of this version's features."""
+    def from_dict(cls, data: Any, source: str = "judge") -> LogisticJudge:
+        """Raises ``BundleError`` when ``data`` is not a logistic judge of this version's features."""
         try:
             if list(data["features"]) != list(FEATURES):
                 raise BundleError(f"{source} was fitted on other candidate features; refit it with `litchi fit-judge`")
@@ -191,6 +178,4 @@ class LogisticJudge:
                 raise BundleError(f"{source} threshold must be in [0, 1), got {threshold}")
             return cls(mean, scale, weights, float(data["bias"]), threshold, *search, dict(data.get("summary", {})))
         except (KeyError, TypeError, ValueError) as err:
-            raise BundleError(
-                f"{source} is not a candidate scorer ({err}); refit it with `litchi fit-judge`"
-            ) from None
+            raise BundleError(f"{source} is not a logistic judge ({err}); refit it with `litchi fit-judge`") from None

@@ -29,17 +29,13 @@ from litchi_torch.training.export import export_onnx
 
 __all__ = ["CROP_PX", "CentreNet", "centre_loss", "export_centre_net", "fit_centre_net"]
 
-#: Side of the training crops (working px), a multiple of :data:`~litchi_torch.recognition.judge.centres.PAD`.
+#: Side of the training crops (working px), a multiple of
+#: :data:`~litchi_torch.recognition.judge.centres.PAD`.
 CROP_PX = 192
 #: Weight of the offsets' and sizes' L1 loss beside the heat map's.
 REGRESS_WEIGHT = 1.0
-#: Channels of the first convolution, and passes over the images. On the yisama validation quarter
-#: (map fitted on the other three) the share of fruit with a peak within IoU 0.3 at the default
-#: threshold was 0.774 at width 16 and 30 passes, 0.820 at 16 and 60, and 0.846 at 24 and 60, and a
-#: head fitted on the last one's peaks raised fruit F1 from 0.819 to 0.823 (0.765 to 0.788 at 40 px).
-#: But on the test splits it gained nothing (README, "the centre map" under "our choices"), and
-#: width 24 at 60 passes fitted on six synthetic scenes learned no fruit at all (no cell above
-#: 0.03) where width 16 learned them, so the defaults stay.
+#: Channels of the first convolution, and passes over the images: wider or longer fits found no
+#: more fruit, and a wider one fitted on a few images can learn none at all.
 WIDTH, EPOCHS = 16, 30
 
 

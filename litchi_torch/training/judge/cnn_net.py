@@ -1,12 +1,10 @@
-"""The candidate head's network and its fit (torch; the runtime runs it as ONNX, see
+"""The CNN judge's network and its fit (torch; the runtime runs it as ONNX, see
 :mod:`~litchi_torch.recognition.judge.cnn`).
 
 A small CNN: three 3x3 convolutions (24, 48, 96 channels), each followed by ReLU and 2x2 max
 pooling, then a 64-unit hidden layer and five outputs per crop: a fruit logit, the circle
 correction ``(dx, dy, ds)`` and the box's log aspect ``da``. About 0.15 M weights and 6 M
-multiply-adds per 32x32 crop. On the yisama validation quarter (README), widths 16 / 24 / 32 at
-40 epochs gave fruit F1 0.725 / 0.743 / 0.737 (``--fusion scored``), and width 16 at 20 epochs
-0.716.
+multiply-adds per 32x32 crop.
 
 The fit minimises the logistic loss of the labels plus twice the smooth-L1 loss (beta 0.1) of the
 corrections and :data:`ASPECT_WEIGHT` times that of the aspect, the latter two only on crops that
@@ -17,9 +15,8 @@ same samples give the same network.
 
 Several networks fitted on the same crops from different seeds judge together as one
 (:class:`CnnJudgeEnsemble`, ``litchi fit-judge --networks``): one ONNX graph whose output is the
-mean of theirs. A single fit's draw of weights moves fruit F1 on the yisama validation quarter by
-about 0.01 from seed to seed; two networks raised it there from 0.839 to 0.845, and AP50 on 10 of
-the 12 test rows, at twice the head's time, so one is the default (README, "Two networks").
+mean of theirs, which evens out a single fit's draw of weights at the cost of one network's time
+each.
 """
 
 from __future__ import annotations
@@ -46,16 +43,15 @@ __all__ = [
     "fit_cnn_judge_net",
 ]
 
-#: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so the
-#: circle's own terms keep their weight: averaged in with them, it cost synthetic val2 fruit F1
-#: 0.012 through worse circles (README).
+#: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so that the
+#: circle's own terms keep their weight: averaged in with them, it made the circles worse.
 ASPECT_WEIGHT = 0.5
 #: Photometric augmentation (``augment``): standard deviation of the log brightness, contrast and
-#: per-channel (white balance) gains, the last at a third of it. Photographs from another orchard,
-#: camera or hour differ in all three from the ones a head is fitted on.
+#: per-channel (white balance) gains, the last at a third of it: photographs taken elsewhere, with
+#: another camera or at another hour differ in all three from the ones a judge is fitted on.
 COLOUR_JITTER = 0.15
 #: ... and the largest Gaussian blur (crop px), given to half the crops: a fruit far smaller than the
-#: working size (gr1nc_canopy's 17 px against 40) is upsampled, and so softer than a fitted one.
+#: working size is upsampled to it, and so softer than the fruit a judge is fitted on.
 BLUR_SIGMA = 1.2
 
 
@@ -65,7 +61,7 @@ class CnnJudgeNet(nn.Module):
     Args:
         width: channels of the first convolution (the others double it, then double again).
         size: the crop side (px), divisible by 8.
-        channels: the crops' (:data:`~.recognition.cnn_judge.CHANNELS`; 4 as before the image's extent).
+        channels: the crops' (:data:`~litchi_torch.recognition.judge.cnn.CHANNELS`; 4 as before the image's extent).
     """
 
     def __init__(self, width: int = 24, size: int = CROP, channels: int = CHANNELS) -> None:
@@ -109,7 +105,8 @@ class CnnJudgeEnsemble(nn.Module):
         super().__init__()
         if not members or len({m.channels for m in members}) != 1:
             raise InputError(
-                f"an ensemble needs at least one network, all taking the same crops, got channels {[m.channels for m in members]}"
+                "an ensemble needs at least one network, all taking the same crops, "
+                f"got channels {[m.channels for m in members]}"
             )
         self.members = nn.ModuleList(members)
 
@@ -163,13 +160,13 @@ def fit_cnn_judge_net(
     augment: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> CnnJudgeNet:
-    """Fit a :class:`CnnJudgeNet` on crops (:func:`~.recognition.cnn_judge.candidate_crops`).
+    """Fit a :class:`CnnJudgeNet` on crops (:func:`~litchi_torch.recognition.judge.cnn.candidate_crops`).
 
     Args:
         crops: ``(N, C, CROP, CROP)`` float32, C = 5 (or 4, for a network as before the image's extent).
         labels: ``(N,)`` 1 for a fruit, 0 for none, or a target between (IoU-aware labels,
-            :func:`~.runtime.judge_fit.soft_labels`); crops above 0 and below 1 must both occur.
-        targets: ``(N, 4)`` corrections and aspects (:func:`~.recognition.cnn_judge.circle_targets`).
+            :func:`~litchi_torch.training.judge.fit.soft_labels`); crops above 0 and below 1 must both occur.
+        targets: ``(N, 4)`` corrections and aspects (:func:`~litchi_torch.recognition.judge.cnn.circle_targets`).
         has_target: ``(N,)`` bool, the crops whose correction is learned.
         epochs, seed, batch, lr: passes over the data, seed of the weights and the batches, batch
             size, peak learning rate.
@@ -189,9 +186,9 @@ def fit_cnn_judge_net(
         raise InputError(f"need (N, 4) targets (dx, dy, ds, da), got {np.shape(targets)}")
     y = np.asarray(labels, np.float32)
     if not np.all((y >= 0) & (y <= 1)):
-        raise InputError("the head's labels must be in [0, 1] (1 fruit, 0 none)")
+        raise InputError("the judge's labels must be in [0, 1] (1 fruit, 0 none)")
     if not 0 < y.sum() < n:
-        raise InputError("the head needs crops that are fruit and crops that are not")
+        raise InputError("the judge needs crops that are fruit and crops that are not")
     if epochs < 1:
         raise InputError(f"need at least one epoch, got {epochs}")
     torch.manual_seed(seed)
@@ -223,7 +220,7 @@ def fit_cnn_judge_net(
             schedule.step()
             total += float(loss.detach()) * len(i)
         if progress:
-            progress(f"head epoch {epoch + 1}/{epochs}: loss {total / n:.4f}")
+            progress(f"CNN judge epoch {epoch + 1}/{epochs}: loss {total / n:.4f}")
     return net.eval()
 
 

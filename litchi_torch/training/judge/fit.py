@@ -1,7 +1,7 @@
 """Fitting a bundle's judge of candidates on images with per-fruit truth (synthetic scenes, or
-real sets with fruit boxes or outlines): the logistic scorer (:mod:`~litchi_torch.recognition.judge.logistic`,
-:func:`fit_bundle_logistic_judge`) or the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`,
-:func:`fit_bundle_cnn_judge`, which needs torch).
+real sets with fruit boxes or outlines): the logistic judge
+(:mod:`~litchi_torch.recognition.judge.logistic`, :func:`fit_bundle_logistic_judge`) or the CNN
+judge (:mod:`~litchi_torch.recognition.judge.cnn`, :func:`fit_bundle_cnn_judge`, which needs torch).
 
 Every image is recognised as at inference, with the recogniser's options (fruit size and aspect,
 estimated or given): the judge learns the candidates that inference will see. A candidate is a
@@ -79,8 +79,7 @@ def _best_truth(xyr: np.ndarray, truth: np.ndarray, image_size: tuple[int, int])
 
     Clipped, because a fruit label is (:func:`~litchi_torch.recognition.labels.fruit_labels`): a
     circle on a fruit cut by the image's edge reaches past it, and unclipped it would be taught as
-    no fruit where its label counts as one. On yisama train a seventh of the second looks of such
-    fruit changed label (README).
+    no fruit where its label counts as one.
     """
     from litchi_torch.evaluation.metrics import box_iou
     from litchi_torch.recognition.labels import clip_boxes
@@ -144,10 +143,11 @@ def logistic_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray
 
 @dataclass(frozen=True)
 class CnnSamples:
-    """One image's training crops for the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`).
+    """One image's training crops for the CNN judge (:mod:`~litchi_torch.recognition.judge.cnn`).
 
     Attributes:
-        crops: ``float32 (N, CHANNELS, CROP, CROP)`` (:func:`~litchi_torch.recognition.judge.cnn.candidate_crops`).
+        crops: ``float32 (N, CHANNELS, CROP, CROP)``
+            (:func:`~litchi_torch.recognition.judge.cnn.candidate_crops`).
         overlaps: ``(N,)`` the best IoU of the crop's circle (its square, clipped to the image)
             with a true fruit box (0 where the image has no fruit).
         targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
@@ -183,14 +183,14 @@ SOFT_LABEL_RAMP = (0.35, 0.65)
 
 def soft_labels(overlaps: np.ndarray) -> np.ndarray:
     """``(N,)`` fruit targets in [0, 1] from crops' best IoU with a true fruit (:data:`SOFT_LABEL_RAMP`):
-    a circle a little off its fruit is neither taught plainly fruit nor plainly none, so the head
+    a circle a little off its fruit is neither taught plainly fruit nor plainly none, so the judge
     may order the circles of one fruit by how well they sit on it."""
     lo, hi = SOFT_LABEL_RAMP
     return np.clip((np.asarray(overlaps, np.float64) - lo) / (hi - lo), 0.0, 1.0)
 
 
 def cnn_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> CnnSamples | None:
-    """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth
+    """The crops the judge learns from on one image, or ``None`` when it has no per-fruit truth
     (:func:`view_cnn_samples` of its candidates as ``recognizer`` sees them)."""
     got = _view_and_truth(recognizer, sample)
     return None if got is None else view_cnn_samples(*got, rng)
@@ -199,7 +199,7 @@ def cnn_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator
 def view_cnn_samples(
     view: CandidateView, truth: np.ndarray, rng: np.random.Generator, extra: np.ndarray | None = None
 ) -> CnnSamples:
-    """The crops the head learns from on one image's view, with true fruit boxes ``truth`` ``(F, 4)``
+    """The crops the judge learns from on one image's view, with true fruit boxes ``truth`` ``(F, 4)``
     in working px, and ``extra`` ``(K, 3)`` candidates beside the view's (its centre map's peaks).
 
     Every candidate gives a crop (a first look). Every candidate near a fruit (IoU >=
@@ -231,7 +231,7 @@ def fit_bundle_logistic_judge(
     l2: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> LogisticJudge:
-    """Fit a scorer on the candidates of ``samples`` as ``recognizer`` sees them.
+    """Fit a logistic judge on the candidates of ``samples`` as ``recognizer`` sees them.
 
     Raises:
         DataError: no sample has per-fruit truth, or no candidate is (or every one is) a fruit.
@@ -239,7 +239,7 @@ def fit_bundle_logistic_judge(
     got = _collect(
         samples,
         lambda sample: logistic_samples(recognizer, sample),
-        "scorer",
+        "logistic judge",
         progress,
         lambda one: f"{len(one[1])} candidates, {int(one[1].sum())} fruit",
     )
@@ -247,10 +247,10 @@ def fit_bundle_logistic_judge(
     X, y = np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
     if not 0 < y.sum() < len(y):
         raise DataError(
-            f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the scorer needs both kinds"
+            f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the logistic judge needs both kinds"
         )
-    scorer = fit_logistic_judge(X, y, l2=l2, threshold=threshold)
-    p = scorer.probability(X)
+    judge = fit_logistic_judge(X, y, l2=l2, threshold=threshold)
+    p = judge.probability(X)
     summary = {
         "images": used,
         "candidates": int(len(y)),
@@ -260,7 +260,7 @@ def fit_bundle_logistic_judge(
         "kept_share": float(np.mean(p >= threshold)),
         **_options(recognizer),
     }
-    return dataclasses.replace(scorer, **recognizer.search.judge_record(), summary=summary)
+    return dataclasses.replace(judge, **recognizer.search.judge_record(), summary=summary)
 
 
 def _auc(score: np.ndarray, label: np.ndarray) -> float:
@@ -279,14 +279,15 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class FittedCnnJudge:
-    """A fitted CNN head (:func:`fit_bundle_cnn_judge`).
+    """A fitted CNN judge (:func:`fit_bundle_cnn_judge`).
 
     Attributes:
         model: its ONNX bytes (:func:`~litchi_torch.training.judge.cnn_net.export_cnn_judge_net`).
         summary: what it was fitted on (images, crops, fruit, AUC of the first look on its own
             candidates, options).
-        centre_map: its centre map's ONNX bytes (:func:`~litchi_torch.training.judge.centre_net.export_centre_net`),
-            or ``None`` when fitted without one.
+        centre_map: its centre map's ONNX bytes
+            (:func:`~litchi_torch.training.judge.centre_net.export_centre_net`), or ``None`` when fitted
+            without one.
     """
 
     model: bytes
@@ -307,26 +308,26 @@ def fit_bundle_cnn_judge(
     enlarged_views: float = 0.0,
     soft: bool = False,
 ) -> FittedCnnJudge:
-    """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
-    ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.training.judge.cnn_net.fit_cnn_judge_net`).
+    """Fit a CNN judge on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
+    ``augment`` varies the crops' colours and sharpness while fitting
+    (:func:`~litchi_torch.training.judge.cnn_net.fit_cnn_judge_net`).
 
     With ``networks`` > 1 that many networks are fitted on the same crops, from seeds ``seed``,
     ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.training.judge.cnn_net.CnnJudgeEnsemble`);
-    the first is the network a single head's fit gives.
+    the first is the network a single network's fit gives.
 
     With ``centre_map`` a centre map (:mod:`~litchi_torch.recognition.judge.centres`) is fitted first
-    on the same working images and their fruit, and the head then learns from its peaks too, as
+    on the same working images and their fruit, and the judge then learns from its peaks too, as
     it will judge them at inference; ``fine_scale`` is its fine pass's enlargement (0: none,
     :func:`~litchi_torch.recognition.judge.centres.centre_circles`).
 
-    With ``enlarged_views`` (a share of the fruit size, 0 = none) the head also learns from every
+    With ``enlarged_views`` (a share of the fruit size, 0 = none) the judge also learns from every
     image enlarged so that such a fruit is the window across, as the small-fruit pass
     (``recognition.small_fruit_pass``) shows it at inference: its candidates and the centre map's
     peaks there (the map itself is fitted on the first pass alone). Without the pass at
-    inference it is a scale augmentation (``fit-judge``'s default, ``--enlarged-views``): on yisama it raised
-    F1 with the first pass alone (README, "Enlarged views").
+    inference it is a scale augmentation (``fit-judge``'s default, ``--enlarged-views``).
 
-    With ``soft`` the head learns IoU-aware targets (:func:`soft_labels`) in place of the 0 / 1
+    With ``soft`` the judge learns IoU-aware targets (:func:`soft_labels`) in place of the 0 / 1
     labels; its AUC and fruit count still read the labels.
 
     Raises:
@@ -342,7 +343,7 @@ def fit_bundle_cnn_judge(
     per_image = _collect(
         samples,
         lambda sample: _light(_views_and_truth(recognizer, sample, shares)),
-        "head",
+        "CNN judge",
         progress,
         lambda views: f"{sum(len(v.cnn_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
     )
@@ -357,7 +358,8 @@ def fit_bundle_cnn_judge(
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
     if not 0 < labels.sum() < len(labels):
         raise DataError(
-            f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: the head needs both kinds"
+            f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: "
+            "the CNN judge needs both kinds"
         )
     targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
     taught = soft_labels(np.concatenate([g.overlaps for g in got])) if soft else labels
@@ -398,14 +400,14 @@ def fit_bundle_cnn_judge(
     return FittedCnnJudge(export_cnn_judge_net(net), summary, centres)
 
 
-#: Crops per batch when a fitted head judges the crops it was fitted on (for its AUC).
+#: Crops per batch when a fitted CNN judge judges the crops it was fitted on (for its AUC).
 LOGIT_BATCH = 4096
 
 
 def _logits(net: Any, crops: np.ndarray, index: np.ndarray, batch: int = LOGIT_BATCH) -> np.ndarray:
-    """``(len(index),)`` the fruit logits of a torch head for ``crops[index]``, ``batch`` crops at a
-    time: at once, the fit with the small-fruit pass on three quarters of yisama train (about three
-    times the usual crops) ran out of memory (24 GB)."""
+    """``(len(index),)`` the fruit logits of a torch network for ``crops[index]``, ``batch`` crops at
+    a time: all at once, a large fit's crops (with enlarged views, several times the usual) would
+    need many GB of memory."""
     import torch
 
     out = []
@@ -416,7 +418,7 @@ def _logits(net: Any, crops: np.ndarray, index: np.ndarray, batch: int = LOGIT_B
 
 
 def _light(got: list[tuple[CandidateView, np.ndarray]] | None) -> list[tuple[CandidateView, np.ndarray]] | None:
-    """Views without their per-classifier maps (the head reads the union only), kept for a second pass."""
+    """Views without their per-classifier maps (the judge reads the union only), kept for a second pass."""
     return None if got is None else [(dataclasses.replace(view, maps={}), truth) for view, truth in got]
 
 
