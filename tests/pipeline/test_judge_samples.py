@@ -1,5 +1,5 @@
 """What a judge of candidates learns from on one image: the candidates' labels by the IoU rule,
-and a CNN head's crops, second looks and corrections."""
+and a CNN judge's crops, second looks and corrections."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def _clipped_squares(xyr: np.ndarray, image_size: tuple[int, int]) -> np.ndarray
     )
 
 
-def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
+def test_logistic_labels_follow_the_truth(trained, synthetic_sets) -> None:
     """Labels: a candidate is a fruit when its square, clipped to the image, overlaps a true box at IoU >= 0.5."""
     from litchi_torch.evaluation.metrics import box_iou
 
@@ -42,8 +42,8 @@ def test_scorer_labels_follow_the_truth(trained, synthetic_sets) -> None:
     assert labels.sum() > 0
 
 
-def test_head_samples_follow_the_truth(trained, synthetic_sets) -> None:
-    """The head's crops: every candidate, then one jittered circle per candidate near a fruit, each
+def test_cnn_samples_follow_the_truth(trained, synthetic_sets) -> None:
+    """The judge's crops: every candidate, then one jittered circle per candidate near a fruit, each
     labelled by the IoU rule, with the correction that moves it onto its best fruit."""
     from litchi_torch.evaluation.metrics import box_iou
     from litchi_torch.recognition.judge.cnn import box_circles, refine_circles
@@ -84,7 +84,7 @@ def test_soft_labels_ramp_with_the_overlap() -> None:
     assert soft_labels(np.array([MATCH_IOU]))[0] == pytest.approx(0.5)
 
 
-def test_head_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:
+def test_cnn_labels_clip_circles_to_the_image(trained, synthetic_sets) -> None:
     """A circle on a fruit cut by the image's left edge reaches past it: clipped, as its label will
     be, it covers the fruit's box at IoU 25/30 and is a fruit; unclipped it would not be (IoU 0.38)."""
     from litchi_torch.evaluation.metrics import box_iou

@@ -19,14 +19,14 @@ from litchi_torch.runtime.recognizer import Recognizer
 
 
 def _constant(p_logit: float) -> LogisticJudge:
-    """A scorer that gives every candidate the same probability, sigmoid(p_logit)."""
+    """A logistic judge that gives every candidate the same probability, sigmoid(p_logit)."""
     n = len(FEATURES)
     return LogisticJudge((0.0,) * n, (1.0,) * n, (0.0,) * n, p_logit, 0.2)
 
 
-def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:
-    """A scorer that keeps everything passes every candidate, unfiltered blobs included, in the
-    searches' order, searched where the maps' union exceeds the scorer's region threshold; one
+def test_logistic_judge_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -> None:
+    """A logistic judge that keeps everything passes every candidate, unfiltered blobs included, in the
+    searches' order, searched where the maps' union exceeds the logistic judge's region threshold; one
     that keeps nothing leaves no fruit."""
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     write_judge(bundle_copy, dataclasses.replace(_constant(10.0), region_threshold=0.3))
@@ -40,7 +40,7 @@ def test_scorer_orders_and_judges_every_candidate(bundle_copy, synthetic_sets) -
     np.testing.assert_allclose(ordered[:, 3], 1 / (1 + np.exp(-10.0)))  # the probability, the fruit's score
     in_masks = candidate_set(work, rec.work_cfg, union > 0.5, rim_test=False).xyr
     assert len(in_masks) < len(every)  # the fainter region shows the judge more
-    write_judge(bundle_copy, _constant(10.0))  # a scorer written without a region: inside the masks
+    write_judge(bundle_copy, _constant(10.0))  # a logistic judge written without a region: inside the masks
     np.testing.assert_array_equal(Recognizer(bundle_copy).finder.ordered(work, maps)[:, :3], in_masks)
     with pytest.raises(InputError, match="region threshold"):
         dataclasses.replace(rec.search, region_threshold=1.0)

@@ -253,12 +253,12 @@ def test_blob_candidates_come_after_the_hough_ones() -> None:
 
 
 def test_select_in_mask_reports_a_given_score() -> None:
-    """With a fourth column, the candidates' own scores (a scorer's probabilities) replace the fill."""
+    """With a fourth column, the candidates' own scores (a logistic judge's probabilities) replace the fill."""
     mask = np.zeros((100, 200), np.uint8)
     mask[20:80, 20:80] = 1
     cands = np.array([[50.0, 50.0, 20.0, 0.9], [150.0, 50.0, 15.0, 0.8]])
     assert select_in_mask(cands, mask, 0.6, 0.7).tolist() == [[50.0, 50.0, 20.0, 0.9]]
-    # A fifth column (a CNN head's aspect) travels with its row.
+    # A fifth column (a CNN judge's aspect) travels with its row.
     with_aspect = np.column_stack([cands, [1.5, 0.7]])
     assert select_in_mask(with_aspect, mask, 0.6, 0.7).tolist() == [[50.0, 50.0, 20.0, 0.9, 1.5]]
     assert select_in_mask(with_aspect, mask, 0.0, 0.7).tolist() == with_aspect.tolist()

@@ -217,8 +217,8 @@ def test_merge_averages_extents_and_find_circles_sets_them():
     assert C.find_circles(prob, dataclasses.replace(cfg, recognition=rc), method="distance")[0].extent is None
 
 
-def test_aspect_box_merge_and_find_circles_carry_a_heads_aspect():
-    """A CNN head's aspect shapes the circle's box around its centre, keeping the mean half-side r."""
+def test_aspect_box_merge_and_find_circles_carry_a_judges_aspect():
+    """A CNN judge's aspect shapes the circle's box around its centre, keeping the mean half-side r."""
     c = Circle(50.0, 40.0, 10.0, aspect=1.5)
     x1, y1, x2, y2 = c.box
     assert (x2 - x1) / (y2 - y1) == pytest.approx(1.5) and ((x2 - x1) + (y2 - y1)) / 4 == pytest.approx(10.0)

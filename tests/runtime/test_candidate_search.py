@@ -14,9 +14,9 @@ from litchi_torch.recognition.judge.cnn import CnnJudge
 from litchi_torch.runtime.candidates import CandidateSearch, default_search, judge_config, with_radius_min
 
 
-def _head(**fields) -> CnnJudge:
-    """A head record (its network is never opened here)."""
-    return CnnJudge(Path("scorer.onnx"), 0.5, "0" * 64, **fields)
+def _cnn(**fields) -> CnnJudge:
+    """A judge record (its network is never opened here)."""
+    return CnnJudge(Path("judge.onnx"), 0.5, "0" * 64, **fields)
 
 
 def test_without_a_judge_the_search_is_the_masks() -> None:
@@ -26,14 +26,14 @@ def test_without_a_judge_the_search_is_the_masks() -> None:
     assert judge_config(cfg, None, {}) == cfg
 
 
-def test_a_head_searches_as_it_was_fitted_unless_set() -> None:
+def test_a_cnn_judge_searches_as_it_was_fitted_unless_set() -> None:
     cfg = load_config()
-    head = _head(region_threshold=0.3, radius_min_px=6.0, grid_stride_px=20.0, small_fruit_pass=0.6)
-    seen = judge_config(cfg, head, {})
+    cnn = _cnn(region_threshold=0.3, radius_min_px=6.0, grid_stride_px=20.0, small_fruit_pass=0.6)
+    seen = judge_config(cfg, cnn, {})
     assert seen.recognition.image_radius_min_px == 6.0 and seen.recognition.small_fruit_pass == 0.6
-    assert default_search(head, seen) == CandidateSearch(0.3, 6.0, 20.0, 0.3)
+    assert default_search(cnn, seen) == CandidateSearch(0.3, 6.0, 20.0, 0.3)
     given = {"recognition": {"image_radius_min_px": 12.0, "small_fruit_pass": 0.0}}
-    kept = judge_config(cfg, head, given)  # the overrides are in cfg already; their keys say so
+    kept = judge_config(cfg, cnn, given)  # the overrides are in cfg already; their keys say so
     assert kept.recognition == cfg.recognition
 
 

@@ -1,5 +1,5 @@
-"""`litchi fit-judge` end to end on synthetic scenes: the judge it writes (a logistic scorer, a
-CNN head with a grid or a centre map) and how the recogniser then uses it."""
+"""`litchi fit-judge` end to end on synthetic scenes: the judge it writes (a logistic judge, a
+CNN judge with a grid or a centre map) and how the recogniser then uses it."""
 
 from __future__ import annotations
 
@@ -19,20 +19,18 @@ from litchi_torch.recognition.judge.logistic import LogisticJudge
 from litchi_torch.runtime.recognizer import Recognizer
 
 
-def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
+def test_fit_judge_logistic_writes_a_judge_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
     data = f"synthetic:{synthetic_sets['train']}"
     assert main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "AUC" in out and JUDGE_FILE in out
-    scorer = read_judge(bundle_copy)
+    judge = read_judge(bundle_copy)
     assert (
-        scorer is not None
-        and scorer.summary["images"] == 6
-        and 0 < scorer.summary["fruit"] < scorer.summary["candidates"]
+        judge is not None and judge.summary["images"] == 6 and 0 < judge.summary["fruit"] < judge.summary["candidates"]
     )
-    assert scorer.summary["auc"] > 0.8  # on the scenes it was fitted on
+    assert judge.summary["auc"] > 0.8  # on the scenes it was fitted on
     rec = Recognizer(bundle_copy)
-    assert rec.judge == scorer
+    assert rec.judge == judge
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     found = rec.recognise(image)
     assert found.fruit and found.judged  # it still finds fruit, scored by their probabilities
@@ -40,11 +38,11 @@ def test_fit_scorer_command_writes_a_scorer_the_recogniser_uses(bundle_copy, syn
     assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).judge is None
 
 
-def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
-    """The default kind: a CNN head (scorer.json naming scorer.onnx) that moves and judges the
+def test_fit_judge_cnn_writes_a_judge_the_recogniser_uses(bundle_copy, synthetic_sets, capsys) -> None:
+    """The default kind: a CNN judge (judge.json naming judge.onnx) that moves and judges the
     candidates (without its centre map exactly the searches' circles, no grid; fitted here without
     the enlarged views, which a test below fits; with photometric augmentation, the default); a
-    logistic fit afterwards replaces it, refuses --augment, and a damaged head is a one-line error."""
+    logistic fit afterwards replaces it, refuses --augment, and a damaged judge is a one-line error."""
     data = f"synthetic:{synthetic_sets['train']}"
     assert (
         main(
@@ -66,23 +64,25 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     )
     out = capsys.readouterr().out
     assert "CNN judge" in out and JUDGE_FILE in out
-    head = read_judge(bundle_copy)
+    judge = read_judge(bundle_copy)
     assert (
-        isinstance(head, CnnJudge)
-        and head.threshold == 0.5
-        and (head.region_threshold, head.radius_min_px) == (0.3, 6.0)
+        isinstance(judge, CnnJudge)
+        and judge.threshold == 0.5
+        and (judge.region_threshold, judge.radius_min_px) == (0.3, 6.0)
     )
     assert (
-        head.summary["region_threshold"] == 0.3 and head.summary["radius_min_px"] == 6.0 and head.grid_stride_px == 0.0
+        judge.summary["region_threshold"] == 0.3
+        and judge.summary["radius_min_px"] == 6.0
+        and judge.grid_stride_px == 0.0
     )
     assert (
-        head.summary["images"] == 6
-        and head.summary["epochs"] == 3
-        and 0 < head.summary["fruit"] < head.summary["candidates"]
+        judge.summary["images"] == 6
+        and judge.summary["epochs"] == 3
+        and 0 < judge.summary["fruit"] < judge.summary["candidates"]
     )
-    assert head.summary["augment"] is True and head.centre_map is None  # photometric augmentation by default
-    assert head.summary["enlarged_views"] == 0.0 and head.summary["soft_labels"] is False
-    assert head.summary["crops"] > head.summary["candidates"]  # the second looks
+    assert judge.summary["augment"] is True and judge.centre_map is None  # photometric augmentation by default
+    assert judge.summary["enlarged_views"] == 0.0 and judge.summary["soft_labels"] is False
+    assert judge.summary["crops"] > judge.summary["candidates"]  # the second looks
     rec = Recognizer(bundle_copy)
     assert isinstance(rec.judge, CnnJudge) and rec.judge.flips == 4 and rec.judge.scales == (0.87, 1.15)
     plain = Recognizer(bundle_copy, overrides={"recognition": {"head_flips": 1, "head_scales": []}}).judge
@@ -91,7 +91,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
         (),
     ) and rec.judge.group == 0.1  # the fastest; shared second looks by default
     assert Recognizer(bundle_copy, overrides={"recognition": {"head_group": 0}}).judge.group == 0.0
-    # The default fusion, auto, is the head judging alone; without the head, or without the image's
+    # The default fusion, auto, is the judge judging alone; without the judge, or without the image's
     # circles, it is the bundle's own; a fusion named is kept.
     assert rec.fusion == "judge" and Recognizer(bundle_copy, fusion="or").fusion == "or"
     assert Recognizer(bundle_copy, overrides={"recognition": {"candidate_scorer": False}}).fusion == "or"
@@ -109,7 +109,7 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     maps = rec.maps(work)
     ordered = rec.finder.ordered(work, maps)
     union = np.maximum.reduce(list(maps.values()))
-    every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr  # the head's region
+    every = candidate_set(work, rec.work_cfg, union > 0.3, rim_test=False).xyr  # the judge's region
     moved, p, aspect = rec.judge.judge(work, union, every)
     keep = np.argsort(-p, kind="stable")[: len(ordered)]
     np.testing.assert_allclose(ordered, np.column_stack([moved[keep], p[keep], aspect[keep]]))  # moved, judged, ordered
@@ -160,12 +160,12 @@ def test_fit_scorer_cnn_writes_a_head_the_recogniser_uses(bundle_copy, synthetic
     )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--augment" in err and "use --kind cnn" in err
-    assert Recognizer(bundle_copy).fusion == "or"  # auto judges alone only with a CNN head
+    assert Recognizer(bundle_copy).fusion == "or"  # auto judges alone only with a CNN judge
 
 
-def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
-    """``--grid-stride`` (here with ``--no-augment``) fits the head on the searches' circles and a grid of
-    expected-size ones, and the head keeps judging both; the logistic scorer and a tiny stride refuse it in one line."""
+def test_fit_judge_grid_stride_gives_the_judge_grid_candidates(bundle_copy, synthetic_sets, capsys) -> None:
+    """``--grid-stride`` (here with ``--no-augment``) fits the judge on the searches' circles and a grid of
+    expected-size ones, and the judge keeps judging both; the logistic judge and a tiny stride refuse it in one line."""
     data = f"synthetic:{synthetic_sets['train']}"
     assert (
         main(
@@ -189,17 +189,17 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
         == 0
     )
     capsys.readouterr()
-    head = read_judge(bundle_copy)
-    assert isinstance(head, CnnJudge) and head.grid_stride_px == 20.0 and head.summary["grid_stride_px"] == 20.0
-    assert head.summary["augment"] is False
-    assert head.summary["grid_region_threshold"] == GRID_FIT_THRESHOLD  # fitted on a wider grid
+    judge = read_judge(bundle_copy)
+    assert isinstance(judge, CnnJudge) and judge.grid_stride_px == 20.0 and judge.summary["grid_stride_px"] == 20.0
+    assert judge.summary["augment"] is False
+    assert judge.summary["grid_region_threshold"] == GRID_FIT_THRESHOLD  # fitted on a wider grid
     rec = Recognizer(bundle_copy)
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     view = rec.image_candidates(image)
     assert rec.search.grid_stride_px == 20.0
     gridless = rec.with_search(dataclasses.replace(rec.search, grid_stride_px=0))
     assert gridless.search.grid_stride_px == 0.0 and gridless.image_candidates(image).grid.shape == (0, 3)
-    # At inference the grid stands where the searches look (the head's region threshold, 0.3).
+    # At inference the grid stands where the searches look (the judge's region threshold, 0.3).
     grid = grid_candidates(view.union, rec.work_cfg.image.fruit_diameter_px / 2, 20.0, threshold=0.3)
     assert len(grid) > 0 and np.array_equal(view.grid, grid)
     wide = rec.with_search(dataclasses.replace(rec.search, grid_region_threshold=GRID_FIT_THRESHOLD))
@@ -228,11 +228,11 @@ def test_fit_scorer_grid_stride_gives_the_head_grid_candidates(bundle_copy, synt
     assert "where the maps exceed 0.3, a grid every 20 px, fitted on 6 images" in capsys.readouterr().out
 
 
-def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_sets, capsys) -> None:
-    """By default a centre map is fitted beside the head (proposals.onnx, recorded in scorer.json)
-    with its fine pass (``--fine-scale 0``: without); the head judges the map's peaks (the working
+def test_fit_judge_gives_the_cnn_judge_a_centre_map(bundle_copy, synthetic_sets, capsys) -> None:
+    """By default a centre map is fitted beside the CNN judge (centres.onnx, recorded in judge.json)
+    with its fine pass (``--fine-scale 0``: without); the judge judges the map's peaks (the working
     image's first, then the fine pass's) after the searches' circles, and a refit with
-    ``--no-proposals`` removes it."""
+    ``--no-centre-map`` removes it."""
     data = f"synthetic:{synthetic_sets['train']}"
     args = [
         "fit-judge",
@@ -250,10 +250,12 @@ def test_fit_scorer_proposals_give_the_head_a_centre_map(bundle_copy, synthetic_
     assert read_judge(bundle_copy).centre_map.fine_scale == 0.0
     assert main(args) == 0
     assert capsys.readouterr().out.strip().endswith(f"{JUDGE_FILE} and its centre map")
-    head = read_judge(bundle_copy)
-    assert isinstance(head, CnnJudge) and isinstance(head.centre_map, CentreMap) and head.summary["centre_map"] is True
-    assert head.centre_map.model == bundle_copy / CENTRE_MODEL_FILE and head.centre_map.threshold == PEAK_THRESHOLD
-    assert head.centre_map.fine_scale == FINE_SCALE == head.summary["fine_scale"]
+    judge = read_judge(bundle_copy)
+    assert (
+        isinstance(judge, CnnJudge) and isinstance(judge.centre_map, CentreMap) and judge.summary["centre_map"] is True
+    )
+    assert judge.centre_map.model == bundle_copy / CENTRE_MODEL_FILE and judge.centre_map.threshold == PEAK_THRESHOLD
+    assert judge.centre_map.fine_scale == FINE_SCALE == judge.summary["fine_scale"]
     rec = Recognizer(bundle_copy)
     # Fitted on six scenes, the map's best cells lie near the default threshold (0.2-0.25), and on
     # some machines and thread counts below it: a lower one shows peaks everywhere.

@@ -1,4 +1,4 @@
-"""Fitting a CNN head with `litchi fit-judge`'s further options (soft labels, several networks,
+"""Fitting a CNN judge with `litchi fit-judge`'s further options (soft labels, several networks,
 the small-fruit pass and enlarged views), and the fit's one-line errors."""
 
 from __future__ import annotations
@@ -21,9 +21,11 @@ from litchi_torch.runtime.recognizer import Recognizer
 from litchi_torch.training.judge.fit import fit_bundle_logistic_judge
 
 
-def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
+def test_fit_judge_soft_labels_teach_the_cnn_judge_its_overlaps(
+    bundle_copy, synthetic_sets, capsys, monkeypatch
+) -> None:
     """--soft-labels: the network learns each crop's ramped IoU with its best fruit, while the
-    head's fruit count and AUC still read the 0 / 1 labels; a logistic scorer refuses it."""
+    judge's fruit count and AUC still read the 0 / 1 labels; a logistic judge refuses it."""
     import litchi_torch.training.judge.cnn_net as cnn_net
     from litchi_torch.training.judge import fit as judge_fit
     from litchi_torch.training.judge.fit import soft_labels
@@ -67,9 +69,9 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
     np.testing.assert_array_equal(labels, (overlaps >= 0.5).astype(float))
     np.testing.assert_allclose(taught[0], soft_labels(overlaps))
     assert 0 < np.mean((taught[0] > 0) & (taught[0] < 1)) < 0.5  # some crops sit between
-    head = read_judge(bundle_copy)
+    judge = read_judge(bundle_copy)
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in samples])
-    assert head.summary["soft_labels"] is True and head.summary["fruit"] == int(labels[first].sum())
+    assert judge.summary["soft_labels"] is True and judge.summary["fruit"] == int(labels[first].sum())
     capsys.readouterr()
     assert (
         main(
@@ -91,9 +93,9 @@ def test_fit_scorer_soft_labels_teach_the_head_its_overlaps(bundle_copy, synthet
     assert len(err.splitlines()) == 1 and "--kind cnn" in err
 
 
-def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
-    """--heads 2: two networks fitted on the same crops from seeds 0 and 1 (the first the single
-    head's fit), written as one graph whose output is their mean; eval names them; 0 is refused."""
+def test_fit_judge_networks_judge_together(bundle_copy, synthetic_sets, capsys, monkeypatch) -> None:
+    """--networks 2: two networks fitted on the same crops from seeds 0 and 1 (the first the single
+    network's fit), written as one graph whose output is their mean; eval names them; 0 is refused."""
     import torch
 
     import litchi_torch.training.judge.cnn_net as cnn_net
@@ -130,12 +132,12 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
     )
     assert "CNN judge of 2 networks" in capsys.readouterr().out
     assert [seed for seed, _, _ in fitted] == [0, 1] and fitted[0][1] is fitted[1][1]
-    head = read_judge(bundle_copy)
-    assert isinstance(head, CnnJudge) and head.summary["networks"] == 2 and head.summary["seed"] == 0
+    judge = read_judge(bundle_copy)
+    assert isinstance(judge, CnnJudge) and judge.summary["networks"] == 2 and judge.summary["seed"] == 0
     crops = fitted[0][1][:16]
     with torch.no_grad():
         want = np.mean([net(torch.from_numpy(crops)).numpy() for _, _, net in fitted], 0)
-    np.testing.assert_allclose(head.run(crops), want, atol=1e-5)
+    np.testing.assert_allclose(judge.run(crops), want, atol=1e-5)
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
     assert "judge of candidates: cnn of 2 networks (threshold" in capsys.readouterr().out
     assert main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--networks", "0", "--quiet"]) == 2
@@ -162,7 +164,7 @@ def test_fit_scorer_heads_fits_networks_that_judge_together(bundle_copy, synthet
 
 
 def _fit_candidates(bundle, scenes, shares) -> int:
-    """How many candidates a head's fit sees on the scenes at each of ``shares`` of the fruit size,
+    """How many candidates a judge's fit sees on the scenes at each of ``shares`` of the fruit size,
     counted with a recogniser as the fit makes it (its defaults, without a judge)."""
     search = CandidateSearch(REGION_THRESHOLD, RADIUS_MIN, 0.0, GRID_FIT_THRESHOLD)
     fitting = Recognizer(bundle, overrides={"recognition": {"candidate_scorer": False}}).with_search(search)
@@ -171,11 +173,11 @@ def _fit_candidates(bundle, scenes, shares) -> int:
 
 
 def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, synthetic_sets, trained, capsys) -> None:
-    """``fit-judge --small-fruit-pass 0.6``: the head is also fitted on every image enlarged so that
+    """``fit-judge --small-fruit-pass 0.6``: the judge is also fitted on every image enlarged so that
     a fruit 0.6 of the expected size is the window across, and records the pass, which inference
     then runs (``recognition.small_fruit_pass``): of the enlarged image's fruit, those under
     ``small_fruit_keep`` of the expected diameter join the first pass's candidates in its px, most
-    likely first, and the masks take them from there. Bad values and a bundle without a CNN head
+    likely first, and the masks take them from there. Bad values and a bundle without a CNN judge
     are one-line errors."""
     from litchi_torch.errors import BundleError, ConfigError
     from litchi_torch.recognition.circles import select_in_mask
@@ -184,10 +186,10 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     f, keep = 0.6, 0.75
     argv = ["fit-judge", "--model", str(bundle_copy), "--data", data, "--epochs", "3", "--no-centre-map", "--quiet"]
     assert main([*argv, "--threshold", "0.05", "--small-fruit-pass", str(f)]) == 0
-    head = read_judge(bundle_copy)
-    assert head.small_fruit_pass == f and head.summary["enlarged_views"] == f and head.summary["images"] == 6
+    judge = read_judge(bundle_copy)
+    assert judge.small_fruit_pass == f and judge.summary["enlarged_views"] == f and judge.summary["images"] == 6
     # It learned from both passes' candidates, as a fit's recogniser sees them.
-    assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
+    assert judge.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
     image = read_image(next(iter(sorted((synthetic_sets["test"] / "scenes").iterdir()))) / "left.png")
     assert (
         Recognizer(bundle_copy).cfg.recognition.small_fruit_min_score == 0.9
@@ -195,7 +197,9 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
     rec = Recognizer(
         bundle_copy, overrides={"recognition": {"small_fruit_min_score": 0.0}}
     )  # all of them, to see the merge
-    assert rec.cfg.recognition.small_fruit_pass == f and rec.cfg.recognition.small_fruit_keep == keep  # the head's pass
+    assert (
+        rec.cfg.recognition.small_fruit_pass == f and rec.cfg.recognition.small_fruit_keep == keep
+    )  # the judge's pass
     off = {"recognition": {"small_fruit_pass": 0.0}}
     assert Recognizer(bundle_copy, overrides=off).cfg.recognition.small_fruit_pass == 0.0  # --set turns it off
     work, (sx, _) = rec.working_image(image)
@@ -226,7 +230,7 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
         strict.finder.find(image, strict.cfg, work, maps, union, sx),
         likely[np.argsort(-likely[:, 3], kind="stable")],
     )
-    # Judged alone (the default fusion with a head), the centre rule keeps what it keeps of them.
+    # Judged alone (the default fusion with a judge), the centre rule keeps what it keeps of them.
     kept = select_in_mask(expected, np.zeros(work.shape[:2], np.uint8), 0.0, rec.work_cfg.recognition.image_nms)
     found = rec.recognise(image).fruit
     np.testing.assert_allclose([(c.x, c.y, c.r, c.score, c.aspect) for c in found], kept)
@@ -259,10 +263,10 @@ def test_small_fruit_pass_fits_and_judges_the_enlarged_image_too(bundle_copy, sy
         read_judge(bundle_copy)
 
 
-def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_first_pass(
+def test_enlarged_views_fit_the_judge_on_the_enlarged_image_but_inference_on_the_first_pass(
     bundle_copy, synthetic_sets, capsys
 ) -> None:
-    """``fit-judge``'s default enlarged views (``--enlarged-views 0.6``): the head learns from both
+    """``fit-judge``'s default enlarged views (``--enlarged-views 0.6``): the judge learns from both
     views' candidates, as with the small-fruit pass, but records no pass: inference judges the
     first pass alone."""
     f = ENLARGED_VIEWS
@@ -277,9 +281,9 @@ def test_enlarged_views_fit_the_head_on_the_enlarged_image_but_inference_on_the_
         "--no-centre-map",
     ]
     assert f == 0.6 and main([*argv, "--quiet", "--threshold", "0.05"]) == 0
-    head = read_judge(bundle_copy)
-    assert head.small_fruit_pass == 0.0 and head.summary["enlarged_views"] == f
-    assert head.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
+    judge = read_judge(bundle_copy)
+    assert judge.small_fruit_pass == 0.0 and judge.summary["enlarged_views"] == f
+    assert judge.summary["candidates"] == _fit_candidates(bundle_copy, synthetic_sets["train"], (1.0, f))
     assert Recognizer(bundle_copy).cfg.recognition.small_fruit_pass == 0.0
     capsys.readouterr()
     assert main(["eval", "--model", str(bundle_copy), "--data", f"synthetic:{synthetic_sets['test']}", "--quiet"]) == 0
@@ -327,8 +331,8 @@ def test_fit_needs_per_fruit_truth(trained, synthetic_sets, capsys) -> None:
     assert read_judge(bundle) is None  # nothing written
 
 
-def test_fit_scorer_cnn_without_torch_is_a_one_line_error(trained, synthetic_sets, capsys, monkeypatch) -> None:
-    """The runtime install has no torch: fitting a CNN head says so and names the way out."""
+def test_fit_judge_cnn_without_torch_is_a_one_line_error(trained, synthetic_sets, capsys, monkeypatch) -> None:
+    """The runtime install has no torch: fitting a CNN judge says so and names the way out."""
     import importlib.util
 
     _, bundle = trained

@@ -1,5 +1,5 @@
 """The centre map: its input, targets and peaks against plain loops, its loss against the formula
-(and gradcheck), ONNX parity, a fit that finds known fruit, and its record in a head's scorer.json."""
+(and gradcheck), ONNX parity, a fit that finds known fruit, and its record in a CNN judge's."""
 
 from __future__ import annotations
 
@@ -210,11 +210,11 @@ def test_fit_finds_known_fruit_and_is_repeatable() -> None:
         fit_centre_net([(w, u, np.zeros((0, 4))) for w, u, _ in train[:2]], 40.0)
 
 
-def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
+def test_a_cnn_judge_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
     from litchi_torch.training.judge.cnn_net import CnnJudgeNet, export_cnn_judge_net
 
-    head, centres = export_cnn_judge_net(CnnJudgeNet().eval()), export_centre_net(CentreNet().eval())
-    write_judge(tmp_path, head, 0.5, {"n": 1}, centre_map=centres)
+    net, centres = export_cnn_judge_net(CnnJudgeNet().eval()), export_centre_net(CentreNet().eval())
+    write_judge(tmp_path, net, 0.5, {"n": 1}, centre_map=centres)
     judge = read_judge(tmp_path, threads=2)
     assert isinstance(judge, CnnJudge) and isinstance(judge.centre_map, CentreMap)
     assert judge.centre_map.threads == 2 and judge.centre_map.model == tmp_path / CENTRE_MODEL_FILE
@@ -226,7 +226,7 @@ def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
     (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
     with pytest.raises(BundleError, match="limit"):
         read_judge(tmp_path)
-    write_judge(tmp_path, head, 0.5, centre_map=centres, fine_scale=2.0)
+    write_judge(tmp_path, net, 0.5, centre_map=centres, fine_scale=2.0)
     assert read_judge(tmp_path).centre_map.fine_scale == 2.0
     data = json.loads((tmp_path / JUDGE_FILE).read_text())
     for bad in (1.0, 9.0, -1.0):
@@ -237,10 +237,10 @@ def test_a_head_records_its_map_and_refuses_a_changed_one(tmp_path) -> None:
     del data["centre_map"]["fine_scale"]  # a map written before the fine pass has none
     (tmp_path / JUDGE_FILE).write_text(json.dumps(data))
     assert read_judge(tmp_path).centre_map.fine_scale == 0.0
-    write_judge(tmp_path, head, 0.5, centre_map=centres)
+    write_judge(tmp_path, net, 0.5, centre_map=centres)
     (tmp_path / CENTRE_MODEL_FILE).write_bytes(centres[:-1])
     with pytest.raises(BundleError, match="not the network"):
         read_judge(tmp_path)
-    # A head written without a map has none, and leaves no stale file behind.
-    write_judge(tmp_path, head, 0.5)
+    # A judge written without a map has none, and leaves no stale file behind.
+    write_judge(tmp_path, net, 0.5)
     assert read_judge(tmp_path).centre_map is None and not (tmp_path / CENTRE_MODEL_FILE).exists()

@@ -1,5 +1,5 @@
-"""The learned candidate scorer (recognition/scoring.py): features against plain loops, the fit
-against scikit-learn, and the scorer's file."""
+"""The logistic judge of candidates (recognition/judge/logistic.py): features against plain loops,
+the fit (training/judge/logistic.py) against scikit-learn, and its record."""
 
 from __future__ import annotations
 
@@ -78,11 +78,11 @@ def test_fit_matches_scikit_learn() -> None:
     X = rng.normal(size=(400, len(FEATURES))) * rng.uniform(0.5, 3, len(FEATURES)) + rng.normal(size=len(FEATURES))
     X[:, 12] = 0.0  # a constant column (no blobs) must not break the standardisation
     y = (X[:, 0] - 0.5 * X[:, 3] + rng.normal(scale=1.0, size=400) > 0).astype(float)
-    scorer = fit_logistic_judge(X, y, l2=2.0)
-    Z = (X - scorer.mean) / np.asarray(scorer.scale)
+    judge = fit_logistic_judge(X, y, l2=2.0)
+    Z = (X - judge.mean) / np.asarray(judge.scale)
     ref = sklearn.LogisticRegression(C=0.5, tol=1e-10, max_iter=10000).fit(Z, y)
-    np.testing.assert_allclose(scorer.weights, ref.coef_[0], atol=1e-5)
-    np.testing.assert_allclose(scorer.probability(X), ref.predict_proba(Z)[:, 1], atol=1e-6)
+    np.testing.assert_allclose(judge.weights, ref.coef_[0], atol=1e-5)
+    np.testing.assert_allclose(judge.probability(X), ref.predict_proba(Z)[:, 1], atol=1e-6)
     with pytest.raises(InputError, match="both|0 and 1"):
         fit_logistic_judge(X, np.ones(400))
     with pytest.raises(InputError, match="features"):
@@ -93,21 +93,21 @@ def test_order_threshold_and_file(tmp_path) -> None:
     n = len(FEATURES)
     w = [0.0] * n
     w[0] = 1.0
-    scorer = LogisticJudge((0.0,) * n, (1.0,) * n, tuple(w), 0.0, 0.4, 0.3, 6.0, {"images": 3})
+    judge = LogisticJudge((0.0,) * n, (1.0,) * n, tuple(w), 0.0, 0.4, 0.3, 6.0, {"images": 3})
     X = np.zeros((4, n))
     X[:, 0] = [0.0, 2.0, -3.0, 2.0]  # p = 0.5, 0.88, 0.05, 0.88
-    assert scorer.order(X).tolist() == [1, 3, 0]  # most likely first, ties in order, 0.05 dropped
+    assert judge.order(X).tolist() == [1, 3, 0]  # most likely first, ties in order, 0.05 dropped
     assert read_judge(tmp_path) is None
-    write_judge(tmp_path, scorer)
-    assert read_judge(tmp_path) == scorer
-    bad = scorer.to_dict() | {"features": ["rim_4"]}
+    write_judge(tmp_path, judge)
+    assert read_judge(tmp_path) == judge
+    bad = judge.to_dict() | {"features": ["rim_4"]}
     with pytest.raises(BundleError, match="other candidate features"):
         LogisticJudge.from_dict(bad)
     with pytest.raises(BundleError, match="threshold"):
-        LogisticJudge.from_dict(scorer.to_dict() | {"threshold": 1.5})
+        LogisticJudge.from_dict(judge.to_dict() | {"threshold": 1.5})
     with pytest.raises(BundleError, match="region_threshold"):
-        LogisticJudge.from_dict(scorer.to_dict() | {"region_threshold": 1.5})
-    older = {k: v for k, v in scorer.to_dict().items() if k not in ("region_threshold", "radius_min_px")}
+        LogisticJudge.from_dict(judge.to_dict() | {"region_threshold": 1.5})
+    older = {k: v for k, v in judge.to_dict().items() if k not in ("region_threshold", "radius_min_px")}
     got = LogisticJudge.from_dict(older)
     assert (got.region_threshold, got.radius_min_px) == (0.5, 9.0)  # fitted inside the masks, from 9 px
     with pytest.raises(BundleError, match="not a logistic judge"):

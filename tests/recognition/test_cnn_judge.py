@@ -1,5 +1,5 @@
-"""The CNN head of candidate circles: crops against a plain bilinear loop, the correction and its
-inverse, the ONNX network against torch, the head's file, and the fit on a problem with a known answer."""
+"""The CNN judge of candidate circles: crops against a plain bilinear loop, the correction and its
+inverse, the ONNX network against torch, the judge's file, and the fit on a problem with a known answer."""
 
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def test_crops_against_a_plain_bilinear_loop() -> None:
                 # cv2.remap interpolates at 1/32 px; these images change by < 0.05 per px.
                 np.testing.assert_allclose(got[n, :, i, j], want, atol=4e-3)
     assert got[0, 4].min() == 1 and 0 < got[1, 4].mean() < 1 and got[2, 4, 0, 0] == 1 and got[2, 4, -1, -1] == 0
-    # A head written before the extent gets the same first four channels.
+    # A judge written before the extent gets the same first four channels.
     np.testing.assert_array_equal(candidate_crops(rgb, fruit_map, xyr, size=16, context=1.5, channels=4), got[:, :4])
     assert candidate_crops(rgb, fruit_map, np.zeros((0, 3))).shape == (0, CHANNELS, CROP, CROP)
     # Over a thousand candidates are cropped in parts (cv2.remap's map size limit), with the same result.
@@ -122,21 +122,21 @@ def test_correction_and_its_inverse() -> None:
     np.testing.assert_allclose(refine_circles([[10, 10, 4]], [[0.5, -1, math.log(2)]]), [[12, 6, 8]])
 
 
-def _head(tmp_path, net: CnnJudgeNet, threshold: float = 0.5) -> CnnJudge:
-    """``net``'s head written into ``tmp_path`` and read back with the plain second look (no
+def _cnn(tmp_path, net: CnnJudgeNet, threshold: float = 0.5) -> CnnJudge:
+    """``net``'s cnn written into ``tmp_path`` and read back with the plain second look (no
     mirrors, sizes or groups), whose outputs are the torch network's."""
     write_judge(tmp_path, export_cnn_judge_net(net), threshold, {"images": 1})
-    head = read_judge(tmp_path, flips=1, scales=(), group=0.0)
-    assert isinstance(head, CnnJudge)
-    return head
+    cnn = read_judge(tmp_path, flips=1, scales=(), group=0.0)
+    assert isinstance(cnn, CnnJudge)
+    return cnn
 
 
-def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
+def test_onnx_judge_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     torch.manual_seed(0)
     net = CnnJudgeNet().eval()
-    head = _head(tmp_path, net)
-    assert head.threshold == 0.5 and head.summary == {"images": 1} and head.model == tmp_path / JUDGE_MODEL_FILE
-    # Read without options, a head takes the recogniser's default second look.
+    cnn = _cnn(tmp_path, net)
+    assert cnn.threshold == 0.5 and cnn.summary == {"images": 1} and cnn.model == tmp_path / JUDGE_MODEL_FILE
+    # Read without options, a judge takes the recogniser's default second look.
     rc = RecognitionConfig()
     default = read_judge(tmp_path)
     assert (
@@ -149,11 +149,11 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
         crops = rng.uniform(0, 1, (n, CHANNELS, CROP, CROP)).astype(np.float32)
         with torch.no_grad():
             want = net(torch.from_numpy(crops)).numpy()
-        np.testing.assert_allclose(head.run(crops), want, atol=1e-5)
+        np.testing.assert_allclose(cnn.run(crops), want, atol=1e-5)
     work = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8)
     fruit_map = rng.uniform(0, 1, (60, 80)).astype(np.float32)
     xyr = np.array([[30.0, 30.0, 10.0], [50.0, 20.0, 8.0], [10.0, 50.0, 12.0]])
-    moved, p, aspect = head.judge(work, fruit_map, xyr)
+    moved, p, aspect = cnn.judge(work, fruit_map, xyr)
     with torch.no_grad():
         first = net(torch.from_numpy(candidate_crops(work, fruit_map, xyr))).numpy()
         want_moved = refine_circles(xyr, first[:, 1:4])
@@ -162,8 +162,8 @@ def test_onnx_head_matches_the_torch_network_and_judges_twice(tmp_path) -> None:
     np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
     np.testing.assert_allclose(aspect, np.exp(second[:, 4]), rtol=1e-4)  # the second look's
     for threshold in (0.0, 0.999):
-        head.threshold = threshold
-        chosen = head.select(work, fruit_map, xyr)
+        cnn.threshold = threshold
+        chosen = cnn.select(work, fruit_map, xyr)
         keep = np.flatnonzero(p >= threshold)
         assert chosen.shape == (len(keep), 5)
         order = keep[np.argsort(-p[keep], kind="stable")]
@@ -179,8 +179,8 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
     radii); the others their own crop's outputs."""
     torch.manual_seed(0)
     net = CnnJudgeNet().eval()
-    head = _head(tmp_path, net)
-    head.flips, head.scales = flips, scales
+    cnn = _cnn(tmp_path, net)
+    cnn.flips, cnn.scales = flips, scales
     rng = np.random.default_rng(4)
     work, fruit_map = (
         rng.integers(0, 256, (80, 120, 3)).astype(np.uint8),
@@ -225,12 +225,12 @@ def test_second_look_averages_mirrors_and_sizes_against_a_plain_loop(tmp_path, m
             outs.append(np.array([o[0], (cx - x) / r, (cy - y) / r, math.log(cr / r), o[4]]))
         want[n] = np.mean(outs, 0)
     assert 0 < np.sum(own[:, 0] > limit) < len(xyr)
-    np.testing.assert_allclose(head.second_look(work, fruit_map, xyr), want, atol=1e-5)
+    np.testing.assert_allclose(cnn.second_look(work, fruit_map, xyr), want, atol=1e-5)
     assert sorted(FLIPS) == [1, 2, 4] and read_judge(tmp_path, flips=2, scales=(0.9,)).scales == (0.9,)
     with pytest.raises(InputError, match="mirror images"):
-        CnnJudge(head.model, 0.5, head.sha256, flips=3)
+        CnnJudge(cnn.model, 0.5, cnn.sha256, flips=3)
     with pytest.raises(InputError, match="positive sizes"):
-        CnnJudge(head.model, 0.5, head.sha256, scales=(1.1, 0.0))
+        CnnJudge(cnn.model, 0.5, cnn.sha256, scales=(1.1, 0.0))
 
 
 def test_look_groups_against_a_plain_loop() -> None:
@@ -260,8 +260,8 @@ def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
     its final circle; each group's first is judged as without groups."""
     torch.manual_seed(0)
     net = CnnJudgeNet().eval()
-    head = _head(tmp_path, net)
-    head.flips, head.scales = 4, (0.87, 1.15)  # groups share the whole second look
+    cnn = _cnn(tmp_path, net)
+    cnn.flips, cnn.scales = 4, (0.87, 1.15)  # groups share the whole second look
     rng = np.random.default_rng(8)
     work, fruit_map = (
         rng.integers(0, 256, (80, 100, 3)).astype(np.uint8),
@@ -269,71 +269,71 @@ def test_grouped_second_looks_are_each_groups_first(tmp_path) -> None:
     )
     base = np.column_stack([rng.uniform(15, 85, 12), rng.uniform(15, 65, 12), rng.uniform(6, 12, 12)])
     xyr = np.vstack([base, base[:6] + rng.normal(0, 0.05, (6, 3))])  # six candidates twice, nearly
-    plain = head.judge(work, fruit_map, xyr)
-    moved = refine_circles(xyr, head.run(head.crops(work, fruit_map, xyr))[:, 1:4])
+    plain = cnn.judge(work, fruit_map, xyr)
+    moved = refine_circles(xyr, cnn.run(cnn.crops(work, fruit_map, xyr))[:, 1:4])
     lead = look_groups(moved, 0.1)
     assert len(set(lead.tolist())) < len(xyr)
-    grouped = dataclasses.replace(head, group=0.1)
+    grouped = dataclasses.replace(cnn, group=0.1)
     got = grouped.judge(work, fruit_map, xyr)
     firsts = np.unique(lead)
-    second = head.second_look(work, fruit_map, moved[firsts])
+    second = cnn.second_look(work, fruit_map, moved[firsts])
     position = np.searchsorted(firsts, lead)
     np.testing.assert_allclose(got[0], refine_circles(moved[firsts], second[:, 1:4])[position], rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(got[1], 1 / (1 + np.exp(-second[position, 0])), atol=1e-5)
     for k in firsts:  # a group's first is judged as without groups
         np.testing.assert_allclose([g[k] for g in got[1:]], [p[k] for p in plain[1:]], atol=1e-5)
-    untouched = dataclasses.replace(head, group=1e-9).judge(work, fruit_map, xyr)
+    untouched = dataclasses.replace(cnn, group=1e-9).judge(work, fruit_map, xyr)
     for a, b in zip(untouched, plain):
         np.testing.assert_allclose(a, b, atol=1e-6)
     assert read_judge(tmp_path, group=0.1).group == 0.1
     with pytest.raises(InputError, match="0 radii or more"):
-        CnnJudge(head.model, 0.5, head.sha256, group=-0.1)
+        CnnJudge(cnn.model, 0.5, cnn.sha256, group=-0.1)
 
 
-def test_a_head_without_the_aspect_gives_squares(tmp_path) -> None:
-    """Heads written before the aspect have four outputs: their boxes stay square."""
+def test_a_judge_without_the_aspect_gives_squares(tmp_path) -> None:
+    """Judges written before the aspect have four outputs: their boxes stay square."""
     torch.manual_seed(0)
     net = CnnJudgeNet().eval()
     net.dense[-1] = torch.nn.Linear(64, 4)
-    head = _head(tmp_path, net)
+    cnn = _cnn(tmp_path, net)
     rng = np.random.default_rng(2)
     work, fruit_map = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), rng.uniform(0, 1, (60, 80)).astype(np.float32)
-    moved, p, aspect = head.judge(work, fruit_map, np.array([[30.0, 30.0, 10.0], [50.0, 20.0, 8.0]]))
+    moved, p, aspect = cnn.judge(work, fruit_map, np.array([[30.0, 30.0, 10.0], [50.0, 20.0, 8.0]]))
     assert moved.shape == (2, 3) and p.shape == (2,) and aspect.tolist() == [1.0, 1.0]
 
 
-def test_a_head_without_the_extent_judges_four_channels(tmp_path) -> None:
-    """Heads written before the image's extent take R, G, B and the map: their ONNX input says so,
-    and the head crops accordingly."""
+def test_a_judge_without_the_extent_judges_four_channels(tmp_path) -> None:
+    """Judges written before the image's extent take R, G, B and the map: their ONNX input says so,
+    and the judge crops accordingly."""
     torch.manual_seed(0)
     net = CnnJudgeNet(channels=4).eval()
-    head = _head(tmp_path, net)
-    assert head.channels == 4
+    cnn = _cnn(tmp_path, net)
+    assert cnn.channels == 4
     rng = np.random.default_rng(5)
     work, fruit_map = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8), rng.uniform(0, 1, (60, 80)).astype(np.float32)
     xyr = np.array([[30.0, 30.0, 10.0], [5.0, 50.0, 12.0]])
-    moved, p, _ = head.judge(work, fruit_map, xyr)
+    moved, p, _ = cnn.judge(work, fruit_map, xyr)
     with torch.no_grad():
         first = net(torch.from_numpy(candidate_crops(work, fruit_map, xyr, channels=4))).numpy()
         want_moved = refine_circles(xyr, first[:, 1:4])
         second = net(torch.from_numpy(candidate_crops(work, fruit_map, want_moved, channels=4))).numpy()
     np.testing.assert_allclose(moved, refine_circles(want_moved, second[:, 1:4]), rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(p, 1 / (1 + np.exp(-second[:, 0])), atol=1e-5)
-    assert _head(tmp_path, CnnJudgeNet().eval()).channels == CHANNELS
+    assert _cnn(tmp_path, CnnJudgeNet().eval()).channels == CHANNELS
 
 
 def test_an_ensemble_judges_by_the_mean_of_its_networks(tmp_path) -> None:
     """Several networks exported as one graph: its ONNX output is the plain mean of each member's
-    torch output (logits, corrections and aspects alike), and the head reads it like any other."""
+    torch output (logits, corrections and aspects alike), and the judge reads it like any other."""
     torch.manual_seed(0)
     members = [CnnJudgeNet().eval() for _ in range(3)]
-    head = _head(tmp_path, CnnJudgeEnsemble(members))
-    assert head.channels == CHANNELS
+    cnn = _cnn(tmp_path, CnnJudgeEnsemble(members))
+    assert cnn.channels == CHANNELS
     crops = np.random.default_rng(2).uniform(0, 1, (7, CHANNELS, CROP, CROP)).astype(np.float32)
     with torch.no_grad():
         each = [m(torch.from_numpy(crops)).numpy().astype(np.float64) for m in members]
     want = sum(each) / len(each)
-    np.testing.assert_allclose(head.run(crops), want, atol=1e-5)
+    np.testing.assert_allclose(cnn.run(crops), want, atol=1e-5)
     assert np.abs(each[0] - want).max() > 1e-3  # the members differ, so the mean is not any one of them
     with pytest.raises(InputError, match="same crops"):
         CnnJudgeEnsemble([CnnJudgeNet(), CnnJudgeNet(channels=4)])
@@ -357,9 +357,9 @@ def test_exported_bytes_name_no_file_of_the_checkout() -> None:
     np.testing.assert_allclose(make_session(data).run([OUTPUT], {INPUT: crops})[0], want, atol=1e-5)
 
 
-def test_head_file_is_checked(tmp_path) -> None:
-    head = _head(tmp_path, CnnJudgeNet().eval())
-    record = head.to_dict()
+def test_cnn_judge_record_is_checked(tmp_path) -> None:
+    cnn = _cnn(tmp_path, CnnJudgeNet().eval())
+    record = cnn.to_dict()
     with pytest.raises(BundleError, match="threshold"):
         CnnJudge.from_dict(record | {"threshold": 1.0}, tmp_path)
     with pytest.raises(BundleError, match="not a CNN judge"):
@@ -480,7 +480,7 @@ def test_photometric_augmentation_varies_colour_and_sharpness_only() -> None:
     assert 0 <= rgb.min() and rgb.max() <= 1
 
 
-def test_fitted_head_logits_in_batches_match_one_batch() -> None:
+def test_fitted_judge_logits_in_batches_match_one_batch() -> None:
     """The fit's AUC judges its crops a batch at a time (all at once ran out of memory):
     the same logits as the whole index at once, in the index's order."""
     from litchi_torch.training.judge.fit import _logits
