@@ -14,15 +14,20 @@ if TYPE_CHECKING:  # pragma: no cover
     from litchi_torch.runtime.recognizer import Recognizer
 
 
-def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool = True) -> None:
-    """``--model --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``."""
-    parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
+def add_recognizer_options(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, circle_method: bool = True, model: bool = True
+) -> None:
+    """``[--model] --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``, on a
+    parser or one of its argument groups."""
+    if model:
+        parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
     parser.add_argument(
         "--fusion",
-        choices=["auto", "or", "vote", "learned", "scored"],
+        type=_fusion,
+        choices=["auto", "or", "vote", "learned", "judge"],
         default="auto",
-        help="label fusion; scored: the bundle's candidate scorer alone (litchi fit-scorer); auto (default): "
-        "scored when the bundle has a CNN head in use, else the bundle's own (or)",
+        help="label fusion; judge: the bundle's judge of candidates alone (litchi fit-judge); auto (default): "
+        "judge when the bundle has a CNN judge in use, else the bundle's own (or)",
     )
     parser.add_argument(
         "--fruit-diameter",
@@ -34,7 +39,8 @@ def add_recognizer_options(parser: argparse.ArgumentParser, circle_method: bool 
         "--fruit-aspect",
         type=_aspect,
         metavar="A|auto",
-        help="fruit height / width in the images (1 = round; photos resized to a square are not), or 'auto' to estimate it per image",
+        help="fruit height / width in the images (1 = round; photos resized to a square are not), "
+        "or 'auto' to estimate it per image",
     )
     if circle_method:
         parser.add_argument(
@@ -79,6 +85,15 @@ def config_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def _fusion(text: str) -> str:
+    """``--fusion``: a fusion's name; an earlier version's name is refused with the current one."""
+    from litchi_torch.runtime.fusion import OLD_FUSIONS
+
+    if text in OLD_FUSIONS:
+        raise argparse.ArgumentTypeError(f"'{text}' is now called '{OLD_FUSIONS[text]}' (--fusion {OLD_FUSIONS[text]})")
+    return text
+
+
 def _diameter(text: str) -> float | str:
     """``--fruit-diameter``: a number of pixels, or ``auto``."""
     if text == "auto":
@@ -102,16 +117,8 @@ def _aspect(text: str) -> float | str:
     return value
 
 
-def recognizer_from_args(
-    args: argparse.Namespace,
-    candidate_region: float | None = None,
-    candidate_radius_min: float | None = None,
-    candidate_grid: float | None = None,
-    candidate_grid_region: float | None = None,
-) -> Recognizer:
-    """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe
-    (``candidate_region``, ``candidate_radius_min``, ``candidate_grid``, ``candidate_grid_region``:
-    see there).
+def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
+    """The :class:`~litchi_torch.runtime.recognizer.Recognizer` these options describe.
 
     Raises:
         InputError: ``--threads`` below 1 or a malformed ``--set``; ``ConfigError`` for a ``--set``
@@ -129,8 +136,4 @@ def recognizer_from_args(
         getattr(args, "circle_method", None),
         overrides=config_overrides(args.set),
         fruit_aspect=args.fruit_aspect,
-        candidate_region=candidate_region,
-        candidate_radius_min=candidate_radius_min,
-        candidate_grid=candidate_grid,
-        candidate_grid_region=candidate_grid_region,
     )

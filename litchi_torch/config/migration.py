@@ -5,7 +5,6 @@ clusters``, ``stereo.calibration / matching``, ``metrics``, the renderer's rig i
 Bundles store their configuration, so :func:`upgrade_config_dict` moves theirs; a user's YAML or
 ``--set`` with an old key is refused with its new path (:mod:`litchi_torch.config.loading`).
 """
-# config-rename: skip-file (the old key paths are this module's data)
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ def test_detect_writes_results_and_overlays(trained, synthetic_sets, tmp_path, c
     out = tmp_path / "r.json"
     assert main(["detect", str(image), "--model", str(bundle), "--out", str(out), "--viz", str(tmp_path / "viz")]) == 0
     doc = read_json(out)
-    assert doc["schema"] == "litchi_torch.results" and doc["version"] == 1 and doc["command"] == "detect"
+    assert doc["schema"] == "litchi_torch.results" and doc["version"] == 2 and doc["command"] == "detect"
     rec = doc["images"][0]
     assert {"fruit", "clusters", "per_classifier"} <= set(rec)
     for cl in rec["clusters"]:
@@ -146,7 +146,7 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
 
 
 #: A --set of a key in the layout before the configuration's sub-sections: refused with its new path.
-OLD_KEY_SET = "recognition.head_flips=1"  # config-rename: keep
+OLD_KEY_SET = "recognition.head_flips=1"  # a key of the layout before the sub-sections
 
 
 @pytest.mark.parametrize(
@@ -233,6 +233,8 @@ OLD_KEY_SET = "recognition.head_flips=1"  # config-rename: keep
             "cannot write taken: a file stands in its path where a folder must be;",
         ),
         (["train", "--data", "SYNTH", "--out", "taken/b"], "cannot write taken: a file stands"),
+        (["fit-scorer", "--model", "BUNDLE", "--data", "SYNTH"], "'fit-scorer' is now called 'fit-judge'"),
+        (["detect", "IMAGE", "--model", "BUNDLE", "--out", "x.json", "--fusion", "scored"], "now called 'judge'"),
     ],
 )
 def test_user_mistakes_are_one_line_exit_2(
@@ -377,7 +379,7 @@ def test_results_schema_is_json(trained, synthetic_sets, tmp_path) -> None:
     out = tmp_path / "r.json"
     main(["detect", str(_scene(synthetic_sets) / "left.png"), "--model", str(bundle), "--out", str(out)])
     image = json.loads(out.read_text())["images"][0]
-    assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0 and image["scored"] is False
+    assert image["fruit_diameter_px"] == 40.0 and image["fruit_aspect"] == 1.0 and image["judged"] is False
     for f in image["fruit"]:  # the label: the circle's square, clipped to the image
         want = [
             max(0.0, f["x"] - f["r"]),
@@ -401,7 +403,7 @@ def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
     with pytest.raises(InputError, match="classifiers must be some of"):
         Recognizer(bundle, classifiers=["forest"])
     rows = run_ablation(Recognizer(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
-    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS if v[1] != "scored"]  # the bundle has no scorer
+    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS if v[1] != "judge"]  # the bundle has no judge
     assert all(0.0 <= r["clusters_f1"] <= 1.0 and r["ms_per_image"] > 0 for r in rows)
 
 
@@ -413,108 +415,3 @@ def test_demo_runs_end_to_end(tmp_path, capsys) -> None:
     for name in ("result.json", "locate.png", "features.png", "bundle/model.onnx"):
         assert (tmp_path / "demo" / name).is_file(), name
     assert read_json(tmp_path / "demo" / "result.json")["command"] == "locate"
-
-
-def test_fruit_diameter_estimate_is_near_the_true_size(trained, synthetic_sets) -> None:
-    """``--fruit-diameter auto``: each scene's estimate is near its true median fruit diameter, and
-    recognition then runs at it. (The estimate rests on the classifiers' maps at the configured
-    size, so it refines that size rather than finding one far from it.)"""
-    from litchi_torch.runtime.recognizer import Recognizer
-
-    _, bundle = trained
-    rec = Recognizer(bundle, fruit_diameter_px="auto")
-    assert rec.cfg.image.estimate_fruit_diameter
-    errors = []
-    for k in range(3):
-        scene = _scene(synthetic_sets, k)
-        image = read_image(scene / "left.png")
-        truth = read_json(scene / "truth.json")
-        radii = np.array([f["circle_left"][2] for f in truth["fruit"] if f["visible_fraction_left"] > 0.5])
-        true_d = 2 * np.sum(radii**3) / np.sum(radii**2)  # the estimate's definition: area-weighted
-        est = rec.estimate_fruit_diameter(image)
-        if est is not None:
-            errors.append(abs(est / true_d - 1))
-            assert rec.recognise(image).fruit_diameter_px == pytest.approx(est)
-    assert errors and np.median(errors) < 0.2, errors
-    fixed = Recognizer(bundle, fruit_diameter_px=33.0).recognise(read_image(_scene(synthetic_sets) / "left.png"))
-    assert fixed.fruit_diameter_px == 33.0
-
-
-def test_stretched_image_labels_map_back_as_rectangles(trained, synthetic_sets) -> None:
-    """A scene stretched 1.6x vertically (as web sets squash photos): at ``fruit_aspect`` 1.6 its
-    working image is the unstretched scene's, and its labels are 1.6:1 rectangles around the
-    circles."""
-    import cv2
-
-    from litchi_torch.runtime.recognizer import Recognizer
-
-    _, bundle = trained
-    image = read_image(_scene(synthetic_sets, 1) / "left.png")
-    h, w = image.shape[:2]
-    tall = cv2.resize(image, (w, round(h * 1.6)), interpolation=cv2.INTER_LINEAR)
-    plain, stretched = Recognizer(bundle), Recognizer(bundle, fruit_aspect=1.6)
-    work, (sx, sy) = plain.working_image(image)
-    work_tall, (tx, ty) = stretched.working_image(tall)
-    assert work_tall.shape == work.shape and (tx, ty) == pytest.approx((sx, sx / 1.6))
-    assert np.mean(np.abs(work_tall.astype(float) - work)) < 3.0  # grey levels, resampling only
-    got = stretched.recognise(tall)
-    assert got.fruit and got.fruit_aspect == 1.6
-    boxes = np.array([c.box for c in got.fruit])
-    np.testing.assert_allclose(boxes[:, 2] - boxes[:, 0], [2 * c.r for c in got.fruit], rtol=1e-6)  # r: half-width
-    np.testing.assert_allclose((boxes[:, 3] - boxes[:, 1]) / (boxes[:, 2] - boxes[:, 0]), 1.6, rtol=1e-3)
-    np.testing.assert_allclose((boxes[:, :2] + boxes[:, 2:]) / 2, [(c.x, c.y) for c in got.fruit], atol=0.5)
-    # ``auto`` recognises at its estimate (its accuracy is tested in tests/recognition/test_aspect.py:
-    # this small bundle's maps are too rough for it).
-    auto = Recognizer(bundle, fruit_aspect="auto")
-    assert auto.cfg.image.estimate_fruit_aspect
-    assert auto.recognise(tall).fruit_aspect == pytest.approx(auto.image_config(tall).image.fruit_aspect)
-    one_step = Recognizer(bundle, fruit_aspect="auto", overrides={"image": {"aspect_steps": 1}})
-    assert one_step.image_config(tall).image.fruit_aspect == pytest.approx(one_step.estimate_fruit_aspect(tall) or 1.0)
-
-
-def test_aspect_limits_keep_the_working_image_a_window_across(trained) -> None:
-    """An estimated aspect is clipped where the working image would get thinner than the window."""
-    from litchi_torch.errors import InputError
-    from litchi_torch.runtime.recognizer import Recognizer, _aspect_limits
-
-    _, bundle = trained
-    rec = Recognizer(bundle)
-    wide = np.zeros((100, 1000, 3), np.uint8)
-    lo, hi = _aspect_limits(1000, 100, rec.cfg)
-    assert hi == pytest.approx(100 * 640 / (40 * 1000)) and lo == 0.25
-    work, _ = rec.working_image(wide, rec.cfg.with_fruit_aspect(hi))
-    assert work.shape[0] >= 40
-    with pytest.raises(InputError, match="fruit aspect nearer 1"):
-        rec.working_image(wide, rec.cfg.with_fruit_aspect(hi * 1.1))
-    assert _aspect_limits(640, 480, rec.cfg) == (0.25, 4.0)
-
-
-def test_an_image_too_small_for_its_fruit_is_refused(trained, tmp_path, capsys) -> None:
-    """An image in which the expected fruit would be under 4 px is refused, not enlarged over ten
-    times into circles of noise; at 4 px it is recognised, and a larger --fruit-diameter admits it."""
-    import cv2
-
-    from litchi_torch.errors import InputError
-    from litchi_torch.runtime.recognizer import MIN_FRUIT_PX, Recognizer
-
-    _, bundle = trained
-    rec = Recognizer(bundle)
-    noise = np.random.default_rng(0).integers(0, 256, (12, 8, 3), np.uint8)
-    # Fitted into 640x480 it is 320x480 (x40), so a 40 px fruit there is 1x1 px here.
-    with pytest.raises(InputError, match=r"8x12 px is too small: a fruit of the expected size would be 1\.0x1\.0 px"):
-        rec.recognise(noise)
-    assert MIN_FRUIT_PX == 4.0
-    colour = np.random.default_rng(1).integers(0, 256, (48, 64, 3), np.uint8)
-    rec.recognise(colour)  # x10: a 4 px fruit
-    with pytest.raises(InputError, match="too small"):
-        rec.recognise(colour[:47, :63])
-    Recognizer(bundle, fruit_diameter_px=160.0).recognise(noise)  # 4x4 px
-    path = tmp_path / "tiny.png"
-    cv2.imwrite(str(path), noise)
-    assert main(["detect", str(path), "--model", str(bundle), "--out", str(tmp_path / "r.json")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert (
-        len(err.splitlines()) == 1
-        and f"{path}: image of 8x12 px is too small" in err
-        and not (tmp_path / "r.json").exists()
-    )

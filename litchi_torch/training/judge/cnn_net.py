@@ -1,12 +1,10 @@
-"""The candidate head's network and its fit (torch; the runtime runs it as ONNX, see
+"""The CNN judge's network and its fit (torch; the runtime runs it as ONNX, see
 :mod:`~litchi_torch.recognition.judge.cnn`).
 
 A small CNN: three 3x3 convolutions (24, 48, 96 channels), each followed by ReLU and 2x2 max
 pooling, then a 64-unit hidden layer and five outputs per crop: a fruit logit, the circle
 correction ``(dx, dy, ds)`` and the box's log aspect ``da``. About 0.15 M weights and 6 M
-multiply-adds per 32x32 crop. On the yisama validation quarter (README), widths 16 / 24 / 32 at
-40 epochs gave fruit F1 0.725 / 0.743 / 0.737 (``--fusion scored``), and width 16 at 20 epochs
-0.716.
+multiply-adds per 32x32 crop.
 
 The fit minimises the logistic loss of the labels plus twice the smooth-L1 loss (beta 0.1) of the
 corrections and :data:`ASPECT_WEIGHT` times that of the aspect, the latter two only on crops that
@@ -16,10 +14,9 @@ sharpness are varied too (:func:`_photometric`). AdamW with a one-cycle learning
 same samples give the same network.
 
 Several networks fitted on the same crops from different seeds judge together as one
-(:class:`CandidateEnsemble`, ``litchi fit-scorer --heads``): one ONNX graph whose output is the
-mean of theirs. A single fit's draw of weights moves fruit F1 on the yisama validation quarter by
-about 0.01 from seed to seed; two networks raised it there from 0.839 to 0.845, and AP50 on 10 of
-the 12 test rows, at twice the head's time, so one is the default (README, "Two networks").
+(:class:`CnnJudgeEnsemble`, ``litchi fit-judge --networks``): one ONNX graph whose output is the
+mean of theirs, which evens out a single fit's draw of weights at the cost of one network's time
+each.
 """
 
 from __future__ import annotations
@@ -40,32 +37,31 @@ __all__ = [
     "ASPECT_WEIGHT",
     "BLUR_SIGMA",
     "COLOUR_JITTER",
-    "CandidateEnsemble",
-    "CandidateNet",
-    "export_candidate_net",
-    "fit_candidate_net",
+    "CnnJudgeEnsemble",
+    "CnnJudgeNet",
+    "export_cnn_judge_net",
+    "fit_cnn_judge_net",
 ]
 
-#: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so the
-#: circle's own terms keep their weight: averaged in with them, it cost synthetic val2 fruit F1
-#: 0.012 through worse circles (README).
+#: Weight of the aspect's loss, beside the corrections' 2. The aspect is added on top, so that the
+#: circle's own terms keep their weight: averaged in with them, it made the circles worse.
 ASPECT_WEIGHT = 0.5
 #: Photometric augmentation (``augment``): standard deviation of the log brightness, contrast and
-#: per-channel (white balance) gains, the last at a third of it. Photographs from another orchard,
-#: camera or hour differ in all three from the ones a head is fitted on.
+#: per-channel (white balance) gains, the last at a third of it: photographs taken elsewhere, with
+#: another camera or at another hour differ in all three from the ones a judge is fitted on.
 COLOUR_JITTER = 0.15
 #: ... and the largest Gaussian blur (crop px), given to half the crops: a fruit far smaller than the
-#: working size (gr1nc_canopy's 17 px against 40) is upsampled, and so softer than a fitted one.
+#: working size is upsampled to it, and so softer than the fruit a judge is fitted on.
 BLUR_SIGMA = 1.2
 
 
-class CandidateNet(nn.Module):
+class CnnJudgeNet(nn.Module):
     """``(B, channels, CROP, CROP)`` crops -> ``(B, 5)``: fruit logit, dx, dy, ds, da.
 
     Args:
         width: channels of the first convolution (the others double it, then double again).
         size: the crop side (px), divisible by 8.
-        channels: the crops' (:data:`~.recognition.candidate_head.CHANNELS`; 4 as before the image's extent).
+        channels: the crops' (:data:`~litchi_torch.recognition.judge.cnn.CHANNELS`; 4 as before the image's extent).
     """
 
     def __init__(self, width: int = 24, size: int = CROP, channels: int = CHANNELS) -> None:
@@ -84,7 +80,7 @@ class CandidateNet(nn.Module):
             nn.ReLU(),
             nn.MaxPool2d(2),
         )
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 5))
+        self.dense = nn.Sequential(nn.Flatten(), nn.Linear(4 * w * (size // 8) ** 2, 64), nn.ReLU(), nn.Linear(64, 5))
 
     @property
     def channels(self) -> int:
@@ -92,10 +88,10 @@ class CandidateNet(nn.Module):
         return self.features[0].in_channels
 
     def forward(self, crops: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(crops))
+        return self.dense(self.features(crops))
 
 
-class CandidateEnsemble(nn.Module):
+class CnnJudgeEnsemble(nn.Module):
     """Networks that take the same crops, judging as one: ``(B, C, CROP, CROP)`` -> ``(B, 5)``, the
     mean of their outputs. The logit's mean is that of the log-odds (a geometric mean of the odds),
     so one network sure of a crop outweighs another's doubt less than a mean of probabilities would
@@ -105,11 +101,12 @@ class CandidateEnsemble(nn.Module):
         InputError: no member, or members that take crops of different channels.
     """
 
-    def __init__(self, members: Sequence[CandidateNet]) -> None:
+    def __init__(self, members: Sequence[CnnJudgeNet]) -> None:
         super().__init__()
         if not members or len({m.channels for m in members}) != 1:
             raise InputError(
-                f"an ensemble needs at least one network, all taking the same crops, got channels {[m.channels for m in members]}"
+                "an ensemble needs at least one network, all taking the same crops, "
+                f"got channels {[m.channels for m in members]}"
             )
         self.members = nn.ModuleList(members)
 
@@ -151,7 +148,7 @@ def _photometric(crops: torch.Tensor, generator: torch.Generator) -> torch.Tenso
     return torch.cat([rgb.clamp(0, 1), crops[:, 3:]], 1)
 
 
-def fit_candidate_net(
+def fit_cnn_judge_net(
     crops: np.ndarray,
     labels: np.ndarray,
     targets: np.ndarray,
@@ -162,14 +159,14 @@ def fit_candidate_net(
     lr: float = 3e-3,
     augment: bool = False,
     progress: Callable[[str], None] | None = None,
-) -> CandidateNet:
-    """Fit a :class:`CandidateNet` on crops (:func:`~.recognition.candidate_head.candidate_crops`).
+) -> CnnJudgeNet:
+    """Fit a :class:`CnnJudgeNet` on crops (:func:`~litchi_torch.recognition.judge.cnn.candidate_crops`).
 
     Args:
         crops: ``(N, C, CROP, CROP)`` float32, C = 5 (or 4, for a network as before the image's extent).
         labels: ``(N,)`` 1 for a fruit, 0 for none, or a target between (IoU-aware labels,
-            :func:`~.runtime.scorer_fit.soft_labels`); crops above 0 and below 1 must both occur.
-        targets: ``(N, 4)`` corrections and aspects (:func:`~.recognition.candidate_head.circle_targets`).
+            :func:`~litchi_torch.training.judge.fit.soft_labels`); crops above 0 and below 1 must both occur.
+        targets: ``(N, 4)`` corrections and aspects (:func:`~litchi_torch.recognition.judge.cnn.circle_targets`).
         has_target: ``(N,)`` bool, the crops whose correction is learned.
         epochs, seed, batch, lr: passes over the data, seed of the weights and the batches, batch
             size, peak learning rate.
@@ -189,14 +186,14 @@ def fit_candidate_net(
         raise InputError(f"need (N, 4) targets (dx, dy, ds, da), got {np.shape(targets)}")
     y = np.asarray(labels, np.float32)
     if not np.all((y >= 0) & (y <= 1)):
-        raise InputError("the head's labels must be in [0, 1] (1 fruit, 0 none)")
+        raise InputError("the judge's labels must be in [0, 1] (1 fruit, 0 none)")
     if not 0 < y.sum() < n:
-        raise InputError("the head needs crops that are fruit and crops that are not")
+        raise InputError("the judge needs crops that are fruit and crops that are not")
     if epochs < 1:
         raise InputError(f"need at least one epoch, got {epochs}")
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
-    net = CandidateNet(channels=crops.shape[1])
+    net = CnnJudgeNet(channels=crops.shape[1])
     X, Y = torch.from_numpy(np.ascontiguousarray(crops, np.float32)), torch.from_numpy(y)
     T, M = torch.from_numpy(np.asarray(targets, np.float32)), torch.from_numpy(np.asarray(has_target, bool))
     steps = (n + batch - 1) // batch
@@ -223,11 +220,11 @@ def fit_candidate_net(
             schedule.step()
             total += float(loss.detach()) * len(i)
         if progress:
-            progress(f"head epoch {epoch + 1}/{epochs}: loss {total / n:.4f}")
+            progress(f"CNN judge epoch {epoch + 1}/{epochs}: loss {total / n:.4f}")
     return net.eval()
 
 
-def export_candidate_net(net: CandidateNet | CandidateEnsemble) -> bytes:
+def export_cnn_judge_net(net: CnnJudgeNet | CnnJudgeEnsemble) -> bytes:
     """The network (or ensemble) as ONNX bytes, batch dynamic (input ``crops``, output ``out``)."""
     return export_onnx(
         net,

@@ -1,7 +1,7 @@
 """Fitting a bundle's judge of candidates on images with per-fruit truth (synthetic scenes, or
-real sets with fruit boxes or outlines): the logistic scorer (:mod:`~litchi_torch.recognition.judge.logistic`,
-:func:`fit_bundle_scorer`) or the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`,
-:func:`fit_bundle_head`, which needs torch).
+real sets with fruit boxes or outlines): the logistic judge
+(:mod:`~litchi_torch.recognition.judge.logistic`, :func:`fit_bundle_logistic_judge`) or the CNN
+judge (:mod:`~litchi_torch.recognition.judge.cnn`, :func:`fit_bundle_cnn_judge`, which needs torch).
 
 Every image is recognised as at inference, with the recogniser's options (fruit size and aspect,
 estimated or given): the judge learns the candidates that inference will see. A candidate is a
@@ -21,21 +21,23 @@ import numpy as np
 from litchi_torch.data.annotations import Sample
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import read_image
-from litchi_torch.recognition.judge.logistic import CandidateScorer, fit_scorer
-from litchi_torch.runtime.recognizer import CandidateView, Recognizer
+from litchi_torch.recognition.judge.logistic import LogisticJudge
+from litchi_torch.runtime.candidates import CandidateView
+from litchi_torch.runtime.recognizer import Recognizer
+from litchi_torch.training.judge.logistic import fit_logistic_judge
 
 T = TypeVar("T")
 
 __all__ = [
     "MATCH_IOU",
-    "FittedHead",
-    "HeadSamples",
-    "fit_bundle_head",
-    "fit_bundle_scorer",
-    "head_samples",
-    "scorer_samples",
+    "FittedCnnJudge",
+    "CnnSamples",
+    "fit_bundle_cnn_judge",
+    "fit_bundle_logistic_judge",
+    "cnn_samples",
+    "logistic_samples",
     "soft_labels",
-    "view_head_samples",
+    "view_cnn_samples",
 ]
 
 #: A candidate is a fruit at this IoU with a true fruit box.
@@ -77,8 +79,7 @@ def _best_truth(xyr: np.ndarray, truth: np.ndarray, image_size: tuple[int, int])
 
     Clipped, because a fruit label is (:func:`~litchi_torch.recognition.labels.fruit_labels`): a
     circle on a fruit cut by the image's edge reaches past it, and unclipped it would be taught as
-    no fruit where its label counts as one. On yisama train a seventh of the second looks of such
-    fruit changed label (README).
+    no fruit where its label counts as one.
     """
     from litchi_torch.evaluation.metrics import box_iou
     from litchi_torch.recognition.labels import clip_boxes
@@ -125,13 +126,11 @@ def _options(recognizer: Recognizer) -> dict[str, object]:
         "fruit_diameter": "auto" if ic.estimate_fruit_diameter else ic.fruit_diameter_px,
         "fruit_aspect": "auto" if ic.estimate_fruit_aspect else ic.fruit_aspect,
         "fusion": recognizer.fusion,
-        **recognizer.candidate_search,
-        "grid_stride_px": recognizer.candidate_grid,
-        "grid_region_threshold": recognizer.candidate_grid_region,
+        **dataclasses.asdict(recognizer.search),
     }
 
 
-def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, np.ndarray] | None:
+def logistic_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, np.ndarray] | None:
     """One image's candidate features ``(N, 14)`` and labels ``(N,)`` (1 = a fruit), or ``None``
     when the sample has no per-fruit truth."""
     got = _view_and_truth(recognizer, sample)
@@ -139,15 +138,16 @@ def scorer_samples(recognizer: Recognizer, sample: Sample) -> tuple[np.ndarray, 
         return None
     view, truth = got
     best, _ = _best_truth(view.cands.xyr, truth, view.work.shape[:2])
-    return recognizer.candidate_features(view.cands, view.maps), (best >= MATCH_IOU).astype(np.float64)
+    return recognizer.finder.features(view.cands, view.maps), (best >= MATCH_IOU).astype(np.float64)
 
 
 @dataclass(frozen=True)
-class HeadSamples:
-    """One image's training crops for the CNN head (:mod:`~litchi_torch.recognition.judge.cnn`).
+class CnnSamples:
+    """One image's training crops for the CNN judge (:mod:`~litchi_torch.recognition.judge.cnn`).
 
     Attributes:
-        crops: ``float32 (N, CHANNELS, CROP, CROP)`` (:func:`~litchi_torch.recognition.judge.cnn.candidate_crops`).
+        crops: ``float32 (N, CHANNELS, CROP, CROP)``
+            (:func:`~litchi_torch.recognition.judge.cnn.candidate_crops`).
         overlaps: ``(N,)`` the best IoU of the crop's circle (its square, clipped to the image)
             with a true fruit box (0 where the image has no fruit).
         targets: ``(N, 4)`` the correction onto the best-overlapping fruit, and its box's aspect.
@@ -176,30 +176,30 @@ TARGET_IOU = 0.25
 #: Second looks: each candidate near a fruit gives one circle on that fruit, moved by this much
 #: (standard deviation of the centre in radii, and of the log radius).
 SECOND_LOOK_JITTER = 0.12
-#: IoU-aware labels (``fit-scorer --soft-labels``): a crop's fruit target rises linearly from 0 at
+#: IoU-aware labels (``fit-judge --soft-labels``): a crop's fruit target rises linearly from 0 at
 #: the first IoU with its best fruit to 1 at the second, and is 0.5 at :data:`MATCH_IOU`.
 SOFT_LABEL_RAMP = (0.35, 0.65)
 
 
 def soft_labels(overlaps: np.ndarray) -> np.ndarray:
     """``(N,)`` fruit targets in [0, 1] from crops' best IoU with a true fruit (:data:`SOFT_LABEL_RAMP`):
-    a circle a little off its fruit is neither taught plainly fruit nor plainly none, so the head
+    a circle a little off its fruit is neither taught plainly fruit nor plainly none, so the judge
     may order the circles of one fruit by how well they sit on it."""
     lo, hi = SOFT_LABEL_RAMP
     return np.clip((np.asarray(overlaps, np.float64) - lo) / (hi - lo), 0.0, 1.0)
 
 
-def head_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> HeadSamples | None:
-    """The crops the head learns from on one image, or ``None`` when it has no per-fruit truth
-    (:func:`view_head_samples` of its candidates as ``recognizer`` sees them)."""
+def cnn_samples(recognizer: Recognizer, sample: Sample, rng: np.random.Generator) -> CnnSamples | None:
+    """The crops the judge learns from on one image, or ``None`` when it has no per-fruit truth
+    (:func:`view_cnn_samples` of its candidates as ``recognizer`` sees them)."""
     got = _view_and_truth(recognizer, sample)
-    return None if got is None else view_head_samples(*got, rng)
+    return None if got is None else view_cnn_samples(*got, rng)
 
 
-def view_head_samples(
+def view_cnn_samples(
     view: CandidateView, truth: np.ndarray, rng: np.random.Generator, extra: np.ndarray | None = None
-) -> HeadSamples:
-    """The crops the head learns from on one image's view, with true fruit boxes ``truth`` ``(F, 4)``
+) -> CnnSamples:
+    """The crops the judge learns from on one image's view, with true fruit boxes ``truth`` ``(F, 4)``
     in working px, and ``extra`` ``(K, 3)`` candidates beside the view's (its centre map's peaks).
 
     Every candidate gives a crop (a first look). Every candidate near a fruit (IoU >=
@@ -208,7 +208,7 @@ def view_head_samples(
     """
     from litchi_torch.recognition.judge.cnn import box_circles, candidate_crops, circle_targets
 
-    first = view.head_xyr.astype(np.float64)
+    first = view.cnn_xyr.astype(np.float64)
     if extra is not None:
         first = np.vstack([first, extra])
     size = view.work.shape[:2]
@@ -221,25 +221,25 @@ def view_head_samples(
     best2, which2 = _best_truth(second, truth, size)
     best, which = np.concatenate([best, best2]), np.concatenate([which, which2])
     targets = circle_targets(xyr, truth[which]) if len(truth) else np.zeros((len(xyr), 4))
-    return HeadSamples(candidate_crops(view.work, view.union, xyr), best, targets, len(first))
+    return CnnSamples(candidate_crops(view.work, view.union, xyr), best, targets, len(first))
 
 
-def fit_bundle_scorer(
+def fit_bundle_logistic_judge(
     recognizer: Recognizer,
     samples: Sequence[Sample],
     threshold: float = 0.2,
     l2: float = 1.0,
     progress: Callable[[str], None] | None = None,
-) -> CandidateScorer:
-    """Fit a scorer on the candidates of ``samples`` as ``recognizer`` sees them.
+) -> LogisticJudge:
+    """Fit a logistic judge on the candidates of ``samples`` as ``recognizer`` sees them.
 
     Raises:
         DataError: no sample has per-fruit truth, or no candidate is (or every one is) a fruit.
     """
     got = _collect(
         samples,
-        lambda sample: scorer_samples(recognizer, sample),
-        "scorer",
+        lambda sample: logistic_samples(recognizer, sample),
+        "logistic judge",
         progress,
         lambda one: f"{len(one[1])} candidates, {int(one[1].sum())} fruit",
     )
@@ -247,10 +247,10 @@ def fit_bundle_scorer(
     X, y = np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
     if not 0 < y.sum() < len(y):
         raise DataError(
-            f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the scorer needs both kinds"
+            f"of {len(y)} candidates on {used} images, {int(y.sum())} are fruit: the logistic judge needs both kinds"
         )
-    scorer = fit_scorer(X, y, l2=l2, threshold=threshold)
-    p = scorer.probability(X)
+    judge = fit_logistic_judge(X, y, l2=l2, threshold=threshold)
+    p = judge.probability(X)
     summary = {
         "images": used,
         "candidates": int(len(y)),
@@ -260,7 +260,7 @@ def fit_bundle_scorer(
         "kept_share": float(np.mean(p >= threshold)),
         **_options(recognizer),
     }
-    return dataclasses.replace(scorer, **recognizer.candidate_search, summary=summary)
+    return dataclasses.replace(judge, **recognizer.search.judge_record(), summary=summary)
 
 
 def _auc(score: np.ndarray, label: np.ndarray) -> float:
@@ -278,104 +278,108 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float:
 
 
 @dataclass(frozen=True)
-class FittedHead:
-    """A fitted CNN head (:func:`fit_bundle_head`).
+class FittedCnnJudge:
+    """A fitted CNN judge (:func:`fit_bundle_cnn_judge`).
 
     Attributes:
-        model: its ONNX bytes (:func:`~litchi_torch.training.judge.cnn_net.export_candidate_net`).
+        model: its ONNX bytes (:func:`~litchi_torch.training.judge.cnn_net.export_cnn_judge_net`).
         summary: what it was fitted on (images, crops, fruit, AUC of the first look on its own
             candidates, options).
-        proposals: its centre map's ONNX bytes (:func:`~litchi_torch.training.judge.centre_net.export_centre_net`),
-            or ``None`` when fitted without one.
+        centre_map: its centre map's ONNX bytes
+            (:func:`~litchi_torch.training.judge.centre_net.export_centre_net`), or ``None`` when fitted
+            without one.
     """
 
     model: bytes
     summary: dict[str, object]
-    proposals: bytes | None = None
+    centre_map: bytes | None = None
 
 
-def fit_bundle_head(
+def fit_bundle_cnn_judge(
     recognizer: Recognizer,
     samples: Sequence[Sample],
     epochs: int = 40,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
     augment: bool = False,
-    proposals: bool = False,
+    centre_map: bool = False,
     fine_scale: float = 0.0,
-    heads: int = 1,
+    networks: int = 1,
     enlarged_views: float = 0.0,
     soft: bool = False,
-) -> FittedHead:
-    """Fit a CNN head on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
-    ``augment`` varies the crops' colours and sharpness while fitting (:func:`~litchi_torch.training.judge.cnn_net.fit_candidate_net`).
+) -> FittedCnnJudge:
+    """Fit a CNN judge on the candidates of ``samples`` as ``recognizer`` sees them (needs torch);
+    ``augment`` varies the crops' colours and sharpness while fitting
+    (:func:`~litchi_torch.training.judge.cnn_net.fit_cnn_judge_net`).
 
-    With ``heads`` > 1 that many networks are fitted on the same crops, from seeds ``seed``,
-    ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.training.judge.cnn_net.CandidateEnsemble`);
-    the first is the network a single head's fit gives.
+    With ``networks`` > 1 that many networks are fitted on the same crops, from seeds ``seed``,
+    ``seed + 1``, ..., and judge as one (:class:`~litchi_torch.training.judge.cnn_net.CnnJudgeEnsemble`);
+    the first is the network a single network's fit gives.
 
-    With ``proposals`` a centre map (:mod:`~litchi_torch.recognition.judge.centres`) is fitted first
-    on the same working images and their fruit, and the head then learns from its peaks too, as
+    With ``centre_map`` a centre map (:mod:`~litchi_torch.recognition.judge.centres`) is fitted first
+    on the same working images and their fruit, and the judge then learns from its peaks too, as
     it will judge them at inference; ``fine_scale`` is its fine pass's enlargement (0: none,
-    :func:`~litchi_torch.recognition.judge.centres.proposal_circles`).
+    :func:`~litchi_torch.recognition.judge.centres.centre_circles`).
 
-    With ``enlarged_views`` (a share of the fruit size, 0 = none) the head also learns from every
+    With ``enlarged_views`` (a share of the fruit size, 0 = none) the judge also learns from every
     image enlarged so that such a fruit is the window across, as the small-fruit pass
     (``recognition.judge.small_fruit_pass``) shows it at inference: its candidates and the centre map's
     peaks there (the map itself is fitted on the first pass alone). Without the pass at
-    inference it is a scale augmentation (``fit-scorer``'s default, ``--enlarged-views``): on yisama it raised
-    F1 with the first pass alone (README, "Enlarged views").
+    inference it is a scale augmentation (``fit-judge``'s default, ``--enlarged-views``).
 
-    With ``soft`` the head learns IoU-aware targets (:func:`soft_labels`) in place of the 0 / 1
+    With ``soft`` the judge learns IoU-aware targets (:func:`soft_labels`) in place of the 0 / 1
     labels; its AUC and fruit count still read the labels.
 
     Raises:
         DataError: no sample has per-fruit truth, or no crop is (or every one is) a fruit.
     """
-    from litchi_torch.training.judge.cnn_net import CandidateEnsemble, export_candidate_net, fit_candidate_net
+    from litchi_torch.training.judge.cnn_net import CnnJudgeEnsemble, export_cnn_judge_net, fit_cnn_judge_net
 
-    if heads < 1:
-        raise InputError(f"a head needs at least one network, got {heads}")
+    if networks < 1:
+        raise InputError(f"a CNN judge needs at least one network, got {networks}")
     rng = np.random.default_rng(seed)
     centres = None
     shares = (1.0, enlarged_views) if enlarged_views else (1.0,)
     per_image = _collect(
         samples,
         lambda sample: _light(_views_and_truth(recognizer, sample, shares)),
-        "head",
+        "CNN judge",
         progress,
-        lambda views: f"{sum(len(v.head_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
+        lambda views: f"{sum(len(v.cnn_xyr) for v, _ in views)} candidates, {len(views[0][1])} fruit",
     )
     # Every image's first pass, then (with enlarged views) every image's enlarged one.
     views = [[one[k] for one in per_image] for k in range(len(shares))]
     extras: list[np.ndarray | None] = [None] * len(per_image) * len(shares)
-    if proposals:
+    if centre_map:
         extras, centres = _fit_centres(views, recognizer.work_cfg.image.fruit_diameter_px, seed, fine_scale, progress)
-    got = [view_head_samples(view, truth, rng, extra) for (view, truth), extra in zip(sum(views, []), extras)]
+    got = [view_cnn_samples(view, truth, rng, extra) for (view, truth), extra in zip(sum(views, []), extras)]
     crops = np.concatenate([g.crops for g in got])
     labels = np.concatenate([g.labels for g in got])
     first = np.concatenate([np.arange(len(g.labels)) < g.candidates for g in got])
     if not 0 < labels.sum() < len(labels):
         raise DataError(
-            f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: the head needs both kinds"
+            f"of {len(labels)} crops on {len(per_image)} images, {int(labels.sum())} are fruit: "
+            "the CNN judge needs both kinds"
         )
     targets, has_target = np.concatenate([g.targets for g in got]), np.concatenate([g.has_target for g in got])
     taught = soft_labels(np.concatenate([g.overlaps for g in got])) if soft else labels
     nets = []
-    for k in range(heads):
+    for k in range(networks):
         said = (
-            progress if progress is None or heads == 1 else (lambda m, k=k: progress(f"network {k + 1}/{heads}: {m}"))
+            progress
+            if progress is None or networks == 1
+            else (lambda m, k=k: progress(f"network {k + 1}/{networks}: {m}"))
         )
         try:
             nets.append(
-                fit_candidate_net(
+                fit_cnn_judge_net(
                     crops, taught, targets, has_target, epochs=epochs, seed=seed + k, augment=augment, progress=said
                 )
             )
         except InputError as err:
             raise DataError(str(err)) from None
-    head = nets[0] if heads == 1 else CandidateEnsemble(nets).eval()
-    logit = _logits(head, crops, np.flatnonzero(first))
+    net = nets[0] if networks == 1 else CnnJudgeEnsemble(nets).eval()
+    logit = _logits(net, crops, np.flatnonzero(first))
     summary = {
         "kind": "cnn",
         "images": len(per_image),
@@ -384,26 +388,26 @@ def fit_bundle_head(
         "crops": int(len(labels)),
         "epochs": epochs,
         "seed": seed,
-        "heads": heads,
+        "networks": networks,
         "augment": augment,
         "auc": _auc(logit, labels[first]),
-        "proposals": proposals,
-        "fine_scale": fine_scale if proposals else 0.0,
+        "centre_map": centre_map,
+        "fine_scale": fine_scale if centre_map else 0.0,
         "enlarged_views": enlarged_views,
         "soft_labels": soft,
         **_options(recognizer),
     }
-    return FittedHead(export_candidate_net(head), summary, centres)
+    return FittedCnnJudge(export_cnn_judge_net(net), summary, centres)
 
 
-#: Crops per batch when a fitted head judges the crops it was fitted on (for its AUC).
+#: Crops per batch when a fitted CNN judge judges the crops it was fitted on (for its AUC).
 LOGIT_BATCH = 4096
 
 
 def _logits(net: Any, crops: np.ndarray, index: np.ndarray, batch: int = LOGIT_BATCH) -> np.ndarray:
-    """``(len(index),)`` the fruit logits of a torch head for ``crops[index]``, ``batch`` crops at a
-    time: at once, the fit with the small-fruit pass on three quarters of yisama train (about three
-    times the usual crops) ran out of memory (24 GB)."""
+    """``(len(index),)`` the fruit logits of a torch network for ``crops[index]``, ``batch`` crops at
+    a time: all at once, a large fit's crops (with enlarged views, several times the usual) would
+    need many GB of memory."""
     import torch
 
     out = []
@@ -414,7 +418,7 @@ def _logits(net: Any, crops: np.ndarray, index: np.ndarray, batch: int = LOGIT_B
 
 
 def _light(got: list[tuple[CandidateView, np.ndarray]] | None) -> list[tuple[CandidateView, np.ndarray]] | None:
-    """Views without their per-classifier maps (the head reads the union only), kept for a second pass."""
+    """Views without their per-classifier maps (the judge reads the union only), kept for a second pass."""
     return None if got is None else [(dataclasses.replace(view, maps={}), truth) for view, truth in got]
 
 
@@ -427,10 +431,10 @@ def _fit_centres(
 ) -> tuple[list[np.ndarray], bytes]:
     """Fit a centre map on the first list of views' working images and fruit; returns its peaks
     ``(K, 3)`` on each view of every list, in order, with its fine pass's
-    (:func:`~litchi_torch.recognition.judge.centres.proposal_circles`), and its ONNX bytes."""
+    (:func:`~litchi_torch.recognition.judge.centres.centre_circles`), and its ONNX bytes."""
     import torch
 
-    from litchi_torch.recognition.judge.centres import proposal_circles
+    from litchi_torch.recognition.judge.centres import centre_circles
     from litchi_torch.training.judge.centre_net import export_centre_net, fit_centre_net
 
     try:
@@ -444,7 +448,7 @@ def _fit_centres(
         return net(torch.from_numpy(x))[0].numpy()
 
     with torch.no_grad():
-        peaks = [proposal_circles(run, v.work, v.union, diameter_px, fine_scale=fine_scale) for v, _ in sum(views, [])]
+        peaks = [centre_circles(run, v.work, v.union, diameter_px, fine_scale=fine_scale) for v, _ in sum(views, [])]
     if progress:
         progress(f"centre map: {sum(map(len, peaks))} peaks on {len(peaks)} images")
     return peaks, export_centre_net(net)
