@@ -1,6 +1,5 @@
 """The typed configuration: defaults equal the paper's constants; every mistake names key and file."""
 
-
 from __future__ import annotations
 
 import json

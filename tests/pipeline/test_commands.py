@@ -213,7 +213,7 @@ OLD_KEY_SET = "recognition.head_flips=1"  # a key of the layout before the sub-s
                 "--out",
                 "x.json",
                 "--set",
-                "synthetic.cluster_distance_px=.nan",
+                "recognition.clusters.link_distance_px=.nan",
             ],
             "must be a finite number",
         ),

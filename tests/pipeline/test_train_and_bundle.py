@@ -136,8 +136,7 @@ sys.exit(rc)
     assert "fruit" in proc.stdout and "clusters in" in proc.stdout
     doc = json.loads((out / "torchfree.json").read_text())
     assert (
-        doc["schema"] == "litchi_torch.results"
-        and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
+        doc["schema"] == "litchi_torch.results" and doc["images"][0]["width"] == read_image(scene / "left.png").shape[1]
     )
     pair = json.loads((out / "torchfree_locate.json").read_text())["pairs"][0]
     assert any(m["xyz_mm"] is not None for m in pair["matches"])
