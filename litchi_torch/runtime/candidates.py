@@ -76,7 +76,7 @@ class CandidateSearch:
 
     def judge_record(self) -> dict[str, float]:
         """``{"region_threshold", "radius_min_px"}``: the search as a judge records it
-        (:func:`~litchi_torch.recognition.judge.logistic.write_judge`)."""
+        (:func:`~litchi_torch.recognition.judge.files.write_judge`)."""
         return {"region_threshold": self.region_threshold, "radius_min_px": self.radius_min_px}
 
 
