@@ -33,6 +33,7 @@ __all__ = [
     "Cut",
     "CompositeParams",
     "cut_fruit",
+    "cut_pieces",
     "cut_leaves",
     "recolour",
     "paste",
@@ -357,8 +358,9 @@ def is_composite_dir(path: Path) -> bool:
         return False
 
 
-def _pieces(samples: Sequence[Sample], seed: int) -> tuple[list, list, list, list]:
-    """Backgrounds, fruit, clusters and leaves of every sample with outlines."""
+def cut_pieces(samples: Sequence[Sample], seed: int) -> tuple[list, list, list, list]:
+    """``(backgrounds, fruit, clusters, leaves)`` of every sample with outlines: each background an
+    ``(image, outlines)`` pair, the rest :class:`Cut` lists (:func:`cut_fruit`, :func:`cut_leaves`)."""
     rng = np.random.default_rng([seed, 2**31])
     backgrounds, fruit, clusters, leaves = [], [], [], []
     for s in samples:
@@ -419,7 +421,7 @@ def write_composites(
         DataError: no sample has fruit outlines.
     """
     params = params or CompositeParams()
-    backgrounds, fruit, clusters, leaves = _pieces(samples, seed)
+    backgrounds, fruit, clusters, leaves = cut_pieces(samples, seed)
     if not fruit:
         raise DataError("compositing needs photographs with fruit outlines (e.g. yisama_lychee:train)")
     total = 0
