@@ -107,7 +107,7 @@ def fit_head(
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx) / n
             bar.update(1)
-            bar.set_postfix(loss=f"{float(losses['total']):.3f}")
+            bar.set_postfix(loss=f"{float(losses['total'].detach()):.3f}")
         history.append(sums)
     bar.close()
     net.eval()
