@@ -66,15 +66,25 @@ def test_imagenet_sanity_on_a_teddy_bear(net: Lite0, shared_set: Callable[..., P
         assert int(net(normalise(x)).argmax()) == TEDDY
 
 
+class _Stride8(torch.nn.Module):
+    """Lite0's stride-8 features of an RGB image in [0, 1]."""
+
+    def __init__(self, net: Lite0) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net.features(normalise(x), depth=2)[-1]
+
+
 def test_onnxruntime_parity_of_the_features(net: Lite0, tmp_path: Path) -> None:
-    """The stride-8 features exported to ONNX match torch to 1e-4 at two sizes (dynamic H, W)."""
-    stem = torch.nn.Sequential()
-    stem.forward = lambda x: net.features(normalise(x), depth=2)[-1]  # type: ignore[method-assign]
-    path = export_onnx(stem, torch.rand(1, 3, 96, 128), tmp_path / "lite0.onnx", output_names=["features"])
-    session = make_session(path)
+    """The stride-8 features exported to ONNX match torch to 1e-4, at two sizes (a graph per size:
+    TensorFlow's SAME padding depends on the size, so a graph is exported for the size it runs at)."""
+    stem = _Stride8(net)
     for hw in [(96, 128), (120, 88)]:
         x = torch.rand(1, 3, *hw)
+        path = export_onnx(stem, x, tmp_path / f"lite0_{hw[0]}.onnx", output_names=["features"], dynamic_hw=False)
         with torch.no_grad():
             want = stem(x).numpy()
-        (got,) = session.run(None, {"rgb": x.numpy()})
+        (got,) = make_session(path).run(None, {"rgb": x.numpy()})
         np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)

@@ -117,11 +117,11 @@ def test_fit_lowers_the_loss_on_cached_maps(detector: FruitDetector) -> None:
 
 
 def test_onnxruntime_parity_of_the_detector(detector: FruitDetector, tmp_path: Path) -> None:
-    path = export_onnx(detector, torch.rand(1, 3, 64, 96), tmp_path / "detector.onnx", output_names=["fruit"])
-    session = make_session(path)
+    """A graph per size (the backbone's SAME padding depends on it), each within 1e-4 of torch."""
     for hw in [(64, 96), (96, 64)]:
         x = torch.rand(1, 3, *hw)
+        path = export_onnx(detector, x, tmp_path / f"detector_{hw[0]}.onnx", output_names=["fruit"], dynamic_hw=False)
         with torch.no_grad():
             want = detector(x).numpy()
-        (got,) = session.run(None, {"rgb": x.numpy()})
+        (got,) = make_session(path).run(None, {"rgb": x.numpy()})
         np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)
