@@ -70,7 +70,7 @@ recognition:
     min_fill: 0.9             # ours: distance method, share of the disk inside the mask
     hough_candidates: true    # ours: distance method also verifies HoughCircles circles (tight triples)
   candidates:
-    radius_min_px: 9.0        # ours: image method radii at 40 px fruit (fruit 0.45-1.5x the expected size); a judge records its own (fit-scorer --radius-min)
+    radius_min_px: 9.0        # ours: image method radii at 40 px fruit (fruit 0.45-1.5x the expected size); a judge records its own (fit-judge --radius-min)
     radius_max_px: 30.0       # ours
     blur_sigma_px: 1.5        # ours: hides the bumpy skin, keeps the outlines
     canny_high: 80.0          # ours: HoughCircles param1 on the 0..255 R-B/2 channel
@@ -85,12 +85,12 @@ recognition:
     blob_rim_share: 0.7       # ours: a blob is kept when its rim falls outward on 70% of its length
     blob_rim_drop: 8.0        # ours: ... by more than 8 levels per px of the blurred edge channel
   judge:
-    enabled: true             # ours: a bundle's learned judge of candidates (litchi fit-scorer: CNN head or logistic scorer), when it has one, orders and judges them
-    merge: false              # ours: --fusion scored keeps the judge's circles unmerged; the centre rule candidates.nms alone tells the same fruit
+    enabled: true             # ours: a bundle's learned judge of candidates (litchi fit-judge: CNN or logistic judge), when it has one, orders and judges them
+    merge: false              # ours: --fusion judge keeps the judge's circles unmerged; the centre rule candidates.nms alone tells the same fruit
     flips: 4                  # ours: a CNN head's second look averages 4 mirror images of each crop (1 = none, fastest)
     scales: [0.87, 1.15]      # ours: ... and crops of these times the circle's radius ([] = none, faster)
     group: 0.1                # ours: near-identical corrected circles share one second look (0 = each its own)
-    small_fruit_pass: 0.0     # ours: 0.6 = a CNN head also judges the image enlarged 1/0.6 times, for fruit smaller than expected (a head fitted with fit-scorer --small-fruit-pass records its own)
+    small_fruit_pass: 0.0     # ours: 0.6 = a CNN head also judges the image enlarged 1/0.6 times, for fruit smaller than expected (a head fitted with fit-judge --small-fruit-pass records its own)
     small_fruit_keep: 0.75    # ours: ... and keeps from it the fruit under 0.75 of the expected diameter
     small_fruit_min_score: 0.9  # ours: ... that the head judged at least 0.9 likely (0 = all it keeps)
   clusters:

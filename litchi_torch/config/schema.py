@@ -232,13 +232,13 @@ class CandidateConfig:
 
 @_section("recognition.judge")
 class JudgeConfig:
-    """The learned judge of candidate circles (CNN head or logistic scorer, ``litchi fit-scorer``; ours)."""
+    """The learned judge of candidate circles (CNN or logistic judge, ``litchi fit-judge``; ours)."""
 
     enabled: bool = _f(
-        doc="image method: order and judge the candidates by the bundle's judge, when it has one (litchi fit-scorer)"
+        doc="image method: order and judge the candidates by the bundle's judge, when it has one (litchi fit-judge)"
     )
     merge: bool = _f(
-        doc="fusion scored: also merge the judge's circles by the same-circle rule (recognition.merge_distance_px); "
+        doc="fusion judge: also merge the judge's circles by the same-circle rule (recognition.merge_distance_px); "
         "off: the centre rule candidates.nms alone tells the same fruit"
     )
     flips: Literal[1, 2, 4] = _f(

@@ -76,9 +76,9 @@ def diameter_from_region(region: np.ndarray, image_hw: tuple[int, int], cfg: Con
         lo * r0,
         hi * r0,
         min_dist=wc.px(rc.merge_distance_px),
-        min_new_fraction=rc.min_new_fraction,
-        min_support=rc.min_support,
-        min_fill=rc.min_fill,
+        min_new_fraction=rc.circles.min_new_fraction,
+        min_support=rc.circles.min_support,
+        min_fill=rc.circles.min_fill,
         hough_candidates=False,
     )
     if len(found) < ic.estimate_min_fruit:
@@ -120,7 +120,7 @@ def estimate_aspect(image: np.ndarray, cfg: Config, region_at: RegionAt) -> floa
     """
     work, region = region_at(image, cfg)
     wc = working_config(cfg)
-    residual = estimate_fruit_aspect(work, region, wc.px(wc.recognition.image_blur_sigma_px))
+    residual = estimate_fruit_aspect(work, region, wc.px(wc.recognition.candidates.blur_sigma_px))
     if residual is None:
         return None
     lo, hi = aspect_limits(image.shape[1], image.shape[0], cfg)
