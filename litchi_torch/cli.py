@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "composite": "paste cut-out fruit onto on-tree photographs: new annotated training images",
     "train": "build patches, fit the four classifiers and the fusion, write a model bundle",
     "fit-judge": "fit the bundle's learned judge of candidate circles on images with per-fruit truth",
+    "fit-detector": "fit the bundle's fruit detector on a pretrained backbone, on images with per-fruit truth",
     "export": "export a model bundle's graph to ONNX for the torch-free runtime",
     "detect": "recognise fruit and clusters in images",
     "calibrate": "calibrate a stereo rig from chessboard pairs",
@@ -47,7 +48,7 @@ def _top_parser() -> argparse.ArgumentParser:
         prog="litchi",
         description="Recognition and stereo matching of clustered litchi fruit.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="commands:\n" + "\n".join(f"  {k:<11} {v}" for k, v in COMMANDS.items()),
+        epilog="commands:\n" + "\n".join(f"  {k:<12} {v}" for k, v in COMMANDS.items()),
     )
     parser.add_argument("command", choices=list(COMMANDS), metavar="COMMAND", help="one of the commands below")
     return parser

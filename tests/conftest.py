@@ -50,3 +50,31 @@ def shared_set(shared_data: Path) -> Callable[..., Path]:
         return folder
 
     return need
+
+
+#: The stand-in detector's box side (network px).
+TOY_BOX_PX = 16.0
+
+
+class _BrightCells(torch.nn.Module):
+    """A stand-in detector with a known answer: each 8x8 cell's centre probability is its mean red,
+    every box is :data:`TOY_BOX_PX` square and centred on its cell."""
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        heat = torch.nn.functional.avg_pool2d(rgb[:, :1], 8)
+        b, _, h, w = heat.shape
+        cx = ((torch.arange(w, dtype=rgb.dtype) + 0.5) * 8).view(1, 1, 1, w).expand(b, 1, h, w)
+        cy = ((torch.arange(h, dtype=rgb.dtype) + 0.5) * 8).view(1, 1, h, 1).expand(b, 1, h, w)
+        size = torch.full_like(heat, TOY_BOX_PX)
+        return torch.cat([heat, size, size, cx, cy], 1)
+
+
+@pytest.fixture(scope="session")
+def toy_detector() -> bytes:
+    """The exported stand-in detector (:class:`_BrightCells`), any input size that divides by 32."""
+    from litchi_torch.recognition.detector import MULTIPLE
+    from litchi_torch.training.export import export_onnx
+
+    return export_onnx(
+        _BrightCells(), torch.rand(1, 3, 128, 160), output_names=["maps"], min_size=MULTIPLE, multiple_of=MULTIPLE
+    )

@@ -22,7 +22,7 @@ from litchi_torch.data.composite import CompositeParams, composite_image, cut_pi
 from litchi_torch.evaluation.metrics import detection_metrics
 from litchi_torch.io import read_image
 from litchi_torch.nn.lite0 import load_pretrained
-from litchi_torch.recognition.detections import decode_detections
+from litchi_torch.recognition.detector import decode_detections
 from litchi_torch.training.detector.fit import cache_taps, fit_head, fit_square, predict
 from litchi_torch.training.detector.net import FruitDetector
 

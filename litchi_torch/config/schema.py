@@ -270,6 +270,16 @@ class JudgeConfig:
     )
 
 
+@_section("recognition.detector")
+class DetectorConfig:
+    """The learned fruit detector (``litchi fit-detector``; ours): how an image is shown to it and
+    how its peaks become fruit. Pixel values are the input image's, not at 40 px fruit."""
+
+    max_side_px: int = _f(64, 8192, "an image whose longer side is over this is reduced to it before the detector (px)")
+    nms_iou: float = _f(0, 1, "of two fruit boxes that overlap by more than this IoU, the less likely goes")
+    max_fruit: int = _f(1, 100000, "the most fruit kept per image (the most likely)")
+
+
 @_section("recognition.clusters")
 class ClusterConfig:
     """A / B / C clusters of recognised fruit (section 2.4.4). Pixel values are at 40 px fruit."""
@@ -299,6 +309,7 @@ class RecognitionConfig:
     circles: CircleConfig
     candidates: CandidateConfig
     judge: JudgeConfig
+    detector: DetectorConfig
     clusters: ClusterConfig
 
 

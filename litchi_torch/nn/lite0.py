@@ -46,12 +46,13 @@ def normalise(rgb: torch.Tensor) -> torch.Tensor:
 
 class SameConv(nn.Conv2d):
     """A convolution with TensorFlow's "SAME" padding: output ``ceil(size / stride)``, the extra pad
-    at the bottom and right."""
+    at the bottom and right. A size that divides by the stride pads ``kernel - stride`` whatever the
+    size, so a graph exported for such sizes keeps its pads constant."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         pads = []
         for size, k, s in zip(x.shape[-2:][::-1], self.kernel_size[::-1], self.stride[::-1]):
-            total = max((math.ceil(size / s) - 1) * s + k - size, 0)
+            total = max(k - s if size % s == 0 else (math.ceil(size / s) - 1) * s + k - size, 0)
             pads += [total // 2, total - total // 2]
         return F.conv2d(F.pad(x, pads), self.weight, self.bias, self.stride, 0, 1, self.groups)
 

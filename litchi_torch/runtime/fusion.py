@@ -29,7 +29,7 @@ __all__ = [
     "union_map",
 ]
 
-FUSIONS = ("or", "vote", "learned", "judge")
+FUSIONS = ("or", "vote", "learned", "judge", "detector")
 #: The default fusion's name: see :func:`resolve_fusion`.
 AUTO = "auto"
 #: Fusions under the names of earlier versions (old: new).
@@ -41,16 +41,20 @@ def fusion_name(fusion: str) -> str:
     return OLD_FUSIONS.get(fusion, fusion)
 
 
-def resolve_fusion(fusion: str, judge: Judge | None, cfg: Config) -> str:
-    """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``judge`` when ``judge`` is a CNN
-    judge and ``cfg``'s circles are the image's, else ``cfg``'s own (``classifiers.fusion``).
+def resolve_fusion(fusion: str, judge: Judge | None, cfg: Config, has_detector: bool = False) -> str:
+    """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``detector`` when the bundle has a
+    detector, else ``judge`` when ``judge`` is a CNN judge and ``cfg``'s circles are the image's,
+    else ``cfg``'s own (``classifiers.fusion``).
 
-    Why: judging alone, a CNN judge finds fruit and places them better than the classifiers' labels
-    do, so a bundle that has one uses it. The logistic judge stays behind the label fusion; the
-    mask-only circle methods give a judge nothing to judge.
+    Why: the detector's pretrained features carry to orchards it was not fitted on better than the
+    classifiers' colour and texture do, and it needs no guess of the fruit size. Judging alone, a
+    CNN judge finds fruit and places them better than the classifiers' labels do. The logistic
+    judge stays behind the label fusion; the mask-only circle methods give a judge nothing to judge.
     """
     if fusion != AUTO:
         return fusion
+    if has_detector:
+        return "detector"
     if isinstance(judge, CnnJudge) and cfg.recognition.circle_method == "image":
         return "judge"
     return cfg.classifiers.fusion
@@ -86,7 +90,7 @@ def fuse_labels(
             :class:`~litchi_torch.runtime.candidates.CandidateFinder`), or ``None`` for the
             mask-only circle methods.
         cfg: the configuration at the working size.
-        fusion: one of :data:`FUSIONS`.
+        fusion: one of :data:`FUSIONS` but ``detector`` (which reads no classifier map).
     """
     per: dict[str, list[Circle]] = {}
     if fusion == "learned":

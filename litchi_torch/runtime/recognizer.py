@@ -20,9 +20,12 @@ from typing import Any
 import numpy as np
 
 from litchi_torch.config import Config, with_overrides
+from litchi_torch.config.schema import REFERENCE_FRUIT_DIAMETER_PX
 from litchi_torch.errors import BundleError, ConfigError, InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.io import check_rgb_uint8
 from litchi_torch.recognition import Circle, Cluster, cluster_fruit, upsample_to
+from litchi_torch.recognition.detector import SOURCE, Detector, read_detector
 from litchi_torch.recognition.judge.cnn import CnnJudge
 from litchi_torch.recognition.judge.files import read_judge
 from litchi_torch.runtime import coordinates, estimates
@@ -139,8 +142,9 @@ class Recognizer:
             ``judge`` (the bundle's judge of candidates alone judges the image's circles, reading
             every classifier's map; no mask must also hold the disk) or ``auto`` (the default):
             ``judge`` when a CNN judge is in use and the circles are the image's, else the bundle's
-            own fusion (:func:`~litchi_torch.runtime.fusion.resolve_fusion`). An earlier version's
-            name (``scored``) is read as the current one.
+            own fusion (:func:`~litchi_torch.runtime.fusion.resolve_fusion`); ``detector`` (the
+            bundle's learned detector alone, on the whole image; ``auto`` when it has one). An
+            earlier version's name (``scored``) is read as the current one.
         fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
             estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.
         circle_method: override ``recognition.circle_method`` (``image``, ``distance`` or ``hough``).
@@ -155,6 +159,7 @@ class Recognizer:
         cfg: the configuration images are recognised with, before their estimates.
         work_cfg: ``cfg`` at the working size, where a fruit is ``features.window`` px across.
         judge: the bundle's judge of candidates in use (``litchi fit-judge``), or ``None``.
+        detector: the bundle's fruit detector (``litchi fit-detector``), or ``None``.
         search: where its candidates are searched (:class:`~litchi_torch.runtime.candidates.CandidateSearch`:
             as it was fitted; :meth:`with_search` for another).
         finder: the candidate stage (:class:`~litchi_torch.runtime.candidates.CandidateFinder`).
@@ -196,7 +201,8 @@ class Recognizer:
         self.judge = read_judge(bundle, threads, rc.flips, rc.scales, rc.group) if rc.enabled else None
         cfg = judge_config(cfg, self.judge, self.overrides)
         self._use_search(default_search(self.judge, cfg), cfg)
-        self.fusion = resolve_fusion(fusion, self.judge, cfg)
+        self.detector: Detector | None = read_detector(bundle, threads)
+        self.fusion = resolve_fusion(fusion, self.judge, cfg, self.detector is not None)
         self._check_fusion()
 
     def _use_search(self, search: CandidateSearch, cfg: Config) -> None:
@@ -214,6 +220,10 @@ class Recognizer:
                 also needs a CNN judge).
         """
         bundle, rc = self.bundle, self.cfg.recognition
+        if self.fusion == "detector" and self.detector is None:
+            raise BundleError(
+                f"{bundle} has no detector; fit one with `litchi fit-detector` or use --fusion or|vote|learned"
+            )
         if self.fusion == "learned" and not self.manifest.training.get("fusion_tiles", {}).get("fit"):
             raise BundleError(
                 f"{bundle} has no learned fusion (it was trained without pixel masks); use --fusion or|vote"
@@ -332,6 +342,8 @@ class Recognizer:
 
     def recognise(self, image: np.ndarray) -> Recognition:
         """Fruit circles and clusters of one ``uint8 (H, W, 3)`` RGB image (input pixel coordinates)."""
+        if self.fusion == "detector":
+            return self.detect(image)
         t0 = time.perf_counter()
         image_cfg = self.image_config(image)
         work, (sx, sy) = self.working_image(image, image_cfg)
@@ -367,4 +379,35 @@ class Recognizer:
             fruit_aspect=image_cfg.image.fruit_aspect,
             judged=self.judge is not None and cfg.recognition.circle_method == "image",
             timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (t2 - t1) * 1e3},
+        )
+
+    def detect(self, image: np.ndarray) -> Recognition:
+        """Fruit and clusters of one ``uint8 (H, W, 3)`` RGB image by the bundle's detector alone
+        (input px). The clusters link fruit closer than ``recognition.clusters.link_distance_px``
+        scaled from a 40 px fruit to the median size of the fruit found, so no fruit size is guessed.
+
+        Raises:
+            InputError: ``image`` is not ``uint8 (H, W, 3)`` RGB, or is grey.
+        """
+        assert self.detector is not None  # _check_fusion refused the fusion otherwise
+        estimates.check_colour(check_rgb_uint8(image))
+        t0 = time.perf_counter()
+        dc = self.cfg.recognition.detector
+        fruit = self.detector.detect(image, dc.max_side_px, dc.nms_iou, dc.max_fruit)
+        t1 = time.perf_counter()
+        h, w = image.shape[:2]
+        diameter = float(np.median([2 * c.r for c in fruit])) if fruit else self.cfg.image.fruit_diameter_px
+        cc = self.cfg.recognition.clusters
+        link = cc.link_distance_px * diameter / REFERENCE_FRUIT_DIAMETER_PX
+        clusters = cluster_fruit(fruit, (h, w), link, "mask")
+        return Recognition(
+            fruit=fruit,
+            clusters=clusters,
+            per_classifier={SOURCE: fruit},
+            scale=1.0,
+            image_size=(w, h),
+            fusion=self.fusion,
+            fruit_diameter_px=diameter,
+            fruit_aspect=1.0,
+            timing_ms={"graph": (t1 - t0) * 1e3, "postprocess": (time.perf_counter() - t1) * 1e3},
         )

@@ -31,6 +31,7 @@ def export_onnx(
     dynamic_hw: bool = True,
     min_size: int = 8,
     dynamic_batch: bool = False,
+    multiple_of: int = 1,
 ) -> bytes:
     """Export ``module(example)`` to ONNX and return the serialised model (also written to ``path``).
 
@@ -44,14 +45,17 @@ def export_onnx(
         dynamic_hw: make H and W dynamic (else the example's size is frozen).
         min_size: the smallest H and W the graph accepts.
         dynamic_batch: make B dynamic (the example needs B >= 2 so the tracer keeps it symbolic).
+        multiple_of: dynamic H and W are multiples of this (a network whose padding is constant
+            only for such sizes then exports without size arithmetic).
     """
     module = module.eval()
     dims: dict[int, Any] = {}
     if dynamic_batch:
         dims[0] = torch.export.Dim(f"{input_name}_batch", min=1, max=1 << 20)
     if dynamic_hw:
-        dims[2] = torch.export.Dim(f"{input_name}_height", min=min_size, max=8192)
-        dims[3] = torch.export.Dim(f"{input_name}_width", min=min_size, max=8192)
+        for axis, name in ((2, "height"), (3, "width")):
+            dim = torch.export.Dim(f"{input_name}_{name}", min=max(1, min_size // multiple_of), max=8192 // multiple_of)
+            dims[axis] = dim * multiple_of if multiple_of > 1 else dim
     dynamic_shapes = (dims,) if dims else None
     # The exporter is chatty (progress lines, optional-package notices); keep the user's terminal clean.
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from litchi_torch.nn.lite0 import Lite0
-from litchi_torch.recognition.detections import decode_detections
+from litchi_torch.recognition.detector import decode_detections
 from litchi_torch.sessions import make_session
 from litchi_torch.training.detector.fit import cache_taps, fit_head, fit_square, predict
 from litchi_torch.training.detector.net import STRIDE, FruitDetector, decode_outputs

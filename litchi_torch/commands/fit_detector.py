@@ -1,0 +1,94 @@
+"""``litchi fit-detector``: fit a bundle's fruit detector (pretrained EfficientNet-Lite0 features,
+a feature pyramid and a centre-and-size head) on images with per-fruit truth.
+
+The backbone stays frozen, so its maps of each training image are computed once; the images are
+the photographs, mosaics of them at half scale and composites cut from them. ``--held-out`` images
+choose the threshold; a bundle with a detector recognises with it by default (``--fusion auto``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from litchi_torch.training.detector.bundle import DEFAULT_THRESHOLD
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--model", type=Path, required=True, help="the model bundle folder; the detector replaces its previous one"
+    )
+    parser.add_argument(
+        "--data",
+        nargs="+",
+        required=True,
+        metavar="DATASET",
+        help="datasets with per-fruit truth to fit on, as for `litchi train` (NAME[:SPLIT][@~K/N] or a folder)",
+    )
+    parser.add_argument(
+        "--held-out",
+        nargs="*",
+        default=[],
+        metavar="DATASET",
+        help="datasets with per-fruit truth, not fitted on, that choose the threshold "
+        f"(for example NAME:train@K/N; none: {DEFAULT_THRESHOLD:g})",
+    )
+    parser.add_argument("--epochs", type=int, default=30, help="passes over the training images (default 30)")
+    parser.add_argument(
+        "--mosaics",
+        type=float,
+        default=1.0,
+        help="mosaics of four photographs at half scale, per photograph (default 1; 0 = none)",
+    )
+    parser.add_argument(
+        "--composites", type=float, default=2.0, help="composited images per photograph (default 2; 0 = none)"
+    )
+    parser.add_argument("--size", type=int, default=512, help="side of the square training images (px, default 512)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the images, weights and batches (default 0)")
+    parser.add_argument("--threads", type=int, default=2, help="torch and onnxruntime threads (default 2)")
+    parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    import os
+
+    from litchi_torch.commands.train import load_samples
+    from litchi_torch.errors import InputError
+    from litchi_torch.recognition.detector import MULTIPLE
+    from litchi_torch.runtime.bundle import read_manifest
+
+    if args.epochs < 1 or not 0 <= args.mosaics <= 10 or not 0 <= args.composites <= 20:
+        raise InputError(
+            f"--epochs must be at least 1, --mosaics in [0, 10] and --composites in [0, 20], "
+            f"got {args.epochs}, {args.mosaics:g}, {args.composites:g}"
+        )
+    if args.size % MULTIPLE or not 2 * MULTIPLE <= args.size <= 2048:
+        raise InputError(f"--size must be a multiple of {MULTIPLE} in [{2 * MULTIPLE}, 2048], got {args.size}")
+    cores = os.cpu_count() or 1
+    if not 1 <= args.threads <= cores:
+        raise InputError(f"--threads must be in [1, {cores}] (this machine's cores), got {args.threads}")
+    from litchi_torch.feature_maps import FEATURE_NAMES
+
+    manifest = read_manifest(args.model, FEATURE_NAMES)  # refuses a folder that is not a bundle first
+    samples = load_samples(args.data, args.lenient)
+    held_out = load_samples(args.held_out, args.lenient) if args.held_out else []
+    if not any(s.boxes_of_fruit is not None and len(s.boxes_of_fruit) for s in samples):
+        raise InputError(f"{' '.join(args.data)}: no image with per-fruit truth to fit the detector on")
+
+    import torch
+
+    from litchi_torch.training.detector.bundle import DetectorRecipe, fit_bundle_detector
+    from litchi_torch.training.detector.data import TrainingImages
+
+    torch.set_num_threads(args.threads)
+    recipe = DetectorRecipe(TrainingImages(args.size, args.mosaics, args.composites), args.epochs, seed=args.seed)
+    path, s = fit_bundle_detector(
+        args.model, samples, held_out, manifest.config, recipe, [*args.data], progress=not args.quiet
+    )
+    chosen = f"; threshold {s['threshold']:g} chosen on {s['held_out_images']} held-out images" if held_out else ""
+    print(
+        f"detector fitted on {s['training_images']} images ({s['images']} photographs, {s['fruit']} fruit) "
+        f"in {s['seconds']:.0f} s{chosen}; wrote {path}"
+    )
+    return 0
