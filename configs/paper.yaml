@@ -94,9 +94,10 @@ recognition:
     small_fruit_keep: 0.75    # ours: ... and keeps from it the fruit under 0.75 of the expected diameter
     small_fruit_min_score: 0.9  # ours: ... that the head judged at least 0.9 likely (0 = all it keeps)
   detector:
-    max_side_px: 1024         # ours: the detector sees images up to 1024 px across, larger ones reduced (speed; canopy fruit stay ~10 px)
+    max_side_px: 2048         # ours: larger images are reduced to 2048 px across; reducing more would shrink small fruit below the ~12 px it was fitted on
     nms_iou: 0.5              # ours: two peaks on one large fruit give one box
     max_fruit: 500            # ours
+    link_diameters: 2.2       # ours: the detector's fruit link at 2.2 median diameters (chosen on a held-out fold of bunch boxes)
   clusters:
     link_distance_px: 44.0    # ours: recognised centres scatter by a few px, so they link at 1.1x the paper's rule (synthetic.cluster_distance_px)
     label_source: union       # sec. 2.4.4: union of member labels (circle); ours: of their mask boxes and circles (union) | mask

@@ -278,6 +278,9 @@ class DetectorConfig:
     max_side_px: int = _f(64, 8192, "an image whose longer side is over this is reduced to it before the detector (px)")
     nms_iou: float = _f(0, 1, "of two fruit boxes that overlap by more than this IoU, the less likely goes")
     max_fruit: int = _f(1, 100000, "the most fruit kept per image (the most likely)")
+    link_diameters: float = _f(
+        0, 20, "fruit it finds whose centres are closer than this many times their median diameter are one cluster"
+    )
 
 
 @_section("recognition.clusters")

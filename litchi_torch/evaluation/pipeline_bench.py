@@ -1,6 +1,7 @@
 """``litchi bench pipeline``: one whole stereo pair (rectify, graph, post-processing, NCC matching)
 on a synthetic 640x480 scene, per fusion and thread count (medians after warm-up): ``or`` and
-``learned``, and ``judge`` when the bundle has a judge of candidates."""
+``learned``, ``judge`` when the bundle has a judge of candidates and ``detector`` when it has a
+detector."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ def bench_pipeline(
     from litchi_torch.data.synthetic import write_dataset
     from litchi_torch.evaluation.bench import torch_threads
     from litchi_torch.io import read_image
+    from litchi_torch.recognition.detector import DETECTOR_FILE
     from litchi_torch.recognition.judge.files import read_judge
     from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
 
@@ -30,7 +32,8 @@ def bench_pipeline(
         )
     if size not in ((640, 480), (1280, 960)):
         raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")
-    fusions = ("or", "learned", "judge") if read_judge(model) is not None else ("or", "learned")
+    fusions = ("or", "learned", *(("judge",) if read_judge(model) is not None else ()))
+    fusions += ("detector",) if (Path(model) / DETECTOR_FILE).is_file() else ()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)

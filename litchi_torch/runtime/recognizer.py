@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 
 from litchi_torch.config import Config, with_overrides
-from litchi_torch.config.schema import REFERENCE_FRUIT_DIAMETER_PX
 from litchi_torch.errors import BundleError, ConfigError, InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import check_rgb_uint8
@@ -383,8 +382,8 @@ class Recognizer:
 
     def detect(self, image: np.ndarray) -> Recognition:
         """Fruit and clusters of one ``uint8 (H, W, 3)`` RGB image by the bundle's detector alone
-        (input px). The clusters link fruit closer than ``recognition.clusters.link_distance_px``
-        scaled from a 40 px fruit to the median size of the fruit found, so no fruit size is guessed.
+        (input px). The clusters link fruit closer than ``recognition.detector.link_diameters`` times
+        the median diameter of the fruit found, so no fruit size is guessed.
 
         Raises:
             InputError: ``image`` is not ``uint8 (H, W, 3)`` RGB, or is grey.
@@ -397,9 +396,7 @@ class Recognizer:
         t1 = time.perf_counter()
         h, w = image.shape[:2]
         diameter = float(np.median([2 * c.r for c in fruit])) if fruit else self.cfg.image.fruit_diameter_px
-        cc = self.cfg.recognition.clusters
-        link = cc.link_distance_px * diameter / REFERENCE_FRUIT_DIAMETER_PX
-        clusters = cluster_fruit(fruit, (h, w), link, "mask")
+        clusters = cluster_fruit(fruit, (h, w), dc.link_diameters * diameter, "mask")
         return Recognition(
             fruit=fruit,
             clusters=clusters,

@@ -56,8 +56,8 @@ def test_detector_fusion_needs_a_detector(trained) -> None:
 
 
 def test_detector_clusters_link_at_the_fruit_size(bundle_copy, toy_detector) -> None:
-    """Fruit found by the detector are linked at ``link_distance_px`` scaled to their median size:
-    two 16 px fruit 20 px apart are one cluster, a third 80 px away its own."""
+    """Fruit found by the detector are linked at ``link_diameters`` times their median size: two
+    16 px fruit 16 px apart are one cluster, a third 80 px away its own, and at 0.9 diameters none."""
     write_detector(bundle_copy, toy_detector, 0.5, {})
     image = np.full((120, 200, 3), (30, 90, 30), np.uint8)
     for col in (2, 4, 14):  # cells' left edges at 16, 32 and 112 px
@@ -66,3 +66,5 @@ def test_detector_clusters_link_at_the_fruit_size(bundle_copy, toy_detector) -> 
     assert [round(c.x) for c in sorted(result.fruit, key=lambda c: c.x)] == [20, 36, 116]
     assert sorted(len(cl.members) for cl in result.clusters) == [1, 2]
     assert result.fruit_diameter_px == pytest.approx(16.0)
+    apart = Recognizer(bundle_copy, overrides={"recognition": {"detector": {"link_diameters": 0.9}}}).recognise(image)
+    assert len(apart.clusters) == 3

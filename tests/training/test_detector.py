@@ -1,10 +1,10 @@
 """The fruit detector: targets and loss against numpy loops, decoding against a plain peak search,
-gradcheck of the loss, the fit lowering its loss, and onnxruntime parity of the exported graph."""
+gradcheck of the loss, the fit lowering its loss, onnxruntime parity of the exported graph, and the
+training images' boxes on their pixels."""
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,10 +13,11 @@ import torch
 from litchi_torch.nn.lite0 import Lite0
 from litchi_torch.recognition.detector import decode_detections
 from litchi_torch.sessions import make_session
+from litchi_torch.training.detector.bundle import export_detector
+from litchi_torch.training.detector.data import mirrored, mosaic
 from litchi_torch.training.detector.fit import cache_taps, fit_head, fit_square, predict
 from litchi_torch.training.detector.net import STRIDE, FruitDetector, decode_outputs
 from litchi_torch.training.detector.targets import ALPHA, BETA, centre_targets, detector_loss, focal_loss
-from litchi_torch.training.export import export_onnx
 
 BOXES = np.array([[10.0, 12.0, 42.0, 40.0], [60.0, 8.0, 76.0, 26.0], [61.0, 9.0, 75.0, 25.0]])
 
@@ -116,12 +117,31 @@ def test_fit_lowers_the_loss_on_cached_maps(detector: FruitDetector) -> None:
     assert predict(detector, images).shape == (4, 5, 8, 8)
 
 
-def test_onnxruntime_parity_of_the_detector(detector: FruitDetector, tmp_path: Path) -> None:
-    """A graph per size (the backbone's SAME padding depends on it), each within 1e-4 of torch."""
-    for hw in [(64, 96), (96, 64)]:
+def test_onnxruntime_parity_of_the_detector(detector: FruitDetector) -> None:
+    """The bundle's export: one graph for every size that divides by 32, within 1e-4 of torch."""
+    session = make_session(export_detector(detector))
+    for hw in [(64, 96), (96, 64), (160, 128)]:
         x = torch.rand(1, 3, *hw)
-        path = export_onnx(detector, x, tmp_path / f"detector_{hw[0]}.onnx", output_names=["fruit"], dynamic_hw=False)
         with torch.no_grad():
             want = detector(x).numpy()
-        (got,) = make_session(path).run(None, {"rgb": x.numpy()})
+        (got,) = session.run(None, {"rgb": x.numpy()})
         np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)
+
+
+def _square(x: int, y: int, side: int, size: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    image = np.zeros((size, size, 3), np.uint8)
+    image[y : y + side, x : x + side] = 255
+    return image, np.array([[x, y, x + side, y + side]], float)
+
+
+def test_mirrored_and_mosaic_keep_boxes_on_their_pixels() -> None:
+    items = [_square(4 + 8 * k, 10, 16) for k in range(4)]
+    image, boxes = mirrored(items[0])
+    np.testing.assert_allclose(boxes, [[44.0, 10.0, 60.0, 26.0]])
+    assert image[10:26, 44:60].min() == 255 and image[:, :44].max() == 0
+    image, boxes = mosaic(items, np.random.default_rng(0))
+    assert image.shape == (64, 64, 3) and boxes.shape == (4, 4)
+    for x1, y1, x2, y2 in boxes:  # each half-scale square is white inside its box, black around it
+        assert x2 - x1 == 8 and y2 - y1 == 8
+        assert image[int(y1) : int(y2), int(x1) : int(x2)].min() == 255
+    assert (image.sum(-1) > 0).sum() == 4 * 8 * 8

@@ -103,7 +103,7 @@ def fit_bundle_detector(
     """
     start = time.perf_counter()
     torch.manual_seed(recipe.seed)
-    items = training_images(samples, recipe.images, recipe.seed)
+    items = training_images(samples, recipe.images, recipe.seed, progress)
     net = FruitDetector(load_pretrained().requires_grad_(False), width=recipe.width)
     taps = cache_taps(net, [image for image, _ in items], progress=progress)
     history = fit_head(

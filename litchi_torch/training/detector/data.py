@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 from litchi_torch.data.annotations import Sample, polygons_to_boxes
 from litchi_torch.data.composite import CompositeParams, composite_image, cut_pieces
@@ -69,14 +70,15 @@ def mosaic(items: Sequence[Item], rng: np.random.Generator) -> Item:
     return out, np.concatenate(boxes).reshape(-1, 4)
 
 
-def composites(samples: Sequence[Sample], count: int, size: int, seed: int) -> list[Item]:
-    """``count`` composited ``size`` squares cut from ``samples`` alone, with their visible fruit's boxes."""
+def composites(samples: Sequence[Sample], count: int, size: int, seed: int, progress: bool = False) -> list[Item]:
+    """``count`` composited ``size`` squares cut from ``samples`` alone, with their visible fruit's
+    boxes (``progress``: a progress bar with the time left)."""
     backgrounds, fruit, clusters, leaves = cut_pieces(samples, seed)
     if not backgrounds:
         return []
     params = CompositeParams(size=(size, size))
     out = []
-    for i in range(count):
+    for i in tqdm(range(count), desc="composites", unit="img", disable=not progress):
         rng = np.random.default_rng([seed, i])
         background = backgrounds[int(rng.integers(len(backgrounds)))]
         image, outlines, _ = composite_image(background, fruit, clusters, leaves, params, rng)
@@ -84,10 +86,12 @@ def composites(samples: Sequence[Sample], count: int, size: int, seed: int) -> l
     return out
 
 
-def training_images(samples: Sequence[Sample], kinds: TrainingImages, seed: int) -> list[Item]:
+def training_images(
+    samples: Sequence[Sample], kinds: TrainingImages, seed: int, progress: bool = False
+) -> list[Item]:
     """The photographs of ``samples``, then their mosaics, then their composites (:class:`TrainingImages`)."""
     photos = photographs(samples, kinds.size)
     rng = np.random.default_rng([seed, 1])
     n_mosaics = round(kinds.mosaics * len(photos)) if len(photos) >= 4 else 0
     made = [mosaic(photos, rng) for _ in range(n_mosaics)]
-    return photos + made + composites(samples, round(kinds.composites * len(photos)), kinds.size, seed)
+    return photos + made + composites(samples, round(kinds.composites * len(photos)), kinds.size, seed, progress)
