@@ -27,8 +27,8 @@ def add_recognizer_options(
         choices=["auto", "or", "vote", "learned", "judge", "detector"],
         default="auto",
         help="label fusion; judge: the bundle's judge of candidates alone (litchi fit-judge); detector: the "
-        "bundle's fruit detector alone (litchi fit-detector); auto (default): detector when the bundle has one, "
-        "else judge when it has a CNN judge in use, else the bundle's own (or)",
+        "bundle's fruit detector alone (litchi fit-detector); auto (default): judge when the bundle has a CNN judge in "
+        "use, else detector when it has one, else the bundle's own (or)",
     )
     parser.add_argument(
         "--fruit-diameter",

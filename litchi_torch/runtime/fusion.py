@@ -42,21 +42,22 @@ def fusion_name(fusion: str) -> str:
 
 
 def resolve_fusion(fusion: str, judge: Judge | None, cfg: Config, has_detector: bool = False) -> str:
-    """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``detector`` when the bundle has a
-    detector, else ``judge`` when ``judge`` is a CNN judge and ``cfg``'s circles are the image's,
+    """The fusion ``fusion`` names: itself, or for :data:`AUTO` ``judge`` when ``judge`` is a CNN
+    judge and ``cfg``'s circles are the image's, else ``detector`` when the bundle has a detector,
     else ``cfg``'s own (``classifiers.fusion``).
 
-    Why: the detector's pretrained features carry to orchards it was not fitted on better than the
-    classifiers' colour and texture do, and it needs no guess of the fruit size. Judging alone, a
-    CNN judge finds fruit and places them better than the classifiers' labels do. The logistic
-    judge stays behind the label fusion; the mask-only circle methods give a judge nothing to judge.
+    Why: judging alone, a CNN judge finds fruit and places them better than the classifiers' labels
+    do, and on held-out photographs better than the detector too (which fits in minutes rather
+    than hours and runs several times faster); the detector in turn finds more fruit than the
+    label fusions. The logistic judge stays behind the label fusion; the mask-only circle methods
+    give a judge nothing to judge.
     """
     if fusion != AUTO:
         return fusion
-    if has_detector:
-        return "detector"
     if isinstance(judge, CnnJudge) and cfg.recognition.circle_method == "image":
         return "judge"
+    if has_detector:
+        return "detector"
     return cfg.classifiers.fusion
 
 

@@ -142,7 +142,8 @@ class Recognizer:
             every classifier's map; no mask must also hold the disk) or ``auto`` (the default):
             ``judge`` when a CNN judge is in use and the circles are the image's, else the bundle's
             own fusion (:func:`~litchi_torch.runtime.fusion.resolve_fusion`); ``detector`` (the
-            bundle's learned detector alone, on the whole image; ``auto`` when it has one). An
+            bundle's learned detector alone, on the whole image; ``auto`` when it has one and no
+            CNN judge). An
             earlier version's name (``scored``) is read as the current one.
         fruit_diameter_px: expected fruit diameter at the working size (px), or ``"auto"`` to
             estimate it per image (:meth:`estimate_fruit_diameter`); default from the bundle.

@@ -86,9 +86,7 @@ def composites(samples: Sequence[Sample], count: int, size: int, seed: int, prog
     return out
 
 
-def training_images(
-    samples: Sequence[Sample], kinds: TrainingImages, seed: int, progress: bool = False
-) -> list[Item]:
+def training_images(samples: Sequence[Sample], kinds: TrainingImages, seed: int, progress: bool = False) -> list[Item]:
     """The photographs of ``samples``, then their mosaics, then their composites (:class:`TrainingImages`)."""
     photos = photographs(samples, kinds.size)
     rng = np.random.default_rng([seed, 1])
