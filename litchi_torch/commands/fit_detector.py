@@ -9,9 +9,15 @@ choose the threshold; a bundle with a detector recognises with it by default (``
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import os
 from pathlib import Path
 
-from litchi_torch.training.detector.bundle import DEFAULT_THRESHOLD
+from litchi_torch.commands.train import load_samples
+from litchi_torch.errors import InputError
+from litchi_torch.feature_maps import FEATURE_NAMES
+from litchi_torch.recognition.detector import DEFAULT_THRESHOLD, MULTIPLE
+from litchi_torch.runtime.bundle import read_manifest
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,14 +56,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _with_fruit(samples: list, names: list[str], role: str) -> list:
+    """The samples whose fruit are localised (boxes or outlines; an image of none counts).
+
+    Raises:
+        InputError: some are not (cluster boxes only): a detector of single fruit cannot learn
+            from them, nor be judged on them.
+    """
+    bare = [s for s in samples if s.boxes_of_fruit is None]
+    if bare:
+        raise InputError(
+            f"{' '.join(names)}: {len(bare)} of {len(samples)} images have no per-fruit truth "
+            f"(e.g. {bare[0].image_path}); {role} needs fruit boxes or outlines"
+        )
+    return samples
+
+
 def run(args: argparse.Namespace) -> int:
-    import os
-
-    from litchi_torch.commands.train import load_samples
-    from litchi_torch.errors import InputError
-    from litchi_torch.recognition.detector import MULTIPLE
-    from litchi_torch.runtime.bundle import read_manifest
-
     if args.epochs < 1 or not 0 <= args.mosaics <= 10 or not 0 <= args.composites <= 20:
         raise InputError(
             f"--epochs must be at least 1, --mosaics in [0, 10] and --composites in [0, 20], "
@@ -68,13 +83,21 @@ def run(args: argparse.Namespace) -> int:
     cores = os.cpu_count() or 1
     if not 1 <= args.threads <= cores:
         raise InputError(f"--threads must be in [1, {cores}] (this machine's cores), got {args.threads}")
-    from litchi_torch.feature_maps import FEATURE_NAMES
-
     manifest = read_manifest(args.model, FEATURE_NAMES)  # refuses a folder that is not a bundle first
-    samples = load_samples(args.data, args.lenient)
-    held_out = load_samples(args.held_out, args.lenient) if args.held_out else []
-    if not any(s.boxes_of_fruit is not None and len(s.boxes_of_fruit) for s in samples):
-        raise InputError(f"{' '.join(args.data)}: no image with per-fruit truth to fit the detector on")
+    samples = _with_fruit(load_samples(args.data, args.lenient), args.data, "fitting the detector")
+    held_out = (
+        _with_fruit(load_samples(args.held_out, args.lenient), args.held_out, "--held-out") if args.held_out else []
+    )
+    shared = {Path(s.image_path).resolve() for s in samples} & {Path(s.image_path).resolve() for s in held_out}
+    if shared:
+        raise InputError(
+            f"--held-out shares {len(shared)} images with --data (e.g. {min(shared)}); held-out images must not be "
+            "fitted on: split a set with @K/N and @~K/N"
+        )
+    if not any(len(s.boxes_of_fruit) for s in samples):
+        raise InputError(f"{' '.join(args.data)}: no fruit to fit the detector on")
+    if importlib.util.find_spec("torch") is None:
+        raise InputError("fitting the detector needs torch, which is not installed: install the [train] extra")
 
     import torch
 

@@ -22,6 +22,7 @@ from litchi_torch.io import atomic_write, read_json, write_json
 from litchi_torch.recognition.circles import Circle
 
 __all__ = [
+    "DEFAULT_THRESHOLD",
     "DETECTOR_FILE",
     "DETECTOR_MODEL_FILE",
     "MULTIPLE",
@@ -39,6 +40,8 @@ DETECTOR_FILE = "detector.json"
 DETECTOR_MODEL_FILE = "detector.onnx"
 #: The network's input sides divide by this (its coarsest stride).
 MULTIPLE = 32
+#: The threshold of a detector fitted without held-out images to choose it.
+DEFAULT_THRESHOLD = 0.4
 #: The source name of the detector's fruit (``Circle.sources``).
 SOURCE = "detector"
 #: Graph input and output names.

@@ -24,7 +24,7 @@ from litchi_torch.errors import BundleError, ConfigError, InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import check_rgb_uint8
 from litchi_torch.recognition import Circle, Cluster, cluster_fruit, upsample_to
-from litchi_torch.recognition.detector import SOURCE, Detector, read_detector
+from litchi_torch.recognition.detector import Detector, read_detector
 from litchi_torch.recognition.judge.cnn import CnnJudge
 from litchi_torch.recognition.judge.files import read_judge
 from litchi_torch.runtime import coordinates, estimates
@@ -64,7 +64,8 @@ class Recognition:
         image_size: ``(width, height)`` of the input image (px).
         fusion: the label fusion used.
         fruit_diameter_px: the expected fruit diameter used, at the working size (px): the
-            configured one, or this image's estimate (``image.estimate_fruit_diameter``).
+            configured one, or this image's estimate (``image.estimate_fruit_diameter``); the
+            detector's: the median diameter of the fruit it found, in input px (scale 1).
         fruit_aspect: the fruit height / width in the input image used: the configured one, or
             this image's estimate (``image.estimate_fruit_aspect``).
         judged: whether the bundle's judge of candidates chose the circles (then a fruit's score is
@@ -401,7 +402,7 @@ class Recognizer:
         return Recognition(
             fruit=fruit,
             clusters=clusters,
-            per_classifier={SOURCE: fruit},
+            per_classifier={},
             scale=1.0,
             image_size=(w, h),
             fusion=self.fusion,

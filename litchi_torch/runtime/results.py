@@ -6,10 +6,10 @@ A results document::
      "images": [IMAGE, ...]                       # detect
      "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
 
-    IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "judge",
+    IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "judge" | "detector",
              "scale": working px per input px along x (along y: scale / fruit_aspect),
              "fruit_diameter_px": the expected fruit diameter used (px at the working size;
-                 per image with --fruit-diameter auto),
+                 per image with --fruit-diameter auto; the detector: the median it found, input px),
              "fruit_aspect": the fruit height / width used (per image with --fruit-aspect auto),
              "judged": whether the bundle's judge of candidates chose the circles (fruit scores
                  are then its probabilities),

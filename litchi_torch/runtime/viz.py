@@ -18,6 +18,7 @@ CLASSIFIER_COLOURS = {
     "svm": (0, 255, 120),
     "learned": (255, 255, 255),
     "judge": (255, 255, 255),
+    "detector": (255, 255, 255),
 }
 #: RGB colours of the cluster categories A (single), B (two), C (multiple).
 CATEGORY_COLOURS = {"A": (0, 128, 255), "B": (255, 140, 0), "C": (230, 0, 0)}

@@ -12,7 +12,7 @@ import pytest
 from litchi_torch.cli import main
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import BundleError
-from litchi_torch.io import read_image
+from litchi_torch.io import read_image, write_image
 from litchi_torch.recognition.detector import DETECTOR_FILE, SOURCE, write_detector
 from litchi_torch.runtime import Recognizer
 
@@ -55,7 +55,7 @@ def test_detector_fusion_needs_a_detector(trained) -> None:
     assert Recognizer(bundle).fusion != "detector"
 
 
-def test_detector_clusters_link_at_the_fruit_size(bundle_copy, toy_detector) -> None:
+def test_detector_clusters_link_at_the_fruit_size(bundle_copy, toy_detector, tmp_path) -> None:
     """Fruit found by the detector are linked at ``link_diameters`` times their median size: two
     16 px fruit 16 px apart are one cluster, a third 80 px away its own, and at 0.9 diameters none."""
     write_detector(bundle_copy, toy_detector, 0.5, {})
@@ -68,3 +68,19 @@ def test_detector_clusters_link_at_the_fruit_size(bundle_copy, toy_detector) -> 
     assert result.fruit_diameter_px == pytest.approx(16.0)
     apart = Recognizer(bundle_copy, overrides={"recognition": {"detector": {"link_diameters": 0.9}}}).recognise(image)
     assert len(apart.clusters) == 3
+    # the command writes them, and draws them
+    write_image(tmp_path / "img.png", image)
+    out, viz = tmp_path / "r.json", tmp_path / "viz"
+    assert (
+        main(["detect", str(tmp_path / "img.png"), "--model", str(bundle_copy), "--out", str(out), "--viz", str(viz)])
+        == 0
+    )
+    (record,) = json.loads(out.read_text())["images"]
+    assert record["fusion"] == "detector" and len(record["fruit"]) == 3 and any(viz.iterdir())
+
+
+def test_fit_detector_refuses_held_out_images_it_fits_on(bundle_copy, synthetic_sets, capsys) -> None:
+    data = str(synthetic_sets["train"])
+    assert main(["fit-detector", "--model", str(bundle_copy), "--data", data, "--held-out", data]) == 2
+    assert "--held-out shares 6 images with --data" in capsys.readouterr().err
+    assert not (bundle_copy / DETECTOR_FILE).exists()

@@ -22,7 +22,7 @@ from litchi_torch.data.annotations import Sample
 from litchi_torch.evaluation.metrics import detection_metrics
 from litchi_torch.io import read_image
 from litchi_torch.nn.lite0 import load_pretrained
-from litchi_torch.recognition.detector import MULTIPLE, Detector, decode_detections, write_detector
+from litchi_torch.recognition.detector import DEFAULT_THRESHOLD, MULTIPLE, Detector, decode_detections, write_detector
 from litchi_torch.training.detector.data import TrainingImages, training_images
 from litchi_torch.training.detector.fit import cache_taps, fit_head
 from litchi_torch.training.detector.net import FruitDetector
@@ -30,8 +30,6 @@ from litchi_torch.training.export import export_onnx
 
 #: The thresholds the held-out images choose from.
 THRESHOLDS = (0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)
-#: The threshold without held-out images.
-DEFAULT_THRESHOLD = 0.4
 
 
 @dataclass(frozen=True)
