@@ -83,7 +83,8 @@ def main() -> None:
     base = read_detector(args.model, threads=1)
     args.out.mkdir(parents=True, exist_ok=True)
     prepared = args.out / "detector_prepared.onnx"
-    quant_pre_process(str(args.model / DETECTOR_MODEL_FILE), str(prepared))
+    # The symbolic pass cannot follow the graph's size arithmetic; ONNX shape inference and the optimiser can.
+    quant_pre_process(str(args.model / DETECTOR_MODEL_FILE), str(prepared), skip_symbolic_shape=True)
     calib = [s.image_path for s in load_samples(args.calibrate, lenient=False)[: args.images]]
     held_out = load_samples(args.data, lenient=False)
     image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), np.uint8)
@@ -101,6 +102,9 @@ def main() -> None:
                 per_channel=per_channel,
                 activation_type=QuantType.QUInt8,
                 weight_type=QuantType.QInt8,
+                # The convolutions only: the decoding after them puts probabilities and pixel
+                # coordinates into one tensor, which one 8-bit scale cannot hold.
+                op_types_to_quantize=["Conv"],
             )
             det = Detector(path.read_bytes(), base.threshold, threads=1)
         f1 = held_out_f1(det, held_out, cfg)
