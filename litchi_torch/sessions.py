@@ -7,9 +7,12 @@ from pathlib import Path
 
 import onnxruntime as ort
 
-from litchi_torch.errors import BundleError
+from litchi_torch.errors import BundleError, InputError
 
-__all__ = ["make_session"]
+__all__ = ["MAX_THREADS", "make_session"]
+
+#: The most intra-op threads a session takes (the command line allows at most the machine's cores).
+MAX_THREADS = 256
 
 
 def make_session(
@@ -29,11 +32,15 @@ def make_session(
             here rather than at its first run.
 
     Raises:
+        InputError: ``threads`` is not a whole number from 1 to :data:`MAX_THREADS` (a huge count
+            allocates a pool per thread before the first run).
         BundleError: the file is not an ONNX graph onnxruntime can load (damaged, truncated, another
             format), or it lacks the named inputs or outputs (another graph put in its place).
     """
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
+        raise InputError(f"threads must be a whole number from 1 to {MAX_THREADS}, got {threads!r}")
     so = ort.SessionOptions()
-    so.intra_op_num_threads = int(threads)
+    so.intra_op_num_threads = threads
     so.inter_op_num_threads = 1
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL

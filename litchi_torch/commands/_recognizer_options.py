@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from litchi_torch.commands._arguments import thread_count
 from litchi_torch.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -47,7 +48,7 @@ def add_recognizer_options(
         parser.add_argument(
             "--circle-method", choices=["distance", "hough", "image"], help="circle detector (default: the bundle's)"
         )
-    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (default 1)")
+    parser.add_argument("--threads", type=thread_count, default=1, help="onnxruntime threads (default 1)")
     parser.add_argument(
         "--set",
         action="append",

@@ -13,6 +13,7 @@ import importlib.util
 import os
 from pathlib import Path
 
+from litchi_torch.commands._arguments import thread_count
 from litchi_torch.commands.train import load_samples
 from litchi_torch.errors import InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
@@ -51,7 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--size", type=int, default=512, help="side of the square training images (px, default 512)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the images, weights and batches (default 0)")
-    parser.add_argument("--threads", type=int, default=2, help="torch and onnxruntime threads (default 2)")
+    parser.add_argument(
+        "--threads",
+        type=thread_count,
+        default=min(2, os.cpu_count() or 1),
+        help="torch and onnxruntime threads (default 2, or 1 on one core)",
+    )
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -80,9 +86,6 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.size % MULTIPLE or not 2 * MULTIPLE <= args.size <= 2048:
         raise InputError(f"--size must be a multiple of {MULTIPLE} in [{2 * MULTIPLE}, 2048], got {args.size}")
-    cores = os.cpu_count() or 1
-    if not 1 <= args.threads <= cores:
-        raise InputError(f"--threads must be in [1, {cores}] (this machine's cores), got {args.threads}")
     manifest = read_manifest(args.model, FEATURE_NAMES)  # refuses a folder that is not a bundle first
     samples = _with_fruit(load_samples(args.data, args.lenient), args.data, "fitting the detector")
     held_out = (
