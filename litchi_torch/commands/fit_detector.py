@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="datasets with per-fruit truth, not fitted on, that choose the threshold "
         f"(for example NAME:train@K/N; none: {DEFAULT_THRESHOLD:g})",
     )
-    parser.add_argument("--epochs", type=int, default=30, help="passes over the training images (default 30)")
+    parser.add_argument("--epochs", type=int, default=40, help="passes over the training images (default 40)")
     parser.add_argument(
         "--mosaics",
         type=float,
@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="mosaics of four photographs at half scale, per photograph (default 1; 0 = none)",
     )
     parser.add_argument(
-        "--composites", type=float, default=2.0, help="composited images per photograph (default 2; 0 = none)"
+        "--composites", type=float, default=4.0, help="composited images per photograph (default 4; 0 = none)"
     )
     parser.add_argument("--size", type=int, default=512, help="side of the square training images (px, default 512)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the images, weights and batches (default 0)")

@@ -108,7 +108,8 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
 
     Raises:
         BundleError: the folder or a file is missing, the manifest is of another format or version,
-            its configuration does not validate, or its features differ from ``feature_names``.
+            its configuration does not validate, its features differ from ``feature_names``, or its
+            classifiers are not :data:`CLASSIFIER_ORDER`.
     """
     bundle = Path(bundle)
     path = bundle / MANIFEST
@@ -142,12 +143,19 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
         raise BundleError(
             f"{path}: the bundle's features {names} differ from this code's {list(feature_names)}; retrain it"
         )
+    listed = data.get("classifiers", list(CLASSIFIER_ORDER))
+    if listed != list(CLASSIFIER_ORDER):
+        # The graph's maps come in this order: another list would put one classifier's name on another's map.
+        raise BundleError(
+            f"{path}: 'classifiers' must be {list(CLASSIFIER_ORDER)}, in this order (the graph's maps are), "
+            f"got {listed!r}; restore the manifest or retrain the bundle"
+        )
     if not (bundle / GRAPH).is_file():
         raise BundleError(f"{bundle}: {GRAPH} is missing; run `litchi export --model {bundle}`")
     return Manifest(
         config=cfg,
         feature_names=names,
-        classifiers=list(data.get("classifiers") or CLASSIFIER_ORDER),
+        classifiers=list(CLASSIFIER_ORDER),
         training=dict(data.get("training") or {}),
         versions=dict(data.get("versions") or {}),
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -140,3 +141,18 @@ sys.exit(rc)
     )
     pair = json.loads((out / "torchfree_locate.json").read_text())["pairs"][0]
     assert any(m["xyz_mm"] is not None for m in pair["matches"])
+
+
+@pytest.mark.parametrize(
+    "classifiers",
+    [["svm", "bp", "knn", "bayes"], ["bayes", "knn"], ["bayes", "knn", "bp", "svm", "x", "y", "z"], "bayes", None],
+)
+def test_a_manifest_with_other_classifiers_is_refused(classifiers, trained, tmp_path) -> None:
+    """The graph's maps are in one order: a reordered, shortened, longer or mistyped list is refused."""
+    _, bundle = trained
+    bad = shutil.copytree(bundle, tmp_path / "bad")
+    manifest = json.loads((bad / "manifest.json").read_text())
+    manifest["classifiers"] = classifiers
+    (bad / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BundleError, match="'classifiers' must be"):
+        Recognizer(bad)

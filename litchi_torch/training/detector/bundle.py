@@ -45,7 +45,7 @@ class DetectorRecipe:
     """
 
     images: TrainingImages = TrainingImages()
-    epochs: int = 30
+    epochs: int = 40
     width: int = 48
     lr: float = 3e-3
     seed: int = 0

@@ -37,7 +37,7 @@ class TrainingImages:
 
     size: int = 512
     mosaics: float = 1.0
-    composites: float = 2.0
+    composites: float = 4.0
 
 
 def photographs(samples: Sequence[Sample], size: int) -> list[Item]:
