@@ -20,6 +20,7 @@ import numpy as np
 from litchi_torch.errors import BundleError
 from litchi_torch.io import atomic_write, read_json, write_json
 from litchi_torch.recognition.circles import Circle
+from litchi_torch.sessions import make_session
 
 __all__ = [
     "DEFAULT_THRESHOLD",
@@ -118,8 +119,6 @@ class Detector:
     threads: int = 1
 
     def __post_init__(self) -> None:
-        from litchi_torch.sessions import make_session
-
         self.session = make_session(self.model, self.threads, inputs=(INPUT,), outputs=(OUTPUT,))
 
     def maps(self, image: np.ndarray, max_side_px: int) -> tuple[np.ndarray, float]:
