@@ -388,9 +388,11 @@ class Recognizer:
         the median diameter of the fruit found, so no fruit size is guessed.
 
         Raises:
+            BundleError: the bundle has no detector.
             InputError: ``image`` is not ``uint8 (H, W, 3)`` RGB, or is grey.
         """
-        assert self.detector is not None  # _check_fusion refused the fusion otherwise
+        if self.detector is None:
+            raise BundleError(f"{self.bundle} has no detector; fit one with `litchi fit-detector`")
         estimates.check_colour(check_rgb_uint8(image))
         t0 = time.perf_counter()
         dc = self.cfg.recognition.detector

@@ -52,7 +52,10 @@ def test_detector_fusion_needs_a_detector(trained) -> None:
     _, bundle = trained
     with pytest.raises(BundleError, match="fit-detector"):
         Recognizer(bundle, fusion="detector")
-    assert Recognizer(bundle).fusion != "detector"
+    rec = Recognizer(bundle)
+    assert rec.fusion != "detector"
+    with pytest.raises(BundleError, match="no detector"):
+        rec.detect(np.zeros((64, 64, 3), np.uint8))
 
 
 def test_detector_clusters_link_at_the_fruit_size(bundle_copy, toy_detector, tmp_path) -> None:
