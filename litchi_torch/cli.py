@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Callable
 
@@ -34,6 +36,15 @@ COMMANDS: dict[str, str] = {
 }
 #: Commands under the names of earlier versions (old: new), refused with the current name.
 RENAMED_COMMANDS = {"fit-scorer": "fit-judge"}
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, ``timeout``, a service manager), raised like Ctrl-C so that the same
+    clean-up runs: temporary files go and earlier outputs stay."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise _Terminated
 
 
 class _Parser(argparse.ArgumentParser):
@@ -74,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv[1:])
     except SystemExit as exc:  # --help (0) or a usage error (2), already printed
         return int(exc.code or 0)
+    main_thread = threading.current_thread() is threading.main_thread()  # signals go to the main thread only
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     with warnings.catch_warnings():  # restores the hook after the command
         warnings.showwarning = _one_line_warnings(name, warnings.showwarning)
         try:
@@ -81,9 +94,15 @@ def main(argv: list[str] | None = None) -> int:
         except LitchiError as exc:
             print(f"litchi {name}: error: {exc}", file=sys.stderr)
             return 2
+        except _Terminated:
+            print(f"litchi {name}: terminated", file=sys.stderr)
+            return 143
         except KeyboardInterrupt:
             print(f"litchi {name}: interrupted", file=sys.stderr)
             return 130
+        finally:
+            if main_thread:
+                signal.signal(signal.SIGTERM, previous)
 
 
 def _one_line_warnings(name: str, show: Callable[..., None]) -> Callable[..., None]:

@@ -1,158 +1,45 @@
 """Reading and writing images, JSON and YAML: RGB everywhere, atomic writes, clear errors.
 
 OpenCV reads BGR; this is the one place that converts, so every other module sees ``uint8 (H,W,3)``
-RGB. Every writer goes through :func:`atomic_write`, so an interrupted run never leaves a half
-written file where a result was expected.
+RGB. Every writer goes through :func:`~litchi_torch.outputs.atomic_write`, so an interrupted run
+never leaves a half written file where a result was expected. A PNG written here carries a text
+chunk that names this package, so that a later run recognises its own pictures (:func:`is_own_png`)
+and replaces nothing else.
 """
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import json
 import os
-import shutil
-import tempfile
-from collections.abc import Callable, Iterator
+import struct
+import zlib
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import cv2
 import numpy as np
 import yaml
 
-from litchi_torch.errors import DataError, InputError, OutputError
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.outputs import atomic_write
 
 __all__ = [
-    "atomic_write",
-    "check_replaceable",
-    "check_writable",
-    "output_errors",
+    "check_image_file",
+    "is_own_png",
+    "is_tagged",
     "read_image",
     "write_image",
     "write_json",
     "read_json",
     "write_yaml",
     "read_yaml",
-    "replacing_folder",
     "check_rgb_uint8",
 ]
 
-
-@contextlib.contextmanager
-def output_errors(path: str | Path) -> Iterator[None]:
-    """The block's OS errors (a missing or read-only place, a file where a folder must be, a full
-    disk) as one :class:`~litchi_torch.errors.OutputError` that names ``path``, the output asked for."""
-    try:
-        yield
-    except OutputError:
-        raise
-    except OSError as exc:
-        # mkdir's "File exists" would not say that a file stands where a folder must.
-        why = (
-            "a file stands in its path where a folder must be"
-            if isinstance(exc, (FileExistsError, NotADirectoryError))
-            else exc.strerror or str(exc)
-        )
-        where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
-        raise OutputError(f"cannot write {path}: {why}{where}; choose another output path") from None
-
-
-def check_writable(path: str | Path, folder: bool = False) -> Path:
-    """``path``, once it is sure that a file (or with ``folder``, a folder of files) can be written
-    there: its folder is made and a file tried in it. Commands call it before the work, so that an
-    hour's training does not end in an error about its output.
-
-    Raises:
-        OutputError: it cannot (:func:`output_errors`), or a file is asked for where a folder is.
-    """
-    path = Path(path)
-    place = path if folder else path.parent
-    with output_errors(path):
-        place.mkdir(parents=True, exist_ok=True)
-        if not folder and path.is_dir():
-            raise IsADirectoryError(errno.EISDIR, "a folder is there", str(path))
-        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=place)
-        os.close(fd)
-        os.unlink(probe)
-    return path
-
-
-def _umask() -> int:
-    """The process's umask (read by setting it, then set back)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def check_replaceable(path: str | Path, is_kind: Callable[[Path], bool], kind: str) -> Path:
-    """``path``, once it is sure that a folder of ``kind`` may be written there by
-    :func:`replacing_folder`: nothing stands there yet, or an empty folder, or a folder for which
-    ``is_kind`` holds (the output of an earlier run, which it will replace), and a folder can be
-    made beside it. Anything else is a user's and is never replaced. Commands call it before the work.
-
-    Raises:
-        OutputError: something else stands there, the path names no folder (``.``, ``/``), or it
-            cannot be written (:func:`check_writable`).
-    """
-    path = Path(path)
-    if path.name in ("", ".."):  # ".", "/" and "" have no name
-        raise OutputError(
-            f"cannot write {kind} to {path}: name a new folder for it, e.g. {Path('runs') / kind.split()[-1]}"
-        )
-    if path.exists() and not (path.is_dir() and (is_kind(path) or not any(path.iterdir()))):
-        raise OutputError(f"{path} is there and is not {kind}, so it is not replaced; choose a new folder or remove it")
-    check_writable(path.parent, folder=True)
-    return path
-
-
-@contextlib.contextmanager
-def replacing_folder(path: str | Path, is_kind: Callable[[Path], bool], kind: str) -> Iterator[Path]:
-    """A temporary folder beside ``path`` to write ``kind`` into; moved over ``path`` only if the
-    block succeeds, so an interrupted run leaves the previous folder (or nothing) behind.
-
-    Raises:
-        OutputError: as :func:`check_replaceable`, or the folder cannot be written (:func:`output_errors`).
-    """
-    path = check_replaceable(path, is_kind, kind)
-    with output_errors(path):
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-        try:
-            os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp's folder is private (0700); a result is not
-            yield tmp
-            if path.exists():
-                old = path.with_name(f".{path.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(path, old)
-                os.replace(tmp, path)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, path)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-
-
-@contextlib.contextmanager
-def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Open a temporary file beside ``path``; move it over ``path`` only if the block succeeds.
-
-    Raises:
-        OutputError: the file cannot be written there (:func:`output_errors`).
-    """
-    path = Path(path)
-    with output_errors(path):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's file is private (0600); a result is not
-            with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
-                yield fh
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: The text chunk (keyword NUL text) that marks a PNG this package wrote.
+_PNG_MARK = b"Software\x00litchi_torch"
 
 
 def check_rgb_uint8(image: Any, name: str = "image") -> np.ndarray:
@@ -170,11 +57,11 @@ def check_rgb_uint8(image: Any, name: str = "image") -> np.ndarray:
     return image
 
 
-def read_image(path: str | Path) -> np.ndarray:
-    """Read an image file as ``uint8 (H, W, 3)`` RGB (grey images are expanded to three channels).
+def check_image_file(path: str | Path) -> Path:
+    """``path``, once it is sure to be a file (not yet that it decodes).
 
     Raises:
-        DataError: the file is missing or does not decode as an image.
+        DataError: it is a folder, missing, a symlink loop or a symlink to nothing.
     """
     path = Path(path)
     if path.is_dir():
@@ -182,7 +69,17 @@ def read_image(path: str | Path) -> np.ndarray:
             f"{path} is a folder, not an image file; name the image files (a shell glob such as {path}/*.png does)"
         )
     if not path.is_file():
-        raise DataError(f"image not found: {path}")
+        raise DataError(_missing(path, "image"))
+    return path
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image file as ``uint8 (H, W, 3)`` RGB (grey images are expanded to three channels).
+
+    Raises:
+        DataError: the file is missing (:func:`check_image_file`) or does not decode as an image.
+    """
+    path = check_image_file(path)
     try:
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as exc:
@@ -193,16 +90,47 @@ def read_image(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+def _missing(path: Path, what: str) -> str:
+    """Why ``path`` (not a file) cannot be read: a symlink loop, a symlink to nothing, or nothing."""
+    if path.is_symlink():
+        try:
+            path.stat()
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                return f"{path} is a symlink loop, not an {what}; point it at the {what} file"
+        return f"{path} is a symlink to {os.readlink(path)}, which does not exist"
+    return f"{what} not found: {path}"
+
+
+def _png_text_chunk(data: bytes) -> bytes:
+    """A PNG ``tEXt`` chunk of ``data`` (length, type, data, CRC of type and data)."""
+    return struct.pack(">I", len(data)) + b"tEXt" + data + struct.pack(">I", zlib.crc32(b"tEXt" + data))
+
+
+def is_own_png(path: str | Path) -> bool:
+    """Whether ``path`` is a PNG that :func:`write_image` wrote (its mark is the first chunk after the header)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8 + 25 + 12 + len(_PNG_MARK))
+    except OSError:
+        return False
+    return head.startswith(_PNG_SIGNATURE) and head[33:] == _png_text_chunk(_PNG_MARK)
+
+
 def write_image(path: str | Path, image: np.ndarray) -> None:
-    """Write an RGB ``uint8 (H, W, 3)`` (or grey ``(H, W)``) image atomically; format from the suffix."""
+    """Write an RGB ``uint8 (H, W, 3)`` (or grey ``(H, W)``) image atomically; format from the
+    suffix. A PNG carries the package's mark (:func:`is_own_png`)."""
     path = Path(path)
     if image.ndim == 3:
         image = cv2.cvtColor(check_rgb_uint8(image), cv2.COLOR_RGB2BGR)
     ok, buf = cv2.imencode(path.suffix or ".png", image)
     if not ok:
         raise InputError(f"cannot encode an image as '{path.suffix}' for {path}")
+    data = buf.tobytes()
+    if data.startswith(_PNG_SIGNATURE):  # the header chunk (IHDR) is 25 bytes; the mark follows it
+        data = data[:33] + _png_text_chunk(_PNG_MARK) + data[33:]
     with atomic_write(path, "wb") as fh:
-        fh.write(buf.tobytes())
+        fh.write(data)
 
 
 def _json_default(obj: Any) -> Any:
@@ -248,6 +176,30 @@ def write_yaml(path: str | Path, data: Any) -> None:
     """Write YAML atomically."""
     with atomic_write(path) as fh:
         yaml.safe_dump(json.loads(json.dumps(data, default=_json_default)), fh, sort_keys=False)
+
+
+#: The largest file :func:`is_tagged` parses as YAML (a YAML parser is slow; a calibration is a few kB).
+_MAX_TAGGED_YAML = 1 << 20
+
+
+def is_tagged(path: str | Path, key: str, value: str) -> bool:
+    """Whether ``path`` is a JSON or YAML mapping whose ``key`` is ``value``: how a later run
+    recognises the results documents, calibrations and tables this package writes."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return False
+    try:
+        data = json.loads(text)
+    except ValueError:
+        if len(text) > _MAX_TAGGED_YAML:
+            return False
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError:
+            return False
+    return isinstance(data, dict) and data.get(key) == value
 
 
 def read_yaml(path: str | Path) -> Any:

@@ -44,8 +44,8 @@ from torch import nn
 from litchi_torch.config import ClassifierConfig, Config
 from litchi_torch.errors import BundleError, ConfigError, DataError, InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
-from litchi_torch.io import atomic_write
 from litchi_torch.nn.checks import check_image_tensor
+from litchi_torch.outputs import atomic_write
 
 __all__ = [
     "NUM_FEATURES",

@@ -139,3 +139,24 @@ def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
         overrides=config_overrides(args.set),
         fruit_aspect=args.fruit_aspect,
     )
+
+
+def check_outputs(args: argparse.Namespace, images: list[Path], inputs: list[Path], overlays: list[str]) -> None:
+    """Refuse, before any work, an image that is no file, and the ``--out`` results or a ``--viz``
+    overlay of ``detect`` or ``locate`` that is or lies inside an input (the images or the other
+    ``inputs``), or that would replace a file of another kind
+    (:func:`~litchi_torch.outputs.check_output`)."""
+    from litchi_torch.io import check_image_file
+    from litchi_torch.outputs import check_output, check_writable
+    from litchi_torch.runtime.results import RESULTS_KIND
+    from litchi_torch.runtime.viz import OVERLAY_KIND
+
+    for path in images:  # a folder or a missing image is named as such, not as a place for the output
+        check_image_file(path)
+    if args.viz and args.viz.resolve() == args.out.resolve():
+        raise InputError(f"--viz {args.viz} is the --out file; give the overlays a folder of their own")
+    check_output(args.out, RESULTS_KIND, [*images, *inputs])
+    if args.viz:
+        check_writable(args.viz, folder=True)
+        for overlay in overlays:
+            check_output(args.viz / overlay, OVERLAY_KIND, [*images, *inputs])

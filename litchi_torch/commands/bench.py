@@ -12,7 +12,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from litchi_torch.commands._arguments import thread_count
+from litchi_torch.commands._arguments import thread_count, whole
 from litchi_torch.commands._recognizer_options import config_overrides
 from litchi_torch.errors import InputError
 
@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("stage", choices=["features", "pipeline"], help="what to time")
     parser.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (default 640x480)")
     parser.add_argument("--threads", type=thread_count, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
-    parser.add_argument("--repeat", type=int, default=20, help="timed runs per figure (default 20)")
+    parser.add_argument("--repeat", type=whole(1, 10_000), default=20, help="timed runs per figure (default 20)")
     parser.add_argument("--model", type=Path, help="model bundle (needed by the pipeline stage)")
     parser.add_argument(
         "--config",

@@ -12,6 +12,7 @@ import argparse
 import glob
 from pathlib import Path
 
+from litchi_torch.commands._arguments import number, whole
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
 
@@ -21,6 +22,8 @@ def _pattern(text: str) -> tuple[int, int]:
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"pattern must be COLSxROWS inner corners, e.g. 11x8, got {text!r}") from None
+    if not (2 <= cols <= 100 and 2 <= rows <= 100):
+        raise argparse.ArgumentTypeError(f"a board has 2 to 100 inner corners along each side, got {text!r}")
     return cols, rows
 
 
@@ -32,9 +35,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--pattern", type=_pattern, default=None, help="inner corners COLSxROWS (default: config, 11x8)"
     )
-    parser.add_argument("--square-mm", type=float, default=None, help="side of a board square in mm (default: config)")
-    parser.add_argument("--alpha", type=float, default=None, help="rectification scaling 0..1 (default: config, 0)")
-    parser.add_argument("--min-views", type=int, default=None, help="fewest usable pairs (default: config, 3)")
+    parser.add_argument(
+        "--square-mm",
+        type=number(0, 1000, low_open=True),
+        default=None,
+        help="side of a board square in mm (default: config)",
+    )
+    parser.add_argument(
+        "--alpha", type=number(0, 1), default=None, help="rectification scaling 0..1 (default: config, 0)"
+    )
+    parser.add_argument(
+        "--min-views", type=whole(3, 10_000), default=None, help="fewest usable pairs (default: config, 3)"
+    )
     parser.add_argument("--config", default=None, help="configuration YAML (default: configs/paper.yaml)")
     parser.add_argument("--out", required=True, help="calibration YAML to write")
 
@@ -47,20 +59,18 @@ def _expand(pattern: str, side: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from litchi_torch.io import check_writable
+    from litchi_torch.outputs import check_output
+    from litchi_torch.stereo.calibration import CALIBRATION_KIND
     from litchi_torch.stereo.calibration_fit import calibrate_stereo
 
-    check_writable(args.out)  # before the boards are searched, not after
-    if args.min_views is not None and args.min_views < 3:
-        raise InputError(
-            f"--min-views must be at least 3 (a stereo fit needs three views of the board), got {args.min_views}"
-        )
     cfg = load_config(args.config).stereo.calibration
     left, right = _expand(args.left, "left"), _expand(args.right, "right")
     if len(left) != len(right):
         raise InputError(
             f"--left matches {len(left)} files but --right matches {len(right)}; give one right per left view"
         )
+    # Before the boards are searched, not after; never over a board image or the configuration.
+    check_output(args.out, CALIBRATION_KIND, [*left, *right, *([args.config] if args.config else [])])
     calib = calibrate_stereo(
         left,
         right,

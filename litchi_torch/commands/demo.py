@@ -6,6 +6,9 @@
    matches each cluster in the right view and triangulates it;
 4. prints each cluster's position beside the truth and writes overlay pictures and the ten feature
    maps of the left view.
+
+All of it is built in a folder beside ``--out`` and moved into place when done, so that only the
+folder of an earlier demo is replaced, never a folder of one's own files.
 """
 
 from __future__ import annotations
@@ -13,12 +16,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from litchi_torch.commands._arguments import seed, whole
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="work folder (default runs/demo)")
-    parser.add_argument("--train-scenes", type=int, default=12, help="synthetic training scenes (default 12)")
+    parser.add_argument(
+        "--train-scenes", type=whole(2, 1000), default=12, help="synthetic training scenes (default 12)"
+    )
     parser.add_argument("--condition", default="SFP", help="condition of the held-out pair (SFP SFN SBP SBN CP CN)")
-    parser.add_argument("--seed", type=int, default=1000, help="seed of the held-out pair (default 1000)")
+    parser.add_argument("--seed", type=seed, default=1000, help="seed of the held-out pair (default 1000)")
 
 
 def feature_picture(left, cfg) -> "object":
@@ -46,6 +53,21 @@ def feature_picture(left, cfg) -> "object":
     return np.concatenate(rows, axis=0)
 
 
+def is_demo_folder(path: Path) -> bool:
+    """Whether ``path`` is a folder that ``litchi demo`` wrote (its sets, bundle and results)."""
+    from litchi_torch.data.synthetic.dataset import is_dataset
+    from litchi_torch.io import is_tagged
+    from litchi_torch.runtime.bundle import is_bundle
+    from litchi_torch.runtime.results import SCHEMA
+
+    return (
+        is_dataset(path / "train")
+        and is_dataset(path / "test")
+        and is_bundle(path / "bundle")
+        and is_tagged(path / "result.json", "schema", SCHEMA)
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -53,41 +75,35 @@ def run(args: argparse.Namespace) -> int:
     from litchi_torch.data.datasets import load_dataset
     from litchi_torch.data.synthetic import write_dataset
     from litchi_torch.data.synthetic.scene import check_condition
-    from litchi_torch.errors import InputError
     from litchi_torch.io import read_image, read_json, write_image, write_json
+    from litchi_torch.outputs import OutputKind, replacing_folder
     from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
     from litchi_torch.runtime.results import document
     from litchi_torch.runtime.viz import draw_location
     from litchi_torch.training.classifiers import train_model
-    from litchi_torch.training.model import check_bundle_out, save_bundle
+    from litchi_torch.training.model import save_bundle
 
-    if args.train_scenes < 2:
-        raise InputError("--train-scenes must be at least 2")
-    # Checked before a minute of rendering and training, not after.
-    check_condition(args.condition)
-    if args.seed < 0:
-        raise InputError(f"--seed must be 0 or more, got {args.seed}")
-    check_bundle_out(args.out / "bundle")
+    check_condition(args.condition)  # before a minute of rendering and training, not after
     cfg = load_config()
-    out = args.out
-    print(f"[demo] rendering {args.train_scenes} synthetic training scenes into {out / 'train'} ...")
-    write_dataset(out / "train", args.train_scenes, seed=1, cfg=cfg)
-    print(f"[demo] rendering the held-out stereo pair (seed {args.seed}, {args.condition}) into {out / 'test'} ...")
-    write_dataset(out / "test", 1, seed=args.seed, condition=args.condition, cfg=cfg)
-    print("[demo] training ...")
-    result = train_model(load_dataset(str(out / "train")), cfg, progress=True, data_names=[str(out / "train")])
-    bundle = save_bundle(result.net, out / "bundle", result.report)
-    scene = out / "test" / "scenes" / "0000"
-    left, right = read_image(scene / "left.png"), read_image(scene / "right.png")
-    locator = StereoLocator.from_bundle(bundle, load_calibration(out / "test" / "calibration_true.yaml"))
-    locator.locate(left, right)  # warm-up: the first run pays for onnxruntime's set-up
-    loc = locator.locate(left, right, keep_images=True)
-    write_json(
-        out / "result.json", document("locate", pairs=[location_to_dict(scene / "left.png", scene / "right.png", loc)])
-    )
-    write_image(out / "locate.png", draw_location(loc))
-    write_image(out / "features.png", feature_picture(left, cfg))
-    truth = read_json(scene / "truth.json")
+    out, scene = args.out, Path("test", "scenes", "0000")
+    # Built in a folder beside and moved into place whole: only an earlier demo's folder is replaced.
+    with replacing_folder(out, OutputKind("a demo folder", is_demo_folder, folder=True)) as tmp:
+        print(f"[demo] rendering {args.train_scenes} synthetic training scenes into {out / 'train'} ...")
+        write_dataset(tmp / "train", args.train_scenes, seed=1, cfg=cfg)
+        print(f"[demo] rendering the held-out stereo pair (seed {args.seed}, {args.condition}) into {out / 'test'} ...")
+        write_dataset(tmp / "test", 1, seed=args.seed, condition=args.condition, cfg=cfg)
+        print("[demo] training ...")
+        result = train_model(load_dataset(str(tmp / "train")), cfg, progress=True, data_names=[str(out / "train")])
+        bundle = save_bundle(result.net, tmp / "bundle", result.report)
+        left, right = read_image(tmp / scene / "left.png"), read_image(tmp / scene / "right.png")
+        locator = StereoLocator.from_bundle(bundle, load_calibration(tmp / "test" / "calibration_true.yaml"))
+        locator.locate(left, right)  # warm-up: the first run pays for onnxruntime's set-up
+        loc = locator.locate(left, right, keep_images=True)
+        pair = location_to_dict(out / scene / "left.png", out / scene / "right.png", loc)
+        write_json(tmp / "result.json", document("locate", pairs=[pair]))
+        write_image(tmp / "locate.png", draw_location(loc))
+        write_image(tmp / "features.png", feature_picture(left, cfg))
+        truth = read_json(tmp / scene / "truth.json")
     centres = np.array([cl["centre_mm"] for cl in truth["clusters"]]).reshape(-1, 3)
     print(f"\n[demo] {len(truth['clusters'])} true clusters, {len(loc.recognition.clusters)} found:")
     for k, (cl, m) in enumerate(zip(loc.recognition.clusters, loc.matches)):
@@ -106,5 +122,8 @@ def run(args: argparse.Namespace) -> int:
         f"\n[demo] stereo pair in {t['total']:.1f} ms (rectify {t['rectify']:.1f}, graph {t['graph']:.1f}, "
         f"post-processing {t['postprocess']:.1f}, matching {t['match']:.1f})"
     )
-    print(f"[demo] wrote {out / 'result.json'}, {out / 'locate.png'}, {out / 'features.png'} and the bundle {bundle}")
+    print(
+        f"[demo] wrote {out / 'result.json'}, {out / 'locate.png'}, {out / 'features.png'} "
+        f"and the bundle {out / 'bundle'}"
+    )
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
+from litchi_torch.commands._recognizer_options import add_recognizer_options, check_outputs, recognizer_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,25 +26,22 @@ def overlay_names(paths: list[Path]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     import os
-    import tempfile
 
     from litchi_torch.errors import InputError
-    from litchi_torch.io import check_writable, read_image, write_image, write_json
+    from litchi_torch.io import read_image, write_image, write_json
+    from litchi_torch.outputs import temporary_folder
     from litchi_torch.runtime.results import document, recognition_to_dict
     from litchi_torch.runtime.viz import draw_recognition
 
-    if args.viz and args.viz.resolve() == args.out.resolve():
-        raise InputError(f"--viz {args.viz} is the --out file; give the overlays a folder of their own")
-    check_writable(args.out)
-    if args.viz:
-        check_writable(args.viz, folder=True)
+    overlays = overlay_names(args.images)
+    check_outputs(args, args.images, [args.model], overlays)
     rec = recognizer_from_args(args)
     records = []
     # Overlays wait beside the others until every image is done: a bad image among several
     # leaves no results of the ones before it.
-    with tempfile.TemporaryDirectory(prefix=".detect.", dir=args.viz or args.out.parent) as staging:
+    with temporary_folder(args.viz or args.out.parent, "detect") as staging:
         done = []
-        for path, overlay in zip(args.images, overlay_names(args.images)):
+        for path, overlay in zip(args.images, overlays):
             image = read_image(path)
             try:
                 result = rec.recognise(image)

@@ -57,13 +57,16 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
 
 def run(args: argparse.Namespace) -> int:
     from litchi_torch.commands.train import load_samples
+    from litchi_torch.data.annotations import sample_folders
     from litchi_torch.evaluation.recognition_eval import evaluate_recognition
-    from litchi_torch.io import check_writable, write_json
+    from litchi_torch.io import write_json
+    from litchi_torch.outputs import check_output
+    from litchi_torch.runtime.results import RESULTS_KIND, document
 
-    if args.out:
-        check_writable(args.out)
     recognizer = recognizer_from_args(args)
     samples = load_samples(args.data, args.lenient)
+    if args.out:
+        check_output(args.out, RESULTS_KIND, [*sample_folders(samples), args.model])
     # What the extra tables need is checked before Table 1's run, not after it.
     if args.stereo:
         from litchi_torch.evaluation.stereo_eval import stereo_scenes
@@ -75,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
         net, _ = load_model(args.model)
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     judge = _judge(recognizer)
-    result = {"data": args.data, "judge": judge, "recognition": evaluate_recognition(recognizer, samples, progress)}
+    result = document(
+        "eval", data=args.data, judge=judge, recognition=evaluate_recognition(recognizer, samples, progress)
+    )
     rec = result["recognition"]
     if judge is None:
         print("judge of candidates: none\n")

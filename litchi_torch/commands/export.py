@@ -19,8 +19,8 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from litchi_torch.errors import BundleError, InputError
-    from litchi_torch.io import atomic_write
-    from litchi_torch.runtime.bundle import GRAPH
+    from litchi_torch.outputs import atomic_write
+    from litchi_torch.runtime.bundle import GRAPH, write_manifest
     from litchi_torch.sessions import make_session
     from litchi_torch.training.export import export_onnx
     from litchi_torch.training.model import load_model
@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
         w, h = (int(v) for v in args.check_size.lower().split("x"))
     except ValueError:
         raise InputError(f"--check-size must look like 640x480, got '{args.check_size}'") from None
-    net, manifest = load_model(args.model)
+    net, manifest = load_model(args.model, check_graph=False)  # a new graph is written, and its digest
     window = manifest.window
     if not (window <= w <= MAX_CHECK_SIDE and window <= h <= MAX_CHECK_SIDE):
         raise InputError(f"--check-size sides must be {window} to {MAX_CHECK_SIDE} px, got {w}x{h}")
@@ -46,5 +46,6 @@ def run(args: argparse.Namespace) -> int:
         )
     with atomic_write(args.model / GRAPH, "wb") as fh:
         fh.write(data)
+    write_manifest(args.model, manifest)
     print(f"exported {args.model / GRAPH}; onnxruntime vs torch at {w}x{h}: max |diff| {err:.2e}")
     return 0

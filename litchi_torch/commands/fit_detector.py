@@ -13,7 +13,7 @@ import importlib.util
 import os
 from pathlib import Path
 
-from litchi_torch.commands._arguments import thread_count
+from litchi_torch.commands._arguments import number, seed, thread_count, whole
 from litchi_torch.commands.train import load_samples
 from litchi_torch.errors import InputError
 from litchi_torch.feature_maps import FEATURE_NAMES
@@ -40,18 +40,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="datasets with per-fruit truth, not fitted on, that choose the threshold "
         f"(for example NAME:train@K/N; none: {DEFAULT_THRESHOLD:g})",
     )
-    parser.add_argument("--epochs", type=int, default=40, help="passes over the training images (default 40)")
+    parser.add_argument(
+        "--epochs", type=whole(1, 10_000), default=40, help="passes over the training images (default 40)"
+    )
     parser.add_argument(
         "--mosaics",
-        type=float,
+        type=number(0, 10),
         default=1.0,
         help="mosaics of four photographs at half scale, per photograph (default 1; 0 = none)",
     )
     parser.add_argument(
-        "--composites", type=float, default=4.0, help="composited images per photograph (default 4; 0 = none)"
+        "--composites", type=number(0, 20), default=4.0, help="composited images per photograph (default 4; 0 = none)"
     )
     parser.add_argument("--size", type=int, default=512, help="side of the square training images (px, default 512)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the images, weights and batches (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the images, weights and batches (default 0)")
     parser.add_argument(
         "--threads",
         type=thread_count,
@@ -79,11 +81,6 @@ def _with_fruit(samples: list, names: list[str], role: str) -> list:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.epochs < 1 or not 0 <= args.mosaics <= 10 or not 0 <= args.composites <= 20:
-        raise InputError(
-            f"--epochs must be at least 1, --mosaics in [0, 10] and --composites in [0, 20], "
-            f"got {args.epochs}, {args.mosaics:g}, {args.composites:g}"
-        )
     if args.size % MULTIPLE or not 2 * MULTIPLE <= args.size <= 2048:
         raise InputError(f"--size must be a multiple of {MULTIPLE} in [{2 * MULTIPLE}, 2048], got {args.size}")
     manifest = read_manifest(args.model, FEATURE_NAMES)  # refuses a folder that is not a bundle first

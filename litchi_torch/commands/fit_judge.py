@@ -11,6 +11,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+from litchi_torch.commands._arguments import number, seed, whole
 from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
 from litchi_torch.recognition.judge.centres import FINE_SCALE, MAX_FINE_SCALE, fine_scale_ok
 
@@ -75,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     seen.add_argument(
         "--radius-min",
-        type=float,
+        type=number(0, 1000),
         default=RADIUS_MIN,
         metavar="PX",
         help=f"their smallest radius (px at a 40 px fruit), now and at inference (default {RADIUS_MIN:g})",
@@ -87,7 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cnn = parser.add_argument_group("the CNN judge")
     cnn.add_argument(
         "--grid-stride",
-        type=float,
+        type=number(0, 1000),
         default=0.0,
         metavar="PX",
         help="also judge circles of the expected size on a grid of this stride (px at a 40 px fruit): while "
@@ -130,11 +131,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="teach each crop a fruit target that rises from 0 at IoU 0.35 with its best fruit to 1 at 0.65, in "
         f"place of 0 / 1 at IoU 0.5 (default {'on' if SOFT_LABELS else 'off'})",
     )
-    cnn.add_argument("--epochs", type=int, default=40, help="passes over the crops (default 40)")
-    cnn.add_argument("--seed", type=int, default=0, help="seed of the weights, batches and second looks (default 0)")
+    cnn.add_argument("--epochs", type=whole(1, 10_000), default=40, help="passes over the crops (default 40)")
+    cnn.add_argument("--seed", type=seed, default=0, help="seed of the weights, batches and second looks (default 0)")
     cnn.add_argument(
         "--networks",
-        type=int,
+        type=whole(1, 16),
         default=1,
         metavar="N",
         help="fit N networks on the same crops, from seeds SEED, SEED+1, ..., that judge by the mean of their "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
+from litchi_torch.commands._recognizer_options import add_recognizer_options, check_outputs, recognizer_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,13 +18,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from litchi_torch.io import check_writable, read_image, write_image, write_json
+    from litchi_torch.io import read_image, write_image, write_json
     from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
     from litchi_torch.runtime.results import document
 
-    check_writable(args.out)
-    if args.viz:
-        check_writable(args.viz, folder=True)
+    overlay = f"{args.left.stem}_locate.png"
+    check_outputs(args, [args.left, args.right], [args.calib, args.model], [overlay])
     locator = StereoLocator(recognizer_from_args(args), load_calibration(args.calib))
     left, right = read_image(args.left), read_image(args.right)
     loc = locator.locate(left, right, keep_images=args.viz is not None)
@@ -32,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     if args.viz:
         from litchi_torch.runtime.viz import draw_location
 
-        write_image(args.viz / f"{args.left.stem}_locate.png", draw_location(loc))
+        write_image(args.viz / overlay, draw_location(loc))
     for k, (cl, m) in enumerate(zip(loc.recognition.clusters, loc.matches)):
         where = f"X {m.xyz_mm[0]:.0f} Y {m.xyz_mm[1]:.0f} Z {m.xyz_mm[2]:.0f} mm" if m.xyz_mm else m.reason
         print(f"cluster {k} ({cl.category}, {len(cl.members)} fruit): {m.status}: {where}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from litchi_torch.commands._arguments import seed, whole
 from litchi_torch.config import load_config
 from litchi_torch.errors import InputError
 
@@ -12,8 +13,8 @@ SIZES = {"640x480": (640, 480), "1280x960": (1280, 960)}
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder (created)")
-    parser.add_argument("--scenes", type=int, default=6, help="number of stereo scenes (default 6)")
-    parser.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    parser.add_argument("--scenes", type=whole(1, 100_000), default=6, help="number of stereo scenes (default 6)")
+    parser.add_argument("--seed", type=seed, default=0, help="dataset seed (default 0)")
     parser.add_argument(
         "--condition", default=None, help="one of SFP SFN SBP SBN CP CN for every scene (default: cycle through them)"
     )
@@ -24,14 +25,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from litchi_torch.data.synthetic import write_dataset
+    from litchi_torch.data.synthetic.dataset import DATASET_KIND
     from litchi_torch.data.synthetic.scene import check_condition
+    from litchi_torch.outputs import check_output
 
     if args.condition is not None:
         check_condition(args.condition)
     if args.size not in SIZES:
         raise InputError(f"unsupported --size {args.size!r}: use one of {', '.join(SIZES)}")
-    if args.scenes < 1:
-        raise InputError(f"--scenes must be at least 1, got {args.scenes}")
+    check_output(args.out, DATASET_KIND, [args.config] if args.config else [])
     summary = write_dataset(
         args.out,
         args.scenes,
@@ -48,5 +50,5 @@ def run(args: argparse.Namespace) -> int:
     )
     if summary["boards"]:
         print(f"calibration boards: {summary['boards']}")
-    print(summary["format"])
+    print("the folder format: docs/data.md (or help(litchi_torch.data.synthetic.dataset))")
     return 0

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from litchi_torch.commands._arguments import seed, whole
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, help="configuration YAML (default configs/paper.yaml)")
@@ -19,9 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "every N-th sample from the K-th, @~K/N the others (cross-validation folds)",
     )
     parser.add_argument("--out", type=Path, required=True, help="the model bundle folder to write")
-    parser.add_argument("--seed", type=int, help="override training.seed")
+    parser.add_argument("--seed", type=seed, help="override training.seed")
     parser.add_argument(
-        "--finetune-epochs", type=int, help="override training.finetune_epochs (end-to-end fine-tuning)"
+        "--finetune-epochs", type=whole(0, 10_000), help="override training.finetune_epochs (end-to-end fine-tuning)"
     )
     parser.add_argument("--save-patches", action="store_true", help="also write the patch set into BUNDLE/patches")
     parser.add_argument("--lenient", action="store_true", help="warn about and skip malformed annotations and images")
@@ -49,20 +51,19 @@ def load_samples(names: list[str], lenient: bool) -> list:
 
 def run(args: argparse.Namespace) -> int:
     from litchi_torch.config import load_config
-    from litchi_torch.errors import InputError
+    from litchi_torch.data.annotations import sample_folders
     from litchi_torch.training.classifiers import train_model
     from litchi_torch.training.model import check_bundle_out, save_bundle
 
-    check_bundle_out(args.out)  # before the training: only a bundle (or nothing) is replaced
     overrides: dict = {"training": {}}
     if args.seed is not None:
         overrides["training"]["seed"] = args.seed
     if args.finetune_epochs is not None:
-        if args.finetune_epochs < 0:
-            raise InputError("--finetune-epochs must be 0 or more")
         overrides["training"]["finetune_epochs"] = args.finetune_epochs
     cfg = load_config(args.config, overrides)
     samples = load_samples(args.data, args.lenient)
+    # Before the training: only a bundle (or nothing) is replaced, and never one of the inputs.
+    check_bundle_out(args.out, [*sample_folders(samples), *([args.config] if args.config else [])])
     result = train_model(samples, cfg, progress=not args.quiet, lenient=args.lenient, data_names=args.data)
     save_bundle(result.net, args.out, result.report)
     if args.save_patches:

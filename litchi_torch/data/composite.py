@@ -24,9 +24,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from litchi_torch.data.annotations import Sample, polygons_to_boxes
+from litchi_torch.data.annotations import Sample, polygons_to_boxes, sample_folders
 from litchi_torch.errors import DataError
-from litchi_torch.io import read_image, read_json, replacing_folder, write_json
+from litchi_torch.io import read_image, read_json, write_json
+from litchi_torch.outputs import OutputKind, replacing_folder
 
 __all__ = [
     "COMPOSITE_FORMAT",
@@ -40,6 +41,7 @@ __all__ = [
     "composite_image",
     "write_composites",
     "is_composite_dir",
+    "COMPOSITE_KIND",
 ]
 
 #: ``format`` of the ``composite.json`` a composited set carries.
@@ -358,6 +360,9 @@ def is_composite_dir(path: Path) -> bool:
         return False
 
 
+COMPOSITE_KIND = OutputKind("a composited set", is_composite_dir, folder=True)
+
+
 def cut_pieces(samples: Sequence[Sample], seed: int) -> tuple[list, list, list, list]:
     """``(backgrounds, fruit, clusters, leaves)`` of every sample with outlines: each background an
     ``(image, outlines)`` pair, the rest :class:`Cut` lists (:func:`cut_fruit`, :func:`cut_leaves`)."""
@@ -425,7 +430,7 @@ def write_composites(
     if not fruit:
         raise DataError("compositing needs photographs with fruit outlines (e.g. yisama_lychee:train)")
     total = 0
-    with replacing_folder(out_dir, is_composite_dir, "a composited set") as tmp:
+    with replacing_folder(out_dir, COMPOSITE_KIND, sample_folders(samples)) as tmp:
         for sub in ("images", "labels", *(("preview",) if preview else ())):
             (tmp / sub).mkdir()
         for i in range(count):

@@ -4,7 +4,8 @@ Layout::
 
     BUNDLE/
       manifest.json   format, version, config, feature names, window, stride, classifiers, fusion,
-                      thresholds, graph inputs/outputs, training data summary, package versions
+                      thresholds, graph inputs/outputs, training data summary, package versions,
+                      and the SHA-256 of model.onnx and state.pt ("files")
       model.onnx      RGB (1, 3, H, W) in [0, 1] -> "probs" (1, 4, h, w) (bayes, knn, bp, svm)
                       and "fused" (1, 1, h, w) (the learned fusion)
       state.pt        the torch state (extractor buffers, classifiers, fusion) for research and
@@ -13,7 +14,8 @@ Layout::
       judge.json      optional: the learned judge of candidate circles (`litchi fit-judge`), with
                       judge.onnx and centres.onnx for a CNN judge (:mod:`~litchi_torch.recognition.judge.files`)
 
-The runtime refuses a bundle whose manifest does not fit this version of the code.
+The runtime refuses a bundle whose manifest does not fit this version of the code, and a graph
+or state that is not the one its manifest was written with (a file copied from another bundle).
 """
 
 from __future__ import annotations
@@ -27,12 +29,17 @@ from typing import Any
 from litchi_torch.config import Config, config_from_dict, config_to_dict, upgrade_config_dict
 from litchi_torch.errors import BundleError, ConfigError, DataError
 from litchi_torch.io import read_json, write_json
+from litchi_torch.numeric import file_sha256
+from litchi_torch.outputs import OutputKind
 
 __all__ = [
     "BUNDLE_FORMAT",
+    "BUNDLE_KIND",
     "BUNDLE_VERSION",
     "CLASSIFIER_ORDER",
     "Manifest",
+    "check_file",
+    "is_bundle",
     "read_manifest",
     "write_manifest",
     "package_versions",
@@ -46,6 +53,16 @@ MANIFEST = "manifest.json"
 GRAPH = "model.onnx"
 STATE = "state.pt"
 REPORT = "training_report.json"
+#: The files whose digests the manifest records.
+DIGESTED = (GRAPH, STATE)
+
+
+def is_bundle(folder: Path) -> bool:
+    """Whether ``folder`` holds a model bundle (its manifest), which a new one may replace."""
+    return (folder / MANIFEST).is_file()
+
+
+BUNDLE_KIND = OutputKind("a model bundle", is_bundle, folder=True)
 
 
 def package_versions() -> dict[str, str]:
@@ -68,6 +85,8 @@ class Manifest:
     classifiers: list[str] = field(default_factory=lambda: list(CLASSIFIER_ORDER))
     training: dict[str, Any] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=package_versions)
+    #: file name -> SHA-256 of :data:`DIGESTED`, as :func:`write_manifest` found them.
+    files: dict[str, str] = field(default_factory=dict)
 
     @property
     def window(self) -> int:
@@ -91,25 +110,52 @@ class Manifest:
             "config": config_to_dict(self.config),
             "training": self.training,
             "versions": self.versions,
+            "files": self.files,
         }
 
 
 def write_manifest(bundle: str | Path, manifest: Manifest) -> None:
-    """Write ``BUNDLE/manifest.json`` atomically."""
-    write_json(Path(bundle) / MANIFEST, manifest.to_dict())
+    """Write ``BUNDLE/manifest.json`` atomically, with the digests of the bundle's graph and state
+    as they are now (write them first)."""
+    bundle = Path(bundle)
+    manifest.files = {name: file_sha256(bundle / name) for name in DIGESTED if (bundle / name).is_file()}
+    write_json(bundle / MANIFEST, manifest.to_dict())
 
 
-def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str] | None = None) -> Manifest:
+def check_file(bundle: str | Path, manifest: Manifest, name: str) -> Path:
+    """``BUNDLE/name``, once it is sure to be the file the manifest was written with.
+
+    Raises:
+        BundleError: the file is missing, or its SHA-256 is not the manifest's (a file of another
+            bundle, or a damaged one).
+    """
+    path = Path(bundle) / name
+    if not path.is_file():
+        raise BundleError(f"{bundle}: {name} is missing; restore it or retrain the bundle")
+    if file_sha256(path) != manifest.files.get(name):
+        raise BundleError(
+            f"{path} is not the file this bundle's manifest was written with (its SHA-256 differs: "
+            f"copied from another bundle, or damaged); restore it or run `litchi export --model {bundle}`"
+        )
+    return path
+
+
+def read_manifest(
+    bundle: str | Path, feature_names: tuple[str, ...] | list[str] | None = None, check_graph: bool = True
+) -> Manifest:
     """Read and check a bundle's manifest.
 
     Args:
         bundle: the bundle folder.
         feature_names: the feature order this code computes; a bundle with another one is refused.
+        check_graph: whether ``model.onnx`` must be the graph the manifest records (``litchi
+            export``, which writes a new one, reads without).
 
     Raises:
         BundleError: the folder or a file is missing, the manifest is of another format or version,
-            its configuration does not validate, its features differ from ``feature_names``, or its
-            classifiers are not :data:`CLASSIFIER_ORDER`.
+            its configuration does not validate, its features differ from ``feature_names``, its
+            classifiers are not :data:`CLASSIFIER_ORDER`, it records no digests, or the graph is
+            not the one it records (:func:`check_file`).
     """
     bundle = Path(bundle)
     path = bundle / MANIFEST
@@ -150,12 +196,24 @@ def read_manifest(bundle: str | Path, feature_names: tuple[str, ...] | list[str]
             f"{path}: 'classifiers' must be {list(CLASSIFIER_ORDER)}, in this order (the graph's maps are), "
             f"got {listed!r}; restore the manifest or retrain the bundle"
         )
-    if not (bundle / GRAPH).is_file():
-        raise BundleError(f"{bundle}: {GRAPH} is missing; run `litchi export --model {bundle}`")
-    return Manifest(
+    files = data.get("files")
+    if not (isinstance(files, dict) and all(isinstance(v, str) for v in files.values())):
+        files = {}
+    manifest = Manifest(
         config=cfg,
         feature_names=names,
         classifiers=list(CLASSIFIER_ORDER),
         training=dict(data.get("training") or {}),
         versions=dict(data.get("versions") or {}),
+        files=files,
     )
+    if check_graph:
+        if not (bundle / GRAPH).is_file():
+            raise BundleError(f"{bundle}: {GRAPH} is missing; run `litchi export --model {bundle}`")
+        if GRAPH not in files:
+            raise BundleError(
+                f"{path} records no digest of {GRAPH} (a bundle of an earlier litchi_torch); "
+                f"run `litchi export --model {bundle}` to record it"
+            )
+        check_file(bundle, manifest, GRAPH)
+    return manifest

@@ -2,9 +2,10 @@
 
 A results document::
 
-    {"schema": "litchi_torch.results", "version": 2, "command": "detect" | "locate",
+    {"schema": "litchi_torch.results", "version": 2, "command": "detect" | "locate" | "eval",
      "images": [IMAGE, ...]                       # detect
      "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
+     "data": [...], "judge": {...} | null, "recognition": {...}, ...   # eval: its tables
 
     IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "judge" | "detector",
              "scale": working px per input px along x (along y: scale / fruit_aspect),
@@ -30,14 +31,18 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from litchi_torch.io import is_tagged
+from litchi_torch.outputs import OutputKind
 from litchi_torch.recognition.labels import fruit_labels
 from litchi_torch.runtime.recognizer import Recognition
 
-__all__ = ["SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
+__all__ = ["RESULTS_KIND", "SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
 
 SCHEMA = "litchi_torch.results"
 #: 2: ``scored`` became ``judged``, and the fusion and the source ``scored`` became ``judge``.
 SCHEMA_VERSION = 2
+#: A results document, recognised by its schema tag: what ``detect``, ``locate`` and ``eval`` may replace.
+RESULTS_KIND = OutputKind("a results document", lambda path: is_tagged(path, "schema", SCHEMA))
 
 
 def _r(v: float, nd: int = 2) -> float:

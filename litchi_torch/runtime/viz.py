@@ -5,10 +5,15 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from litchi_torch.io import is_own_png
+from litchi_torch.outputs import OutputKind
 from litchi_torch.recognition.circles import Circle
 from litchi_torch.runtime.recognizer import Recognition
 
-__all__ = ["CLASSIFIER_COLOURS", "CATEGORY_COLOURS", "draw_recognition", "draw_legend", "side_by_side"]
+#: An overlay picture, recognised by the mark :func:`~litchi_torch.io.write_image` puts in a PNG.
+OVERLAY_KIND = OutputKind("a picture that litchi drew", is_own_png)
+
+__all__ = ["OVERLAY_KIND", "CLASSIFIER_COLOURS", "CATEGORY_COLOURS", "draw_recognition", "draw_legend", "side_by_side"]
 
 #: RGB colours of each classifier's circles.
 CLASSIFIER_COLOURS = {

@@ -22,9 +22,11 @@ import cv2
 import numpy as np
 
 from litchi_torch.errors import CalibrationError, DataError
-from litchi_torch.io import read_yaml, write_yaml
+from litchi_torch.io import is_tagged, read_yaml, write_yaml
+from litchi_torch.outputs import OutputKind
 
 __all__ = [
+    "CALIBRATION_KIND",
     "StereoCalibration",
     "rectification_q",
     "calibration_from_rig",
@@ -34,6 +36,8 @@ __all__ = [
 
 #: Written into every calibration file; :meth:`StereoCalibration.load` refuses other formats.
 CALIBRATION_FORMAT = "litchi_torch.stereo_calibration/1"
+#: A calibration file, recognised by its format tag: what ``litchi calibrate`` may replace.
+CALIBRATION_KIND = OutputKind("a calibration", lambda path: is_tagged(path, "format", CALIBRATION_FORMAT))
 
 #: Matrix fields and their shapes.
 _MATRICES: dict[str, tuple[int, ...]] = {
@@ -137,7 +141,9 @@ class StereoCalibration:
             )
         if p2[0, 3] >= 0 or abs(p1[0, 3]) > 1e-9:
             raise CalibrationError(
-                "calibration P2[0,3] must be negative (right camera to the right of the left one); swap --left/--right?"
+                "calibration P2[0,3] must be negative (the right camera to the right of the left one): this "
+                "calibration has its cameras the other way round; re-run `litchi calibrate` with the --left and "
+                "--right views swapped"
             )
         if not np.allclose(self.Q, rectification_q(p1, p2), rtol=1e-6, atol=1e-9):
             raise CalibrationError("calibration Q does not agree with P1/P2: the file was edited or is corrupt")
@@ -351,6 +357,11 @@ def calibration_from_rig(
     d1, d2 = (np.pad(np.asarray(d, np.float64).ravel()[:5], (0, max(0, 5 - np.size(d)))) for d in (D1, D2))
     r, t = np.asarray(R, np.float64).reshape(3, 3), np.asarray(T, np.float64).reshape(3)
     size = (int(image_size[0]), int(image_size[1]))
+    for name, value in (("K1", k1), ("D1", d1), ("K2", k2), ("D2", d2), ("R", r), ("T", t)):
+        if not np.isfinite(value).all():
+            raise CalibrationError(f"the rig's {name} holds NaN or infinite values: {value.ravel().tolist()}")
+    if not np.linalg.norm(t) > 0:
+        raise CalibrationError("the rig's T (the right camera's position) is zero: the cameras coincide, no depth")
     tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
     e = tx @ r
     f = np.linalg.inv(k2).T @ e @ np.linalg.inv(k1)

@@ -172,7 +172,9 @@ def calibrate_stereo(
     t = t.ravel()
     if abs(t[0]) < 2 * max(abs(t[1]), abs(t[2])):
         raise CalibrationError(
-            f"the cameras are not side by side (T = {np.round(t, 1).tolist()}): only horizontal rigs are supported"
+            f"the cameras are not side by side (T = {np.round(t, 1).tolist()} mm): only horizontal rigs are "
+            f"supported; check that the pattern {pattern[0]}x{pattern[1]} is the board's inner corners (COLSxROWS) "
+            "and that the left and right views pair up in sorted order"
         )
     if t[0] > 0:
         raise CalibrationError("the 'right' camera is left of the 'left' one (T_x > 0): swap --left and --right")

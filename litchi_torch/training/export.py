@@ -11,7 +11,7 @@ from typing import Any
 
 import torch
 
-from litchi_torch.io import atomic_write
+from litchi_torch.outputs import atomic_write
 
 __all__ = ["OPSET", "export_onnx"]
 

@@ -7,6 +7,7 @@ torch-free runtime (:mod:`litchi_torch.runtime`).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -19,11 +20,21 @@ from litchi_torch.config import Config, config_from_dict, config_to_dict, upgrad
 from litchi_torch.errors import BundleError
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.features.extractor import FeatureExtractor
-from litchi_torch.io import check_replaceable, replacing_folder, write_json
-from litchi_torch.runtime.bundle import GRAPH, MANIFEST, REPORT, STATE, Manifest, read_manifest, write_manifest
+from litchi_torch.io import write_json
+from litchi_torch.outputs import check_output, replacing_folder
+from litchi_torch.runtime.bundle import (
+    BUNDLE_KIND,
+    GRAPH,
+    REPORT,
+    STATE,
+    Manifest,
+    check_file,
+    read_manifest,
+    write_manifest,
+)
 from litchi_torch.training.export import export_onnx
 
-__all__ = ["LitchiNet", "check_bundle_out", "is_bundle", "load_model", "save_bundle"]
+__all__ = ["LitchiNet", "check_bundle_out", "load_model", "save_bundle"]
 
 
 class LitchiNet(nn.Module):
@@ -78,15 +89,11 @@ class LitchiNet(nn.Module):
         return cls(cfg, extractor, bank, fusion).eval()
 
 
-def is_bundle(folder: Path) -> bool:
-    """Whether ``folder`` holds a model bundle (its manifest), which a new one may replace."""
-    return (folder / MANIFEST).is_file()
-
-
-def check_bundle_out(out: str | Path) -> Path:
+def check_bundle_out(out: str | Path, inputs: Iterable[str | Path] = ()) -> Path:
     """``out``, once a bundle may be written there (nothing, an empty folder or a bundle stands
-    there; :func:`~litchi_torch.io.check_replaceable`). Commands call it before training."""
-    return check_replaceable(out, is_bundle, "a model bundle")
+    there, apart from the ``inputs``; :func:`~litchi_torch.outputs.check_output`). Commands call
+    it before training."""
+    return check_output(out, BUNDLE_KIND, inputs)
 
 
 def save_bundle(
@@ -100,10 +107,10 @@ def save_bundle(
 
     Raises:
         OutputError: something else stands at ``out``, or the folder cannot be written there
-            (:func:`~litchi_torch.io.replacing_folder`).
+            (:func:`~litchi_torch.outputs.replacing_folder`).
     """
     out = Path(out)
-    with replacing_folder(out, is_bundle, "a model bundle") as tmp:
+    with replacing_folder(out, BUNDLE_KIND) as tmp:
         net = net.eval()
         w, h = example_size
         example = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(0))
@@ -114,12 +121,16 @@ def save_bundle(
     return out
 
 
-def load_model(bundle: str | Path) -> tuple[LitchiNet, Manifest]:
-    """The torch graph and manifest of a bundle (for research, fine-tuning and evaluation in torch)."""
-    manifest = read_manifest(bundle, FEATURE_NAMES)
+def load_model(bundle: str | Path, check_graph: bool = True) -> tuple[LitchiNet, Manifest]:
+    """The torch graph and manifest of a bundle (for research, fine-tuning and evaluation in torch).
+    The state must be the one the manifest records, where it records one (``check_graph``: as
+    :func:`~litchi_torch.runtime.bundle.read_manifest`)."""
+    manifest = read_manifest(bundle, FEATURE_NAMES, check_graph)
     path = Path(bundle) / STATE
     if not path.is_file():
         raise BundleError(f"{bundle}: {STATE} is missing (the torch state); retrain the bundle")
+    if manifest.files:
+        check_file(bundle, manifest, STATE)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated or foreign file

@@ -142,7 +142,7 @@ def _old_bundle(folder: Path, config: dict) -> Path:
 
 def test_an_old_layout_manifest_loads_with_the_same_values(tmp_path) -> None:
     old = yaml.safe_load(PAPER_BEFORE_SECTIONS.read_text(encoding="utf-8"))
-    assert read_manifest(_old_bundle(tmp_path / "paper", old)).config == load_config()
+    assert read_manifest(_old_bundle(tmp_path / "paper", old), check_graph=False).config == load_config()
     changed = {
         "recognition": {
             "head_flips": 2,
@@ -168,7 +168,7 @@ def test_an_old_layout_manifest_loads_with_the_same_values(tmp_path) -> None:
         },
         "features": {"directionality_bins": 8, "window": 40},
     }
-    cfg = read_manifest(_old_bundle(tmp_path / "changed", changed)).config
+    cfg = read_manifest(_old_bundle(tmp_path / "changed", changed), check_graph=False).config
     rc = cfg.recognition
     assert (rc.judge.flips, rc.judge.scales, rc.judge.enabled, rc.judge.merge) == (2, [], False, True)
     assert (rc.candidates.nms, rc.candidates.radius_min_px, rc.masks.morphology) == (0.5, 6.0, "dilate")
@@ -178,10 +178,14 @@ def test_an_old_layout_manifest_loads_with_the_same_values(tmp_path) -> None:
     assert (cfg.stereo.matching.channel, cfg.stereo.matching.ncc_threshold) == ("grey", 0.7)
     # A manifest in the current layout reads as it was written.
     current = config_to_dict(cfg)
-    assert read_manifest(_old_bundle(tmp_path / "current", current)).config == cfg == config_from_dict(current)
+    assert (
+        read_manifest(_old_bundle(tmp_path / "current", current), check_graph=False).config
+        == cfg
+        == config_from_dict(current)
+    )
 
 
 def test_a_manifest_with_a_key_at_its_old_and_new_path_is_refused(tmp_path) -> None:
     both = {"recognition": {"head_flips": 2, "judge": {"flips": 1}}}
     with pytest.raises(BundleError, match="'recognition.head_flips' and 'recognition.judge.flips' are both set"):
-        read_manifest(_old_bundle(tmp_path / "both", both))
+        read_manifest(_old_bundle(tmp_path / "both", both), check_graph=False)

@@ -163,10 +163,10 @@ OLD_KEY_SET = "recognition.head_flips=1"  # a key of the layout before the sub-s
         (["synth", "--out", "s", "--scenes", "0"], "scenes"),
         (
             ["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "c.yaml", "--min-views", "2"],
-            "--min-views must be at least 3",
+            "argument --min-views: must be from 3 to 10000, got 2",
         ),
         (
-            ["calibrate", "--left", "l*.png", "--right", "r*.png", "--out", "taken/c.yaml"],
+            ["calibrate", "--left", "IMAGE", "--right", "IMAGE", "--out", "taken/c.yaml"],
             "cannot write taken/c.yaml: a file stands",
         ),
         (["detect", ".", "--model", "BUNDLE", "--out", "x.json"], "is a folder, not an image file"),

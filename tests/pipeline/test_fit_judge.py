@@ -117,7 +117,7 @@ def test_fit_judge_cnn_writes_a_judge_the_recogniser_uses(bundle_copy, synthetic
     found = Recognizer(bundle_copy, fusion="judge").recognise(image)
     assert found.judged and all(0.5 <= c.score < 1 for c in found.fruit)
     assert [c.box for c in rec.recognise(image).fruit] == [c.box for c in found.fruit]
-    table = bundle_copy / "table.json"
+    table = bundle_copy.parent / "table.json"
     assert (
         main(
             [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import shutil
@@ -94,7 +95,8 @@ def test_bundle_errors(trained, tmp_path) -> None:
     ],
 )
 def test_a_damaged_graph_is_a_bundle_error(graph, message, trained, tmp_path) -> None:
-    """An empty, foreign, truncated or swapped model.onnx is refused when the recogniser opens it."""
+    """An empty, foreign, truncated or swapped model.onnx is refused by its digest; and when the
+    manifest records the damaged file's own digest, when onnxruntime opens it."""
     _, bundle = trained
     bad = tmp_path / "bad"
     bad.mkdir()
@@ -106,8 +108,38 @@ def test_a_damaged_graph_is_a_bundle_error(graph, message, trained, tmp_path) ->
         export_onnx(torch.nn.Conv2d(3, 1, 1), torch.zeros(1, 3, 8, 8), bad / "x.onnx", input_name="x")
         graph = (bad / "x.onnx").read_bytes()
     (bad / "model.onnx").write_bytes(graph)
+    with pytest.raises(BundleError, match=r"bad/model.onnx is not the file this bundle's manifest was written with"):
+        Recognizer(bad)
+    manifest = read_json(bad / "manifest.json")
+    manifest["files"]["model.onnx"] = hashlib.sha256(graph).hexdigest()
+    write_json(bad / "manifest.json", manifest)
     with pytest.raises(BundleError, match=re.escape(message)):
         Recognizer(bad)
+
+
+def test_a_bundle_proves_its_files(trained, tmp_path) -> None:
+    """The manifest records each file's SHA-256: a graph or state copied from another bundle is a
+    one-line error that names the file; a manifest without digests (an earlier version) says how
+    to record them, and ``litchi export`` does, after which the bundle loads."""
+    from litchi_torch.cli import main
+
+    _, bundle = trained
+    manifest = read_json(bundle / "manifest.json")
+    assert set(manifest["files"]) == {"model.onnx", "state.pt"}
+    assert manifest["files"]["state.pt"] == hashlib.sha256((bundle / "state.pt").read_bytes()).hexdigest()
+    copy = tmp_path / "copy"
+    shutil.copytree(bundle, copy)
+    (copy / "state.pt").write_bytes((copy / "state.pt").read_bytes() + b"\0")
+    with pytest.raises(BundleError, match=r"copy/state.pt is not the file this bundle's manifest was written with"):
+        load_model(copy)
+    shutil.copy(bundle / "state.pt", copy / "state.pt")
+    del manifest["files"]
+    write_json(copy / "manifest.json", manifest)
+    with pytest.raises(BundleError, match=r"records no digest of model.onnx .*run `litchi export --model .*copy`"):
+        Recognizer(copy)
+    assert main(["export", "--model", str(copy)]) == 0
+    assert set(read_json(copy / "manifest.json")["files"]) == {"model.onnx", "state.pt"}
+    Recognizer(copy)
 
 
 def test_training_data_errors() -> None:

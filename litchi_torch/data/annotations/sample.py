@@ -8,7 +8,7 @@ instead of raised. Apart from the format readers, so that what reads samples nee
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -72,6 +72,11 @@ class Sample:
         if self.fruit_polygons is not None:
             return len(self.fruit_polygons)
         return 0 if self.fruit_boxes is None else len(self.fruit_boxes)
+
+
+def sample_folders(samples: Iterable[Sample]) -> list[Path]:
+    """The folders that hold the samples' images, each once: the inputs an output must keep apart from."""
+    return list(dict.fromkeys(Path(s.image_path).parent for s in samples))
 
 
 def _problem(message: str, lenient: bool) -> None:

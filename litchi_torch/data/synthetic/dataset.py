@@ -48,16 +48,8 @@ from litchi_torch.data.synthetic.rig import StereoRig, make_rig
 from litchi_torch.data.synthetic.scene import CONDITIONS, Scene, check_condition, cluster_fruit
 from litchi_torch.data.synthetic.scene_sampling import sample_scene
 from litchi_torch.errors import DataError, InputError
-from litchi_torch.io import (
-    atomic_write,
-    read_image,
-    read_json,
-    read_yaml,
-    replacing_folder,
-    write_image,
-    write_json,
-    write_yaml,
-)
+from litchi_torch.io import read_image, read_json, read_yaml, write_image, write_json, write_yaml
+from litchi_torch.outputs import OutputKind, atomic_write, replacing_folder
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -68,6 +60,7 @@ __all__ = [
     "write_scene",
     "write_dataset",
     "is_dataset",
+    "DATASET_KIND",
     "read_scene",
     "check_truth",
     "read_dataset",
@@ -433,7 +426,7 @@ def write_dataset(
     out = Path(out_dir)
     conds, n_fruit, cats = [], 0, {"A": 0, "B": 0, "C": 0}
     # Built beside and moved into place whole: an earlier set's scenes never mix with these.
-    with replacing_folder(out, is_dataset, "a synthetic dataset") as tmp:
+    with replacing_folder(out, DATASET_KIND) as tmp:
         write_yaml(tmp / "calibration_true.yaml", rig.to_dict())
         for i in range(n_scenes):
             cond = condition or CONDITIONS[i % len(CONDITIONS)]
@@ -461,3 +454,6 @@ def write_dataset(
 def is_dataset(folder: Path) -> bool:
     """Whether ``folder`` holds a synthetic dataset (:data:`FORMAT`), which a new one may replace."""
     return (folder / "calibration_true.yaml").is_file() and (folder / "scenes").is_dir()
+
+
+DATASET_KIND = OutputKind("a synthetic dataset", is_dataset, folder=True)
