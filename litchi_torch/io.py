@@ -54,6 +54,8 @@ def check_rgb_uint8(image: Any, name: str = "image") -> np.ndarray:
         raise InputError(f"{name} must have shape (H, W, 3) RGB, got {tuple(image.shape)}")
     if image.dtype != np.uint8:
         raise InputError(f"{name} must be uint8 (0..255), got dtype {image.dtype}")
+    if image.shape[0] == 0 or image.shape[1] == 0:
+        raise InputError(f"{name} is empty (shape {tuple(image.shape)})")
     return image
 
 

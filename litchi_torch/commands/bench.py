@@ -22,8 +22,8 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must look like 640x480, got '{text}'") from None
-    if w < 40 or h < 40:
-        raise argparse.ArgumentTypeError(f"size must be at least 40x40, got '{text}'")
+    if not (40 <= w <= 8192 and 40 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"size must be from 40x40 to 8192x8192, got '{text}'")
     return w, h
 
 
@@ -117,8 +117,6 @@ def _table(result: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if any(t < 1 for t in args.threads) or args.repeat < 1:
-        raise InputError("--threads and --repeat must be positive integers")
     overrides = config_overrides(args.set)
     if args.stage == "features":
         result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)

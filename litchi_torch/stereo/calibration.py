@@ -295,20 +295,30 @@ class StereoCalibration:
                 raise CalibrationError(f"{where}: calibration field {name} must have shape {shape}, got {value.shape}")
             kwargs[name] = value
         size = data["image_size"]
-        if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) for v in size)):
-            raise CalibrationError(f"{where}: image_size must be [width, height] integers, got {size!r}")
-        for key in ("rms_left", "rms_right", "rms_stereo", "square_mm", "alpha"):
+        if not (
+            isinstance(size, list)
+            and len(size) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)
+        ):
+            raise CalibrationError(f"{where}: image_size must be [width, height] positive integers, got {size!r}")
+        for key, read in _RECORD_FIELDS.items():
             if key in data:
-                kwargs[key] = float(data[key])
-        for key in ("per_view_errors", "views_used", "views_skipped"):
-            if key in data:
-                kwargs[key] = list(data[key])
-        if "pattern" in data:
-            kwargs["pattern"] = tuple(int(v) for v in data["pattern"])
+                try:
+                    kwargs[key] = read(data[key])
+                except (TypeError, ValueError):
+                    raise CalibrationError(f"{where}: calibration field {key} is malformed ({data[key]!r})") from None
         try:
             return cls(image_size=(size[0], size[1]), **kwargs)
         except CalibrationError as exc:
             raise CalibrationError(f"{where}: {exc}") from None
+
+
+#: The record's fields beside the matrices, and how each is read.
+_RECORD_FIELDS: dict[str, Any] = {
+    **dict.fromkeys(("rms_left", "rms_right", "rms_stereo", "square_mm", "alpha"), float),
+    **dict.fromkeys(("per_view_errors", "views_used", "views_skipped"), list),
+    "pattern": lambda v: tuple(int(c) for c in v),
+}
 
 
 def rectification_q(P1: np.ndarray, P2: np.ndarray) -> np.ndarray:

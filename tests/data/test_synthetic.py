@@ -373,8 +373,8 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, capsys, argv, message):
 
 def test_cli_writes_dataset(tmp_path, capsys):
     assert main(["synth", "--out", str(tmp_path / "o"), "--scenes", "1", "--seed", "1", "--condition", "CP"]) == 0
-    out = capsys.readouterr().out
-    assert "wrote 1 scenes" in out and "truth.json" in out
+    out = capsys.readouterr().out.strip().splitlines()  # what it wrote and where the format is, in two lines
+    assert len(out) == 2 and out[0].startswith("wrote 1 scenes") and "docs/data.md" in out[1], out
     s = read_scene(tmp_path / "o" / "scenes" / "0000")
     assert s.truth["condition"] == "CP" and s.left.shape == (480, 640, 3)
 

@@ -331,3 +331,59 @@ def test_project_board_renderer_focal_and_baseline_within_half_percent() -> None
     for f in (c.K1[0, 0], c.K1[1, 1], c.K2[0, 0], c.K2[1, 1], c.focal_px):
         assert abs(f / rig.focal_px - 1) < 0.005
     assert abs(c.baseline_mm / rig.baseline_mm - 1) < 0.005
+
+
+def test_a_rig_not_side_by_side_names_the_pattern_and_pairing(boards, monkeypatch) -> None:
+    """A fit whose right camera is above the left (a wrong pattern or pairing gives such fits)."""
+    import litchi_torch.stereo.calibration_fit as fit
+
+    real = fit._fit_rig
+
+    def vertical(*args):
+        out = list(real(*args))
+        out[8] = np.array([[0.0], [-60.0], [0.0]])  # T: the right camera above the left
+        return tuple(out)
+
+    monkeypatch.setattr(fit, "_fit_rig", vertical)
+    left, right = boards
+    cols, rows = PATTERN
+    with pytest.raises(CalibrationError, match=rf"not side by side .*pattern {cols}x{rows} .*pair up in sorted order"):
+        calibrate_stereo(left[:5], right[:5], pattern=PATTERN, square_mm=SQUARE)
+
+
+@pytest.mark.parametrize(
+    "t, message",
+    [
+        ([0.0, 0.0, 0.0], r"the rig's T \(the right camera's position\) is zero"),
+        ([float("nan"), 0.0, 0.0], "the rig's T holds NaN or infinite values"),
+    ],
+)
+def test_a_rig_without_a_baseline_says_so(t, message, tmp_path) -> None:
+    """Not OpenCV's two-line assertion from stereoRectify: one line that names the value."""
+    from litchi_torch.io import write_yaml
+    from litchi_torch.runtime.pipeline import load_calibration
+
+    k = [[800.0, 0.0, 319.5], [0.0, 800.0, 239.5], [0.0, 0.0, 1.0]]
+    rig = {
+        "K1": k,
+        "D1": [0.0] * 5,
+        "K2": k,
+        "D2": [0.0] * 5,
+        "R": np.eye(3).tolist(),
+        "T": t,
+        "image_size": [640, 480],
+    }
+    write_yaml(tmp_path / "rig.yaml", rig)
+    with pytest.raises(CalibrationError, match=message) as err:
+        load_calibration(tmp_path / "rig.yaml")
+    assert "\n" not in str(err.value) and "OpenCV" not in str(err.value)
+
+
+def test_a_swapped_calibration_says_to_recalibrate(synthetic_calib: StereoCalibration) -> None:
+    """`locate` has no --left/--right: the message names what to re-run."""
+    data = synthetic_calib.to_dict()
+    data["P2"] = np.array(data["P2"], dtype=float)
+    data["P2"][0, 3] *= -1
+    data["P2"] = data["P2"].tolist()
+    with pytest.raises(CalibrationError, match=r"re-run `litchi calibrate` with the --left and --right views swapped"):
+        StereoCalibration.from_dict(data)

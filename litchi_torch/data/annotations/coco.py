@@ -8,6 +8,7 @@ COCO file is one long list.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,13 @@ import numpy as np
 from litchi_torch.data.annotations.geometry import _boxes
 from litchi_torch.data.annotations.sample import Sample, _check_roles, _problem
 from litchi_torch.errors import DataError
+
+#: The types an id may have (a list or a mapping would not do as a key).
+_ID = (int, str)
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value > 0
 
 
 def read_coco(
@@ -62,18 +70,22 @@ def read_coco(
     root = Path(images_root) if images_root is not None else json_path.parent
     cat_role: dict[Any, str] = {}
     for i, cat in enumerate(data["categories"]):
-        name = cat.get("name") if isinstance(cat, dict) else None
-        if name not in classes:
+        name, cat_id = (cat.get("name"), cat.get("id")) if isinstance(cat, dict) else (None, None)
+        if not isinstance(name, str) or name not in classes or not isinstance(cat_id, _ID):
             _problem(
-                f"{json_path}: categories[{i}]: category {name!r} is not in the class mapping {sorted(classes)}",
+                f"{json_path}: categories[{i}]: category {name!r} is not in the class mapping {sorted(classes)}, "
+                f"or its id {cat_id!r} is not a number or name",
                 lenient,
             )
             continue
-        cat_role[cat.get("id")] = classes[name]
+        cat_role[cat_id] = classes[name]
     images: dict[Any, dict[str, Any]] = {}
     for i, img in enumerate(data["images"]):
-        if not isinstance(img, dict) or "id" not in img or "file_name" not in img:
-            _problem(f"{json_path}: images[{i}] needs 'id' and 'file_name'", lenient)
+        if not (isinstance(img, dict) and isinstance(img.get("id"), _ID) and isinstance(img.get("file_name"), str)):
+            _problem(f"{json_path}: images[{i}] needs 'id' (a number or name) and 'file_name'", lenient)
+            continue
+        if not all(_positive_int(img.get(k, 1)) for k in ("width", "height")):
+            _problem(f"{json_path}: images[{i}]: 'width' and 'height' must be positive integers", lenient)
             continue
         images[img["id"]] = {"entry": img, "fruit": [], "polys": [], "clusters": []}
     for i, ann in enumerate(data["annotations"]):
@@ -119,6 +131,9 @@ def _parse_coco_annotation(
     if not isinstance(ann, dict) or not {"image_id", "category_id", "bbox"} <= set(ann):
         _problem(f"{where}: needs 'image_id', 'category_id' and 'bbox'", lenient)
         return None
+    if not (isinstance(ann["image_id"], _ID) and isinstance(ann["category_id"], _ID)):
+        _problem(f"{where}: 'image_id' and 'category_id' must be numbers or names", lenient)
+        return None
     if ann["image_id"] not in images:
         _problem(f"{where}: image_id {ann['image_id']!r} is not in 'images'", lenient)
         return None
@@ -127,7 +142,11 @@ def _parse_coco_annotation(
         return None
     bbox = ann["bbox"]
     if (
-        not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(v, (int, float)) for v in bbox))
+        not (
+            isinstance(bbox, list)
+            and len(bbox) == 4
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in bbox)
+        )
         or min(bbox[2:]) < 0
     ):
         _problem(f"{where}: 'bbox' must be [x, y, width, height] with width, height >= 0, got {bbox!r}", lenient)
@@ -136,7 +155,13 @@ def _parse_coco_annotation(
     polys = None
     seg = ann.get("segmentation")
     if seg:
-        if not isinstance(seg, list) or not all(isinstance(p, list) and len(p) >= 6 and len(p) % 2 == 0 for p in seg):
+        if not isinstance(seg, list) or not all(
+            isinstance(p, list)
+            and len(p) >= 6
+            and len(p) % 2 == 0
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in p)
+            for p in seg
+        ):
             _problem(
                 f"{where}: 'segmentation' must be polygon lists [x1, y1, x2, y2, x3, y3, ...] (RLE is not supported)",
                 lenient,

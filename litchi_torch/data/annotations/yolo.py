@@ -49,7 +49,7 @@ def _parse_yolo_line(
     except ValueError:
         _problem(f"{where}: not a number in '{' '.join(parts)}'", lenient)
         return None
-    if cls_f != int(cls_f) or int(cls_f) not in classes:
+    if not np.isfinite(cls_f) or cls_f != int(cls_f) or int(cls_f) not in classes:
         _problem(f"{where}: class {parts[0]} is not in the class mapping {dict(classes)}", lenient)
         return None
     if not np.all(np.isfinite(values)) or values.min() < -0.01 or values.max() > 1.01:
