@@ -10,6 +10,7 @@ import yaml
 
 from litchi_torch.commands._arguments import thread_count
 from litchi_torch.errors import InputError
+from litchi_torch.runtime.bundle import DEFAULT_BUNDLE
 
 if TYPE_CHECKING:  # pragma: no cover
     from litchi_torch.runtime.recognizer import Recognizer
@@ -21,7 +22,12 @@ def add_recognizer_options(
     """``[--model] --fusion --fruit-diameter --fruit-aspect [--circle-method] --threads --set``, on a
     parser or one of its argument groups."""
     if model:
-        parser.add_argument("--model", type=Path, required=True, help="the model bundle folder")
+        parser.add_argument(
+            "--model",
+            type=Path,
+            default=DEFAULT_BUNDLE,
+            help="the model bundle folder (default: the packaged one, fitted on real photographs; docs/model_card.md)",
+        )
     parser.add_argument(
         "--fusion",
         type=_fusion,

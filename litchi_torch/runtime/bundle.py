@@ -35,6 +35,7 @@ from litchi_torch.outputs import OutputKind
 __all__ = [
     "BUNDLE_FORMAT",
     "BUNDLE_KIND",
+    "DEFAULT_BUNDLE",
     "BUNDLE_VERSION",
     "CLASSIFIER_ORDER",
     "Manifest",
@@ -53,6 +54,10 @@ MANIFEST = "manifest.json"
 GRAPH = "model.onnx"
 STATE = "state.pt"
 REPORT = "training_report.json"
+#: The bundle shipped inside the package (``docs/model_card.md``; rebuilt by
+#: ``train/default_model.py``): what the commands and :class:`~litchi_torch.runtime.Recognizer`
+#: use when no bundle is named.
+DEFAULT_BUNDLE = Path(__file__).resolve().parent.parent / "models" / "default"
 #: The files whose digests the manifest records.
 DIGESTED = (GRAPH, STATE)
 

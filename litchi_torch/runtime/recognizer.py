@@ -28,7 +28,7 @@ from litchi_torch.recognition.detector import Detector, read_detector
 from litchi_torch.recognition.judge.cnn import CnnJudge
 from litchi_torch.recognition.judge.files import read_judge
 from litchi_torch.runtime import coordinates, estimates
-from litchi_torch.runtime.bundle import GRAPH, Manifest, read_manifest
+from litchi_torch.runtime.bundle import DEFAULT_BUNDLE, GRAPH, Manifest, read_manifest
 from litchi_torch.runtime.candidates import (
     CandidateFinder,
     CandidateSearch,
@@ -136,7 +136,8 @@ class Recognizer:
     """Loads a bundle once and recognises fruit and clusters in RGB images.
 
     Args:
-        bundle: the model bundle folder.
+        bundle: the model bundle folder (default: the packaged one,
+            :data:`~litchi_torch.runtime.bundle.DEFAULT_BUNDLE`).
         threads: onnxruntime intra-op threads (1 is the embedded figure).
         fusion: ``or`` (the paper's, at label level), ``vote``, ``learned`` (the graph's fused map),
             ``judge`` (the bundle's judge of candidates alone judges the image's circles, reading
@@ -172,7 +173,7 @@ class Recognizer:
 
     def __init__(
         self,
-        bundle: str | Path,
+        bundle: str | Path = DEFAULT_BUNDLE,
         threads: int = 1,
         fusion: str | None = None,
         fruit_diameter_px: float | str | None = None,

@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from litchi_torch.classifiers import ClassifierBank
 from litchi_torch.classifiers.fusion import LearnedFusion, vote_fusion
 from litchi_torch.config import Config
-from litchi_torch.data.annotations import Sample, polygons_to_mask
+from litchi_torch.data.annotations import Sample, polygons_to_mask, samples_digest
 from litchi_torch.data.datasets import dataset_summary
 from litchi_torch.data.patches import PatchSet, build_patches, context_crops, hard_negative_patches
 from litchi_torch.errors import DataError
@@ -301,6 +301,7 @@ def train_model(
     threshold, vote_min = cfg.classifiers.probability_threshold, cfg.classifiers.vote_min
     report: dict = {
         "data": list(data_names),
+        "data_digest": samples_digest(samples),
         "data_summary": dataset_summary(list(samples)),
         "patches": {"all": patches.counts, "train": train.counts, "heldout": held.counts, "kinds": patches.kinds},
         "seed": seed,

@@ -146,12 +146,25 @@ def test_fit_judge_cnn_writes_a_judge_the_recogniser_uses(bundle_copy, synthetic
     )
     (bundle_copy / JUDGE_MODEL_FILE).write_bytes(b"damaged")
     assert (
-        main(["detect", str(scene / "left.png"), "--model", str(bundle_copy), "--out", str(bundle_copy / "r.json")])
+        main(
+            [
+                "detect",
+                str(scene / "left.png"),
+                "--model",
+                str(bundle_copy),
+                "--out",
+                str(bundle_copy.parent / "r.json"),
+            ]
+        )
         == 2
     )
     assert main(["eval", "--model", str(bundle_copy), "--data", data, "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and all("not the network" in line for line in err) and not (bundle_copy / "r.json").exists()
+    assert (
+        len(err) == 2
+        and all("not the network" in line for line in err)
+        and not (bundle_copy.parent / "r.json").exists()
+    )
     assert main(["fit-judge", "--model", str(bundle_copy), "--data", data, "--kind", "logistic", "--quiet"]) == 0
     assert isinstance(read_judge(bundle_copy), LogisticJudge) and not (bundle_copy / JUDGE_MODEL_FILE).exists()
     assert (

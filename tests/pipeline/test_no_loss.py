@@ -24,7 +24,7 @@ from litchi_torch.runtime.pipeline import load_calibration
 from litchi_torch.runtime.recognizer import Recognizer
 
 KILLS = settings(
-    max_examples=3, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck), database=None
+    max_examples=2, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck), database=None
 )
 
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 from litchi_torch.data.annotations.coco import read_coco
 from litchi_torch.data.annotations.geometry import boxes_to_mask, polygon_to_box, polygons_to_boxes, polygons_to_mask
 from litchi_torch.data.annotations.images import IMAGE_SUFFIXES, find_image, image_size
-from litchi_torch.data.annotations.sample import AnnotationWarning, Role, Sample, sample_folders
+from litchi_torch.data.annotations.sample import AnnotationWarning, Role, Sample, sample_folders, samples_digest
 from litchi_torch.data.annotations.synthetic_scenes import read_synthetic
 from litchi_torch.data.annotations.voc import read_voc, read_voc_dir
 from litchi_torch.data.annotations.yolo import read_yolo, read_yolo_dir, read_yolo_seg
@@ -43,6 +43,7 @@ __all__ = [
     "Sample",
     "AnnotationWarning",
     "sample_folders",
+    "samples_digest",
     "IMAGE_SUFFIXES",
     "image_size",
     "find_image",

@@ -7,6 +7,7 @@ instead of raised. Apart from the format readers, so that what reads samples nee
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -72,6 +73,19 @@ class Sample:
         if self.fruit_polygons is not None:
             return len(self.fruit_polygons)
         return 0 if self.fruit_boxes is None else len(self.fruit_boxes)
+
+
+def samples_digest(samples: Iterable[Sample]) -> str:
+    """The SHA-256 of a list of samples, as a record of what a model was fitted on: each image's
+    name and content and its fruit and cluster boxes, in the order of the names."""
+    digest = hashlib.sha256()
+    for s in sorted(samples, key=lambda s: (Path(s.image_path).name, str(s.image_path))):
+        digest.update(
+            Path(s.image_path).name.encode() + b"\0" + hashlib.sha256(Path(s.image_path).read_bytes()).digest()
+        )
+        for boxes in (s.fruit_boxes, s.cluster_boxes):
+            digest.update(b"-" if boxes is None else np.ascontiguousarray(boxes, np.float64).tobytes() + b";")
+    return digest.hexdigest()
 
 
 def sample_folders(samples: Iterable[Sample]) -> list[Path]:

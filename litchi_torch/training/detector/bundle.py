@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from litchi_torch.config import Config
-from litchi_torch.data.annotations import Sample
+from litchi_torch.data.annotations import Sample, samples_digest
 from litchi_torch.evaluation.metrics import detection_metrics
 from litchi_torch.io import read_image
 from litchi_torch.nn.lite0 import load_pretrained
@@ -115,10 +115,12 @@ def fit_bundle_detector(
         threshold = max(table, key=lambda t: (table[t]["f1"], -abs(t - DEFAULT_THRESHOLD)))
     summary = {
         "data": list(data),
+        "data_digest": samples_digest(samples),
         "images": len(samples),
         "training_images": len(items),
         "fruit": int(sum(len(b) for _, b in items)),
         "held_out_images": len(held_out),
+        "held_out_digest": samples_digest(held_out) if held_out else None,
         "held_out": {f"{t:g}": {k: table[t][k] for k in ("precision", "recall", "f1")} for t in table},
         "recipe": asdict(recipe),
         "final_loss": history[-1]["total"],
