@@ -56,15 +56,14 @@ def feature_picture(left, cfg) -> "object":
 def is_demo_folder(path: Path) -> bool:
     """Whether ``path`` is a folder that ``litchi demo`` wrote (its sets, bundle and results)."""
     from litchi_torch.data.synthetic.dataset import is_dataset
-    from litchi_torch.io import is_tagged
     from litchi_torch.runtime.bundle import is_bundle
-    from litchi_torch.runtime.results import SCHEMA
+    from litchi_torch.runtime.results import RESULTS_KIND
 
     return (
         is_dataset(path / "train")
         and is_dataset(path / "test")
         and is_bundle(path / "bundle")
-        and is_tagged(path / "result.json", "schema", SCHEMA)
+        and RESULTS_KIND.recognise(path / "result.json")
     )
 
 

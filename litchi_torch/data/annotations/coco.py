@@ -28,6 +28,10 @@ def _positive_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value > 0
 
 
+def _finite_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def read_coco(
     json_path: str | Path,
     classes: Mapping[str, str],
@@ -141,14 +145,7 @@ def _parse_coco_annotation(
         _problem(f"{where}: category_id {ann['category_id']!r} is not a mapped category", lenient)
         return None
     bbox = ann["bbox"]
-    if (
-        not (
-            isinstance(bbox, list)
-            and len(bbox) == 4
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in bbox)
-        )
-        or min(bbox[2:]) < 0
-    ):
+    if not (isinstance(bbox, list) and len(bbox) == 4 and all(_finite_number(v) for v in bbox)) or min(bbox[2:]) < 0:
         _problem(f"{where}: 'bbox' must be [x, y, width, height] with width, height >= 0, got {bbox!r}", lenient)
         return None
     x, y, w, h = (float(v) for v in bbox)
@@ -156,11 +153,7 @@ def _parse_coco_annotation(
     seg = ann.get("segmentation")
     if seg:
         if not isinstance(seg, list) or not all(
-            isinstance(p, list)
-            and len(p) >= 6
-            and len(p) % 2 == 0
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in p)
-            for p in seg
+            isinstance(p, list) and len(p) >= 6 and len(p) % 2 == 0 and all(_finite_number(v) for v in p) for p in seg
         ):
             _problem(
                 f"{where}: 'segmentation' must be polygon lists [x1, y1, x2, y2, x3, y3, ...] (RLE is not supported)",
