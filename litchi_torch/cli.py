@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import signal
 import sys
 import threading
@@ -21,7 +22,7 @@ from litchi_torch.errors import LitchiError, LitchiWarning
 
 # name -> one-line help. The order is the order of the pipeline.
 COMMANDS: dict[str, str] = {
-    "demo": "render a synthetic stereo scene, train, detect, match and report (no data needed)",
+    "demo": "the packaged model on stereo pairs it renders itself: Table 1, Table 2, depth, time (no data needed)",
     "synth": "render synthetic stereo orchard scenes and calibration boards with exact truth",
     "composite": "paste cut-out fruit onto on-tree photographs: new annotated training images",
     "train": "build patches, fit the four classifiers and the fusion, write a model bundle",
@@ -54,6 +55,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def version_line() -> str:
+    """``litchi_torch X.Y.Z``: the installed distribution's version, else (a source tree on the path,
+    not installed) the package's ``__version__``."""
+    try:
+        version = importlib.metadata.version("litchi_torch")
+    except importlib.metadata.PackageNotFoundError:
+        from litchi_torch import __version__ as version
+    return f"litchi_torch {version}"
+
+
 def _top_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="litchi",
@@ -62,6 +73,7 @@ def _top_parser() -> argparse.ArgumentParser:
         epilog="commands:\n" + "\n".join(f"  {k:<12} {v}" for k, v in COMMANDS.items()),
     )
     parser.add_argument("command", choices=list(COMMANDS), metavar="COMMAND", help="one of the commands below")
+    parser.add_argument("--version", action="version", version=version_line())
     return parser
 
 
@@ -71,6 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         top.print_help()
         return 0 if argv else 2
+    if argv[0] == "--version":
+        print(version_line())
+        return 0
     name = argv[0]
     if name in RENAMED_COMMANDS:
         new = RENAMED_COMMANDS[name]

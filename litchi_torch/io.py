@@ -135,7 +135,8 @@ def write_image(path: str | Path, image: np.ndarray) -> None:
         fh.write(data)
 
 
-def _json_default(obj: Any) -> Any:
+def json_default(obj: Any) -> Any:
+    """``json.dump``'s fallback: numpy scalars and arrays as plain numbers and lists."""
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):
@@ -148,11 +149,11 @@ def _json_default(obj: Any) -> Any:
 def write_json(path: str | Path, data: Any) -> None:
     """Write JSON atomically (numpy scalars and arrays become plain numbers and lists)."""
     with atomic_write(path) as fh:
-        json.dump(data, fh, indent=2, default=_json_default)
+        json.dump(data, fh, indent=2, default=json_default)
         fh.write("\n")
 
 
-def _read_text(path: Path) -> str:
+def read_text(path: Path) -> str:
     """A UTF-8 text file's contents. Raises :class:`DataError` naming the file."""
     try:
         return path.read_text(encoding="utf-8")
@@ -167,7 +168,7 @@ def _read_text(path: Path) -> str:
 def read_json(path: str | Path) -> Any:
     """Read a JSON file. Raises :class:`DataError` naming the file and the line of a syntax error."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_text(path)
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
@@ -177,7 +178,7 @@ def read_json(path: str | Path) -> Any:
 def write_yaml(path: str | Path, data: Any) -> None:
     """Write YAML atomically."""
     with atomic_write(path) as fh:
-        yaml.safe_dump(json.loads(json.dumps(data, default=_json_default)), fh, sort_keys=False)
+        yaml.safe_dump(json.loads(json.dumps(data, default=json_default)), fh, sort_keys=False)
 
 
 #: The largest file :func:`is_tagged` parses as YAML (a YAML parser is slow; a calibration is a few kB).
@@ -195,6 +196,8 @@ def is_tagged(path: str | Path, key: str, value: str) -> bool:
     try:
         data = json.loads(text)
     except ValueError:
+        if _first_line_tagged(text, key, value):  # JSON Lines: the header line holds the tag
+            return True
         if len(text) > _MAX_TAGGED_YAML:
             return False
         try:
@@ -204,10 +207,18 @@ def is_tagged(path: str | Path, key: str, value: str) -> bool:
     return isinstance(data, dict) and data.get(key) == value
 
 
+def _first_line_tagged(text: str, key: str, value: str) -> bool:
+    try:
+        head = json.loads(text.partition("\n")[0])
+    except ValueError:
+        return False
+    return isinstance(head, dict) and head.get(key) == value
+
+
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file. Raises :class:`DataError` naming the file and the line of a syntax error."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_text(path)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from litchi_torch.commands._arguments import thread_count
+from litchi_torch.commands._arguments import thread_count, whole
 from litchi_torch.errors import InputError
 from litchi_torch.runtime.bundle import DEFAULT_BUNDLE
 
@@ -147,22 +148,56 @@ def recognizer_from_args(args: argparse.Namespace) -> Recognizer:
     )
 
 
-def check_outputs(args: argparse.Namespace, images: list[Path], inputs: list[Path], overlays: list[str]) -> None:
-    """Refuse, before any work, an image that is no file, and the ``--out`` results or a ``--viz``
-    overlay of ``detect`` or ``locate`` that is or lies inside an input (the images or the other
-    ``inputs``), or that would replace a file of another kind
-    (:func:`~litchi_torch.outputs.check_output`)."""
-    from litchi_torch.io import check_image_file
+def add_batch_options(parser: argparse.ArgumentParser, command: str) -> None:
+    """``--out --jsonl --viz --no-viz --workers --quiet`` of ``detect`` and ``locate``."""
+    parser.add_argument(
+        "--out", type=Path, help=f"results to write (default: {command}.json, or {command}.jsonl with --jsonl)"
+    )
+    parser.add_argument(
+        "--jsonl", action="store_true", help="write JSON Lines: a header line, then one line per result, as they come"
+    )
+    parser.add_argument(
+        "--viz", type=Path, help="folder for the overlay pictures (default: beside --out, named OUT_overlays)"
+    )
+    parser.add_argument("--no-viz", action="store_true", help="no overlay pictures")
+    parser.add_argument(
+        "--workers",
+        type=whole(1, 256),
+        default=1,
+        help="processes, each with its own sessions of --threads threads (default 1)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def batch_outputs(args: argparse.Namespace, command: str) -> tuple[Path, Path | None]:
+    """The results file and the overlay folder (None: no overlays) that the options of
+    :func:`add_batch_options` name, with their defaults."""
+    out = args.out or Path(f"{command}.jsonl" if args.jsonl else f"{command}.json")
+    if args.no_viz:
+        return out, None
+    return out, args.viz or out.with_name(f"{out.stem}_overlays")
+
+
+def check_outputs(out: Path, viz: Path | None, images: list[Path], inputs: list[Path], overlays: list[str]) -> None:
+    """Refuse, before any work, the results ``out`` or an overlay in ``viz`` of ``detect`` or
+    ``locate`` that is or lies inside an input (the images or the other ``inputs``), or that would
+    replace a file of another kind (:func:`~litchi_torch.outputs.check_output`)."""
     from litchi_torch.outputs import check_output, check_writable
     from litchi_torch.runtime.results import RESULTS_KIND
     from litchi_torch.runtime.viz import OVERLAY_KIND
 
-    for path in images:  # a folder or a missing image is named as such, not as a place for the output
-        check_image_file(path)
-    if args.viz and args.viz.resolve() == args.out.resolve():
-        raise InputError(f"--viz {args.viz} is the --out file; give the overlays a folder of their own")
-    check_output(args.out, RESULTS_KIND, [*images, *inputs])
-    if args.viz:
-        check_writable(args.viz, folder=True)
-        for overlay in overlays:
-            check_output(args.viz / overlay, OVERLAY_KIND, [*images, *inputs])
+    if viz and viz.resolve() == out.resolve():
+        raise InputError(f"--viz {viz} is the --out file; give the overlays a folder of their own")
+    given = [*images, *inputs]
+    check_output(out, RESULTS_KIND, given)
+    if not viz:
+        return
+    check_writable(viz, folder=True)
+    # The first overlay is checked against every input (the folder itself among them); of the
+    # others, those that stand there or are an input: one pass, not images x overlays.
+    real = {os.path.realpath(p): p for p in given}
+    for k, overlay in enumerate(overlays):
+        path = viz / overlay
+        clash = real.get(os.path.realpath(path))
+        if k == 0 or clash or os.path.lexists(path):
+            check_output(path, OVERLAY_KIND, given if k == 0 else [clash] if clash else [])

@@ -25,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="images that also get a copy with the truth drawn (default: 8 at most)",
     )
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations with a warning")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,7 +40,9 @@ def run(args: argparse.Namespace) -> int:
     samples = load_samples(args.data, args.lenient)
     check_output(args.out, COMPOSITE_KIND, sample_folders(samples))
     params = CompositeParams(size=(args.size, args.size))
-    summary = write_composites(samples, args.out, args.images, seed=args.seed, params=params, preview=preview)
+    summary = write_composites(
+        samples, args.out, args.images, seed=args.seed, params=params, preview=preview, progress=not args.quiet
+    )
     p = summary["pieces"]
     print(
         f"wrote {summary['images']} images ({summary['fruit']} fruit) to {summary['out_dir']}, from "

@@ -1,11 +1,12 @@
-"""``litchi demo``: the whole project on data it makes itself (no download, no real data needed).
+"""``litchi demo``: the packaged model on stereo scenes it renders itself (no data, no training).
 
-1. renders synthetic stereo orchard scenes with exact truth (training split, seed 1);
-2. trains a model bundle on them (patches, the four classifiers, the learned fusion);
-3. renders a held-out stereo pair (seed 1000), rectifies it, recognises and clusters the fruit,
-   matches each cluster in the right view and triangulates it;
-4. prints each cluster's position beside the truth and writes overlay pictures and the ten feature
-   maps of the left view.
+1. renders six held-out synthetic stereo pairs with exact truth, one per condition of the paper
+   (SFP SFN SBP SBN CP CN; seed 1000);
+2. runs the torch-free runtime on them with the packaged model (or ``--model``): rectify,
+   recognise, cluster, match each cluster in the right view and triangulate it;
+3. prints Table 1 (recognition), Table 2 (matching) with the depth errors, each pair's clusters
+   beside the truth (and why any was not matched) and the time per pair;
+4. writes the results, an overlay picture per pair and the ten feature maps of the first left view.
 
 All of it is built in a folder beside ``--out`` and moved into place when done, so that only the
 folder of an earlier demo is replaced, never a folder of one's own files.
@@ -17,15 +18,16 @@ import argparse
 from pathlib import Path
 
 from litchi_torch.commands._arguments import seed, whole
+from litchi_torch.commands._recognizer_options import add_recognizer_options, recognizer_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="work folder (default runs/demo)")
     parser.add_argument(
-        "--train-scenes", type=whole(2, 1000), default=12, help="synthetic training scenes (default 12)"
+        "--pairs", type=whole(1, 600), default=6, help="held-out pairs, cycling through the six conditions (default 6)"
     )
-    parser.add_argument("--condition", default="SFP", help="condition of the held-out pair (SFP SFN SBP SBN CP CN)")
-    parser.add_argument("--seed", type=seed, default=1000, help="seed of the held-out pair (default 1000)")
+    parser.add_argument("--seed", type=seed, default=1000, help="seed of the held-out pairs (default 1000)")
+    add_recognizer_options(parser, circle_method=False)
 
 
 def feature_picture(left, cfg) -> "object":
@@ -54,75 +56,70 @@ def feature_picture(left, cfg) -> "object":
 
 
 def is_demo_folder(path: Path) -> bool:
-    """Whether ``path`` is a folder that ``litchi demo`` wrote (its sets, bundle and results)."""
+    """Whether ``path`` is a folder that ``litchi demo`` wrote (its held-out pairs and results)."""
     from litchi_torch.data.synthetic.dataset import is_dataset
-    from litchi_torch.runtime.bundle import is_bundle
     from litchi_torch.runtime.results import RESULTS_KIND
 
-    return (
-        is_dataset(path / "train")
-        and is_dataset(path / "test")
-        and is_bundle(path / "bundle")
-        and RESULTS_KIND.recognise(path / "result.json")
+    return is_dataset(path / "test") and RESULTS_KIND.recognise(path / "result.json")
+
+
+def _pair_lines(name: str, condition: str, pair: dict, truth: dict) -> list[str]:
+    """A pair's clusters in a line, and for each one not matched, why, in one line."""
+    matches = pair["matches"]
+    matched = sum(m["status"] == "matched" for m in matches)
+    head = (
+        f"  {name} {condition}: {len(truth['clusters'])} true clusters, {len(matches)} found, "
+        f"{matched} matched, {pair['timing_ms']['total']:.0f} ms"
     )
+    return [head, *(f"    cluster {m['cluster']} {m['status']}: {m['reason']}" for m in matches if m["xyz_mm"] is None)]
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from litchi_torch.config import load_config
     from litchi_torch.data.datasets import load_dataset
     from litchi_torch.data.synthetic import write_dataset
-    from litchi_torch.data.synthetic.scene import check_condition
+    from litchi_torch.evaluation.recognition_eval import evaluate_recognition
+    from litchi_torch.evaluation.stereo_eval import evaluate_stereo, table2_markdown
     from litchi_torch.io import read_image, read_json, write_image, write_json
     from litchi_torch.outputs import OutputKind, replacing_folder
     from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
     from litchi_torch.runtime.results import document
     from litchi_torch.runtime.viz import draw_location
-    from litchi_torch.training.classifiers import train_model
-    from litchi_torch.training.model import save_bundle
 
-    check_condition(args.condition)  # before a minute of rendering and training, not after
-    cfg = load_config()
-    out, scene = args.out, Path("test", "scenes", "0000")
+    recognizer = recognizer_from_args(args)  # a bad option before the rendering, not after
+    out = args.out
     # Built in a folder beside and moved into place whole: only an earlier demo's folder is replaced.
-    with replacing_folder(out, OutputKind("a demo folder", is_demo_folder, folder=True)) as tmp:
-        print(f"[demo] rendering {args.train_scenes} synthetic training scenes into {out / 'train'} ...")
-        write_dataset(tmp / "train", args.train_scenes, seed=1, cfg=cfg)
-        print(f"[demo] rendering the held-out stereo pair (seed {args.seed}, {args.condition}) into {out / 'test'} ...")
-        write_dataset(tmp / "test", 1, seed=args.seed, condition=args.condition, cfg=cfg)
-        print("[demo] training ...")
-        result = train_model(load_dataset(str(tmp / "train")), cfg, progress=True, data_names=[str(out / "train")])
-        bundle = save_bundle(result.net, tmp / "bundle", result.report)
-        left, right = read_image(tmp / scene / "left.png"), read_image(tmp / scene / "right.png")
-        locator = StereoLocator.from_bundle(bundle, load_calibration(tmp / "test" / "calibration_true.yaml"))
-        locator.locate(left, right)  # warm-up: the first run pays for onnxruntime's set-up
-        loc = locator.locate(left, right, keep_images=True)
-        pair = location_to_dict(out / scene / "left.png", out / scene / "right.png", loc)
-        write_json(tmp / "result.json", document("locate", pairs=[pair]))
-        write_image(tmp / "locate.png", draw_location(loc))
-        write_image(tmp / "features.png", feature_picture(left, cfg))
-        truth = read_json(tmp / scene / "truth.json")
-    centres = np.array([cl["centre_mm"] for cl in truth["clusters"]]).reshape(-1, 3)
-    print(f"\n[demo] {len(truth['clusters'])} true clusters, {len(loc.recognition.clusters)} found:")
-    for k, (cl, m) in enumerate(zip(loc.recognition.clusters, loc.matches)):
-        if m.xyz_mm is None:
-            print(f"  cluster {k} ({cl.category}): {m.status} ({m.reason})")
-            continue
-        nearest = centres[np.argmin(np.linalg.norm(centres - np.array(m.xyz_mm), axis=1))]
-        err = np.array(m.xyz_mm) - nearest
-        print(
-            f"  cluster {k} ({cl.category}, {len(cl.members)} fruit): "
-            f"X {m.xyz_mm[0]:7.1f}  Y {m.xyz_mm[1]:7.1f}  Z {m.xyz_mm[2]:7.1f} mm"
-            f"   truth Z {nearest[2]:7.1f} mm, |error| {np.linalg.norm(err):5.1f} mm"
-        )
-    t = loc.timing_ms
+    with replacing_folder(out, OutputKind("a demo folder", is_demo_folder, folder=True), [args.model]) as tmp:
+        print(f"[demo] rendering {args.pairs} held-out stereo pairs (seed {args.seed}) into {out / 'test'} ...")
+        write_dataset(tmp / "test", args.pairs, seed=args.seed, cfg=load_config())
+        samples = load_dataset(str(tmp / "test"))
+        locator = StereoLocator(recognizer, load_calibration(tmp / "test" / "calibration_true.yaml"))
+        first = samples[0].image_path.parent
+        locator.locate(read_image(first / "left.png"), read_image(first / "right.png"))  # onnxruntime's set-up
+        print(f"[demo] locating with {args.model} ({recognizer.fusion}) ...")
+        pairs, lines = [], []
+        for sample in samples:
+            scene = sample.image_path.parent
+            loc = locator.locate(read_image(scene / "left.png"), read_image(scene / "right.png"), keep_images=True)
+            shown = out / "test" / "scenes" / scene.name
+            pairs.append(location_to_dict(shown / "left.png", shown / "right.png", loc))
+            write_image(tmp / f"locate_{scene.name}.png", draw_location(loc))
+            lines += _pair_lines(scene.name, sample.condition, pairs[-1], read_json(scene / "truth.json"))
+        write_json(tmp / "result.json", document("locate", pairs=pairs))
+        write_image(tmp / "features.png", feature_picture(read_image(first / "left.png"), recognizer.cfg))
+        table1 = evaluate_recognition(recognizer, samples)
+        table2 = evaluate_stereo(recognizer, samples)
+    print("\n[demo] the pairs:")
+    print("\n".join(lines))
+    print("\n[demo] Table 1 (recognition, in clusters):\n")
+    print(table1["table1_markdown"])
+    print("\n[demo] Table 2 (matching) and the depth errors:\n")
+    print(table2_markdown(table2))
+    t = {k: sum(p["timing_ms"][k] for p in pairs) / len(pairs) for k in pairs[0]["timing_ms"]}
     print(
-        f"\n[demo] stereo pair in {t['total']:.1f} ms (rectify {t['rectify']:.1f}, graph {t['graph']:.1f}, "
-        f"post-processing {t['postprocess']:.1f}, matching {t['match']:.1f})"
+        f"\n[demo] a stereo pair in {t['total']:.0f} ms on the mean (rectify {t['rectify']:.1f}, graph "
+        f"{t['graph']:.1f}, post-processing {t['postprocess']:.1f}, matching {t['match']:.1f}; "
+        f"{args.threads} thread{'s' if args.threads > 1 else ''})"
     )
-    print(
-        f"[demo] wrote {out / 'result.json'}, {out / 'locate.png'}, {out / 'features.png'} "
-        f"and the bundle {out / 'bundle'}"
-    )
+    print(f"[demo] wrote {out / 'result.json'}, {out}/locate_*.png and {out / 'features.png'}")
     return 0

@@ -3,57 +3,93 @@
 from __future__ import annotations
 
 import argparse
+import functools
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from litchi_torch.commands._recognizer_options import add_recognizer_options, check_outputs, recognizer_from_args
+from litchi_torch.commands._recognizer_options import (
+    add_batch_options,
+    add_recognizer_options,
+    batch_outputs,
+    check_outputs,
+    recognizer_from_args,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="image files (PNG / JPEG)")
+    parser.add_argument(
+        "images",
+        nargs="+",
+        metavar="IMAGE",
+        help="image files, folders of images, or quoted globs ('photos/**/*.jpg')",
+    )
     add_recognizer_options(parser)
-    parser.add_argument("--out", type=Path, required=True, help="results JSON to write")
-    parser.add_argument("--viz", type=Path, help="folder for overlay pictures")
+    add_batch_options(parser, "detect")
 
 
-def overlay_names(paths: list[Path]) -> list[str]:
-    """One overlay file name per image: ``STEM_detect.png``, prefixed with the parent folder's name
-    (and then numbered) where stems repeat, so that no overlay overwrites another."""
-    stems = [p.stem for p in paths]
-    names = [s if stems.count(s) == 1 else f"{p.parent.name}_{s}" for p, s in zip(paths, stems)]
-    names = [n if names.count(n) == 1 else f"{n}_{k}" for k, n in enumerate(names)]
-    return [f"{n}_detect.png" for n in names]
+def _detector(args: argparse.Namespace, staging: Path | None) -> Callable[[tuple[Path, str]], dict[str, Any]]:
+    """The task of one process: an image and its overlay's name -> its ``IMAGE`` record, with the
+    overlay written into ``staging`` (None: no overlays)."""
+    from litchi_torch.errors import InputError
+    from litchi_torch.io import read_image, write_image
+    from litchi_torch.runtime.results import recognition_to_dict
+    from litchi_torch.runtime.viz import draw_recognition
+
+    rec = recognizer_from_args(args)
+
+    def detect(item: tuple[Path, str]) -> dict[str, Any]:
+        path, overlay = item
+        image = read_image(path)
+        try:
+            result = rec.recognise(image)
+        except InputError as err:  # of several images, say which one
+            raise InputError(f"{path}: {err}") from None
+        if staging is not None:
+            write_image(staging / overlay, draw_recognition(image, result))
+        return recognition_to_dict(path, result)
+
+    return detect
+
+
+def _counts(record: dict[str, Any]) -> Counter[str]:
+    """Fruit and clusters per category of one ``IMAGE`` record."""
+    return Counter(fruit=len(record["fruit"])) + Counter(c["category"] for c in record["clusters"])
+
+
+def _summary(counts: Counter[str]) -> str:
+    return f"{counts['fruit']} fruit, clusters A={counts['A']} B={counts['B']} C={counts['C']}"
 
 
 def run(args: argparse.Namespace) -> int:
     import os
 
-    from litchi_torch.errors import InputError
-    from litchi_torch.io import read_image, write_image, write_json
     from litchi_torch.outputs import temporary_folder
-    from litchi_torch.runtime.results import document, recognition_to_dict
-    from litchi_torch.runtime.viz import draw_recognition
+    from litchi_torch.runtime.batch import expand_images, ordered_map, overlay_names
+    from litchi_torch.runtime.results import results_writer
 
-    overlays = overlay_names(args.images)
-    check_outputs(args, args.images, [args.model], overlays)
-    rec = recognizer_from_args(args)
-    records = []
+    images = expand_images(args.images)
+    out, viz = batch_outputs(args, "detect")
+    overlays = overlay_names(images, "detect")
+    check_outputs(out, viz, images, [args.model], overlays)
+    totals: Counter[str] = Counter()
     # Overlays wait beside the others until every image is done: a bad image among several
     # leaves no results of the ones before it.
-    with temporary_folder(args.viz or args.out.parent, "detect") as staging:
-        done = []
-        for path, overlay in zip(args.images, overlays):
-            image = read_image(path)
-            try:
-                result = rec.recognise(image)
-            except InputError as err:  # of several images, say which one
-                raise InputError(f"{path}: {err}") from None
-            records.append(recognition_to_dict(path, result))
-            if args.viz:
-                write_image(Path(staging) / overlay, draw_recognition(image, result))
-                done.append(overlay)
-            counts = {k: sum(c.category == k for c in result.clusters) for k in "ABC"}
-            print(f"{path}: {len(result.fruit)} fruit, clusters A={counts['A']} B={counts['B']} C={counts['C']}")
-        write_json(args.out, document("detect", images=records))
-        for overlay in done:
-            os.replace(Path(staging) / overlay, args.viz / overlay)
+    with temporary_folder(viz or out.parent, "detect") as staging:
+        task = functools.partial(_detector, args, Path(staging) if viz else None)
+        records = ordered_map(
+            task, list(zip(images, overlays)), args.workers, desc="detect", unit="img", progress=not args.quiet
+        )
+        with results_writer(out, "detect", "images", args.jsonl) as add:
+            for record in records:
+                add(record)
+                totals += _counts(record)
+                if len(images) == 1:
+                    print(f"{record['image']}: {_summary(_counts(record))}")
+        for overlay in overlays if viz else ():
+            os.replace(Path(staging) / overlay, viz / overlay)
+    if len(images) > 1:
+        print(f"{len(images)} images: {_summary(totals)}")
+    print(f"results: {out}" + (f"; overlays in {viz}" if viz else ""))
     return 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +22,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--ablation", action="store_true", help="also each classifier alone against OR, vote and learned fusion"
     )
     parser.add_argument("--out", type=Path, help="write the tables as JSON here")
+    parser.add_argument(
+        "--plots",
+        type=Path,
+        metavar="DIR",
+        help="also draw precision-recall curves per fusion and the ablation's F1 (turns --ablation on) as "
+        "PNG files in this folder; needs the extra [plots]",
+    )
     parser.add_argument("--lenient", action="store_true", help="skip malformed annotations")
-    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _fmt(m: dict) -> str:
+    coco_ap = m["coco"]["ap50_95"]  # None without true boxes
     return (
         f"P {m['precision']:.3f}  R {m['recall']:.3f}  F1 {m['f1']:.3f}  AP50 {m['ap']:.3f}  "
+        f"AP@[.5:.95] {'n/a' if coco_ap is None else f'{coco_ap:.3f}'}  "
         f"(TP {m['tp']}, FP {m['fp']}, FN {m['fn']})"
     )
 
@@ -55,6 +63,20 @@ def _judge(recognizer: Any) -> dict[str, Any] | None:
     }
 
 
+def _check_plots(args: argparse.Namespace, inputs: list[Path]) -> None:
+    """Refuse, before the evaluation, a ``--plots`` folder that cannot be written or would replace
+    what is not an earlier one, or that would hold the ``--out`` file; and a missing matplotlib."""
+    from litchi_torch.errors import InputError
+    from litchi_torch.evaluation.plots import PLOTS_KIND, check_matplotlib
+    from litchi_torch.outputs import check_output
+
+    plots = args.plots.resolve()
+    if args.out and (args.out.resolve() == plots or plots in args.out.resolve().parents):
+        raise InputError(f"--out {args.out} lies in the --plots folder {args.plots}; write it elsewhere")
+    check_output(args.plots, PLOTS_KIND, inputs)
+    check_matplotlib()
+
+
 def run(args: argparse.Namespace) -> int:
     from litchi_torch.commands.train import load_samples
     from litchi_torch.data.annotations import sample_folders
@@ -65,8 +87,11 @@ def run(args: argparse.Namespace) -> int:
 
     recognizer = recognizer_from_args(args)
     samples = load_samples(args.data, args.lenient)
+    inputs = [*sample_folders(samples), args.model]
     if args.out:
-        check_output(args.out, RESULTS_KIND, [*sample_folders(samples), args.model])
+        check_output(args.out, RESULTS_KIND, inputs)
+    if args.plots:
+        _check_plots(args, inputs)
     # What the extra tables need is checked before Table 1's run, not after it.
     if args.stereo:
         from litchi_torch.evaluation.stereo_eval import stereo_scenes
@@ -76,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         from litchi_torch.training.model import load_model
 
         net, _ = load_model(args.model)
-    progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    progress = not args.quiet
     judge = _judge(recognizer)
     result = document(
         "eval", data=args.data, judge=judge, recognition=evaluate_recognition(recognizer, samples, progress)
@@ -126,10 +151,11 @@ def run(args: argparse.Namespace) -> int:
         result["stereo"] = evaluate_stereo(recognizer, samples, progress)
         print("\nTable 2 (matching):\n")
         print(table2_markdown(result["stereo"]))
-    if args.ablation:
-        from litchi_torch.evaluation.ablation import ablation_markdown, run_ablation
+    if args.ablation or args.plots:  # the plots show every variant: their curves come with the ablation
+        from litchi_torch.evaluation.ablation import ablation_markdown, ablation_results, ablation_row
 
-        result["ablation"] = run_ablation(recognizer, samples)
+        variants = dict(ablation_results(recognizer, samples, pr_curves=bool(args.plots)))
+        result["ablation"] = [ablation_row(label, res) for label, res in variants.items()]
         print("\nablation:\n" + ablation_markdown(result["ablation"]))
     if args.patches:
         from litchi_torch.data.patches import build_patches
@@ -142,4 +168,17 @@ def run(args: argparse.Namespace) -> int:
             print(f"| {name} | {m['accuracy']:.3f} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} |")
     if args.out:
         write_json(args.out, result)
+    if args.plots:
+        _write_plots(args, inputs, variants, recognizer.cfg.metrics.iou_threshold)
     return 0
+
+
+def _write_plots(args: argparse.Namespace, inputs: list[Path], variants: dict[str, dict], iou: float) -> None:
+    """The figures of ``--plots``, built beside the folder and moved into its place whole."""
+    from litchi_torch.evaluation.plots import PLOTS_KIND, write_plots
+    from litchi_torch.outputs import replacing_folder
+
+    title = f"{' '.join(args.data)}, model {Path(args.model).name}"
+    with replacing_folder(args.plots, PLOTS_KIND, inputs) as tmp:
+        names = write_plots(tmp, variants, title, iou)
+    print(f"\nplots in {args.plots}: {', '.join(names)}")

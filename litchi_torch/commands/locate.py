@@ -1,39 +1,131 @@
-"""``litchi locate``: the whole pipeline on a raw stereo pair: clusters with 3-D positions in mm."""
+"""``litchi locate``: the whole pipeline on raw stereo pairs: clusters with 3-D positions in mm."""
 
 from __future__ import annotations
 
 import argparse
+import functools
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from litchi_torch.commands._recognizer_options import add_recognizer_options, check_outputs, recognizer_from_args
+from litchi_torch.commands._recognizer_options import (
+    add_batch_options,
+    add_recognizer_options,
+    batch_outputs,
+    check_outputs,
+    recognizer_from_args,
+)
+from litchi_torch.errors import InputError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("left", type=Path, help="left image (raw, as the camera gave it)")
-    parser.add_argument("right", type=Path, help="right image")
+    parser.add_argument(
+        "views",
+        nargs="+",
+        type=Path,
+        metavar="LEFT RIGHT | FOLDER",
+        help="a left and a right image (raw, as the camera gave them), or folders of pairs: NAME_left.png "
+        "with NAME_right.png, left/NAME.png with right/NAME.png (any word 'left' in the path pairs with 'right')",
+    )
     parser.add_argument("--calib", type=Path, required=True, help="calibration YAML from `litchi calibrate`")
     add_recognizer_options(parser, circle_method=False)
-    parser.add_argument("--out", type=Path, required=True, help="results JSON to write")
-    parser.add_argument("--viz", type=Path, help="folder for the overlay picture of both views")
+    add_batch_options(parser, "locate")
+    parser.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        nargs="?",
+        const="local",
+        help="run the pairs on Ray Data (pip install 'litchi_torch[ray]'): 'local' (the default) starts Ray on "
+        "this machine, 'auto' joins the cluster this machine belongs to, ray://HOST:10001 a remote one",
+    )
+
+
+def stereo_pairs(views: list[Path]) -> list[tuple[Path, Path]]:
+    """The pairs that ``views`` name: two image files, or folders of pairs (see
+    :func:`~litchi_torch.runtime.batch.find_pairs`).
+
+    Raises:
+        InputError: the views are neither two files nor only folders.
+        DataError: as :func:`~litchi_torch.runtime.batch.find_pairs`, or a view file is missing.
+    """
+    from litchi_torch.io import check_image_file
+    from litchi_torch.runtime.batch import find_pairs
+
+    if all(v.is_dir() for v in views):
+        return [pair for folder in views for pair in find_pairs(folder)]
+    if len(views) != 2:
+        raise InputError(
+            f"give a LEFT and a RIGHT image, or folders of pairs; got {len(views)} paths that are not all folders"
+        )
+    return [(check_image_file(views[0]), check_image_file(views[1]))]
+
+
+def _locator(args: argparse.Namespace, staging: Path | None) -> Callable[[tuple[Path, Path, str]], dict[str, Any]]:
+    """The task of one process: a pair and its overlay's name -> its ``pairs`` record, with the
+    overlay written into ``staging`` (None: no overlays)."""
+    from litchi_torch.errors import InputError
+    from litchi_torch.io import read_image, write_image
+    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
+    from litchi_torch.runtime.viz import draw_location
+
+    locator = StereoLocator(recognizer_from_args(args), load_calibration(args.calib))
+
+    def locate(item: tuple[Path, Path, str]) -> dict[str, Any]:
+        left, right, overlay = item
+        try:
+            loc = locator.locate(read_image(left), read_image(right), keep_images=staging is not None)
+        except InputError as err:  # of several pairs, say which one
+            raise InputError(f"{left}: {err}") from None
+        if staging is not None:
+            write_image(staging / overlay, draw_location(loc))
+        return location_to_dict(left, right, loc)
+
+    return locate
+
+
+def _print_pair(record: dict[str, Any]) -> None:
+    """One line per cluster of one pair's record, and its time."""
+    clusters = record["left_rectified"]["clusters"]
+    for m in record["matches"]:
+        cl = clusters[m["cluster"]]
+        xyz = m["xyz_mm"]
+        where = f"X {xyz[0]:.0f} Y {xyz[1]:.0f} Z {xyz[2]:.0f} mm" if xyz else m["reason"]
+        print(f"cluster {m['cluster']} ({cl['category']}, {len(cl['members'])} fruit): {m['status']}: {where}")
+    print(f"{len(record['matches'])} clusters in {record['timing_ms']['total']:.0f} ms")
 
 
 def run(args: argparse.Namespace) -> int:
-    from litchi_torch.io import read_image, write_image, write_json
-    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
-    from litchi_torch.runtime.results import document
+    import os
 
-    overlay = f"{args.left.stem}_locate.png"
-    check_outputs(args, [args.left, args.right], [args.calib, args.model], [overlay])
-    locator = StereoLocator(recognizer_from_args(args), load_calibration(args.calib))
-    left, right = read_image(args.left), read_image(args.right)
-    loc = locator.locate(left, right, keep_images=args.viz is not None)
-    write_json(args.out, document("locate", pairs=[location_to_dict(args.left, args.right, loc)]))
-    if args.viz:
-        from litchi_torch.runtime.viz import draw_location
+    from litchi_torch.outputs import temporary_folder
+    from litchi_torch.runtime.batch import ordered_map, overlay_names
+    from litchi_torch.runtime.results import results_writer
 
-        write_image(args.viz / overlay, draw_location(loc))
-    for k, (cl, m) in enumerate(zip(loc.recognition.clusters, loc.matches)):
-        where = f"X {m.xyz_mm[0]:.0f} Y {m.xyz_mm[1]:.0f} Z {m.xyz_mm[2]:.0f} mm" if m.xyz_mm else m.reason
-        print(f"cluster {k} ({cl.category}, {len(cl.members)} fruit): {m.status}: {where}")
-    print(f"{len(loc.matches)} clusters in {loc.timing_ms['total']:.0f} ms")
+    pairs = stereo_pairs(args.views)
+    out, viz = batch_outputs(args, "locate")
+    overlays = overlay_names([left for left, _ in pairs], "locate")
+    check_outputs(out, viz, [v for pair in pairs for v in pair], [args.calib, args.model], overlays)
+    items = [(left, right, overlay) for (left, right), overlay in zip(pairs, overlays)]
+    statuses: Counter[str] = Counter()
+    with temporary_folder(viz or out.parent, "locate") as staging:
+        task = functools.partial(_locator, args, Path(staging) if viz else None)
+        if args.ray:
+            from litchi_torch.runtime.ray_batch import ray_map
+
+            records = ray_map(task, items, args.ray, args.workers, progress=not args.quiet)
+        else:
+            records = ordered_map(task, items, args.workers, desc="locate", unit="pair", progress=not args.quiet)
+        with results_writer(out, "locate", "pairs", args.jsonl) as add:
+            for record in records:
+                add(record)
+                statuses.update(m["status"] for m in record["matches"])
+                if len(pairs) == 1:
+                    _print_pair(record)
+        for overlay in overlays if viz else ():
+            os.replace(Path(staging) / overlay, viz / overlay)
+    if len(pairs) > 1:
+        counts = ", ".join(f"{n} {status}" for status, n in sorted(statuses.items()))
+        print(f"{len(pairs)} pairs: {sum(statuses.values())} clusters ({counts or 'none'})")
+    print(f"results: {out}" + (f"; overlays in {viz}" if viz else ""))
     return 0

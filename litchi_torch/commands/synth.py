@@ -21,6 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default="640x480", help="image size: 640x480 (default) or 1280x960")
     parser.add_argument("--boards", action="store_true", help="also render 15 calibration board pairs")
     parser.add_argument("--config", default=None, help="YAML configuration (default configs/paper.yaml)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
         size=SIZES[args.size],
         boards=args.boards,
         cfg=load_config(args.config),
+        progress=not args.quiet,
     )
     cats = summary["clusters"]
     print(

@@ -28,6 +28,7 @@ from litchi_torch.data.annotations import Sample, polygons_to_boxes, sample_fold
 from litchi_torch.errors import DataError
 from litchi_torch.io import read_image, read_json, write_json
 from litchi_torch.outputs import OutputKind, replacing_folder
+from litchi_torch.progress import each
 
 __all__ = [
     "COMPOSITE_FORMAT",
@@ -403,8 +404,9 @@ def write_composites(
     seed: int = 0,
     params: CompositeParams | None = None,
     preview: int = 0,
+    progress: bool = False,
 ) -> dict:
-    """Write ``count`` composited photographs as a YOLO-seg folder.
+    """Write ``count`` composited photographs as a YOLO-seg folder (with a progress bar if ``progress``).
 
     ``out_dir`` gets ``images/NNNNN.jpg``, ``labels/NNNNN.txt`` (one normalised outline per line,
     class 0), ``composite.json`` (seed, parameters, sources) and, for the first ``preview`` images,
@@ -433,7 +435,7 @@ def write_composites(
     with replacing_folder(out_dir, COMPOSITE_KIND, sample_folders(samples)) as tmp:
         for sub in ("images", "labels", *(("preview",) if preview else ())):
             (tmp / sub).mkdir()
-        for i in range(count):
+        for i in each(range(count), desc="composite", unit="img", enabled=progress):
             rng = np.random.default_rng([seed, i])
             image, outlines, quality = composite_image(
                 backgrounds[int(rng.integers(len(backgrounds)))], fruit, clusters, leaves, params, rng

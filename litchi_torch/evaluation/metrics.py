@@ -26,12 +26,9 @@ from rounded P and R and differ from the exact ones in the second decimal.)
 
 **Box metrics** (fruit labels or cluster boxes against annotated boxes): PASCAL VOC matching (the
 detections of all images in descending score; each looks at the true box of largest IoU in its image
-and is a TP if that IoU >= the threshold and the box is not taken yet, else an FP), precision and
-recall of all detections, and AP as the VOC 2010+ all-point interpolated area under the
-precision-recall curve. No installed, maintained library computes detection AP
-(torchmetrics and pycocotools are absent; scikit-learn's ``average_precision_score`` ranks
-classifications and knows nothing of box matching), so it is implemented here and tested against a
-hand-computed example and a brute-force reference.
+and is a TP if that IoU >= the threshold and the box is not taken yet, else an FP) gives the
+precision and recall of all detections; AP and the COCO figures (AP@[.5:.95], AP75, AP per size,
+AR) are faster-coco-eval's (:mod:`.coco_metrics`, COCO's matching and 101-point AP).
 """
 
 from __future__ import annotations
@@ -43,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from litchi_torch.errors import InputError
+from litchi_torch.evaluation.coco_metrics import coco_ap, coco_metrics
 from litchi_torch.recognition.circles import Circle, circles_to_array
 from litchi_torch.recognition.clusters import Cluster, category_of, link_components
 from litchi_torch.recognition.labels import fruit_labels
@@ -58,8 +56,8 @@ __all__ = [
     "table1",
     "table1_markdown",
     "voc_match",
-    "average_precision",
     "detection_metrics",
+    "cluster_detections",
     "cluster_metrics",
     "fruit_boxes",
 ]
@@ -397,37 +395,23 @@ def voc_match(
     return np.array([-e[0] for e in entries]), flags, pairs
 
 
-def average_precision(is_tp: np.ndarray, n_truth: int) -> float:
-    """VOC all-point interpolated AP of score-sorted TP flags against ``n_truth`` true objects.
-
-    ``AP = sum_k (R_k - R_{k-1}) * max_{k' >= k} P_k'`` over the ranked detections. 0 when
-    ``n_truth`` is 0.
-    """
-    flags = np.asarray(is_tp, bool)
-    if n_truth <= 0 or flags.size == 0:
-        return 0.0
-    tp = np.cumsum(flags)
-    precision = tp / np.arange(1, len(flags) + 1)
-    recall = tp / n_truth
-    envelope = np.maximum.accumulate(precision[::-1])[::-1]
-    steps = np.diff(np.concatenate([[0.0], recall]))
-    return float((steps * envelope).sum())
-
-
 def detection_metrics(
     pred_boxes: Sequence[np.ndarray],
     pred_scores: Sequence[np.ndarray] | None,
     gt_boxes: Sequence[np.ndarray],
     iou_threshold: float = 0.5,
 ) -> dict[str, float | int]:
-    """Precision, recall, F1 (all detections) and AP at ``iou_threshold`` over a set of images.
+    """Precision, recall, F1 (all detections, VOC matching) and AP at ``iou_threshold`` and the COCO
+    figures (faster-coco-eval) over a set of images.
 
     Args:
         pred_boxes: per image ``(N_k, 4)``; pred_scores: per image ``(N_k,)`` (None: all 1, ranked in
             the given order); gt_boxes: per image ``(M_k, 4)``.
 
     Returns:
-        ``{"tp", "fp", "fn", "precision", "recall", "f1", "ap"}``.
+        ``{"tp", "fp", "fn", "precision", "recall", "f1", "ap", "coco"}``: ``ap`` is COCO's AP at
+        ``iou_threshold`` (:func:`~.coco_metrics.coco_ap`, 0 without true boxes), ``coco`` the dict
+        of :func:`~.coco_metrics.coco_metrics` (no detection dropped).
     """
     if pred_scores is None:
         pred_scores = [np.ones(len(_arr(b, 4, "predicted boxes"))) for b in pred_boxes]
@@ -441,8 +425,16 @@ def detection_metrics(
         "precision": c.precision,
         "recall": c.recall,
         "f1": c.f1,
-        "ap": average_precision(flags, n_truth),
+        "ap": coco_ap(pred_boxes, pred_scores, gt_boxes, iou_threshold),
+        "coco": coco_metrics(pred_boxes, pred_scores, gt_boxes),
     }
+
+
+def cluster_detections(pred: Sequence[Sequence[Cluster]]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per image the detected clusters' boxes ``(N_k, 4)`` and scores ``(N_k,)``: their sizes (more
+    fruit first), by which they are ranked for the matching and the AP."""
+    boxes = [np.array([c.box for c in p], np.float64).reshape(-1, 4) for p in pred]
+    return boxes, [np.array([len(c.members) for c in p], np.float64) for p in pred]
 
 
 def cluster_metrics(
@@ -465,8 +457,7 @@ def cluster_metrics(
         :func:`detection_metrics`'s dict plus ``"confusion"``: ``{true: {predicted: count}}`` over the
         matched pairs (when categories are given) and ``"category_accuracy"`` among them.
     """
-    boxes = [np.array([c.box for c in p], np.float64).reshape(-1, 4) for p in pred]
-    scores = [np.array([len(c.members) for c in p], np.float64) for p in pred]
+    boxes, scores = cluster_detections(pred)
     out: dict[str, object] = dict(detection_metrics(boxes, scores, truth_boxes, iou_threshold))
     if truth_categories is not None:
         _, _, pairs = voc_match(boxes, scores, truth_boxes, iou_threshold)

@@ -28,7 +28,7 @@ def bench_pipeline(
 
     if model is None:
         raise InputError(
-            "the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. runs/demo/bundle from `litchi demo`)"
+            "the pipeline benchmark needs a bundle: pass --model BUNDLE (e.g. litchi_torch/models/default)"
         )
     if size not in ((640, 480), (1280, 960)):
         raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")

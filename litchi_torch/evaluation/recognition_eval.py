@@ -11,22 +11,27 @@ What is counted depends on what a dataset annotates:
 - **per-fruit boxes or outlines**: fruit precision / recall / F1 / AP50 at IoU 0.5 of the fruit
   labels against the annotated boxes (outlines: their bounding boxes).
 - **cluster boxes**: cluster precision / recall / F1 / AP50 at IoU 0.5.
+
+Each box level also carries the COCO figures (AP@[.5:.95], AP75, AP per size, AR) under ``coco``;
+AP50 and they are faster-coco-eval's (:mod:`.coco_metrics`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from litchi_torch.data.annotations import Sample
 from litchi_torch.errors import InputError
+from litchi_torch.evaluation.coco_metrics import coco_api, coco_pr_curve
 from litchi_torch.evaluation.metrics import (
     Counts,
     box_iou,
+    cluster_detections,
     cluster_metrics,
     detection_metrics,
     fruit_boxes,
@@ -35,6 +40,7 @@ from litchi_torch.evaluation.metrics import (
     table1_markdown,
 )
 from litchi_torch.io import read_image, read_json
+from litchi_torch.progress import each
 from litchi_torch.runtime.recognizer import Recognition, Recognizer
 
 __all__ = ["MIN_VISIBLE_FRACTION", "evaluate_recognition", "fruit_truth_boxes", "synthetic_truth"]
@@ -97,21 +103,29 @@ def _drop_on_hidden(rec: Recognition, hidden: np.ndarray, visible: np.ndarray) -
 def evaluate_recognition(
     recognizer: Recognizer,
     samples: Sequence[Sample],
-    progress: Callable[[str], None] | None = None,
+    progress: bool = False,
+    pr_curves: bool = False,
 ) -> dict[str, Any]:
     """Run the recognizer on every sample and count the metrics its annotations allow.
+
+    Args:
+        progress: draw a progress bar (images done, time left) on stderr.
+        pr_curves: also return the precision-recall curve behind each AP.
 
     Returns:
         a JSON-able dict with the keys present for the data: ``table1`` (per condition and Total),
         ``table1_markdown``, ``clusters`` (cluster metrics), ``fruit`` (fruit box metrics), and
-        ``images``, ``mean_ms`` (graph and post-processing time per image).
+        ``images``, ``mean_ms`` (graph and post-processing time per image); with ``pr_curves``, also
+        ``pr_curves``: ``{"fruit" | "clusters": (recall, precision)}``
+        (:func:`~.coco_metrics.coco_pr_curve`, ``float64 (101,)`` each).
     """
+    coco_api()  # the box metrics' library, checked before the run rather than after it
     cfg = recognizer.cfg
     counts: dict[str, Counts] = defaultdict(Counts)
     fruit_pred, fruit_scores, fruit_truth = [], [], []
     cl_pred, cl_truth, cl_cats = [], [], []
     timings = defaultdict(list)
-    for k, sample in enumerate(samples):
+    for sample in each(samples, desc="eval", unit="img", enabled=progress):
         image = read_image(sample.image_path)
         try:
             rec = recognizer.recognise(image)
@@ -143,11 +157,6 @@ def evaluate_recognition(
                 fruit_pred.append(boxes), fruit_scores.append(scores), fruit_truth.append(truth_boxes)
             if sample.cluster_boxes is not None:
                 cl_pred.append(rec.clusters), cl_truth.append(sample.cluster_boxes)
-        if progress:
-            progress(
-                f"[{k + 1}/{len(samples)}] {sample.image_path.name}: "
-                f"{len(rec.fruit)} fruit, {len(rec.clusters)} clusters"
-            )
     ic = cfg.image
     out: dict[str, Any] = {
         "images": len(samples),
@@ -165,6 +174,12 @@ def evaluate_recognition(
         out["clusters"] = cluster_metrics(cl_pred, cl_truth, cl_cats if len(cl_cats) == len(cl_truth) else None, iou)
         if counts:
             out["clusters_per_condition"] = _clusters_per_condition(samples, cl_pred, cl_truth, cl_cats, iou)
+    if pr_curves:  # the detections and truth of each AP above, as the same evaluation's curve
+        out["pr_curves"] = {}
+        if fruit_truth:
+            out["pr_curves"]["fruit"] = coco_pr_curve(fruit_pred, fruit_scores, fruit_truth, iou)
+        if cl_truth:
+            out["pr_curves"]["clusters"] = coco_pr_curve(*cluster_detections(cl_pred), cl_truth, iou)
     out["mean_ms"] = {k: float(np.mean(v)) for k, v in timings.items()}
     return out
 

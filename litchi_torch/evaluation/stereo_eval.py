@@ -32,7 +32,7 @@ mean of the cluster's fruit centres, by distance band.
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ from litchi_torch.errors import DataError, InputError
 from litchi_torch.evaluation.metrics import box_iou, greedy_match
 from litchi_torch.evaluation.recognition_eval import MIN_VISIBLE_FRACTION
 from litchi_torch.io import read_image, read_json
+from litchi_torch.progress import each
 from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
 from litchi_torch.runtime.recognizer import Recognizer
 
@@ -107,11 +108,9 @@ def stereo_scenes(samples: Sequence[Sample]) -> list[Sample]:
     return scenes
 
 
-def evaluate_stereo(
-    recognizer: Recognizer, samples: Sequence[Sample], progress: Callable[[str], None] | None = None
-) -> dict[str, Any]:
+def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress: bool = False) -> dict[str, Any]:
     """Table 2 per condition and depth errors by band on the synthetic stereo scenes among
-    ``samples`` (:func:`stereo_scenes`, whose errors it raises)."""
+    ``samples`` (:func:`stereo_scenes`, whose errors it raises), with a progress bar if ``progress``."""
     from litchi_torch.stereo.baseline_cht import cluster_disparities, match_circles
     from litchi_torch.stereo.disparity_range import disparity_range_from_depth
 
@@ -119,7 +118,7 @@ def evaluate_stereo(
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     depth: list[tuple[float, float]] = []
     totals_ms = []
-    for sample in stereo_scenes(samples):
+    for sample in each(stereo_scenes(samples), desc="table 2", unit="pair", enabled=progress):
         folder = sample.image_path.parent
         root = folder.parent.parent
         if root not in locators:
@@ -167,11 +166,6 @@ def evaluate_stereo(
         for m, truth_cl in zip(loc_er.match(rl, rr, list(t_left), fruit), tested):
             row["truth_boxes_tested"] += 1
             row["truth_boxes"] += int(m.matched and _success(m.right_box, np.array(truth_cl["box_right"]) * s))
-        if progress:
-            progress(
-                f"{folder.name} {sample.condition}: {len(pairs)}/{len(tested)} clusters tested, "
-                f"{loc.timing_ms['total']:.0f} ms"
-            )
     table = {}
     for cond, r in sorted(rows.items()):
         table[cond] = _rates(r)

@@ -145,6 +145,20 @@ def check_file(bundle: str | Path, manifest: Manifest, name: str) -> Path:
     return path
 
 
+def _field(data: dict, key: str, kind: type, path: Path) -> Any:
+    """A manifest's list or mapping ``key`` (empty when absent).
+
+    Raises:
+        BundleError: it is there and is not a ``kind``.
+    """
+    value = data.get(key)
+    if value is None:
+        return kind()
+    if not isinstance(value, kind):
+        raise BundleError(f"{path}: '{key}' must be a {'list' if kind is list else 'mapping'}, got {value!r}")
+    return kind(value)
+
+
 def read_manifest(
     bundle: str | Path, feature_names: tuple[str, ...] | list[str] | None = None, check_graph: bool = True
 ) -> Manifest:
@@ -189,7 +203,7 @@ def read_manifest(
         cfg = config_from_dict(upgrade_config_dict(data.get("config")), where=f"{path} (config)")
     except ConfigError as exc:
         raise BundleError(f"{exc}; the bundle was made by another litchi_torch version, retrain it") from None
-    names = list(data.get("feature_names") or [])
+    names = _field(data, "feature_names", list, path)
     if feature_names is not None and names != list(feature_names):
         raise BundleError(
             f"{path}: the bundle's features {names} differ from this code's {list(feature_names)}; retrain it"
@@ -208,8 +222,8 @@ def read_manifest(
         config=cfg,
         feature_names=names,
         classifiers=list(CLASSIFIER_ORDER),
-        training=dict(data.get("training") or {}),
-        versions=dict(data.get("versions") or {}),
+        training=_field(data, "training", dict, path),
+        versions=_field(data, "versions", dict, path),
         files=files,
     )
     if check_graph:

@@ -28,15 +28,27 @@ rectified camera frame.
 
 from __future__ import annotations
 
+import contextlib
+import json
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from litchi_torch.io import is_tagged
-from litchi_torch.outputs import OutputKind
+from litchi_torch.errors import DataError
+from litchi_torch.io import is_tagged, json_default, read_text, write_json
+from litchi_torch.outputs import OutputKind, atomic_write
 from litchi_torch.recognition.labels import fruit_labels
 from litchi_torch.runtime.recognizer import Recognition
 
-__all__ = ["RESULTS_KIND", "SCHEMA", "SCHEMA_VERSION", "recognition_to_dict", "document"]
+__all__ = [
+    "RESULTS_KIND",
+    "SCHEMA",
+    "SCHEMA_VERSION",
+    "recognition_to_dict",
+    "document",
+    "results_writer",
+    "read_results",
+]
 
 SCHEMA = "litchi_torch.results"
 #: 2: ``scored`` became ``judged``, and the fusion and the source ``scored`` became ``judge``.
@@ -94,3 +106,51 @@ def recognition_to_dict(image: str | Path, rec: Recognition) -> dict[str, Any]:
 def document(command: str, **items: Any) -> dict[str, Any]:
     """A whole results document (``images=[...]`` for detect, ``pairs=[...]`` for locate)."""
     return {"schema": SCHEMA, "version": SCHEMA_VERSION, "command": command, **items}
+
+
+@contextlib.contextmanager
+def results_writer(path: str | Path, command: str, key: str, jsonl: bool = False) -> Iterator[Callable[[dict], None]]:
+    """A function that takes one record (an ``IMAGE`` or a pair) at a time, and writes the results
+    of ``command`` to ``path`` when the block ends without an error (nothing is written otherwise).
+
+    JSON: one :func:`document` whose ``key`` lists the records. JSON Lines (``jsonl``): a header line,
+    the document without its records and ``"lines": key``, then one record per line, each written as
+    it comes, so that a long run holds no more than one record in memory.
+    """
+    if jsonl:
+        with atomic_write(path) as fh:
+            fh.write(json.dumps(document(command, lines=key)) + "\n")
+            yield lambda record: fh.write(json.dumps(record, default=json_default) + "\n")
+        return
+    records: list[dict] = []
+    yield records.append
+    write_json(path, document(command, **{key: records}))
+
+
+def read_results(path: str | Path) -> dict[str, Any]:
+    """A results document from ``path``, written as JSON or as JSON Lines (then gathered into one).
+
+    Raises:
+        DataError: the file is not a results document of this package.
+    """
+    path = Path(path)
+    text = read_text(path)
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        data = _gather_lines(path, text)
+    if not (isinstance(data, dict) and data.get("schema") == SCHEMA):
+        raise DataError(f"{path} is not a litchi_torch results document")
+    return data
+
+
+def _gather_lines(path: Path, text: str) -> dict[str, Any]:
+    """The document of a JSON Lines results file."""
+    try:
+        head, *lines = [json.loads(line) for line in text.splitlines() if line.strip()]
+    except (json.JSONDecodeError, ValueError):
+        raise DataError(f"{path} is neither JSON nor JSON Lines") from None
+    if not isinstance(head, dict) or "lines" not in head:
+        raise DataError(f"{path} is not a litchi_torch results document")
+    key = head.pop("lines")
+    return {**head, key: lines}

@@ -41,6 +41,7 @@ from litchi_torch.errors import DataError
 from litchi_torch.features.extractor import FeatureExtractor
 from litchi_torch.features.pooling import block_mean
 from litchi_torch.io import read_image
+from litchi_torch.progress import each
 from litchi_torch.recognition.masks import upsample_to
 from litchi_torch.training.model import LitchiNet
 
@@ -175,8 +176,11 @@ def _evaluate_tiles(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor
     return out
 
 
-def _finetune(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], epochs: int, lr: float) -> list[float]:
-    """End-to-end fine-tuning of the BP net, the SVM and the fusion on whole tiles (BCE on the fused map)."""
+def _finetune(
+    net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], epochs: int, lr: float, progress: bool
+) -> list[float]:
+    """End-to-end fine-tuning of the BP net, the SVM and the fusion on whole tiles (BCE on the
+    fused map), with a progress bar if ``progress``."""
     rgb = torch.cat([t[0] for t in tiles])
     target = block_mean(torch.cat([t[1] for t in tiles]), net.cfg.features.stride)
     with torch.no_grad():
@@ -185,7 +189,7 @@ def _finetune(net: LitchiNet, tiles: list[tuple[torch.Tensor, torch.Tensor]], ep
     optimiser = torch.optim.Adam(params, lr=lr)
     losses = []
     net.train()
-    for _ in range(epochs):
+    for _ in each(range(epochs), desc="fine-tuning", unit="epoch", enabled=progress):
         optimiser.zero_grad()
         probs = net.bank(features)
         fused = net.fusion(probs) if net.fusion is not None else probs.amax(dim=1, keepdim=True)
@@ -314,7 +318,7 @@ def train_model(
         report["heldout_tiles_patch_training"] = _evaluate_tiles(net, held_tiles, threshold)
     if tc.finetune_epochs and fit_tiles:
         _log(progress, f"[5/5] end-to-end fine-tuning for {tc.finetune_epochs} epochs ...")
-        losses = _finetune(net, fit_tiles, tc.finetune_epochs, tc.finetune_lr)
+        losses = _finetune(net, fit_tiles, tc.finetune_epochs, tc.finetune_lr, progress)
         report["finetune"] = {"epochs": tc.finetune_epochs, "loss_first": losses[0], "loss_last": losses[-1]}
         if held_tiles:
             report["heldout_tiles_finetuned"] = _evaluate_tiles(net, held_tiles, threshold)

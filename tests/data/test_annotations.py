@@ -27,7 +27,7 @@ from litchi_torch.data.annotations import (
 )
 from litchi_torch.data.datasets import dataset_summary, is_on_tree, load_dataset
 from litchi_torch.errors import DataError
-from litchi_torch.io import write_image
+from litchi_torch.io import read_image, write_image
 
 
 def _image(path, width=100, height=50, colour=(0, 128, 0)):
@@ -47,6 +47,50 @@ def test_image_size_png_and_jpeg(tmp_path):
     (tmp_path / "c.jpg").write_bytes(b"not an image")
     with pytest.raises(DataError, match="c.jpg"):
         image_size(tmp_path / "c.jpg")
+    with pytest.raises(DataError, match="image not found: .*missing.png"):
+        image_size(tmp_path / "missing.png")
+    with pytest.raises(DataError, match="is a folder, not an image file"):
+        image_size(tmp_path)
+
+
+@pytest.mark.parametrize("suffix", [".jpg", ".png", ".webp", ".tif", ".pgm"])
+@pytest.mark.parametrize("orientation", [None, 1, 3, 6, 8])
+def test_image_size_is_what_opencv_decodes(tmp_path, suffix, orientation):
+    """Pillow's header size, turned by an EXIF orientation as OpenCV's decoder (``read_image``) turns
+    the pixels. (``cv2.imread`` itself fails on a TIFF turned a quarter, OpenCV 5.1; ``imdecode`` does not.)"""
+    from PIL import Image
+
+    path = tmp_path / f"a{suffix}"
+    exif = Image.Exif()
+    if orientation is not None:
+        exif[0x0112] = orientation  # EXIF Orientation
+    grey = suffix == ".pgm"  # PGM carries no EXIF
+    Image.fromarray(np.zeros((21, 37) if grey else (21, 37, 3), np.uint8)).save(
+        path, **({} if grey else {"exif": exif.tobytes()})
+    )
+    height, width = read_image(path).shape[:2]
+    assert image_size(path) == (width, height)
+
+
+def test_image_size_reads_no_pixels(tmp_path, monkeypatch):
+    """The size comes from the header alone: neither Pillow nor OpenCV decodes the picture."""
+    from PIL import ImageFile
+
+    from litchi_torch.data.annotations import images
+
+    _image(tmp_path / "a.jpg", 123, 45)
+    monkeypatch.setattr(ImageFile.ImageFile, "load", lambda self: pytest.fail("Pillow decoded the image"))
+    monkeypatch.setattr(images, "read_image", lambda path: pytest.fail("OpenCV decoded the image"))
+    assert image_size(tmp_path / "a.jpg") == (123, 45)
+
+
+def test_image_size_of_real_photographs(shared_set):
+    """Header sizes against OpenCV's decode on a few real JPEG files of each set."""
+    for name in ("hope_diamond", "yisama_lychee", "gr1nc_canopy", "ataraxia_closeups"):
+        folder = shared_set("litchi", name)
+        for path in sorted(p for p in folder.rglob("*") if p.suffix.lower() == ".jpg")[:3]:
+            height, width = cv2.imread(str(path)).shape[:2]
+            assert image_size(path) == (width, height), path
 
 
 def test_polygon_to_box_and_rectangle_mask():

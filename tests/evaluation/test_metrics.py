@@ -1,4 +1,5 @@
-"""Metrics: the paper's Table 1 (section 3.1) and VOC box metrics, against hand and brute-force values."""
+"""Metrics: the paper's Table 1 (section 3.1) and VOC box metrics, against hand and brute-force values
+(AP against a VOC reference and pycocotools: test_coco_metrics.py)."""
 
 from __future__ import annotations
 
@@ -159,7 +160,7 @@ def test_table1_image_hand_layout():
     assert E.table1_image(sliver, clusters, boxes, truth_kind="boxes", cluster_distance=40) == Counts(tp=1, fp=3, fn=4)
 
 
-def test_voc_ap_hand_example():
+def test_box_metrics_hand_example():
     gt = [np.array([[0, 0, 10, 10], [20, 0, 30, 10]], float), np.array([[0, 0, 10, 10]], float)]
     pred = [
         np.array([[0, 0, 10, 10], [0, 0, 10, 9], [20, 0, 30, 11], [50, 50, 60, 60]], float),
@@ -170,54 +171,15 @@ def test_voc_ap_hand_example():
     s, flags, pairs = E.voc_match(pred, scores, gt, 0.5)
     assert flags.tolist() == [True, False, True, False, True]
     assert pairs == [[(0, 0), (2, 1)], [(0, 0)]]
-    ap = 1 / 3 * 1 + 1 / 3 * (2 / 3) + 1 / 3 * (3 / 5)
+    # COCO's AP (the same pairs): interpolated precision 1 at the recall points 0..0.33 (34 of them),
+    # 2/3 at 0.34..0.66 (33) and 3/5 at 0.67..1 (34), averaged. (VOC's area: 1/3 + 2/9 + 1/5.)
     m = E.detection_metrics(pred, scores, gt, 0.5)
-    assert m["ap"] == pytest.approx(ap)
+    assert m["ap"] == pytest.approx((34 + 33 * 2 / 3 + 34 * 3 / 5) / 101) == m["coco"]["ap50"]
     assert (m["tp"], m["fp"], m["fn"]) == (3, 2, 0) and m["precision"] == pytest.approx(0.6) and m["recall"] == 1
     assert E.detection_metrics(pred, None, gt)["tp"] == 3
-    assert E.average_precision(np.array([], bool), 3) == 0 and E.average_precision(np.array([True]), 0) == 0
-
-
-def _brute_ap(pred, scores, gt, thr):
-    """Reference: P and R recomputed from scratch at every score threshold, then the envelope area."""
-    all_s = sorted({float(s) for ss in scores for s in ss}, reverse=True)
-    n_gt = sum(len(g) for g in gt)
-    pr = []
-    for t in all_s:
-        tp = fp = 0
-        for pb, ps, gb in zip(pred, scores, gt):
-            keep = [i for i in np.argsort(-ps, kind="stable") if ps[i] >= t]
-            taken = set()
-            for i in keep:
-                ious = [E.box_iou(pb[i : i + 1], gb[j : j + 1])[0, 0] for j in range(len(gb))]
-                j = int(np.argmax(ious)) if ious else -1
-                if j >= 0 and ious[j] >= thr and j not in taken:
-                    taken.add(j)
-                    tp += 1
-                else:
-                    fp += 1
-        pr.append((tp / (tp + fp), tp / n_gt))
-    ap, prev = 0.0, 0.0
-    for r in sorted({r for _, r in pr}):
-        ap += (r - prev) * max(p for p, rr in pr if rr >= r)
-        prev = r
-    return ap
-
-
-@pytest.mark.parametrize("seed", range(4))
-def test_voc_ap_against_brute_force(seed):
-    rng = np.random.default_rng(seed)
-    gt, pred, scores = [], [], []
-    for _ in range(3):
-        g = rng.uniform(0, 80, (int(rng.integers(1, 6)), 2))
-        g = np.column_stack([g, g + rng.uniform(10, 20, g.shape)])
-        n = int(rng.integers(2, 9))
-        base = g[rng.integers(0, len(g), n)]
-        p = base + rng.normal(0, 3, base.shape)
-        gt.append(g)
-        pred.append(p)
-        scores.append(rng.random(n))
-    assert E.detection_metrics(pred, scores, gt)["ap"] == pytest.approx(_brute_ap(pred, scores, gt, 0.5))
+    no_truth = E.detection_metrics(pred, scores, [np.zeros((0, 4)), np.zeros((0, 4))])
+    assert no_truth["ap"] == 0 and no_truth["coco"]["ap50_95"] is None
+    assert E.detection_metrics([np.zeros((0, 4)), np.zeros((0, 4))], None, gt)["ap"] == 0
 
 
 def test_cluster_metrics_confusion():

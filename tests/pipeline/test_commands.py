@@ -50,11 +50,37 @@ def test_detect_writes_results_and_overlays(trained, synthetic_sets, tmp_path, c
     assert sorted(p.name for p in (tmp_path / "viz2").iterdir()) == ["0000_left_detect.png", "0001_left_detect.png"]
 
 
+def test_version_names_the_package() -> None:
+    """``litchi --version``: the installed distribution's version, in one line."""
+    import subprocess
+    import sys
+    from importlib.metadata import version
+
+    out = subprocess.run(
+        [sys.executable, "-m", "litchi_torch.cli", "--version"], capture_output=True, text=True, check=True
+    ).stdout
+    assert out == f"litchi_torch {version('litchi_torch')}\n"
+
+
+def test_version_without_installed_metadata(monkeypatch, capsys) -> None:
+    """A source tree that is not installed falls back to the package's ``__version__``."""
+    import importlib.metadata
+
+    import litchi_torch
+
+    def missing(name: str) -> str:
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", missing)
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out == f"litchi_torch {litchi_torch.__version__}\n"
+
+
 def test_overlay_names_never_collide() -> None:
-    from litchi_torch.commands.detect import overlay_names
+    from litchi_torch.runtime.batch import overlay_names
 
     paths = [Path("a/x.png"), Path("b/x.jpg"), Path("a/y.png"), Path("a/x.jpg")]
-    assert overlay_names(paths) == ["a_x_0_detect.png", "b_x_detect.png", "y_detect.png", "a_x_3_detect.png"]
+    assert overlay_names(paths, "detect") == ["a_x_0_detect.png", "b_x_detect.png", "y_detect.png", "a_x_3_detect.png"]
 
 
 def test_locate_gives_depths_near_the_truth(trained, synthetic_sets, tmp_path) -> None:
@@ -120,7 +146,10 @@ def test_eval_prints_table1_and_table2(trained, synthetic_sets, tmp_path, capsys
     )
     text = capsys.readouterr().out
     assert "| Condition | Litchi clusters | TP |" in text and "Table 2" in text
+    assert "fruit at IoU 0.5:" in text and "AP@[.5:.95] " in text  # the library's COCO AP beside P, R, F1
     result = read_json(out)
+    fruit = result["recognition"]["fruit"]
+    assert fruit["ap"] == fruit["coco"]["ap50"] and 0 <= fruit["coco"]["ap50_95"] <= 1
     truths = [read_json(p) for p in sorted((synthetic_sets["test"] / "scenes").glob("*/truth.json"))]
     countable = lambda f, side: f[f"visible_fraction_{side}"] >= MIN_VISIBLE_FRACTION  # noqa: E731
     # Table 1 counts every true cluster with a countable member; most are found on these scenes.
@@ -169,9 +198,12 @@ OLD_KEY_SET = "recognition.head_flips=1"  # a key of the layout before the sub-s
             ["calibrate", "--left", "IMAGE", "--right", "IMAGE", "--out", "taken/c.yaml"],
             "cannot write taken/c.yaml: a file stands",
         ),
-        (["detect", ".", "--model", "BUNDLE", "--out", "x.json"], "is a folder, not an image file"),
+        (["detect", ".", "--model", "BUNDLE", "--out", "x.json"], ". holds no images (.png"),
+        (["detect", "no*.png", "--model", "BUNDLE", "--out", "x.json"], "no*.png matches no files"),
+        (["locate", "IMAGE", "--calib", "c.yaml", "--model", "BUNDLE"], "give a LEFT and a RIGHT image, or folders"),
+        (["locate", ".", "--calib", "c.yaml", "--model", "BUNDLE"], "holds no stereo pairs: name the views"),
         (["detect", "IMAGE", "--model", "IMAGE", "--out", "x.json"], "is a file; a model bundle is the folder"),
-        (["demo", "--out", "d", "--condition", "XX"], "unknown condition"),
+        (["demo", "--out", "d", "--pairs", "0"], "--pairs: must be from 1 to 600"),
         (["bench", "features", "--threads", "0"], "threads"),
         (["bench", "pipeline", "--model", "BUNDLE", "--config", "c.yaml"], "--set SECTION.KEY=VALUE, not --config"),
         (["bench", "pipeline", "--model", "BUNDLE", "--set", "recognition.judge.flips=3"], "recognition.judge.flips"),
@@ -299,6 +331,7 @@ def test_a_bad_image_among_several_leaves_no_results(trained, synthetic_sets, tm
         str(tmp_path / "r.json"),
         "--viz",
         str(viz),
+        "--quiet",
     ]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
@@ -403,15 +436,22 @@ def test_single_classifier_and_ablation(trained, synthetic_sets) -> None:
     with pytest.raises(InputError, match="classifiers must be some of"):
         Recognizer(bundle, classifiers=["forest"])
     rows = run_ablation(Recognizer(bundle), load_dataset(str(synthetic_sets["test"]))[:1])
-    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS if v[1] != "judge"]  # the bundle has no judge
+    # The bundle has neither a judge nor a detector.
+    assert [r["variant"] for r in rows] == [v[0] for v in VARIANTS if v[1] not in ("judge", "detector")]
     assert all(0.0 <= r["clusters_f1"] <= 1.0 and r["ms_per_image"] > 0 for r in rows)
 
 
 def test_demo_runs_end_to_end(tmp_path, capsys) -> None:
-    """``litchi demo``, the one command that needs no data, on its smallest setting."""
-    assert main(["demo", "--out", str(tmp_path / "demo"), "--train-scenes", "3"]) == 0
+    """``litchi demo``, the one command that needs no data: the packaged model on held-out pairs
+    of every condition, Table 1, Table 2 and why a cluster was not matched."""
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--pairs", "6"]) == 0
     out = capsys.readouterr().out
-    assert "[demo] stereo pair in" in out and "true clusters" in out
-    for name in ("result.json", "locate.png", "features.png", "bundle/model.onnx"):
+    assert "Table 1" in out and "Table 2" in out and "a stereo pair in" in out
+    for condition in ("SFP", "SFN", "SBP", "SBN", "CP", "CN"):
+        assert f"| {condition} |" in out
+    doc = read_json(tmp_path / "demo" / "result.json")
+    assert doc["command"] == "locate" and len(doc["pairs"]) == 6
+    reasons = [m["reason"] for p in doc["pairs"] for m in p["matches"] if m["status"] != "matched"]
+    assert all(f"{m}" in out for m in reasons)  # each cluster not matched says why
+    for name in ("locate_0000.png", "locate_0005.png", "features.png"):
         assert (tmp_path / "demo" / name).is_file(), name
-    assert read_json(tmp_path / "demo" / "result.json")["command"] == "locate"

@@ -107,7 +107,7 @@ def test_sigterm_cleans_up_like_ctrl_c(synthetic_sets, tmp_path) -> None:
     half-written set removed and the earlier set intact."""
     assert main(["synth", "--out", str(tmp_path / "set"), "--scenes", "1"]) == 0
     before = sorted(p.relative_to(tmp_path) for p in (tmp_path / "set").rglob("*"))
-    child = _spawn(["synth", "--out", "set", "--scenes", "200"], tmp_path)
+    child = _spawn(["synth", "--out", "set", "--scenes", "200", "--quiet"], tmp_path)
     code = _kill_after(child, tmp_path, 0.5, signal.SIGTERM)
     err = child.stderr.read().strip()
     assert code == 143 and err == "litchi synth: terminated", (code, err)
@@ -120,7 +120,7 @@ def test_a_killed_synth_leaves_the_earlier_set(delay_s, sig, tmp_path_factory) -
     root = tmp_path_factory.mktemp("synth")
     assert main(["synth", "--out", str(root / "set"), "--scenes", "1", "--seed", "3"]) == 0
     truth = (root / "set" / "scenes" / "0000" / "truth.json").read_bytes()
-    _kill_after(_spawn(["synth", "--out", "set", "--scenes", "200"], root), root, delay_s, sig)
+    _kill_after(_spawn(["synth", "--out", "set", "--scenes", "200", "--quiet"], root), root, delay_s, sig)
     assert main(["synth", "--out", str(root / "other"), "--scenes", "1"]) == 0  # the next run into that folder
     scenes = sorted(p.name for p in (root / "set" / "scenes").iterdir())
     assert scenes == ["0000"] and (root / "set" / "scenes" / "0000" / "truth.json").read_bytes() == truth

@@ -1,67 +1,61 @@
 """The image beside an annotation file, and its size read from the file header.
 
 The YOLO readers scale normalised coordinates by the image size and the VOC reader checks
-``<size>`` against it; reading the PNG or JPEG header instead of decoding keeps listing a set of
-thousands of images fast.
+``<size>`` against it; Pillow reads the size from the header without decoding the pixels, which
+keeps listing a set of thousands of images fast.
 """
 
 from __future__ import annotations
 
-import struct
+import warnings
 from pathlib import Path
 
-from litchi_torch.errors import DataError
-from litchi_torch.io import read_image
+from PIL import ExifTags, Image
+
+from litchi_torch.io import check_image_file, read_image
 
 #: Image file suffixes the readers look for beside an annotation (lower case; matched case-insensitively).
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
+#: EXIF orientations that turn the picture a quarter (they swap width and height).
+_QUARTER_TURNS = (5, 6, 7, 8)
 
 
-def _jpeg_size(data: bytes) -> tuple[int, int] | None:
-    """Width and height from a JPEG's first SOF marker, or None when none is found."""
-    i = 2
-    while i + 9 < len(data):
-        if data[i] != 0xFF:
-            return None
-        marker = data[i + 1]
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # markers without a length field
-            i += 2
-            continue
-        (length,) = struct.unpack(">H", data[i + 2 : i + 4])
-        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-            height, width = struct.unpack(">HH", data[i + 5 : i + 9])
-            return int(width), int(height)
-        i += 2 + length
-    return None
+def _oriented_size(image: Image.Image) -> tuple[int, int]:
+    """``(width, height)`` of an opened (not decoded) image, turned as OpenCV's decoder turns it.
+
+    OpenCV applies the EXIF orientation of a JPEG, PNG or WebP file, which Pillow's ``size`` does
+    not; a TIFF's orientation tag Pillow has already applied (it is not in ``info["exif"]``).
+    """
+    width, height = image.size
+    exif = image.info.get("exif")  # the header's raw EXIF block (getexif() would decode a PNG)
+    if exif:
+        tags = Image.Exif()
+        tags.load(exif)
+        if tags.get(ExifTags.Base.Orientation) in _QUARTER_TURNS:
+            return height, width
+    return width, height
 
 
 def image_size(path: str | Path) -> tuple[int, int]:
-    """``(width, height)`` of an image file, px.
+    """``(width, height)`` of an image file, px, as :func:`litchi_torch.io.read_image` decodes it.
 
-    PNG and JPEG headers are parsed directly (no decode); other files, or a header that does not
-    parse, are decoded with :func:`litchi_torch.io.read_image`. EXIF orientation is not applied,
-    which matches OpenCV's decoder, and so the pixels the pipeline sees.
+    Pillow reads the header only (no decode) and the EXIF orientation is applied as OpenCV applies
+    it. A file Pillow cannot identify (or a size past Pillow's decompression-bomb limit) is decoded
+    with :func:`~litchi_torch.io.read_image`, which reads what OpenCV reads and names the file
+    when it is no image.
 
     Raises:
         DataError: the file is missing or is not an image.
     """
-    path = Path(path)
+    path = check_image_file(path)
     try:
-        with path.open("rb") as fh:
-            head = fh.read(1 << 16)
-    except OSError:
-        raise DataError(f"image not found: {path}") from None
-    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
-        width, height = struct.unpack(">II", head[16:24])
-        return int(width), int(height)
-    if head[:2] == b"\xff\xd8":
-        size = _jpeg_size(head)
-        if size is None:  # the SOF marker lies beyond the first 64 KiB (large EXIF thumbnail)
-            size = _jpeg_size(path.read_bytes())
-        if size is not None:
-            return size
-    img = read_image(path)
-    return img.shape[1], img.shape[0]
+        with warnings.catch_warnings():  # the size is read, not the pixels: no decompression bomb
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as image:
+                return _oriented_size(image)
+    except (OSError, Image.DecompressionBombError):  # not an image to Pillow (UnidentifiedImageError), or too large
+        img = read_image(path)
+        return img.shape[1], img.shape[0]
 
 
 def find_image(folder: Path, stem: str) -> Path | None:

@@ -50,6 +50,7 @@ from litchi_torch.data.synthetic.scene_sampling import sample_scene
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import read_image, read_json, read_yaml, write_image, write_json, write_yaml
 from litchi_torch.outputs import OutputKind, atomic_write, replacing_folder
+from litchi_torch.progress import each
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -397,6 +398,7 @@ def write_dataset(
     size: tuple[int, int] = (640, 480),
     boards: bool = False,
     cfg: Config | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Render and write a synthetic dataset in the documented folder format (:data:`FORMAT`).
 
@@ -408,6 +410,7 @@ def write_dataset(
         size: image size ``(width, height)``.
         boards: also render the calibration boards (``boards/``).
         cfg: configuration (default: ``configs/paper.yaml``).
+        progress: draw a progress bar (scenes done, time left) on stderr.
 
     Returns:
         A summary: ``out_dir``, ``scenes`` (folders), ``conditions``, ``fruit``, ``clusters`` per category,
@@ -428,7 +431,7 @@ def write_dataset(
     # Built beside and moved into place whole: an earlier set's scenes never mix with these.
     with replacing_folder(out, DATASET_KIND) as tmp:
         write_yaml(tmp / "calibration_true.yaml", rig.to_dict())
-        for i in range(n_scenes):
+        for i in each(range(n_scenes), desc="synth", unit="scene", enabled=progress):
             cond = condition or CONDITIONS[i % len(CONDITIONS)]
             s = render_scene(seed, cond, size, cfg, index=i)
             write_scene(tmp / "scenes" / f"{i:04d}", s)
