@@ -186,33 +186,36 @@ _MAX_TAGGED_YAML = 1 << 20
 
 
 def is_tagged(path: str | Path, key: str, value: str) -> bool:
-    """Whether ``path`` is a JSON or YAML mapping whose ``key`` is ``value``: how a later run
-    recognises the results documents, calibrations and tables this package writes."""
+    """Whether ``path`` is a JSON or YAML mapping, or JSON Lines whose first line is one, whose
+    ``key`` is ``value``: how a later run recognises the results documents, calibrations and
+    tables this package writes. A JSON Lines file is read no further than its first line."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, encoding="utf-8") as fh:
+            first = fh.readline(_MAX_TAGGED_YAML)
+            if _is_tagged_mapping(first, key, value):
+                return True
+            text = first + fh.read()
     except (OSError, UnicodeDecodeError):
         return False
+    if _is_tagged_mapping(text, key, value):
+        return True
+    if len(text) > _MAX_TAGGED_YAML:
+        return False
     try:
-        data = json.loads(text)
-    except ValueError:
-        if _first_line_tagged(text, key, value):  # JSON Lines: the header line holds the tag
-            return True
-        if len(text) > _MAX_TAGGED_YAML:
-            return False
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError:
-            return False
+        data = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return False
     return isinstance(data, dict) and data.get(key) == value
 
 
-def _first_line_tagged(text: str, key: str, value: str) -> bool:
+def _is_tagged_mapping(text: str, key: str, value: str) -> bool:
+    """Whether ``text`` is JSON of a mapping whose ``key`` is ``value``."""
     try:
-        head = json.loads(text.partition("\n")[0])
+        data = json.loads(text)
     except ValueError:
         return False
-    return isinstance(head, dict) and head.get(key) == value
+    return isinstance(data, dict) and data.get(key) == value
 
 
 def read_yaml(path: str | Path) -> Any:

@@ -159,14 +159,11 @@ def _running(pid: int) -> bool:
     return True
 
 
-def _own_temporary(folder: Path) -> bool:
-    """Whether ``folder`` is, or lies inside, a temporary folder of this process (which holds
-    nothing stale, and may hold many files: it is not listed for each one written)."""
-    for part in (folder, *folder.parents):
-        found = _TEMPORARY.match(part.name)
-        if found and int(found["pid"]) == os.getpid():
-            return True
-    return False
+def _in_temporary(folder: Path) -> bool:
+    """Whether ``folder`` is, or lies inside, a temporary folder of this package. Its owner removes
+    it whole, and it may hold many files written by other processes (workers, other machines'
+    actors), so it is never swept or listed for each one written."""
+    return any(_TEMPORARY.match(part.name) for part in (folder, *folder.parents))
 
 
 def sweep_stale(folder: str | Path) -> None:
@@ -174,7 +171,7 @@ def sweep_stale(folder: str | Path) -> None:
     previous output that a killed replacement had moved aside goes back into its place if nothing
     took it. A temporary of a running process (of this machine) is left alone."""
     folder = Path(folder).absolute()
-    if _own_temporary(folder):
+    if _in_temporary(folder):
         return
     try:
         entries = list(folder.iterdir())

@@ -169,13 +169,19 @@ def add_batch_options(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def batch_outputs(args: argparse.Namespace, command: str) -> tuple[Path, Path | None]:
-    """The results file and the overlay folder (None: no overlays) that the options of
-    :func:`add_batch_options` name, with their defaults."""
+def batch_outputs(args: argparse.Namespace, command: str) -> tuple[Path, Path | None, bool]:
+    """The results file, the overlay folder (None: no overlays) and whether the results are JSON
+    Lines, as the options of :func:`add_batch_options` name them, with their defaults; an ``--out``
+    ending ``.jsonl`` is JSON Lines.
+
+    Raises:
+        InputError: ``--jsonl`` with an ``--out`` ending ``.json``.
+    """
     out = args.out or Path(f"{command}.jsonl" if args.jsonl else f"{command}.json")
-    if args.no_viz:
-        return out, None
-    return out, args.viz or out.with_name(f"{out.stem}_overlays")
+    if args.jsonl and out.suffix.lower() == ".json":
+        raise InputError(f"--jsonl writes JSON Lines, but --out {out} ends .json; name it {out.with_suffix('.jsonl')}")
+    jsonl = args.jsonl or out.suffix.lower() == ".jsonl"
+    return out, None if args.no_viz else args.viz or out.with_name(f"{out.stem}_overlays"), jsonl
 
 
 def check_outputs(out: Path, viz: Path | None, images: list[Path], inputs: list[Path], overlays: list[str]) -> None:
@@ -193,8 +199,8 @@ def check_outputs(out: Path, viz: Path | None, images: list[Path], inputs: list[
     if not viz:
         return
     check_writable(viz, folder=True)
-    # The first overlay is checked against every input (the folder itself among them); of the
-    # others, those that stand there or are an input: one pass, not images x overlays.
+    # The first overlay is checked against every input (so the folder is, as the inputs' folders
+    # are); of the others, those that stand there or are an input: one pass, not images x overlays.
     real = {os.path.realpath(p): p for p in given}
     for k, overlay in enumerate(overlays):
         path = viz / overlay

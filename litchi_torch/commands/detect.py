@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _detector(args: argparse.Namespace, staging: Path | None) -> Callable[[tuple[Path, str]], dict[str, Any]]:
     """The task of one process: an image and its overlay's name -> its ``IMAGE`` record, with the
     overlay written into ``staging`` (None: no overlays)."""
-    from litchi_torch.errors import InputError
+    from litchi_torch.errors import LitchiError
     from litchi_torch.io import read_image, write_image
     from litchi_torch.runtime.results import recognition_to_dict
     from litchi_torch.runtime.viz import draw_recognition
@@ -44,8 +44,8 @@ def _detector(args: argparse.Namespace, staging: Path | None) -> Callable[[tuple
         image = read_image(path)
         try:
             result = rec.recognise(image)
-        except InputError as err:  # of several images, say which one
-            raise InputError(f"{path}: {err}") from None
+        except LitchiError as err:  # of several images, say which one
+            raise type(err)(f"{path}: {err}") from None
         if staging is not None:
             write_image(staging / overlay, draw_recognition(image, result))
         return recognition_to_dict(path, result)
@@ -63,6 +63,7 @@ def _summary(counts: Counter[str]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import contextlib
     import os
 
     from litchi_torch.outputs import temporary_folder
@@ -70,25 +71,25 @@ def run(args: argparse.Namespace) -> int:
     from litchi_torch.runtime.results import results_writer
 
     images = expand_images(args.images)
-    out, viz = batch_outputs(args, "detect")
+    out, viz, jsonl = batch_outputs(args, "detect")
     overlays = overlay_names(images, "detect")
-    check_outputs(out, viz, images, [args.model], overlays)
+    folders = [Path(item) for item in args.images if Path(item).is_dir()]  # no output inside them
+    check_outputs(out, viz, images, [args.model, *folders], overlays)
     totals: Counter[str] = Counter()
-    # Overlays wait beside the others until every image is done: a bad image among several
-    # leaves no results of the ones before it.
+    # Overlays wait beside the others until every image is done, and go into place before the
+    # results: a bad image among several leaves neither of the run.
     with temporary_folder(viz or out.parent, "detect") as staging:
         task = functools.partial(_detector, args, Path(staging) if viz else None)
-        records = ordered_map(
-            task, list(zip(images, overlays)), args.workers, desc="detect", unit="img", progress=not args.quiet
-        )
-        with results_writer(out, "detect", "images", args.jsonl) as add:
+        todo = list(zip(images, overlays))
+        records = ordered_map(task, todo, args.workers, desc="detect", unit="img", progress=not args.quiet)
+        with contextlib.closing(records), results_writer(out, "detect", "images", jsonl) as add:
             for record in records:
                 add(record)
                 totals += _counts(record)
                 if len(images) == 1:
                     print(f"{record['image']}: {_summary(_counts(record))}")
-        for overlay in overlays if viz else ():
-            os.replace(Path(staging) / overlay, viz / overlay)
+            for overlay in overlays if viz else ():
+                os.replace(Path(staging) / overlay, viz / overlay)
     if len(images) > 1:
         print(f"{len(images)} images: {_summary(totals)}")
     print(f"results: {out}" + (f"; overlays in {viz}" if viz else ""))

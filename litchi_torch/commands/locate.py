@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -53,10 +54,15 @@ def stereo_pairs(views: list[Path]) -> list[tuple[Path, Path]]:
     from litchi_torch.runtime.batch import find_pairs
 
     if all(v.is_dir() for v in views):
-        return [pair for folder in views for pair in find_pairs(folder)]
-    if len(views) != 2:
+        found: dict[str, tuple[Path, Path]] = {}  # each pair once, by the real path of its left view
+        for folder in views:
+            for pair in find_pairs(folder):
+                found.setdefault(os.path.realpath(pair[0]), pair)
+        return list(found.values())
+    if len(views) != 2 or any(v.is_dir() for v in views):
         raise InputError(
-            f"give a LEFT and a RIGHT image, or folders of pairs; got {len(views)} paths that are not all folders"
+            "give a LEFT and a RIGHT image file, or only folders of pairs; got "
+            + ", ".join(f"{v} ({'a folder' if v.is_dir() else 'not a folder'})" for v in views)
         )
     return [(check_image_file(views[0]), check_image_file(views[1]))]
 
@@ -64,7 +70,7 @@ def stereo_pairs(views: list[Path]) -> list[tuple[Path, Path]]:
 def _locator(args: argparse.Namespace, staging: Path | None) -> Callable[[tuple[Path, Path, str]], dict[str, Any]]:
     """The task of one process: a pair and its overlay's name -> its ``pairs`` record, with the
     overlay written into ``staging`` (None: no overlays)."""
-    from litchi_torch.errors import InputError
+    from litchi_torch.errors import LitchiError
     from litchi_torch.io import read_image, write_image
     from litchi_torch.runtime.pipeline import StereoLocator, load_calibration, location_to_dict
     from litchi_torch.runtime.viz import draw_location
@@ -75,8 +81,8 @@ def _locator(args: argparse.Namespace, staging: Path | None) -> Callable[[tuple[
         left, right, overlay = item
         try:
             loc = locator.locate(read_image(left), read_image(right), keep_images=staging is not None)
-        except InputError as err:  # of several pairs, say which one
-            raise InputError(f"{left}: {err}") from None
+        except LitchiError as err:  # of several pairs, say which one
+            raise type(err)(f"{left}: {err}") from None
         if staging is not None:
             write_image(staging / overlay, draw_location(loc))
         return location_to_dict(left, right, loc)
@@ -96,6 +102,7 @@ def _print_pair(record: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import contextlib
     import os
 
     from litchi_torch.outputs import temporary_folder
@@ -103,9 +110,10 @@ def run(args: argparse.Namespace) -> int:
     from litchi_torch.runtime.results import results_writer
 
     pairs = stereo_pairs(args.views)
-    out, viz = batch_outputs(args, "locate")
+    out, viz, jsonl = batch_outputs(args, "locate")
     overlays = overlay_names([left for left, _ in pairs], "locate")
-    check_outputs(out, viz, [v for pair in pairs for v in pair], [args.calib, args.model], overlays)
+    folders = [v for v in args.views if v.is_dir()]  # no output inside them: it would be read as views
+    check_outputs(out, viz, [v for pair in pairs for v in pair], [args.calib, args.model, *folders], overlays)
     items = [(left, right, overlay) for (left, right), overlay in zip(pairs, overlays)]
     statuses: Counter[str] = Counter()
     with temporary_folder(viz or out.parent, "locate") as staging:
@@ -116,14 +124,14 @@ def run(args: argparse.Namespace) -> int:
             records = ray_map(task, items, args.ray, args.workers, progress=not args.quiet)
         else:
             records = ordered_map(task, items, args.workers, desc="locate", unit="pair", progress=not args.quiet)
-        with results_writer(out, "locate", "pairs", args.jsonl) as add:
+        with contextlib.closing(records), results_writer(out, "locate", "pairs", jsonl) as add:
             for record in records:
                 add(record)
                 statuses.update(m["status"] for m in record["matches"])
                 if len(pairs) == 1:
                     _print_pair(record)
-        for overlay in overlays if viz else ():
-            os.replace(Path(staging) / overlay, viz / overlay)
+            for overlay in overlays if viz else ():
+                os.replace(Path(staging) / overlay, viz / overlay)
     if len(pairs) > 1:
         counts = ", ".join(f"{n} {status}" for status, n in sorted(statuses.items()))
         print(f"{len(pairs)} pairs: {sum(statuses.values())} clusters ({counts or 'none'})")

@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import glob
 import multiprocessing
+import os
 import re
 import signal
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -39,19 +41,25 @@ R = TypeVar("R")
 
 
 def _images_in(folder: Path, recursive: bool) -> list[Path]:
+    """A folder's image files, sorted; hidden ones (``.name``, such as macOS's ``._IMG.jpg``) are not images."""
     pattern = "**/*" if recursive else "*"
-    return sorted(p for p in folder.glob(pattern) if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    return sorted(
+        p
+        for p in folder.glob(pattern)
+        if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
+    )
 
 
 def expand_images(items: Sequence[str | Path]) -> list[Path]:
     """The image files that ``items`` name: a file as itself, a folder as its image files
     (:data:`IMAGE_SUFFIXES`, not its sub-folders), a pattern with ``* ? [`` as its sorted matches
-    (``**`` spans folders). Each file once, in the order named.
+    (``**`` spans folders; hidden files are skipped). Each file once (by its real path), in the
+    order named.
 
     Raises:
         DataError: a file is missing, or a folder or a pattern yields no image.
     """
-    out: dict[Path, None] = {}
+    out: dict[str, Path] = {}  # by real path: the first name given for each file
     for item in items:
         text = str(item)
         if _GLOB.search(text) and not Path(text).exists():
@@ -64,18 +72,27 @@ def expand_images(items: Sequence[str | Path]) -> list[Path]:
                 raise DataError(f"{text} holds no images ({', '.join(IMAGE_SUFFIXES)})")
         else:
             found = [check_image_file(text)]
-        out.update(dict.fromkeys(found))
-    return list(out)
+        for path in found:
+            out.setdefault(os.path.realpath(path), path)
+    return list(out.values())
 
 
 def overlay_names(paths: Sequence[Path], command: str) -> list[str]:
-    """One overlay file name per image: ``STEM_COMMAND.png``, prefixed with the parent folder's
-    name (and then numbered) where stems repeat, so that no overlay overwrites another."""
-    stems = Counter(p.stem for p in paths)
-    names = [p.stem if stems[p.stem] == 1 else f"{p.parent.name}_{p.stem}" for p in paths]
-    counts = Counter(names)
-    names = [n if counts[n] == 1 else f"{n}_{k}" for k, n in enumerate(names)]
-    return [f"{n}_{command}.png" for n in names]
+    """One overlay file name per image, ``STEM_COMMAND.png``: prefixed with the parent folder's name
+    where stems repeat, then numbered until unused, compared without case (as macOS and Windows
+    do), so that no overlay replaces another."""
+    stems = Counter(p.stem.casefold() for p in paths)
+    taken: set[str] = set()
+    names = []
+    for p in paths:
+        stem = p.stem if stems[p.stem.casefold()] == 1 else f"{p.parent.name}_{p.stem}"
+        name, k = stem, 0
+        while name.casefold() in taken:
+            k += 1
+            name = f"{stem}_{k}"
+        taken.add(name.casefold())
+        names.append(f"{name}_{command}.png")
+    return names
 
 
 def right_name(relative: str) -> str | None:
@@ -166,5 +183,9 @@ def ordered_map(
             for result in pool.map(_run_task, items, chunksize=1):
                 yield result
                 progress_bar.update(1)
+        except BrokenProcessPool:
+            raise InputError(
+                "a worker process died (out of memory, or killed): run again with fewer --workers"
+            ) from None
         finally:
             pool.shutdown(wait=True, cancel_futures=True)

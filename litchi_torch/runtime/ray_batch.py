@@ -14,6 +14,7 @@ import logging
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from litchi_torch import errors
 from litchi_torch.errors import InputError, LitchiError
 from litchi_torch.io import json_default
 
@@ -21,15 +22,35 @@ __all__ = ["ray_map"]
 
 
 class _Actor:
-    """A Ray Data callable class: ``make_task()`` once, then ``task(item)`` for each row of a batch."""
+    """A Ray Data callable class: ``make_task()`` once, then ``task(item)`` for each row of a batch.
+    A user mistake in a task comes back as a record ``{"error": class name, "message": text}``:
+    Ray would wrap the exception in its own, with the remote traceback."""
 
     def __init__(self, make_task: Callable[[], Callable[[Any], dict]]) -> None:
         self.task = make_task()
 
     def __call__(self, batch: dict[str, Any]) -> dict[str, list]:
         # An item comes back as a tuple of strings: the tasks take paths as strings too.
-        records = [json.dumps(self.task(tuple(json.loads(text))), default=json_default) for text in batch["item"]]
+        records = [json.dumps(self._run(tuple(json.loads(text))), default=json_default) for text in batch["item"]]
         return {"index": list(batch["index"]), "record": records}
+
+    def _run(self, item: tuple) -> dict:
+        try:
+            return self.task(item)
+        except LitchiError as err:
+            return {_ERROR: type(err).__name__, "message": str(err)}
+
+
+#: The key of a record that carries a task's error instead of a result.
+_ERROR = "litchi_error"
+
+
+def _raise(record: dict) -> None:
+    """Raise the error a record carries, as the class the task raised (any other as a LitchiError)."""
+    kind = getattr(errors, record[_ERROR], None)
+    if not (isinstance(kind, type) and issubclass(kind, LitchiError)):
+        kind = LitchiError
+    raise kind(record["message"])
 
 
 def _start(address: str, workers: int, progress: bool) -> None:
@@ -49,18 +70,6 @@ def _start(address: str, workers: int, progress: bool) -> None:
     context = ray.data.DataContext.get_current()
     context.enable_progress_bars = progress
     context.execution_options.preserve_order = True
-
-
-def _litchi_cause(err: BaseException) -> LitchiError | None:
-    """The user mistake (a :class:`LitchiError`) behind the errors Ray wraps it in, if any."""
-    seen = 0
-    while err is not None and seen < 20:
-        if isinstance(err, LitchiError):
-            return err
-        cause = getattr(err, "cause", None)
-        err = cause if isinstance(cause, BaseException) else (err.__cause__ or err.__context__)
-        seen += 1
-    return None
 
 
 def ray_map(
@@ -101,13 +110,10 @@ def ray_map(
         compute=ray.data.ActorPoolStrategy(size=workers),
         num_cpus=1,
     )
-    try:
-        for index, row in enumerate(dataset.iter_rows()):
-            if row["index"] != index:  # preserve_order is set: anything else is a fault of ours
-                raise RuntimeError(f"Ray returned item {row['index']} where {index} was due")
-            yield json.loads(row["record"])
-    except Exception as err:  # Ray wraps a task's error in its own
-        cause = _litchi_cause(err)
-        if cause is None:
-            raise
-        raise type(cause)(str(cause)) from None
+    for index, row in enumerate(dataset.iter_rows()):
+        if row["index"] != index:  # preserve_order is set: anything else is a fault of ours
+            raise RuntimeError(f"Ray returned item {row['index']} where {index} was due")
+        record = json.loads(row["record"])
+        if _ERROR in record:
+            _raise(record)
+        yield record

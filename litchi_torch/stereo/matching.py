@@ -70,6 +70,10 @@ Box = tuple[float, float, float, float]
 #: Templates whose grey standard deviation is below this (on 0..255) have nothing to correlate.
 _MIN_TEMPLATE_STD = 1.0
 _MIN_TEMPLATE_SIDE = 3
+#: The search looks this share of the window's width past each end (at least _MIN_MARGIN_PX), so
+#: that a cluster whose best score lies outside the window is told apart from one inside it.
+_MARGIN_SHARE = 0.5
+_MIN_MARGIN_PX = 8
 
 
 @dataclass(frozen=True)
@@ -142,6 +146,7 @@ class _Candidate:
     k: int  # chosen disparity index
     cols: tuple[int, int]  # the template's columns (c0, c1), inclusive
     mean: float  # the template's mean value
+    wide: BandScores  # the search past the window's ends (its margins)
 
     @property
     def disparity(self) -> int:
@@ -247,7 +252,9 @@ def match_clusters(
                     f"outside the searched [{d_lo}, {d_hi}]",
                 )
                 continue
-        band = search_band(right, template, r0, c0, lo, hi, tol, ncc)
+        margin = max(_MIN_MARGIN_PX, math.ceil(_MARGIN_SHARE * (hi - lo)))
+        wide = search_band(right, template, r0, c0, max(0, lo - margin), hi + margin, tol, ncc)
+        band = _inside(wide, lo, hi)
         if band is None:
             results[i] = MatchResult(
                 **base,
@@ -258,6 +265,10 @@ def match_clusters(
         best, best_row = band.profile()
         k = int(best.argmax())
         score = float(best[k])
+        outside = _outside(wide, band, score, threshold, (d_lo, d_hi))
+        if outside is not None:
+            results[i] = MatchResult(**base, status="undetermined", reason=outside, ncc=score)
+            continue
         if score < threshold:
             if band.clipped:
                 reason = (
@@ -270,7 +281,7 @@ def match_clusters(
                 results[i] = MatchResult(**base, status="rejected", reason=reason, ncc=score)
             continue
         candidates.append(
-            _Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean()))
+            _Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean()), wide)
         )
 
     accepted: list[_Candidate] = []
@@ -312,6 +323,10 @@ def match_clusters(
                 "and no other peak above the threshold passes both checks",
             )
             continue
+        limit = _at_limit(cand, (d_lo, d_hi))
+        if limit is not None:
+            results[cand.index] = MatchResult(**base, status="undetermined", ncc=cand.score, reason=limit)
+            continue
         if not allowed[top]:
             reason = "re-searched within the ordering constraint"
         elif cand.k != top:
@@ -324,6 +339,57 @@ def match_clusters(
         accepted.append(cand)
         results[cand.index] = _matched(cand, base, reason, bool(stereo.matching.subpixel))
     return [results[i] for i in range(len(boxes_left))]
+
+
+def _inside(wide: BandScores | None, lo: int, hi: int) -> BandScores | None:
+    """The part of a search band within the window ``[lo, hi]`` (and the image), or None;
+    ``clipped`` when the image edge cut the window."""
+    if wide is None or wide.d_hi < lo or wide.d_lo > hi:
+        return None
+    a, b = max(lo, wide.d_lo), min(hi, wide.d_hi)
+    scores = wide.scores[:, a - wide.d_lo : b - wide.d_lo + 1]
+    return BandScores(scores, wide.row_lo, a, b, clipped=(a, b) != (lo, hi))
+
+
+def _side(near: bool, end: int, window: tuple[int, int]) -> str:
+    """What lies past one end of a cluster's window: the depth window's limit or its fruit size's."""
+    if end == (window[1] if near else window[0]):
+        which = "min" if near else "max"
+        return f"{'nearer' if near else 'farther'} than the configured depth window (stereo.matching.{which}_depth_mm)"
+    return "outside the disparities its fruit size allows"
+
+
+def _outside(
+    wide: BandScores, band: BandScores, inside_best: float, threshold: float, window: tuple[int, int]
+) -> str | None:
+    """Why a cluster is out of range, when the best score of the search, margins included, lies
+    past an end of its window, reaches the threshold and beats every score inside; else None."""
+    profile = wide.profile()[0]
+    k = int(profile.argmax())
+    d, score = wide.d_lo + k, float(profile[k])
+    if band.d_lo <= d <= band.d_hi or score < threshold or score <= inside_best:
+        return None
+    near = d > band.d_hi
+    return (
+        f"out of range: best NCC {score:.2f} at disparity {d}, past the {band.d_lo}..{band.d_hi} allowed "
+        f"(the cluster lies {_side(near, band.d_hi if near else band.d_lo, window)})"
+    )
+
+
+def _at_limit(cand: _Candidate, window: tuple[int, int]) -> str | None:
+    """Why the chosen disparity cannot be trusted: it lies at an end of the window where the search
+    could not look past it (the image edge, or disparity 0), so the scores may still rise there;
+    None when it lies inside, or the margin past that end scored lower."""
+    if 0 < cand.k < len(cand.best) - 1:
+        return None
+    near = cand.k == len(cand.best) - 1
+    if (cand.wide.d_hi > cand.band.d_hi) if near else (cand.wide.d_lo < cand.band.d_lo):
+        return None  # the margin was searched, and held no better score
+    return (
+        f"at the search limit: best NCC {cand.score:.2f} at disparity {cand.disparity}, the "
+        f"{'largest' if near else 'smallest'} of {cand.band.d_lo}..{cand.band.d_hi} searched, and the search "
+        "cannot look past it (the image edge or disparity 0)"
+    )
 
 
 def _window(right: np.ndarray, cand: _Candidate) -> tuple[np.ndarray, int, int]:

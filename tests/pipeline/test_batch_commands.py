@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from litchi_torch.cli import main
+from litchi_torch.io import read_image, write_image
 from litchi_torch.runtime.results import read_results
 
 
@@ -77,15 +77,56 @@ def test_locate_on_a_folder_of_pairs(synthetic_sets, pairs, tmp_path, capsys) ->
     assert _records(two, "pairs") == records
 
 
+@pytest.fixture
+def ray_local():
+    """Ray Data on this machine (a local Ray cluster), shut down after the test."""
+    ray = pytest.importorskip("ray", reason="the ray extra is not installed")
+    yield
+    ray.shutdown()
+
+
 @pytest.mark.slow
-def test_locate_on_ray_gives_the_single_process_answer(synthetic_sets, pairs, tmp_path) -> None:
-    """Ray Data on this machine (a local Ray cluster of two actors), in a process of its own."""
-    pytest.importorskip("ray.data", reason="the ray extra is not installed")
+def test_locate_on_ray_gives_the_single_process_answer(synthetic_sets, pairs, tmp_path, ray_local, capsys) -> None:
+    """Two Ray actors give the single-process records; a grey pair among them (a user mistake
+    inside an actor) is the one-line error it is in one process, naming the pair."""
     calib = synthetic_sets["test"] / "calibration_true.yaml"
     common = ["locate", str(pairs), "--calib", str(calib), "--quiet", "--no-viz"]
     assert main([*common, "--out", str(tmp_path / "one.json")]) == 0
     ray_out = tmp_path / "ray.jsonl"
-    argv = [*common, "--out", str(ray_out), "--jsonl", "--ray", "--workers", "2"]
-    run = subprocess.run([sys.executable, "-m", "litchi_torch.cli", *argv], capture_output=True, text=True)
-    assert run.returncode == 0, run.stderr
+    assert main([*common, "--out", str(ray_out), "--ray", "--workers", "2"]) == 0
     assert _records(ray_out, "pairs") == _records(tmp_path / "one.json", "pairs")
+    grey = tmp_path / "grey"
+    shutil.copytree(pairs, grey)
+    left = grey / "test0000_left.png"
+    write_image(left, np.repeat(read_image(left).mean(axis=2, keepdims=True).astype(np.uint8), 3, axis=2))
+    capsys.readouterr()
+    argv = ["locate", str(grey), "--calib", str(calib), "--quiet", "--out", str(tmp_path / "g.json"), "--ray"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"litchi locate: error: {left}: the image is grey"), err
+    assert not (tmp_path / "g.json").exists()
+
+
+def test_overlays_are_the_same_with_two_workers(pairs, tmp_path) -> None:
+    images = sorted(str(p) for p in pairs.glob("*_left.png"))
+    for workers in ("1", "2"):
+        assert (
+            main(["detect", *images, "--out", str(tmp_path / f"w{workers}.json"), "--workers", workers, "--quiet"]) == 0
+        )
+    one, two = sorted((tmp_path / "w1_overlays").iterdir()), sorted((tmp_path / "w2_overlays").iterdir())
+    assert [p.name for p in one] == [p.name for p in two] and len(one) == len(images)
+    assert all(a.read_bytes() == b.read_bytes() for a, b in zip(one, two))
+
+
+def test_no_output_inside_a_folder_of_inputs(synthetic_sets, pairs, tmp_path, monkeypatch, capsys) -> None:
+    """Overlays inside the folder of pairs would be read as views by the next run: refused, as
+    an overlay folder that is the folder of images is."""
+    calib = synthetic_sets["test"] / "calibration_true.yaml"
+    work = tmp_path / "pairs"
+    shutil.copytree(pairs, work)
+    monkeypatch.chdir(work)
+    assert main(["locate", ".", "--calib", str(calib), "--quiet"]) == 2
+    assert "lies inside the input ." in capsys.readouterr().err
+    assert main(["detect", str(work), "--viz", str(work), "--out", str(tmp_path / "r.json"), "--quiet"]) == 2
+    assert "choose an output apart from the inputs" in capsys.readouterr().err
+    assert sorted(p.name for p in work.iterdir()) == sorted(p.name for p in pairs.iterdir())

@@ -76,13 +76,6 @@ def test_version_without_installed_metadata(monkeypatch, capsys) -> None:
     assert capsys.readouterr().out == f"litchi_torch {litchi_torch.__version__}\n"
 
 
-def test_overlay_names_never_collide() -> None:
-    from litchi_torch.runtime.batch import overlay_names
-
-    paths = [Path("a/x.png"), Path("b/x.jpg"), Path("a/y.png"), Path("a/x.jpg")]
-    assert overlay_names(paths, "detect") == ["a_x_0_detect.png", "b_x_detect.png", "y_detect.png", "a_x_3_detect.png"]
-
-
 def test_locate_gives_depths_near_the_truth(trained, synthetic_sets, tmp_path) -> None:
     _, bundle = trained
     scene = _scene(synthetic_sets)

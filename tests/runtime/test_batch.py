@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import functools
+import os
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from litchi_torch.errors import DataError
+from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import write_image
 from litchi_torch.runtime.batch import expand_images, find_pairs, ordered_map, overlay_names, right_name
 
@@ -73,18 +75,25 @@ def test_pairs_in_a_folder(tmp_path) -> None:
         find_pairs(tmp_path / "none")
 
 
-def test_overlay_names_are_unique_for_many_images() -> None:
+def test_overlay_names_never_collide() -> None:
+    paths = [Path("a/x.png"), Path("b/x.jpg"), Path("a/y.png"), Path("a/x.jpg")]
+    assert overlay_names(paths, "detect") == ["a_x_detect.png", "b_x_detect.png", "y_detect.png", "a_x_1_detect.png"]
     paths = [Path(f"d{k % 7}") / f"img{k % 300}.png" for k in range(4200)]  # each path twice
     names = overlay_names(paths, "detect")
-    assert len(set(names)) == len(names) and names[0] == "d0_img0_0_detect.png"
+    assert len(set(names)) == len(names) and names[:2] == ["d0_img0_detect.png", "d1_img1_detect.png"]
 
 
-def _power(exponent: int) -> object:
-    """A task factory for the tests: a picklable module-level function, as workers need."""
+def _power(exponent: int, count: int = 0) -> object:
+    """A task factory for the tests: a picklable module-level function, as workers need. The
+    first of ``count`` items take the longest, so results in order of completion would not be in
+    the order of the items; item -1 is a user mistake, item -2 kills its worker."""
 
     def task(item: int) -> int:
+        if item == -2:
+            os._exit(3)
         if item < 0:
             raise DataError(f"item {item} is negative")
+        time.sleep(max(0, count - item) * 0.004)
         return item**exponent
 
     return task
@@ -93,10 +102,28 @@ def _power(exponent: int) -> object:
 @pytest.mark.parametrize("workers", [1, 2])
 def test_ordered_map_keeps_the_order_of_the_items(workers) -> None:
     items = list(range(23))
-    out = list(ordered_map(functools.partial(_power, 3), items, workers, desc="t", unit="i", progress=False))
+    out = list(ordered_map(functools.partial(_power, 3, 23), items, workers, desc="t", unit="i", progress=False))
     assert out == [k**3 for k in items]
 
 
 def test_a_task_error_in_a_worker_is_raised_as_it_was(tmp_path) -> None:
     with pytest.raises(DataError, match="item -1 is negative"):
         list(ordered_map(functools.partial(_power, 2), [1, 2, -1, 4], 2, desc="t", unit="i", progress=False))
+
+
+def test_a_worker_that_dies_is_one_clear_error() -> None:
+    with pytest.raises(InputError, match="a worker process died .* fewer --workers"):
+        list(ordered_map(functools.partial(_power, 2), [1, -2, 3, 4], 2, desc="t", unit="i", progress=False))
+
+
+def test_overlay_names_differ_also_without_case() -> None:
+    paths = [Path("a/x/img.png"), Path("b/x/img.png"), Path("c/x_img_1.png"), Path("d/IMG.png"), Path("d/Img.PNG")]
+    names = overlay_names(paths, "detect")
+    assert len({n.casefold() for n in names}) == len(names), names
+
+
+def test_hidden_files_and_second_names_of_a_file_are_left_out(tmp_path) -> None:
+    (a,) = _images(tmp_path, ["a.png"])
+    _images(tmp_path, ["._a.png"])  # macOS's resource fork beside a copied photo
+    (tmp_path / "link.png").symlink_to(a)
+    assert expand_images([tmp_path, a, tmp_path / "link.png"]) == [a]

@@ -11,7 +11,7 @@ import pytest
 from litchi_torch.config import StereoConfig, StereoMatchingConfig, load_config
 from litchi_torch.errors import InputError
 from litchi_torch.nn import ncc as torch_ncc
-from litchi_torch.stereo.disparity_range import disparity_range_from_size
+from litchi_torch.stereo.disparity_range import disparity_range_from_depth, disparity_range_from_size
 from litchi_torch.stereo.matching import back_disparity, box_centre, match_clusters, relabel
 
 CFG = StereoConfig()  # threshold 0.6, row tolerance 2, sub-pixel on
@@ -328,3 +328,55 @@ def test_relabel_moves_the_match_to_the_label() -> None:
     failed = MatchResult((100.0, 50.0, 140.0, 90.0), "rejected", "low", ncc=0.3)
     r = relabel(failed, (95.0, 45.0, 140.0, 95.0))
     assert r.right_box is None and r.left_box == (95.0, 45.0, 140.0, 95.0) and r.status == "rejected"
+
+
+def _smooth_pair(disparity: int) -> tuple[np.ndarray, np.ndarray]:
+    """A broad-grained texture (its NCC falls slowly with the shift, so a wrong disparity near the
+    true one still scores above the threshold) and its right view at ``disparity``."""
+    left = _texture((200, 400), 7, sigma=6.0)
+    right = np.zeros_like(left)
+    right[:, :-disparity] = left[:, disparity:]
+    return left, right
+
+
+@pytest.mark.parametrize("depth_mm, side", [(250.0, "nearer"), (2500.0, "farther")])
+def test_a_cluster_outside_the_depth_window_is_out_of_range_not_matched(depth_mm, side) -> None:
+    """A cluster at 250 mm with the window starting at 300 mm (or at 2.5 m, past 1.5 m) is reported
+    out of range, naming the setting; before the margin was searched, the best score inside the
+    window, at a wrong disparity, was reported as a match."""
+    focal_px, baseline_mm = 400.0, 25.0
+    window = disparity_range_from_depth(focal_px, baseline_mm, 300.0, 1500.0)  # (6, 34)
+    left, right = _smooth_pair(round(focal_px * baseline_mm / depth_mm))  # 40 px or 4 px
+    (r,) = match_clusters(left, right, [(200, 80, 240, 120)], CFG, window)
+    which = "min" if side == "nearer" else "max"
+    assert r.status == "undetermined" and r.disparity is None and r.right_box is None
+    assert r.reason.startswith("out of range") and f"{side} than the configured depth window" in r.reason
+    assert f"stereo.matching.{which}_depth_mm" in r.reason
+    inside = disparity_range_from_depth(focal_px, baseline_mm, 200.0, 3000.0)
+    (r,) = match_clusters(left, right, [(200, 80, 240, 120)], CFG, inside)  # the same pair, a window that holds it
+    assert r.matched and r.disparity == pytest.approx(round(focal_px * baseline_mm / depth_mm), abs=0.05)
+
+
+def test_no_match_lies_outside_the_window_it_was_allowed() -> None:
+    """Over true disparities inside, at and past both ends of the window, with the fruit-size
+    window narrower than the depth window: a match always lies within what it was allowed."""
+    for true_d in range(2, 60, 3):
+        left, right = _smooth_pair(true_d)
+        for box_range in (None, [(18.0, 30.0)]):
+            (r,) = match_clusters(left, right, [(200, 80, 240, 120)], CFG, (10, 40), box_ranges=box_range)
+            lo, hi = box_range[0] if box_range else (10, 40)
+            if r.matched:
+                assert lo - 0.5 <= r.disparity <= hi + 0.5 and r.disparity == pytest.approx(true_d, abs=0.5)
+            else:
+                assert not (lo + 1 <= true_d <= hi - 1), (true_d, box_range, r.reason)
+
+
+def test_a_best_score_where_the_search_cannot_look_further_is_undetermined() -> None:
+    """At disparity 0 the search cannot look past the window's end: a best score there is not a
+    match (the scores might rise further), it is at the search limit."""
+    left, right = _smooth_pair(1)
+    (r,) = match_clusters(left, right, [(200, 80, 240, 120)], CFG, (0, 30))
+    assert r.matched and r.disparity == pytest.approx(1, abs=0.05)  # a true peak inside
+    same = left.copy()
+    (r,) = match_clusters(left, same, [(200, 80, 240, 120)], CFG, (0, 30))
+    assert r.status == "undetermined" and r.reason.startswith("at the search limit")
