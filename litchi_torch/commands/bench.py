@@ -28,7 +28,11 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("stage", choices=["features", "pipeline"], help="what to time")
+    parser.add_argument(
+        "stage",
+        choices=["features", "pipeline", "memory"],
+        help="what to measure: the features' time, a stereo pair's time per stage, or a pair's peak memory",
+    )
     parser.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (default 640x480)")
     parser.add_argument("--threads", type=thread_count, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
     parser.add_argument("--repeat", type=whole(1, 10_000), default=20, help="timed runs per figure (default 20)")
@@ -121,13 +125,18 @@ def run(args: argparse.Namespace) -> int:
     if args.stage == "features":
         result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)
     else:
-        from litchi_torch.evaluation.pipeline_bench import bench_pipeline
+        from litchi_torch.evaluation.pipeline_bench import bench_memory, bench_pipeline
 
         if args.config is not None:
             raise InputError(
                 "bench pipeline runs the bundle's own configuration: change its values with "
                 "--set SECTION.KEY=VALUE, not --config"
             )
-        result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides)
+        if args.stage == "memory":
+            if overrides:
+                raise InputError("bench memory runs the bundle as it is: --set is for features and pipeline")
+            result = bench_memory(args.size, args.threads, args.model)
+        else:
+            result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides)
     print(json.dumps(result, indent=2) if args.json else _table(result))
     return 0

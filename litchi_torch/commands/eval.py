@@ -169,16 +169,18 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         write_json(args.out, result)
     if args.plots:
-        _write_plots(args, inputs, variants, recognizer.cfg.metrics.iou_threshold)
+        _write_plots(args, inputs, variants, recognizer.cfg.metrics.iou_threshold, result.get("stereo"))
     return 0
 
 
-def _write_plots(args: argparse.Namespace, inputs: list[Path], variants: dict[str, dict], iou: float) -> None:
+def _write_plots(
+    args: argparse.Namespace, inputs: list[Path], variants: dict[str, dict], iou: float, stereo: dict | None
+) -> None:
     """The figures of ``--plots``, built beside the folder and moved into its place whole."""
     from litchi_torch.evaluation.plots import PLOTS_KIND, write_plots
     from litchi_torch.outputs import replacing_folder
 
     title = f"{' '.join(args.data)}, model {Path(args.model).name}"
     with replacing_folder(args.plots, PLOTS_KIND, inputs) as tmp:
-        names = write_plots(tmp, variants, title, iou)
+        names = write_plots(tmp, variants, title, iou, stereo)
     print(f"\nplots in {args.plots}: {', '.join(names)}")

@@ -34,11 +34,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_batch_options(parser, "locate")
     parser.add_argument(
         "--ray",
+        type=_ray_address,
         metavar="ADDRESS",
         nargs="?",
         const="local",
         help="run the pairs on Ray Data (pip install 'litchi_torch[ray]'): 'local' (the default) starts Ray on "
         "this machine, 'auto' joins the cluster this machine belongs to, ray://HOST:10001 a remote one",
+    )
+
+
+def _ray_address(text: str) -> str:
+    """``--ray``: ``local``, ``auto`` or a cluster's ``ray://HOST:PORT`` / ``HOST:PORT``."""
+    if text in ("local", "auto") or text.startswith("ray://") or (":" in text and "/" not in text):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"takes local, auto or ray://HOST:PORT, got {text!r} (write --ray after the views, or --ray local)"
     )
 
 

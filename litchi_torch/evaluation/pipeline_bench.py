@@ -5,13 +5,14 @@ detector."""
 
 from __future__ import annotations
 
+import json
 import statistics
 import tempfile
 from pathlib import Path
 
 from litchi_torch.errors import InputError
 
-__all__ = ["bench_pipeline"]
+__all__ = ["bench_memory", "bench_pipeline"]
 
 
 def bench_pipeline(
@@ -54,4 +55,75 @@ def bench_pipeline(
         "size": f"{size[0]}x{size[1]}",
         "rows": rows,
         "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)",
+    }
+
+
+# A fresh interpreter with the torch-free runtime only: its peak resident memory is what a robot's
+# process needs. The peak is the kernel's VmHWM, which a new program starts afresh; getrusage's
+# ru_maxrss would carry this (torch-side) parent's peak over through fork and exec.
+_MEMORY_CHILD = """
+import json, re, sys
+from pathlib import Path
+def peak_mb():
+    return int(re.search(r"VmHWM:\\s+(\\d+) kB", Path("/proc/self/status").read_text())[1]) / 1024
+from litchi_torch.io import read_image
+from litchi_torch.runtime import StereoLocator, load_calibration
+bundle, calib, left, right, threads, fusion = sys.argv[1:7]
+imports = peak_mb()
+locator = StereoLocator.from_bundle(bundle, load_calibration(calib), threads=int(threads), fusion=fusion)
+for _ in range(3):
+    locator.locate(read_image(left), read_image(right))
+print(json.dumps({"imports_mb": imports, "peak_mb": peak_mb(), "torch": "torch" in sys.modules}))
+"""
+
+
+def bench_memory(size: tuple[int, int], threads: list[int], model: str | Path | None) -> dict:
+    """The torch-free runtime's peak resident memory for a stereo pair at ``size``, per fusion and
+    thread count, each in a process of its own (Linux's ``VmHWM``), beside the peak of its imports
+    alone, and the bundle's size on disk (all of it, and what the runtime reads).
+
+    Raises:
+        InputError: no bundle, an unsupported size, or not Linux (no ``/proc/self/status``).
+    """
+    import subprocess
+    import sys
+
+    from litchi_torch.data.synthetic import write_dataset
+    from litchi_torch.recognition.detector import DETECTOR_FILE
+    from litchi_torch.recognition.judge.files import read_judge
+
+    if model is None:
+        raise InputError("the memory benchmark needs a bundle: pass --model BUNDLE (e.g. litchi_torch/models/default)")
+    if size not in ((640, 480), (1280, 960)):
+        raise InputError("the memory benchmark renders the paper's rig: --size 640x480 or 1280x960")
+    if not Path("/proc/self/status").is_file():
+        raise InputError("the memory benchmark reads Linux's /proc/self/status, which this system has not")
+    fusions = ("or", "learned", *(("judge",) if read_judge(model) is not None else ()))
+    fusions += ("detector",) if (Path(model) / DETECTOR_FILE).is_file() else ()
+    files = [p for p in Path(model).iterdir() if p.is_file()]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)
+        scene = Path(tmp) / "scenes" / "0000"
+        views = [str(Path(tmp) / "calibration_true.yaml"), str(scene / "left.png"), str(scene / "right.png")]
+        for t in threads:
+            for fusion in fusions:
+                argv = [sys.executable, "-c", _MEMORY_CHILD, str(model), *views, str(t), fusion]
+                out = json.loads(subprocess.run(argv, capture_output=True, text=True, check=True).stdout)
+                if out["torch"]:
+                    raise RuntimeError("the runtime imported torch")  # a fault of ours: the contract says it must not
+                rows.append(
+                    {
+                        "fusion": fusion,
+                        "threads": t,
+                        "imports_mb": round(out["imports_mb"], 1),
+                        "peak_mb": round(out["peak_mb"], 1),
+                    }
+                )
+    return {
+        "stage": "memory",
+        "size": f"{size[0]}x{size[1]}",
+        "rows": rows,
+        "reference": f"bundle on disk: {sum(p.stat().st_size for p in files) / 2**20:.1f} MB, of which the runtime "
+        f"reads {sum(p.stat().st_size for p in files if p.name != 'state.pt') / 2**20:.1f} MB (all but state.pt)",
     }

@@ -46,6 +46,9 @@ MARKER = "plots.json"
 DPI = 100
 PR_SIZE_IN = (7.0, 5.0)
 BARS_SIZE_IN = (10.0, 5.0)
+DEPTH_SIZE_IN = (8.0, 5.0)
+#: Distance bins of the depth-error figure (m): 0.3-1.5 m by 0.2 m.
+DEPTH_BINS_M = np.arange(0.3, 1.51, 0.2)
 #: The levels of the box metrics, and what their curves are of.
 LEVELS = {"fruit": "fruit labels", "clusters": "cluster boxes, ranked by size"}
 _MISSING = "--plots needs matplotlib: pip install 'litchi_torch[plots]'"
@@ -147,7 +150,59 @@ def plot_ablation(rows: Sequence[Mapping[str, Any]], path: Path, title: str) -> 
     _write(fig, path)
 
 
-def write_plots(folder: Path, variants: Mapping[str, Mapping[str, Any]], title: str, iou_threshold: float) -> list[str]:
+def depth_error_curves(points: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
+    """Per condition, the median and the 25th and 75th percentiles of the absolute depth error in
+    each distance bin (:data:`DEPTH_BINS_M`) that holds at least two clusters.
+
+    Args:
+        points: ``{"condition", "z_mm", "error_mm"}`` per matched cluster
+            (:func:`~.stereo_eval.evaluate_stereo`'s ``depth_points``).
+
+    Returns:
+        ``{condition: float64 (4, B)}``: rows bin centre (m), median, p25, p75 (mm); NaN where a
+        bin holds fewer than two clusters.
+    """
+    centres = (DEPTH_BINS_M[:-1] + DEPTH_BINS_M[1:]) / 2
+    out = {}
+    for cond in sorted({p["condition"] for p in points}):
+        z = np.array([p["z_mm"] / 1000 for p in points if p["condition"] == cond])
+        err = np.array([p["error_mm"] for p in points if p["condition"] == cond])
+        rows = np.full((4, len(centres)), np.nan)
+        rows[0] = centres
+        for b, (lo, hi) in enumerate(zip(DEPTH_BINS_M[:-1], DEPTH_BINS_M[1:])):
+            inside = err[(z >= lo) & (z < hi)]
+            if inside.size >= 2:
+                rows[1:, b] = np.median(inside), *np.percentile(inside, [25, 75])
+        out[cond] = rows
+    return out
+
+
+def plot_depth_error(points: Sequence[Mapping[str, Any]], path: Path, title: str) -> None:
+    """Absolute depth error against distance, per condition: each matched cluster as a dot, the
+    median per distance bin as a line and the 25-75th percentiles as a band
+    (:func:`depth_error_curves`), written to ``path`` (PNG, :data:`DEPTH_SIZE_IN` at :data:`DPI`)."""
+    fig = _figure(DEPTH_SIZE_IN)
+    ax = fig.add_subplot()
+    for k, (cond, rows) in enumerate(depth_error_curves(points).items()):
+        colour = f"C{k}"
+        mine = [p for p in points if p["condition"] == cond]
+        ax.scatter([p["z_mm"] / 1000 for p in mine], [p["error_mm"] for p in mine], s=8, alpha=0.35, color=colour)
+        ax.plot(rows[0], rows[1], marker="o", color=colour, label=f"{cond} (median, {len(mine)} clusters)")
+        ax.fill_between(rows[0], rows[2], rows[3], color=colour, alpha=0.12)
+    ax.set(xlim=(DEPTH_BINS_M[0], DEPTH_BINS_M[-1]), xlabel="distance Z (m)", ylabel="|Z - Z_true| (mm)")
+    ax.set(title=title, yscale="symlog", ylim=(0, None))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    _write(fig, path)
+
+
+def write_plots(
+    folder: Path,
+    variants: Mapping[str, Mapping[str, Any]],
+    title: str,
+    iou_threshold: float,
+    stereo: Mapping[str, Any] | None = None,
+) -> list[str]:
     """Write into ``folder`` a precision-recall figure per level the data has (``pr_fruit.png``,
     ``pr_clusters.png``), the ablation's bar chart (``ablation_f1.png``) and :data:`MARKER`.
 
@@ -157,6 +212,8 @@ def write_plots(folder: Path, variants: Mapping[str, Mapping[str, Any]], title: 
             (:func:`~.ablation.ablation_results` with ``pr_curves``).
         title: what was evaluated (data and bundle), the start of every figure's title.
         iou_threshold: the IoU the matching needed (``metrics.iou_threshold``), for the titles.
+        stereo: Table 2's evaluation (:func:`~.stereo_eval.evaluate_stereo`), for the depth-error
+            figure (``depth_error.png``), or None.
 
     Returns:
         the names of the figures written.
@@ -169,6 +226,11 @@ def write_plots(folder: Path, variants: Mapping[str, Mapping[str, Any]], title: 
         if curves:
             plot_pr_curves(curves, folder / f"pr_{level}.png", f"{title}\n{what}, IoU {iou_threshold:g}")
             figures[f"pr_{level}.png"] = f"interpolated precision-recall per variant of the {what} (mean: AP)"
+    if stereo and stereo.get("depth_points"):
+        plot_depth_error(
+            stereo["depth_points"], folder / "depth_error.png", f"{title}\ndepth error of matched clusters"
+        )
+        figures["depth_error.png"] = "absolute depth error against distance per condition (median, 25-75%)"
     if variants:
         rows = [ablation_row(label, res) for label, res in variants.items()]
         plot_ablation(rows, folder / "ablation_f1.png", f"{title}\nablation: F1 at IoU {iou_threshold:g}")

@@ -117,6 +117,7 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
     locators: dict[Path, StereoLocator] = {}
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     depth: list[tuple[float, float]] = []
+    depth_points: list[dict[str, Any]] = []  # the same, with each one's condition
     totals_ms = []
     for sample in each(stereo_scenes(samples), desc="table 2", unit="pair", enabled=progress):
         folder = sample.image_path.parent
@@ -154,6 +155,7 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
             if m.matched and _success(m.right_box, t_right):
                 row["proposed"] += 1
                 depth.append((truth_cl["centre_mm"][2], abs(m.xyz_mm[2] - truth_cl["centre_mm"][2])))
+                depth_points.append({"condition": sample.condition, "z_mm": depth[-1][0], "error_mm": depth[-1][1]})
             elif m.matched:
                 row["proposed_wrong"] += 1
             if m.matched and _success(_shift(t_left[j], m.disparity), t_right):
@@ -177,6 +179,7 @@ def evaluate_stereo(recognizer: Recognizer, samples: Sequence[Sample], progress:
     return {
         "table2": table,
         "depth_error_mm": _depth_bands(depth),
+        "depth_points": depth_points,
         "mean_pipeline_ms": float(np.mean(totals_ms)) if totals_ms else None,
     }
 

@@ -116,6 +116,35 @@ def test_write_plots_writes_marked_pngs_of_their_size(tmp_path) -> None:
     assert not plots.is_plots_folder(tmp_path / "none")
 
 
+def test_depth_error_curves_against_a_loop(tmp_path) -> None:
+    """The median and quartiles per distance bin, per condition, as a plain loop over the points
+    gives them; a bin with one cluster is left empty; and the figure is a marked PNG of its size."""
+    rng = np.random.default_rng(3)
+    points = [
+        {"condition": c, "z_mm": float(z), "error_mm": float(e)}
+        for c in ("CN", "SFP")
+        for z, e in zip(rng.uniform(300, 1500, 40), rng.gamma(2.0, 2.0, 40))
+    ]
+    points.append({"condition": "SBP", "z_mm": 450.0, "error_mm": 9.0})
+    curves = plots.depth_error_curves(points)
+    assert sorted(curves) == ["CN", "SBP", "SFP"] and np.isnan(curves["SBP"][1]).all()
+    for cond in ("CN", "SFP"):
+        for b in range(len(plots.DEPTH_BINS_M) - 1):
+            lo, hi = plots.DEPTH_BINS_M[b] * 1000, plots.DEPTH_BINS_M[b + 1] * 1000
+            errs = sorted(p["error_mm"] for p in points if p["condition"] == cond and lo <= p["z_mm"] < hi)
+            if len(errs) < 2:
+                assert np.isnan(curves[cond][1, b])
+                continue
+            mid = len(errs) // 2
+            median = errs[mid] if len(errs) % 2 else (errs[mid - 1] + errs[mid]) / 2
+            assert curves[cond][1, b] == pytest.approx(median)
+            assert curves[cond][2, b] <= median <= curves[cond][3, b]
+    plots.plot_depth_error(points, tmp_path / "depth.png", "a test")
+    image = read_image(tmp_path / "depth.png")
+    assert is_own_png(tmp_path / "depth.png")
+    assert image.shape[:2] == (plots.DEPTH_SIZE_IN[1] * plots.DPI, plots.DEPTH_SIZE_IN[0] * plots.DPI)
+
+
 def test_missing_matplotlib_is_one_line_with_the_extra(monkeypatch) -> None:
     for name in MATPLOTLIB:
         monkeypatch.setitem(sys.modules, name, None)  # importing it raises ImportError

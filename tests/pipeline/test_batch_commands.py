@@ -130,3 +130,17 @@ def test_no_output_inside_a_folder_of_inputs(synthetic_sets, pairs, tmp_path, mo
     assert main(["detect", str(work), "--viz", str(work), "--out", str(tmp_path / "r.json"), "--quiet"]) == 2
     assert "choose an output apart from the inputs" in capsys.readouterr().err
     assert sorted(p.name for p in work.iterdir()) == sorted(p.name for p in pairs.iterdir())
+
+
+def test_bench_memory_measures_the_torch_free_runtime_in_its_own_process(capsys) -> None:
+    """``litchi bench memory``: a peak per fusion above the imports' own, from a process that
+    never imports torch, and the bundle's size on disk."""
+    from litchi_torch.evaluation.pipeline_bench import bench_memory
+    from litchi_torch.runtime.bundle import DEFAULT_BUNDLE
+
+    result = bench_memory((640, 480), [1], DEFAULT_BUNDLE)
+    assert [r["fusion"] for r in result["rows"]] == ["or", "learned", "detector"]
+    # The parent holds torch (hundreds of MB): a child that inherited its peak would read the same.
+    assert all(30 < r["imports_mb"] < r["peak_mb"] < 1000 for r in result["rows"]), result["rows"]
+    size = sum(p.stat().st_size for p in Path(DEFAULT_BUNDLE).iterdir()) / 2**20
+    assert f"bundle on disk: {size:.1f} MB" in result["reference"]
