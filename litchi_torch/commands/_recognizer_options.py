@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -207,3 +208,36 @@ def check_outputs(out: Path, viz: Path | None, images: list[Path], inputs: list[
         clash = real.get(os.path.realpath(path))
         if k == 0 or clash or os.path.lexists(path):
             check_output(path, OVERLAY_KIND, given if k == 0 else [clash] if clash else [])
+
+
+def write_batch(
+    records_for: Callable[[Path | None], Iterator[dict[str, Any]]],
+    out: Path,
+    viz: Path | None,
+    overlays: list[str],
+    command: str,
+    key: str,
+    jsonl: bool,
+    each: Callable[[dict[str, Any]], None],
+) -> None:
+    """The results and overlays of a batch ``detect`` or ``locate``: ``records_for(staging)``
+    yields the records, its tasks writing the overlays into ``staging`` (None: no overlays); each
+    record is written (:func:`~litchi_torch.runtime.results.results_writer`) and passed to
+    ``each``. Overlays wait in ``staging`` until every item is done and go into place before the
+    results, so an error or an interruption leaves neither of the run.
+    """
+    import contextlib
+
+    from litchi_torch.outputs import temporary_folder
+    from litchi_torch.runtime.results import results_writer
+
+    with temporary_folder(viz or out.parent, command) as staging:
+        records = records_for(Path(staging) if viz else None)
+        # closing: an error or a signal in the loop ends the generator (and its workers) here,
+        # before the staging folder goes, not when it is collected.
+        with contextlib.closing(records), results_writer(out, command, key, jsonl) as add:
+            for record in records:
+                add(record)
+                each(record)
+            for overlay in overlays if viz else ():
+                os.replace(Path(staging) / overlay, viz / overlay)

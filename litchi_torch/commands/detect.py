@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import functools
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ from litchi_torch.commands._recognizer_options import (
     batch_outputs,
     check_outputs,
     recognizer_from_args,
+    write_batch,
 )
 
 
@@ -63,33 +64,27 @@ def _summary(counts: Counter[str]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import contextlib
-    import os
-
-    from litchi_torch.outputs import temporary_folder
     from litchi_torch.runtime.batch import expand_images, ordered_map, overlay_names
-    from litchi_torch.runtime.results import results_writer
 
     images = expand_images(args.images)
     out, viz, jsonl = batch_outputs(args, "detect")
     overlays = overlay_names(images, "detect")
     folders = [Path(item) for item in args.images if Path(item).is_dir()]  # no output inside them
     check_outputs(out, viz, images, [args.model, *folders], overlays)
+    todo = list(zip(images, overlays))
     totals: Counter[str] = Counter()
-    # Overlays wait beside the others until every image is done, and go into place before the
-    # results: a bad image among several leaves neither of the run.
-    with temporary_folder(viz or out.parent, "detect") as staging:
-        task = functools.partial(_detector, args, Path(staging) if viz else None)
-        todo = list(zip(images, overlays))
-        records = ordered_map(task, todo, args.workers, desc="detect", unit="img", progress=not args.quiet)
-        with contextlib.closing(records), results_writer(out, "detect", "images", jsonl) as add:
-            for record in records:
-                add(record)
-                totals += _counts(record)
-                if len(images) == 1:
-                    print(f"{record['image']}: {_summary(_counts(record))}")
-            for overlay in overlays if viz else ():
-                os.replace(Path(staging) / overlay, viz / overlay)
+
+    def records(staging: Path | None) -> Iterator[dict[str, Any]]:
+        task = functools.partial(_detector, args, staging)
+        return ordered_map(task, todo, args.workers, desc="detect", unit="img", progress=not args.quiet)
+
+    def each(record: dict[str, Any]) -> None:
+        nonlocal totals
+        totals += _counts(record)
+        if len(images) == 1:
+            print(f"{record['image']}: {_summary(_counts(record))}")
+
+    write_batch(records, out, viz, overlays, "detect", "images", jsonl, each)
     if len(images) > 1:
         print(f"{len(images)} images: {_summary(totals)}")
     print(f"results: {out}" + (f"; overlays in {viz}" if viz else ""))

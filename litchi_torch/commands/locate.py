@@ -6,7 +6,7 @@ import argparse
 import functools
 import os
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +16,7 @@ from litchi_torch.commands._recognizer_options import (
     batch_outputs,
     check_outputs,
     recognizer_from_args,
+    write_batch,
 )
 from litchi_torch.errors import InputError
 
@@ -112,12 +113,7 @@ def _print_pair(record: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import contextlib
-    import os
-
-    from litchi_torch.outputs import temporary_folder
     from litchi_torch.runtime.batch import ordered_map, overlay_names
-    from litchi_torch.runtime.results import results_writer
 
     pairs = stereo_pairs(args.views)
     out, viz, jsonl = batch_outputs(args, "locate")
@@ -126,22 +122,21 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(out, viz, [v for pair in pairs for v in pair], [args.calib, args.model, *folders], overlays)
     items = [(left, right, overlay) for (left, right), overlay in zip(pairs, overlays)]
     statuses: Counter[str] = Counter()
-    with temporary_folder(viz or out.parent, "locate") as staging:
-        task = functools.partial(_locator, args, Path(staging) if viz else None)
+
+    def records(staging: Path | None) -> Iterator[dict[str, Any]]:
+        task = functools.partial(_locator, args, staging)
         if args.ray:
             from litchi_torch.runtime.ray_batch import ray_map
 
-            records = ray_map(task, items, args.ray, args.workers, progress=not args.quiet)
-        else:
-            records = ordered_map(task, items, args.workers, desc="locate", unit="pair", progress=not args.quiet)
-        with contextlib.closing(records), results_writer(out, "locate", "pairs", jsonl) as add:
-            for record in records:
-                add(record)
-                statuses.update(m["status"] for m in record["matches"])
-                if len(pairs) == 1:
-                    _print_pair(record)
-            for overlay in overlays if viz else ():
-                os.replace(Path(staging) / overlay, viz / overlay)
+            return ray_map(task, items, args.ray, args.workers, progress=not args.quiet)
+        return ordered_map(task, items, args.workers, desc="locate", unit="pair", progress=not args.quiet)
+
+    def each(record: dict[str, Any]) -> None:
+        statuses.update(m["status"] for m in record["matches"])
+        if len(pairs) == 1:
+            _print_pair(record)
+
+    write_batch(records, out, viz, overlays, "locate", "pairs", jsonl, each)
     if len(pairs) > 1:
         counts = ", ".join(f"{n} {status}" for status, n in sorted(statuses.items()))
         print(f"{len(pairs)} pairs: {sum(statuses.values())} clusters ({counts or 'none'})")
