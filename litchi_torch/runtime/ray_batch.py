@@ -23,7 +23,7 @@ __all__ = ["ray_map"]
 
 class _Actor:
     """A Ray Data callable class: ``make_task()`` once, then ``task(item)`` for each row of a batch.
-    A user mistake in a task comes back as a record ``{"error": class name, "message": text}``:
+    A user mistake in a task comes back as a record ``{"litchi_error": class name, "message": text}``:
     Ray would wrap the exception in its own, with the remote traceback."""
 
     def __init__(self, make_task: Callable[[], Callable[[Any], dict]]) -> None:

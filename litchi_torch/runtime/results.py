@@ -4,8 +4,12 @@ A results document::
 
     {"schema": "litchi_torch.results", "version": 2, "command": "detect" | "locate" | "eval",
      "images": [IMAGE, ...]                       # detect
-     "pairs":  [{"left": IMAGE, "right": PATH, "matches": [MATCH, ...]}, ...]}   # locate
+     "pairs":  [{"left_rectified": IMAGE, "right": PATH, "rectified_scale": s, "matches": [MATCH, ...],
+                 "timing_ms": {...}}, ...]}                                           # locate
      "data": [...], "judge": {...} | null, "recognition": {...}, ...   # eval: its tables
+
+As JSON Lines (``--jsonl``), the first line is the document without its records and with
+``"lines": "images" | "pairs"``, and each further line is one record.
 
     IMAGE = {"image": PATH, "width": W, "height": H, "fusion": "or" | "vote" | "learned" | "judge" | "detector",
              "scale": working px per input px along x (along y: scale / fruit_aspect),
