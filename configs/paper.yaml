@@ -115,7 +115,7 @@ stereo:
     row_tolerance_px: 2       # ours: sec. 2.5.2 epipolar constraint, with rectification slack
     subpixel: true            # ours: parabola fit of the NCC peak
     channel: r_minus_g        # sec. 2.5.1 uses grey; ours: R-G, red fruit on green leaves
-    blur_sigma_px: 4.0        # ours: blur both views before NCC; skin texture and leaf edges change between views 200 mm apart
+    blur_sigma_px: 1.0        # ours: blur both views before NCC a little (skin texture changes between views); chosen on real stereo pairs
     ordering_constraint: false  # sec. 2.5.2 orders matches; ours: off, a 200 mm baseline flips the order of clusters at different depths
     size_prior: true          # ours: a fruit of r px and D mm lies at Z = f D / 2r, so its disparity is B 2r / D
     fruit_diameter_range_mm: [25.0, 40.0]  # ours: litchi are 25-40 mm across
@@ -123,6 +123,7 @@ stereo:
     max_mean_difference: 0.06 # ours: NCC ignores the mean; a match must also agree in mean (0..1 channel units; 1 = off)
     consistency_px: 5         # ours: left-right check; the matched right window, searched back in the left view, must find its box (0 = off)
     radius_tolerance: 0.25    # ours: recognised radii are within ~25% of the true ones
+    outside_weight: 1.0       # ours: NCC weight of box pixels away from the recognised fruit disks (1 = plain NCC)
 
 metrics:
   missed_fraction: 0.25       # sec. 3.1: recognised part below 25% of the fruit = missed

@@ -50,6 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="replace a configuration value (repeatable): of the YAML for features, of the bundle's for the "
         "pipeline, e.g. recognition.judge.flips=1",
     )
+    parser.add_argument(
+        "--reference",
+        action="store_true",
+        help="pipeline: also time the same decisions written with OpenCV and scikit-learn, in the same run, and "
+        "print the speed-up (needs the extra [reference])",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 
 
@@ -117,10 +123,14 @@ def _table(result: dict) -> str:
         lines.append("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
     if "reference" in result:
         lines.append(f"\n{result['reference']}")
+    for what, ratio in result.get("speed-up", {}).items():
+        lines.append(f"speed-up over the reference, {what}: {ratio:.2f}x")
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.reference and args.stage != "pipeline":
+        raise InputError("--reference times the pipeline's reference: use it with bench pipeline")
     overrides = config_overrides(args.set)
     if args.stage == "features":
         result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)
@@ -137,6 +147,6 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError("bench memory runs the bundle as it is: --set is for features and pipeline")
             result = bench_memory(args.size, args.threads, args.model)
         else:
-            result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides)
+            result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides, args.reference)
     print(json.dumps(result, indent=2) if args.json else _table(result))
     return 0

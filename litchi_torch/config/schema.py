@@ -348,6 +348,9 @@ class StereoMatchingConfig:
         "a match's right window, matched back into the left view, must land within this of the box (px; 0 = off; ours)",
     )
     radius_tolerance: float = _f(0, 0.9, "relative error allowed on a recognised fruit radius")
+    outside_weight: float = _f(
+        0.01, 1, "NCC weight of a cluster box's pixels away from its recognised fruit (1 = plain NCC)"
+    )
 
 
 @_section("stereo")

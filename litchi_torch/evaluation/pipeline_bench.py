@@ -16,10 +16,18 @@ __all__ = ["bench_memory", "bench_pipeline"]
 
 
 def bench_pipeline(
-    size: tuple[int, int], threads: list[int], repeat: int, model: Path | None, overrides: dict | None = None
+    size: tuple[int, int],
+    threads: list[int],
+    repeat: int,
+    model: Path | None,
+    overrides: dict | None = None,
+    reference: bool = False,
 ) -> dict:
     """Stage medians (ms) of :class:`~litchi_torch.runtime.pipeline.StereoLocator` on a rendered pair, the
-    bundle's configuration replaced where ``overrides`` (``{section: {key: value}}``) says."""
+    bundle's configuration replaced where ``overrides`` (``{section: {key: value}}``) says; with
+    ``reference``, also of the OpenCV + scikit-learn reference
+    (:mod:`~litchi_torch.evaluation.reference_pipeline`) in the same run, and its total over each
+    fusion's."""
     from litchi_torch.data.synthetic import write_dataset
     from litchi_torch.evaluation.bench import torch_threads
     from litchi_torch.io import read_image
@@ -35,6 +43,8 @@ def bench_pipeline(
         raise InputError("the pipeline benchmark renders the paper's rig: --size 640x480 or 1280x960")
     fusions = ("or", "learned", *(("judge",) if read_judge(model) is not None else ()))
     fusions += ("detector",) if (Path(model) / DETECTOR_FILE).is_file() else ()
+    if reference:
+        _need_sklearn()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)
@@ -50,12 +60,59 @@ def bench_pipeline(
                     runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
                 med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
                 rows.append({"fusion": fusion, "threads": t, **{k: round(v, 2) for k, v in med.items()}})
-    return {
+            if reference:
+                rows.append(_reference_row(model, locator, left, right, t, repeat, list(rows[0])))
+    result = {
         "stage": "pipeline",
         "size": f"{size[0]}x{size[1]}",
         "rows": rows,
         "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)",
     }
+    if reference:
+        ref = {r["threads"]: r["total"] for r in rows if r["fusion"] == REFERENCE}
+        result["speed-up"] = {
+            f"{r['fusion']}, {r['threads']} thread(s)": round(ref[r["threads"]] / r["total"], 2)
+            for r in rows
+            if r["fusion"] != REFERENCE
+        }
+        result["reference"] += "; speed-up = the OpenCV + scikit-learn reference's total / ours, same pair and run"
+    return result
+
+
+#: The fusion column of the reference's rows.
+REFERENCE = "reference (OpenCV + scikit-learn)"
+
+
+def _need_sklearn() -> None:
+    try:
+        import sklearn  # noqa: F401
+    except ImportError:
+        raise InputError(
+            "bench pipeline --reference needs scikit-learn: pip install -c configs/constraints.txt '.[reference]'"
+        ) from None
+
+
+def _reference_row(model, locator, left, right, threads: int, repeat: int, keys: list[str]) -> dict:
+    """Stage medians (ms) of the reference on the pair, in the columns of ours (``keys``)."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    from litchi_torch.evaluation.reference_pipeline import ReferencePipeline
+
+    ref = ReferencePipeline(model, locator.working_calibration, locator.recognizer.cfg)
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        with threadpool_limits(threads):
+            for _ in range(3):
+                ref.locate(left, right)
+            runs = [ref.locate(left, right)[0] for _ in range(repeat)]
+    finally:
+        cv2.setNumThreads(previous)
+    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    # Its stages under ours' names: the graph is features and classifiers; the rest has no stage of its own.
+    named = {"graph": med["features and classifiers"], "postprocess": med["post-processing"], **med}
+    return {"fusion": REFERENCE, "threads": threads, **{k: round(named[k], 2) if k in named else "" for k in keys[2:]}}
 
 
 # A fresh interpreter with the torch-free runtime only: its peak resident memory is what a robot's

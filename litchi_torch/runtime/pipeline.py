@@ -152,7 +152,7 @@ class StereoLocator:
             return disparity_range_from_size(radii, work.baseline_mm, sc.fruit_diameter_range_mm, sc.radius_tolerance)
 
         ranges = [prior([c[2] for c in f]) for f in fruit] if sc.size_prior else None
-        matches = match_clusters(ml, mr, boxes, self.cfg, d_range, box_ranges=ranges)
+        matches = match_clusters(ml, mr, boxes, self.cfg, d_range, box_ranges=ranges, box_fruit=fruit)
         if sc.fruit_fallback:
             matches = [
                 m

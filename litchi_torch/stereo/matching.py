@@ -37,13 +37,14 @@ when none reaches the threshold. It is off by default because, under the paper's
 their order really does flip between the views (a disparity gradient above 2).
 
 The disparities searched come from :mod:`~litchi_torch.stereo.disparity_range`, the compared images
-from :mod:`~litchi_torch.stereo.channels`; :mod:`~litchi_torch.stereo.middlebury` checks the matcher on
+from :mod:`~litchi_torch.stereo.channels`; :mod:`~litchi_torch.stereo.real_pairs` checks the matcher on
 real pairs with ground-truth disparity.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -63,6 +64,7 @@ __all__ = [
     "relabel",
     "back_disparity",
     "box_centre",
+    "fruit_weights",
 ]
 
 
@@ -132,6 +134,42 @@ def _template_bounds(box: Sequence[float], width: int, height: int, index: int) 
     return c0, r0, c1, r1
 
 
+def fruit_weights(bounds: tuple[int, int, int, int], circles: Sequence[Sequence[float]], outside: float) -> np.ndarray:
+    """Weights of a template's pixels for the fruit-weighted NCC: 1 inside the recognised fruit disks,
+    ``outside`` away from them, with a soft edge of about a tenth of the radius (the silhouette
+    carries signal, and recognised radii are off by a few px).
+
+    Args:
+        bounds: the template's ``(c0, r0, c1, r1)`` in the left view (px, inclusive).
+        circles: its fruit ``(x, y, r)`` in the left view (px).
+        outside: the weight away from every disk, in (0, 1].
+
+    Returns:
+        ``float32 (r1 - r0 + 1, c1 - c0 + 1)`` in ``[outside, 1]``.
+    """
+    c0, r0, c1, r1 = bounds
+    ys, xs = np.mgrid[r0 : r1 + 1, c0 : c1 + 1].astype(np.float32)
+    inside = np.zeros(ys.shape, np.float32)
+    for x, y, r in (tuple(float(v) for v in c[:3]) for c in circles):
+        edge = 0.1 * r + 1.0
+        z = np.clip((r - np.hypot(xs - x, ys - y)) / edge, -30.0, 30.0)
+        inside = np.maximum(inside, 1.0 / (1.0 + np.exp(-z)))
+    return (outside + (1.0 - outside) * inside).astype(np.float32)
+
+
+def _weighted(ncc: NccFunction, weights: np.ndarray | None) -> tuple[NccFunction, NccFunction]:
+    """The scorers of a box and of its left-right check (mirrored weights), weighted or plain."""
+    if weights is None:
+        return ncc, ncc
+    if ncc is not match_template:
+        raise InputError(
+            "the fruit-weighted NCC (stereo.matching.outside_weight < 1) runs on OpenCV's scorer only; "
+            "set stereo.matching.outside_weight=1 for another scoring function"
+        )
+    flipped = np.ascontiguousarray(weights[:, ::-1])
+    return functools.partial(match_template, weights=weights), functools.partial(match_template, weights=flipped)
+
+
 @dataclass
 class _Candidate:
     """A cluster under consideration: its scores, and the integer disparity chosen so far."""
@@ -147,6 +185,7 @@ class _Candidate:
     cols: tuple[int, int]  # the template's columns (c0, c1), inclusive
     mean: float  # the template's mean value
     wide: BandScores  # the search past the window's ends (its margins)
+    back: NccFunction  # the scorer of its left-right check
 
     @property
     def disparity(self) -> int:
@@ -184,6 +223,7 @@ def match_clusters(
     disparity_range: tuple[float, float],
     ncc: NccFunction = match_template,
     box_ranges: Sequence[tuple[float, float]] | None = None,
+    box_fruit: Sequence[Sequence[Sequence[float]]] | None = None,
 ) -> list[MatchResult]:
     """Match left cluster boxes in the right view by NCC (sections 2.5.1-2.5.2).
 
@@ -197,6 +237,9 @@ def match_clusters(
             the runtime's) or the torch convolution of :func:`litchi_torch.nn.ncc.match_template`.
         box_ranges: optional (d_min, d_max) per box, e.g. from :func:`disparity_range_from_size`;
             each box is searched only where its range meets ``disparity_range``.
+        box_fruit: optional fruit circles ``(x, y, r)`` per box (left view, px); with
+            ``stereo.matching.outside_weight`` < 1 the NCC weights each box's pixels by them
+            (:func:`fruit_weights`), so leaves in front or behind count less than the fruit.
 
     Returns:
         One :class:`MatchResult` per box, in the order of ``boxes_left``.
@@ -224,6 +267,9 @@ def match_clusters(
     d_lo, d_hi = max(0, math.floor(d_min)), math.ceil(d_max)
     if box_ranges is not None and len(box_ranges) != len(boxes_left):
         raise InputError(f"got {len(box_ranges)} disparity ranges for {len(boxes_left)} boxes")
+    if box_fruit is not None and len(box_fruit) != len(boxes_left):
+        raise InputError(f"got fruit for {len(box_fruit)} boxes, but {len(boxes_left)} boxes")
+    outside_weight = float(stereo.matching.outside_weight)
     H, W = int(left.shape[-2]), int(left.shape[-1])
     threshold, tol = float(stereo.matching.ncc_threshold), int(stereo.matching.row_tolerance_px)
 
@@ -252,8 +298,12 @@ def match_clusters(
                     f"outside the searched [{d_lo}, {d_hi}]",
                 )
                 continue
+        weights = None
+        if box_fruit is not None and len(box_fruit[i]) and outside_weight < 1:
+            weights = fruit_weights((c0, r0, c1, r1), box_fruit[i], outside_weight)
+        scorer, back = _weighted(ncc, weights)
         margin = max(_MIN_MARGIN_PX, math.ceil(_MARGIN_SHARE * (hi - lo)))
-        wide = search_band(right, template, r0, c0, max(0, lo - margin), hi + margin, tol, ncc)
+        wide = search_band(right, template, r0, c0, max(0, lo - margin), hi + margin, tol, scorer)
         band = _inside(wide, lo, hi)
         if band is None:
             results[i] = MatchResult(
@@ -281,7 +331,9 @@ def match_clusters(
                 results[i] = MatchResult(**base, status="rejected", reason=reason, ncc=score)
             continue
         candidates.append(
-            _Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean()), wide)
+            _Candidate(
+                i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean()), wide, back
+            )
         )
 
     accepted: list[_Candidate] = []
@@ -309,7 +361,7 @@ def match_clusters(
         first_failure = None
         for k in peaks[np.argsort(-cand.best[peaks], kind="stable")]:
             cand.k = int(k)
-            failure = _check(left_back, right, cand, stereo, ncc)
+            failure = _check(left_back, right, cand, stereo)
             first_failure = failure if first_failure is None else first_failure
             if failure is None:
                 break
@@ -399,9 +451,7 @@ def _window(right: np.ndarray, cand: _Candidate) -> tuple[np.ndarray, int, int]:
     return right[r0 + dy : r1 + dy + 1, c0 - d : c1 - d + 1], r0 + dy, c0 - d
 
 
-def _check(
-    left_flipped: np.ndarray | None, right: np.ndarray, cand: _Candidate, stereo: StereoConfig, ncc: NccFunction
-) -> str | None:
+def _check(left_flipped: np.ndarray | None, right: np.ndarray, cand: _Candidate, stereo: StereoConfig) -> str | None:
     """Why the candidate's chosen peak is no match, or ``None`` when it passes both checks.
 
     Mean: the two cameras are alike, so a true match has nearly the template's mean (NCC ignores it).
@@ -417,7 +467,9 @@ def _check(
         return f"the mean there differs from the box's by {difference:.3f} (more than {m.max_mean_difference:g})"
     if not m.consistency_px:
         return None
-    back = back_disparity(left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(m.row_tolerance_px), ncc)
+    back = back_disparity(
+        left_flipped, window, top, col, cand.band.d_lo, cand.band.d_hi, int(m.row_tolerance_px), cand.back
+    )
     if abs(back - cand.disparity) > m.consistency_px:
         return f"matched back into the left view it finds disparity {back} (more than {m.consistency_px} px off)"
     return None
@@ -498,9 +550,12 @@ def match_by_fruit(
     if not inside:
         return failed
     ranges = None if fruit_ranges is None else [fruit_ranges[k] for k in inside]
+    own = [[circles[k]] for k in inside]  # each square weighted by its own fruit
     found = [
         m
-        for m in match_clusters(left, right, [boxes[k] for k in inside], cfg, disparity_range, box_ranges=ranges)
+        for m in match_clusters(
+            left, right, [boxes[k] for k in inside], cfg, disparity_range, box_ranges=ranges, box_fruit=own
+        )
         if m.matched
     ]
     if 2 * len(found) < len(circles):

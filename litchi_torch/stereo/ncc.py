@@ -29,20 +29,25 @@ __all__ = ["NccFunction", "match_template", "BandScores", "search_band", "parabo
 NccFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-def match_template(image: np.ndarray, template: np.ndarray) -> np.ndarray:
+def match_template(image: np.ndarray, template: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Eq. 10 at every valid position of an image: ``cv2.matchTemplate(..., TM_CCOEFF_NORMED)``.
 
     Args:
         image: (H, W) float grey image.
         template: (h, w) float grey template, h <= H, w <= W.
+        weights: optional (h, w) weights M of the template's pixels, > 0: OpenCV's masked
+            ``TM_CCOEFF_NORMED``, eq. 10 of ``M (T - mean_M T)`` and ``M (W - mean_M W)`` (means
+            weighted by M, so products by M^2).
 
     Returns:
         (H-h+1, W-w+1) float64 scores in [-1, 1]; entry (y, x) scores the window whose top-left
-        pixel is (x, y).
+        pixel is (x, y). A window without variance under the weights scores -1.
     """
-    return cv2.matchTemplate(
-        np.ascontiguousarray(image, np.float32), np.ascontiguousarray(template, np.float32), cv2.TM_CCOEFF_NORMED
-    ).astype(np.float64)
+    img, tpl = np.ascontiguousarray(image, np.float32), np.ascontiguousarray(template, np.float32)
+    if weights is None:
+        return cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED).astype(np.float64)
+    scores = cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED, mask=np.ascontiguousarray(weights, np.float32))
+    return np.nan_to_num(scores.astype(np.float64), nan=-1.0, posinf=-1.0, neginf=-1.0)
 
 
 @dataclass(frozen=True)

@@ -142,7 +142,9 @@ def _old_bundle(folder: Path, config: dict) -> Path:
 
 def test_an_old_layout_manifest_loads_with_the_same_values(tmp_path) -> None:
     old = yaml.safe_load(PAPER_BEFORE_SECTIONS.read_text(encoding="utf-8"))
-    assert read_manifest(_old_bundle(tmp_path / "paper", old), check_graph=False).config == load_config()
+    # The file holds the defaults of its time; the matcher's blur has been 1 px since.
+    then = load_config(overrides={"stereo": {"matching": {"blur_sigma_px": 4.0}}})
+    assert read_manifest(_old_bundle(tmp_path / "paper", old), check_graph=False).config == then
     changed = {
         "recognition": {
             "head_flips": 2,

@@ -380,3 +380,35 @@ def test_a_best_score_where_the_search_cannot_look_further_is_undetermined() -> 
     same = left.copy()
     (r,) = match_clusters(left, same, [(200, 80, 240, 120)], CFG, (0, 30))
     assert r.status == "undetermined" and r.reason.startswith("at the search limit")
+
+
+def test_fruit_weights_are_soft_disks() -> None:
+    from litchi_torch.stereo.matching import fruit_weights
+
+    w = fruit_weights((10, 20, 69, 59), [(30.0, 40.0, 10.0), (55.0, 40.0, 8.0)], outside=0.2)
+    assert w.shape == (40, 60) and w.dtype == np.float32
+    assert w.min() >= 0.2 and w.max() <= 1.0
+    assert w[40 - 20, 30 - 10] > 0.99 and w[40 - 20, 55 - 10] > 0.99  # the centres
+    assert abs(w[0, 0] - 0.2) < 1e-3  # far from both
+    # Soft edge: half way on the rim, falling monotonically outwards.
+    assert w[20, 30] == pytest.approx(0.6, abs=0.01)  # (40, 40) is 10 px from the first centre
+    row = w[20, 20:31]  # from the first centre (x 30) out to its rim (x 40)
+    assert np.all(np.diff(row) < 0)
+    assert np.array_equal(fruit_weights((10, 20, 69, 59), [], outside=0.2), np.full((40, 60), 0.2, np.float32))
+
+
+def test_fruit_weighted_matching_needs_the_opencv_scorer() -> None:
+    rng = np.random.default_rng(0)
+    left = rng.random((60, 120)).astype(np.float32)
+    right = np.roll(left, -10, axis=1)
+    cfg = StereoConfig(matching=StereoMatchingConfig(outside_weight=0.3))
+    plain = match_clusters(left, right, [(60, 20, 80, 40)], StereoConfig(), (0, 30))
+    weighted = match_clusters(left, right, [(60, 20, 80, 40)], cfg, (0, 30), box_fruit=[[(70.0, 30.0, 8.0)]])
+    assert plain[0].matched and weighted[0].matched
+    assert weighted[0].disparity == pytest.approx(10.0, abs=0.1) == plain[0].disparity
+    with pytest.raises(InputError, match="OpenCV's scorer only"):
+        match_clusters(
+            left, right, [(60, 20, 80, 40)], cfg, (0, 30), torch_ncc.match_template, box_fruit=[[(70, 30, 8)]]
+        )
+    with pytest.raises(InputError, match="fruit for 2 boxes, but 1 boxes"):
+        match_clusters(left, right, [(60, 20, 80, 40)], cfg, (0, 30), box_fruit=[[], []])

@@ -176,3 +176,30 @@ def test_subpixel_disparity_of_shifted_smooth_image(ncc) -> None:
         f"max {np.max(errors_sub):.3f} px"
     )
     assert np.max(errors_sub) < 0.15 and np.mean(errors_sub) < 0.5 * np.mean(errors_int)
+
+
+def _loop_weighted_ncc(img: np.ndarray, tpl: np.ndarray, wts: np.ndarray) -> np.ndarray:
+    """OpenCV's documented masked TM_CCOEFF_NORMED, one window at a time (float64): T' = M (T - mean_M T),
+    I' = M (I - mean_M I), R = sum T' I' / sqrt(sum T'^2 sum I'^2), means weighted by M."""
+    h, w = tpl.shape
+    wn = wts / wts.sum()
+    t = wts * (tpl - (wn * tpl).sum())
+    out = np.zeros((img.shape[0] - h + 1, img.shape[1] - w + 1))
+    for y in range(out.shape[0]):
+        for x in range(out.shape[1]):
+            win = img[y : y + h, x : x + w]
+            win = wts * (win - (wn * win).sum())
+            out[y, x] = (t * win).sum() / np.sqrt((t * t).sum() * (win * win).sum())
+    return out
+
+
+def test_weighted_ncc_equals_a_weighted_correlation_loop() -> None:
+    rng = np.random.default_rng(4)
+    img = rng.random((30, 45)).astype(np.float32)
+    tpl = np.clip(img[5:16, 9:22] + rng.normal(0, 0.2, (11, 13)), 0, 1).astype(np.float32)
+    wts = rng.uniform(0.1, 1.0, tpl.shape).astype(np.float32)
+    np.testing.assert_allclose(match_template(img, tpl, wts), _loop_weighted_ncc(img, tpl, wts), atol=2e-5)
+    # Equal weights are the plain NCC.
+    np.testing.assert_allclose(
+        match_template(img, tpl, np.full(tpl.shape, 0.3, np.float32)), match_template(img, tpl), atol=1e-5
+    )

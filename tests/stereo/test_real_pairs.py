@@ -1,0 +1,126 @@
+"""The matcher's check on real stereo pairs: box placement, the truth it reads, and the real pairs."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from litchi_torch.config import load_config
+from litchi_torch.config.loading import with_overrides
+from litchi_torch.errors import DataError, InputError
+from litchi_torch.stereo.real_pairs import REAL_PAIRS, check_matcher, load_real_pair, place_boxes, summarise
+
+#: Disparities of the two layers of the made pair (px).
+BACK, FRONT = 6, 15
+
+
+def _layered_pair(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A textured back plane at disparity BACK and a textured square in front at FRONT, the right
+    view made by shifting each layer (x_right = x_left - d), with the left view's true disparity."""
+    rng = np.random.default_rng(seed)
+    h, w = 160, 260
+    back = cv2.GaussianBlur(rng.integers(0, 256, (h, w + 40, 3)).astype(np.uint8), (0, 0), 1.2)
+    front = cv2.GaussianBlur(rng.integers(0, 256, (h, w + 40, 3)).astype(np.uint8), (0, 0), 1.2)
+    inside = np.zeros((h, w + 40), bool)
+    inside[40:120, 120:200] = True
+    left = np.where(inside[..., None], front, back)[:, 20 : 20 + w]
+    truth = np.where(inside, FRONT, BACK).astype(np.float32)[:, 20 : 20 + w]
+    # Right view: each layer moved left by its disparity, the front layer over the back one.
+    right = back[:, 20 + BACK : 20 + BACK + w].copy()
+    moved = inside[:, 20 + FRONT : 20 + FRONT + w]
+    right[moved] = front[:, 20 + FRONT : 20 + FRONT + w][moved]
+    return np.ascontiguousarray(left), np.ascontiguousarray(right), truth
+
+
+def _grey_cfg():
+    return with_overrides(load_config(), {"stereo": {"matching": {"channel": "grey", "blur_sigma_px": 0.0}}})
+
+
+def test_boxes_read_the_truth_and_their_kind() -> None:
+    left, _, truth = _layered_pair()
+    scored = np.ones(truth.shape, bool)
+    boxes = place_boxes(left, truth, scored, (21, 31), 12, max_disparity=20)
+    kinds = {b.kind for b in boxes}
+    assert kinds == {"flat", "edge", "any"}
+    for b in boxes:
+        x1, y1, x2, y2 = (int(v) for v in b.box)
+        inside = truth[y1 : y2 + 1, x1 : x2 + 1]
+        cx, cy = (x1 + x2) // 2, (y1 + y2) // 2
+        assert b.truth == truth[cy, cx] or np.isclose(b.truth, np.median(truth[cy - 2 : cy + 3, cx - 2 : cx + 3]))
+        spread = float(np.percentile(inside, 90) - np.percentile(inside, 10))
+        assert b.spread == pytest.approx(spread)
+        assert (b.kind != "flat" or spread <= 1.0) and (b.kind != "edge" or spread >= 4.0)
+        assert x1 - 20 - 10 >= 0  # the whole search (and its margin) lies inside the view
+        assert x2 - x1 + 1 in (21, 31)
+    assert place_boxes(left, truth, scored, (21, 31), 12, 20) == boxes  # seeded
+    assert place_boxes(left, truth, scored, (21, 31), 12, 20, seed=1) != boxes
+
+
+def test_flat_boxes_match_their_layer() -> None:
+    left, right, truth = _layered_pair()
+    boxes = [b for b in place_boxes(left, truth, np.ones(truth.shape, bool), (21, 31), 12, 20) if b.kind == "flat"]
+    records = check_matcher(left, right, boxes, _grey_cfg(), max_disparity=20)
+    assert {b.truth for b in boxes} == {float(BACK), float(FRONT)}
+    assert all(r["status"] == "matched" and r["error_px"] < 0.5 for r in records)
+    s = summarise(records)
+    assert s == {"boxes": len(boxes), "matched": 1.0, "within_1px": 1.0, "within_2px": 1.0, "wrong": 0.0}
+
+
+def test_summary_counts_against_a_plain_recount() -> None:
+    records = [
+        {"error_px": 0.4},
+        {"error_px": 1.5},
+        {"error_px": 3.0},
+        {"error_px": None},
+    ]
+    assert summarise(records) == {"boxes": 4, "matched": 0.75, "within_1px": 0.25, "within_2px": 0.5, "wrong": 0.25}
+    assert summarise([])["boxes"] == 0
+
+
+def test_unknown_or_missing_pair(tmp_path) -> None:
+    with pytest.raises(InputError, match="unknown real stereo pair 'bunny'"):
+        load_real_pair(tmp_path, "bunny")
+    with pytest.raises(DataError, match="no ground-truth disparity"):
+        load_real_pair(tmp_path, "cones")
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", sorted(REAL_PAIRS))
+def test_real_pairs_load_with_their_truth(shared_set, name) -> None:
+    left, right, truth, scored = load_real_pair(shared_set("stereo"), name)
+    assert left.shape == right.shape and left.shape[:2] == truth.shape == scored.shape
+    known = truth[truth > 0]
+    # Disparity ranges of the sets' notes (MANIFEST): tsukuba 5-14, venus 3-19.75, cones 5.5-55,
+    # teddy 12.5-52.75, KITTI 000070 (non-occluded) 4.7-123 px.
+    lo, hi = {
+        "tsukuba": (5, 14),
+        "venus": (3, 19.75),
+        "cones": (5.5, 55),
+        "teddy": (12.5, 52.75),
+        "kitti": (4.6, 123.1),
+    }[name]
+    assert known.min() >= lo - 0.01 and known.max() <= hi + 0.01
+    # The truth is aligned with the left view: the left pixel moved by d matches the right view
+    # far better than the unshifted one (the MANIFEST's photometric check).
+    ys, xs = np.nonzero(truth > 0)
+    xr = np.round(xs - truth[ys, xs]).astype(int)
+    keep = xr >= 0
+    g_l, g_r = left.mean(axis=2), right.mean(axis=2)
+    shifted = np.abs(g_l[ys[keep], xs[keep]] - g_r[ys[keep], xr[keep]]).mean()
+    unshifted = np.abs(g_l[ys[keep], xs[keep]] - g_r[ys[keep], xs[keep]]).mean()
+    assert shifted < 0.5 * unshifted
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", ["cones", "teddy"])
+def test_matcher_on_middlebury_2003_flat_boxes(shared_set, name) -> None:
+    left, right, truth, scored = load_real_pair(shared_set("stereo"), name)
+    boxes = place_boxes(left, truth, scored, (41,), 40, max_disparity=64)
+    assert {b.kind for b in boxes} == {"flat", "edge", "any"} and len(boxes) == 120
+    records = check_matcher(left, right, boxes, load_config(), max_disparity=64)
+    flat = summarise(r for r in records if r["kind"] == "flat")
+    print(f"\n{name}: 41 px flat boxes, default matcher: {flat}")
+    # The packaged settings on fruit-sized boxes at one depth (docs/results.md, real stereo pairs).
+    assert flat["within_1px"] >= 0.75 and flat["wrong"] <= 0.15
+    assert check_matcher(left, right, boxes, load_config(), max_disparity=64) == records  # deterministic
