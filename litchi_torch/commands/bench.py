@@ -56,6 +56,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pipeline: also time the same decisions written with OpenCV and scikit-learn, in the same run, and "
         "print the speed-up (needs the extra [reference])",
     )
+    parser.add_argument(
+        "--profile",
+        type=whole(0, 1000),
+        default=0,
+        metavar="N",
+        help="pipeline: also list the N functions of most own time per pair of each fusion (cProfile, untimed runs)",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 
 
@@ -125,12 +132,18 @@ def _table(result: dict) -> str:
         lines.append(f"\n{result['reference']}")
     for what, ratio in result.get("speed-up", {}).items():
         lines.append(f"speed-up over the reference, {what}: {ratio:.2f}x")
+    for what, functions in result.get("profile", {}).items():
+        lines += [f"\nprofile, {what} (per pair; own time excludes the functions it calls)", ""]
+        lines += ["| function | calls | own ms | cumulative ms |", "|---|---:|---:|---:|"]
+        lines += [
+            f"| {f['function']} | {f['calls']:g} | {f['own_ms']:.2f} | {f['cumulative_ms']:.2f} |" for f in functions
+        ]
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.reference and args.stage != "pipeline":
-        raise InputError("--reference times the pipeline's reference: use it with bench pipeline")
+    if (args.reference or args.profile) and args.stage != "pipeline":
+        raise InputError("--reference and --profile are for the stereo pair: use them with bench pipeline")
     overrides = config_overrides(args.set)
     if args.stage == "features":
         result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)
@@ -147,6 +160,8 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError("bench memory runs the bundle as it is: --set is for features and pipeline")
             result = bench_memory(args.size, args.threads, args.model)
         else:
-            result = bench_pipeline(args.size, args.threads, args.repeat, args.model, overrides, args.reference)
+            result = bench_pipeline(
+                args.size, args.threads, args.repeat, args.model, overrides, args.reference, args.profile
+            )
     print(json.dumps(result, indent=2) if args.json else _table(result))
     return 0

@@ -22,12 +22,14 @@ def bench_pipeline(
     model: Path | None,
     overrides: dict | None = None,
     reference: bool = False,
+    profile: int = 0,
 ) -> dict:
     """Stage medians (ms) of :class:`~litchi_torch.runtime.pipeline.StereoLocator` on a rendered pair, the
     bundle's configuration replaced where ``overrides`` (``{section: {key: value}}``) says; with
     ``reference``, also of the OpenCV + scikit-learn reference
     (:mod:`~litchi_torch.evaluation.reference_pipeline`) in the same run, and its total over each
-    fusion's."""
+    fusion's; with ``profile`` > 0, also the ``profile`` functions of most own time per pair of
+    each fusion (cProfile, in runs apart from the timed ones)."""
     from litchi_torch.data.synthetic import write_dataset
     from litchi_torch.evaluation.bench import torch_threads
     from litchi_torch.io import read_image
@@ -45,7 +47,8 @@ def bench_pipeline(
     fusions += ("detector",) if (Path(model) / DETECTOR_FILE).is_file() else ()
     if reference:
         _need_sklearn()
-    rows = []
+    rows: list[dict] = []
+    profiles: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)
         scene = Path(tmp) / "scenes" / "0000"
@@ -58,6 +61,8 @@ def bench_pipeline(
                     for _ in range(3):
                         locator.locate(left, right)
                     runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
+                    if profile:
+                        profiles[f"{fusion}, {t} thread(s)"] = _profile(locator, left, right, repeat, profile)
                 med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
                 rows.append({"fusion": fusion, "threads": t, **{k: round(v, 2) for k, v in med.items()}})
             if reference:
@@ -68,6 +73,8 @@ def bench_pipeline(
         "rows": rows,
         "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)",
     }
+    if profile:
+        result["profile"] = profiles
     if reference:
         ref = {r["threads"]: r["total"] for r in rows if r["fusion"] == REFERENCE}
         result["speed-up"] = {
@@ -77,6 +84,28 @@ def bench_pipeline(
         }
         result["reference"] += "; speed-up = the OpenCV + scikit-learn reference's total / ours, same pair and run"
     return result
+
+
+def _profile(locator, left, right, repeat: int, top: int) -> list[dict]:
+    """The ``top`` functions of most own time in ``repeat`` located pairs, per pair (cProfile)."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    for _ in range(repeat):
+        locator.locate(left, right)
+    prof.disable()
+    rows = [
+        {
+            "function": f"{Path(file).name}:{line}({name})",
+            "calls": round(calls / repeat, 1),
+            "own_ms": round(own * 1e3 / repeat, 2),
+            "cumulative_ms": round(cumulative * 1e3 / repeat, 2),
+        }
+        for (file, line, name), (_, calls, own, cumulative, _) in pstats.Stats(prof).stats.items()  # type: ignore[attr-defined]
+    ]
+    return sorted(rows, key=lambda r: -r["own_ms"])[:top]
 
 
 #: The fusion column of the reference's rows.
