@@ -63,6 +63,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="pipeline: also list the N functions of most own time per pair of each fusion (cProfile, untimed runs)",
     )
+    parser.add_argument(
+        "--fruit",
+        type=whole(1, 100),
+        nargs="+",
+        metavar="N",
+        help="pipeline: one rendered pair per count, with N fruit (as many as fit), e.g. --fruit 1 5 30",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
 
 
@@ -142,8 +149,8 @@ def _table(result: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if (args.reference or args.profile) and args.stage != "pipeline":
-        raise InputError("--reference and --profile are for the stereo pair: use them with bench pipeline")
+    if (args.reference or args.profile or args.fruit) and args.stage != "pipeline":
+        raise InputError("--reference, --profile and --fruit are for the stereo pair: use them with bench pipeline")
     overrides = config_overrides(args.set)
     if args.stage == "features":
         result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)
@@ -161,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
             result = bench_memory(args.size, args.threads, args.model)
         else:
             result = bench_pipeline(
-                args.size, args.threads, args.repeat, args.model, overrides, args.reference, args.profile
+                args.size, args.threads, args.repeat, args.model, overrides, args.reference, args.profile, args.fruit
             )
     print(json.dumps(result, indent=2) if args.json else _table(result))
     return 0

@@ -23,19 +23,19 @@ def bench_pipeline(
     overrides: dict | None = None,
     reference: bool = False,
     profile: int = 0,
+    fruit: list[int] | None = None,
 ) -> dict:
     """Stage medians (ms) of :class:`~litchi_torch.runtime.pipeline.StereoLocator` on a rendered pair, the
     bundle's configuration replaced where ``overrides`` (``{section: {key: value}}``) says; with
     ``reference``, also of the OpenCV + scikit-learn reference
     (:mod:`~litchi_torch.evaluation.reference_pipeline`) in the same run, and its total over each
     fusion's; with ``profile`` > 0, also the ``profile`` functions of most own time per pair of
-    each fusion (cProfile, in runs apart from the timed ones)."""
-    from litchi_torch.data.synthetic import write_dataset
+    each fusion (cProfile, in runs apart from the timed ones); with ``fruit``, on one pair per
+    count rendered with that many fruit (as many as fit; a ``fruit`` column says how many)."""
     from litchi_torch.evaluation.bench import torch_threads
-    from litchi_torch.io import read_image
     from litchi_torch.recognition.detector import DETECTOR_FILE
     from litchi_torch.recognition.judge.files import read_judge
-    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
+    from litchi_torch.runtime.pipeline import StereoLocator
 
     if model is None:
         raise InputError(
@@ -50,40 +50,58 @@ def bench_pipeline(
     rows: list[dict] = []
     profiles: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        write_dataset(tmp, 1, seed=1000, condition="SFP", size=size)
-        scene = Path(tmp) / "scenes" / "0000"
-        left, right = read_image(scene / "left.png"), read_image(scene / "right.png")
-        calib = load_calibration(Path(tmp) / "calibration_true.yaml")
-        for t in threads:
-            for fusion in fusions:
-                with torch_threads(t):
-                    locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion, overrides=overrides)
-                    for _ in range(3):
-                        locator.locate(left, right)
-                    runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
-                    if profile:
-                        profiles[f"{fusion}, {t} thread(s)"] = _profile(locator, left, right, repeat, profile)
-                med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-                rows.append({"fusion": fusion, "threads": t, **{k: round(v, 2) for k, v in med.items()}})
-            if reference:
-                rows.append(_reference_row(model, locator, left, right, t, repeat, list(rows[0])))
+        for count in fruit or [None]:
+            left, right, calib, n = _pair(Path(tmp) / f"fruit_{count}", size, count)
+            column = {} if count is None else {"fruit": n}
+            for t in threads:
+                for fusion in fusions:
+                    with torch_threads(t):
+                        locator = StereoLocator.from_bundle(model, calib, threads=t, fusion=fusion, overrides=overrides)
+                        for _ in range(3):
+                            locator.locate(left, right)
+                        runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
+                        if profile:
+                            key = f"{fusion}, {t} thread(s)" + (f", {n} fruit" if column else "")
+                            profiles[key] = _profile(locator, left, right, repeat, profile)
+                    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+                    rows.append({"fusion": fusion, "threads": t, **column, **{k: round(v, 2) for k, v in med.items()}})
+                if reference:
+                    keys = [k for k in rows[0] if k not in ("fusion", "threads", "fruit")]
+                    rows.append({**_reference_row(model, locator, left, right, t, repeat, keys), **column})
     result = {
         "stage": "pipeline",
         "size": f"{size[0]}x{size[1]}",
-        "rows": rows,
+        "rows": [{k: r[k] for k in rows[0]} for r in rows],
         "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)",
     }
     if profile:
         result["profile"] = profiles
     if reference:
-        ref = {r["threads"]: r["total"] for r in rows if r["fusion"] == REFERENCE}
+        ref = {(r["threads"], r.get("fruit")): r["total"] for r in rows if r["fusion"] == REFERENCE}
         result["speed-up"] = {
-            f"{r['fusion']}, {r['threads']} thread(s)": round(ref[r["threads"]] / r["total"], 2)
+            f"{r['fusion']}, {r['threads']} thread(s)" + (f", {r['fruit']} fruit" if "fruit" in r else ""): round(
+                ref[r["threads"], r.get("fruit")] / r["total"], 2
+            )
             for r in rows
             if r["fusion"] != REFERENCE
         }
         result["reference"] += "; speed-up = the OpenCV + scikit-learn reference's total / ours, same pair and run"
     return result
+
+
+def _pair(folder: Path, size: tuple[int, int], fruit: int | None) -> tuple:
+    """The benchmark's rendered pair (sunny, front-lit, partly hidden; seed 1000), with ``fruit``
+    fruit when given: ``(left, right, calibration, fruit in it)``."""
+    from litchi_torch.config import load_config
+    from litchi_torch.data.synthetic import write_dataset
+    from litchi_torch.io import read_image
+    from litchi_torch.runtime.pipeline import load_calibration
+
+    cfg = None if fruit is None else load_config(overrides={"synthetic": {"min_fruit": fruit, "max_fruit": fruit}})
+    summary = write_dataset(folder, 1, seed=1000, condition="SFP", size=size, cfg=cfg)
+    scene = folder / "scenes" / "0000"
+    left, right = read_image(scene / "left.png"), read_image(scene / "right.png")
+    return left, right, load_calibration(folder / "calibration_true.yaml"), int(summary["fruit"])
 
 
 def _profile(locator, left, right, repeat: int, top: int) -> list[dict]:
@@ -121,7 +139,7 @@ def _need_sklearn() -> None:
         ) from None
 
 
-def _reference_row(model, locator, left, right, threads: int, repeat: int, keys: list[str]) -> dict:
+def _reference_row(model, locator, left, right, threads: int, repeat: int, stages: list[str]) -> dict:
     """Stage medians (ms) of the reference on the pair, in the columns of ours (``keys``)."""
     import cv2
     from threadpoolctl import threadpool_limits
@@ -141,7 +159,7 @@ def _reference_row(model, locator, left, right, threads: int, repeat: int, keys:
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     # Its stages under ours' names: the graph is features and classifiers; the rest has no stage of its own.
     named = {"graph": med["features and classifiers"], "postprocess": med["post-processing"], **med}
-    return {"fusion": REFERENCE, "threads": threads, **{k: round(named[k], 2) if k in named else "" for k in keys[2:]}}
+    return {"fusion": REFERENCE, "threads": threads, **{k: round(named[k], 2) if k in named else "" for k in stages}}
 
 
 # A fresh interpreter with the torch-free runtime only: its peak resident memory is what a robot's

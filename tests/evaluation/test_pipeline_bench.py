@@ -21,7 +21,13 @@ def test_profile_lists_the_functions_of_most_own_time() -> None:
     assert "profile" not in bench_pipeline((640, 480), [1], 1, DEFAULT_BUNDLE)
 
 
+def test_fruit_counts_render_a_pair_each() -> None:
+    rows = bench_pipeline((640, 480), [1], 1, DEFAULT_BUNDLE, fruit=[1, 12])["rows"]
+    assert [r["fruit"] for r in rows] == [1, 1, 1, 12, 12, 12]
+    assert list(rows[0])[:3] == ["fusion", "threads", "fruit"] and all(r["total"] > 0 for r in rows)
+
+
 def test_profile_is_for_the_pipeline_only(capsys) -> None:
     assert main(["bench", "features", "--profile", "3"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "--reference and --profile are for the stereo pair" in err, err
+    assert len(err.splitlines()) == 1 and "--reference, --profile and --fruit are for the stereo pair" in err, err
