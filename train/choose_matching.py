@@ -49,9 +49,9 @@ def _value(text: str) -> tuple[str, object]:
         return key, value
 
 
-def edge_oracle(pairs: dict, truths: dict, outside: float = 0.2) -> None:
+def edge_oracle(pairs: dict, truths: dict, setting: dict, outside: float = 0.2) -> None:
     """Edge boxes within 1 px (and NCC >= 0.6): plain NCC against NCC weighted by the centre's layer."""
-    sc = load_config().stereo.matching
+    sc = with_overrides(load_config(), {"stereo": {"matching": setting}}).stereo.matching
     print(f"edge boxes within 1 px, {sc.channel} at {sc.blur_sigma_px:g} px: plain / weighted by the true layer\n")
     for name, (left, right, limit, boxes) in pairs.items():
         ml, mr = (matching_channel(v, sc.channel, sc.blur_sigma_px) for v in (left, right))
@@ -80,6 +80,10 @@ def run() -> None:
     parser.add_argument("--edge-oracle", action="store_true", help="plain against silhouette-weighted NCC at edges")
     args = parser.parse_args()
     settings = [dict(_value(t) for t in args.set)] if args.set else SETTINGS
+    if any("outside_weight" in g for g in settings):
+        sys.exit(
+            "error: the placed boxes hold no recognised fruit, so outside_weight does nothing here; see --edge-oracle"
+        )
     base = load_config()
     try:
         pairs, truths = {}, {}
@@ -88,7 +92,7 @@ def run() -> None:
             limit = int(np.ceil(truths[name].max() * 1.1)) + 2
             pairs[name] = (left, right, limit, place_boxes(left, truths[name], scored, SIDES, PER_KIND, limit))
         if args.edge_oracle:
-            return edge_oracle(pairs, truths)
+            return edge_oracle(pairs, truths, settings[0] if args.set else {})
         print("share of boxes within 1 px of the truth (flat / edge / any); wrong = matched over 2 px off (flat)\n")
         print("| setting | " + " | ".join(f"{n}{'' if n in CHOOSING else ' (report)'}" for n in pairs) + " |")
         print("|---|" + "---|" * len(pairs))

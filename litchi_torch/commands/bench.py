@@ -151,6 +151,8 @@ def _table(result: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     if (args.reference or args.profile or args.fruit) and args.stage != "pipeline":
         raise InputError("--reference, --profile and --fruit are for the stereo pair: use them with bench pipeline")
+    if args.fruit and len(set(args.fruit)) != len(args.fruit):
+        raise InputError(f"--fruit: give each count once, got {' '.join(map(str, args.fruit))}")
     overrides = config_overrides(args.set)
     if args.stage == "features":
         result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)

@@ -53,6 +53,7 @@ def bench_pipeline(
         for count in fruit or [None]:
             left, right, calib, n = _pair(Path(tmp) / f"fruit_{count}", size, count)
             column = {} if count is None else {"fruit": n}
+            label = "" if count is None else f", {n} fruit" + ("" if n == count else f" (of {count} asked)")
             for t in threads:
                 for fusion in fusions:
                     with torch_threads(t):
@@ -61,27 +62,29 @@ def bench_pipeline(
                             locator.locate(left, right)
                         runs = [locator.locate(left, right).timing_ms for _ in range(repeat)]
                         if profile:
-                            key = f"{fusion}, {t} thread(s)" + (f", {n} fruit" if column else "")
-                            profiles[key] = _profile(locator, left, right, repeat, profile)
-                    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-                    rows.append({"fusion": fusion, "threads": t, **column, **{k: round(v, 2) for k, v in med.items()}})
+                            profiles[f"{fusion}, {t} thread(s){label}"] = _profile(
+                                locator, left, right, repeat, profile
+                            )
+                    med = {k: round(statistics.median(r[k] for r in runs), 2) for k in runs[0]}
+                    rows.append({"fusion": fusion, "threads": t, **column, **med, "label": label})
                 if reference:
-                    keys = [k for k in rows[0] if k not in ("fusion", "threads", "fruit")]
-                    rows.append({**_reference_row(model, locator, left, right, t, repeat, keys), **column})
+                    stages = [k for k in rows[0] if k not in ("fusion", "threads", "fruit", "label")]
+                    rows.append(
+                        {**_reference_row(model, locator, left, right, t, repeat, stages), **column, "label": label}
+                    )
+    columns = [k for k in rows[0] if k != "label"]
     result = {
         "stage": "pipeline",
         "size": f"{size[0]}x{size[1]}",
-        "rows": [{k: r[k] for k in rows[0]} for r in rows],
+        "rows": [{k: r[k] for k in columns} for r in rows],
         "reference": "paper: 2.5 s per stereo pair (MATLAB, Core i5-2500)",
     }
     if profile:
         result["profile"] = profiles
     if reference:
-        ref = {(r["threads"], r.get("fruit")): r["total"] for r in rows if r["fusion"] == REFERENCE}
+        ref = {(r["threads"], r["label"]): r["total"] for r in rows if r["fusion"] == REFERENCE}
         result["speed-up"] = {
-            f"{r['fusion']}, {r['threads']} thread(s)" + (f", {r['fruit']} fruit" if "fruit" in r else ""): round(
-                ref[r["threads"], r.get("fruit")] / r["total"], 2
-            )
+            f"{r['fusion']}, {r['threads']} thread(s){r['label']}": round(ref[r["threads"], r["label"]] / r["total"], 2)
             for r in rows
             if r["fusion"] != REFERENCE
         }

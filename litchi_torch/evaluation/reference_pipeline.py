@@ -8,8 +8,9 @@ bundle's parameters (``GaussianNB``, ``KNeighborsClassifier(metric="cosine")`` o
 ``MLPClassifier`` on each cell's 3x3 neighbourhood, ``LinearSVC``) predicting every cell, their
 labels OR-ed, small blobs dropped and the mask closed with ``cv2`` morphology, ``cv2.HoughCircles``
 for the fruit, ``DBSCAN`` with one sample per core for the paper's distance clusters, and
-``cv2.matchTemplate`` along each cluster box's rows. It is a yardstick of speed; its labels are
-close to, not equal to, the bundle's (:func:`agreement`).
+``cv2.matchTemplate`` along each cluster box's rows (always on R-G, blurred by the configured px,
+without the runtime's checks). It is a yardstick of speed; its labels are close to, not equal to,
+the bundle's (``tests/evaluation/test_reference_pipeline.py``).
 """
 
 from __future__ import annotations

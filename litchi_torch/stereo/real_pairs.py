@@ -136,7 +136,7 @@ def place_boxes(
     out: list[PlacedBox] = []
     for side in sides:
         half = side // 2
-        margin = max(8, max_disparity // 2)  # the matcher looks past the window's ends
+        margin = max(8, -(-max_disparity // 2))  # the matcher looks past the window's ends (its _MARGIN_SHARE)
         mean = cv2.boxFilter(grey, cv2.CV_64F, (side, side))
         std = np.sqrt(np.maximum(cv2.boxFilter(grey * grey, cv2.CV_64F, (side, side)) - mean**2, 0.0))
         known = cv2.boxFilter((truth > 0).astype(np.float64), cv2.CV_64F, (side, side))
@@ -170,8 +170,9 @@ def check_matcher(
     """Match each placed box along its rows with the configured matcher over ``[0, max_disparity]``.
 
     The views are prepared as the pipeline prepares them (``stereo.matching.channel``,
-    ``blur_sigma_px`` taken as px of these views). Returns one record per box: its side, kind,
-    truth, status and, when matched, the disparity and its error (px).
+    ``blur_sigma_px`` taken as px of these views). The boxes hold no recognised fruit, so
+    ``outside_weight`` has no effect here. Returns one record per box: its side, kind, truth,
+    status and, when matched, the disparity and its error (px).
     """
     sc = cfg.stereo.matching
     ml, mr = (matching_channel(v, sc.channel, sc.blur_sigma_px) for v in (left, right))

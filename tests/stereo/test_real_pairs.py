@@ -53,6 +53,9 @@ def test_boxes_read_the_truth_and_their_kind() -> None:
         assert (b.kind != "flat" or spread <= 1.0) and (b.kind != "edge" or spread >= 4.0)
         assert x1 - 20 - 10 >= 0  # the whole search (and its margin) lies inside the view
         assert x2 - x1 + 1 in (21, 31)
+    # An odd search limit: the matcher's margin (half the window, rounded up) still fits.
+    for b in place_boxes(left, truth, scored, (21,), 12, max_disparity=19):
+        assert b.box[0] - 19 - 10 >= 0
     assert place_boxes(left, truth, scored, (21, 31), 12, 20) == boxes  # seeded
     assert place_boxes(left, truth, scored, (21, 31), 12, 20, seed=1) != boxes
 
