@@ -204,42 +204,40 @@ def _coarse_candidates(
 def _fine_candidates(
     stretched: np.ndarray, cfg: Config, region: np.ndarray | None, r_min: float, r_max: float
 ) -> np.ndarray:
-    """The second search, for small fruit: ``(N, 3)`` circles in working px, searched at 2x on
-    crops around each part of ``region`` (grown by ``2 r_max``; the whole image without one)."""
+    """The second search, for small fruit: ``(N, 3)`` circles in working px, searched once at 2x
+    over the bounding box of ``region`` grown by ``2 r_max``, the channel made flat beyond that
+    growth (the whole image without a region). One search, not one per part of the region: a
+    speckled union of masks has dozens of parts whose grown crops overlap."""
     rc = cfg.recognition.candidates
     channel = _blurred(stretched, cfg.px(rc.fine_blur_sigma_px))
     h, w = channel.shape
-    if region is None:
-        crops = [(0, 0, w, h)]
-    else:
-        n, _, stats, _ = cv2.connectedComponentsWithStats(region.astype(np.uint8), connectivity=8)
-        grow = int(math.ceil(2 * r_max))
-        crops = [
-            (max(0, x - grow), max(0, y - grow), min(w, x + bw + grow), min(h, y + bh + grow))
-            for x, y, bw, bh, _ in stats[1:n]
-        ]
-    out = []
-    for x0, y0, x1, y1 in crops:
-        up = cv2.resize(
-            channel[y0:y1, x0:x1], None, fx=_FINE_UPSAMPLE, fy=_FINE_UPSAMPLE, interpolation=cv2.INTER_LINEAR
-        )
-        found = cv2.HoughCircles(
-            up,
-            cv2.HOUGH_GRADIENT_ALT,
-            _DP,
-            _FINE_UPSAMPLE * r_min,
-            param1=rc.canny_high,
-            param2=rc.fine_circularity,
-            minRadius=int(math.floor(_FINE_UPSAMPLE * r_min)),
-            maxRadius=int(math.ceil(_FINE_UPSAMPLE * r_max)),
-        )
-        if found is not None:
-            c = found[0, :, :3].astype(np.float64)
-            # Upsampled pixel centres: x_work + 0.5 = (x_up + 0.5) / 2.
-            c[:, :2] = (c[:, :2] + 0.5) / _FINE_UPSAMPLE - 0.5 + (x0, y0)
-            c[:, 2] /= _FINE_UPSAMPLE
-            out.append(c)
-    return np.concatenate(out) if out else np.zeros((0, 3))
+    x0, y0, x1, y1 = 0, 0, w, h
+    if region is not None:
+        outside = cv2.distanceTransform((region == 0).astype(np.uint8), cv2.DIST_L2, 3) > 2 * r_max
+        if outside.all():
+            return np.zeros((0, 3))
+        if outside.any():
+            channel[outside] = np.median(channel[outside])
+        ys, xs = np.nonzero(~outside)
+        x0, y0, x1, y1 = int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+    up = cv2.resize(channel[y0:y1, x0:x1], None, fx=_FINE_UPSAMPLE, fy=_FINE_UPSAMPLE, interpolation=cv2.INTER_LINEAR)
+    found = cv2.HoughCircles(
+        up,
+        cv2.HOUGH_GRADIENT_ALT,
+        _DP,
+        _FINE_UPSAMPLE * r_min,
+        param1=rc.canny_high,
+        param2=rc.fine_circularity,
+        minRadius=int(math.floor(_FINE_UPSAMPLE * r_min)),
+        maxRadius=int(math.ceil(_FINE_UPSAMPLE * r_max)),
+    )
+    if found is None:
+        return np.zeros((0, 3))
+    c = found[0, :, :3].astype(np.float64)
+    # Upsampled pixel centres: x_work + 0.5 = (x_up + 0.5) / 2.
+    c[:, :2] = (c[:, :2] + 0.5) / _FINE_UPSAMPLE - 0.5 + (x0, y0)
+    c[:, 2] /= _FINE_UPSAMPLE
+    return c
 
 
 def blob_candidates(
