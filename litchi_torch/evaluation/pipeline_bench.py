@@ -149,7 +149,7 @@ def _reference_row(model, locator, left, right, threads: int, repeat: int, stage
 
     from litchi_torch.evaluation.reference_pipeline import ReferencePipeline
 
-    ref = ReferencePipeline(model, locator.working_calibration, locator.recognizer.cfg)
+    ref = ReferencePipeline(model, locator.calibration, locator.working_calibration, locator.recognizer.cfg)
     previous = cv2.getNumThreads()
     cv2.setNumThreads(threads)
     try:

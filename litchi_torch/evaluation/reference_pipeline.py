@@ -154,9 +154,17 @@ def _sklearn_classifiers(state: dict[str, Any]) -> dict[str, Any]:
 
 
 class ReferencePipeline:
-    """The reference for one bundle and calibration; :meth:`locate` times each stage (ms)."""
+    """The reference for one bundle and calibration; :meth:`locate` times each stage (ms).
 
-    def __init__(self, bundle: str | Path, calibration: Any, cfg: Config) -> None:
+    Args:
+        bundle: the bundle whose classifiers and standardisation it holds.
+        calibration: the rig's calibration at the raw image size (it rectifies the raw views).
+        working: the same at the working size (the views are reduced to it after rectification,
+            as the runtime does; its focal length, baseline and Q match and triangulate).
+        cfg: the bundle's configuration.
+    """
+
+    def __init__(self, bundle: str | Path, calibration: Any, working: Any, cfg: Config) -> None:
         import torch
 
         state = torch.load(Path(bundle) / "state.pt", map_location="cpu", weights_only=True)
@@ -164,9 +172,10 @@ class ReferencePipeline:
         self.mean = state["extractor"]["mean"].numpy()[:, None, None]
         self.std = state["extractor"]["std"].numpy()[:, None, None]
         self.classifiers = _sklearn_classifiers(state)
-        self.calibration = calibration
+        self.working = working
         lx, ly, rx, ry = calibration.rectification_maps()
         self.maps = ((lx, ly), (rx, ry))
+        self.size = (int(working.image_size[0]), int(working.image_size[1]))
 
     def labels(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
         """Each classifier's fruit labels ``bool (h, w)`` on the feature grid of a working image."""
@@ -256,9 +265,11 @@ class ReferencePipeline:
 
     def locate(self, left: np.ndarray, right: np.ndarray) -> tuple[dict[str, float], dict[str, Any]]:
         """Time each stage on one raw pair at the working size: ``(timing_ms, outcome)``."""
-        work = self.calibration
+        work = self.working
         t0 = time.perf_counter()
         rl, rr = (cv2.remap(v, mx, my, cv2.INTER_LINEAR) for v, (mx, my) in zip((left, right), self.maps))
+        if rl.shape[1::-1] != self.size:
+            rl, rr = (cv2.resize(v, self.size, interpolation=cv2.INTER_AREA) for v in (rl, rr))
         t1 = time.perf_counter()
         labels = self.labels(rl)
         t2 = time.perf_counter()

@@ -47,7 +47,7 @@ def test_sklearn_classifiers_hold_the_bundles_parameters(scene) -> None:
     """On the same standardised features, GaussianNB, LinearSVC and the MLP give the bundle's labels;
     the kNN votes per cell where the bundle's votes on 2x2 cell means (its grid step)."""
     cfg = load_config()
-    ref = ReferencePipeline(DEFAULT_BUNDLE, calibration=_Calibration(), cfg=cfg)
+    ref = ReferencePipeline(DEFAULT_BUNDLE, _Calibration(), _Calibration(), cfg)
     state = torch.load(DEFAULT_BUNDLE / "state.pt", map_location="cpu", weights_only=True)
     bank = ClassifierBank.from_payload(state["bank"])
     x = (reference_features(scene, cfg) - ref.mean) / ref.std
@@ -69,8 +69,26 @@ def test_bench_adds_the_reference_and_its_speed_up() -> None:
         assert speed_up == pytest.approx(rows[REFERENCE]["total"] / rows[fusion]["total"], rel=0.01)
 
 
+def test_reference_rectifies_raw_views_and_works_at_the_working_size(tmp_path) -> None:
+    """A 1280x960 pair is rectified at its own size and reduced to the 640x480 working size, as
+    the runtime does, so the reference's grid is the runtime's."""
+    from litchi_torch.data.synthetic import write_dataset
+    from litchi_torch.io import read_image
+    from litchi_torch.runtime.pipeline import StereoLocator, load_calibration
+
+    write_dataset(tmp_path, 1, seed=1000, condition="SFN", size=(1280, 960))
+    scene = tmp_path / "scenes" / "0000"
+    locator = StereoLocator.from_bundle(DEFAULT_BUNDLE, load_calibration(tmp_path / "calibration_true.yaml"))
+    ref = ReferencePipeline(DEFAULT_BUNDLE, locator.calibration, locator.working_calibration, locator.recognizer.cfg)
+    timing, outcome = ref.locate(read_image(scene / "left.png"), read_image(scene / "right.png"))
+    assert all(label.shape == (120, 160) for label in outcome["labels"].values())
+    assert timing["total"] >= timing["rectify"] > 0
+
+
 class _Calibration:
-    """Rectification maps of no change, for a reference that is not asked to rectify."""
+    """Rectification maps of no change at 640x480, for a reference that is not asked to rectify."""
+
+    image_size = (640, 480)
 
     def rectification_maps(self):
         grid = np.meshgrid(np.arange(640, dtype=np.float32), np.arange(480, dtype=np.float32))
