@@ -15,6 +15,7 @@ import argparse
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -40,13 +41,14 @@ class _Images(CalibrationDataReader):
         return next(self.inputs, None)
 
 
-def _median_ms(detector: Detector, image: np.ndarray, max_side_px: int, repeat: int) -> float:
+def median_ms(run: Callable[[], object], repeat: int) -> float:
+    """Median time (ms) of ``repeat`` calls of ``run`` after three warm-up calls."""
     for _ in range(3):
-        detector.maps(image, max_side_px)
+        run()
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
-        detector.maps(image, max_side_px)
+        run()
         times.append((time.perf_counter() - t) * 1e3)
     return statistics.median(times)
 
@@ -109,7 +111,7 @@ def main() -> None:
             det = Detector(path.read_bytes(), base.threshold, threads=1)
         f1 = held_out_f1(det, held_out, cfg)
         t = min(f1, key=lambda k: abs(k - base.threshold))
-        rows[name] = {"ms_640x480": round(_median_ms(det, image, side, args.repeat), 1), **f1[t]}
+        rows[name] = {"ms_640x480": round(median_ms(lambda: det.maps(image, side), args.repeat), 1), **f1[t]}
         print(f"{name}: {rows[name]['ms_640x480']} ms, F1 {rows[name]['f1']:.3f} at {t:g}", flush=True)
     cpu = _cpu()
     print(f"CPU: {cpu['name']} ({', '.join(cpu['int8_instructions'])})")

@@ -13,12 +13,10 @@ Example:
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
-from detector_int8 import _cpu
+from detector_int8 import _cpu, median_ms
 from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
@@ -45,17 +43,6 @@ class _Reader(CalibrationDataReader):
 
     def get_next(self) -> dict | None:
         return next(self.it, None)
-
-
-def _median_ms(session, x: dict, repeat: int) -> float:
-    for _ in range(3):
-        session.run(None, x)
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        session.run(None, x)
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -97,7 +84,10 @@ def main() -> None:
             for ref, x in zip(reference, held, strict=True)
         ]
         classifiers, fused = np.mean([s[0] for s in same]), np.mean([s[1] for s in same])
-        rows[name] = {"ms_640x480": round(_median_ms(session, image, args.repeat), 1), "same_labels": classifiers}
+        rows[name] = {
+            "ms_640x480": round(median_ms(lambda: session.run(None, image), args.repeat), 1),
+            "same_labels": classifiers,
+        }
         rows[name]["same_fused_labels"] = fused
         print(f"{name}: {rows[name]['ms_640x480']} ms, labels as float32: {classifiers:.4f}, fused {fused:.4f}")
     cpu = _cpu()
