@@ -30,8 +30,9 @@ def _size(text: str) -> tuple[int, int]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "stage",
-        choices=["features", "pipeline", "memory"],
-        help="what to measure: the features' time, a stereo pair's time per stage, or a pair's peak memory",
+        choices=["features", "pipeline", "memory", "budget"],
+        help="what to measure: the features' time, a stereo pair's time per stage, a pair's peak memory, or each "
+        "stage's work and time against a floor on this machine",
     )
     parser.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (default 640x480)")
     parser.add_argument("--threads", type=thread_count, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
@@ -139,6 +140,11 @@ def _table(result: dict) -> str:
         lines.append(f"\n{result['reference']}")
     for what, ratio in result.get("speed-up", {}).items():
         lines.append(f"speed-up over the reference, {what}: {ratio:.2f}x")
+    for what, ops in result.get("operators", {}).items():
+        lines.append(
+            f"{what}, operators of most time (ms, basic-level profile): "
+            + ", ".join(f"{k} {v:.2f}" for k, v in ops.items())
+        )
     for what, functions in result.get("profile", {}).items():
         lines += [f"\nprofile, {what} (per pair; own time excludes the functions it calls)", ""]
         lines += ["| function | calls | own ms | cumulative ms |", "|---|---:|---:|---:|"]
@@ -164,10 +170,18 @@ def run(args: argparse.Namespace) -> int:
                 "bench pipeline runs the bundle's own configuration: change its values with "
                 "--set SECTION.KEY=VALUE, not --config"
             )
+        if args.stage in ("memory", "budget") and overrides:
+            raise InputError(f"bench {args.stage} runs the bundle as it is: --set is for features and pipeline")
         if args.stage == "memory":
-            if overrides:
-                raise InputError("bench memory runs the bundle as it is: --set is for features and pipeline")
             result = bench_memory(args.size, args.threads, args.model)
+        elif args.stage == "budget":
+            from litchi_torch.evaluation.budget import bench_budget
+
+            if len(args.threads) != 1:
+                raise InputError(
+                    "bench budget measures one thread count: pass --threads N once (1 = the embedded figure)"
+                )
+            result = bench_budget(args.size, args.threads[0], args.repeat, args.model)
         else:
             result = bench_pipeline(
                 args.size, args.threads, args.repeat, args.model, overrides, args.reference, args.profile, args.fruit
