@@ -52,6 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--composites", type=number(0, 20), default=4.0, help="composited images per photograph (default 4; 0 = none)"
     )
+    parser.add_argument(
+        "--relit",
+        action="store_true",
+        help="re-light and re-shoot every training image once (exposure, tone, colour, blur, noise, JPEG)",
+    )
     parser.add_argument("--size", type=int, default=512, help="side of the square training images (px, default 512)")
     parser.add_argument("--seed", type=seed, default=0, help="seed of the images, weights and batches (default 0)")
     parser.add_argument(
@@ -105,7 +110,9 @@ def run(args: argparse.Namespace) -> int:
     from litchi_torch.training.detector.data import TrainingImages
 
     torch.set_num_threads(args.threads)
-    recipe = DetectorRecipe(TrainingImages(args.size, args.mosaics, args.composites), args.epochs, seed=args.seed)
+    recipe = DetectorRecipe(
+        TrainingImages(args.size, args.mosaics, args.composites, args.relit), args.epochs, seed=args.seed
+    )
     path, s = fit_bundle_detector(
         args.model, samples, held_out, manifest.config, recipe, [*args.data], progress=not args.quiet
     )

@@ -34,6 +34,8 @@ __all__ = [
     "COMPOSITE_FORMAT",
     "Cut",
     "CompositeParams",
+    "LightParams",
+    "relight",
     "cut_fruit",
     "cut_pieces",
     "cut_leaves",
@@ -289,6 +291,48 @@ def _finish(canvas: np.ndarray, params: CompositeParams, rng: np.random.Generato
     return np.clip(np.round(out), 0, 255).astype(np.uint8), int(
         rng.integers(params.jpeg_quality[0], params.jpeg_quality[1] + 1)
     )
+
+
+@dataclass(frozen=True)
+class LightParams:
+    """How a whole training image is re-lit and re-shot (all ranges uniform): another exposure,
+    tone curve, camera colour, focus and compression than the orchard's photographs had.
+
+    Attributes:
+        gain: brightness gain, ``(min, max)``.
+        gamma: tone-curve exponent on [0, 1] intensities, ``(min, max)``.
+        hue_shift: hue shift of the whole image in degrees (leaves and fruit alike), ``(min, max)``.
+        saturation: saturation gain, ``(min, max)``.
+        white_balance: per-channel gain, ``(min, max)``.
+        blur_sigma_px: Gaussian blur (px), ``(min, max)``, with chance ``blur_p``.
+        noise_sigma: Gaussian sensor noise (grey levels), ``(min, max)``.
+        jpeg_quality: JPEG quality it is compressed at and decoded from, ``(min, max)``.
+    """
+
+    gain: tuple[float, float] = (0.6, 1.4)
+    gamma: tuple[float, float] = (0.7, 1.4)
+    hue_shift: tuple[float, float] = (-8.0, 8.0)
+    saturation: tuple[float, float] = (0.7, 1.3)
+    white_balance: tuple[float, float] = (0.8, 1.2)
+    blur_sigma_px: tuple[float, float] = (0.5, 1.5)
+    blur_p: float = 0.3
+    noise_sigma: tuple[float, float] = (0.0, 6.0)
+    jpeg_quality: tuple[int, int] = (40, 95)
+
+
+def relight(image: np.ndarray, rng: np.random.Generator, params: LightParams = LightParams()) -> np.ndarray:
+    """``image`` (``(H, W, 3)`` uint8 RGB) under other light and another camera (:class:`LightParams`);
+    the geometry is untouched, so its truth still holds."""
+    out = recolour(image, rng.uniform(*params.hue_shift), rng.uniform(*params.saturation), 1.0).astype(np.float32)
+    out = 255.0 * (out / 255.0) ** np.float32(rng.uniform(*params.gamma))
+    out *= np.float32(rng.uniform(*params.gain)) * rng.uniform(*params.white_balance, size=3).astype(np.float32)
+    if rng.random() < params.blur_p:
+        out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*params.blur_sigma_px))
+    out += rng.normal(0, rng.uniform(*params.noise_sigma), out.shape).astype(np.float32)
+    quality = int(rng.integers(params.jpeg_quality[0], params.jpeg_quality[1] + 1))
+    bgr = cv2.cvtColor(np.clip(np.round(out), 0, 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
+    _, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 def composite_image(

@@ -12,7 +12,16 @@ import pytest
 
 from litchi_torch.cli import main
 from litchi_torch.data.annotations import Sample, polygons_to_boxes
-from litchi_torch.data.composite import CompositeParams, Cut, cut_fruit, paste, recolour, write_composites
+from litchi_torch.data.composite import (
+    CompositeParams,
+    Cut,
+    LightParams,
+    cut_fruit,
+    paste,
+    recolour,
+    relight,
+    write_composites,
+)
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.io import write_image
 
@@ -96,6 +105,38 @@ def test_recolour_turns_pure_colours() -> None:
     assert recolour(red, 120, 1, 1).tolist() == [[[0, 255, 0]]]
     assert recolour(red, -120, 1, 1).tolist() == [[[0, 0, 255]]]
     assert recolour(red, 0, 0, 1).tolist() == [[[255, 255, 255]]]
+
+
+def _smooth(seed: int = 0) -> np.ndarray:
+    """A smooth ``(48, 64, 3)`` uint8 image, which JPEG keeps within a few grey levels."""
+    noise = np.random.default_rng(seed).random((48, 64, 3)).astype(np.float32)
+    return np.clip(40 + 170 * cv2.GaussianBlur(noise, (0, 0), 6) / 1.0, 0, 255).astype(np.uint8)
+
+
+def _still(**changes) -> LightParams:
+    """Light that changes nothing but what ``changes`` says (JPEG at its best quality)."""
+    base = dict(gain=(1, 1), gamma=(1, 1), hue_shift=(0, 0), saturation=(1, 1), white_balance=(1, 1), blur_p=0.0)
+    return LightParams(**{**base, "noise_sigma": (0, 0), "jpeg_quality": (100, 100), **changes})
+
+
+def test_relight_is_the_image_under_still_light_and_a_tone_curve_by_hand() -> None:
+    image = _smooth()
+    same = relight(image, np.random.default_rng(0), _still())
+    assert same.shape == image.shape and same.dtype == np.uint8
+    # 8-bit HSV and JPEG round trips: a few grey levels at most, under one on the mean.
+    assert np.abs(same.astype(int) - image).max() <= 6 and np.abs(same.astype(int) - image).mean() < 1
+    # Gamma 2 and gain 0.8: 255 * (v / 255) ** 2 * 0.8, per pixel, through the same JPEG.
+    toned = relight(image, np.random.default_rng(0), _still(gamma=(2, 2), gain=(0.8, 0.8)))
+    want = 255 * (image / 255.0) ** 2 * 0.8
+    assert np.abs(toned - want).max() <= 6 and np.abs(toned - want).mean() < 1
+
+
+def test_relight_is_deterministic_for_a_seed_and_varies_between_seeds() -> None:
+    image = _smooth(1)
+    a, b = (relight(image, np.random.default_rng(7)) for _ in range(2))
+    np.testing.assert_array_equal(a, b)
+    c = relight(image, np.random.default_rng(8))
+    assert c.shape == image.shape and np.abs(c.astype(int) - a).mean() > 1
 
 
 def test_paste_hides_what_it_covers_and_gives_its_own_outline() -> None:

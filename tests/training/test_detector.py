@@ -1,20 +1,23 @@
 """The fruit detector: targets and loss against numpy loops, decoding against a plain peak search,
 gradcheck of the loss, the fit lowering its loss, onnxruntime parity of the exported graph, and the
-training images' boxes on their pixels."""
+training images' boxes on their pixels, re-lit or not."""
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 import torch
 
+from litchi_torch.data.annotations import Sample
+from litchi_torch.io import write_image
 from litchi_torch.nn.lite0 import Lite0
 from litchi_torch.recognition.detector import decode_detections
 from litchi_torch.sessions import make_session
 from litchi_torch.training.detector.bundle import export_detector
-from litchi_torch.training.detector.data import mirrored, mosaic
+from litchi_torch.training.detector.data import TrainingImages, mirrored, mosaic, training_images
 from litchi_torch.training.detector.fit import cache_taps, fit_head, fit_square, predict
 from litchi_torch.training.detector.net import STRIDE, FruitDetector, decode_outputs
 from litchi_torch.training.detector.targets import ALPHA, BETA, centre_targets, detector_loss, focal_loss
@@ -145,3 +148,25 @@ def test_mirrored_and_mosaic_keep_boxes_on_their_pixels() -> None:
         assert x2 - x1 == 8 and y2 - y1 == 8
         assert image[int(y1) : int(y2), int(x1) : int(x2)].min() == 255
     assert (image.sum(-1) > 0).sum() == 4 * 8 * 8
+
+
+def test_relit_training_images_keep_their_boxes(tmp_path) -> None:
+    polygons = []
+    image = np.full((96, 96, 3), (40, 120, 40), np.uint8)
+    for cx, cy in ((30, 30), (66, 60)):
+        t = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+        polygons.append(np.column_stack([cx + 12 * np.cos(t), cy + 12 * np.sin(t)]))
+        cv2.fillPoly(image, [np.round(polygons[-1]).astype(np.int32)], (200, 30, 40))
+    samples = []
+    for i in range(4):
+        write_image(tmp_path / f"{i}.png", image)
+        samples.append(Sample(tmp_path / f"{i}.png", fruit_polygons=tuple(polygons), image_size=(96, 96)))
+    plain = training_images(samples, TrainingImages(size=64, composites=1.0), seed=3)
+    relit = training_images(samples, TrainingImages(size=64, composites=1.0, relit=True), seed=3)
+    assert len(relit) == len(plain) == 12
+    for (a, boxes_a), (b, boxes_b) in zip(plain, relit, strict=True):
+        np.testing.assert_array_equal(boxes_a, boxes_b)
+        assert a.shape == b.shape
+    assert np.mean([np.abs(a.astype(int) - b).mean() for (a, _), (b, _) in zip(plain, relit, strict=True)]) > 2
+    again = training_images(samples, TrainingImages(size=64, composites=1.0, relit=True), seed=3)
+    assert all(np.array_equal(a, b) for (a, _), (b, _) in zip(relit, again, strict=True))

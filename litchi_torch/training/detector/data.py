@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from litchi_torch.data.annotations import Sample, polygons_to_boxes
-from litchi_torch.data.composite import CompositeParams, composite_image, cut_pieces
+from litchi_torch.data.composite import CompositeParams, composite_image, cut_pieces, relight
 from litchi_torch.io import read_image
 from litchi_torch.training.detector.fit import fit_square
 
@@ -33,11 +33,14 @@ class TrainingImages:
         size: side of the squares (px).
         mosaics: mosaics of four photographs at half scale, per photograph.
         composites: composited images, per photograph.
+        relit: every image re-lit and re-shot once (:func:`~litchi_torch.data.composite.relight`),
+            in place of the image as it was.
     """
 
     size: int = 512
     mosaics: float = 1.0
     composites: float = 4.0
+    relit: bool = False
 
 
 def photographs(samples: Sequence[Sample], size: int) -> list[Item]:
@@ -87,9 +90,14 @@ def composites(samples: Sequence[Sample], count: int, size: int, seed: int, prog
 
 
 def training_images(samples: Sequence[Sample], kinds: TrainingImages, seed: int, progress: bool = False) -> list[Item]:
-    """The photographs of ``samples``, then their mosaics, then their composites (:class:`TrainingImages`)."""
+    """The photographs of ``samples``, then their mosaics, then their composites, each re-lit when
+    ``kinds.relit`` says so (:class:`TrainingImages`)."""
     photos = photographs(samples, kinds.size)
     rng = np.random.default_rng([seed, 1])
     n_mosaics = round(kinds.mosaics * len(photos)) if len(photos) >= 4 else 0
     made = [mosaic(photos, rng) for _ in range(n_mosaics)]
-    return photos + made + composites(samples, round(kinds.composites * len(photos)), kinds.size, seed, progress)
+    items = photos + made + composites(samples, round(kinds.composites * len(photos)), kinds.size, seed, progress)
+    if kinds.relit:
+        light = np.random.default_rng([seed, 2])
+        items = [(relight(image, light), boxes) for image, boxes in items]
+    return items
