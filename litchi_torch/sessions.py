@@ -20,6 +20,8 @@ def make_session(
     threads: int = 1,
     inputs: Sequence[str] | None = None,
     outputs: Sequence[str] | None = None,
+    basic: bool = False,
+    profile_prefix: str | None = None,
 ) -> ort.InferenceSession:
     """A CPU session with ``threads`` intra-op threads (1 stands for the embedded target).
 
@@ -30,6 +32,10 @@ def make_session(
         threads: intra-op threads.
         inputs, outputs: the names the caller will feed and fetch; a graph without them is refused
             here rather than at its first run.
+        basic: onnxruntime's basic graph optimisations only (each node keeps its own layout, as a
+            profile that reads the nodes' shapes needs), instead of all of them.
+        profile_prefix: profile every run into a JSON file starting with this path
+            (``session.end_profiling()`` closes it and returns its name).
 
     Raises:
         InputError: ``threads`` is not a whole number from 1 to :data:`MAX_THREADS` (a huge count
@@ -43,7 +49,10 @@ def make_session(
     so.intra_op_num_threads = threads
     so.inter_op_num_threads = 1
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    level = ort.GraphOptimizationLevel
+    so.graph_optimization_level = level.ORT_ENABLE_BASIC if basic else level.ORT_ENABLE_ALL
+    if profile_prefix is not None:
+        so.enable_profiling, so.profile_file_prefix = True, profile_prefix
     so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     so.log_severity_level = 3
     source = model if isinstance(model, bytes) else str(model)

@@ -13,9 +13,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +21,7 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from litchi_torch.commands.train import load_samples
 from litchi_torch.config import Config
+from litchi_torch.evaluation.bench import median_ms
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import read_image, write_json
 from litchi_torch.recognition.detector import DETECTOR_MODEL_FILE, INPUT, Detector, detector_input, read_detector
@@ -39,18 +37,6 @@ class _Images(CalibrationDataReader):
 
     def get_next(self) -> dict | None:
         return next(self.inputs, None)
-
-
-def median_ms(run: Callable[[], object], repeat: int) -> float:
-    """Median time (ms) of ``repeat`` calls of ``run`` after three warm-up calls."""
-    for _ in range(3):
-        run()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        run()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
 
 
 def _cpu() -> dict[str, object]:
@@ -111,7 +97,7 @@ def main() -> None:
             det = Detector(path.read_bytes(), base.threshold, threads=1)
         f1 = held_out_f1(det, held_out, cfg)
         t = min(f1, key=lambda k: abs(k - base.threshold))
-        rows[name] = {"ms_640x480": round(median_ms(lambda: det.maps(image, side), args.repeat), 1), **f1[t]}
+        rows[name] = {"ms_640x480": round(median_ms(lambda: det.maps(image, side), repeat=args.repeat), 1), **f1[t]}
         print(f"{name}: {rows[name]['ms_640x480']} ms, F1 {rows[name]['f1']:.3f} at {t:g}", flush=True)
     cpu = _cpu()
     print(f"CPU: {cpu['name']} ({', '.join(cpu['int8_instructions'])})")

@@ -16,11 +16,12 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from detector_int8 import _cpu, median_ms
+from detector_int8 import _cpu
 from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from litchi_torch.commands.train import load_samples
+from litchi_torch.evaluation.bench import median_ms
 from litchi_torch.feature_maps import FEATURE_NAMES
 from litchi_torch.io import read_image, write_json
 from litchi_torch.runtime.bundle import read_manifest
@@ -85,7 +86,7 @@ def main() -> None:
         ]
         classifiers, fused = np.mean([s[0] for s in same]), np.mean([s[1] for s in same])
         rows[name] = {
-            "ms_640x480": round(median_ms(lambda: session.run(None, image), args.repeat), 1),
+            "ms_640x480": round(median_ms(lambda: session.run(None, image), repeat=args.repeat), 1),
             "same_labels": classifiers,
         }
         rows[name]["same_fused_labels"] = fused

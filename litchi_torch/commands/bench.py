@@ -35,7 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "stage's work and time against a floor on this machine",
     )
     parser.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (default 640x480)")
-    parser.add_argument("--threads", type=thread_count, nargs="+", default=[1, 2], help="thread counts (default 1 2)")
+    parser.add_argument(
+        "--threads", type=thread_count, nargs="+", help="thread counts (default 1 2; budget: 1, the only one it takes)"
+    )
     parser.add_argument("--repeat", type=whole(1, 10_000), default=20, help="timed runs per figure (default 20)")
     parser.add_argument("--model", type=Path, help="model bundle (needed by the pipeline stage)")
     parser.add_argument(
@@ -160,8 +162,9 @@ def run(args: argparse.Namespace) -> int:
     if args.fruit and len(set(args.fruit)) != len(args.fruit):
         raise InputError(f"--fruit: give each count once, got {' '.join(map(str, args.fruit))}")
     overrides = config_overrides(args.set)
+    threads = args.threads or [1, 2]
     if args.stage == "features":
-        result = bench_features(args.size, args.threads, args.repeat, args.config, overrides)
+        result = bench_features(args.size, threads, args.repeat, args.config, overrides)
     else:
         from litchi_torch.evaluation.pipeline_bench import bench_memory, bench_pipeline
 
@@ -173,18 +176,16 @@ def run(args: argparse.Namespace) -> int:
         if args.stage in ("memory", "budget") and overrides:
             raise InputError(f"bench {args.stage} runs the bundle as it is: --set is for features and pipeline")
         if args.stage == "memory":
-            result = bench_memory(args.size, args.threads, args.model)
+            result = bench_memory(args.size, threads, args.model)
         elif args.stage == "budget":
             from litchi_torch.evaluation.budget import bench_budget
 
-            if len(args.threads) != 1:
-                raise InputError(
-                    "bench budget measures one thread count: pass --threads N once (1 = the embedded figure)"
-                )
-            result = bench_budget(args.size, args.threads[0], args.repeat, args.model)
+            if args.threads not in (None, [1]):
+                raise InputError("bench budget's floors are one core's: run it with --threads 1 (the default)")
+            result = bench_budget(args.size, args.repeat, args.model)
         else:
             result = bench_pipeline(
-                args.size, args.threads, args.repeat, args.model, overrides, args.reference, args.profile, args.fruit
+                args.size, threads, args.repeat, args.model, overrides, args.reference, args.profile, args.fruit
             )
     print(json.dumps(result, indent=2) if args.json else _table(result))
     return 0

@@ -331,7 +331,9 @@ def relight(image: np.ndarray, rng: np.random.Generator, params: LightParams = L
     out += rng.normal(0, rng.uniform(*params.noise_sigma), out.shape).astype(np.float32)
     quality = int(rng.integers(params.jpeg_quality[0], params.jpeg_quality[1] + 1))
     bgr = cv2.cvtColor(np.clip(np.round(out), 0, 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
-    _, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    ok, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("OpenCV could not encode a JPEG")  # a fault of the OpenCV build, not of the input
     return cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
