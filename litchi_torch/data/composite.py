@@ -282,12 +282,24 @@ def _background(image: np.ndarray, polygons: Sequence[np.ndarray], size: tuple[i
     return canvas, moved
 
 
+def _blur_and_noise(
+    image: np.ndarray,
+    blur_p: float,
+    blur_sigma_px: tuple[float, float],
+    noise_sigma: tuple[float, float],
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """float32 ``image`` blurred (Gaussian, sigma drawn from ``blur_sigma_px``) with chance
+    ``blur_p``, then with Gaussian sensor noise of a sigma drawn from ``noise_sigma`` (grey levels)."""
+    if rng.random() < blur_p:
+        image = cv2.GaussianBlur(image, (0, 0), rng.uniform(*blur_sigma_px))
+    return image + rng.normal(0, rng.uniform(*noise_sigma), image.shape).astype(np.float32)
+
+
 def _finish(canvas: np.ndarray, params: CompositeParams, rng: np.random.Generator) -> tuple[np.ndarray, int]:
     """White balance, blur and noise of the whole image; returns it and the JPEG quality to store."""
     out = canvas.astype(np.float32) * rng.uniform(*params.white_balance, size=3).astype(np.float32)
-    if rng.random() < params.blur_p:
-        out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*params.blur_sigma_px))
-    out += rng.normal(0, rng.uniform(*params.noise_sigma), out.shape).astype(np.float32)
+    out = _blur_and_noise(out, params.blur_p, params.blur_sigma_px, params.noise_sigma, rng)
     return np.clip(np.round(out), 0, 255).astype(np.uint8), int(
         rng.integers(params.jpeg_quality[0], params.jpeg_quality[1] + 1)
     )
@@ -326,9 +338,7 @@ def relight(image: np.ndarray, rng: np.random.Generator, params: LightParams = L
     out = recolour(image, rng.uniform(*params.hue_shift), rng.uniform(*params.saturation), 1.0).astype(np.float32)
     out = 255.0 * (out / 255.0) ** np.float32(rng.uniform(*params.gamma))
     out *= np.float32(rng.uniform(*params.gain)) * rng.uniform(*params.white_balance, size=3).astype(np.float32)
-    if rng.random() < params.blur_p:
-        out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*params.blur_sigma_px))
-    out += rng.normal(0, rng.uniform(*params.noise_sigma), out.shape).astype(np.float32)
+    out = _blur_and_noise(out, params.blur_p, params.blur_sigma_px, params.noise_sigma, rng)
     quality = int(rng.integers(params.jpeg_quality[0], params.jpeg_quality[1] + 1))
     bgr = cv2.cvtColor(np.clip(np.round(out), 0, 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
     ok, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
