@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -340,21 +341,19 @@ def test_a_bad_image_among_several_leaves_no_results(trained, synthetic_sets, tm
     assert "give the overlays a folder of their own" in capsys.readouterr().err
 
 
-def test_warnings_about_the_data_are_one_line(synthetic_sets, tmp_path, capsys) -> None:
-    """A warning about the user's data prints as one line, as the errors do (no source line)."""
-    argv = [
-        "train",
-        "--data",
-        f"synthetic:{synthetic_sets['test']}",
-        "--out",
-        str(tmp_path / "b"),
-        "--quiet",
-        "--finetune-epochs",
-        "0",
-    ]
-    assert main(argv) == 0
+def test_warnings_about_the_data_are_one_line(tmp_path, capsys) -> None:
+    """A warning about the user's data prints as one line, as the errors do (no source line): a
+    malformed label that ``--lenient`` skips, through the hook every command runs under."""
+    image = np.full((120, 160, 3), (40, 120, 40), np.uint8)
+    cv2.circle(image, (60, 60), 15, (200, 30, 40), -1)
+    for folder in ("images", "labels"):
+        (tmp_path / "yolo" / folder).mkdir(parents=True)
+    for name, label in (("a", "0 0.375 0.5 0.19 0.25"), ("b", "0 0.375 0.5 nan 0.25")):
+        write_image(tmp_path / "yolo" / "images" / f"{name}.png", image)
+        (tmp_path / "yolo" / "labels" / f"{name}.txt").write_text(label + "\n")
+    assert main(["eval", "--data", str(tmp_path / "yolo"), "--lenient", "--quiet"]) == 0
     lines = capsys.readouterr().err.strip().splitlines()
-    assert lines and all(line.startswith("litchi train: warning: ") for line in lines), lines
+    assert len(lines) == 1 and lines[0].startswith("litchi eval: warning: ") and "b.txt:1" in lines[0], lines
 
 
 def test_export_rewrites_the_graph_only_when_it_agrees(trained, tmp_path, capsys) -> None:
