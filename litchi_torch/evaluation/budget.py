@@ -142,7 +142,7 @@ def bench_budget(size: tuple[int, int], repeat: int, model: Path | None) -> dict
     Raises:
         InputError: no bundle, or an unsupported size.
     """
-    from litchi_torch.evaluation.pipeline_bench import _pair
+    from litchi_torch.evaluation.pipeline_bench import rendered_pair
     from litchi_torch.recognition.detector import DETECTOR_MODEL_FILE, detector_input
     from litchi_torch.runtime.pipeline import StereoLocator
 
@@ -153,7 +153,7 @@ def bench_budget(size: tuple[int, int], repeat: int, model: Path | None) -> dict
     peaks = machine_peaks()
     rows, ops = [], {}
     with tempfile.TemporaryDirectory() as tmp:
-        left, right, calib, _ = _pair(Path(tmp), size, None)
+        left, right, calib, _ = rendered_pair(Path(tmp), size, None)
         locator = StereoLocator.from_bundle(model, calib, threads=1, fusion="or")
         for _ in range(3):
             locator.locate(left, right)

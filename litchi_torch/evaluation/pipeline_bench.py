@@ -12,7 +12,7 @@ from pathlib import Path
 
 from litchi_torch.errors import InputError
 
-__all__ = ["bench_memory", "bench_pipeline"]
+__all__ = ["bench_memory", "bench_pipeline", "rendered_pair"]
 
 
 def bench_pipeline(
@@ -51,7 +51,7 @@ def bench_pipeline(
     profiles: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for count in fruit or [None]:
-            left, right, calib, n = _pair(Path(tmp) / f"fruit_{count}", size, count)
+            left, right, calib, n = rendered_pair(Path(tmp) / f"fruit_{count}", size, count)
             column = {} if count is None else {"fruit": n}
             label = "" if count is None else f", {n} fruit" + ("" if n == count else f" (of {count} asked)")
             for t in threads:
@@ -92,7 +92,7 @@ def bench_pipeline(
     return result
 
 
-def _pair(folder: Path, size: tuple[int, int], fruit: int | None) -> tuple:
+def rendered_pair(folder: Path, size: tuple[int, int], fruit: int | None) -> tuple:
     """The benchmark's rendered pair (sunny, front-lit, partly hidden; seed 1000), with ``fruit``
     fruit when given: ``(left, right, calibration, fruit in it)``."""
     from litchi_torch.config import load_config
