@@ -124,6 +124,8 @@ stereo:
     consistency_px: 5         # ours: left-right check; the matched right window, searched back in the left view, must find its box (0 = off)
     radius_tolerance: 0.25    # ours: recognised radii are within ~25% of the true ones
     outside_weight: 1.0       # ours: NCC weight of box pixels away from the recognised fruit disks (1 = plain NCC)
+    support_colour_lab: 0.0   # ours: adaptive support weights (Yoon and Kweon 2006): colour scale in CIELab (0 = plain NCC)
+    support_spatial_share: 0.5  # ours: their spatial scale, as a share of the box's side
 
 metrics:
   missed_fraction: 0.25       # sec. 3.1: recognised part below 25% of the fruit = missed

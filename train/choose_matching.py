@@ -9,8 +9,11 @@ Example (about 4 minutes on 2 cores)::
     python train/choose_matching.py --stereo ../shared/data/stereo
     python train/choose_matching.py --stereo ../shared/data/stereo --set channel=grey blur_sigma_px=0
     python train/choose_matching.py --stereo ../shared/data/stereo --edge-oracle
+    python train/choose_matching.py --stereo ../shared/data/stereo --support --pairs tsukuba venus kitti
 
-``--edge-oracle`` asks what weighting the NCC by the object's own silhouette could give at depth
+``--support`` compares the scales of NCC under adaptive support weights
+(:mod:`litchi_torch.stereo.support`) on the grey channel instead (about 15 minutes on the choosing
+pairs). ``--edge-oracle`` asks what weighting the NCC by the object's own silhouette could give at depth
 edges: each edge box is matched plainly and weighted by the soft mask of its centre's depth layer,
 taken from the truth (an oracle; a recognised fruit's disks stand in for it at run time).
 """
@@ -36,6 +39,12 @@ REPORT = ("cones", "teddy")
 SETTINGS = [
     {},
     *({"channel": c, "blur_sigma_px": b} for c in ("r_minus_g", "grey", "r_minus_b") for b in (0.0, 1.0, 2.0, 4.0)),
+]
+#: Adaptive support weights: colour scale (CIELab) and spatial scale (share of the box's side).
+SUPPORT_SETTINGS = [
+    {"channel": "grey", "support_colour_lab": c, "support_spatial_share": s}
+    for c in (2.5, 5.0, 10.0, 20.0)
+    for s in (0.125, 0.25, 0.5, 1.0)
 ]
 SIDES = (25, 41, 61)
 PER_KIND = 40
@@ -78,8 +87,9 @@ def run() -> None:
     )
     parser.add_argument("--pairs", nargs="+", default=[*CHOOSING, *REPORT], help="pairs (default: all five)")
     parser.add_argument("--edge-oracle", action="store_true", help="plain against silhouette-weighted NCC at edges")
+    parser.add_argument("--support", action="store_true", help="the grid of support-weight scales instead")
     args = parser.parse_args()
-    settings = [dict(_value(t) for t in args.set)] if args.set else SETTINGS
+    settings = [dict(_value(t) for t in args.set)] if args.set else SUPPORT_SETTINGS if args.support else SETTINGS
     if any("outside_weight" in g for g in settings):
         sys.exit(
             "error: the placed boxes hold no recognised fruit, so outside_weight does nothing here; see --edge-oracle"

@@ -351,6 +351,12 @@ class StereoMatchingConfig:
     outside_weight: float = _f(
         0.01, 1, "NCC weight of a cluster box's pixels away from its recognised fruit (1 = plain NCC)"
     )
+    support_colour_lab: float = _f(
+        0, 1000, "adaptive support weights: CIELab distance to the box centre's colour that weighs e^-1 (0 = off)"
+    )
+    support_spatial_share: float = _f(
+        0.01, 10, "adaptive support weights: distance from the box centre that weighs e^-2, as a share of its side"
+    )
 
 
 @_section("stereo")

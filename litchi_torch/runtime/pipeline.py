@@ -138,15 +138,14 @@ class StereoLocator:
         Returns:
             One triangulated :class:`~litchi_torch.stereo.matching.MatchResult` per box.
         """
-        from litchi_torch.stereo.channels import matching_channel
+        from litchi_torch.stereo.channels import matching_views
         from litchi_torch.stereo.disparity_range import disparity_range_from_depth, disparity_range_from_size
         from litchi_torch.stereo.matching import match_by_fruit, match_clusters, relabel
         from litchi_torch.stereo.triangulate import triangulate_matches
 
         sc, work = self.cfg.stereo.matching, self.working_calibration
         d_range = disparity_range_from_depth(work.focal_px, work.baseline_mm, sc.min_depth_mm, sc.max_depth_mm)
-        blur = self.cfg.px(sc.blur_sigma_px)
-        ml, mr = (matching_channel(v, sc.channel, blur) for v in (left, right))
+        ml, mr = matching_views(left, right, sc, self.cfg.px(sc.blur_sigma_px))
 
         def prior(radii: list[float]) -> tuple[float, float]:
             return disparity_range_from_size(radii, work.baseline_mm, sc.fruit_diameter_range_mm, sc.radius_tolerance)

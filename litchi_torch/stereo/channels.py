@@ -10,7 +10,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from litchi_torch.config import StereoMatchingConfig
 from litchi_torch.errors import InputError
+from litchi_torch.stereo.support import with_colour
 
 
 def to_grey(image: np.ndarray, name: str = "image") -> np.ndarray:
@@ -59,3 +61,19 @@ def matching_channel(rgb: np.ndarray, channel: str, blur_sigma_px: float = 0.0) 
     if blur_sigma_px > 0:
         out = cv2.GaussianBlur(out, (0, 0), blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
     return out
+
+
+def matching_views(
+    left: np.ndarray, right: np.ndarray, matching: StereoMatchingConfig, blur_sigma_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The two views as the matcher compares them, from uint8 (H, W, 3) RGB views.
+
+    Each is the float32 (H, W) :func:`matching_channel` (``matching.channel``, blurred by
+    ``blur_sigma_px`` px), with the view's CIELab colour as planes 1-3 of an (H, W, 4) array
+    when ``matching.support_colour_lab`` > 0 (:func:`~litchi_torch.stereo.support.with_colour`).
+    """
+    out = []
+    for view in (left, right):
+        channel = matching_channel(view, matching.channel, blur_sigma_px)
+        out.append(with_colour(channel, view) if matching.support_colour_lab > 0 else channel)
+    return out[0], out[1]

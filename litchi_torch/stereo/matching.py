@@ -56,6 +56,7 @@ from litchi_torch.config import Config, StereoConfig
 from litchi_torch.errors import InputError
 from litchi_torch.stereo.channels import to_grey
 from litchi_torch.stereo.ncc import BandScores, NccFunction, match_template, refine_peak, search_band
+from litchi_torch.stereo.support import centre_weights, fruit_support, support_ncc
 
 __all__ = [
     "MatchResult",
@@ -157,8 +158,54 @@ def fruit_weights(bounds: tuple[int, int, int, int], circles: Sequence[Sequence[
     return (outside + (1.0 - outside) * inside).astype(np.float32)
 
 
-def _weighted(ncc: NccFunction, weights: np.ndarray | None) -> tuple[NccFunction, NccFunction]:
-    """The scorers of a box and of its left-right check (mirrored weights), weighted or plain."""
+def _views(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The matcher's views: both float32 (H, W, 4) with colour planes
+    (:func:`~litchi_torch.stereo.channels.matching_views`), or both grey (:func:`to_grey`)."""
+    coloured = [isinstance(v, np.ndarray) and v.ndim == 3 and v.shape[2] == 4 for v in (left, right)]
+    if coloured[0] != coloured[1]:
+        raise InputError("give both views with colour planes (H, W, 4), or neither")
+    if coloured[0]:
+        return np.asarray(left, np.float32), np.asarray(right, np.float32)
+    return to_grey(left, "left image"), to_grey(right, "right image")
+
+
+def _plane(view: np.ndarray) -> np.ndarray:
+    """The NCC channel of a view or window, (H, W), with or without colour planes."""
+    return view[..., 0] if view.ndim == 3 else view
+
+
+def _scorers(
+    ncc: NccFunction,
+    weights: np.ndarray | None,
+    stereo: StereoConfig,
+    template: np.ndarray,
+    bounds: tuple[int, int, int, int],
+    fruit: Sequence[Sequence[float]] | None,
+) -> tuple[NccFunction, NccFunction]:
+    """The scorers of a box and of its left-right check (mirrored weights): plain, fruit-weighted,
+    or under adaptive support weights (``stereo.matching.support_colour_lab`` > 0, on views with
+    colour planes: about the box's ``fruit`` when it has any, else about its centre)."""
+    m = stereo.matching
+    if m.support_colour_lab > 0:
+        if template.ndim != 3:
+            raise InputError(
+                "adaptive support weights (stereo.matching.support_colour_lab > 0) need views with colour "
+                "planes; prepare them with litchi_torch.stereo.channels.matching_views"
+            )
+        h, w = template.shape[:2]
+        spatial = m.support_spatial_share * math.sqrt(h * w)
+        if fruit is not None and len(fruit):
+            near, reference = fruit_support(template, bounds, fruit, spatial)
+        else:
+            near, reference = centre_weights(h, w, spatial), None
+        if weights is not None:
+            near = near * weights
+        sup = functools.partial(support_ncc, colour_scale=m.support_colour_lab, reference=reference)
+        return functools.partial(sup, weights=near), functools.partial(sup, weights=np.ascontiguousarray(near[:, ::-1]))
+    if template.ndim == 3:
+        raise InputError(
+            "views with colour planes are for adaptive support weights (stereo.matching.support_colour_lab > 0)"
+        )
     if weights is None:
         return ncc, ncc
     if ncc is not match_template:
@@ -229,7 +276,8 @@ def match_clusters(
 
     Args:
         left_grey, right_grey: the rectified views, same size: uint8 RGB / grey arrays or float grey
-            (H, W) in [0, 1] (see :func:`to_grey`).
+            (H, W) in [0, 1] (see :func:`to_grey`), or both float32 (H, W, 4) with colour planes
+            for adaptive support weights (:func:`~litchi_torch.stereo.channels.matching_views`).
         boxes_left: N boxes (x1, y1, x2, y2) in the rectified left image (px, inclusive pixel centres).
         cfg: the stereo configuration (its ``matching``: ``ncc_threshold``, ``row_tolerance_px``, ``subpixel``).
         disparity_range: (d_min, d_max) searched (px); see :func:`disparity_range_from_depth`.
@@ -249,7 +297,7 @@ def match_clusters(
             disparity range is invalid.
     """
     stereo = cfg.stereo if isinstance(cfg, Config) else cfg
-    left, right = to_grey(left_grey, "left image"), to_grey(right_grey, "right image")
+    left, right = _views(left_grey, right_grey)
     if left.shape != right.shape:
         raise InputError(
             f"left and right images differ in size: {left.shape[-1]}x{left.shape[-2]} vs "
@@ -270,7 +318,7 @@ def match_clusters(
     if box_fruit is not None and len(box_fruit) != len(boxes_left):
         raise InputError(f"got fruit for {len(box_fruit)} boxes, but {len(boxes_left)} boxes")
     outside_weight = float(stereo.matching.outside_weight)
-    H, W = int(left.shape[-2]), int(left.shape[-1])
+    H, W = int(left.shape[0]), int(left.shape[1])
     threshold, tol = float(stereo.matching.ncc_threshold), int(stereo.matching.row_tolerance_px)
 
     results: dict[int, MatchResult] = {}
@@ -281,10 +329,11 @@ def match_clusters(
         centre = box_centre(lbox)
         base = {"left_box": lbox, "centre_left": centre}
         template = left[r0 : r1 + 1, c0 : c1 + 1]
-        if min(template.shape) < _MIN_TEMPLATE_SIDE:
+        plane = _plane(template)
+        if min(plane.shape) < _MIN_TEMPLATE_SIDE:
             results[i] = MatchResult(**base, status="rejected", reason=f"box under {_MIN_TEMPLATE_SIDE} px on a side")
             continue
-        if float(template.std()) * 255.0 < _MIN_TEMPLATE_STD:
+        if float(plane.std()) * 255.0 < _MIN_TEMPLATE_STD:
             results[i] = MatchResult(**base, status="rejected", reason="box has no texture (flat grey template)")
             continue
         lo, hi = d_lo, d_hi
@@ -301,7 +350,8 @@ def match_clusters(
         weights = None
         if box_fruit is not None and len(box_fruit[i]) and outside_weight < 1:
             weights = fruit_weights((c0, r0, c1, r1), box_fruit[i], outside_weight)
-        scorer, back = _weighted(ncc, weights)
+        fruit = None if box_fruit is None else box_fruit[i]
+        scorer, back = _scorers(ncc, weights, stereo, template, (c0, r0, c1, r1), fruit)
         margin = max(_MIN_MARGIN_PX, math.ceil(_MARGIN_SHARE * (hi - lo)))
         wide = search_band(right, template, r0, c0, max(0, lo - margin), hi + margin, tol, scorer)
         band = _inside(wide, lo, hi)
@@ -331,9 +381,7 @@ def match_clusters(
                 results[i] = MatchResult(**base, status="rejected", reason=reason, ncc=score)
             continue
         candidates.append(
-            _Candidate(
-                i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(template.mean()), wide, back
-            )
+            _Candidate(i, lbox, centre[0], (r0, r1), band, best, best_row, k, (c0, c1), float(plane.mean()), wide, back)
         )
 
     accepted: list[_Candidate] = []
@@ -462,7 +510,7 @@ def _check(left_flipped: np.ndarray | None, right: np.ndarray, cand: _Candidate,
     """
     m = stereo.matching
     window, top, col = _window(right, cand)
-    difference = abs(float(window.mean()) - cand.mean)
+    difference = abs(float(_plane(window).mean()) - cand.mean)
     if difference > m.max_mean_difference:
         return f"the mean there differs from the box's by {difference:.3f} (more than {m.max_mean_difference:g})"
     if not m.consistency_px:
@@ -503,9 +551,9 @@ def back_disparity(
     Raises:
         InputError: no disparity of the range keeps the left window inside the image.
     """
-    h, w = window.shape
+    h, w = window.shape[:2]
     mirrored = np.ascontiguousarray(window[:, ::-1])
-    width = int(left_flipped.shape[-1])
+    width = int(left_flipped.shape[1])
     band = search_band(left_flipped, mirrored, top, width - col - w, d_lo, d_hi, row_tolerance, ncc)
     if band is None:
         raise InputError(
@@ -545,7 +593,7 @@ def match_by_fruit(
         A ``matched`` result (reason names the fruit that matched), or ``failed``.
     """
     boxes = [(x - r, y - r, x + r, y + r) for x, y, r in (tuple(float(v) for v in c[:3]) for c in circles)]
-    h, w = to_grey(left, "left image").shape
+    h, w = _views(left, right)[0].shape[:2]
     inside = [k for k, b in enumerate(boxes) if b[0] < w - 1 and b[1] < h - 1 and b[2] > 0 and b[3] > 0]
     if not inside:
         return failed

@@ -92,8 +92,8 @@ def search_band(
     and disparities whose window would leave the image are dropped.
 
     Args:
-        right: float32 (H, W) grey right image.
-        template: float32 (h, w) grey template from the left image.
+        right: float32 (H, W) grey right image, or (H, W, C) with planes the scorer reads.
+        template: float32 (h, w) grey template from the left image (or (h, w, C), as ``right``).
         top, left: template position in the left image (px, integers).
         d_lo, d_hi: disparity range (px, integers, d_lo <= d_hi).
         row_tolerance: rows searched above and below (rectification slack).
@@ -102,8 +102,8 @@ def search_band(
     Returns:
         The scores, or ``None`` when no disparity of the range keeps the window inside the image.
     """
-    H, W = int(right.shape[-2]), int(right.shape[-1])
-    h, w = int(template.shape[-2]), int(template.shape[-1])
+    H, W = int(right.shape[0]), int(right.shape[1])
+    h, w = int(template.shape[0]), int(template.shape[1])
     if d_lo > d_hi:
         raise InputError(f"disparity range must have d_lo <= d_hi, got [{d_lo}, {d_hi}]")
     r0, r1 = max(0, top - row_tolerance), min(H - h, top + row_tolerance)

@@ -25,7 +25,7 @@ import numpy as np
 from litchi_torch.config import Config
 from litchi_torch.errors import DataError, InputError
 from litchi_torch.io import read_image
-from litchi_torch.stereo.channels import matching_channel
+from litchi_torch.stereo.channels import matching_views
 from litchi_torch.stereo.matching import match_clusters
 
 __all__ = ["REAL_PAIRS", "PlacedBox", "RealPair", "check_matcher", "load_real_pair", "place_boxes", "summarise"]
@@ -175,7 +175,7 @@ def check_matcher(
     status and, when matched, the disparity and its error (px).
     """
     sc = cfg.stereo.matching
-    ml, mr = (matching_channel(v, sc.channel, sc.blur_sigma_px) for v in (left, right))
+    ml, mr = matching_views(left, right, sc, sc.blur_sigma_px)
     matches = match_clusters(ml, mr, [b.box for b in boxes], cfg, (0.0, float(max_disparity)))
     records = []
     for b, m in zip(boxes, matches, strict=True):

@@ -127,3 +127,32 @@ def test_matcher_on_middlebury_2003_flat_boxes(shared_set, name) -> None:
     # The packaged settings on fruit-sized boxes at one depth (docs/results.md, real stereo pairs).
     assert flat["within_1px"] >= 0.75 and flat["wrong"] <= 0.15
     assert check_matcher(left, right, boxes, load_config(), max_disparity=64) == records  # deterministic
+
+
+def test_support_weights_match_edge_boxes_at_their_centre_s_layer() -> None:
+    """Boxes across the square's edge: plain NCC often takes the layer that fills most of the box,
+    NCC under support weights the layer at its centre (the truth of a placed box) more often. Both
+    layers are random colours here, so the gain is the spatial term's (0.60 -> 0.77)."""
+    left, right, truth = _layered_pair()
+    boxes = [b for b in place_boxes(left, truth, np.ones(truth.shape, bool), (31,), 30, 20) if b.kind == "edge"]
+    support = with_overrides(_grey_cfg(), {"stereo": {"matching": {"support_colour_lab": 5.0}}})
+    plain = summarise(check_matcher(left, right, boxes, _grey_cfg(), max_disparity=20))
+    weighted = summarise(check_matcher(left, right, boxes, support, max_disparity=20))
+    assert len(boxes) == 30 and weighted["within_1px"] >= plain["within_1px"] + 0.15 and weighted["wrong"] <= 0.1
+
+
+#: The support-weighted point matcher chosen on tsukuba, venus and KITTI (docs/results.md).
+POINT_MATCHER = {"channel": "grey", "support_colour_lab": 5.0, "support_spatial_share": 0.25}
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", ["cones", "teddy"])
+def test_support_weights_on_middlebury_2003_any_boxes(shared_set, name) -> None:
+    left, right, truth, scored = load_real_pair(shared_set("stereo"), name)
+    boxes = [b for b in place_boxes(left, truth, scored, (41,), 40, max_disparity=64) if b.kind == "any"]
+    plain = with_overrides(load_config(), {"stereo": {"matching": {"channel": "grey"}}})
+    weighted = with_overrides(load_config(), {"stereo": {"matching": POINT_MATCHER}})
+    before = summarise(check_matcher(left, right, boxes, plain, max_disparity=64))
+    after = summarise(check_matcher(left, right, boxes, weighted, max_disparity=64))
+    print(f"\n{name}: 41 px boxes anywhere textured, grey plain {before} / under support weights {after}")
+    assert after["within_1px"] >= before["within_1px"] + 0.1 and after["wrong"] <= 0.1
