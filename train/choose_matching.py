@@ -89,6 +89,8 @@ def run() -> None:
     parser.add_argument("--edge-oracle", action="store_true", help="plain against silhouette-weighted NCC at edges")
     parser.add_argument("--support", action="store_true", help="the grid of support-weight scales instead")
     args = parser.parse_args()
+    if args.support and args.edge_oracle:
+        sys.exit("error: --edge-oracle compares plain and silhouette-weighted NCC; run it without --support")
     settings = [dict(_value(t) for t in args.set)] if args.set else SUPPORT_SETTINGS if args.support else SETTINGS
     if any("outside_weight" in g for g in settings):
         sys.exit(

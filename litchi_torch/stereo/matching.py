@@ -161,7 +161,9 @@ def fruit_weights(bounds: tuple[int, int, int, int], circles: Sequence[Sequence[
 def _views(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The matcher's views: both float32 (H, W, 4) with colour planes
     (:func:`~litchi_torch.stereo.channels.matching_views`), or both grey (:func:`to_grey`)."""
-    coloured = [isinstance(v, np.ndarray) and v.ndim == 3 and v.shape[2] == 4 for v in (left, right)]
+    coloured = [
+        isinstance(v, np.ndarray) and v.ndim == 3 and v.shape[2] == 4 and v.dtype == np.float32 for v in (left, right)
+    ]
     if coloured[0] != coloured[1]:
         raise InputError("give both views with colour planes (H, W, 4), or neither")
     if coloured[0]:
@@ -191,6 +193,11 @@ def _scorers(
             raise InputError(
                 "adaptive support weights (stereo.matching.support_colour_lab > 0) need views with colour "
                 "planes; prepare them with litchi_torch.stereo.channels.matching_views"
+            )
+        if ncc is not match_template:
+            raise InputError(
+                "adaptive support weights (stereo.matching.support_colour_lab > 0) have their own scorer; "
+                "set stereo.matching.support_colour_lab=0 for another scoring function"
             )
         h, w = template.shape[:2]
         spatial = m.support_spatial_share * math.sqrt(h * w)
@@ -300,8 +307,8 @@ def match_clusters(
     left, right = _views(left_grey, right_grey)
     if left.shape != right.shape:
         raise InputError(
-            f"left and right images differ in size: {left.shape[-1]}x{left.shape[-2]} vs "
-            f"{right.shape[-1]}x{right.shape[-2]} px (rectify both with one calibration)"
+            f"left and right images differ in size: {left.shape[1]}x{left.shape[0]} vs "
+            f"{right.shape[1]}x{right.shape[0]} px (rectify both with one calibration)"
         )
     if not callable(ncc):
         raise InputError(f"ncc must be a scoring function (image, template) -> scores, got {ncc!r}")

@@ -32,8 +32,12 @@ from litchi_torch.errors import InputError
 
 __all__ = ["centre_weights", "fruit_support", "support_ncc", "with_colour"]
 
-#: Variance under the weights below this (on the channel's 0..1 scale) means a flat window: score -1.
-_MIN_VARIANCE = 1e-12
+#: A variance under the weights below this share of the whole strip's (or template's) is float32
+#: rounding of a flat window: score -1.
+_MIN_VARIANCE = 1e-5
+#: A window whose weights sum to less than this share of the template's own (its colours all far
+#: from the reference) holds too little of the box to be its match, and float32 sums lose it: -1.
+_MIN_SUPPORT = 1e-3
 
 
 def with_colour(channel: np.ndarray, rgb: np.ndarray) -> np.ndarray:
@@ -52,8 +56,12 @@ def _centre_colour(lab: np.ndarray, h: int, w: int) -> np.ndarray:
 
 
 def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-    """sum over the kernel of kernel * image window, at every valid position: float64 (R, D)."""
-    return cv2.matchTemplate(image, kernel, cv2.TM_CCORR).astype(np.float64)
+    """sum over the kernel of kernel * image window, at every valid position: float64 (R, D).
+
+    OpenCV correlates in float32: a window whose weights sum to a millionth of the template's has
+    sums below the rounding of the others, hence :data:`_MIN_SUPPORT`.
+    """
+    return cv2.matchTemplate(image.astype(np.float32), kernel.astype(np.float32), cv2.TM_CCORR).astype(np.float64)
 
 
 def centre_weights(h: int, w: int, spatial_px: float) -> np.ndarray:
@@ -112,7 +120,8 @@ def support_ncc(
     Returns:
         ``(H-h+1, W-w+1)`` float64 scores in [-1, 1], entry (y, x) for the window whose top-left
         pixel is (x, y), as :func:`~litchi_torch.stereo.ncc.match_template`. A window without
-        variance under its weights scores -1.
+        variance under its weights, or whose weights sum to under a thousandth of the template's
+        own (no pixel of the reference colour), scores -1.
     """
     if image.ndim != 3 or image.shape[2] != 4 or template.ndim != 3 or template.shape[2] != 4:
         raise InputError("support-weighted NCC takes views with colour planes (H, W, 4); see with_colour")
@@ -120,21 +129,26 @@ def support_ncc(
     t_lab = template[..., 1:]
     centre = _centre_colour(t_lab, h, w)[0, 0] if reference is None else np.asarray(reference, np.float32)
     scale = np.float32(-1.0 / colour_scale)
-    k = np.exp(np.linalg.norm(t_lab - centre, axis=2) * scale) * weights.astype(np.float32)
-    a = np.exp(np.linalg.norm(image[..., 1:] - centre, axis=2) * scale)  # the window's half of w(p)
-    # NCC is unchanged by a constant shift of either side; centring keeps float32 sums exact enough.
-    i = image[..., 0] - np.float32(image[..., 0].mean())
-    t = template[..., 0] - np.float32((k * template[..., 0]).sum() / k.sum())
+    t_alike = np.exp(np.linalg.norm(t_lab - centre, axis=2).astype(np.float64) * scale)
+    k = t_alike * weights.astype(np.float64)
+    a = np.exp(np.linalg.norm(image[..., 1:] - centre, axis=2).astype(np.float64) * scale)  # the window's half
+    out = np.full((image.shape[0] - h + 1, image.shape[1] - w + 1), -1.0)
+    own = float((k * t_alike).sum())  # the template's sum of weights against itself
+    if not own > 0:
+        return out
+    # NCC is unchanged by a constant shift of either side; centring keeps the sums well apart.
+    i = image[..., 0].astype(np.float64) - float(image[..., 0].mean())
+    t = template[..., 0].astype(np.float64) - float((k * template[..., 0]).sum() / k.sum())
     ai, kt = a * i, k * t
     s0, st, stt = _correlate(a, k), _correlate(a, kt), _correlate(a, kt * t)
     s1, sti, sii = _correlate(ai, k), _correlate(ai, kt), _correlate(ai * i, k)
-    out = np.full(s0.shape, -1.0)
-    some = s0 > 0  # a window of colours all far from the centre's carries no weight
+    some = s0 > _MIN_SUPPORT * own
     s0, st, stt, s1, sti, sii = (v[some] for v in (s0, st, stt, s1, sti, sii))
     cov = sti - st * s1 / s0
-    var = (stt - st * st / s0) * (sii - s1 * s1 / s0)
-    ok = var > _MIN_VARIANCE * s0 * s0
+    var_t, var_i = stt - st * st / s0, sii - s1 * s1 / s0
+    spread_t, spread_i = float((k * t * t).sum() / k.sum()), float((i * i).mean())
+    ok = (var_t > _MIN_VARIANCE * spread_t * s0) & (var_i > _MIN_VARIANCE * spread_i * s0)
     scores = np.full(s0.shape, -1.0)
-    scores[ok] = np.clip(cov[ok] / np.sqrt(var[ok]), -1.0, 1.0)
+    scores[ok] = np.clip(cov[ok] / np.sqrt(var_t[ok] * var_i[ok]), -1.0, 1.0)
     out[some] = scores
     return out

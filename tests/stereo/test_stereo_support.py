@@ -9,6 +9,7 @@ import pytest
 from litchi_torch.config import load_config
 from litchi_torch.config.loading import with_overrides
 from litchi_torch.errors import InputError
+from litchi_torch.nn import ncc as torch_ncc
 from litchi_torch.stereo.channels import matching_channel, matching_views
 from litchi_torch.stereo.matching import match_clusters
 from litchi_torch.stereo.ncc import match_template
@@ -67,14 +68,35 @@ def test_wide_scales_give_the_plain_ncc() -> None:
 
 def test_a_flat_window_scores_minus_one_and_bad_input_is_refused() -> None:
     rgb, view = _view(2)
-    flat = view.copy()
-    flat[:, 30:, 0] = 0.5
-    scores = support_ncc(flat, view[2:13, 2:13], 10.0, centre_weights(11, 11, 5.0))
-    assert (scores[:, 30:] == -1.0).all() and (scores[:, :10] > -1.0).all()
+    for level in (0.05, 0.5, 0.95):
+        flat = view.copy()
+        flat[:, 30:, 0] = level
+        scores = support_ncc(flat, view[2:13, 2:13], 10.0, centre_weights(11, 11, 5.0))
+        assert (scores[:, 30:] == -1.0).all() and (scores[:, :10] > -1.0).all()
     with pytest.raises(InputError, match="colour planes"):
         support_ncc(view[..., 0], view[2:13, 2:13, 0], 10.0, centre_weights(11, 11, 5.0))
     with pytest.raises(InputError, match="RGB view of the same size"):
         with_colour(view[..., 0], rgb[:10])
+
+
+def test_windows_of_another_colour_score_minus_one_not_rounding() -> None:
+    """A red box searched along a strip that turns green: at a tight colour scale the green
+    windows' weights are a millionth of the box's own, below float32 rounding of the sums. They
+    score -1; where the box's colour is, the scores are the float64 loop's."""
+    rng = np.random.default_rng(5)
+    grey = cv2.GaussianBlur(rng.integers(0, 256, (14, 60)).astype(np.uint8), (0, 0), 1.0)
+    rgb = np.zeros((14, 60, 3), np.uint8)
+    rgb[..., 0], rgb[..., 2] = grey // 2 + 100, 40
+    rgb[:, 30:, 0], rgb[:, 30:, 1] = 40, grey[:, 30:] // 2 + 100  # the right half green
+    view = with_colour(matching_channel(rgb, "grey"), rgb)
+    template = view[1:13, 4:16]  # an even side: the colour reference is the 3x3 at h // 2
+    spatial = centre_weights(12, 12, 6.0)
+    got = support_ncc(view, template, 5.0, spatial)
+    want = _loop(view, template, 5.0, 6.0, None)
+    assert got.shape == want.shape == (3, 49)
+    assert (got[:, 30:] == -1.0).all()  # every window wholly green
+    np.testing.assert_allclose(got[:, :12], want[:, :12], atol=1e-3)  # wholly red
+    assert got[1, 4] == pytest.approx(1.0, abs=1e-5)
 
 
 def test_fruit_support_is_about_the_fruit() -> None:
@@ -148,3 +170,24 @@ def test_the_matcher_refuses_views_that_do_not_fit_its_settings() -> None:
         match_clusters(*coloured, box, load_config(), (0.0, 30.0))
     with pytest.raises(InputError, match="both views with colour planes"):
         match_clusters(coloured[0], grey[1], box, weighted, (0.0, 30.0))
+
+
+def test_a_cluster_box_is_weighted_about_its_fruit_not_its_centre() -> None:
+    """A box whose centre lies on the wall but which holds the square, given as its fruit: about
+    its centre it takes the wall's disparity, about its fruit the square's."""
+    left, right = _edge_pair()
+    box = [(85.0, 25.0, 165.0, 95.0)]  # centre (125, 60) on the wall; the square fills columns 85-109
+    cfg = with_overrides(
+        load_config(),
+        {"stereo": {"matching": {"channel": "grey", "blur_sigma_px": 0.0, "support_colour_lab": 5.0}}},
+    )
+    views = matching_views(left, right, cfg.stereo.matching, 0.0)
+    about_centre = match_clusters(*views, box, cfg, (0.0, 30.0))[0]
+    about_fruit = match_clusters(*views, box, cfg, (0.0, 30.0), box_fruit=[[(95.0, 60.0, 15.0)]])[0]
+    assert about_centre.matched and abs(about_centre.disparity - 4) < 0.5
+    assert about_fruit.matched and abs(about_fruit.disparity - 14) < 0.5
+    with pytest.raises(InputError, match="have their own scorer"):
+        match_clusters(*views, box, cfg, (0.0, 30.0), ncc=torch_ncc.match_template)
+    rgba = np.dstack([left, np.full(left.shape[:2], 255, np.uint8)])  # four planes, but an image
+    with pytest.raises(InputError, match="grey \\(H, W\\) or RGB"):
+        match_clusters(rgba, rgba, box, cfg, (0.0, 30.0))
