@@ -11,7 +11,8 @@ Example (about 4 minutes on 2 cores)::
     python train/choose_matching.py --stereo ../shared/data/stereo --edge-oracle
     python train/choose_matching.py --stereo ../shared/data/stereo --support --pairs tsukuba venus kitti
 
-``--support`` compares the scales of NCC under adaptive support weights
+``--visible`` places boxes only on points the right view sees (where a pair has the right
+view's truth: cones and teddy; Middlebury's "nonocc"). ``--support`` compares the scales of NCC under adaptive support weights
 (:mod:`litchi_torch.stereo.support`) on the grey channel instead (about 15 minutes on the choosing
 pairs). ``--edge-oracle`` asks what weighting the NCC by the object's own silhouette could give at depth
 edges: each edge box is matched plainly and weighted by the soft mask of its centre's depth layer,
@@ -88,6 +89,9 @@ def run() -> None:
     parser.add_argument("--pairs", nargs="+", default=[*CHOOSING, *REPORT], help="pairs (default: all five)")
     parser.add_argument("--edge-oracle", action="store_true", help="plain against silhouette-weighted NCC at edges")
     parser.add_argument("--support", action="store_true", help="the grid of support-weight scales instead")
+    parser.add_argument(
+        "--visible", action="store_true", help="place boxes only on points the right view sees (cones, teddy)"
+    )
     args = parser.parse_args()
     if args.support and args.edge_oracle:
         sys.exit("error: --edge-oracle compares plain and silhouette-weighted NCC; run it without --support")
@@ -100,7 +104,7 @@ def run() -> None:
     try:
         pairs, truths = {}, {}
         for name in args.pairs:
-            left, right, truths[name], scored = load_real_pair(args.stereo, name)
+            left, right, truths[name], scored = load_real_pair(args.stereo, name, args.visible)
             limit = int(np.ceil(truths[name].max() * 1.1)) + 2
             pairs[name] = (left, right, limit, place_boxes(left, truths[name], scored, SIDES, PER_KIND, limit))
         if args.edge_oracle:

@@ -28,7 +28,16 @@ from litchi_torch.io import read_image
 from litchi_torch.stereo.channels import matching_views
 from litchi_torch.stereo.matching import match_clusters
 
-__all__ = ["REAL_PAIRS", "PlacedBox", "RealPair", "check_matcher", "load_real_pair", "place_boxes", "summarise"]
+__all__ = [
+    "REAL_PAIRS",
+    "PlacedBox",
+    "RealPair",
+    "check_matcher",
+    "load_real_pair",
+    "place_boxes",
+    "summarise",
+    "visible_in_right",
+]
 
 
 @dataclass(frozen=True)
@@ -39,6 +48,8 @@ class RealPair:
         folder: its folder. left, right, truth: file names in it (truth aligned with ``left``).
         scale: stored value per px of disparity (0 = unknown).
         bounds: optional ``.npy`` of ``[[x_min, x_max], [y_min, y_max]]``: the region that is scored.
+        right_truth: optional disparity of the right view (same scale), which tells the left
+            pixels that the right view cannot see.
     """
 
     folder: str
@@ -47,14 +58,19 @@ class RealPair:
     truth: str
     scale: float
     bounds: str | None = None
+    right_truth: str | None = None
 
 
 #: The real pairs of the shared stereo folder, by name.
 REAL_PAIRS: dict[str, RealPair] = {
     "tsukuba": RealPair("middlebury2001_tsukuba", "im3.png", "im4.png", "disp3.pgm", 16.0),
     "venus": RealPair("middlebury2001_venus", "im2.png", "im6.png", "disp2.pgm", 8.0),
-    "cones": RealPair("middlebury2003_cones", "im2.png", "im6.png", "disp2.pgm", 4.0, "cones_02_bounds_rob501.npy"),
-    "teddy": RealPair("middlebury2003_teddy", "im2.png", "im6.png", "disp2.pgm", 4.0, "teddy_02_bounds_rob501.npy"),
+    "cones": RealPair(
+        "middlebury2003_cones", "im2.png", "im6.png", "disp2.pgm", 4.0, "cones_02_bounds_rob501.npy", "disp6.pgm"
+    ),
+    "teddy": RealPair(
+        "middlebury2003_teddy", "im2.png", "im6.png", "disp2.pgm", 4.0, "teddy_02_bounds_rob501.npy", "disp6.pgm"
+    ),
     "kitti": RealPair(
         "kitti2012_000070",
         "colored_0/000070_10.png",
@@ -66,8 +82,37 @@ REAL_PAIRS: dict[str, RealPair] = {
 }
 
 
-def load_real_pair(root: str | Path, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _read_disparity(path: Path, scale: float) -> np.ndarray:
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise DataError(f"no ground-truth disparity at {path}")
+    return raw.astype(np.float32) / np.float32(scale)
+
+
+def visible_in_right(truth: np.ndarray, right_truth: np.ndarray, tolerance_px: float = 1.0) -> np.ndarray:
+    """Left pixels whose match the right view sees: bool ``(H, W)``.
+
+    Left pixel x of disparity d lands on right pixel x - d; it is seen there when the right view's
+    disparity at that pixel is known and within ``tolerance_px`` of d (else something nearer hides
+    it: Middlebury's occlusion test, whose complement its "nonocc" scores use).
+    """
+    h, w = truth.shape
+    ys, xs = np.mgrid[:h, :w]
+    xr = np.rint(xs - truth).astype(int)
+    inside = (truth > 0) & (xr >= 0) & (xr < w)
+    there = np.zeros(truth.shape, np.float32)
+    there[inside] = right_truth[ys[inside], xr[inside]]
+    return inside & (there > 0) & (np.abs(there - truth) <= tolerance_px)
+
+
+def load_real_pair(
+    root: str | Path, name: str, visible_only: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One real pair of :data:`REAL_PAIRS` under the stereo folder ``root``.
+
+    With ``visible_only`` the truth is unknown (0) at left pixels the right view cannot see
+    (:func:`visible_in_right`, where the pair has the right view's truth; KITTI's non-occluded
+    truth already is), so boxes are only placed on points that have a match.
 
     Returns:
         ``(left, right, truth, scored)``: uint8 ``(H, W, 3)`` RGB views, float32 ``(H, W)``
@@ -80,10 +125,10 @@ def load_real_pair(root: str | Path, name: str) -> tuple[np.ndarray, np.ndarray,
         raise InputError(f"unknown real stereo pair {name!r}; known: {', '.join(REAL_PAIRS)}")
     spec = REAL_PAIRS[name]
     folder = Path(root) / spec.folder
-    raw = cv2.imread(str(folder / spec.truth), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise DataError(f"no ground-truth disparity at {folder / spec.truth}")
-    truth = raw.astype(np.float32) / np.float32(spec.scale)
+    truth = _read_disparity(folder / spec.truth, spec.scale)
+    if visible_only and spec.right_truth is not None:
+        truth = np.where(visible_in_right(truth, _read_disparity(folder / spec.right_truth, spec.scale)), truth, 0.0)
+        truth = truth.astype(np.float32)
     left, right = read_image(folder / spec.left), read_image(folder / spec.right)
     if left.shape != right.shape or left.shape[:2] != truth.shape:
         raise DataError(f"{folder}: the views and the ground truth differ in size")

@@ -9,7 +9,14 @@ import pytest
 from litchi_torch.config import load_config
 from litchi_torch.config.loading import with_overrides
 from litchi_torch.errors import DataError, InputError
-from litchi_torch.stereo.real_pairs import REAL_PAIRS, check_matcher, load_real_pair, place_boxes, summarise
+from litchi_torch.stereo.real_pairs import (
+    REAL_PAIRS,
+    check_matcher,
+    load_real_pair,
+    place_boxes,
+    summarise,
+    visible_in_right,
+)
 
 #: Disparities of the two layers of the made pair (px).
 BACK, FRONT = 6, 15
@@ -113,6 +120,11 @@ def test_real_pairs_load_with_their_truth(shared_set, name) -> None:
     shifted = np.abs(g_l[ys[keep], xs[keep]] - g_r[ys[keep], xr[keep]]).mean()
     unshifted = np.abs(g_l[ys[keep], xs[keep]] - g_r[ys[keep], xs[keep]]).mean()
     assert shifted < 0.5 * unshifted
+    # Where the right view's truth is given, the points it cannot see are a few percent (3-8%).
+    seen = load_real_pair(shared_set("stereo"), name, visible_only=True)[2]
+    assert ((seen > 0) <= (truth > 0)).all() and np.array_equal(seen[seen > 0], truth[seen > 0])
+    hidden = ((truth > 0) & (seen == 0))[scored].mean()
+    assert (0.03 <= hidden <= 0.08) if REAL_PAIRS[name].right_truth else hidden == 0
 
 
 @pytest.mark.realdata
@@ -156,3 +168,23 @@ def test_support_weights_on_middlebury_2003_any_boxes(shared_set, name) -> None:
     after = summarise(check_matcher(left, right, boxes, weighted, max_disparity=64))
     print(f"\n{name}: 41 px boxes anywhere textured, grey plain {before} / under support weights {after}")
     assert after["within_1px"] >= before["within_1px"] + 0.1 and after["wrong"] <= 0.1
+
+
+def test_visible_in_right_against_a_loop() -> None:
+    """The layered pair's right truth: the back plane at BACK, the square at FRONT where it moved.
+    Back pixels just left of the square land under it in the right view: not visible."""
+    left, right, truth = _layered_pair()
+    h, w = truth.shape
+    right_truth = np.full(truth.shape, float(BACK), np.float32)
+    for y in range(h):
+        for x in range(w):
+            if truth[y, min(w - 1, x + FRONT)] == FRONT and x + FRONT < w:
+                right_truth[y, x] = FRONT
+    seen = visible_in_right(truth, right_truth)
+    for y in range(0, h, 7):
+        for x in range(w):
+            xr = int(round(x - truth[y, x]))
+            want = 0 <= xr < w and abs(right_truth[y, xr] - truth[y, x]) <= 1.0
+            assert seen[y, x] == want
+    hidden = ~seen & (np.arange(w)[None, :] >= BACK)
+    assert 0 < hidden.sum() <= 80 * (FRONT - BACK) + 10  # a strip (FRONT - BACK) px wide beside the square
