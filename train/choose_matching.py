@@ -15,8 +15,9 @@ Example (about 4 minutes on 2 cores)::
 view's truth: cones and teddy; Middlebury's "nonocc"). ``--support`` compares the scales of NCC
 under adaptive support weights (:mod:`litchi_torch.stereo.support`) on the grey channel instead
 (about 15 minutes on the choosing pairs). ``--edge-oracle`` asks what weighting the NCC by the
-object's own silhouette could give at depth edges: each edge box is matched plainly and weighted by the soft mask of its centre's depth layer,
-taken from the truth (an oracle; a recognised fruit's disks stand in for it at run time).
+object's own silhouette could give at depth edges: each edge box is matched plainly and weighted
+by the soft mask of its centre's depth layer, taken from the truth (an oracle; a recognised
+fruit's disks stand in for it at run time).
 """
 
 from __future__ import annotations
