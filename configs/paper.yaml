@@ -35,6 +35,7 @@ classifiers:
   knn_soft_temperature: 0.05  # ours: soft, differentiable kNN option
   knn_soft: false             # ours: soft kNN (softmax over the top-k) instead of the vote
   knn_grid_step: 2            # ours: the kNN votes on a 2x coarser grid, bilinear in between (speed); 1 = every cell
+  knn_prototypes: 0           # ours: 0 = the whole bank of training patches; N = about N prototypes, each class its share (spherical k-means, speed)
   bayes_var_smoothing: 1.0e-9 # ours: as scikit-learn's GaussianNB (eq. 3 variances)
   bp_hidden: 7                # sec. 2.4.2, eq. 5: J = 7 sigmoid hidden units
   bp_epochs: 300              # ours

@@ -13,6 +13,11 @@ Memory: one ``(B*h*w, N)`` similarity matrix, e.g. 19200 cells x 300 patches = 2
 Writing and ranking it is most of the kNN's cost, so with ``grid_step`` > 1 the kNN votes on the
 mean features of ``grid_step x grid_step`` cells and its map is interpolated back (bilinear; the
 cell centres align exactly on grids that the step divides): a quarter of the work at step 2.
+
+The bank can also be compressed to ``prototypes`` unit vectors (spherical k-means per class, Dhillon
+and Modha 2001: each the normalised mean of the training vectors nearest to it; each class keeps
+its share of the bank), which makes the similarity matrix and its ranking proportionally smaller;
+the vote is then among prototypes.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import torch.nn.functional as F
 from litchi_torch.classifiers.base import NUM_FEATURES, Classifier, classifier_config, register_classifier
 from litchi_torch.config import ClassifierConfig, Config
 
-__all__ = ["CosineKNN", "knn_fruit_probability"]
+__all__ = ["CosineKNN", "knn_fruit_probability", "spherical_kmeans"]
 
 
 def knn_fruit_probability(
@@ -60,6 +65,26 @@ def knn_fruit_probability(
     return prob.reshape(b, 1, h, w)
 
 
+def spherical_kmeans(x: torch.Tensor, n: int, generator: torch.Generator, iterations: int = 30) -> torch.Tensor:
+    """``n`` unit prototypes of the rows of ``x`` (``(N, D)``, ``N >= n``) by spherical k-means.
+
+    Starts from ``n`` distinct rows drawn with ``generator``; each iteration gives every row to
+    its most cosine-similar prototype and replaces each prototype by the normalised mean of its
+    rows (a prototype that keeps no row stays where it is). Returns ``(n, D)``.
+    """
+    unit = F.normalize(x, dim=1)
+    centres = unit[torch.randperm(unit.shape[0], generator=generator)[:n]].clone()
+    for _ in range(iterations):
+        nearest = (unit @ centres.T).argmax(1)
+        sums = torch.zeros_like(centres).index_add_(0, nearest, unit)
+        kept = torch.bincount(nearest, minlength=n) > 0
+        moved = torch.where(kept[:, None], F.normalize(sums, dim=1), centres)
+        if torch.equal(moved, centres):
+            break
+        centres = moved
+    return centres
+
+
 @register_classifier
 class CosineKNN(Classifier):
     """Cosine kNN on the feature map.
@@ -70,13 +95,15 @@ class CosineKNN(Classifier):
         soft: the soft, differentiable variant (see module docstring).
         temperature: its softmax temperature.
         grid_step: vote every ``grid_step`` cells of the feature grid (see module docstring).
+        prototypes: compress the bank to about this many prototypes, each class its share of the
+            training vectors (0 = every vector; a class with no more vectors than its share keeps them).
 
     Buffers: ``bank (N, D)`` normalised training features, ``bank_labels (N,)``. Nothing is trained
     by gradient (the soft variant passes gradients to the features only).
     """
 
     kind = "knn"
-    config_keys = ("k", "soft", "temperature", "grid_step")
+    config_keys = ("k", "soft", "temperature", "grid_step", "prototypes")
     variable_buffers = ("bank", "bank_labels")
 
     def __init__(
@@ -86,9 +113,11 @@ class CosineKNN(Classifier):
         soft: bool = False,
         temperature: float = 0.05,
         grid_step: int = 1,
+        prototypes: int = 0,
     ) -> None:
         super().__init__(n_features)
         self.k, self.soft, self.temperature, self.grid_step = int(k), bool(soft), float(temperature), int(grid_step)
+        self.prototypes = int(prototypes)
         self.register_buffer("bank", torch.zeros(0, n_features))
         self.register_buffer("bank_labels", torch.zeros(0))
 
@@ -96,12 +125,29 @@ class CosineKNN(Classifier):
     def from_config(cls, cfg: ClassifierConfig | Config | None = None, n_features: int = NUM_FEATURES) -> CosineKNN:
         c = classifier_config(cfg)
         return cls(
-            n_features, k=c.knn_k, soft=c.knn_soft, temperature=c.knn_soft_temperature, grid_step=c.knn_grid_step
+            n_features,
+            k=c.knn_k,
+            soft=c.knn_soft,
+            temperature=c.knn_soft_temperature,
+            grid_step=c.knn_grid_step,
+            prototypes=c.knn_prototypes,
         )
 
     def _fit(self, X: torch.Tensor, y: torch.Tensor, generator: torch.Generator) -> None:
-        self.bank = F.normalize(X.detach().clone(), dim=1)
-        self.bank_labels = y.detach().clone()
+        X, y = X.detach(), y.detach()
+        if self.prototypes == 0:
+            self.bank, self.bank_labels = F.normalize(X.clone(), dim=1), y.clone()
+            return
+        banks, labels = [], []
+        for label in (0.0, 1.0):
+            rows = X[y == label]
+            # Each class keeps its share of the bank, so the vote's prior stays the training set's.
+            share = max(1, round(self.prototypes * rows.shape[0] / X.shape[0]))
+            if rows.shape[0] > share:
+                rows = spherical_kmeans(rows, share, generator)
+            banks.append(F.normalize(rows, dim=1))
+            labels.append(torch.full((rows.shape[0],), label, dtype=y.dtype))
+        self.bank, self.bank_labels = torch.cat(banks), torch.cat(labels)
 
     def _forward(self, features: torch.Tensor) -> torch.Tensor:
         if self.grid_step == 1:

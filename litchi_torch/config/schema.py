@@ -164,6 +164,9 @@ class ClassifierConfig:
     knn_soft_temperature: float = _f(1e-4, 10, "temperature of the soft, differentiable kNN")
     knn_soft: bool = _f(doc="use the soft kNN (softmax over the top-k similarities) instead of the vote")
     knn_grid_step: int = _f(1, 4, "the kNN votes every this many feature cells, bilinear in between (speed)")
+    knn_prototypes: int = _f(
+        0, 100000, "prototypes the kNN bank is compressed to, each class its share (0 = every training vector)"
+    )
     bayes_var_smoothing: float = _f(0, 1, "share of the largest feature variance added to every variance")
     bp_hidden: int = _f(1, 64, "J, hidden sigmoid units of the BP net (eq. 5)")
     bp_epochs: int = _f(1, 100000, "full-batch training epochs of the BP net")

@@ -392,6 +392,53 @@ def test_knn_on_a_coarser_grid_is_sklearn_on_pooled_cells_interpolated() -> None
     _export_parity(model)  # odd and even map sizes
 
 
+def _spherical_kmeans_loop(x: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Lloyd's iterations on the sphere, one row and one prototype at a time, from rows ``first``."""
+    unit = x / np.linalg.norm(x, axis=1, keepdims=True)
+    centres = unit[first].copy()
+    while True:
+        members = [[] for _ in centres]
+        for row in unit:
+            members[int(np.argmax([np.dot(row, c) for c in centres]))].append(row)
+        moved = np.array([np.sum(m, 0) / np.linalg.norm(np.sum(m, 0)) if m else c for m, c in zip(members, centres)])
+        if np.allclose(moved, centres, atol=1e-7):
+            return moved
+        centres = moved
+
+
+def test_knn_prototypes_are_spherical_kmeans_per_class_and_vote_like_sklearn_on_them() -> None:
+    """``prototypes`` n: each class's vectors become its share of n spherical k-means centres
+    (checked against a loop from the same first draw), and the kNN over them is scikit-learn's."""
+    Xtr, Xte, ytr, _ = DATA[0]
+    # A bank of two fruit to every three others, so that the shares differ.
+    keep = np.concatenate([np.flatnonzero(ytr == 1)[:80], np.flatnonzero(ytr == 0)[:120]])
+    Xtr, ytr = Xtr[keep], ytr[keep]
+    n = 25
+    model = CosineKNN(k=5, prototypes=n).fit(_t(Xtr), torch.as_tensor(ytr), seed=3)
+    generator = torch.Generator().manual_seed(3)
+    for label, share in ((0, 15), (1, 10)):
+        rows = Xtr[ytr == label]
+        first = torch.randperm(len(rows), generator=generator)[:share].numpy()
+        got = model.bank[model.bank_labels == label].numpy()
+        np.testing.assert_allclose(got, _spherical_kmeans_loop(rows, first), atol=1e-5)
+        # The prototypes are nearer (in cosine) to the class's vectors than the first draw was.
+        unit = rows / np.linalg.norm(rows, axis=1, keepdims=True)
+        assert (unit @ got.T).max(1).sum() >= (unit @ unit[first].T).max(1).sum()
+    assert model.bank.shape == (n, Xtr.shape[1])
+    torch.testing.assert_close(model.bank.norm(dim=1), torch.ones(n))
+    ref = KNeighborsClassifier(n_neighbors=5, metric="cosine", algorithm="brute")
+    ref.fit(model.bank.numpy(), model.bank_labels.numpy())
+    np.testing.assert_allclose(_proba(model, Xte), ref.predict_proba(Xte)[:, 1], atol=1e-6)
+    # A bank no larger than asked for is kept whole; the setting survives a reload.
+    whole = CosineKNN(prototypes=1000).fit(_t(Xtr), torch.as_tensor(ytr))
+    assert whole.bank.shape[0] == len(Xtr)
+    again = CosineKNN.from_payload(model.to_payload())
+    assert again.prototypes == n
+    torch.testing.assert_close(again.bank, model.bank)
+    assert create_classifier("knn", load_config(overrides={"classifiers": {"knn_prototypes": 8}})).prototypes == 8
+    _export_parity(model)
+
+
 def test_knn_k_clamped_to_bank() -> None:
     model = CosineKNN(k=50).fit(torch.randn(8, 10), torch.tensor([0, 1] * 4))
     with torch.no_grad():
