@@ -14,10 +14,10 @@ Writing and ranking it is most of the kNN's cost, so with ``grid_step`` > 1 the 
 mean features of ``grid_step x grid_step`` cells and its map is interpolated back (bilinear; the
 cell centres align exactly on grids that the step divides): a quarter of the work at step 2.
 
-The bank can also be compressed to ``prototypes`` unit vectors (spherical k-means per class, Dhillon
-and Modha 2001: each the normalised mean of the training vectors nearest to it; each class keeps
-its share of the bank), which makes the similarity matrix and its ranking proportionally smaller;
-the vote is then among prototypes.
+The bank can also be compressed to about ``prototypes`` unit vectors (spherical k-means per class,
+Dhillon and Modha 2001: each prototype the normalised mean of the training vectors nearest to it;
+each class keeps its share of the bank, and at least ``k``), which makes the similarity matrix and
+its ranking proportionally smaller; the vote is then among prototypes.
 """
 
 from __future__ import annotations
@@ -66,13 +66,17 @@ def knn_fruit_probability(
 
 
 def spherical_kmeans(x: torch.Tensor, n: int, generator: torch.Generator, iterations: int = 30) -> torch.Tensor:
-    """``n`` unit prototypes of the rows of ``x`` (``(N, D)``, ``N >= n``) by spherical k-means.
+    """At most ``n`` unit prototypes of the rows of ``x`` (``(N, D)``) by spherical k-means.
 
-    Starts from ``n`` distinct rows drawn with ``generator``; each iteration gives every row to
-    its most cosine-similar prototype and replaces each prototype by the normalised mean of its
-    rows (a prototype that keeps no row stays where it is). Returns ``(n, D)``.
+    The rows are normalised and their duplicates dropped; when ``n`` or fewer are left, they are
+    the prototypes. Otherwise it starts from ``n`` of them drawn with ``generator`` and runs at
+    most ``iterations`` Lloyd steps (fewer when the prototypes stop moving): every row goes to its
+    most cosine-similar prototype, and each prototype becomes the normalised mean of its rows (one
+    that keeps no row stays where it is). Returns ``(min(n, distinct rows), D)``.
     """
-    unit = F.normalize(x, dim=1)
+    unit = torch.unique(F.normalize(x, dim=1), dim=0)
+    if unit.shape[0] <= n:
+        return unit
     centres = unit[torch.randperm(unit.shape[0], generator=generator)[:n]].clone()
     for _ in range(iterations):
         nearest = (unit @ centres.T).argmax(1)
@@ -96,7 +100,8 @@ class CosineKNN(Classifier):
         temperature: its softmax temperature.
         grid_step: vote every ``grid_step`` cells of the feature grid (see module docstring).
         prototypes: compress the bank to about this many prototypes, each class its share of the
-            training vectors (0 = every vector; a class with no more vectors than its share keeps them).
+            training vectors but at least ``k`` (0 = every vector; a class with no more vectors
+            than its share keeps them).
 
     Buffers: ``bank (N, D)`` normalised training features, ``bank_labels (N,)``. Nothing is trained
     by gradient (the soft variant passes gradients to the features only).
@@ -141,12 +146,13 @@ class CosineKNN(Classifier):
         banks, labels = [], []
         for label in (0.0, 1.0):
             rows = X[y == label]
-            # Each class keeps its share of the bank, so the vote's prior stays the training set's.
-            share = max(1, round(self.prototypes * rows.shape[0] / X.shape[0]))
+            # Each class keeps its share of the bank, so the vote's prior stays the training set's,
+            # and at least k prototypes, so that a cell can still be voted for it unanimously.
+            share = max(self.k, round(self.prototypes * rows.shape[0] / X.shape[0]))
             if rows.shape[0] > share:
                 rows = spherical_kmeans(rows, share, generator)
             banks.append(F.normalize(rows, dim=1))
-            labels.append(torch.full((rows.shape[0],), label, dtype=y.dtype))
+            labels.append(torch.full((rows.shape[0],), label, dtype=y.dtype, device=y.device))
         self.bank, self.bank_labels = torch.cat(banks), torch.cat(labels)
 
     def _forward(self, features: torch.Tensor) -> torch.Tensor:

@@ -417,7 +417,8 @@ def test_knn_prototypes_are_spherical_kmeans_per_class_and_vote_like_sklearn_on_
     model = CosineKNN(k=5, prototypes=n).fit(_t(Xtr), torch.as_tensor(ytr), seed=3)
     generator = torch.Generator().manual_seed(3)
     for label, share in ((0, 15), (1, 10)):
-        rows = Xtr[ytr == label]
+        # The draw is over the distinct unit rows, in torch.unique's (sorted) order.
+        rows = torch.unique(torch.nn.functional.normalize(_t(Xtr[ytr == label]), dim=1), dim=0).numpy()
         first = torch.randperm(len(rows), generator=generator)[:share].numpy()
         got = model.bank[model.bank_labels == label].numpy()
         np.testing.assert_allclose(got, _spherical_kmeans_loop(rows, first), atol=1e-5)
@@ -432,6 +433,20 @@ def test_knn_prototypes_are_spherical_kmeans_per_class_and_vote_like_sklearn_on_
     # A bank no larger than asked for is kept whole; the setting survives a reload.
     whole = CosineKNN(prototypes=1000).fit(_t(Xtr), torch.as_tensor(ytr))
     assert whole.bank.shape[0] == len(Xtr)
+    # Each class keeps at least k prototypes (here 5 of each, not 2 and 3), and repeated training
+    # vectors give one prototype, not two.
+    # vectors give one prototype, not two: with 30 fruit of 100 and shares alone (2 fruit of 5), no
+    # cell could be voted fruit by more than 2 of 5.
+    rng = np.random.default_rng(0)
+    axis = np.eye(10)[0]
+    tight = np.concatenate([axis + 0.1 * rng.standard_normal((30, 10)), -axis + 0.1 * rng.standard_normal((70, 10))])
+    few = CosineKNN(k=5, prototypes=5).fit(_t(tight), torch.tensor([1] * 30 + [0] * 70))
+    assert sorted(few.bank_labels.tolist()) == [0.0] * 5 + [1.0] * 5
+    with torch.no_grad():
+        assert float(few(_t(axis).reshape(1, 10, 1, 1))) == 1.0
+    twice = np.concatenate([Xtr[:3], Xtr[:3], Xtr[:3]])
+    dup = CosineKNN(k=1, prototypes=4).fit(_t(twice), torch.tensor([0, 0, 1] * 3))
+    assert dup.bank.shape[0] == 3 and len(torch.unique(dup.bank, dim=0)) == 3
     again = CosineKNN.from_payload(model.to_payload())
     assert again.prototypes == n
     torch.testing.assert_close(again.bank, model.bank)
