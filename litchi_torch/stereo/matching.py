@@ -600,7 +600,8 @@ def match_by_fruit(
         A ``matched`` result (reason names the fruit that matched), or ``failed``.
     """
     boxes = [(x - r, y - r, x + r, y + r) for x, y, r in (tuple(float(v) for v in c[:3]) for c in circles)]
-    h, w = _views(left, right)[0].shape[:2]
+    left, right = _views(left, right)  # once, not again per box search
+    h, w = left.shape[:2]
     inside = [k for k, b in enumerate(boxes) if b[0] < w - 1 and b[1] < h - 1 and b[2] > 0 and b[3] > 0]
     if not inside:
         return failed
