@@ -1,5 +1,5 @@
 """``litchi fit-detector``: fit a bundle's fruit detector (pretrained EfficientNet-Lite0 features,
-a feature pyramid and a centre-and-size head) on images with per-fruit truth.
+feature pyramids and centre-and-size heads whose outputs are averaged) on images with per-fruit truth.
 
 The backbone stays frozen, so its maps of each training image are computed once; the images are
 the photographs, mosaics of them at half scale and composites cut from them. ``--held-out`` images
@@ -42,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--epochs", type=whole(1, 10_000), default=40, help="passes over the training images (default 40)"
+    )
+    parser.add_argument(
+        "--heads",
+        type=whole(1, 8),
+        default=2,
+        help="heads fitted from seeds SEED, SEED+1, ... on the same backbone maps and averaged (default 2)",
     )
     parser.add_argument(
         "--mosaics",
@@ -111,7 +117,10 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     recipe = DetectorRecipe(
-        TrainingImages(args.size, args.mosaics, args.composites, args.relit), args.epochs, seed=args.seed
+        TrainingImages(args.size, args.mosaics, args.composites, args.relit),
+        args.epochs,
+        heads=args.heads,
+        seed=args.seed,
     )
     path, s = fit_bundle_detector(
         args.model, samples, held_out, manifest.config, recipe, [*args.data], progress=not args.quiet

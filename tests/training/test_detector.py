@@ -16,9 +16,9 @@ from litchi_torch.io import write_image
 from litchi_torch.nn.lite0 import Lite0
 from litchi_torch.recognition.detector import decode_detections
 from litchi_torch.sessions import make_session
-from litchi_torch.training.detector.bundle import export_detector
+from litchi_torch.training.detector.bundle import choose_threshold, export_detector
 from litchi_torch.training.detector.data import TrainingImages, mirrored, mosaic, training_images
-from litchi_torch.training.detector.fit import cache_taps, fit_head, fit_square, predict
+from litchi_torch.training.detector.fit import cache_taps, fit_heads, fit_square, predict
 from litchi_torch.training.detector.net import STRIDE, FruitDetector, decode_outputs
 from litchi_torch.training.detector.targets import ALPHA, BETA, centre_targets, detector_loss, focal_loss
 
@@ -104,20 +104,54 @@ def detector() -> FruitDetector:
     return FruitDetector(Lite0().eval().requires_grad_(False), width=16)
 
 
-def test_fit_lowers_the_loss_on_cached_maps(detector: FruitDetector) -> None:
+def _squares(n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """``n`` green 64 px squares, each with one red 16 px fruit, and their boxes."""
     rng = np.random.default_rng(0)
     images, boxes = [], []
-    for _ in range(4):
+    for _ in range(n):
         image = np.full((64, 64, 3), (40, 110, 40), np.uint8)
         x, y = rng.integers(8, 40, 2)
         image[y : y + 16, x : x + 16] = (200, 30, 40)
         images.append(image)
         boxes.append(np.array([[x, y, x + 16, y + 16]], float))
+    return images, boxes
+
+
+def test_fit_lowers_the_loss_on_cached_maps(detector: FruitDetector) -> None:
+    images, boxes = _squares(4)
     taps = cache_taps(detector, images, progress=False)
     assert [t.dtype for t in taps] == [torch.float16] * 3 and taps[0].shape == (4, 40, 8, 8)
-    history = fit_head(detector, taps, boxes, epochs=40, batch=2, lr=1e-2, seed=0, progress=False)
+    (history,) = fit_heads(detector, taps, boxes, epochs=40, batch=2, lr=1e-2, seed=0, progress=False)
     assert history[-1]["total"] < 0.5 * history[0]["total"]
     assert predict(detector, images).shape == (4, 5, 8, 8)
+
+
+def test_heads_fit_apart_and_average_their_raw_outputs() -> None:
+    """Each head is fitted on its own loss from its own seed; the detector's raw output is their mean,
+    and the first head is the one a single-head detector of the same seeds would fit."""
+    images, boxes = _squares(4)
+    backbone = Lite0().eval().requires_grad_(False)
+    torch.manual_seed(0)
+    two = FruitDetector(backbone, width=16, heads=2)
+    torch.manual_seed(0)
+    one = FruitDetector(backbone, width=16)
+    taps = cache_taps(two, images, progress=False)
+    histories = fit_heads(two, taps, boxes, epochs=3, batch=2, seed=5, progress=False)
+    (alone,) = fit_heads(one, taps, boxes, epochs=3, batch=2, seed=5, progress=False)
+    assert len(histories) == 2 and histories[0] == alone
+    floats = [t.float() for t in taps]
+    with torch.no_grad():
+        first, second = (h(floats) for h in two.heads)
+        torch.testing.assert_close(first, one.head(floats))
+        torch.testing.assert_close(two.head(floats), (first + second) / 2)
+    assert (first - second).abs().max() > 1e-3
+    session = make_session(export_detector(two))
+    x = torch.rand(1, 3, 64, 96)
+    with torch.no_grad():
+        want = two(x).numpy()
+    np.testing.assert_allclose(session.run(None, {"rgb": x.numpy()})[0], want, atol=1e-4, rtol=1e-4)
+    with pytest.raises(ValueError, match="at least one head"):
+        FruitDetector(backbone, heads=0)
 
 
 def test_onnxruntime_parity_of_the_detector(detector: FruitDetector) -> None:
@@ -129,6 +163,14 @@ def test_onnxruntime_parity_of_the_detector(detector: FruitDetector) -> None:
             want = detector(x).numpy()
         (got,) = session.run(None, {"rgb": x.numpy()})
         np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)
+
+
+def test_the_threshold_is_the_highest_within_the_tie_of_the_best_f1() -> None:
+    table = {t: {"f1": f} for t, f in [(0.3, 0.806), (0.35, 0.818), (0.4, 0.813), (0.45, 0.797), (0.5, 0.774)]}
+    assert choose_threshold(table) == 0.4  # 0.813 is within 0.01 of 0.818; 0.797 is not
+    assert choose_threshold(table, tie=0.0) == 0.35
+    assert choose_threshold(table, tie=0.05) == 0.5
+    assert choose_threshold({0.45: {"f1": 0.0}, 0.2: {"f1": 0.0}}) == 0.45
 
 
 def _square(x: int, y: int, side: int, size: int = 64) -> tuple[np.ndarray, np.ndarray]:

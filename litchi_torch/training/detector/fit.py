@@ -1,7 +1,7 @@
 """Fitting the detector's pyramid and head on a frozen pretrained backbone.
 
 The backbone's maps of every training image are computed once and kept in half precision (about
-0.7 MB per 512x512 image), so the fit's epochs cost only the small pyramid and head; that is what
+0.7 MB per 512x512 image), so the fit's epochs cost only the small pyramids and heads; that is what
 keeps a fit on a few thousand images within minutes on two cores. Images are fitted into a square
 of ``size`` px (scaled, padded at the bottom and right), the boxes with them.
 """
@@ -58,7 +58,7 @@ def _targets(boxes: Sequence[np.ndarray], cells: tuple[int, int]) -> dict[str, t
     return {k: torch.from_numpy(np.stack([p[k] for p in per])) for k in per[0]}
 
 
-def fit_head(
+def fit_heads(
     net: FruitDetector,
     taps: list[torch.Tensor],
     boxes: Sequence[np.ndarray],
@@ -67,51 +67,53 @@ def fit_head(
     lr: float = 3e-3,
     seed: int = 0,
     progress: bool = True,
-) -> list[dict[str, float]]:
-    """Fit the pyramid and head on cached backbone maps (:func:`cache_taps`); the backbone is untouched.
+) -> list[list[dict[str, float]]]:
+    """Fit each of ``net``'s heads in turn on cached backbone maps (:func:`cache_taps`), head ``i``
+    with the batch order of ``seed + i``; the backbone is untouched.
 
     Args:
-        net: the detector (its pyramid and head are fitted in place).
+        net: the detector (its heads are fitted in place, each on its own loss).
         taps: the cached maps, one ``(N, C, h, w)`` tensor per level.
         boxes: per image ``(M, 4)`` fruit boxes in the cached images' px.
-        epochs, batch, lr: AdamW with a one-cycle learning rate.
-        seed: the order of the batches and the head's initial weights.
-        progress: show a progress bar with the time left.
+        epochs, batch, lr: AdamW with a one-cycle learning rate, per head.
+        seed: the order of the batches.
+        progress: one progress bar over every head, with the time left.
 
     Returns:
-        The mean losses of each epoch.
+        Per head, the mean losses of each epoch.
     """
     n = len(boxes)
     cells = (taps[0].shape[-2], taps[0].shape[-1])
     targets = _targets(boxes, cells)
-    params = [p for name, p in net.named_parameters() if not name.startswith("backbone.")]
-    opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
-    steps = epochs * max(1, -(-n // batch))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.15)
-    gen = torch.Generator().manual_seed(seed)
-    net.train()
-    net.backbone.eval()
-    history = []
-    bar = tqdm(total=steps, desc="detector head", unit="step", disable=not progress)
-    for _ in range(epochs):
-        order = torch.randperm(n, generator=gen)
-        sums: dict[str, float] = {}
-        for start in range(0, n, batch):
-            idx = order[start : start + batch]
-            raw = net.head([t[idx].float() for t in taps])
-            losses = detector_loss(raw, {k: v[idx] for k, v in targets.items()})
-            opt.zero_grad()
-            losses["total"].backward()
-            opt.step()
-            sched.step()
-            for k, v in losses.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx) / n
-            bar.update(1)
-            bar.set_postfix(loss=f"{float(losses['total'].detach()):.3f}")
-        history.append(sums)
-    bar.close()
+    per_head = epochs * max(1, -(-n // batch))
+    bar = tqdm(total=per_head * len(net.heads), desc="detector heads", unit="step", disable=not progress)
     net.eval()
-    return history
+    histories = []
+    for i, head in enumerate(net.heads):
+        opt = torch.optim.AdamW(head.parameters(), lr=lr, weight_decay=1e-4)
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=per_head, pct_start=0.15)
+        gen = torch.Generator().manual_seed(seed + i)
+        head.train()
+        history = []
+        for _ in range(epochs):
+            order = torch.randperm(n, generator=gen)
+            sums: dict[str, float] = {}
+            for start in range(0, n, batch):
+                idx = order[start : start + batch]
+                losses = detector_loss(head([t[idx].float() for t in taps]), {k: v[idx] for k, v in targets.items()})
+                opt.zero_grad()
+                losses["total"].backward()
+                opt.step()
+                sched.step()
+                for k, v in losses.items():
+                    sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx) / n
+                bar.update(1)
+                bar.set_postfix(head=f"{i + 1}/{len(net.heads)}", loss=f"{float(losses['total'].detach()):.3f}")
+            history.append(sums)
+        head.eval()
+        histories.append(history)
+    bar.close()
+    return histories
 
 
 def predict(net: FruitDetector, images: Sequence[np.ndarray], batch: int = 4) -> np.ndarray:
@@ -124,4 +126,4 @@ def predict(net: FruitDetector, images: Sequence[np.ndarray], batch: int = 4) ->
     return np.concatenate(outs)
 
 
-__all__ = ["STRIDE", "cache_taps", "fit_head", "fit_square", "predict"]
+__all__ = ["STRIDE", "cache_taps", "fit_heads", "fit_square", "predict"]

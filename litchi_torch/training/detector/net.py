@@ -5,7 +5,9 @@ One pass over the image gives, for each 8x8 cell, the chance that a fruit's cent
 centre's place within the cell and the fruit's width and height. The pyramid adds the stride-16 and
 stride-32 maps to the stride-8 one, so a cell sees far enough for a fruit of 200 px and finely
 enough for one of 10 px, with no per-image guess of the fruit size. The backbone can stay frozen
-(:meth:`FruitDetector.head`), so that its maps are computed once per training image.
+(:meth:`FruitDetector.head`), so that its maps are computed once per training image. Several heads
+fitted from different seeds on the same maps can share one backbone pass: their raw outputs are
+averaged, which costs a few per cent of the backbone's time.
 """
 
 from __future__ import annotations
@@ -38,17 +40,14 @@ def _separable(channels: int) -> nn.Sequential:
     )
 
 
-class FruitDetector(nn.Module):
-    """Lite0 backbone, pyramid and head.
+class Head(nn.Module):
+    """The pyramid and the centre-and-size head on the backbone's strides 8, 16 and 32.
 
-    Shapes: input ``(B, 3, H, W)`` RGB in [0, 1], ``H`` and ``W`` multiples of 32; output
-    ``(B, 5, H/8, W/8)``: the centre logit, ``log(width / 8)``, ``log(height / 8)`` and the centre's
-    offset ``(x, y)`` within its cell (in cells, 0..1 after a sigmoid: :func:`decode_outputs`).
+    Shapes: the backbone's taps (:meth:`FruitDetector.taps`) to ``(B, 5, H/8, W/8)`` raw outputs.
     """
 
-    def __init__(self, backbone: Lite0, width: int = 48) -> None:
+    def __init__(self, width: int = 48) -> None:
         super().__init__()
-        self.backbone = backbone
         channels = [Lite0.TAP_CHANNELS[i] for i in LEVELS]
         self.lateral = nn.ModuleList(nn.Conv2d(c, width, 1) for c in channels)
         self.smooth = _separable(width)
@@ -59,17 +58,38 @@ class FruitDetector(nn.Module):
             self.out.bias.zero_()
             self.out.bias[0] = -math.log((1 - PRIOR) / PRIOR)
 
+    def forward(self, taps: list[torch.Tensor]) -> torch.Tensor:
+        x = self.lateral[-1](taps[-1])
+        for lateral, tap in zip(reversed(self.lateral[:-1]), reversed(taps[:-1]), strict=True):
+            x = lateral(tap) + F.interpolate(x, size=tap.shape[-2:], mode="nearest")
+        return self.out(self.tower(self.smooth(x)))
+
+
+class FruitDetector(nn.Module):
+    """Lite0 backbone and ``heads`` heads (:class:`Head`) whose raw outputs are averaged.
+
+    Shapes: input ``(B, 3, H, W)`` RGB in [0, 1], ``H`` and ``W`` multiples of 32; output
+    ``(B, 5, H/8, W/8)``: the centre logit, ``log(width / 8)``, ``log(height / 8)`` and the centre's
+    offset ``(x, y)`` within its cell (in cells, 0..1 after a sigmoid: :func:`decode_outputs`).
+    """
+
+    def __init__(self, backbone: Lite0, width: int = 48, heads: int = 1) -> None:
+        super().__init__()
+        if heads < 1:
+            raise ValueError(f"a detector needs at least one head, got {heads}")
+        self.backbone = backbone
+        self.heads = nn.ModuleList(Head(width) for _ in range(heads))
+
     def taps(self, rgb: torch.Tensor) -> list[torch.Tensor]:
         """The backbone maps the pyramid reads: strides 8, 16, 32."""
         maps = self.backbone.features(normalise(rgb), depth=max(LEVELS) + 1)
         return [maps[i] for i in LEVELS]
 
     def head(self, taps: list[torch.Tensor]) -> torch.Tensor:
-        """``(B, 5, H/8, W/8)`` raw outputs from the backbone's maps (:meth:`taps`)."""
-        x = self.lateral[-1](taps[-1])
-        for lateral, tap in zip(reversed(self.lateral[:-1]), reversed(taps[:-1]), strict=True):
-            x = lateral(tap) + F.interpolate(x, size=tap.shape[-2:], mode="nearest")
-        return self.out(self.tower(self.smooth(x)))
+        """``(B, 5, H/8, W/8)`` raw outputs from the backbone's maps (:meth:`taps`): the heads' mean."""
+        if len(self.heads) == 1:
+            return self.heads[0](taps)
+        return torch.stack([h(taps) for h in self.heads]).mean(0)
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
         return decode_outputs(self.head(self.taps(rgb)))
