@@ -1,8 +1,9 @@
 """The recipe of the model shipped in the package (``litchi_torch/models/default``, its card in
 ``docs/model_card.md``): the paper's classifiers and the fruit detector on the licensed real
-photographs (yisama_lychee, CC BY 4.0) and the ImageNet backbone (Apache-2.0), about 20 minutes
-on 2 cores. Three quarters of yisama's training split are fitted on; the fourth chooses the
-detector's threshold. The bundle's records name the data and the SHA-256 of each input list.
+photographs (yisama_lychee, CC BY 4.0) and the ImageNet backbone (Apache-2.0), 10 minutes on 2
+AMD EPYC Zen 3 cores (about 25 on cores 2.4 times slower). Three quarters of yisama's training
+split are fitted on; the fourth chooses the detector's threshold. The bundle's records name the
+data and the SHA-256 of each input list.
 
 Example (writes ``B``; ``--install B`` then replaces the packaged model with it)::
 

@@ -47,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--heads",
         type=whole(1, 8),
         default=2,
-        help="heads fitted from seeds SEED, SEED+1, ... on the same backbone maps and averaged (default 2)",
+        help="heads fitted in turn on the same backbone maps, each from its own initial weights and "
+        "batch order, their outputs averaged (default 2)",
     )
     parser.add_argument(
         "--mosaics",

@@ -12,6 +12,7 @@ import pytest
 from litchi_torch.cli import main
 from litchi_torch.data.datasets import load_dataset
 from litchi_torch.errors import BundleError
+from litchi_torch.evaluation.metrics import detection_metrics, fruit_boxes
 from litchi_torch.io import read_image, write_image
 from litchi_torch.recognition.detector import DETECTOR_FILE, SOURCE, write_detector
 from litchi_torch.runtime import Recognizer
@@ -35,6 +36,12 @@ def test_fit_detector_writes_a_detector_the_recogniser_uses(bundle_copy, synthet
     assert result.fusion == "detector" and result.image_size == (image.shape[1], image.shape[0])
     assert all(c.sources == {SOURCE} for c in result.fruit)
     assert sorted(i for cl in result.clusters for i in cl.members) == list(range(len(result.fruit)))
+    # the held-out table that chose the threshold scores the labels the recogniser reports
+    held = load_dataset(str(synthetic_sets["test"]))
+    images = [read_image(s.image_path) for s in held]
+    found = [fruit_boxes(rec.recognise(im).fruit, im.shape[:2]) for im in images]
+    metrics = detection_metrics([b for b, _ in found], [p for _, p in found], [s.boxes_of_fruit for s in held])
+    assert record["held_out"][f"{record['threshold']:g}"]["f1"] == pytest.approx(metrics["f1"], abs=1e-9)
 
 
 def test_relit_reaches_the_recipe(bundle_copy, synthetic_sets, monkeypatch, capsys) -> None:
@@ -55,7 +62,12 @@ def test_relit_reaches_the_recipe(bundle_copy, synthetic_sets, monkeypatch, caps
 
 @pytest.mark.parametrize(
     ("option", "value", "message"),
-    [("--size", "100", "multiple of 32"), ("--epochs", "0", "--epochs"), ("--threads", "100000", "--threads")],
+    [
+        ("--size", "100", "multiple of 32"),
+        ("--epochs", "0", "--epochs"),
+        ("--heads", "0", "--heads"),
+        ("--threads", "100000", "--threads"),
+    ],
 )
 def test_fit_detector_refuses_bad_options(bundle_copy, synthetic_sets, capsys, option, value, message) -> None:
     args = ["fit-detector", "--model", str(bundle_copy), "--data", str(synthetic_sets["train"]), option, value]

@@ -65,5 +65,5 @@ def test_it_finds_the_fruit_of_real_photographs(shared_set) -> None:
     samples = load_dataset("yisama_lychee", "test")[:10]
     rec = Recognizer()
     found = [rec.recognise(read_image(s.image_path)) for s in samples]
-    boxes, scores = zip(*(fruit_boxes(r.fruit, r.image_size) for r in found))
+    boxes, scores = zip(*(fruit_boxes(r.fruit, r.image_size[::-1]) for r in found))
     assert detection_metrics(boxes, scores, [s.fruit_boxes for s in samples])["f1"] > 0.7

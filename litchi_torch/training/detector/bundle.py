@@ -1,5 +1,5 @@
 """Fitting a bundle's fruit detector: training images, the frozen pretrained backbone's maps, the
-pyramid and head, the exported graph, and its threshold chosen on held-out images.
+pyramids and heads, the exported graph, and its threshold chosen on held-out images.
 
 The threshold is chosen with the exported graph as the recogniser runs it
 (:class:`~litchi_torch.recognition.detector.Detector`), on images the detector was not fitted on:
@@ -23,6 +23,7 @@ from litchi_torch.evaluation.metrics import detection_metrics
 from litchi_torch.io import read_image
 from litchi_torch.nn.lite0 import load_pretrained
 from litchi_torch.recognition.detector import DEFAULT_THRESHOLD, MULTIPLE, Detector, decode_detections, write_detector
+from litchi_torch.recognition.labels import clip_boxes
 from litchi_torch.training.detector.data import TrainingImages, training_images
 from litchi_torch.training.detector.fit import cache_taps, fit_heads
 from litchi_torch.training.detector.net import FruitDetector
@@ -44,7 +45,8 @@ class DetectorRecipe:
         images: the training images made from the samples.
         epochs: passes over them.
         width: channels of each pyramid and head.
-        heads: heads fitted from different seeds on the same backbone maps, their outputs averaged.
+        heads: heads fitted in turn on the same backbone maps (each its own initial weights and
+            batch order), their outputs averaged.
         lr: peak learning rate (AdamW, one cycle).
         seed: the training images, the heads' initial weights and the batches.
     """
@@ -73,18 +75,19 @@ def choose_threshold(table: dict[float, dict[str, Any]], tie: float = F1_TIE) ->
 
 def held_out_f1(detector: Detector, samples: Sequence[Sample], cfg: Config) -> dict[float, dict[str, Any]]:
     """Fruit precision, recall and F1 at IoU 0.5 of ``detector`` on ``samples`` at each of
-    :data:`THRESHOLDS` (one pass of the graph per image)."""
+    :data:`THRESHOLDS` (one pass of the graph per image), its boxes clipped to the image as the
+    recogniser's labels are."""
     dc = cfg.recognition.detector
     outs, truth = [], []
     for s in samples:
         image = read_image(s.image_path)
         out, scale = detector.maps(image, dc.max_side_px)
-        outs.append((out, scale))
+        outs.append((out, scale, image.shape[:2]))
         truth.append(s.boxes_of_fruit)
     table = {}
     for t in THRESHOLDS:
-        found = [decode_detections(out, t, dc.nms_iou, dc.max_fruit) for out, _ in outs]
-        boxes = [b / scale for (b, _), (_, scale) in zip(found, outs, strict=True)]
+        found = [decode_detections(out, t, dc.nms_iou, dc.max_fruit) for out, _, _ in outs]
+        boxes = [clip_boxes(b / scale, size) for (b, _), (_, scale, size) in zip(found, outs, strict=True)]
         table[t] = detection_metrics(boxes, [p for _, p in found], truth, cfg.metrics.iou_threshold)
     return table
 

@@ -1,4 +1,4 @@
-"""Fitting the detector's pyramid and head on a frozen pretrained backbone.
+"""Fitting the detector's pyramids and heads on a frozen pretrained backbone.
 
 The backbone's maps of every training image are computed once and kept in half precision (about
 0.7 MB per 512x512 image), so the fit's epochs cost only the small pyramids and heads; that is what
@@ -69,7 +69,8 @@ def fit_heads(
     progress: bool = True,
 ) -> list[list[dict[str, float]]]:
     """Fit each of ``net``'s heads in turn on cached backbone maps (:func:`cache_taps`), head ``i``
-    with the batch order of ``seed + i``; the backbone is untouched.
+    from its own initial weights (drawn when ``net`` was built) with the batch order of
+    ``seed + i``; the backbone is untouched.
 
     Args:
         net: the detector (its heads are fitted in place, each on its own loss).

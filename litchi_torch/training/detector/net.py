@@ -1,13 +1,13 @@
-"""The fruit detector's network: EfficientNet-Lite0 features, a small feature pyramid and a
-centre-and-size head at stride 8 (in the manner of CenterNet, Zhou et al. 2019).
+"""The fruit detector's network: EfficientNet-Lite0 features and one or more small feature pyramids
+with centre-and-size heads at stride 8 (in the manner of CenterNet, Zhou et al. 2019).
 
 One pass over the image gives, for each 8x8 cell, the chance that a fruit's centre lies in it, the
 centre's place within the cell and the fruit's width and height. The pyramid adds the stride-16 and
 stride-32 maps to the stride-8 one, so a cell sees far enough for a fruit of 200 px and finely
 enough for one of 10 px, with no per-image guess of the fruit size. The backbone can stay frozen
-(:meth:`FruitDetector.head`), so that its maps are computed once per training image. Several heads
-fitted from different seeds on the same maps can share one backbone pass: their raw outputs are
-averaged, which costs a few per cent of the backbone's time.
+(:meth:`FruitDetector.head`), so that its maps are computed once per training image. Several heads,
+fitted from different initial weights and batch orders on the same maps, can share one backbone
+pass: their raw outputs are averaged, which costs a few per cent of the backbone's time.
 """
 
 from __future__ import annotations
