@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from litchi_torch.training.detector.net import STRIDE, FruitDetector
+from litchi_torch.training.detector.net import STRIDE, FruitDetector, Head
 from litchi_torch.training.detector.targets import centre_targets, detector_loss
 
 
@@ -83,38 +83,55 @@ def fit_heads(
     Returns:
         Per head, the mean losses of each epoch.
     """
-    n = len(boxes)
     cells = (taps[0].shape[-2], taps[0].shape[-1])
     targets = _targets(boxes, cells)
-    per_head = epochs * max(1, -(-n // batch))
-    bar = tqdm(total=per_head * len(net.heads), desc="detector heads", unit="step", disable=not progress)
+    steps = epochs * max(1, -(-len(boxes) // batch))
+    bar = tqdm(total=steps * len(net.heads), desc="detector heads", unit="step", disable=not progress)
     net.eval()
     histories = []
     for i, head in enumerate(net.heads):
-        opt = torch.optim.AdamW(head.parameters(), lr=lr, weight_decay=1e-4)
-        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=per_head, pct_start=0.15)
         gen = torch.Generator().manual_seed(seed + i)
-        head.train()
-        history = []
-        for _ in range(epochs):
-            order = torch.randperm(n, generator=gen)
-            sums: dict[str, float] = {}
-            for start in range(0, n, batch):
-                idx = order[start : start + batch]
-                losses = detector_loss(head([t[idx].float() for t in taps]), {k: v[idx] for k, v in targets.items()})
-                opt.zero_grad()
-                losses["total"].backward()
-                opt.step()
-                sched.step()
-                for k, v in losses.items():
-                    sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx) / n
-                bar.update(1)
-                bar.set_postfix(head=f"{i + 1}/{len(net.heads)}", loss=f"{float(losses['total'].detach()):.3f}")
-            history.append(sums)
-        head.eval()
-        histories.append(history)
+        histories.append(_fit_head(head, taps, targets, epochs, batch, lr, gen, bar, f"{i + 1}/{len(net.heads)}"))
     bar.close()
     return histories
+
+
+def _fit_head(
+    head: Head,
+    taps: list[torch.Tensor],
+    targets: dict[str, torch.Tensor],
+    epochs: int,
+    batch: int,
+    lr: float,
+    gen: torch.Generator,
+    bar: tqdm,
+    label: str,
+) -> list[dict[str, float]]:
+    """One head's fit (:func:`fit_heads`), its batches drawn from ``gen``; the mean losses per epoch."""
+    n = len(targets["mask"])
+    opt = torch.optim.AdamW(head.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=lr, total_steps=epochs * max(1, -(-n // batch)), pct_start=0.15
+    )
+    head.train()
+    history = []
+    for _ in range(epochs):
+        order = torch.randperm(n, generator=gen)
+        sums: dict[str, float] = {}
+        for start in range(0, n, batch):
+            idx = order[start : start + batch]
+            losses = detector_loss(head([t[idx].float() for t in taps]), {k: v[idx] for k, v in targets.items()})
+            opt.zero_grad()
+            losses["total"].backward()
+            opt.step()
+            sched.step()
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx) / n
+            bar.update(1)
+            bar.set_postfix(head=label, loss=f"{float(losses['total'].detach()):.3f}")
+        history.append(sums)
+    head.eval()
+    return history
 
 
 def predict(net: FruitDetector, images: Sequence[np.ndarray], batch: int = 4) -> np.ndarray:
